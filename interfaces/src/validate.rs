@@ -1,0 +1,489 @@
+//! Validation of `SceneInput`: the gate between the scene source and the network.
+//!
+//! A scene that fails is rejected with a [`SceneError`] naming the field; the encoder logs it,
+//! counts it and keeps running on the last good scene. Validation allocates nothing on the good
+//! path (it runs every tick); the field name is built only when printed.
+
+use core::fmt;
+
+use thiserror::Error;
+
+use crate::caps::*;
+use crate::enums::{AgentKind, LaneKind, LightState, ObstacleKind};
+use crate::messages::{AgentState, Header, SceneInput};
+
+/// Longest plausible road user, metres (a truck with trailer).
+pub const MAX_LENGTH: f32 = 40.0;
+/// Widest plausible road user or lane half-width, metres.
+pub const MAX_WIDTH: f32 = 6.0;
+/// Largest plausible coordinate of the local scene frame, metres.
+pub const MAX_COORD: f32 = 1.0e6;
+/// Largest plausible speed, m/s.
+pub const MAX_SPEED: f32 = 100.0;
+/// Tolerated deviation of a history step from `DT`, as a fraction.
+pub const STEP_TOLERANCE: f64 = 0.25;
+
+/// Names a field of a `SceneInput`, e.g. `agents[3].history[20].yaw`, without allocating.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Field {
+    pub root: &'static str,
+    pub index: Option<u32>,
+    pub sub: &'static str,
+    pub sub_index: Option<u32>,
+    pub leaf: &'static str,
+}
+
+impl Field {
+    const fn new(root: &'static str) -> Self {
+        Self { root, index: None, sub: "", sub_index: None, leaf: "" }
+    }
+    const fn at(mut self, i: usize) -> Self {
+        self.index = Some(i as u32);
+        self
+    }
+    const fn sub(mut self, sub: &'static str) -> Self {
+        self.sub = sub;
+        self
+    }
+    const fn sub_at(mut self, sub: &'static str, j: usize) -> Self {
+        self.sub = sub;
+        self.sub_index = Some(j as u32);
+        self
+    }
+    const fn leaf(mut self, leaf: &'static str) -> Self {
+        self.leaf = leaf;
+        self
+    }
+}
+
+impl fmt::Display for Field {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.root)?;
+        if let Some(i) = self.index {
+            write!(f, "[{i}]")?;
+        }
+        if !self.sub.is_empty() {
+            write!(f, ".{}", self.sub)?;
+        }
+        if let Some(j) = self.sub_index {
+            write!(f, "[{j}]")?;
+        }
+        if !self.leaf.is_empty() {
+            write!(f, ".{}", self.leaf)?;
+        }
+        Ok(())
+    }
+}
+
+/// Why a `SceneInput` was rejected.
+#[derive(Debug, Error, Clone, Copy, PartialEq)]
+pub enum SceneError {
+    #[error("{field} is not finite ({value})")]
+    NonFinite { field: Field, value: f32 },
+    #[error("{field} = {value} is out of range")]
+    OutOfRange { field: Field, value: f32 },
+    #[error("{field} = {count} exceeds the capacity {capacity}")]
+    OverCapacity { field: Field, count: u32, capacity: u32 },
+    #[error("{field} = {value} must be positive")]
+    NonPositiveSize { field: Field, value: f32 },
+    #[error("{field} = {value} is larger than any road user ({max} m)")]
+    ImpossibleSize { field: Field, value: f32, max: f32 },
+    #[error("{field} = {value} rad is outside [-π, π]")]
+    HeadingOutOfRange { field: Field, value: f32 },
+    #[error("{field}: time {now_ns} ns does not come after {prev_ns} ns")]
+    TimeNotIncreasing { field: Field, prev_ns: i64, now_ns: i64 },
+    #[error("{field}: time {now_ns} ns repeats the previous one")]
+    TimeRepeated { field: Field, now_ns: i64 },
+    #[error("{field}: step of {step_ns} ns is not the {DT_NS} ns history step")]
+    BadStep { field: Field, step_ns: i64 },
+    #[error("history_time_ns ends at {history_end_ns} ns, not at the scene time {scene_time_ns} ns")]
+    HistoryNotCurrent { history_end_ns: i64, scene_time_ns: i64 },
+    #[error("{field}: the current history step is not marked valid")]
+    NotValidNow { field: Field },
+    #[error("{field} = {value} is not a known value")]
+    BadEnum { field: Field, value: u32 },
+    #[error("{field}: lane id {lane_id} is not among the lane points")]
+    UnknownLane { field: Field, lane_id: u32 },
+}
+
+impl SceneError {
+    /// The field the error names.
+    pub fn field(&self) -> Option<Field> {
+        use SceneError::*;
+        match *self {
+            NonFinite { field, .. }
+            | OutOfRange { field, .. }
+            | OverCapacity { field, .. }
+            | NonPositiveSize { field, .. }
+            | ImpossibleSize { field, .. }
+            | HeadingOutOfRange { field, .. }
+            | TimeNotIncreasing { field, .. }
+            | TimeRepeated { field, .. }
+            | BadStep { field, .. }
+            | NotValidNow { field }
+            | BadEnum { field, .. }
+            | UnknownLane { field, .. } => Some(field),
+            HistoryNotCurrent { .. } => None,
+        }
+    }
+}
+
+fn finite(field: Field, v: f32) -> Result<(), SceneError> {
+    if !v.is_finite() {
+        return Err(SceneError::NonFinite { field, value: v });
+    }
+    Ok(())
+}
+
+fn coord(field: Field, v: f32) -> Result<(), SceneError> {
+    finite(field, v)?;
+    if v.abs() > MAX_COORD {
+        return Err(SceneError::OutOfRange { field, value: v });
+    }
+    Ok(())
+}
+
+fn heading(field: Field, v: f32) -> Result<(), SceneError> {
+    finite(field, v)?;
+    // Allow a rounding hair beyond π: a source that wraps with f64 and stores f32 lands there.
+    if v.abs() > core::f32::consts::PI + 1e-5 {
+        return Err(SceneError::HeadingOutOfRange { field, value: v });
+    }
+    Ok(())
+}
+
+fn size(field: Field, v: f32, max: f32) -> Result<(), SceneError> {
+    finite(field, v)?;
+    if v <= 0.0 {
+        return Err(SceneError::NonPositiveSize { field, value: v });
+    }
+    if v > max {
+        return Err(SceneError::ImpossibleSize { field, value: v, max });
+    }
+    Ok(())
+}
+
+fn count(field: Field, n: u32, cap: usize) -> Result<(), SceneError> {
+    if n as usize > cap {
+        return Err(SceneError::OverCapacity { field, count: n, capacity: cap as u32 });
+    }
+    Ok(())
+}
+
+fn state(base: Field, t: usize, s: &AgentState) -> Result<(), SceneError> {
+    let f = |leaf| base.sub_at("history", t).leaf(leaf);
+    coord(f("x"), s.x)?;
+    coord(f("y"), s.y)?;
+    heading(f("yaw"), s.yaw)?;
+    for (leaf, v) in [("vx", s.vx), ("vy", s.vy)] {
+        finite(f(leaf), v)?;
+        if v.abs() > MAX_SPEED {
+            return Err(SceneError::OutOfRange { field: f(leaf), value: v });
+        }
+    }
+    Ok(())
+}
+
+fn history(base: Field, valid: u32, hist: &[AgentState; HISTORY]) -> Result<(), SceneError> {
+    if valid & (1 << (HISTORY - 1)) == 0 {
+        return Err(SceneError::NotValidNow { field: base.sub("valid") });
+    }
+    for (t, s) in hist.iter().enumerate() {
+        if valid & (1 << t) != 0 {
+            state(base, t, s)?;
+        }
+    }
+    Ok(())
+}
+
+/// Checks a scene on its own and against the time of the previous accepted scene
+/// (`prev_time_ns`, `None` for the first). `header.scene_time_ns` is the scene's time.
+pub fn validate_scene(header: &Header, scene: &SceneInput, prev_time_ns: Option<i64>) -> Result<(), SceneError> {
+    let now = header.scene_time_ns;
+    if let Some(prev) = prev_time_ns {
+        let field = Field::new("header").leaf("scene_time_ns");
+        if now == prev {
+            return Err(SceneError::TimeRepeated { field, now_ns: now });
+        }
+        if now < prev {
+            return Err(SceneError::TimeNotIncreasing { field, prev_ns: prev, now_ns: now });
+        }
+    }
+    let times = &scene.history_time_ns;
+    for t in 1..HISTORY {
+        let field = Field::new("history_time_ns").at(t);
+        let step = times[t] - times[t - 1];
+        if step == 0 {
+            return Err(SceneError::TimeRepeated { field, now_ns: times[t] });
+        }
+        if step < 0 {
+            return Err(SceneError::TimeNotIncreasing { field, prev_ns: times[t - 1], now_ns: times[t] });
+        }
+        if ((step - DT_NS) as f64).abs() > STEP_TOLERANCE * DT_NS as f64 {
+            return Err(SceneError::BadStep { field, step_ns: step });
+        }
+    }
+    if times[HISTORY - 1] != now {
+        return Err(SceneError::HistoryNotCurrent { history_end_ns: times[HISTORY - 1], scene_time_ns: now });
+    }
+
+    count(Field::new("num_agents"), scene.num_agents, MAX_AGENTS)?;
+    count(Field::new("num_lane_points"), scene.num_lane_points, MAX_LANE_POINTS)?;
+    count(Field::new("num_obstacles"), scene.num_obstacles, MAX_OBSTACLES)?;
+    count(Field::new("num_route"), scene.num_route, MAX_ROUTE)?;
+
+    let ego = &scene.ego;
+    let e = Field::new("ego");
+    size(e.leaf("length"), ego.length, MAX_LENGTH)?;
+    size(e.leaf("width"), ego.width, MAX_WIDTH)?;
+    size(e.leaf("wheelbase"), ego.wheelbase, MAX_LENGTH)?;
+    finite(e.leaf("accel"), ego.accel)?;
+    finite(e.leaf("steer"), ego.steer)?;
+    history(e, ego.valid, &ego.history)?;
+
+    for (i, a) in scene.agents().iter().enumerate() {
+        let f = Field::new("agents").at(i);
+        if AgentKind::try_from(a.kind).is_err() {
+            return Err(SceneError::BadEnum { field: f.leaf("kind"), value: a.kind as u32 });
+        }
+        size(f.leaf("length"), a.length, MAX_LENGTH)?;
+        size(f.leaf("width"), a.width, MAX_WIDTH)?;
+        history(f, a.valid, &a.history)?;
+    }
+    for (i, p) in scene.lane_points().iter().enumerate() {
+        let f = Field::new("lane_points").at(i);
+        coord(f.leaf("x"), p.x)?;
+        coord(f.leaf("y"), p.y)?;
+        size(f.leaf("half_width"), p.half_width, MAX_WIDTH)?;
+        finite(f.leaf("speed_limit"), p.speed_limit)?;
+        if !(0.0..=MAX_SPEED).contains(&p.speed_limit) {
+            return Err(SceneError::OutOfRange { field: f.leaf("speed_limit"), value: p.speed_limit });
+        }
+        if LightState::try_from(p.light).is_err() {
+            return Err(SceneError::BadEnum { field: f.leaf("light"), value: p.light as u32 });
+        }
+        if LaneKind::try_from(p.kind).is_err() {
+            return Err(SceneError::BadEnum { field: f.leaf("kind"), value: p.kind as u32 });
+        }
+    }
+    for (i, o) in scene.obstacles().iter().enumerate() {
+        let f = Field::new("obstacles").at(i);
+        coord(f.leaf("x"), o.x)?;
+        coord(f.leaf("y"), o.y)?;
+        heading(f.leaf("yaw"), o.yaw)?;
+        size(f.leaf("length"), o.length, MAX_LENGTH)?;
+        size(f.leaf("width"), o.width, MAX_LENGTH)?;
+        if ObstacleKind::try_from(o.kind.min(255) as u8).is_err() || o.kind > 255 {
+            return Err(SceneError::BadEnum { field: f.leaf("kind"), value: o.kind });
+        }
+    }
+    for (i, &id) in scene.route().iter().enumerate() {
+        if !scene.lane_points().iter().any(|p| p.lane_id == id) {
+            return Err(SceneError::UnknownLane { field: Field::new("route").at(i), lane_id: id });
+        }
+    }
+    if scene.has_goal != 0 {
+        coord(Field::new("goal").at(0), scene.goal[0])?;
+        coord(Field::new("goal").at(1), scene.goal[1])?;
+    }
+    Ok(())
+}
+
+/// Checks a sequence of scenes, remembering the last accepted scene time.
+#[derive(Debug, Default, Clone)]
+pub struct SceneValidator {
+    last_time_ns: Option<i64>,
+    episode: Option<u32>,
+}
+
+impl SceneValidator {
+    /// A validator that has seen no scene yet.
+    pub fn new() -> Self {
+        Self::default()
+    }
+    /// Validates `scene`; on success it becomes the reference for the next one.
+    /// A new `episode` starts a new time line.
+    pub fn check(&mut self, header: &Header, scene: &SceneInput) -> Result<(), SceneError> {
+        let prev = if self.episode == Some(scene.episode) { self.last_time_ns } else { None };
+        validate_scene(header, scene, prev)?;
+        self.last_time_ns = Some(header.scene_time_ns);
+        self.episode = Some(scene.episode);
+        Ok(())
+    }
+    /// Scene time of the last accepted scene.
+    pub fn last_time_ns(&self) -> Option<i64> {
+        self.last_time_ns
+    }
+    /// Forget the history (a new scenario starts).
+    pub fn reset(&mut self) {
+        self.last_time_ns = None;
+        self.episode = None;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::testing::valid_scene;
+
+    const T: i64 = 5_000_000_000;
+
+    fn check(s: &SceneInput) -> Result<(), SceneError> {
+        validate_scene(&Header::new(1, T), s, Some(T - DT_NS))
+    }
+
+    fn field_of(e: SceneError) -> String {
+        e.field().map(|f| f.to_string()).unwrap_or_default()
+    }
+
+    #[test]
+    fn valid_scene_passes() {
+        check(&valid_scene(T)).unwrap();
+        validate_scene(&Header::new(0, T), &valid_scene(T), None).unwrap();
+    }
+
+    #[test]
+    fn non_finite_is_named() {
+        let mut s = valid_scene(T);
+        s.agents[1].history[7].yaw = f32::NAN;
+        let e = check(&s).unwrap_err();
+        assert!(matches!(e, SceneError::NonFinite { .. }));
+        assert_eq!(field_of(e), "agents[1].history[7].yaw");
+        assert!(e.to_string().contains("agents[1].history[7].yaw"));
+
+        let mut s = valid_scene(T);
+        s.lane_points[3].x = f32::INFINITY;
+        assert_eq!(field_of(check(&s).unwrap_err()), "lane_points[3].x");
+
+        let mut s = valid_scene(T);
+        s.ego.accel = f32::NAN;
+        assert_eq!(field_of(check(&s).unwrap_err()), "ego.accel");
+    }
+
+    #[test]
+    fn invalid_history_steps_are_not_checked() {
+        let mut s = valid_scene(T);
+        s.agents[0].valid &= !1;
+        s.agents[0].history[0].x = f32::NAN;
+        check(&s).unwrap();
+    }
+
+    #[test]
+    fn counts_over_capacity() {
+        for (name, set) in [
+            ("num_agents", (|s: &mut SceneInput| s.num_agents = MAX_AGENTS as u32 + 1) as fn(&mut SceneInput)),
+            ("num_lane_points", |s| s.num_lane_points = MAX_LANE_POINTS as u32 + 1),
+            ("num_obstacles", |s| s.num_obstacles = 1000),
+            ("num_route", |s| s.num_route = u32::MAX),
+        ] {
+            let mut s = valid_scene(T);
+            set(&mut s);
+            let e = check(&s).unwrap_err();
+            assert!(matches!(e, SceneError::OverCapacity { .. }), "{name}: {e}");
+            assert_eq!(field_of(e), name);
+        }
+    }
+
+    #[test]
+    fn time_backwards_and_repeated() {
+        let s = valid_scene(T);
+        let e = validate_scene(&Header::new(1, T), &s, Some(T)).unwrap_err();
+        assert!(matches!(e, SceneError::TimeRepeated { .. }), "{e}");
+        assert_eq!(field_of(e), "header.scene_time_ns");
+        let e = validate_scene(&Header::new(1, T), &s, Some(T + DT_NS)).unwrap_err();
+        assert!(matches!(e, SceneError::TimeNotIncreasing { .. }), "{e}");
+
+        let mut s = valid_scene(T);
+        s.history_time_ns[10] = s.history_time_ns[9];
+        let e = check(&s).unwrap_err();
+        assert!(matches!(e, SceneError::TimeRepeated { .. }), "{e}");
+        assert_eq!(field_of(e), "history_time_ns[10]");
+
+        let mut s = valid_scene(T);
+        s.history_time_ns[5] = s.history_time_ns[4] - 1;
+        let e = check(&s).unwrap_err();
+        assert!(matches!(e, SceneError::TimeNotIncreasing { .. }), "{e}");
+        assert_eq!(field_of(e), "history_time_ns[5]");
+    }
+
+    #[test]
+    fn validator_tracks_time_and_episodes() {
+        let mut v = SceneValidator::new();
+        v.check(&Header::new(0, T), &valid_scene(T)).unwrap();
+        assert!(v.check(&Header::new(1, T), &valid_scene(T)).is_err());
+        v.check(&Header::new(1, T + DT_NS), &valid_scene(T + DT_NS)).unwrap();
+        // A new episode may restart the clock.
+        let mut s = valid_scene(T);
+        s.episode = 1;
+        v.check(&Header::new(2, T), &s).unwrap();
+        assert_eq!(v.last_time_ns(), Some(T));
+    }
+
+    #[test]
+    fn non_positive_and_impossible_sizes() {
+        let mut s = valid_scene(T);
+        s.agents[0].width = 0.0;
+        let e = check(&s).unwrap_err();
+        assert!(matches!(e, SceneError::NonPositiveSize { .. }), "{e}");
+        assert_eq!(field_of(e), "agents[0].width");
+
+        let mut s = valid_scene(T);
+        s.ego.length = -4.0;
+        assert_eq!(field_of(check(&s).unwrap_err()), "ego.length");
+
+        let mut s = valid_scene(T);
+        s.agents[1].length = 400.0;
+        let e = check(&s).unwrap_err();
+        assert!(matches!(e, SceneError::ImpossibleSize { .. }), "{e}");
+
+        let mut s = valid_scene(T);
+        s.lane_points[0].half_width = 0.0;
+        assert_eq!(field_of(check(&s).unwrap_err()), "lane_points[0].half_width");
+    }
+
+    #[test]
+    fn heading_out_of_range() {
+        let mut s = valid_scene(T);
+        s.agents[0].history[HISTORY - 1].yaw = 4.0;
+        let e = check(&s).unwrap_err();
+        assert!(matches!(e, SceneError::HeadingOutOfRange { .. }), "{e}");
+        assert_eq!(field_of(e), "agents[0].history[20].yaw");
+        let mut s = valid_scene(T);
+        s.ego.history[3].yaw = -3.2;
+        assert_eq!(field_of(check(&s).unwrap_err()), "ego.history[3].yaw");
+    }
+
+    #[test]
+    fn history_must_end_now() {
+        let s = valid_scene(T - DT_NS);
+        let e = check(&s).unwrap_err();
+        assert!(matches!(e, SceneError::HistoryNotCurrent { .. }), "{e}");
+        let mut s = valid_scene(T);
+        s.agents[1].valid &= !(1 << (HISTORY - 1));
+        let e = check(&s).unwrap_err();
+        assert!(matches!(e, SceneError::NotValidNow { .. }), "{e}");
+        assert_eq!(field_of(e), "agents[1].valid");
+    }
+
+    #[test]
+    fn bad_enums_and_unknown_route_lanes() {
+        let mut s = valid_scene(T);
+        s.agents[0].kind = 77;
+        assert_eq!(field_of(check(&s).unwrap_err()), "agents[0].kind");
+        let mut s = valid_scene(T);
+        s.lane_points[2].light = 9;
+        assert_eq!(field_of(check(&s).unwrap_err()), "lane_points[2].light");
+        let mut s = valid_scene(T);
+        s.route[0] = 999;
+        let e = check(&s).unwrap_err();
+        assert!(matches!(e, SceneError::UnknownLane { lane_id: 999, .. }), "{e}");
+    }
+
+    #[test]
+    fn patterned_garbage_never_panics() {
+        for seed in 0..64u8 {
+            let s = crate::testing::patterned::<SceneInput>(seed);
+            let _ = check(&s);
+        }
+    }
+}

@@ -1,0 +1,1 @@
+//! The encoder process: validates scenes and runs the backbone into shared memory.

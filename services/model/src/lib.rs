@@ -1,0 +1,1 @@
+//! The network: weights, layers, backbone, MPP and CMP decoders.

@@ -1,0 +1,1 @@
+//! The CMP safety monitor process.

@@ -1,0 +1,1 @@
+//! Footprints, collision, time to collision, drivable area, trajectory validation.

@@ -1,0 +1,1 @@
+//! Scheduling, watchdog, fallback, stitching, child processes.

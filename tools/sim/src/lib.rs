@@ -1,0 +1,1 @@
+//! Closed-loop simulator, scenarios, expert, metrics, dataset export, plots.
