@@ -31,6 +31,35 @@ pub const MODEL_AGENTS: usize = 1 + MAX_SV;
 pub const SV_RADIUS: f32 = 60.0;
 /// Hidden width of the network.
 pub const HIDDEN: usize = 64;
+/// Lane points the network sees (the nearest to the ego).
+pub const MODEL_LANES: usize = 256;
+/// Route points the network sees (along the route, from just behind the ego forward).
+pub const MODEL_ROUTE: usize = 64;
+/// Static obstacles the network sees (the nearest to the ego).
+pub const MODEL_OBSTACLES: usize = 16;
+/// Agent–agent neighbours per agent (backbone and decoder interaction).
+pub const K_AA: usize = 8;
+/// Lane points per agent in the backbone's lane–agent attention.
+pub const K_LA: usize = 16;
+/// Obstacles per agent in the decoder's local fusion.
+pub const K_OBS: usize = 4;
+/// Agent attributes: length, width, is_vehicle, is_pedestrian, is_cyclist.
+pub const AGENT_ATTR: usize = 5;
+/// Lane-point attributes: route, intersection, crosswalk, green, yellow, red,
+/// speed_limit/10, half_width/2.
+pub const LANE_ATTR: usize = 8;
+/// Route-point attributes: green, yellow, red, speed_limit/10, stop_line.
+pub const ROUTE_ATTR: usize = 5;
+/// Radius of agent–agent neighbourhoods, metres.
+pub const AA_RADIUS: f32 = 50.0;
+/// Radius of lane–agent neighbourhoods, metres.
+pub const LA_RADIUS: f32 = 30.0;
+/// Radius of agent–obstacle neighbourhoods, metres.
+pub const OBS_RADIUS: f32 = 30.0;
+/// Steps the decoder emits per autoregressive iteration (0.5 s).
+pub const CHUNK: usize = 5;
+/// Autoregressive iterations over the horizon.
+pub const CHUNKS: usize = HORIZON / CHUNK;
 /// Points of a trajectory: the current state plus `HORIZON` future steps.
 pub const TRAJ_POINTS: usize = HORIZON + 1;
 /// Floats of backbone context in a snapshot: per agent one node feature and `MODES` mode features.

@@ -240,24 +240,66 @@ impl SceneInput {
     }
 }
 
-/// The encoder's output for one tick: the validated scene plus the backbone context.
-/// Planner and monitor read it in place from shared memory.
+/// The network's view of a scene: padded arrays with masks, positions relative to the ego's
+/// current position (`origin`), scene orientation. Built from a `SceneInput` by
+/// `vigil_model::features::build`; the same arrays are the training samples of `vigil dataset`
+/// (one safetensors tensor per field), so training and serving see identical inputs.
+/// Masks are `1.0` / `0.0`; index arrays use `-1` for "none".
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, Zeroable, Pod)]
+#[type_name("vigil::ModelInput")]
+pub struct ModelInput {
+    /// Ego position in the scene frame; every position below is relative to it.
+    pub origin: [f32; 2],
+    pub num_agents: u32,
+    pub num_lanes: u32,
+    pub num_route: u32,
+    pub num_obstacles: u32,
+    /// Index into `SceneInput::agents` of each slot; -1 for the ego (slot 0) and empty slots.
+    pub agent_index: [i32; MODEL_AGENTS],
+    /// Track id of each slot (ego: `u32::MAX`; empty: 0).
+    pub agent_id: [u32; MODEL_AGENTS],
+    pub agent_xy: [[[f32; 2]; HISTORY]; MODEL_AGENTS],
+    pub agent_valid: [[f32; HISTORY]; MODEL_AGENTS],
+    /// Current heading α_i: the rotation R_i of the agent's frame σ_i.
+    pub agent_yaw: [f32; MODEL_AGENTS],
+    pub agent_attr: [[f32; AGENT_ATTR]; MODEL_AGENTS],
+    pub agent_mask: [f32; MODEL_AGENTS],
+    /// Nearest agents of each agent (slots), nearest first.
+    pub aa_index: [[i32; K_AA]; MODEL_AGENTS],
+    /// Nearest lane points of each agent (indices into `lane_*`), nearest first.
+    pub la_index: [[i32; K_LA]; MODEL_AGENTS],
+    /// Nearest obstacles of each agent (indices into `obs_*`), nearest first.
+    pub obs_index: [[i32; K_OBS]; MODEL_AGENTS],
+    pub lane_xy: [[f32; 2]; MODEL_LANES],
+    /// Vector to the next point of the same lane (from the previous one at a lane's end).
+    pub lane_dir: [[f32; 2]; MODEL_LANES],
+    pub lane_attr: [[f32; LANE_ATTR]; MODEL_LANES],
+    pub lane_mask: [f32; MODEL_LANES],
+    pub route_xy: [[f32; 2]; MODEL_ROUTE],
+    pub route_dir: [[f32; 2]; MODEL_ROUTE],
+    pub route_attr: [[f32; ROUTE_ATTR]; MODEL_ROUTE],
+    pub route_mask: [f32; MODEL_ROUTE],
+    pub obs_xy: [[f32; 2]; MODEL_OBSTACLES],
+    pub obs_yaw: [f32; MODEL_OBSTACLES],
+    pub obs_size: [[f32; 2]; MODEL_OBSTACLES],
+    pub obs_mask: [f32; MODEL_OBSTACLES],
+}
+
+/// The encoder's output for one tick: the validated scene, the network's input built from it,
+/// and the backbone context. Planner and monitor read it in place from shared memory.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, Zeroable, Pod)]
 #[type_name("vigil::SceneSnapshot")]
 pub struct SceneSnapshot {
     /// The scene the context was computed from (the last good one when this tick's was rejected).
     pub scene: SceneInput,
-    /// Agents the network saw: slot 0 is the ego, slots `1..num_model_agents` surrounding agents.
-    pub num_model_agents: u32,
+    /// The network's input (agent slots, neighbourhoods, lanes, route, obstacles).
+    pub input: ModelInput,
     /// 1 when this tick's `SceneInput` was rejected and `scene` is the last good one.
     pub scene_rejected: u32,
-    /// Index into `scene.agents` of each model slot (-1 for the ego in slot 0).
-    pub agent_index: [i32; MODEL_AGENTS],
-    /// Origin of each agent's frame σ_i (its current position), scene frame.
-    pub origin: [[f32; 2]; MODEL_AGENTS],
-    /// Heading α_i of each agent's frame.
-    pub yaw: [f32; MODEL_AGENTS],
+    /// Microseconds the backbone took.
+    pub backbone_us: u32,
     /// Backbone context, laid out `[agent][1 + MODES][HIDDEN]`: node feature then mode features.
     pub features: [f32; SNAPSHOT_FEATURES],
 }

@@ -32,6 +32,11 @@ pub struct ConfigArgs {
 }
 
 impl ConfigArgs {
+    /// Where the config came from, for tools that start child stacks with the same config.
+    pub fn source(&self) -> vigil_sim::cli::ConfigSource {
+        vigil_sim::cli::ConfigSource { path: self.config.clone(), overrides: self.overrides.clone() }
+    }
+
     /// Load and validate the configuration, then initialise logging from it.
     pub fn load(&self, process: &str) -> Result<Config> {
         let cfg = Config::load(&self.config, &self.overrides)
@@ -53,9 +58,19 @@ enum Command {
     /// The CMP safety monitor process.
     Monitor(ConfigArgs),
     /// Closed-loop simulation of a scenario suite, scored like nuPlan.
-    Sim(ConfigArgs),
+    Sim {
+        #[command(flatten)]
+        cfg: ConfigArgs,
+        #[command(flatten)]
+        args: vigil_sim::cli::SimArgs,
+    },
     /// Export training samples from simulated logs as safetensors shards.
-    Dataset(ConfigArgs),
+    Dataset {
+        #[command(flatten)]
+        cfg: ConfigArgs,
+        #[command(flatten)]
+        args: vigil_sim::cli::DatasetArgs,
+    },
     /// Train the network (PyTorch, tools/train).
     Train(ConfigArgs),
     /// End-to-end latency benchmark of the stack on pinned cores.
@@ -101,13 +116,13 @@ fn dispatch(cmd: Command) -> Result<()> {
             let _cfg = c.load("monitor")?;
             not_built("monitor", "The service stack")
         }
-        Command::Sim(c) => {
-            let _cfg = c.load("sim")?;
-            not_built("sim", "The closed-loop world")
+        Command::Sim { cfg, args } => {
+            let config = cfg.load("sim")?;
+            vigil_sim::cli::sim(&config, &cfg.source(), &args)
         }
-        Command::Dataset(c) => {
-            let _cfg = c.load("dataset")?;
-            not_built("dataset", "The closed-loop world")
+        Command::Dataset { cfg, args } => {
+            let config = cfg.load("dataset")?;
+            vigil_sim::cli::dataset(&config, &cfg.source(), &args)
         }
         Command::Train(c) => {
             let _cfg = c.load("train")?;

@@ -1,1 +1,3 @@
 //! Closed-loop simulator, scenarios, expert, metrics, dataset export, plots.
+
+pub mod cli;
