@@ -1,0 +1,333 @@
+//! Featurisation: `SceneInput` → `ModelInput`, the network's padded, masked view of a scene.
+//!
+//! This is the one place that decides what the network sees: which surrounding agents take the
+//! 32 slots, which lane points, route points and obstacles, and every neighbourhood (nearest
+//! agents, lane points, obstacles per agent). The encoder runs it every tick and `vigil dataset`
+//! runs it on simulated logs, so training and serving cannot drift apart; the PyTorch model
+//! reads these arrays as they are and never recomputes a neighbourhood, so the Rust and Python
+//! forward passes see the same graph. Selection is by distance with ties broken by index
+//! (stable sorts), hence deterministic.
+//!
+//! Allocation: `build_into` writes into a caller's `ModelInput` and uses a [`Scratch`] sized
+//! once, so the per-tick path allocates nothing.
+
+use vigil_interfaces::*;
+
+/// Reusable buffers for [`build_into`].
+#[derive(Debug)]
+pub struct Scratch {
+    order: Vec<(f32, u32)>,
+    route_pts: Vec<u32>,
+}
+
+impl Default for Scratch {
+    fn default() -> Self {
+        Self {
+            order: Vec::with_capacity(MAX_LANE_POINTS.max(MAX_AGENTS)),
+            route_pts: Vec::with_capacity(MAX_LANE_POINTS),
+        }
+    }
+}
+
+/// Build a fresh `ModelInput` (allocates; for tools and tests).
+pub fn build(scene: &SceneInput) -> Box<ModelInput> {
+    let mut out = boxed_zeroed::<ModelInput>();
+    build_into(scene, &mut out, &mut Scratch::default());
+    out
+}
+
+#[inline]
+fn d2(a: [f32; 2], b: [f32; 2]) -> f32 {
+    let dx = a[0] - b[0];
+    let dy = a[1] - b[1];
+    dx * dx + dy * dy
+}
+
+/// Sort `(distance², index)` pairs by distance, ties by index: the same order every time.
+fn sort_by_distance(v: &mut [(f32, u32)]) {
+    v.sort_unstable_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+}
+
+/// Lane-direction vector of point `j` of the scene: to the next point of the same lane, or
+/// from the previous one at a lane's end; zero for a single-point lane.
+fn lane_dir(points: &[LanePoint], j: usize) -> [f32; 2] {
+    let p = &points[j];
+    let end = p.flags & lane_flags::LANE_END != 0;
+    if !end && j + 1 < points.len() && points[j + 1].lane_id == p.lane_id {
+        return [points[j + 1].x - p.x, points[j + 1].y - p.y];
+    }
+    if j > 0 && points[j - 1].lane_id == p.lane_id && points[j - 1].flags & lane_flags::LANE_END == 0 {
+        return [p.x - points[j - 1].x, p.y - points[j - 1].y];
+    }
+    [0.0, 0.0]
+}
+
+fn light_onehot(light: u8) -> [f32; 3] {
+    match LightState::try_from(light) {
+        Ok(LightState::Green) => [1.0, 0.0, 0.0],
+        Ok(LightState::Yellow) => [0.0, 1.0, 0.0],
+        Ok(LightState::Red) => [0.0, 0.0, 1.0],
+        _ => [0.0, 0.0, 0.0],
+    }
+}
+
+/// Fill `out` from `scene`. `out` is overwritten entirely.
+pub fn build_into(scene: &SceneInput, out: &mut ModelInput, scratch: &mut Scratch) {
+    *out = bytemuck::Zeroable::zeroed();
+    out.agent_index = [-1; MODEL_AGENTS];
+    out.aa_index = [[-1; K_AA]; MODEL_AGENTS];
+    out.la_index = [[-1; K_LA]; MODEL_AGENTS];
+    out.obs_index = [[-1; K_OBS]; MODEL_AGENTS];
+
+    let ego = scene.ego_now();
+    let origin = [ego.x, ego.y];
+    out.origin = origin;
+    let rel = |x: f32, y: f32| [x - origin[0], y - origin[1]];
+
+    // --- Agents: the ego in slot 0, then the nearest surrounding agents within SV_RADIUS.
+    let write_agent = |out: &mut ModelInput, slot: usize, valid: u32, hist: &[AgentState; HISTORY], attr: [f32; AGENT_ATTR]| {
+        for t in 0..HISTORY {
+            if valid & (1 << t) != 0 {
+                out.agent_xy[slot][t] = rel(hist[t].x, hist[t].y);
+                out.agent_valid[slot][t] = 1.0;
+            }
+        }
+        out.agent_yaw[slot] = hist[HISTORY - 1].yaw;
+        out.agent_attr[slot] = attr;
+        out.agent_mask[slot] = 1.0;
+    };
+    write_agent(out, 0, scene.ego.valid, &scene.ego.history, [scene.ego.length, scene.ego.width, 1.0, 0.0, 0.0]);
+    out.agent_id[0] = u32::MAX;
+
+    let order = &mut scratch.order;
+    order.clear();
+    for (i, a) in scene.agents().iter().enumerate() {
+        if a.valid & (1 << (HISTORY - 1)) == 0 {
+            continue;
+        }
+        let now = &a.history[HISTORY - 1];
+        let d = d2([now.x, now.y], origin);
+        if d <= SV_RADIUS * SV_RADIUS {
+            order.push((d, i as u32));
+        }
+    }
+    sort_by_distance(order);
+    let n_sv = order.len().min(MAX_SV);
+    for (slot0, &(_, i)) in order[..n_sv].iter().enumerate() {
+        let slot = slot0 + 1;
+        let a = &scene.agents[i as usize];
+        let kind = AgentKind::try_from(a.kind).unwrap_or(AgentKind::Unknown);
+        let onehot = match kind {
+            AgentKind::Vehicle => [1.0, 0.0, 0.0],
+            AgentKind::Pedestrian => [0.0, 1.0, 0.0],
+            AgentKind::Cyclist => [0.0, 0.0, 1.0],
+            AgentKind::Unknown => [0.0, 0.0, 0.0],
+        };
+        write_agent(out, slot, a.valid, &a.history, [a.length, a.width, onehot[0], onehot[1], onehot[2]]);
+        out.agent_index[slot] = i as i32;
+        out.agent_id[slot] = a.id;
+    }
+    let n_agents = 1 + n_sv;
+    out.num_agents = n_agents as u32;
+
+    // --- Lane points: the nearest MODEL_LANES to the ego.
+    let points = scene.lane_points();
+    order.clear();
+    for (j, p) in points.iter().enumerate() {
+        order.push((d2([p.x, p.y], origin), j as u32));
+    }
+    sort_by_distance(order);
+    let n_lanes = order.len().min(MODEL_LANES);
+    for (l, &(_, j)) in order[..n_lanes].iter().enumerate() {
+        let j = j as usize;
+        let p = &points[j];
+        out.lane_xy[l] = rel(p.x, p.y);
+        out.lane_dir[l] = lane_dir(points, j);
+        let light = light_onehot(p.light);
+        out.lane_attr[l] = [
+            (p.flags & lane_flags::ROUTE != 0) as u8 as f32,
+            (p.flags & lane_flags::INTERSECTION != 0) as u8 as f32,
+            (p.kind == LaneKind::Crosswalk as u8) as u8 as f32,
+            light[0],
+            light[1],
+            light[2],
+            p.speed_limit / 10.0,
+            p.half_width / 2.0,
+        ];
+        out.lane_mask[l] = 1.0;
+    }
+    out.num_lanes = n_lanes as u32;
+
+    // --- Route: points of the route lanes in route order, from two points behind the ego's
+    // nearest route point onwards.
+    let route_pts = &mut scratch.route_pts;
+    route_pts.clear();
+    for &id in scene.route() {
+        for (j, p) in points.iter().enumerate() {
+            if p.lane_id == id {
+                route_pts.push(j as u32);
+            }
+        }
+    }
+    if route_pts.is_empty() {
+        // No route given: follow the lane the ego is nearest to.
+        if let Some((j, _)) = points
+            .iter()
+            .enumerate()
+            .filter(|(_, p)| p.kind != LaneKind::Crosswalk as u8)
+            .min_by(|a, b| d2([a.1.x, a.1.y], origin).total_cmp(&d2([b.1.x, b.1.y], origin)))
+        {
+            let id = points[j].lane_id;
+            route_pts.extend(points.iter().enumerate().filter(|(_, p)| p.lane_id == id).map(|(k, _)| k as u32));
+        }
+    }
+    let nearest = route_pts
+        .iter()
+        .enumerate()
+        .min_by(|a, b| {
+            let pa = &points[*a.1 as usize];
+            let pb = &points[*b.1 as usize];
+            d2([pa.x, pa.y], origin).total_cmp(&d2([pb.x, pb.y], origin)).then(a.0.cmp(&b.0))
+        })
+        .map_or(0, |(k, _)| k);
+    let start = nearest.saturating_sub(2);
+    let n_route = (route_pts.len() - start.min(route_pts.len())).min(MODEL_ROUTE);
+    for r in 0..n_route {
+        let j = route_pts[start + r] as usize;
+        let p = &points[j];
+        out.route_xy[r] = rel(p.x, p.y);
+        out.route_dir[r] = lane_dir(points, j);
+        let light = light_onehot(p.light);
+        out.route_attr[r] = [
+            light[0],
+            light[1],
+            light[2],
+            p.speed_limit / 10.0,
+            ((p.flags & lane_flags::STOP_LINE != 0) && (p.flags & lane_flags::LANE_END != 0)) as u8 as f32,
+        ];
+        out.route_mask[r] = 1.0;
+    }
+    out.num_route = n_route as u32;
+
+    // --- Obstacles: the nearest MODEL_OBSTACLES to the ego within SV_RADIUS.
+    let obstacles = scene.obstacles();
+    order.clear();
+    for (j, o) in obstacles.iter().enumerate() {
+        let d = d2([o.x, o.y], origin);
+        if d <= SV_RADIUS * SV_RADIUS {
+            order.push((d, j as u32));
+        }
+    }
+    sort_by_distance(order);
+    let n_obs = order.len().min(MODEL_OBSTACLES);
+    for (k, &(_, j)) in order[..n_obs].iter().enumerate() {
+        let o = &obstacles[j as usize];
+        out.obs_xy[k] = rel(o.x, o.y);
+        out.obs_yaw[k] = o.yaw;
+        out.obs_size[k] = [o.length, o.width];
+        out.obs_mask[k] = 1.0;
+    }
+    out.num_obstacles = n_obs as u32;
+
+    // --- Neighbourhoods of every agent, from its current position.
+    for i in 0..n_agents {
+        let p = out.agent_xy[i][HISTORY - 1];
+        order.clear();
+        for j in 0..n_agents {
+            if j != i {
+                let d = d2(out.agent_xy[j][HISTORY - 1], p);
+                if d <= AA_RADIUS * AA_RADIUS {
+                    order.push((d, j as u32));
+                }
+            }
+        }
+        sort_by_distance(order);
+        for (k, &(_, j)) in order.iter().take(K_AA).enumerate() {
+            out.aa_index[i][k] = j as i32;
+        }
+
+        order.clear();
+        for l in 0..n_lanes {
+            let d = d2(out.lane_xy[l], p);
+            if d <= LA_RADIUS * LA_RADIUS {
+                order.push((d, l as u32));
+            }
+        }
+        sort_by_distance(order);
+        for (k, &(_, l)) in order.iter().take(K_LA).enumerate() {
+            out.la_index[i][k] = l as i32;
+        }
+
+        order.clear();
+        for o in 0..n_obs {
+            let d = d2(out.obs_xy[o], p);
+            if d <= OBS_RADIUS * OBS_RADIUS {
+                order.push((d, o as u32));
+            }
+        }
+        sort_by_distance(order);
+        for (k, &(_, o)) in order.iter().take(K_OBS).enumerate() {
+            out.obs_index[i][k] = o as i32;
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use vigil_interfaces::testing::valid_scene;
+
+    #[test]
+    fn ego_first_then_nearest_agents() {
+        let s = valid_scene(2_000_000_000);
+        let m = build(&s);
+        assert_eq!(m.num_agents, 3);
+        assert_eq!(m.agent_index[0], -1);
+        // Agent 1 (5 m, left lane) is nearer than agent 0 (20 m ahead).
+        assert_eq!(m.agent_index[1], 1);
+        assert_eq!(m.agent_index[2], 0);
+        assert_eq!(m.agent_id[1], 101);
+        assert_eq!(m.agent_xy[0][HISTORY - 1], [0.0, 0.0]);
+        assert_eq!(m.agent_xy[2][HISTORY - 1], [20.0, 0.0]);
+        assert_eq!(m.agent_mask[..4], [1.0, 1.0, 1.0, 0.0]);
+        assert_eq!(m.aa_index[0][..3], [1, 2, -1]);
+        assert_eq!(m.num_lanes, 100);
+        assert!(m.la_index[0].iter().all(|&l| l >= 0));
+    }
+
+    #[test]
+    fn route_follows_route_lane_from_behind_the_ego() {
+        let s = valid_scene(2_000_000_000);
+        let m = build(&s);
+        // Route lane 1 at y = 0, points every 4 m from x = -40; the nearest to the ego is x = 0.
+        assert_eq!(m.route_xy[0], [-8.0, 0.0]);
+        assert_eq!(m.route_xy[2], [0.0, 0.0]);
+        assert_eq!(m.num_route, 42);
+        assert_eq!(m.route_dir[0], [4.0, 0.0]);
+        assert_eq!(m.route_dir[41], [4.0, 0.0]);
+    }
+
+    #[test]
+    fn deterministic_and_reuses_buffers() {
+        let s = valid_scene(2_000_000_000);
+        let a = build(&s);
+        let mut b = boxed_zeroed::<ModelInput>();
+        let mut scratch = Scratch::default();
+        build_into(&s, &mut b, &mut scratch);
+        build_into(&s, &mut b, &mut scratch);
+        assert_eq!(bytemuck::bytes_of(&*a), bytemuck::bytes_of(&*b));
+    }
+
+    #[test]
+    fn far_agents_and_invalid_steps_are_left_out() {
+        let mut s = valid_scene(2_000_000_000);
+        for h in s.agents[0].history.iter_mut() {
+            h.x += 100.0;
+        }
+        s.agents[1].valid &= !0b111;
+        let m = build(&s);
+        assert_eq!(m.num_agents, 2);
+        assert_eq!(m.agent_valid[1][..4], [0.0, 0.0, 0.0, 1.0]);
+        assert_eq!(m.agent_xy[1][0], [0.0, 0.0]);
+    }
+}
