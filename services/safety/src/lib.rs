@@ -1,1 +1,15 @@
-//! Footprints, collision, time to collision, drivable area, trajectory validation.
+//! # vigil-safety
+//!
+//! The non-neural checks of the service, shared by the planner (TTC of candidate plans), the
+//! monitor (the active plan against CMP predictions, drivable area) and the supervisor (plan
+//! validation before a plan reaches the vehicle): oriented-box footprints, collision and time
+//! to collision along predicted motion, drivable-area distance, kinematics of trajectories.
+//! Everything works on slices and fixed arrays and allocates nothing, because it runs every tick.
+
+pub mod drivable;
+pub mod footprint;
+pub mod kinematics;
+pub mod ttc;
+pub mod validate;
+
+pub use footprint::Footprint;
