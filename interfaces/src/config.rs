@@ -144,6 +144,9 @@ pub struct FallbackConfig {
     pub emergency_decel: f64,
     /// Escalate to the emergency stop when a collision is predicted within this, seconds.
     pub emergency_ttc: f64,
+    /// Keep a plan the monitor could not confirm (missed verdicts, rejected scenes) at most this
+    /// long after its last confirmation, ms; then stop.
+    pub max_unconfirmed_ms: u64,
 }
 
 /// Kinematic limits a plan must respect to be accepted.
@@ -230,7 +233,7 @@ impl Default for WatchdogConfig {
 }
 impl Default for FallbackConfig {
     fn default() -> Self {
-        Self { comfort_decel: 2.5, emergency_decel: 7.0, emergency_ttc: 1.5 }
+        Self { comfort_decel: 2.5, emergency_decel: 7.0, emergency_ttc: 1.5, max_unconfirmed_ms: 500 }
     }
 }
 impl Default for LimitsConfig {
@@ -366,6 +369,7 @@ impl Config {
         in_range("fallback.comfort_decel", self.fallback.comfort_decel, 0.5, 5.0)?;
         in_range("fallback.emergency_decel", self.fallback.emergency_decel, self.fallback.comfort_decel, 12.0)?;
         non_negative("fallback.emergency_ttc", self.fallback.emergency_ttc)?;
+        ms("fallback.max_unconfirmed_ms", self.fallback.max_unconfirmed_ms, 0, 10_000)?;
         let l = &self.limits;
         positive("limits.max_speed", l.max_speed)?;
         positive("limits.max_accel", l.max_accel)?;

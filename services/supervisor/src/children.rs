@@ -1,0 +1,1 @@
+//! Child processes. (Filled in with the run loop.)

@@ -1,0 +1,1 @@
+//! Run reports. (Filled in with the run loop.)

@@ -1,0 +1,1 @@
+//! The supervisor's IPC loop. (Filled in next.)

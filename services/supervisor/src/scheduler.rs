@@ -1,0 +1,527 @@
+//! The adaptive scheduler: when to plan, which trajectory the vehicle gets.
+//!
+//! Pure and deterministic: it sees scene time (from the messages) and what arrived, never the
+//! wall clock, so a lockstep run is repeatable bit for bit. Deadlines (wall time) are enforced
+//! by the caller, which reports a missed verdict or plan as `None`.
+//!
+//! Per tick the caller asks [`Scheduler::plan_reason`] (replan now? — no plan, cycle ended,
+//! deviation, invalid plan, or every tick in `fixed` mode), then feeds the monitor's verdict to
+//! [`Scheduler::on_verdict`] (danger or a missed verdict also ask for a plan), then the plan
+//! (or its absence) to [`Scheduler::on_plan`], and finally takes the tick's trajectory from
+//! [`Scheduler::output`]: the current plan while it is valid and confirmed safe, else a
+//! minimal-risk stop along the last valid path.
+
+use glam::Vec2;
+use vigil_interfaces::config::{Config, LimitsConfig, SchedulingMode};
+use vigil_interfaces::*;
+use vigil_safety::kinematics::{sample_at, wrap};
+use vigil_safety::validate::{TrajectoryError, validate_trajectory};
+
+use crate::fallback::stop_along;
+use crate::stitch::{Jump, rebase, stitch};
+
+/// The scheduler's settings, in scene-time nanoseconds where they are times.
+#[derive(Debug, Clone)]
+pub struct SchedulerConfig {
+    pub mode: SchedulingMode,
+    pub t_safe_ns: i64,
+    pub plan_ticks: u32,
+    pub max_deviation: f32,
+    pub max_heading_deviation: f32,
+    pub min_remaining_ns: i64,
+    pub max_unconfirmed_ns: i64,
+    pub comfort_decel: f32,
+    pub emergency_decel: f32,
+    pub emergency_ttc: f32,
+    pub limits: LimitsConfig,
+}
+
+impl From<&Config> for SchedulerConfig {
+    fn from(c: &Config) -> Self {
+        Self {
+            mode: c.scheduling.mode,
+            t_safe_ns: time::secs_to_ns(c.scheduling.t_safe),
+            plan_ticks: c.plan_ticks(),
+            max_deviation: c.scheduling.max_deviation as f32,
+            max_heading_deviation: c.scheduling.max_heading_deviation as f32,
+            min_remaining_ns: time::secs_to_ns(c.monitor.min_remaining),
+            max_unconfirmed_ns: c.fallback.max_unconfirmed_ms as i64 * 1_000_000,
+            comfort_decel: c.fallback.comfort_decel as f32,
+            emergency_decel: c.fallback.emergency_decel as f32,
+            emergency_ttc: c.fallback.emergency_ttc as f32,
+            limits: c.limits.clone(),
+        }
+    }
+}
+
+/// The ego's state now, from the scene.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Ego {
+    pub pos: Vec2,
+    pub yaw: f32,
+    pub speed: f32,
+}
+
+impl Ego {
+    /// The ego's current state in `scene`.
+    pub fn of(scene: &SceneInput) -> Self {
+        let e = scene.ego_now();
+        Self { pos: Vec2::new(e.x, e.y), yaw: e.yaw, speed: (e.vx * e.vx + e.vy * e.vy).sqrt() }
+    }
+}
+
+#[derive(Debug, Clone, Copy)]
+struct PlanState {
+    plan_id: u64,
+    adopted_ns: i64,
+    confirmed_ns: i64,
+}
+
+/// What the last plan delivery did.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum PlanOutcome {
+    /// Adopted; the jump it would have caused unstitched.
+    Adopted(Jump),
+    /// Arrived but failed validation.
+    Invalid(TrajectoryError),
+    /// Arrived with a non-ok status or for another snapshot.
+    Refused,
+    /// Did not arrive before its deadline.
+    Missed,
+}
+
+/// The scheduler.
+pub struct Scheduler {
+    cfg: SchedulerConfig,
+    plan: Option<PlanState>,
+    /// The stitched current plan (valid while `plan` is `Some`).
+    active: Box<Trajectory>,
+    /// The minimal-risk trajectory, valid while `fallback` is `Some`.
+    fallback_traj: Box<Trajectory>,
+    fallback: Option<TrajectorySource>,
+    /// Why the last failed plan was requested; asked again every tick while it fails.
+    retry: Option<PlanReason>,
+    /// Collision time the monitor predicted for the current trajectory (s; NEVER if none).
+    danger_ttc: f32,
+    scratch: Box<Trajectory>,
+    xy: Box<[[f32; 2]; TRAJ_POINTS]>,
+    s: Box<[f32; TRAJ_POINTS]>,
+    last_events: u16,
+    last_jump: Jump,
+}
+
+impl Scheduler {
+    /// A scheduler with no plan. All buffers are allocated here.
+    pub fn new(cfg: SchedulerConfig) -> Self {
+        Self {
+            cfg,
+            plan: None,
+            active: boxed_zeroed(),
+            fallback_traj: boxed_zeroed(),
+            fallback: None,
+            retry: None,
+            danger_ttc: vigil_safety::ttc::NEVER,
+            scratch: boxed_zeroed(),
+            xy: Box::new([[0.0; 2]; TRAJ_POINTS]),
+            s: Box::new([0.0; TRAJ_POINTS]),
+            last_events: 0,
+            last_jump: Jump::default(),
+        }
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &SchedulerConfig {
+        &self.cfg
+    }
+
+    /// Forget everything (a new episode).
+    pub fn reset(&mut self) {
+        self.plan = None;
+        self.fallback = None;
+        self.retry = None;
+        self.danger_ttc = vigil_safety::ttc::NEVER;
+    }
+
+    /// Id of the current plan, if any.
+    pub fn plan_id(&self) -> Option<u64> {
+        self.plan.map(|p| p.plan_id)
+    }
+
+    /// Whether the vehicle is on a fallback.
+    pub fn fallback(&self) -> Option<TrajectorySource> {
+        self.fallback
+    }
+
+    /// Should a plan be requested at `now_ns`, before hearing from the monitor?
+    pub fn plan_reason(&self, now_ns: i64, ego: &Ego) -> Option<PlanReason> {
+        let Some(plan) = self.plan else {
+            return Some(self.retry.unwrap_or(PlanReason::Startup));
+        };
+        if self.cfg.mode == SchedulingMode::Fixed {
+            return Some(PlanReason::Periodic);
+        }
+        if self.fallback.is_some() {
+            return Some(self.retry.unwrap_or(PlanReason::InvalidPlan));
+        }
+        if self.active.end_ns() - now_ns < self.cfg.min_remaining_ns {
+            return Some(PlanReason::InvalidPlan);
+        }
+        if let Some(p) = sample_at(&self.active, now_ns) {
+            let off = (Vec2::new(p.x, p.y) - ego.pos).length();
+            let moving = ego.speed > 1.0;
+            if off > self.cfg.max_deviation || (moving && wrap(p.yaw - ego.yaw).abs() > self.cfg.max_heading_deviation) {
+                return Some(PlanReason::Deviation);
+            }
+        }
+        // Replan when the cycle T_plan = n·T_safe has elapsed (half a tick of tolerance).
+        let age = now_ns - plan.adopted_ns;
+        if age + self.cfg.t_safe_ns / 2 >= self.cfg.plan_ticks as i64 * self.cfg.t_safe_ns {
+            return Some(PlanReason::Periodic);
+        }
+        None
+    }
+
+    /// Take the monitor's verdict on the trajectory published last tick (`None`: missed its
+    /// deadline). Returns a reason to plan now, if any.
+    pub fn on_verdict(&mut self, now_ns: i64, verdict: Option<&SafetyVerdict>) -> Option<PlanReason> {
+        let Some(v) = verdict else {
+            // The plan cannot be confirmed safe this tick.
+            return Some(PlanReason::Watchdog);
+        };
+        let status = VerdictStatus::try_from(v.status);
+        let current = self.plan.map_or(0, |p| p.plan_id);
+        if v.plan_id != current && self.fallback.is_none() {
+            // About a trajectory we no longer publish: no information on the current one.
+            return None;
+        }
+        match status {
+            Ok(VerdictStatus::Safe) => {
+                if let Some(p) = self.plan.as_mut() {
+                    p.confirmed_ns = now_ns;
+                }
+                self.danger_ttc = vigil_safety::ttc::NEVER;
+                None
+            }
+            Ok(VerdictStatus::Danger) => {
+                self.danger_ttc = if v.collision_time.is_finite() { v.collision_time } else { 0.0 };
+                self.last_events |= events::DANGER;
+                Some(PlanReason::Safety)
+            }
+            Ok(VerdictStatus::NoTrajectory) => None,
+            // A corrupt verdict confirms nothing.
+            Err(_) => Some(PlanReason::Watchdog),
+        }
+    }
+
+    /// Take the plan answering this tick's request (`None`: missed its deadline), stitch and
+    /// validate it, then settle what the vehicle gets this tick.
+    pub fn on_plan(&mut self, now_ns: i64, ego: &Ego, reason: PlanReason, plan: Option<&Plan>, snapshot_seq: u64) -> PlanOutcome {
+        let outcome = match plan {
+            None => {
+                self.last_events |= events::PLAN_DEADLINE_MISS;
+                PlanOutcome::Missed
+            }
+            Some(p) if p.status != PlanStatus::Ok as u8 || p.snapshot_seq != snapshot_seq => PlanOutcome::Refused,
+            Some(p) => {
+                let old = self.plan.is_some().then_some(&*self.active);
+                let old = if self.fallback.is_some() { Some(&*self.fallback_traj) } else { old };
+                let jump = stitch(&p.trajectory, old, ego.pos, ego.speed, self.cfg.max_deviation, &mut self.xy, &mut self.scratch);
+                match validate_trajectory(&self.scratch, ego.pos, &self.cfg.limits) {
+                    Ok(()) => {
+                        core::mem::swap(&mut self.active, &mut self.scratch);
+                        self.plan = Some(PlanState { plan_id: p.plan_id, adopted_ns: now_ns, confirmed_ns: now_ns });
+                        self.fallback = None;
+                        self.retry = None;
+                        self.danger_ttc = vigil_safety::ttc::NEVER;
+                        self.last_events |= events::REPLANNED;
+                        self.last_jump = jump;
+                        PlanOutcome::Adopted(jump)
+                    }
+                    Err(e) => {
+                        self.last_events |= events::PLAN_INVALID;
+                        PlanOutcome::Invalid(e)
+                    }
+                }
+            }
+        };
+        if !matches!(outcome, PlanOutcome::Adopted(_)) {
+            self.retry = Some(reason);
+            self.keep_or_fall_back(now_ns, ego, reason);
+        }
+        outcome
+    }
+
+    /// No plan was requested this tick; settle what the vehicle gets (a danger or missed
+    /// verdict without a request still ends the plan when it cannot be kept).
+    pub fn without_plan(&mut self, now_ns: i64, ego: &Ego) {
+        if self.plan.is_none() || self.fallback.is_some() {
+            self.keep_or_fall_back(now_ns, ego, PlanReason::Startup);
+        }
+    }
+
+    /// A scene was rejected or a snapshot missed: nothing can be checked this tick.
+    pub fn unchecked_tick(&mut self, now_ns: i64, ego: &Ego) {
+        self.keep_or_fall_back(now_ns, ego, PlanReason::Watchdog);
+    }
+
+    fn keep_or_fall_back(&mut self, now_ns: i64, ego: &Ego, reason: PlanReason) {
+        if let Some(p) = self.plan {
+            let remaining = self.active.end_ns() - now_ns;
+            let confirmed = now_ns - p.confirmed_ns <= self.cfg.max_unconfirmed_ns;
+            let safe = self.danger_ttc >= vigil_safety::ttc::NEVER || reason != PlanReason::Safety;
+            if self.fallback.is_none() && remaining >= self.cfg.min_remaining_ns && confirmed && safe {
+                return; // keep the current plan
+            }
+        }
+        let kind = if self.danger_ttc < self.cfg.emergency_ttc {
+            TrajectorySource::EmergencyStop
+        } else {
+            TrajectorySource::ComfortStop
+        };
+        let escalate = self.fallback == Some(TrajectorySource::ComfortStop) && kind == TrajectorySource::EmergencyStop;
+        if self.fallback.is_none() || escalate {
+            let decel = if kind == TrajectorySource::EmergencyStop { self.cfg.emergency_decel } else { self.cfg.comfort_decel };
+            // Stop along the path the vehicle was following; from where it is, at its speed.
+            let source = if self.fallback.is_some() {
+                Some(&*self.fallback_traj)
+            } else {
+                self.plan.is_some().then_some(&*self.active)
+            };
+            let path_len = match source {
+                Some(t) => {
+                    rebase(t, now_ns, &mut self.scratch);
+                    self.scratch.num_points as usize
+                }
+                None => 0,
+            };
+            let v0 = match source.and_then(|t| sample_at(t, now_ns)) {
+                Some(p) => p.v.min(ego.speed.max(p.v)),
+                None => ego.speed,
+            };
+            let start = if path_len > 0 { Vec2::new(self.scratch.points[0].x, self.scratch.points[0].y) } else { ego.pos };
+            let path = &self.scratch.points[..path_len];
+            let mut out: Trajectory = bytemuck::Zeroable::zeroed();
+            stop_along(path, start, ego.yaw, v0, decel, now_ns, &mut self.s, &mut out);
+            *self.fallback_traj = out;
+            self.fallback = Some(kind);
+            tracing::warn!(kind = kind.name(), reason = reason.name(), "falling back to a minimal-risk stop");
+        }
+    }
+
+    /// The tick's trajectory, re-based to start at `now_ns`, with what happened this tick.
+    pub fn output(&mut self, tick: u64, now_ns: i64, ego: &Ego, replan_reason: Option<PlanReason>, out: &mut ActiveTrajectory) {
+        if self.plan.is_none() && self.fallback.is_none() {
+            self.keep_or_fall_back(now_ns, ego, PlanReason::Startup);
+        }
+        let (traj, source, plan_id) = match self.fallback {
+            Some(kind) => (&*self.fallback_traj, kind, self.plan.map_or(0, |p| p.plan_id)),
+            None => match self.plan {
+                Some(p) => (&*self.active, TrajectorySource::Plan, p.plan_id),
+                None => (&*self.fallback_traj, TrajectorySource::ComfortStop, 0),
+            },
+        };
+        rebase(traj, now_ns, &mut out.trajectory);
+        out.tick = tick;
+        out.plan_id = if source == TrajectorySource::Plan { plan_id } else { 0 };
+        out.source = source as u8;
+        let replanned = self.last_events & events::REPLANNED != 0;
+        out.replan_reason = match (replanned, replan_reason) {
+            (true, Some(r)) => r as u8,
+            _ => 255,
+        };
+        let mut ev = self.last_events;
+        if self.fallback.is_some() {
+            ev |= events::FALLBACK;
+        }
+        out.events = ev;
+        let j = if replanned { self.last_jump } else { Jump::default() };
+        out.jump_position = j.position;
+        out.jump_heading = j.heading;
+        out.jump_curvature = j.curvature;
+        self.last_events = 0;
+    }
+
+    /// Add event bits to this tick (deadline misses seen by the caller, rejected scenes…).
+    pub fn flag(&mut self, bits: u16) {
+        self.last_events |= bits;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const S: i64 = 100_000_000;
+
+    fn cfg(mode: SchedulingMode) -> SchedulerConfig {
+        let mut c = Config::default();
+        c.scheduling.mode = mode;
+        SchedulerConfig::from(&c)
+    }
+
+    /// A straight plan at 10 m/s along +x from `x0`, starting at `t0`.
+    fn plan(id: u64, seq: u64, t0: i64, x0: f32) -> Box<Plan> {
+        let mut p: Box<Plan> = boxed_zeroed();
+        p.plan_id = id;
+        p.snapshot_seq = seq;
+        p.status = PlanStatus::Ok as u8;
+        p.trajectory.t0_ns = t0;
+        p.trajectory.num_points = TRAJ_POINTS as u32;
+        for i in 0..TRAJ_POINTS {
+            let t = i as f32 * DT;
+            p.trajectory.points[i] = TrajPoint { t, x: x0 + 10.0 * t, v: 10.0, ..Default::default() };
+        }
+        p
+    }
+
+    fn ego_at(t_ns: i64) -> Ego {
+        Ego { pos: Vec2::new(10.0 * t_ns as f32 * 1e-9, 0.0), yaw: 0.0, speed: 10.0 }
+    }
+
+    fn verdict(plan_id: u64, status: VerdictStatus, collision_time: f32) -> Box<SafetyVerdict> {
+        let mut v: Box<SafetyVerdict> = boxed_zeroed();
+        v.plan_id = plan_id;
+        v.status = status as u8;
+        v.collision_time = collision_time;
+        v
+    }
+
+    /// Run `ticks` ticks with a perfect planner and monitor; returns the ticks that replanned.
+    fn run(sched: &mut Scheduler, ticks: u64, danger_at: &[u64]) -> Vec<(u64, PlanReason)> {
+        let mut replans = vec![];
+        let mut next_id = 1;
+        let mut out: Box<ActiveTrajectory> = boxed_zeroed();
+        for k in 0..ticks {
+            let now = k as i64 * S;
+            let ego = ego_at(now);
+            let mut reason = sched.plan_reason(now, &ego);
+            let v = verdict(sched.plan_id().unwrap_or(0), if danger_at.contains(&k) { VerdictStatus::Danger } else { VerdictStatus::Safe }, 2.0);
+            if let Some(r) = sched.on_verdict(now, Some(&v)) {
+                reason = reason.or(Some(r));
+            }
+            if let Some(r) = reason {
+                let p = plan(next_id, k, now, ego.pos.x);
+                next_id += 1;
+                assert!(matches!(sched.on_plan(now, &ego, r, Some(&p), k), PlanOutcome::Adopted(_)));
+                replans.push((k, r));
+            } else {
+                sched.without_plan(now, &ego);
+            }
+            sched.output(k, now, &ego, reason, &mut out);
+            assert_eq!(out.trajectory.t0_ns, now);
+            assert!((out.trajectory.points[0].x - ego.pos.x).abs() < 1e-3);
+        }
+        replans
+    }
+
+    #[test]
+    fn adaptive_replans_exactly_every_t_plan() {
+        let mut s = Scheduler::new(cfg(SchedulingMode::Adaptive));
+        let r = run(&mut s, 100, &[]);
+        let ticks: Vec<u64> = r.iter().map(|x| x.0).collect();
+        assert_eq!(ticks, vec![0, 20, 40, 60, 80]);
+        assert_eq!(r[0].1, PlanReason::Startup);
+        assert!(r[1..].iter().all(|x| x.1 == PlanReason::Periodic));
+    }
+
+    #[test]
+    fn danger_replans_in_the_same_tick() {
+        let mut s = Scheduler::new(cfg(SchedulingMode::Adaptive));
+        let r = run(&mut s, 50, &[13]);
+        assert!(r.contains(&(13, PlanReason::Safety)), "{r:?}");
+        // The cycle restarts at the safety replan.
+        assert!(r.contains(&(33, PlanReason::Periodic)), "{r:?}");
+    }
+
+    #[test]
+    fn fixed_replans_every_tick() {
+        let mut s = Scheduler::new(cfg(SchedulingMode::Fixed));
+        let r = run(&mut s, 30, &[]);
+        assert_eq!(r.len(), 30);
+    }
+
+    #[test]
+    fn missed_plan_keeps_a_confirmed_plan_then_falls_back() {
+        let mut s = Scheduler::new(cfg(SchedulingMode::Adaptive));
+        let ego = ego_at(0);
+        let p = plan(1, 0, 0, 0.0);
+        s.on_plan(0, &ego, PlanReason::Startup, Some(&p), 0);
+        let mut out: Box<ActiveTrajectory> = boxed_zeroed();
+        // Tick 1: verdict safe, then a requested plan misses its deadline → keep plan 1.
+        let now = S;
+        s.on_verdict(now, Some(&verdict(1, VerdictStatus::Safe, 1e9)));
+        assert_eq!(s.on_plan(now, &ego_at(now), PlanReason::Periodic, None, 1), PlanOutcome::Missed);
+        s.output(1, now, &ego_at(now), None, &mut out);
+        assert_eq!(out.source, TrajectorySource::Plan as u8);
+        assert_ne!(out.events & events::PLAN_DEADLINE_MISS, 0);
+        // Verdicts missing for longer than max_unconfirmed (500 ms): the plan can't be kept.
+        let mut k = 2;
+        loop {
+            let now = k * S;
+            let r = s.on_verdict(now, None);
+            assert_eq!(r, Some(PlanReason::Watchdog));
+            s.on_plan(now, &ego_at(now), PlanReason::Watchdog, None, k as u64);
+            s.output(k as u64, now, &ego_at(now), None, &mut out);
+            if out.source != TrajectorySource::Plan as u8 {
+                break;
+            }
+            k += 1;
+            assert!(k < 20);
+        }
+        assert_eq!(out.source, TrajectorySource::ComfortStop as u8);
+        assert!(k * S - S > 500_000_000 - S, "kept the unconfirmed plan for {} ms", (k - 1) * 100);
+        // The stop decelerates from the plan's speed at the comfort rate.
+        assert!((out.trajectory.points[10].v - 7.5).abs() < 1e-3, "{:?}", out.trajectory.points[10]);
+        // A good plan ends the fallback.
+        let now = k * S;
+        let p = plan(9, k as u64, now, ego_at(now).pos.x);
+        assert!(matches!(s.on_plan(now, &ego_at(now), PlanReason::Watchdog, Some(&p), k as u64), PlanOutcome::Adopted(_)));
+        s.output(k as u64, now, &ego_at(now), Some(PlanReason::Watchdog), &mut out);
+        assert_eq!(out.source, TrajectorySource::Plan as u8);
+        assert_eq!(out.plan_id, 9);
+    }
+
+    #[test]
+    fn danger_without_a_new_plan_falls_back_and_escalates() {
+        let mut s = Scheduler::new(cfg(SchedulingMode::Adaptive));
+        s.on_plan(0, &ego_at(0), PlanReason::Startup, Some(&plan(1, 0, 0, 0.0)), 0);
+        let mut out: Box<ActiveTrajectory> = boxed_zeroed();
+        let now = S;
+        assert_eq!(s.on_verdict(now, Some(&verdict(1, VerdictStatus::Danger, 2.0))), Some(PlanReason::Safety));
+        s.on_plan(now, &ego_at(now), PlanReason::Safety, None, 1);
+        s.output(1, now, &ego_at(now), None, &mut out);
+        assert_eq!(out.source, TrajectorySource::ComfortStop as u8);
+        // The fallback itself is now predicted to collide within emergency_ttc → emergency stop.
+        let now = 2 * S;
+        s.on_verdict(now, Some(&verdict(0, VerdictStatus::Danger, 0.5)));
+        s.on_plan(now, &ego_at(now), PlanReason::Safety, None, 2);
+        s.output(2, now, &ego_at(now), None, &mut out);
+        assert_eq!(out.source, TrajectorySource::EmergencyStop as u8);
+        assert!((out.trajectory.points[1].a + 7.0).abs() < 1e-3);
+    }
+
+    #[test]
+    fn invalid_plan_is_refused() {
+        let mut s = Scheduler::new(cfg(SchedulingMode::Adaptive));
+        let mut p = plan(1, 0, 0, 0.0);
+        p.trajectory.points[30].x = f32::NAN;
+        let o = s.on_plan(0, &ego_at(0), PlanReason::Startup, Some(&p), 0);
+        assert!(matches!(o, PlanOutcome::Invalid(_)), "{o:?}");
+        let mut out: Box<ActiveTrajectory> = boxed_zeroed();
+        s.output(0, 0, &ego_at(0), None, &mut out);
+        assert_eq!(out.source, TrajectorySource::ComfortStop as u8);
+        assert!(out.trajectory.points().iter().all(|p| p.x.is_finite()));
+        // A plan for another snapshot is refused too.
+        assert_eq!(s.on_plan(S, &ego_at(S), PlanReason::Startup, Some(&plan(2, 7, S, 1.0)), 1), PlanOutcome::Refused);
+    }
+
+    #[test]
+    fn deviation_triggers_a_replan() {
+        let mut s = Scheduler::new(cfg(SchedulingMode::Adaptive));
+        s.on_plan(0, &ego_at(0), PlanReason::Startup, Some(&plan(1, 0, 0, 0.0)), 0);
+        let mut ego = ego_at(5 * S);
+        assert_eq!(s.plan_reason(5 * S, &ego), None);
+        ego.pos.y = 1.5;
+        assert_eq!(s.plan_reason(5 * S, &ego), Some(PlanReason::Deviation));
+    }
+}

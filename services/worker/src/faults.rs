@@ -1,0 +1,105 @@
+//! Fault commands a worker obeys on its own outputs: delay, drop, corrupt — for `vigil fault`.
+//!
+//! The handler is polled once per output; while no fault is active it costs one non-blocking
+//! receive per poll.
+
+use std::time::{Duration, Instant};
+
+use vigil_interfaces::ipc::Subscriber;
+use vigil_interfaces::{FaultCommand, FaultKind, WorkerKind};
+
+/// What to do with the output about to be published.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum OutputFault {
+    /// Publish normally.
+    Pass,
+    /// Do not publish it.
+    Drop,
+    /// Publish garbage (NaN in every word).
+    Corrupt,
+}
+
+#[derive(Debug, Clone, Copy)]
+struct Active {
+    kind: FaultKind,
+    delay: Duration,
+    remaining: u32,
+    until: Option<Instant>,
+}
+
+/// Receives `FaultCommand`s addressed to this worker and applies them.
+pub struct FaultHandler {
+    me: WorkerKind,
+    subscriber: Subscriber<FaultCommand>,
+    active: Option<Active>,
+    /// Faults applied so far (for heartbeats and tests).
+    pub applied: u64,
+}
+
+impl FaultHandler {
+    /// A handler for worker `me`.
+    pub fn new(me: WorkerKind, subscriber: Subscriber<FaultCommand>) -> Self {
+        Self { me, subscriber, active: None, applied: 0 }
+    }
+
+    /// Read pending commands.
+    pub fn poll(&mut self) {
+        while let Ok(Some(s)) = self.subscriber.try_receive() {
+            let c = *s.payload();
+            if c.target != self.me as u8 {
+                continue;
+            }
+            let Ok(kind) = FaultKind::try_from(c.kind) else {
+                tracing::warn!(kind = c.kind, "ignoring a fault command of unknown kind");
+                continue;
+            };
+            if kind == FaultKind::Clear {
+                self.active = None;
+                continue;
+            }
+            tracing::warn!(fault = kind.name(), delay_ms = c.delay_ms, count = c.count, duration_ms = c.duration_ms, "fault injected");
+            self.active = Some(Active {
+                kind,
+                delay: Duration::from_millis(c.delay_ms as u64),
+                remaining: if c.count == 0 { u32::MAX } else { c.count },
+                until: (c.duration_ms > 0).then(|| Instant::now() + Duration::from_millis(c.duration_ms as u64)),
+            });
+        }
+        self.subscriber.clear_events();
+    }
+
+    /// Bit mask of the active fault kinds (for heartbeats).
+    pub fn active_mask(&self) -> u32 {
+        self.active.map_or(0, |a| 1 << a.kind as u32)
+    }
+
+    /// Decide the fate of the next output; sleeps for a `Delay` fault.
+    pub fn on_output(&mut self) -> OutputFault {
+        self.poll();
+        let Some(mut a) = self.active else { return OutputFault::Pass };
+        if a.until.is_some_and(|u| Instant::now() >= u) || a.remaining == 0 {
+            self.active = None;
+            return OutputFault::Pass;
+        }
+        a.remaining = a.remaining.saturating_sub(1);
+        self.active = Some(a);
+        self.applied += 1;
+        match a.kind {
+            FaultKind::Delay => {
+                std::thread::sleep(a.delay);
+                OutputFault::Pass
+            }
+            FaultKind::Drop => OutputFault::Drop,
+            FaultKind::Corrupt => OutputFault::Corrupt,
+            FaultKind::Clear => OutputFault::Pass,
+        }
+    }
+}
+
+/// Overwrite every 32-bit word of a message with a quiet NaN: non-finite floats, garbage counts
+/// and invalid enumeration bytes, all at once.
+pub fn corrupt<M: bytemuck::Pod>(m: &mut M) {
+    for w in bytemuck::bytes_of_mut(m).chunks_exact_mut(4) {
+        w.copy_from_slice(&0x7fc0_0000u32.to_ne_bytes());
+    }
+}
