@@ -1,0 +1,131 @@
+"""Export per MODEL.md "Export": `model.safetensors` (every parameter, f32, state_dict names)
+and `model.json` (dimensions, tensor shapes, training provenance).
+
+    python -m vigil_train.export --ckpt /work/data/run/best.pt --out config/model
+    python -m vigil_train.export --random --seed 7 --out services/model/tests/fixtures/random
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import re
+import subprocess
+
+import torch
+from safetensors.torch import load_file, save_file
+
+from . import caps
+from .model import VigilNet
+
+
+def config_dims() -> dict:
+    return {
+        "version": 1, "hidden": caps.HIDDEN, "heads": caps.HEADS, "modes": caps.MODES,
+        "agents": caps.MODEL_AGENTS, "history": caps.HISTORY, "horizon": caps.HORIZON,
+        "chunk": caps.CHUNK, "lanes": caps.MODEL_LANES, "route": caps.MODEL_ROUTE,
+        "obstacles": caps.MODEL_OBSTACLES, "k_aa": caps.K_AA, "k_la": caps.K_LA,
+        "k_obs": caps.K_OBS, "agent_attr": caps.AGENT_ATTR, "lane_attr": caps.LANE_ATTR,
+        "route_attr": caps.ROUTE_ATTR,
+    }
+
+
+def git_commit(path: str | None = None) -> str:
+    try:
+        here = path or os.path.dirname(os.path.abspath(__file__))
+        rev = subprocess.check_output(["git", "rev-parse", "HEAD"], cwd=here, text=True).strip()
+        top = subprocess.check_output(["git", "rev-parse", "--show-toplevel"], cwd=here, text=True).strip()
+        dirty = subprocess.check_output(["git", "status", "--porcelain", "--", "tools/train"], cwd=top, text=True).strip()
+        return rev + ("-dirty" if dirty else "")
+    except Exception:  # noqa: BLE001
+        return "unknown"
+
+
+def randomize(model: VigilNet, seed: int) -> VigilNet:
+    """Seeded random weights for parity work: default init, then LayerNorm gains/biases and
+    pos_emb perturbed so every parameter carries information."""
+    g = torch.Generator().manual_seed(seed)
+    torch.manual_seed(seed)
+    fresh = VigilNet()
+    model.load_state_dict(fresh.state_dict())
+    with torch.no_grad():
+        for name, p in model.named_parameters():
+            if name.endswith(("norm1.weight", "norm2.weight", "modes_norm.weight", "fuse_norm.weight", ".1.weight")) and p.dim() == 1:
+                p.copy_(1.0 + 0.2 * torch.randn(p.shape, generator=g))
+            elif name.endswith(("norm1.bias", "norm2.bias", "modes_norm.bias", "fuse_norm.bias", ".1.bias")) and p.dim() == 1:
+                p.copy_(0.1 * torch.randn(p.shape, generator=g))
+            elif name == "bb.pos_emb":
+                p.copy_(0.5 * torch.randn(p.shape, generator=g))
+    return model
+
+
+def export(model: VigilNet, out: str, train: dict) -> dict:
+    os.makedirs(out, exist_ok=True)
+    sd = {k: v.detach().to(torch.float32).contiguous().cpu() for k, v in model.state_dict().items()}
+    save_file(sd, os.path.join(out, "model.safetensors"))
+    cfg = config_dims()
+    cfg["tensors"] = {k: list(v.shape) for k, v in sd.items()}
+    cfg["train"] = train
+    with open(os.path.join(out, "model.json"), "w") as f:
+        f.write(dumps(cfg))
+    return cfg
+
+
+def dumps(cfg: dict) -> str:
+    """JSON with one line per tensor."""
+    text = json.dumps(cfg, indent=1)
+    return re.sub(r"\[\s*([-\d.e,\s]*?)\s*\]", lambda m: "[" + ", ".join(x.strip() for x in m.group(1).split(",")) + "]", text) + "\n"
+
+
+def load_exported(d: str) -> VigilNet:
+    """A VigilNet from an exported directory, checking model.json against the constants."""
+    with open(os.path.join(d, "model.json")) as f:
+        cfg = json.load(f)
+    for k, v in config_dims().items():
+        if cfg.get(k) != v:
+            raise ValueError(f"{d}/model.json: `{k}` is {cfg.get(k)}, expected {v}")
+    sd = load_file(os.path.join(d, "model.safetensors"))
+    m = VigilNet()
+    want = m.state_dict()
+    for k, v in want.items():
+        if k not in sd:
+            raise ValueError(f"{d}: tensor `{k}` missing")
+        if list(sd[k].shape) != list(v.shape) or sd[k].dtype != torch.float32:
+            raise ValueError(f"{d}: tensor `{k}` is {sd[k].dtype} {list(sd[k].shape)}, expected F32 {list(v.shape)}")
+        if list(cfg["tensors"][k]) != list(v.shape):
+            raise ValueError(f"{d}/model.json: tensor `{k}` listed as {cfg['tensors'][k]}")
+    extra = set(sd) - set(want)
+    if extra:
+        raise ValueError(f"{d}: unexpected tensors {sorted(extra)}")
+    m.load_state_dict(sd)
+    m.eval()
+    return m
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--ckpt", help="a checkpoint written by train.py")
+    ap.add_argument("--random", action="store_true", help="seeded random weights (parity fixtures)")
+    ap.add_argument("--seed", type=int, default=7)
+    ap.add_argument("--out", required=True)
+    a = ap.parse_args()
+    model = VigilNet()
+    if a.random:
+        randomize(model, a.seed)
+        train = {"random_init": True, "seed": a.seed, "samples": 0, "epochs": 0,
+                 "commit": git_commit(), "note": "seeded random weights for the parity test, not a trained model"}
+    else:
+        ck = torch.load(a.ckpt, map_location="cpu", weights_only=False)
+        model.load_state_dict(ck["model"])
+        train = dict(ck.get("train_info", {}))
+        train["commit"] = train.get("commit") or git_commit()
+        train["checkpoint_epoch"] = ck.get("epoch")
+        train["val"] = ck.get("val", {})
+    cfg = export(model, a.out, train)
+    size = os.path.getsize(os.path.join(a.out, "model.safetensors"))
+    print(f"wrote {a.out}/model.safetensors ({size / 1e6:.2f} MB, {len(cfg['tensors'])} tensors) and model.json")
+
+
+if __name__ == "__main__":
+    main()
