@@ -100,6 +100,16 @@ impl Header {
         let v = self.stamps[stage as usize];
         (v != 0).then_some(v)
     }
+    /// Take over the stamps `other` has and `self` lacks (the supervisor collects the stamps of
+    /// snapshot, verdict and plan into the tick's `ActiveTrajectory`).
+    pub fn merge_stamps(&mut self, other: &Header) {
+        for (a, b) in self.stamps.iter_mut().zip(other.stamps.iter()) {
+            if *a == 0 {
+                *a = *b;
+            }
+        }
+    }
+
     /// Nanoseconds from stage `a` to stage `b`, if both were passed.
     pub fn between(&self, a: Stage, b: Stage) -> Option<u64> {
         Some(self.at(b)?.saturating_sub(self.at(a)?))

@@ -109,3 +109,42 @@ mod tests {
         assert!((yaw[3] - core::f32::consts::PI).abs() < 1e-6);
     }
 }
+
+/// Like [`first_overlap`], but ignores overlaps in which `other` runs into the ego from
+/// behind (its centre more than a quarter of the ego's length behind the ego's centre, along
+/// the ego's heading): the ego can neither cause nor avoid those by planning, and counting
+/// them would make the planner and monitor react to followers (nuPlan does not hold the ego
+/// at fault for them either).
+pub fn first_conflict(ego: &Track<'_>, other: &Track<'_>, steps: usize, margin: f32) -> Option<usize> {
+    let n = steps.min(ego.xy.len()).min(other.xy.len()).min(ego.yaw.len()).min(other.yaw.len());
+    (0..n).find(|&k| {
+        let e = ego.at(k, margin);
+        let o = other.at(k, margin);
+        if !e.overlaps(&o) {
+            return false;
+        }
+        let (fwd, _) = e.axes();
+        (o.center - e.center).dot(fwd) >= -0.25 * ego.length
+    })
+}
+
+#[cfg(test)]
+mod conflict_tests {
+    use super::*;
+
+    #[test]
+    fn being_rear_ended_is_not_a_conflict() {
+        // Ego slow at 5 m/s, a follower 8 m behind at 15 m/s: they overlap, the follower's fault.
+        let mut ego = [[0.0f32; 2]; 30];
+        let mut fol = [[0.0f32; 2]; 30];
+        constant_velocity(Vec2::ZERO, Vec2::new(5.0, 0.0), &mut ego);
+        constant_velocity(Vec2::new(-8.0, 0.0), Vec2::new(15.0, 0.0), &mut fol);
+        let yaw = [0.0f32; 30];
+        let e = Track { xy: &ego, yaw: &yaw, length: 4.8, width: 1.9 };
+        let f = Track { xy: &fol, yaw: &yaw, length: 4.8, width: 1.9 };
+        assert!(first_overlap(&e, &f, 30, 0.0).is_some());
+        assert_eq!(first_conflict(&e, &f, 30, 0.0), None);
+        // The same geometry with the ego as the follower is a conflict.
+        assert!(first_conflict(&f, &e, 30, 0.0).is_some());
+    }
+}

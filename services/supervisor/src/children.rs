@@ -1,1 +1,281 @@
-//! Child processes. (Filled in with the run loop.)
+//! The supervisor's workers as child processes: spawn, watch, kill, clean up, restart.
+//!
+//! A worker is judged dead when its process exits, hung when it has spoken once and then stays
+//! silent past the heartbeat timeout (or misses an output deadline with no heartbeat for two
+//! periods: a stalled worker is caught within one tick plus its deadline). Start-up is not
+//! judged by heartbeats until the worker has spoken once, only by the start-up timeout. A dead
+//! or hung worker is killed (SIGKILL), reaped, its iceoryx2 resources cleaned, and restarted
+//! after an exponential backoff; after `restart_limit` consecutive failures it is given up and
+//! the supervisor reports it (the stack keeps publishing fallbacks).
+
+use std::path::PathBuf;
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+use vigil_interfaces::config::WatchdogConfig;
+use vigil_interfaces::{Heartbeat, Stage, WorkerKind, time::now_ns};
+
+/// What the watchdog saw.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ChildEvent {
+    /// The process exited (crash or kill from outside).
+    Died(WorkerKind),
+    /// Spoke once, then went silent: killed.
+    Hung(WorkerKind),
+    /// Never spoke within the start-up timeout: killed.
+    StartupTimeout(WorkerKind),
+    /// Restarted after a failure.
+    Restarted(WorkerKind),
+    /// Spoke for the first time.
+    Ready(WorkerKind),
+    /// Too many consecutive failures: not restarted any more.
+    GaveUp(WorkerKind),
+}
+
+#[derive(Debug)]
+struct Child {
+    kind: WorkerKind,
+    process: Option<std::process::Child>,
+    pid: u32,
+    spawned: Instant,
+    /// Monotonic ns of the last heartbeat sent by this process.
+    last_beat_ns: Option<u64>,
+    consecutive_failures: u32,
+    restart_at: Option<Instant>,
+    restarts: u32,
+    gave_up: bool,
+}
+
+/// The set of workers of one stack.
+pub struct Children {
+    exe: PathBuf,
+    args: Vec<String>,
+    env: Vec<(String, String)>,
+    cfg: WatchdogConfig,
+    children: Vec<Child>,
+}
+
+fn subcommand(kind: WorkerKind) -> &'static str {
+    match kind {
+        WorkerKind::Encoder => "encoder",
+        WorkerKind::Planner => "planner",
+        WorkerKind::Monitor => "monitor",
+        WorkerKind::Supervisor => "run",
+        WorkerKind::Source => "sim",
+    }
+}
+
+impl Children {
+    /// Workers run as `exe <subcommand> args…` with `env` added.
+    pub fn new(exe: PathBuf, args: Vec<String>, env: Vec<(String, String)>, cfg: WatchdogConfig) -> Self {
+        Self { exe, args, env, cfg, children: Vec::new() }
+    }
+
+    fn start(&self, kind: WorkerKind) -> std::io::Result<std::process::Child> {
+        let mut cmd = Command::new(&self.exe);
+        cmd.arg(subcommand(kind)).args(&self.args).stdin(Stdio::null()).stdout(Stdio::null());
+        for (k, v) in &self.env {
+            cmd.env(k, v);
+        }
+        cmd.spawn()
+    }
+
+    /// Spawn `kind`.
+    pub fn spawn(&mut self, kind: WorkerKind) -> std::io::Result<()> {
+        let process = self.start(kind)?;
+        tracing::info!(worker = kind.name(), pid = process.id(), "spawned");
+        self.children.push(Child {
+            kind,
+            pid: process.id(),
+            process: Some(process),
+            spawned: Instant::now(),
+            last_beat_ns: None,
+            consecutive_failures: 0,
+            restart_at: None,
+            restarts: 0,
+            gave_up: false,
+        });
+        Ok(())
+    }
+
+    /// Record a heartbeat; returns the worker if it spoke for the first time.
+    pub fn on_heartbeat(&mut self, hb: &Heartbeat, sent_ns: u64) -> Option<WorkerKind> {
+        let c = self.children.iter_mut().find(|c| c.pid == hb.pid && c.process.is_some())?;
+        let first = c.last_beat_ns.is_none();
+        c.last_beat_ns = Some(c.last_beat_ns.map_or(sent_ns, |t| t.max(sent_ns)));
+        first.then_some(c.kind)
+    }
+
+    /// Whether every worker has spoken at least once.
+    pub fn all_ready(&self) -> bool {
+        self.children.iter().all(|c| c.last_beat_ns.is_some() || c.gave_up)
+    }
+
+    /// Whether `kind` is up (spoke, not being restarted).
+    pub fn is_up(&self, kind: WorkerKind) -> bool {
+        self.children.iter().any(|c| c.kind == kind && c.process.is_some() && c.last_beat_ns.is_some())
+    }
+
+    /// Restarts so far, per worker.
+    pub fn restarts(&self) -> Vec<(WorkerKind, u32)> {
+        self.children.iter().map(|c| (c.kind, c.restarts)).collect()
+    }
+
+    /// Workers that were given up.
+    pub fn given_up(&self) -> Vec<WorkerKind> {
+        self.children.iter().filter(|c| c.gave_up).map(|c| c.kind).collect()
+    }
+
+    /// PID of the running process of `kind`.
+    pub fn pid(&self, kind: WorkerKind) -> Option<u32> {
+        self.children.iter().find(|c| c.kind == kind && c.process.is_some()).map(|c| c.pid)
+    }
+
+    /// `kind` missed an output deadline: if it has not beaten for two periods, it is stalled.
+    /// Returns true if it was declared hung (and killed).
+    pub fn on_deadline_miss(&mut self, kind: WorkerKind, events: &mut Vec<ChildEvent>) -> bool {
+        let period_ns = self.cfg.heartbeat_period_ms * 2_000_000;
+        let now = now_ns();
+        let Some(i) = self.children.iter().position(|c| c.kind == kind && c.process.is_some()) else { return false };
+        let silent = self.children[i].last_beat_ns.is_some_and(|t| now.saturating_sub(t) > period_ns);
+        if silent {
+            self.fail(i, true);
+            events.push(ChildEvent::Hung(kind));
+        }
+        silent
+    }
+
+    fn fail(&mut self, i: usize, kill: bool) {
+        let backoff_base = self.cfg.restart_backoff_ms;
+        let backoff_max = self.cfg.restart_backoff_max_ms;
+        let limit = self.cfg.restart_limit;
+        let c = &mut self.children[i];
+        if let Some(mut p) = c.process.take() {
+            if kill {
+                let _ = p.kill();
+            }
+            let _ = p.wait();
+        }
+        c.last_beat_ns = None;
+        c.consecutive_failures += 1;
+        if c.consecutive_failures > limit {
+            c.gave_up = true;
+            c.restart_at = None;
+            tracing::error!(worker = c.kind.name(), failures = c.consecutive_failures, "restart limit reached; giving up on the worker");
+        } else {
+            let backoff = backoff_base.saturating_mul(1 << (c.consecutive_failures - 1).min(16)).min(backoff_max);
+            c.restart_at = Some(Instant::now() + Duration::from_millis(backoff));
+            tracing::warn!(worker = c.kind.name(), backoff_ms = backoff, "worker failed; restarting after backoff");
+        }
+    }
+
+    /// Check every worker: exits, silence, start-up timeouts, due restarts. `cleanup` is called
+    /// after a failed worker was reaped and before its replacement starts, to remove its stale
+    /// iceoryx2 resources.
+    pub fn check(&mut self, events: &mut Vec<ChildEvent>, mut cleanup: impl FnMut()) {
+        let now = now_ns();
+        let timeout_ns = self.cfg.heartbeat_timeout_ms * 1_000_000;
+        let startup = Duration::from_millis(self.cfg.startup_timeout_ms);
+        let mut reaped = false;
+        for i in 0..self.children.len() {
+            let kind = self.children[i].kind;
+            let exited = match self.children[i].process.as_mut() {
+                Some(p) => matches!(p.try_wait(), Ok(Some(_)) | Err(_)),
+                None => false,
+            };
+            if exited {
+                tracing::error!(worker = kind.name(), "worker died");
+                self.fail(i, false);
+                events.push(ChildEvent::Died(kind));
+                reaped = true;
+                continue;
+            }
+            let c = &self.children[i];
+            if c.process.is_some() {
+                match c.last_beat_ns {
+                    Some(t) if now.saturating_sub(t) > timeout_ns => {
+                        tracing::error!(worker = kind.name(), silent_ms = now.saturating_sub(t) / 1_000_000, "worker hung; killing it");
+                        self.fail(i, true);
+                        events.push(ChildEvent::Hung(kind));
+                        reaped = true;
+                    }
+                    None if c.spawned.elapsed() > startup => {
+                        tracing::error!(worker = kind.name(), "worker did not start in time; killing it");
+                        self.fail(i, true);
+                        events.push(ChildEvent::StartupTimeout(kind));
+                        reaped = true;
+                    }
+                    _ => {}
+                }
+            }
+        }
+        if reaped {
+            cleanup();
+        }
+        for i in 0..self.children.len() {
+            let due = self.children[i].restart_at.is_some_and(|t| Instant::now() >= t);
+            if !due {
+                continue;
+            }
+            let kind = self.children[i].kind;
+            match self.start(kind) {
+                Ok(p) => {
+                    let c = &mut self.children[i];
+                    tracing::info!(worker = kind.name(), pid = p.id(), "restarted");
+                    c.pid = p.id();
+                    c.process = Some(p);
+                    c.spawned = Instant::now();
+                    c.restart_at = None;
+                    c.restarts += 1;
+                    events.push(ChildEvent::Restarted(kind));
+                }
+                Err(e) => {
+                    tracing::error!(worker = kind.name(), "restart failed: {e}");
+                    self.fail(i, false);
+                }
+            }
+        }
+    }
+
+    /// A worker that has run healthily again forgets its failures (so the restart limit counts
+    /// consecutive crashes, not a lifetime's).
+    pub fn forgive_healthy(&mut self, healthy_for: Duration) {
+        for c in &mut self.children {
+            if c.process.is_some() && c.last_beat_ns.is_some() && c.spawned.elapsed() > healthy_for {
+                c.consecutive_failures = 0;
+            }
+        }
+    }
+
+    /// Stop every worker: SIGTERM, wait up to `grace`, then SIGKILL; reap all.
+    pub fn shutdown(&mut self, grace: Duration) {
+        for c in &self.children {
+            if let Some(p) = &c.process {
+                // SAFETY: sending a signal to a child we own.
+                unsafe { libc::kill(p.id() as i32, libc::SIGTERM) };
+            }
+        }
+        let until = Instant::now() + grace;
+        for c in &mut self.children {
+            if let Some(mut p) = c.process.take() {
+                loop {
+                    match p.try_wait() {
+                        Ok(Some(_)) | Err(_) => break,
+                        Ok(None) if Instant::now() >= until => {
+                            tracing::warn!(worker = c.kind.name(), "did not stop on SIGTERM; killing");
+                            let _ = p.kill();
+                            let _ = p.wait();
+                            break;
+                        }
+                        Ok(None) => std::thread::sleep(Duration::from_millis(5)),
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// The send time of a heartbeat from its header (the receive time when absent).
+pub fn beat_time(h: &vigil_interfaces::Header) -> u64 {
+    h.at(Stage::Source).unwrap_or_else(now_ns)
+}

@@ -1,1 +1,331 @@
-//! The supervisor's IPC loop. (Filled in next.)
+//! The supervisor's loop: one iteration per scene tick.
+//!
+//! ```text
+//! SceneInput k ─▶ plan_reason? ─▶ (request) ─▶ snapshot k ─▶ verdict k ─▶ (request) ─▶ plan ─▶ ActiveTrajectory k
+//! ```
+//! The tick starts when the scene source publishes (`Stage::Source` stamp = the release); every
+//! deadline is an absolute wall time after the release, so a late encoder eats into the
+//! planner's budget and lateness is measured, not only execution time. A periodic, deviation or
+//! startup request goes out as soon as the snapshot exists, in parallel with the monitor; a
+//! danger verdict or a missed verdict adds one. At most one request is outstanding.
+
+use std::path::PathBuf;
+use std::time::{Duration, Instant};
+
+use iceoryx2::prelude::ipc;
+use thiserror::Error;
+use vigil_interfaces::config::{Config, SchedulingMode};
+use vigil_interfaces::ipc::{Ipc, IpcError, Publisher, Subscriber};
+use vigil_interfaces::time::now_ns;
+use vigil_interfaces::*;
+use vigil_worker::{Heartbeater, Shutdown};
+
+use crate::children::{ChildEvent, Children, beat_time};
+use crate::report::RunReport;
+use crate::scheduler::{Ego, Scheduler, SchedulerConfig};
+
+/// How the supervisor starts its workers.
+#[derive(Debug, Clone)]
+pub struct SpawnConfig {
+    /// The `vigil` executable.
+    pub exe: PathBuf,
+    /// Arguments after the subcommand (`--config F --set …`).
+    pub args: Vec<String>,
+}
+
+/// Errors that stop the supervisor.
+#[derive(Debug, Error)]
+pub enum SupervisorError {
+    #[error(transparent)]
+    Ipc(#[from] IpcError),
+    #[error("spawning the {worker} worker: {source}")]
+    Spawn { worker: &'static str, source: std::io::Error },
+}
+
+struct Ports {
+    scene: Subscriber<SceneInput>,
+    snapshot: Subscriber<SceneSnapshot>,
+    verdict: Subscriber<SafetyVerdict>,
+    plan: Subscriber<Plan>,
+    heartbeat: Subscriber<Heartbeat>,
+    request: Publisher<PlanRequest>,
+    active: Publisher<ActiveTrajectory>,
+}
+
+/// Run a stack until `shutdown`: create the services, spawn the workers, serve ticks.
+pub fn run(cfg: &Config, spawn: &SpawnConfig, shutdown: Shutdown) -> Result<RunReport, SupervisorError> {
+    let ipc = Ipc::new(&cfg.ipc.prefix)?;
+    let node = ipc.node("supervisor")?;
+    ipc.create_all(&node)?;
+    let ports = Ports {
+        scene: ipc.subscriber(&node)?,
+        snapshot: ipc.subscriber(&node)?,
+        verdict: ipc.subscriber(&node)?,
+        plan: ipc.subscriber(&node)?,
+        heartbeat: ipc.subscriber(&node)?,
+        request: ipc.publisher(&node)?,
+        active: ipc.publisher(&node)?,
+    };
+    let period = Duration::from_millis(cfg.watchdog.heartbeat_period_ms);
+    let mut beat = Heartbeater::new(ipc.publisher(&node)?, WorkerKind::Supervisor, period);
+    beat.tick()?;
+
+    let mut children = Children::new(
+        spawn.exe.clone(),
+        spawn.args.clone(),
+        vec![(vigil_interfaces::ipc::PREFIX_ENV.to_string(), cfg.ipc.prefix.clone())],
+        cfg.watchdog.clone(),
+    );
+    let mut workers = vec![WorkerKind::Encoder, WorkerKind::Planner];
+    if cfg.scheduling.mode == SchedulingMode::Adaptive {
+        workers.push(WorkerKind::Monitor);
+    }
+    for &w in &workers {
+        children.spawn(w).map_err(|source| SupervisorError::Spawn { worker: w.name(), source })?;
+    }
+
+    let mut sup = Supervisor {
+        cfg: cfg.clone(),
+        sched: Scheduler::new(SchedulerConfig::from(cfg)),
+        ports,
+        children,
+        report: RunReport::default(),
+        events: Vec::with_capacity(16),
+        next_request: 1,
+        episode: None,
+        last_ego: None,
+        last_tick: None,
+    };
+    let result = sup.serve(&node, &mut beat, &shutdown);
+    let _ = beat.set_state(WorkerState::Stopping);
+    sup.children.shutdown(Duration::from_secs(2));
+    for (k, n) in sup.children.restarts() {
+        if n > 0 {
+            sup.report.restarts.insert(k.name().into(), n as u64);
+        }
+    }
+    sup.report.workers_given_up = sup.children.given_up().iter().map(|k| k.name().to_string()).collect();
+    let report = sup.report.clone();
+    drop(sup);
+    let _ = node.blocking_cleanup_dead_nodes(Duration::from_millis(200));
+    result.map(|()| report)
+}
+
+struct Supervisor {
+    cfg: Config,
+    sched: Scheduler,
+    ports: Ports,
+    children: Children,
+    report: RunReport,
+    events: Vec<ChildEvent>,
+    next_request: u64,
+    episode: Option<u32>,
+    last_ego: Option<Ego>,
+    last_tick: Option<(u64, i64, Instant)>,
+}
+
+impl Supervisor {
+    fn serve(&mut self, node: &iceoryx2::node::Node<ipc::Service>, beat: &mut Heartbeater, shutdown: &Shutdown) -> Result<(), SupervisorError> {
+        let mut running = false;
+        let mut last_forgive = Instant::now();
+        while !shutdown.requested() {
+            self.watch(node);
+            if !running && self.children.all_ready() {
+                running = true;
+                beat.set_state(WorkerState::Running)?;
+                tracing::info!(prefix = self.cfg.ipc.prefix, "stack running");
+            }
+            beat.tick()?;
+            if last_forgive.elapsed() > Duration::from_secs(1) {
+                self.children.forgive_healthy(Duration::from_secs(10));
+                last_forgive = Instant::now();
+            }
+            let wait = beat.due_in().max(Duration::from_millis(1));
+            let Some(scene) = self.ports.scene.receive_timeout(wait)? else {
+                self.source_silent()?;
+                continue;
+            };
+            self.tick(&scene)?;
+        }
+        Ok(())
+    }
+
+    /// Heartbeats, exits, restarts.
+    fn watch(&mut self, node: &iceoryx2::node::Node<ipc::Service>) {
+        while let Ok(Some(s)) = self.ports.heartbeat.try_receive() {
+            let hb = *s.payload();
+            let t = beat_time(s.user_header());
+            drop(s);
+            if let Some(k) = self.children.on_heartbeat(&hb, t) {
+                tracing::info!(worker = k.name(), "worker ready");
+            }
+        }
+        self.ports.heartbeat.clear_events();
+        self.events.clear();
+        let mut events = core::mem::take(&mut self.events);
+        self.children.check(&mut events, || {
+            let s = node.blocking_cleanup_dead_nodes(Duration::from_millis(100));
+            tracing::info!(cleaned = s.cleanups, failed = s.failed_cleanups, "stale iceoryx2 resources cleaned");
+        });
+        if events.iter().any(|e| matches!(e, ChildEvent::Restarted(_))) {
+            self.sched.flag(events::WORKER_RESTARTED);
+            // New publishers: connect to them now rather than on the next receive.
+            self.ports.snapshot.update_connections();
+            self.ports.verdict.update_connections();
+            self.ports.plan.update_connections();
+            self.ports.request.update_connections();
+        }
+        self.events = events;
+    }
+
+    /// No scene for a while: keep the vehicle supplied with a stop.
+    fn source_silent(&mut self) -> Result<(), SupervisorError> {
+        let Some((seq, t_ns, at)) = self.last_tick else { return Ok(()) };
+        let silent = at.elapsed();
+        let t_safe = Duration::from_secs_f64(self.cfg.scheduling.t_safe);
+        if silent < 3 * t_safe {
+            return Ok(());
+        }
+        // Scene time advances with wall time while the source is silent.
+        let now = t_ns + silent.as_nanos() as i64;
+        let ego = self.last_ego.unwrap_or(Ego { pos: glam::Vec2::ZERO, yaw: 0.0, speed: 0.0 });
+        self.sched.unchecked_tick(now, &ego);
+        let mut h = Header::new(seq, now);
+        h.stamp(Stage::SupervisorIn);
+        self.publish(&h, now, &ego, None)?;
+        self.last_tick = Some((seq, t_ns, at - t_safe.min(silent) + t_safe));
+        Ok(())
+    }
+
+    fn tick(&mut self, scene: &vigil_interfaces::ipc::Received<SceneInput>) -> Result<(), SupervisorError> {
+        let mut h = *scene.user_header();
+        h.stamp(Stage::SupervisorIn);
+        let release = h.at(Stage::Source).unwrap_or(h.stamps[Stage::SupervisorIn as usize]);
+        let deadline = |ms: u64| deadline_instant(release, ms);
+        let s = scene.payload();
+        if self.episode != Some(s.episode) {
+            self.sched.reset();
+            self.episode = Some(s.episode);
+        }
+        // The supervisor checks the scene itself: a NaN ego must never shape a trajectory.
+        let scene_ok = validate_scene(&h, s, None).is_ok();
+        let now = h.scene_time_ns.max(self.last_tick.map_or(i64::MIN, |t| t.1));
+        let ego = if scene_ok { Ego::of(s) } else { self.last_ego.unwrap_or(Ego { pos: glam::Vec2::ZERO, yaw: 0.0, speed: 0.0 }) };
+        self.last_ego = Some(ego);
+        self.last_tick = Some((h.seq, now, Instant::now()));
+        if !scene_ok {
+            self.sched.flag(events::SCENE_REJECTED);
+            self.sched.unchecked_tick(now, &ego);
+            return self.publish(&h, now, &ego, None);
+        }
+
+        // The snapshot of this tick.
+        let snap = receive_matching(&self.ports.snapshot, deadline(self.cfg.deadline.snapshot_ms), |_, hh| hh.seq.cmp(&h.seq))?;
+        let Some(snap) = snap else {
+            self.sched.flag(events::SNAPSHOT_DEADLINE_MISS);
+            self.children.on_deadline_miss(WorkerKind::Encoder, &mut self.events);
+            self.sched.unchecked_tick(now, &ego);
+            return self.publish(&h, now, &ego, None);
+        };
+        h.merge_stamps(snap.user_header());
+        if snap.payload().scene_rejected != 0 {
+            drop(snap);
+            self.sched.flag(events::SCENE_REJECTED);
+            self.sched.unchecked_tick(now, &ego);
+            return self.publish(&h, now, &ego, None);
+        }
+        drop(snap);
+
+        let mut reason = self.sched.plan_reason(now, &ego);
+        let mut request = None;
+        if let Some(r) = reason {
+            request = Some(self.request(&mut h, r)?);
+        }
+        if self.cfg.scheduling.mode == SchedulingMode::Adaptive {
+            let v = receive_matching(&self.ports.verdict, deadline(self.cfg.deadline.verdict_ms), |v, _| v.snapshot_seq.cmp(&h.seq))?;
+            let verdict = v.as_ref().map(|s| *s.payload());
+            if let Some(s) = &v {
+                h.merge_stamps(s.user_header());
+            } else {
+                self.sched.flag(events::VERDICT_DEADLINE_MISS);
+                self.children.on_deadline_miss(WorkerKind::Monitor, &mut self.events);
+            }
+            drop(v);
+            if let Some(r) = self.sched.on_verdict(now, verdict.as_ref()) {
+                if request.is_none() {
+                    reason = Some(r);
+                    request = Some(self.request(&mut h, r)?);
+                }
+            }
+        }
+        match (request, reason) {
+            (Some(id), Some(r)) => {
+                let p = receive_matching(&self.ports.plan, deadline(self.cfg.deadline.plan_ms), |p, _| p.request_id.cmp(&id))?;
+                if let Some(s) = &p {
+                    h.merge_stamps(s.user_header());
+                } else {
+                    self.children.on_deadline_miss(WorkerKind::Planner, &mut self.events);
+                }
+                let outcome = self.sched.on_plan(now, &ego, r, p.as_ref().map(|s| s.payload()), h.seq);
+                if let crate::scheduler::PlanOutcome::Invalid(e) = outcome {
+                    tracing::warn!(tick = h.seq, "plan rejected: {e}");
+                }
+            }
+            _ => self.sched.without_plan(now, &ego),
+        }
+        self.publish(&h, now, &ego, reason)
+    }
+
+    fn request(&mut self, h: &mut Header, reason: PlanReason) -> Result<u64, SupervisorError> {
+        let id = self.next_request;
+        self.next_request += 1;
+        h.stamp(Stage::RequestOut);
+        self.ports.request.publish(h, |r| {
+            r.request_id = id;
+            r.snapshot_seq = h.seq;
+            r.reason = reason as u8;
+        })?;
+        Ok(id)
+    }
+
+    fn publish(&mut self, h: &Header, now: i64, ego: &Ego, reason: Option<PlanReason>) -> Result<(), SupervisorError> {
+        let mut sample = self.ports.active.loan(h)?;
+        self.sched.output(h.seq, now, ego, reason, sample.payload_mut());
+        sample.user_header_mut().stamp(Stage::SupervisorOut);
+        self.report.observe(sample.payload());
+        self.ports.active.send(sample)?;
+        Ok(())
+    }
+}
+
+/// Receive until a sample for which `order` says `Equal` (older ones, `Less`, are dropped),
+/// or until `deadline`.
+fn receive_matching<M: vigil_interfaces::ipc::Message>(
+    sub: &Subscriber<M>,
+    deadline: Instant,
+    order: impl Fn(&M, &Header) -> core::cmp::Ordering,
+) -> Result<Option<vigil_interfaces::ipc::Received<M>>, SupervisorError> {
+    loop {
+        let Some(s) = sub.receive_until(deadline)? else { return Ok(None) };
+        match order(s.payload(), s.user_header()) {
+            core::cmp::Ordering::Equal => return Ok(Some(s)),
+            core::cmp::Ordering::Less => continue,
+            core::cmp::Ordering::Greater => {
+                tracing::debug!("a sample from the future; dropping it");
+                continue;
+            }
+        }
+    }
+}
+
+/// The wall-clock instant `ms` after the monotonic stamp `release_ns`.
+fn deadline_instant(release_ns: u64, ms: u64) -> Instant {
+    let now = now_ns();
+    let target = release_ns + ms * 1_000_000;
+    let now_i = Instant::now();
+    if target >= now {
+        now_i + Duration::from_nanos(target - now)
+    } else {
+        now_i.checked_sub(Duration::from_nanos(now - target)).unwrap_or(now_i)
+    }
+}

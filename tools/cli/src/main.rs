@@ -32,6 +32,19 @@ pub struct ConfigArgs {
 }
 
 impl ConfigArgs {
+    /// Arguments that give a child process this exact configuration: the same file, the same
+    /// overrides, and the resolved IPC prefix (which may have come from the environment).
+    pub fn child_args(&self, cfg: &Config) -> Vec<String> {
+        let mut a = vec!["--config".to_string(), self.config.display().to_string()];
+        for o in &self.overrides {
+            a.push("--set".into());
+            a.push(o.clone());
+        }
+        a.push("--set".into());
+        a.push(format!("ipc.prefix={}", cfg.ipc.prefix));
+        a
+    }
+
     /// Where the config came from, for tools that start child stacks with the same config.
     pub fn source(&self) -> vigil_sim::cli::ConfigSource {
         vigil_sim::cli::ConfigSource { path: self.config.clone(), overrides: self.overrides.clone() }
@@ -50,7 +63,14 @@ impl ConfigArgs {
 enum Command {
     /// Run the service: the supervisor spawns encoder, planner and monitor and serves
     /// SceneInput → ActiveTrajectory until Ctrl-C / SIGTERM.
-    Run(ConfigArgs),
+    Run {
+        #[command(flatten)]
+        cfg: ConfigArgs,
+        /// Write the run report (replans by reason, fallbacks, deadline misses, restarts,
+        /// plan discontinuities) as JSON to FILE on shutdown.
+        #[arg(long, value_name = "FILE")]
+        report: Option<PathBuf>,
+    },
     /// The encoder process: validates scenes, runs the backbone into shared memory.
     Encoder(ConfigArgs),
     /// The MPP planner process.
@@ -100,21 +120,35 @@ fn main() -> std::process::ExitCode {
 
 fn dispatch(cmd: Command) -> Result<()> {
     match cmd {
-        Command::Run(c) => {
-            let _cfg = c.load("supervisor")?;
-            not_built("run", "The service stack")
+        Command::Run { cfg, report } => {
+            let config = cfg.load("supervisor")?;
+            let shutdown = vigil_worker::Shutdown::install();
+            let spawn = vigil_supervisor::run::SpawnConfig {
+                exe: std::env::current_exe().context("locating the vigil executable")?,
+                args: cfg.child_args(&config),
+            };
+            let r = vigil_supervisor::run::run(&config, &spawn, shutdown).context("running the supervisor")?;
+            tracing::info!("{}", r.summary());
+            if let Some(path) = report {
+                std::fs::write(&path, serde_json::to_string_pretty(&r)?)
+                    .with_context(|| format!("writing the report {}", path.display()))?;
+            }
+            Ok(())
         }
         Command::Encoder(c) => {
-            let _cfg = c.load("encoder")?;
-            not_built("encoder", "The service stack")
+            let config = c.load("encoder")?;
+            vigil_worker::shutdown::die_with_parent();
+            vigil_encoder::run(&config, &vigil_worker::Shutdown::install()).context("encoder")
         }
         Command::Planner(c) => {
-            let _cfg = c.load("planner")?;
-            not_built("planner", "The service stack")
+            let config = c.load("planner")?;
+            vigil_worker::shutdown::die_with_parent();
+            vigil_planner::run(&config, &vigil_worker::Shutdown::install()).context("planner")
         }
         Command::Monitor(c) => {
-            let _cfg = c.load("monitor")?;
-            not_built("monitor", "The service stack")
+            let config = c.load("monitor")?;
+            vigil_worker::shutdown::die_with_parent();
+            vigil_monitor::run(&config, &vigil_worker::Shutdown::install()).context("monitor")
         }
         Command::Sim { cfg, args } => {
             let config = cfg.load("sim")?;
