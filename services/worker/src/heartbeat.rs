@@ -3,7 +3,7 @@
 use std::time::{Duration, Instant};
 
 use vigil_interfaces::ipc::{IpcError, Publisher};
-use vigil_interfaces::{Header, Heartbeat, WorkerKind, WorkerState};
+use vigil_interfaces::{Header, Heartbeat, Stage, WorkerKind, WorkerState};
 
 /// Publishes a `Heartbeat` at most every `period`.
 pub struct Heartbeater {
@@ -46,7 +46,11 @@ impl Heartbeater {
     }
 
     fn send(&mut self) -> Result<(), IpcError> {
-        self.publisher.publish_copy(&Header::default(), &self.beat)?;
+        // The send time travels in the header, so the watchdog judges when a beat was sent, not
+        // when it happened to read it.
+        let mut h = Header::default();
+        h.stamp(Stage::Source);
+        self.publisher.publish_copy(&h, &self.beat)?;
         self.last = Some(Instant::now());
         Ok(())
     }
