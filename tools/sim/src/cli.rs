@@ -1,10 +1,20 @@
 //! Command-line entry points of `vigil sim` and `vigil dataset`.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
 
-use anyhow::Result;
+use anyhow::{Context, Result, bail};
 use clap::Args;
+use indicatif::{ProgressBar, ProgressStyle};
 use vigil_interfaces::config::Config;
+
+use crate::agent::EgoShape;
+use crate::metrics::{MetricInput, evaluate};
+use crate::planner::{self, Planner};
+use crate::report::{Report, ScenarioReport};
+use crate::scenario::{ScenarioType, WARMUP_TICKS};
+use crate::suite::Suite;
+use crate::world::{AgentMode, RunOptions};
 
 /// Where a run's configuration came from, so a tool can hand the same config to child
 /// processes (`vigil run` under `--planner vigil`).
@@ -14,12 +24,44 @@ pub struct ConfigSource {
     pub overrides: Vec<String>,
 }
 
+impl ConfigSource {
+    /// `config/suites` beside the config file.
+    pub fn suites_dir(&self) -> PathBuf {
+        self.path.parent().map_or_else(|| PathBuf::from("."), Path::to_path_buf).join("suites")
+    }
+}
+
 /// `vigil sim` options.
 #[derive(Args, Debug, Clone)]
 pub struct SimArgs {
     /// Scenario suite (a file in config/suites/ by name, or a path).
     #[arg(long, default_value = "val")]
     pub suite: String,
+    /// Planner driving the ego: log | expert | cv.
+    #[arg(long, default_value = "expert")]
+    pub planner: String,
+    /// Other agents follow their logged path with IDM reacting to the ego (R) instead of
+    /// replaying their log (NR).
+    #[arg(long)]
+    pub reactive: bool,
+    /// Write every per-scenario metric to this JSON file.
+    #[arg(long, value_name = "FILE")]
+    pub report: Option<PathBuf>,
+    /// Draw each scenario top-down into this directory (PNG).
+    #[arg(long, value_name = "DIR")]
+    pub plots: Option<PathBuf>,
+    /// Only these scenario types (comma-separated names).
+    #[arg(long, value_delimiter = ',', value_name = "TYPES")]
+    pub types: Vec<String>,
+    /// Only the first N scenarios (after the type filter).
+    #[arg(long, value_name = "N")]
+    pub limit: Option<usize>,
+    /// Worker threads (in-process planners only).
+    #[arg(long, default_value_t = 1)]
+    pub jobs: usize,
+    /// Check every scene with the wire contract's validation.
+    #[arg(long)]
+    pub validate: bool,
 }
 
 /// `vigil dataset` options.
@@ -28,14 +70,200 @@ pub struct DatasetArgs {
     /// Split to sample from (train seeds never overlap the val suite).
     #[arg(long, default_value = "train")]
     pub split: String,
+    /// Suite to take the scenarios from (default: the one named like the split).
+    #[arg(long)]
+    pub suite: Option<String>,
+    /// Scenarios to simulate (round-robin over the suite's types).
+    #[arg(long, default_value_t = 100)]
+    pub scenarios: usize,
+    /// Stop after this many samples.
+    #[arg(long)]
+    pub samples: Option<usize>,
+    /// Output directory of the shards.
+    #[arg(long, value_name = "DIR")]
+    pub out: PathBuf,
+    /// Ticks between windows of one log.
+    #[arg(long, default_value_t = 10)]
+    pub stride: usize,
+    /// Samples per shard.
+    #[arg(long, default_value_t = 1000)]
+    pub shard_size: usize,
+    /// Worker threads.
+    #[arg(long, default_value_t = 2)]
+    pub jobs: usize,
+}
+
+fn progress(n: u64, what: &str) -> ProgressBar {
+    let pb = ProgressBar::new(n);
+    pb.set_style(
+        ProgressStyle::with_template(&format!("{{spinner}} {what} [{{bar:40}}] {{pos}}/{{len}} {{elapsed_precise}} eta {{eta}}"))
+            .unwrap()
+            .progress_chars("=> "),
+    );
+    pb
+}
+
+/// Which suite entries a run covers.
+fn select(suite: &Suite, types: &[String], limit: Option<usize>) -> Result<Vec<usize>> {
+    let mut filter = vec![];
+    for t in types {
+        let Some(k) = ScenarioType::from_name(t) else {
+            bail!("--types: unknown scenario type `{t}` (known: {})", ScenarioType::ALL.iter().map(|t| t.name()).collect::<Vec<_>>().join(", "))
+        };
+        filter.push(k);
+    }
+    let mut idx: Vec<usize> = (0..suite.entries.len()).filter(|&k| filter.is_empty() || filter.contains(&suite.entries[k].kind)).collect();
+    if let Some(n) = limit {
+        idx.truncate(n);
+    }
+    if idx.is_empty() {
+        bail!("suite `{}`: no scenario selected", suite.name);
+    }
+    Ok(idx)
+}
+
+/// Run a suite with `planner_name` and return the report and the planners' counters.
+/// (Also the library entry point of tests and of the stack engineer's own tools.)
+pub fn run_suite(suite: &Suite, selected: &[usize], planner_name: &str, mode: AgentMode, jobs: usize, validate: bool, plots: Option<&Path>, pb: Option<&ProgressBar>) -> Result<(Report, Vec<(String, u64)>)> {
+    planner::by_name(planner_name)?;
+    if let Some(dir) = plots {
+        std::fs::create_dir_all(dir).with_context(|| format!("creating the plot directory {}", dir.display()))?;
+    }
+    let (results, counters) = crate::par::map_fold(
+        selected.len(),
+        jobs,
+        || planner::by_name(planner_name).expect("checked above"),
+        |p: &mut Box<dyn Planner>, k| -> Result<ScenarioReport> {
+            let idx = selected[k];
+            let scn = suite.scenario(idx)?;
+            let log = crate::log::generate(&scn);
+            let mut seq = (idx * suite.ticks) as u64;
+            let rec = crate::world::run(&scn, &log, p.as_mut(), RunOptions { mode, validate }, &mut seq)?;
+            let shape = EgoShape { length: scn.ego.length, width: scn.ego.width, wheelbase: scn.ego.wheelbase };
+            let m = evaluate(&MetricInput {
+                net: &scn.net,
+                shape,
+                ego: &rec.ego,
+                frames: &rec.frames,
+                obstacles: &scn.obstacles,
+                expert: &log.ego[WARMUP_TICKS..],
+            });
+            if let Some(dir) = plots {
+                let file = dir.join(format!("{:04}_{}_{:03}.png", idx, scn.kind.name(), suite.entries[idx].index));
+                if let Err(e) = crate::plot::draw(&file, &scn, &log, &rec, &m) {
+                    tracing::warn!("{e}");
+                }
+            }
+            if let Some(pb) = pb {
+                pb.inc(1);
+            }
+            tracing::debug!(scenario = %scn.name, score = m.score, "scenario done");
+            Ok(ScenarioReport { name: scn.name.clone(), scenario_type: scn.kind, seed: scn.seed, index: scn.index, metrics: m })
+        },
+        |p| p.counters(),
+    );
+    let mut reports = Vec::with_capacity(results.len());
+    for r in results {
+        reports.push(r?);
+    }
+    let mut sum: Vec<(String, u64)> = vec![];
+    for c in counters.into_iter().flatten() {
+        match sum.iter_mut().find(|x| x.0 == c.0) {
+            Some(x) => x.1 += c.1,
+            None => sum.push(c),
+        }
+    }
+    Ok((Report::new(&suite.name, planner_name, mode.tag(), reports), sum))
 }
 
 /// Run `vigil sim`.
-pub fn sim(_cfg: &Config, _src: &ConfigSource, _args: &SimArgs) -> Result<()> {
-    anyhow::bail!("`vigil sim` is not built yet (see the issue \"The closed-loop world\"); nothing was run")
+pub fn sim(_cfg: &Config, src: &ConfigSource, args: &SimArgs) -> Result<()> {
+    let suite = Suite::load(&args.suite, &src.suites_dir())?;
+    let selected = select(&suite, &args.types, args.limit)?;
+    planner::by_name(&args.planner).context("--planner")?;
+    if args.jobs == 0 {
+        bail!("--jobs 0: need at least one worker");
+    }
+    let mode = if args.reactive { AgentMode::Reactive } else { AgentMode::NonReactive };
+    let pb = progress(selected.len() as u64, "scenarios");
+    let t0 = Instant::now();
+    let (report, counters) = run_suite(&suite, &selected, &args.planner, mode, args.jobs, args.validate, args.plots.as_deref(), Some(&pb))?;
+    pb.finish_and_clear();
+    tracing::info!(seconds = t0.elapsed().as_secs_f64(), "suite `{}` with planner `{}` ({}) done", suite.name, args.planner, mode.tag());
+    println!("suite: {}  planner: {}  agents: {}", suite.name, args.planner, if args.reactive { "reactive (R)" } else { "non-reactive (NR)" });
+    print!("{}", report.table());
+    if let Some(path) = &args.report {
+        let json = serde_json::to_string_pretty(&report)?;
+        std::fs::write(path, json + "\n").with_context(|| format!("writing the report {}", path.display()))?;
+    }
+    let mut summary = report.summary();
+    summary.extra = counters;
+    println!("{summary}");
+    Ok(())
 }
 
 /// Run `vigil dataset`.
-pub fn dataset(_cfg: &Config, _src: &ConfigSource, _args: &DatasetArgs) -> Result<()> {
-    anyhow::bail!("`vigil dataset` is not built yet (see the issue \"The closed-loop world\"); nothing was run")
+pub fn dataset(_cfg: &Config, src: &ConfigSource, args: &DatasetArgs) -> Result<()> {
+    let suite_name = args.suite.clone().unwrap_or_else(|| args.split.clone());
+    let suite = Suite::load(&suite_name, &src.suites_dir())?;
+    if suite.split.name() != args.split {
+        bail!("--split {}: suite `{}` belongs to split `{}`", args.split, suite.name, suite.split.name());
+    }
+    if args.scenarios == 0 || args.jobs == 0 || args.stride == 0 || args.shard_size == 0 {
+        bail!("--scenarios, --jobs, --stride and --shard-size must be positive");
+    }
+    let t0 = Instant::now();
+    let stats = export(&suite, args)?;
+    let secs = t0.elapsed().as_secs_f64();
+    println!(
+        "wrote {} samples in {} shards to {} from {} scenarios ({:.0} samples/s)",
+        stats.0,
+        stats.1,
+        args.out.display(),
+        stats.2,
+        stats.0 as f64 / secs.max(1e-9)
+    );
+    Ok(())
+}
+
+/// Export samples; returns (samples, shards, scenarios used).
+pub fn export(suite: &Suite, args: &DatasetArgs) -> Result<(usize, usize, usize)> {
+    // Round-robin over the suite's types: scenario k is type k mod T, its (k div T)-th.
+    let types: Vec<ScenarioType> = {
+        let mut t: Vec<ScenarioType> = suite.entries.iter().map(|e| e.kind).collect();
+        t.dedup();
+        t
+    };
+    let per_type = suite.entries.len() / types.len().max(1);
+    let order: Vec<usize> = (0..args.scenarios.min(suite.entries.len())).map(|k| (k % types.len()) * per_type + k / types.len()).collect();
+    let target = args.samples.unwrap_or(usize::MAX);
+    let windows_per = crate::dataset::windows_count(suite.ticks, args.stride);
+    let pb = progress((order.len() * windows_per).min(target) as u64, "samples");
+    let mut writer = vigil_model::dataset::ShardWriter::new(&args.out, args.shard_size).with_context(|| format!("creating {}", args.out.display()))?;
+    let mut written = 0usize;
+    let mut used = 0usize;
+    let batch = args.jobs * 4;
+    'outer: for chunk in order.chunks(batch) {
+        let results = crate::par::map(chunk.len(), args.jobs, || (), |_, k| -> Result<Vec<crate::dataset::Sample>> {
+            let scn = suite.scenario(chunk[k])?;
+            let log = crate::log::generate(&scn);
+            Ok(crate::dataset::samples(&scn, &log, args.stride))
+        });
+        for r in results {
+            used += 1;
+            for s in r? {
+                writer.push(&s.input, &s.target, s.meta)?;
+                written += 1;
+                pb.inc(1);
+                if written >= target {
+                    break 'outer;
+                }
+            }
+        }
+    }
+    let (n, shards) = writer.finish()?;
+    pb.finish_and_clear();
+    debug_assert_eq!(n, written);
+    std::fs::write(args.out.join("README.md"), crate::dataset::FORMAT_README).with_context(|| format!("writing {}/README.md", args.out.display()))?;
+    Ok((n, shards, used))
 }
