@@ -18,7 +18,7 @@ use vigil_safety::kinematics::{sample_at, wrap};
 use vigil_safety::validate::{TrajectoryError, validate_trajectory};
 
 use crate::fallback::stop_along;
-use crate::stitch::{Jump, rebase, stitch};
+use crate::stitch::{Jump, rebase, rebase_holding, stitch};
 
 /// The scheduler's settings, in scene-time nanoseconds where they are times.
 #[derive(Debug, Clone)]
@@ -320,7 +320,11 @@ impl Scheduler {
                 None => (&*self.fallback_traj, TrajectorySource::ComfortStop, 0),
             },
         };
-        rebase(traj, now_ns, &mut out.trajectory);
+        if source == TrajectorySource::Plan {
+            rebase(traj, now_ns, &mut out.trajectory);
+        } else {
+            rebase_holding(traj, now_ns, &mut out.trajectory);
+        }
         out.tick = tick;
         out.plan_id = if source == TrajectorySource::Plan { plan_id } else { 0 };
         out.source = source as u8;

@@ -74,17 +74,31 @@ pub fn stitch(
 /// `traj` re-based to start at scene time `now_ns`: points every `DT` from `now_ns` to its end.
 /// Consumers then always receive a trajectory whose first point is "now".
 pub fn rebase(traj: &Trajectory, now_ns: i64, out: &mut Trajectory) {
+    rebase_impl(traj, now_ns, out, false)
+}
+
+/// Like [`rebase`] for a stop: beyond its end the vehicle stands at the last point, so the
+/// trajectory never runs out.
+pub fn rebase_holding(traj: &Trajectory, now_ns: i64, out: &mut Trajectory) {
+    rebase_impl(traj, now_ns, out, true)
+}
+
+fn rebase_impl(traj: &Trajectory, now_ns: i64, out: &mut Trajectory, hold: bool) {
     *out = bytemuck::Zeroable::zeroed();
     out.t0_ns = now_ns;
     let end = traj.end_ns();
     let mut n = 0;
     for j in 0..TRAJ_POINTS {
         let t = now_ns + j as i64 * vigil_interfaces::DT_NS;
-        if t > end + 1_000 {
+        if t > end + 1_000 && !hold {
             break;
         }
         if let Some(mut p) = sample_at(traj, t) {
             p.t = j as f32 * DT;
+            if t > end {
+                p.v = 0.0;
+                p.a = 0.0;
+            }
             out.points[j] = p;
             n += 1;
         }

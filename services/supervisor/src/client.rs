@@ -1,0 +1,197 @@
+//! The scene-source side of a stack: start `vigil run` as a child process under its own
+//! prefix, wait until it is ready, drive it in lockstep (publish a `SceneInput`, receive the
+//! `ActiveTrajectory` of the same tick), stop it with SIGINT. Used by `vigil sim --planner
+//! vigil`, the benchmark, the fault tools and the multi-process tests.
+
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use thiserror::Error;
+use vigil_interfaces::ipc::{Ipc, IpcError, Publisher, Received, Subscriber};
+use vigil_interfaces::*;
+
+/// Errors of a stack client.
+#[derive(Debug, Error)]
+pub enum ClientError {
+    #[error(transparent)]
+    Ipc(#[from] IpcError),
+    #[error("starting `vigil run`: {0}")]
+    Spawn(std::io::Error),
+    #[error("the stack under prefix {prefix:?} was not ready within {waited:?} (is the model at model.path?)")]
+    NotReady { prefix: String, waited: Duration },
+    #[error("the stack exited: {0}")]
+    Exited(String),
+    #[error("no ActiveTrajectory for tick {tick} within {timeout:?}")]
+    NoAnswer { tick: u64, timeout: Duration },
+}
+
+/// A `vigil run` child process.
+pub struct StackProcess {
+    child: Option<Child>,
+    prefix: String,
+}
+
+impl StackProcess {
+    /// Start `exe run --config config --set k=v… --set ipc.prefix=prefix`.
+    pub fn spawn(exe: &Path, config: &Path, overrides: &[String], prefix: &str, report: Option<&Path>) -> Result<Self, ClientError> {
+        let mut cmd = Command::new(exe);
+        cmd.arg("run").arg("--config").arg(config);
+        for o in overrides {
+            cmd.arg("--set").arg(o);
+        }
+        cmd.arg("--set").arg(format!("ipc.prefix={prefix}"));
+        if let Some(r) = report {
+            cmd.arg("--report").arg(r);
+        }
+        cmd.env_remove(vigil_interfaces::ipc::PREFIX_ENV).stdin(Stdio::null()).stdout(Stdio::null());
+        let child = cmd.spawn().map_err(ClientError::Spawn)?;
+        Ok(Self { child: Some(child), prefix: prefix.to_string() })
+    }
+
+    /// The prefix.
+    pub fn prefix(&self) -> &str {
+        &self.prefix
+    }
+
+    /// PID of the supervisor.
+    pub fn pid(&self) -> Option<u32> {
+        self.child.as_ref().map(|c| c.id())
+    }
+
+    /// Whether the supervisor is still running; the exit status if not.
+    pub fn exited(&mut self) -> Option<std::process::ExitStatus> {
+        self.child.as_mut().and_then(|c| c.try_wait().ok().flatten())
+    }
+
+    /// SIGINT, then wait up to `grace` for a clean exit (SIGKILL after). Returns the status.
+    pub fn stop(&mut self, grace: Duration) -> Option<std::process::ExitStatus> {
+        let mut c = self.child.take()?;
+        // SAFETY: signalling our own child.
+        unsafe { libc::kill(c.id() as i32, libc::SIGINT) };
+        let until = Instant::now() + grace;
+        loop {
+            match c.try_wait() {
+                Ok(Some(s)) => return Some(s),
+                Ok(None) if Instant::now() < until => std::thread::sleep(Duration::from_millis(10)),
+                _ => {
+                    let _ = c.kill();
+                    return c.wait().ok();
+                }
+            }
+        }
+    }
+}
+
+impl Drop for StackProcess {
+    fn drop(&mut self) {
+        self.stop(Duration::from_secs(3));
+    }
+}
+
+/// A lockstep connection to a stack.
+pub struct StackClient {
+    _node: iceoryx2::node::Node<iceoryx2::prelude::ipc::Service>,
+    scene: Publisher<SceneInput>,
+    active: Subscriber<ActiveTrajectory>,
+    plans: Subscriber<Plan>,
+    verdicts: Subscriber<SafetyVerdict>,
+    heartbeat: Subscriber<Heartbeat>,
+    prefix: String,
+}
+
+impl StackClient {
+    /// Connect to the stack under `prefix` (services are created if they don't exist yet, with
+    /// the contract's settings, so the client may start first).
+    pub fn connect(prefix: &str, name: &str) -> Result<Self, ClientError> {
+        let ipc = Ipc::new(prefix)?;
+        let node = ipc.node(name)?;
+        ipc.create_all(&node)?;
+        Ok(Self {
+            scene: ipc.publisher(&node)?,
+            active: ipc.subscriber(&node)?,
+            plans: ipc.subscriber(&node)?,
+            verdicts: ipc.subscriber(&node)?,
+            heartbeat: ipc.subscriber(&node)?,
+            _node: node,
+            prefix: prefix.to_string(),
+        })
+    }
+
+    /// Wait until the supervisor reports `Running` (all workers spoke), or `timeout`.
+    /// `process` is watched so a stack that dies on start-up fails fast.
+    pub fn wait_ready(&self, timeout: Duration, mut process: Option<&mut StackProcess>) -> Result<(), ClientError> {
+        let until = Instant::now() + timeout;
+        while Instant::now() < until {
+            if let Some(p) = process.as_deref_mut() {
+                if let Some(s) = p.exited() {
+                    return Err(ClientError::Exited(s.to_string()));
+                }
+            }
+            if let Some(s) = self.heartbeat.receive_timeout(Duration::from_millis(50))? {
+                let hb = s.payload();
+                if hb.worker == WorkerKind::Supervisor as u8 && hb.state == WorkerState::Running as u8 {
+                    // Reconnect the scene publisher to subscribers that appeared meanwhile.
+                    self.scene.update_connections();
+                    return Ok(());
+                }
+            }
+        }
+        Err(ClientError::NotReady { prefix: self.prefix.clone(), waited: timeout })
+    }
+
+    /// Publish `scene` for tick `header.seq` (stamping `Stage::Source`).
+    pub fn publish(&self, header: &Header, scene: &SceneInput) -> Result<(), ClientError> {
+        let mut h = *header;
+        h.stamp(Stage::Source);
+        self.scene.publish(&h, |s| *s = *scene)?;
+        Ok(())
+    }
+
+    /// Publish and wait for the `ActiveTrajectory` of the same tick (older ones are dropped).
+    pub fn step(&self, header: &Header, scene: &SceneInput, timeout: Duration) -> Result<Received<ActiveTrajectory>, ClientError> {
+        self.publish(header, scene)?;
+        self.wait_tick(header.seq, timeout)
+    }
+
+    /// Wait for the `ActiveTrajectory` of tick `seq`.
+    pub fn wait_tick(&self, seq: u64, timeout: Duration) -> Result<Received<ActiveTrajectory>, ClientError> {
+        let until = Instant::now() + timeout;
+        loop {
+            match self.active.receive_until(until)? {
+                Some(a) if a.payload().tick == seq => return Ok(a),
+                Some(_) => continue,
+                None => return Err(ClientError::NoAnswer { tick: seq, timeout }),
+            }
+        }
+    }
+
+    /// Plans published since the last call (for plots and reports).
+    pub fn drain_plans(&self, mut f: impl FnMut(&Plan)) -> Result<(), ClientError> {
+        while let Some(p) = self.plans.try_receive()? {
+            f(p.payload());
+        }
+        Ok(())
+    }
+
+    /// Verdicts published since the last call.
+    pub fn drain_verdicts(&self, mut f: impl FnMut(&SafetyVerdict)) -> Result<(), ClientError> {
+        while let Some(v) = self.verdicts.try_receive()? {
+            f(v.payload());
+        }
+        Ok(())
+    }
+
+    /// Heartbeats received since the last call.
+    pub fn drain_heartbeats(&self, mut f: impl FnMut(&Heartbeat)) -> Result<(), ClientError> {
+        while let Some(h) = self.heartbeat.try_receive()? {
+            f(h.payload());
+        }
+        Ok(())
+    }
+}
+
+/// The `vigil` executable next to the current one (for tools run from the CLI).
+pub fn vigil_exe() -> PathBuf {
+    std::env::current_exe().unwrap_or_else(|_| PathBuf::from("vigil"))
+}

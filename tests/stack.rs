@@ -1,0 +1,146 @@
+//! The service stack as real processes: `vigil run` spawning encoder, planner and monitor under
+//! a test's own prefix, driven in lockstep by a scripted scene source.
+
+mod support;
+
+use std::time::Duration;
+
+use support::*;
+use vigil_interfaces::*;
+
+const STEP: Duration = Duration::from_secs(20);
+
+/// Drive `ticks` ticks; returns every published trajectory.
+fn drive(world: &mut World, client: &vigil_supervisor::client::StackClient, ticks: usize) -> Vec<ActiveTrajectory> {
+    let mut out = Vec::with_capacity(ticks);
+    for _ in 0..ticks {
+        let (h, scene) = world.scene();
+        let a = client.step(&h, scene, STEP).unwrap_or_else(|e| panic!("tick {}: {e}", h.seq));
+        let a = *a.payload();
+        assert!(a.trajectory.num_points >= 2, "tick {}: empty trajectory", h.seq);
+        assert!(a.trajectory.points().iter().all(|p| p.x.is_finite() && p.y.is_finite() && p.v.is_finite()));
+        world.advance(&a.trajectory);
+        out.push(a);
+    }
+    out
+}
+
+fn replan_ticks(traj: &[ActiveTrajectory]) -> Vec<(u64, PlanReason)> {
+    traj.iter().filter_map(|a| PlanReason::try_from(a.replan_reason).ok().map(|r| (a.tick, r))).collect()
+}
+
+#[test]
+fn answers_every_tick_and_shuts_down_clean() {
+    let prefix = "st_every";
+    let (mut p, client) = start(prefix, &[]);
+    let mut w = World::new(10.0, vec![straight(7, 30.0, 0.0, 10.0), straight(8, -5.0, LANE_W, 11.0)]);
+    let traj = drive(&mut w, &client, 100);
+    assert_eq!(traj.len(), 100);
+    for (k, a) in traj.iter().enumerate() {
+        assert_eq!(a.tick, k as u64);
+    }
+    drop(client);
+    let status = p.stop(Duration::from_secs(10)).expect("stack exit status");
+    assert!(status.success(), "vigil run exited with {status}");
+    // Give the kernel a moment to release the children's mappings, then look for leftovers.
+    std::thread::sleep(Duration::from_millis(200));
+    let stale = stale_shm(prefix);
+    assert!(stale.is_empty(), "stale shared memory after shutdown: {stale:?}");
+}
+
+#[test]
+fn adaptive_replans_exactly_every_t_plan_without_danger() {
+    let (_p, client) = start("st_period", &[]);
+    // Free road: nothing to be in danger of.
+    let mut w = World::new(10.0, vec![]);
+    let traj = drive(&mut w, &client, 100);
+    let r = replan_ticks(&traj);
+    let ticks: Vec<u64> = r.iter().map(|x| x.0).collect();
+    assert_eq!(ticks, vec![0, 20, 40, 60, 80], "replans: {r:?}");
+    assert_eq!(r[0].1, PlanReason::Startup);
+    assert!(r[1..].iter().all(|x| x.1 == PlanReason::Periodic), "{r:?}");
+    assert!(traj.iter().all(|a| a.source == TrajectorySource::Plan as u8));
+}
+
+#[test]
+fn fixed_mode_replans_every_tick() {
+    let (_p, client) = start("st_fixed", &["scheduling.mode=fixed"]);
+    let mut w = World::new(10.0, vec![straight(7, 30.0, 0.0, 10.0)]);
+    let traj = drive(&mut w, &client, 30);
+    assert!(traj.iter().all(|a| a.replan_reason != 255), "{:?}", replan_ticks(&traj));
+}
+
+#[test]
+fn cut_in_makes_the_monitor_report_danger_and_replan_that_tick() {
+    let (_p, client) = start("st_cutin", &[]);
+    // From t = 3 s a vehicle in the left lane, 12 m ahead and slower, swerves into the ego lane.
+    let cut_in = Scripted {
+        id: 9,
+        at: Box::new(|t: f32| {
+            let x = 12.0 + 10.0 * 3.0 + 6.0 * (t - 3.0);
+            let x = if t < 3.0 { 12.0 + 10.0 * t } else { x };
+            let y = if t < 3.0 { LANE_W } else { (LANE_W - 2.5 * (t - 3.0)).max(0.0) };
+            let yaw = if t < 3.0 || y <= 0.0 { 0.0 } else { (-2.5f32).atan2(6.0) };
+            (x, y, yaw)
+        }),
+    };
+    let mut w = World::new(10.0, vec![cut_in]);
+    let traj = drive(&mut w, &client, 60);
+    let danger: Vec<&ActiveTrajectory> = traj.iter().filter(|a| a.events & events::DANGER != 0).collect();
+    assert!(!danger.is_empty(), "no danger reported; replans {:?}", replan_ticks(&traj));
+    let first = danger[0];
+    assert!(first.tick >= 25, "danger before the cut-in began (tick {})", first.tick);
+    assert_eq!(PlanReason::try_from(first.replan_reason), Ok(PlanReason::Safety), "tick {} did not replan for safety", first.tick);
+}
+
+#[test]
+fn two_lockstep_runs_give_identical_trajectories() {
+    let run = |prefix: &str| {
+        let (_p, client) = start(prefix, &[]);
+        let mut w = World::new(12.0, vec![straight(7, 35.0, 0.0, 9.0), straight(8, 5.0, LANE_W, 13.0)]);
+        drive(&mut w, &client, 50)
+    };
+    let a = run("st_det_a");
+    let b = run("st_det_b");
+    for (x, y) in a.iter().zip(&b) {
+        assert_eq!(bytemuck::bytes_of(&x.trajectory), bytemuck::bytes_of(&y.trajectory), "tick {} differs", x.tick);
+        assert_eq!((x.source, x.replan_reason, x.events), (y.source, y.replan_reason, y.events));
+    }
+}
+
+#[test]
+fn two_stacks_side_by_side_do_not_interfere() {
+    let (_pa, ca) = start("st_side_a", &[]);
+    let (_pb, cb) = start("st_side_b", &["scheduling.mode=fixed"]);
+    let mut wa = World::new(10.0, vec![]);
+    let mut wb = World::new(10.0, vec![straight(7, 30.0, 0.0, 10.0)]);
+    let mut ra = vec![];
+    let mut rb = vec![];
+    for _ in 0..40 {
+        // Interleave ticks; each stack must only ever answer its own source.
+        let (ha, sa) = wa.scene();
+        ca.publish(&ha, sa).unwrap();
+        let (hb, sb) = wb.scene();
+        cb.publish(&hb, sb).unwrap();
+        let a = *ca.wait_tick(ha.seq, STEP).unwrap().payload();
+        let b = *cb.wait_tick(hb.seq, STEP).unwrap().payload();
+        wa.advance(&a.trajectory);
+        wb.advance(&b.trajectory);
+        ra.push(a);
+        rb.push(b);
+    }
+    // Stack A is adaptive (replans at ticks 0 and 20), stack B fixed (every tick).
+    assert_eq!(replan_ticks(&ra).iter().map(|x| x.0).collect::<Vec<_>>(), vec![0, 20]);
+    assert_eq!(replan_ticks(&rb).len(), 40);
+}
+
+/// Debug aid: `cargo test --test stack dump -- --ignored --nocapture`.
+#[test]
+#[ignore]
+fn dump() {
+    let (_p, client) = start("st_dump", &[]);
+    let mut w = World::new(10.0, vec![straight(7, 30.0, 0.0, 10.0), straight(8, -5.0, LANE_W, 11.0)]);
+    for a in drive(&mut w, &client, 60) {
+        println!("tick {:3} src {} reason {:3} events {:#06x} n {} p0 ({:.2},{:.2}) v {:.2}", a.tick, a.source, a.replan_reason, a.events, a.trajectory.num_points, a.trajectory.points[0].x, a.trajectory.points[0].y, a.trajectory.points[0].v);
+    }
+}
