@@ -18,52 +18,78 @@ pub fn wrap(a: f32) -> f32 {
     x
 }
 
+/// Half-width of the smoothing windows of [`from_positions`], in steps.
+const SMOOTH: usize = 2;
+
+/// Centred moving average of `f(0..n)` over `±SMOOTH` steps, the window shrunk symmetrically
+/// near the ends so the end points are kept.
+#[inline]
+fn smooth_at(n: usize, i: usize, f: impl Fn(usize) -> f32) -> f32 {
+    let w = SMOOTH.min(i).min(n - 1 - i);
+    let mut acc = 0.0;
+    for j in i - w..=i + w {
+        acc += f(j);
+    }
+    acc / (2 * w + 1) as f32
+}
+
 /// Fill `out[0..n]` with a kinematically consistent trajectory through `xy[0..n]` sampled every
-/// `DT` from `t = 0`: `v` from central differences of position, `yaw` from the direction of
-/// motion (held at standstill, starting from `yaw0`), `a` from `v`, `kappa = dyaw/ds`.
-/// Positions are first smoothed with a 3-point moving average (endpoints kept) because a
-/// network's decoded points carry jitter that finite differences would turn into curvature
-/// spikes. Returns the number of points written.
+/// `DT` from `t = 0`: positions smoothed, `v` from central differences (the first point takes the
+/// measured `v0`), speed smoothed, `a = dv/dt`, `yaw` from the direction of motion (held at
+/// standstill, starting from `yaw0`), `kappa = dyaw/ds` smoothed.
+/// A network's decoded points carry centimetre jitter that raw finite differences would turn into
+/// acceleration and curvature spikes the validator would (rightly) refuse; the 5-point windows
+/// remove that without moving the path measurably. Returns the number of points written.
 pub fn from_positions(xy: &[[f32; 2]], yaw0: f32, v0: f32, out: &mut [TrajPoint]) -> usize {
     let n = xy.len().min(out.len());
     if n == 0 {
         return 0;
     }
-    let p = |i: usize| Vec2::from(xy[i]);
-    let sm = |i: usize| if i == 0 || i + 1 >= n { p(i) } else { (p(i - 1) + p(i) + p(i + 1)) / 3.0 };
     for i in 0..n {
-        let q = sm(i);
-        out[i] = TrajPoint { t: i as f32 * DT, x: q.x, y: q.y, yaw: 0.0, v: 0.0, a: 0.0, kappa: 0.0 };
+        let x = smooth_at(n, i, |j| xy[j][0]);
+        let y = smooth_at(n, i, |j| xy[j][1]);
+        out[i] = TrajPoint { t: i as f32 * DT, x, y, yaw: 0.0, v: 0.0, a: 0.0, kappa: 0.0 };
     }
-    // Speed and heading.
+    // Raw speed and heading; speed goes into `a` temporarily, smoothed into `v` below.
     let mut yaw = yaw0;
     for i in 0..n {
-        let d = if n == 1 {
-            Vec2::ZERO
-        } else if i == 0 {
-            Vec2::new(out[1].x - out[0].x, out[1].y - out[0].y) / DT
-        } else if i + 1 == n {
-            Vec2::new(out[i].x - out[i - 1].x, out[i].y - out[i - 1].y) / DT
-        } else {
-            Vec2::new(out[i + 1].x - out[i - 1].x, out[i + 1].y - out[i - 1].y) / (2.0 * DT)
-        };
+        let (a, b) = if n == 1 { (0, 0) } else if i == 0 { (0, 1) } else if i + 1 == n { (i - 1, i) } else { (i - 1, i + 1) };
+        let dt = (b - a) as f32 * DT;
+        let d = if dt > 0.0 { Vec2::new(out[b].x - out[a].x, out[b].y - out[a].y) / dt } else { Vec2::ZERO };
         let v = d.length();
         if v > STANDSTILL {
             yaw = d.y.atan2(d.x);
         }
-        // The first point is the ego now: its measured speed, not a one-sided difference.
-        out[i].v = if i == 0 { v0.max(0.0) } else { v };
         out[i].yaw = yaw;
+        out[i].a = if i == 0 { v0.max(0.0) } else { v };
     }
-    // Acceleration and curvature.
     for i in 0..n {
-        let (a, b) = if i == 0 { (0, 1.min(n - 1)) } else if i + 1 == n { (i - 1, i) } else { (i - 1, i + 1) };
+        out[i].v = if i == 0 { out[0].a } else { smooth_at(n, i, |j| out[j].a) };
+    }
+    // Acceleration and curvature (raw curvature parked in `a`'s place is avoided: use t).
+    for i in 0..n {
+        let (a, b) = if n == 1 { (0, 0) } else if i == 0 { (0, 1) } else if i + 1 == n { (i - 1, i) } else { (i - 1, i + 1) };
         let dt = (b - a) as f32 * DT;
         if dt > 0.0 {
             out[i].a = (out[b].v - out[a].v) / dt;
             let ds = 0.5 * (out[a].v + out[b].v) * dt;
             out[i].kappa = if ds > 0.05 { wrap(out[b].yaw - out[a].yaw) / ds } else { 0.0 };
+        } else {
+            out[i].a = 0.0;
+            out[i].kappa = 0.0;
         }
+    }
+    // Smooth acceleration and curvature once more; `t` holds the smoothed values meanwhile.
+    for i in 0..n {
+        out[i].t = smooth_at(n, i, |j| out[j].a);
+    }
+    for i in 0..n {
+        out[i].a = out[i].t;
+        out[i].t = smooth_at(n, i, |j| out[j].kappa);
+    }
+    for i in 0..n {
+        out[i].kappa = out[i].t;
+        out[i].t = i as f32 * DT;
     }
     n
 }
@@ -168,7 +194,7 @@ mod tests {
         }).collect();
         let mut out = [TrajPoint::default(); 30];
         from_positions(&xy, 0.0, 10.0, &mut out);
-        for p in &out[3..27] {
+        for p in &out[5..25] {
             assert!((p.kappa - 1.0 / r).abs() < 2e-3, "{p:?}");
         }
     }

@@ -116,16 +116,13 @@ mod tests {
 /// them would make the planner and monitor react to followers (nuPlan does not hold the ego
 /// at fault for them either).
 pub fn first_conflict(ego: &Track<'_>, other: &Track<'_>, steps: usize, margin: f32) -> Option<usize> {
-    let n = steps.min(ego.xy.len()).min(other.xy.len()).min(ego.yaw.len()).min(other.yaw.len());
-    (0..n).find(|&k| {
-        let e = ego.at(k, margin);
-        let o = other.at(k, margin);
-        if !e.overlaps(&o) {
-            return false;
-        }
-        let (fwd, _) = e.axes();
-        (o.center - e.center).dot(fwd) >= -0.25 * ego.length
-    })
+    let k = first_overlap(ego, other, steps, margin)?;
+    let e = ego.at(k, margin);
+    let o = other.at(k, margin);
+    let (fwd, _) = e.axes();
+    // Judge by the first contact: a follower that runs through the ego afterwards does not
+    // turn its own rear-end collision into the ego's.
+    ((o.center - e.center).dot(fwd) >= -0.25 * ego.length).then_some(k)
 }
 
 #[cfg(test)]
