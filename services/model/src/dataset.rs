@@ -256,6 +256,33 @@ pub fn read_shard(path: &Path) -> Result<Vec<Sample>, DatasetError> {
     Ok(samples)
 }
 
+/// Read only the `ModelInput` tensors of a safetensors file with a leading sample dimension:
+/// a shard, or a parity fixture that stores its inputs under the same names (`MODEL.md`).
+pub fn read_inputs(path: &Path) -> Result<Vec<Box<ModelInput>>, DatasetError> {
+    let data = std::fs::read(path).map_err(|source| DatasetError::Io { path: path.into(), source })?;
+    let st = safetensors::SafeTensors::deserialize(&data)
+        .map_err(|e| DatasetError::Format { path: path.into(), detail: e.to_string() })?;
+    let tensor_err = |tensor: &str, detail: String| DatasetError::Tensor { path: path.into(), tensor: tensor.into(), detail };
+    let origin = st.tensor("origin").map_err(|e| tensor_err("origin", e.to_string()))?;
+    let b = *origin.shape().first().ok_or_else(|| tensor_err("origin", "has no sample dimension".into()))?;
+    let mut inputs: Vec<Box<ModelInput>> = (0..b).map(|_| boxed_zeroed()).collect();
+    for f in INPUT_FIELDS {
+        let t = st.tensor(f.name).map_err(|e| tensor_err(f.name, e.to_string()))?;
+        if t.dtype() != f.dtype {
+            return Err(tensor_err(f.name, format!("has dtype {:?}, expected {:?}", t.dtype(), f.dtype)));
+        }
+        let want = shape(b, f.shape);
+        if t.shape() != want.as_slice() {
+            return Err(tensor_err(f.name, format!("has shape {:?}, expected {:?}", t.shape(), want)));
+        }
+        for (i, input) in inputs.iter_mut().enumerate() {
+            let src = &t.data()[i * f.bytes..(i + 1) * f.bytes];
+            bytemuck::bytes_of_mut(&mut **input)[f.offset..f.offset + f.bytes].copy_from_slice(src);
+        }
+    }
+    Ok(inputs)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -284,6 +311,9 @@ mod tests {
             assert_eq!(bytemuck::bytes_of(&*s.target), bytemuck::bytes_of(&**target));
             assert_eq!(s.meta, Meta { seed: 7, scenario_type: 3, tick: k as u32 });
         }
+        let only = read_inputs(&dir.join("shard_00000.safetensors")).unwrap();
+        assert_eq!(only.len(), 2);
+        assert_eq!(bytemuck::bytes_of(&*only[1]), bytemuck::bytes_of(&*inputs[1].0));
         std::fs::remove_dir_all(&dir).unwrap();
     }
 

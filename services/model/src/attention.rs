@@ -1,0 +1,428 @@
+//! Masked multi-head attention Blocks (`MODEL.md`, "Block"), in two equivalent forms.
+//!
+//! [`Block`] is the textbook form: project keys and values of every key row (one GEMM with
+//! `[Wk; Wv]`), score, softmax, weighted sum, then [`Tail`]. The backbone uses it.
+//!
+//! [`EdgeBlock`] is the same function for a Block whose keys/values are the output of an edge
+//! MLP `e = W3·r + b3` (r = ReLU(LN(W0·g + b0))), which is every Block of the decoder. It never
+//! forms e, k or v per edge; the products are re-associated onto the query side:
+//! - score: q_h·(Wk_h e + bk_h)/4 = (¼ (Wk W3)_hᵀ q_h)·r + const(query, head); a constant
+//!   per query and head cancels in the softmax, so only q̃_h = ¼ (Wk W3)_hᵀ q_h is needed;
+//! - value: Σ_j w_j v_j,h = (Wv W3)_h (Σ_j w_j r_j) + (Wv b3 + bv)_h Σ_j w_j.
+//! Per edge that leaves 4 heads × 2 dot products of `HIDDEN` instead of three `HIDDEN×HIDDEN`
+//! products; per query, four small GEMMs. The decoder runs 16 chunks over up to 1584 edges, so
+//! this is most of its speed. The products Wk·W3, Wv·W3 are formed once at load in f64.
+//!
+//! Masking follows `MODEL.md`: masked keys get weight exactly 0, a query without valid keys gets
+//! all-zero weights (its attention output is `o.bias`).
+
+use vigil_interfaces::caps::HIDDEN;
+
+use crate::layers::{LayerNorm, Linear, Mlp, Tail};
+use crate::linalg::xwt;
+use crate::simd::{dot, exp, vectorize};
+use crate::weights::{HEAD_DIM, HEADS, LoadError, Weights};
+
+const D: usize = HIDDEN;
+/// Most keys of one query in any Block (the route: `MODEL_ROUTE`).
+pub const MAX_KEYS: usize = 64;
+const _: () = assert!(vigil_interfaces::caps::MODEL_ROUTE <= MAX_KEYS && vigil_interfaces::caps::MODEL_AGENTS <= MAX_KEYS);
+
+/// Which key rows a query attends to.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Keys {
+    /// Query `r` attends to key rows `r·e .. r·e + e` (its own neighbourhood), mask likewise.
+    Grouped(usize),
+    /// Every query attends to all `n` key rows, mask `[n]` shared.
+    Shared(usize),
+}
+
+impl Keys {
+    #[inline(always)]
+    fn range(self, r: usize) -> std::ops::Range<usize> {
+        match self {
+            Keys::Grouped(e) => r * e..r * e + e,
+            Keys::Shared(n) => 0..n,
+        }
+    }
+}
+
+/// Softmax of `s` over the entries with `valid`, in place; invalid entries get weight 0, and all
+/// weights are 0 when none is valid. Returns the sum of the weights.
+#[inline(always)]
+fn masked_softmax(s: &mut [f32], valid: &[bool]) -> f32 {
+    let mut max = f32::NEG_INFINITY;
+    for (v, ok) in s.iter().zip(valid) {
+        if *ok && *v > max {
+            max = *v;
+        }
+    }
+    if max == f32::NEG_INFINITY {
+        s.fill(0.0);
+        return 0.0;
+    }
+    let mut total = 0.0f32;
+    for (v, ok) in s.iter_mut().zip(valid) {
+        let e = if *ok { exp(*v - max) } else { 0.0 };
+        *v = e;
+        total += e;
+    }
+    let inv = 1.0 / total;
+    let mut wsum = 0.0f32;
+    for v in s.iter_mut() {
+        *v *= inv;
+        wsum += *v;
+    }
+    wsum
+}
+
+/// Scratch of the attention Blocks, sized for the largest call (`rows` queries, `keys` key rows).
+#[derive(Debug)]
+pub struct Scratch {
+    pub q: Vec<f32>,
+    pub kv: Vec<f32>,
+    pub att: Vec<f32>,
+    pub tmp: Vec<f32>,
+    pub hid: Vec<f32>,
+    pub qt: Vec<f32>,
+    pub rbar: Vec<f32>,
+    pub wsum: Vec<f32>,
+    pub eh: Vec<f32>,
+}
+
+impl Scratch {
+    /// Buffers for up to `rows` queries and `keys` key rows.
+    pub fn new(rows: usize, keys: usize) -> Self {
+        Self {
+            q: vec![0.0; rows * D],
+            kv: vec![0.0; keys * 2 * D],
+            att: vec![0.0; rows * D],
+            tmp: vec![0.0; rows * D],
+            hid: vec![0.0; rows * 2 * D],
+            qt: vec![0.0; rows * HEADS * D],
+            rbar: vec![0.0; rows * HEADS * D],
+            wsum: vec![0.0; rows * HEADS],
+            eh: vec![0.0; keys * D],
+        }
+    }
+}
+
+/// A post-norm transformer Block with explicit key/value projections.
+#[derive(Debug, Clone)]
+pub struct Block {
+    pub q: Linear,
+    /// `[Wk; Wv]` `[2D, D]` and `[bk; bv]`: one GEMM for keys and values.
+    pub kv: Linear,
+    pub tail: Tail,
+}
+
+impl Block {
+    pub fn load(w: &Weights, prefix: &str) -> Result<Self, LoadError> {
+        let k = Linear::load(w, &format!("{prefix}.attn.k"))?;
+        let v = Linear::load(w, &format!("{prefix}.attn.v"))?;
+        let kv = Linear { w: [k.w, v.w].concat(), b: [k.b, v.b].concat(), inp: D, out: 2 * D };
+        Ok(Self { q: Linear::load(w, &format!("{prefix}.attn.q"))?, kv, tail: Tail::load(w, prefix)? })
+    }
+
+    /// `x[m×D] ← Block(x, e, mask)`, `e` the key/value rows (`keys` decides which a query sees),
+    /// `mask[j]` 1.0 for a valid key row `j`.
+    pub fn forward(&self, x: &mut [f32], m: usize, e: &[f32], keys: Keys, mask: &[f32], s: &mut Scratch) {
+        let nk = match keys {
+            Keys::Grouped(g) => m * g,
+            Keys::Shared(n) => n,
+        };
+        self.q.forward(x, D, &mut s.q, D, m);
+        self.kv.forward(e, D, &mut s.kv, 2 * D, nk);
+        let (q, kv, att) = (&s.q, &s.kv, &mut s.att);
+        vectorize(|| {
+            let mut sc = [0.0f32; MAX_KEYS];
+            let mut ok = [false; MAX_KEYS];
+            for r in 0..m {
+                let range = keys.range(r);
+                let n = range.len();
+                for (t, j) in range.clone().enumerate() {
+                    ok[t] = mask[j] != 0.0;
+                }
+                for h in 0..HEADS {
+                    let qh = &q[r * D + h * HEAD_DIM..r * D + (h + 1) * HEAD_DIM];
+                    for (t, j) in range.clone().enumerate() {
+                        let kh = &kv[j * 2 * D + h * HEAD_DIM..j * 2 * D + (h + 1) * HEAD_DIM];
+                        sc[t] = dot(qh, kh) / 4.0;
+                    }
+                    masked_softmax(&mut sc[..n], &ok[..n]);
+                    let out = &mut att[r * D + h * HEAD_DIM..r * D + (h + 1) * HEAD_DIM];
+                    out.fill(0.0);
+                    for (t, j) in range.clone().enumerate() {
+                        if ok[t] {
+                            let vh = &kv[j * 2 * D + D + h * HEAD_DIM..j * 2 * D + D + (h + 1) * HEAD_DIM];
+                            crate::simd::axpy(out, sc[t], vh);
+                        }
+                    }
+                }
+            }
+        });
+        self.tail.forward(x, &s.att, &mut s.tmp, &mut s.hid, m);
+    }
+}
+
+/// A Block whose keys/values come from an edge MLP, evaluated in the re-associated form (see the
+/// module doc). Owns the edge MLP's first layer and LayerNorm; the edge MLP's last Linear is
+/// folded into the key and value products.
+#[derive(Debug, Clone)]
+pub struct EdgeBlock {
+    pub edge0: Linear,
+    pub edge_ln: LayerNorm,
+    pub q: Linear,
+    /// Per head h, `[D][HEAD_DIM]` = (¼ Wk_h W3)ᵀ as a Linear weight: q̃_h = q_h · (¼ Wk_h W3).
+    pub qk: Vec<f32>,
+    /// `Wv·W3` `[D, D]`.
+    pub mv: Vec<f32>,
+    /// `Wv·b3 + bv` `[D]`.
+    pub cv: Vec<f32>,
+    pub tail: Tail,
+    /// Width of the geometry input.
+    pub inp: usize,
+}
+
+/// `A·B` of two row-major `D×D` matrices, accumulated in f64.
+fn matmul_f64(a: &[f32], b: &[f32]) -> Vec<f64> {
+    let mut c = vec![0.0f64; D * D];
+    for i in 0..D {
+        for k in 0..D {
+            let aik = a[i * D + k] as f64;
+            for j in 0..D {
+                c[i * D + j] += aik * b[k * D + j] as f64;
+            }
+        }
+    }
+    c
+}
+
+impl EdgeBlock {
+    /// The edge MLP `mlp_prefix` feeding Block `block_prefix`.
+    pub fn load(w: &Weights, mlp_prefix: &str, block_prefix: &str) -> Result<Self, LoadError> {
+        let mlp = Mlp::load(w, mlp_prefix)?;
+        let k = Linear::load(w, &format!("{block_prefix}.attn.k"))?;
+        let v = Linear::load(w, &format!("{block_prefix}.attn.v"))?;
+        let mk = matmul_f64(&k.w, &mlp.l3.w);
+        let mvf = matmul_f64(&v.w, &mlp.l3.w);
+        let mut qk = vec![0.0f32; HEADS * D * HEAD_DIM];
+        for h in 0..HEADS {
+            for d in 0..D {
+                for c in 0..HEAD_DIM {
+                    qk[h * D * HEAD_DIM + d * HEAD_DIM + c] = (0.25 * mk[(h * HEAD_DIM + c) * D + d]) as f32;
+                }
+            }
+        }
+        let mv = mvf.iter().map(|x| *x as f32).collect();
+        let cv = (0..D)
+            .map(|o| {
+                let s: f64 = (0..D).map(|i| v.w[o * D + i] as f64 * mlp.l3.b[i] as f64).sum();
+                (s + v.b[o] as f64) as f32
+            })
+            .collect();
+        let inp = mlp.l0.inp;
+        Ok(Self {
+            edge0: mlp.l0,
+            edge_ln: mlp.ln,
+            q: Linear::load(w, &format!("{block_prefix}.attn.q"))?,
+            qk,
+            mv,
+            cv,
+            tail: Tail::load(w, block_prefix)?,
+            inp,
+        })
+    }
+
+    /// `x[m×D] ← Block(x, MLP(g), mask)` with `e` edges per query: `geom` `[m·e × inp]`, `mask`
+    /// `[m·e]`.
+    pub fn forward(&self, x: &mut [f32], m: usize, geom: &[f32], e: usize, mask: &[f32], s: &mut Scratch) {
+        if m == 0 {
+            return;
+        }
+        let ne = m * e;
+        // Edge hidden r = ReLU(LN(W0 g + b0)).
+        self.edge0.forward(geom, self.inp, &mut s.eh, D, ne);
+        self.edge_ln.apply(&mut s.eh, D, ne, true);
+        // q, then q̃_h per head.
+        self.q.forward(x, D, &mut s.q, D, m);
+        for h in 0..HEADS {
+            xwt(
+                &mut s.qt[h * D..],
+                HEADS * D,
+                &s.q[h * HEAD_DIM..],
+                D,
+                &self.qk[h * D * HEAD_DIM..(h + 1) * D * HEAD_DIM],
+                HEAD_DIM,
+                m,
+                HEAD_DIM,
+                D,
+                false,
+            );
+        }
+        // Scores, softmax, r̄_h = Σ_j w_j r_j.
+        let (qt, eh, rbar, wsum) = (&s.qt, &s.eh, &mut s.rbar, &mut s.wsum);
+        vectorize(|| {
+            let mut sc = [[0.0f32; MAX_KEYS]; HEADS];
+            let mut ok = [false; MAX_KEYS];
+            for r in 0..m {
+                for t in 0..e {
+                    ok[t] = mask[r * e + t] != 0.0;
+                }
+                let q = &qt[r * HEADS * D..(r + 1) * HEADS * D];
+                for t in 0..e {
+                    if ok[t] {
+                        let row = &eh[(r * e + t) * D..(r * e + t + 1) * D];
+                        for h in 0..HEADS {
+                            sc[h][t] = dot(&q[h * D..(h + 1) * D], row);
+                        }
+                    }
+                }
+                for h in 0..HEADS {
+                    wsum[r * HEADS + h] = masked_softmax(&mut sc[h][..e], &ok[..e]);
+                }
+                let out = &mut rbar[r * HEADS * D..(r + 1) * HEADS * D];
+                out.fill(0.0);
+                for t in 0..e {
+                    if ok[t] {
+                        let row = &eh[(r * e + t) * D..(r * e + t + 1) * D];
+                        for h in 0..HEADS {
+                            crate::simd::axpy(&mut out[h * D..(h + 1) * D], sc[h][t], row);
+                        }
+                    }
+                }
+            }
+        });
+        // Values: att[:, h] = r̄_h·(Wv W3)_hᵀ + cv_h Σw.
+        for h in 0..HEADS {
+            xwt(&mut s.att[h * HEAD_DIM..], D, &s.rbar[h * D..], HEADS * D, &self.mv[h * HEAD_DIM * D..], D, m, D, HEAD_DIM, false);
+        }
+        for r in 0..m {
+            for h in 0..HEADS {
+                let w = s.wsum[r * HEADS + h];
+                for c in 0..HEAD_DIM {
+                    s.att[r * D + h * HEAD_DIM + c] += self.cv[h * HEAD_DIM + c] * w;
+                }
+            }
+        }
+        self.tail.forward(x, &s.att, &mut s.tmp, &mut s.hid, m);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::weights::SplitMix;
+
+    fn rand_vec(rng: &mut SplitMix, n: usize, a: f32) -> Vec<f32> {
+        (0..n).map(|_| rng.uniform(-a, a)).collect()
+    }
+
+    /// Attention by the definition, in f64, one query: scores, −1e9 fill, softmax · mask.
+    fn reference_attention(q: &[f32], k: &[Vec<f32>], v: &[Vec<f32>], mask: &[f32]) -> Vec<f64> {
+        let mut out = vec![0.0f64; D];
+        for h in 0..HEADS {
+            let r = h * HEAD_DIM..(h + 1) * HEAD_DIM;
+            let s: Vec<f64> = k
+                .iter()
+                .zip(mask)
+                .map(|(k, m)| {
+                    if *m == 0.0 {
+                        -1e9
+                    } else {
+                        r.clone().map(|i| q[i] as f64 * k[i] as f64).sum::<f64>() / 4.0
+                    }
+                })
+                .collect();
+            let mx = s.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
+            let ex: Vec<f64> = s.iter().map(|x| (x - mx).exp()).collect();
+            let tot: f64 = ex.iter().sum();
+            for (j, e) in ex.iter().enumerate() {
+                let w = e / tot * mask[j] as f64;
+                for i in r.clone() {
+                    out[i] += w * v[j][i] as f64;
+                }
+            }
+        }
+        out
+    }
+
+    #[test]
+    fn block_attention_matches_definition() {
+        let w = Weights::random(11);
+        let b = Block::load(&w, "bb.global").unwrap();
+        let mut rng = SplitMix(5);
+        let n = 7;
+        let e = rand_vec(&mut rng, n * D, 1.0);
+        let x0 = rand_vec(&mut rng, 2 * D, 1.0);
+        let mask = [1.0, 0.0, 1.0, 1.0, 0.0, 1.0, 1.0];
+        let mut s = Scratch::new(2, n);
+        let mut x = x0.clone();
+        b.forward(&mut x, 2, &e, Keys::Shared(n), &mask, &mut s);
+        // Check the pre-`o` attention of query 1 against the definition.
+        let lin = |l: &Linear, x: &[f32]| -> Vec<f32> {
+            (0..l.out).map(|o| (0..l.inp).map(|i| l.w[o * l.inp + i] as f64 * x[i] as f64).sum::<f64>() as f32 + l.b[o]).collect()
+        };
+        let q = lin(&b.q, &x0[D..]);
+        let kv: Vec<Vec<f32>> = (0..n).map(|j| lin(&b.kv, &e[j * D..(j + 1) * D])).collect();
+        let k: Vec<Vec<f32>> = kv.iter().map(|r| r[..D].to_vec()).collect();
+        let v: Vec<Vec<f32>> = kv.iter().map(|r| r[D..].to_vec()).collect();
+        let want = reference_attention(&q, &k, &v, &mask);
+        for i in 0..D {
+            assert!((s.att[D + i] as f64 - want[i]).abs() < 1e-5, "{i}: {} vs {}", s.att[D + i], want[i]);
+        }
+    }
+
+    #[test]
+    fn no_valid_key_gives_o_bias() {
+        let w = Weights::random(2);
+        let b = Block::load(&w, "bb.aa").unwrap();
+        let mut s = Scratch::new(1, 4);
+        let mut x = vec![0.3f32; D];
+        let e = vec![1.0f32; 4 * D];
+        b.forward(&mut x, 1, &e, Keys::Grouped(4), &[0.0; 4], &mut s);
+        assert!(s.att.iter().take(D).all(|v| *v == 0.0));
+    }
+
+    /// The re-associated EdgeBlock equals edge MLP + Block within float noise.
+    #[test]
+    fn edge_block_equals_mlp_then_block() {
+        let w = Weights::random(7);
+        let eb = EdgeBlock::load(&w, "dec.int_edge", "dec.int").unwrap();
+        let mlp = Mlp::load(&w, "dec.int_edge").unwrap();
+        let blk = Block::load(&w, "dec.int").unwrap();
+        let mut rng = SplitMix(9);
+        let (m, e) = (5, 8);
+        let geom = rand_vec(&mut rng, m * e * 6, 3.0);
+        let mut mask = vec![1.0f32; m * e];
+        for (i, v) in mask.iter_mut().enumerate() {
+            if i % 3 == 1 {
+                *v = 0.0;
+            }
+        }
+        mask[4 * e..5 * e].fill(0.0); // query 4: no valid key
+        let x0 = rand_vec(&mut rng, m * D, 1.0);
+        let mut s = Scratch::new(m, m * e);
+        let mut a = x0.clone();
+        eb.forward(&mut a, m, &geom, e, &mask, &mut s);
+        let mut hid = vec![0.0; m * e * D];
+        let mut edges = vec![0.0; m * e * D];
+        mlp.forward(&geom, 6, &mut hid, &mut edges, m * e);
+        let mut b = x0.clone();
+        blk.forward(&mut b, m, &edges, Keys::Grouped(e), &mask, &mut s);
+        let err = a.iter().zip(&b).map(|(x, y)| (x - y).abs()).fold(0.0f32, f32::max);
+        assert!(err < 2e-5, "max abs difference {err}");
+    }
+
+    #[test]
+    fn softmax_masks() {
+        let mut s = [1.0, 2.0, 3.0];
+        let t = masked_softmax(&mut s, &[true, false, true]);
+        assert_eq!(s[1], 0.0);
+        assert!((s[0] + s[2] - 1.0).abs() < 1e-6 && (t - 1.0).abs() < 1e-6);
+        assert!((s[2] / s[0] - std::f32::consts::E.powi(2)).abs() < 1e-4);
+        let mut z = [5.0, 6.0];
+        assert_eq!(masked_softmax(&mut z, &[false, false]), 0.0);
+        assert_eq!(z, [0.0, 0.0]);
+    }
+}

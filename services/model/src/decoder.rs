@@ -1,0 +1,380 @@
+//! The interactive autoregressive decoder (`dec.`, `MODEL.md`): 16 chunks of 5 steps, every row
+//! (agent, mode) re-expressing its neighbours' decoded positions in its own frame.
+//!
+//! Rows are `a·K + k` over the active agents `a` (the ego is `a = 0`), so the ego's `K` rows
+//! come first and every parameter set (shared interaction, ego, SV) runs on one contiguous
+//! range of rows: one GEMM per layer and range.
+//!
+//! - **MPP**: every row decoded; row (i, k) interacts with mode k of its neighbours.
+//! - **CMP**: the ego's ŷ, δ follow the given rollout; the ego rows are not computed at all
+//!   (its hidden state reaches no other row — interaction edges carry geometry only), so the SVs'
+//!   chunk c sees the ego up to step 5c only: temporally causal by construction.
+
+use glam::Vec2;
+use vigil_interfaces::*;
+
+use crate::attention::EdgeBlock;
+use crate::geometry::{Agents, index, rot, rot_t};
+use crate::layers::{LayerNorm, Mlp, TwoLayer};
+use crate::model::Decoded;
+use crate::simd::{exp, vectorize};
+use crate::weights::{LoadError, Weights};
+use crate::workspace::Workspace;
+
+const D: usize = HIDDEN;
+const K: usize = MODES;
+const S: usize = CHUNK;
+/// Interaction / obstacle edge geometry width.
+pub const EDGE_GEOM: usize = 6;
+/// Route edge geometry width.
+pub const ROUTE_GEOM: usize = 2 + 2 + ROUTE_ATTR;
+/// Fusion input width `[h, n, ŷ/10]`.
+pub const FUSE_IN: usize = 2 * D + 2;
+/// Most rows (agents × modes).
+pub const MAX_ROWS: usize = MODEL_AGENTS * K;
+/// Most edges of one Block call (the interaction's rows × neighbours).
+pub const MAX_EDGES: usize = MAX_ROWS * K_AA;
+const _: () = assert!(MAX_EDGES >= K * MODEL_ROUTE && MAX_EDGES >= MAX_ROWS * K_OBS);
+
+/// The decoder's parameters (ego and SV sets, the shared interaction).
+#[derive(Debug, Clone)]
+pub struct Decoder {
+    pub int: EdgeBlock,
+    pub sv_obs: EdgeBlock,
+    pub ego_obs: EdgeBlock,
+    pub ego_route: EdgeBlock,
+    pub ego: Side,
+    pub sv: Side,
+}
+
+/// The parameters not shared between ego and SVs, after local fusion.
+#[derive(Debug, Clone)]
+pub struct Side {
+    pub fuse: Mlp,
+    pub fuse_norm: LayerNorm,
+    pub head: TwoLayer,
+    pub conf: TwoLayer,
+}
+
+impl Side {
+    fn load(w: &Weights, who: &str) -> Result<Self, LoadError> {
+        Ok(Self {
+            fuse: Mlp::load(w, &format!("dec.{who}_fuse"))?,
+            fuse_norm: LayerNorm::load(w, &format!("dec.{who}_fuse_norm"))?,
+            head: TwoLayer::load(w, &format!("dec.{who}_head"))?,
+            conf: TwoLayer::load(w, &format!("dec.{who}_conf"))?,
+        })
+    }
+}
+
+/// Buffers of the decoder.
+#[derive(Debug)]
+pub struct Scratch {
+    h: Vec<f32>,
+    yhat: Vec<Vec2>,
+    delta: Vec<Vec2>,
+    /// Scene position R ŷ + p and scene displacement R δ of every row.
+    w: Vec<Vec2>,
+    dsc: Vec<Vec2>,
+    geom: Vec<f32>,
+    mask: Vec<f32>,
+    /// Per agent: the fusion's constant part `W[:, D..2D]·n + b`.
+    fuse_n: Vec<f32>,
+    f0: Vec<f32>,
+    f1: Vec<f32>,
+    hid: Vec<f32>,
+    out: Vec<f32>,
+    logit: Vec<f32>,
+    /// Per (agent, neighbour): active index (−1 none) and (cos, sin) of the heading difference.
+    nb: Vec<i32>,
+    nb_cs: Vec<[f32; 2]>,
+    /// Per (agent, obstacle): index (−1 none), position, and [cos, sin, length, width].
+    ob: Vec<i32>,
+    ob_xy: Vec<Vec2>,
+    ob_stat: Vec<[f32; 4]>,
+    /// Per route point: [Rᵀ_0 dir (2), attributes] and the mask.
+    route_stat: Vec<[f32; 2 + ROUTE_ATTR]>,
+}
+
+impl Default for Scratch {
+    fn default() -> Self {
+        let n = MODEL_AGENTS;
+        Self {
+            h: vec![0.0; MAX_ROWS * D],
+            yhat: vec![Vec2::ZERO; MAX_ROWS],
+            delta: vec![Vec2::ZERO; MAX_ROWS],
+            w: vec![Vec2::ZERO; MAX_ROWS],
+            dsc: vec![Vec2::ZERO; MAX_ROWS],
+            geom: vec![0.0; MAX_EDGES * EDGE_GEOM.max(ROUTE_GEOM)],
+            mask: vec![0.0; MAX_EDGES],
+            fuse_n: vec![0.0; n * D],
+            f0: vec![0.0; MAX_ROWS * D],
+            f1: vec![0.0; MAX_ROWS * D],
+            hid: vec![0.0; MAX_ROWS * D],
+            out: vec![0.0; MAX_ROWS * 4 * S],
+            logit: vec![0.0; MAX_ROWS],
+            nb: vec![-1; n * K_AA],
+            nb_cs: vec![[0.0; 2]; n * K_AA],
+            ob: vec![-1; n * K_OBS],
+            ob_xy: vec![Vec2::ZERO; n * K_OBS],
+            ob_stat: vec![[0.0; 4]; n * K_OBS],
+            route_stat: vec![[0.0; 2 + ROUTE_ATTR]; MODEL_ROUTE],
+        }
+    }
+}
+
+/// ELU(x) + 1 + 1e-3 (α = 1).
+#[inline(always)]
+fn scale_of(x: f32) -> f32 {
+    let e = if x > 0.0 { x } else { exp(x) - 1.0 };
+    e + 1.0 + 1e-3
+}
+
+impl Decoder {
+    pub fn load(w: &Weights) -> Result<Self, LoadError> {
+        Ok(Self {
+            int: EdgeBlock::load(w, "dec.int_edge", "dec.int")?,
+            sv_obs: EdgeBlock::load(w, "dec.sv_obs_edge", "dec.sv_obs")?,
+            ego_obs: EdgeBlock::load(w, "dec.ego_obs_edge", "dec.ego_obs")?,
+            ego_route: EdgeBlock::load(w, "dec.ego_route_edge", "dec.ego_route")?,
+            ego: Side::load(w, "ego")?,
+            sv: Side::load(w, "sv")?,
+        })
+    }
+
+    /// Decode every active agent: MPP when `rollout` is `None`, CMP with the ego fixed to it.
+    pub fn forward(
+        &self,
+        input: &ModelInput,
+        features: &[f32; SNAPSHOT_FEATURES],
+        rollout: Option<&[[f32; 2]; HORIZON]>,
+        ws: &mut Workspace,
+        out: &mut Decoded,
+    ) {
+        let ag = Agents::build(input);
+        ws.agents = ag;
+        let n = ag.n;
+        let rows = n * K;
+        let d = &mut ws.dec;
+        // The ego is active index 0; in CMP its rows are state only.
+        let r0 = if rollout.is_some() { K } else { 0 };
+
+        self.prepare(input, features, &ag, d);
+
+        for c in 0..CHUNKS {
+            // Scene position and displacement of every row (the ego's too: SVs read it).
+            for a in 0..n {
+                for k in 0..K {
+                    let r = a * K + k;
+                    d.w[r] = rot(ag.c[a], ag.s[a], d.yhat[r]) + ag.p[a];
+                    d.dsc[r] = rot(ag.c[a], ag.s[a], d.delta[r]);
+                }
+            }
+
+            // 1. Interaction (shared parameters).
+            for r in r0..rows {
+                let a = r / K;
+                let k = r % K;
+                let (ca, sa, pa, y) = (ag.c[a], ag.s[a], ag.p[a], d.yhat[r]);
+                for m in 0..K_AA {
+                    let e = (r - r0) * K_AA + m;
+                    let g = &mut d.geom[e * EDGE_GEOM..(e + 1) * EDGE_GEOM];
+                    let j = d.nb[a * K_AA + m];
+                    if j < 0 {
+                        g.fill(0.0);
+                        d.mask[e] = 0.0;
+                        continue;
+                    }
+                    let rj = j as usize * K + k;
+                    let yij = rot_t(ca, sa, d.w[rj] - pa);
+                    let dij = rot_t(ca, sa, d.dsc[rj]);
+                    let rel = yij - y;
+                    let cs = d.nb_cs[a * K_AA + m];
+                    g.copy_from_slice(&[dij.x, dij.y, rel.x, rel.y, cs[0], cs[1]]);
+                    d.mask[e] = 1.0;
+                }
+            }
+            self.int.forward(&mut d.h[r0 * D..rows * D], rows - r0, &d.geom, K_AA, &d.mask, &mut ws.att);
+
+            // 2. Local fusion: obstacles (rows r0..), then the ego's route.
+            for r in r0..rows {
+                let a = r / K;
+                let (ca, sa, wr) = (ag.c[a], ag.s[a], d.w[r]);
+                for o in 0..K_OBS {
+                    let e = (r - r0) * K_OBS + o;
+                    let g = &mut d.geom[e * EDGE_GEOM..(e + 1) * EDGE_GEOM];
+                    if d.ob[a * K_OBS + o] < 0 {
+                        g.fill(0.0);
+                        d.mask[e] = 0.0;
+                        continue;
+                    }
+                    let rel = rot_t(ca, sa, d.ob_xy[a * K_OBS + o] - wr);
+                    let st = d.ob_stat[a * K_OBS + o];
+                    g.copy_from_slice(&[rel.x, rel.y, st[0], st[1], st[2], st[3]]);
+                    d.mask[e] = 1.0;
+                }
+            }
+            let sv_edges = if r0 == 0 { K * K_OBS } else { 0 };
+            if r0 == 0 {
+                self.ego_obs.forward(&mut d.h[..K * D], K, &d.geom, K_OBS, &d.mask, &mut ws.att);
+            }
+            self.sv_obs.forward(
+                &mut d.h[K * D..rows * D],
+                rows - K,
+                &d.geom[sv_edges * EDGE_GEOM..],
+                K_OBS,
+                &d.mask[sv_edges..],
+                &mut ws.att,
+            );
+            if r0 == 0 {
+                let (c0, s0) = (ag.c[0], ag.s[0]);
+                for k in 0..K {
+                    let w0 = d.w[k];
+                    for q in 0..MODEL_ROUTE {
+                        let e = k * MODEL_ROUTE + q;
+                        let g = &mut d.geom[e * ROUTE_GEOM..(e + 1) * ROUTE_GEOM];
+                        let rel = rot_t(c0, s0, Vec2::from(input.route_xy[q]) - w0);
+                        g[0] = rel.x;
+                        g[1] = rel.y;
+                        g[2..].copy_from_slice(&d.route_stat[q]);
+                        d.mask[e] = input.route_mask[q];
+                    }
+                }
+                self.ego_route.forward(&mut d.h[..K * D], K, &d.geom, MODEL_ROUTE, &d.mask, &mut ws.att);
+            }
+
+            // 3. Fusion and 4. head, per parameter set.
+            if r0 == 0 {
+                self.fuse_and_head(&self.ego, d, 0, K, c, out, &ag);
+            }
+            self.fuse_and_head(&self.sv, d, K, rows, c, out, &ag);
+            if let Some(y) = rollout {
+                // The ego follows the rollout: loc = Y, scale 1; ŷ, δ as if it had been decoded.
+                for k in 0..K {
+                    for s in 0..S {
+                        out.loc[0][k][c * S + s] = y[c * S + s];
+                        out.scale[0][k][c * S + s] = [1.0, 1.0];
+                    }
+                    let last = Vec2::from(y[c * S + S - 1]);
+                    d.delta[k] = last - d.yhat[k];
+                    d.yhat[k] = last;
+                }
+            }
+        }
+
+        // Confidences.
+        if r0 == 0 {
+            self.ego.conf.forward(&d.h[..K * D], &mut d.hid, &mut d.logit, 1, K);
+        } else {
+            d.logit[..K].fill(0.0);
+        }
+        self.sv.conf.forward(&d.h[K * D..rows * D], &mut d.hid, &mut d.logit[K..], 1, rows - K);
+        for a in 0..n {
+            let i = ag.slot[a];
+            let l = &d.logit[a * K..(a + 1) * K];
+            out.logits[i].copy_from_slice(l);
+            let mx = l.iter().cloned().fold(f32::NEG_INFINITY, f32::max);
+            let mut tot = 0.0f32;
+            for k in 0..K {
+                out.confidence[i][k] = (l[k] - mx).exp();
+                tot += out.confidence[i][k];
+            }
+            for k in 0..K {
+                out.confidence[i][k] /= tot;
+            }
+        }
+    }
+
+    /// Per-call constants: initial state, neighbourhood tables, the fusion's `n` part.
+    fn prepare(&self, input: &ModelInput, features: &[f32; SNAPSHOT_FEATURES], ag: &Agents, d: &mut Scratch) {
+        let n = ag.n;
+        for a in 0..n {
+            let i = ag.slot[a];
+            let base = i * (K + 1) * D;
+            d.h[a * K * D..(a + 1) * K * D].copy_from_slice(&features[base + D..base + (K + 1) * D]);
+            let d0 = rot_t(ag.c[a], ag.s[a], ag.d[a]) * S as f32;
+            for k in 0..K {
+                d.yhat[a * K + k] = Vec2::ZERO;
+                d.delta[a * K + k] = d0;
+            }
+            for m in 0..K_AA {
+                let j = ag.neighbour(input.aa_index[i][m]);
+                d.nb[a * K_AA + m] = j.map_or(-1, |j| j as i32);
+                if let Some(j) = j {
+                    let dyaw = ag.yaw[j] - ag.yaw[a];
+                    d.nb_cs[a * K_AA + m] = [dyaw.cos(), dyaw.sin()];
+                }
+            }
+            for o in 0..K_OBS {
+                let e = a * K_OBS + o;
+                match index(input.obs_index[i][o], MODEL_OBSTACLES) {
+                    Some(j) => {
+                        d.ob[e] = j as i32;
+                        d.ob_xy[e] = Vec2::from(input.obs_xy[j]);
+                        let dyaw = input.obs_yaw[j] - ag.yaw[a];
+                        let sz = input.obs_size[j];
+                        d.ob_stat[e] = [dyaw.cos(), dyaw.sin(), sz[0], sz[1]];
+                    }
+                    None => d.ob[e] = -1,
+                }
+            }
+            // Fusion constant: W[:, D..2D]·n_a + b.
+            let side = if a == 0 { &self.ego } else { &self.sv };
+            let l0 = &side.fuse.l0;
+            d.fuse_n[a * D..(a + 1) * D].copy_from_slice(&l0.b);
+            l0.forward_cols(&features[base..base + D], D, D..2 * D, &mut d.fuse_n[a * D..], D, 1, true);
+        }
+        let (c0, s0) = (ag.c[0], ag.s[0]);
+        for q in 0..MODEL_ROUTE {
+            let dir = rot_t(c0, s0, Vec2::from(input.route_dir[q]));
+            let st = &mut d.route_stat[q];
+            st[0] = dir.x;
+            st[1] = dir.y;
+            st[2..].copy_from_slice(&input.route_attr[q]);
+        }
+    }
+
+    /// Fusion, head and state update of rows `lo..hi` with parameter set `side`, chunk `c`.
+    #[allow(clippy::too_many_arguments)]
+    fn fuse_and_head(&self, side: &Side, d: &mut Scratch, lo: usize, hi: usize, c: usize, out: &mut Decoded, ag: &Agents) {
+        let m = hi - lo;
+        if m == 0 {
+            return;
+        }
+        // f0 = W[:, 0..D]·h + (W[:, D..2D]·n + b) + W[:, 2D..]·ŷ/10, then LN, ReLU.
+        let l0 = &side.fuse.l0;
+        for r in lo..hi {
+            let a = r / K;
+            let y = d.yhat[r] / 10.0;
+            let row = &mut d.f0[(r - lo) * D..(r - lo + 1) * D];
+            row.copy_from_slice(&d.fuse_n[a * D..(a + 1) * D]);
+            for (o, v) in row.iter_mut().enumerate() {
+                *v += l0.w[o * FUSE_IN + 2 * D] * y.x + l0.w[o * FUSE_IN + 2 * D + 1] * y.y;
+            }
+        }
+        l0.forward_cols(&d.h[lo * D..hi * D], D, 0..D, &mut d.f0, D, m, true);
+        side.fuse.ln.apply(&mut d.f0, D, m, true);
+        side.fuse.l3.forward(&d.f0, D, &mut d.f1, D, m);
+        side.fuse_norm.residual(&mut d.h[lo * D..hi * D], &d.f1, m);
+        // Head: o [S][4] per row.
+        side.head.forward(&d.h[lo * D..hi * D], &mut d.hid, &mut d.out, 4 * S, m);
+        let (yhat, delta, o) = (&mut d.yhat, &mut d.delta, &d.out);
+        vectorize(|| {
+            for r in lo..hi {
+                let (a, k) = (r / K, r % K);
+                let i = ag.slot[a];
+                let row = &o[(r - lo) * 4 * S..(r - lo + 1) * 4 * S];
+                let mut cum = Vec2::ZERO;
+                let mut loc = yhat[r];
+                for s in 0..S {
+                    cum += Vec2::new(row[4 * s], row[4 * s + 1]);
+                    loc = yhat[r] + cum;
+                    out.loc[i][k][c * S + s] = loc.into();
+                    out.scale[i][k][c * S + s] = [scale_of(row[4 * s + 2]), scale_of(row[4 * s + 3])];
+                }
+                delta[r] = loc - yhat[r];
+                yhat[r] = loc;
+            }
+        });
+    }
+}

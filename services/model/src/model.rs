@@ -1,0 +1,111 @@
+//! The public entry points: [`Model`] (load once), [`Workspace`] (one per thread), the backbone
+//! and the two decoder modes, and their output [`Decoded`].
+
+use std::path::Path;
+
+use bytemuck::{Pod, Zeroable};
+use vigil_interfaces::*;
+
+use crate::backbone::Backbone;
+use crate::decoder::Decoder;
+use crate::weights::{LoadError, ModelConfig, Weights};
+pub use crate::workspace::Workspace;
+
+/// Decoder output, in agent frames σ_i: per slot and mode, `HORIZON` steps of Laplace location
+/// and scale, the mode logits and their softmax. Slots the pass did not compute are zero.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, Zeroable, Pod)]
+pub struct Decoded {
+    pub loc: [[[[f32; 2]; HORIZON]; MODES]; MODEL_AGENTS],
+    pub scale: [[[[f32; 2]; HORIZON]; MODES]; MODEL_AGENTS],
+    pub logits: [[f32; MODES]; MODEL_AGENTS],
+    pub confidence: [[f32; MODES]; MODEL_AGENTS],
+}
+
+impl Decoded {
+    /// A zeroed output on the heap (it is 0.5 MB).
+    pub fn boxed() -> Box<Self> {
+        boxed_zeroed()
+    }
+
+    /// The most confident mode of slot `i` (ties: the lower index).
+    pub fn best_mode(&self, i: usize) -> usize {
+        crate::predict::most_confident(self, i)
+    }
+
+    /// Step `t` (0-based: step t + 1 after now) of slot `i`, mode `k`, in the scene frame:
+    /// `R_i·loc + p_i + origin`.
+    pub fn scene_point(&self, input: &ModelInput, i: usize, k: usize, t: usize) -> [f32; 2] {
+        let p = input.agent_xy[i][HISTORY - 1];
+        let (s, c) = input.agent_yaw[i].sin_cos();
+        let [x, y] = self.loc[i][k][t];
+        [c * x - s * y + p[0] + input.origin[0], s * x + c * y + p[1] + input.origin[1]]
+    }
+
+    /// The whole path of slot `i`, mode `k`, in the scene frame (`HORIZON` steps).
+    pub fn scene_path(&self, input: &ModelInput, i: usize, k: usize, out: &mut [[f32; 2]; HORIZON]) {
+        for (t, o) in out.iter_mut().enumerate() {
+            *o = self.scene_point(input, i, k, t);
+        }
+    }
+
+    fn clear_inactive(&mut self, active: &crate::geometry::Agents) {
+        for i in 0..MODEL_AGENTS {
+            if active.pos[i] < 0 {
+                self.loc[i] = [[[0.0; 2]; HORIZON]; MODES];
+                self.scale[i] = [[[0.0; 2]; HORIZON]; MODES];
+                self.logits[i] = [0.0; MODES];
+                self.confidence[i] = [0.0; MODES];
+            }
+        }
+    }
+}
+
+/// The network, loaded and checked. Immutable and shareable across threads; each thread runs it
+/// with its own [`Workspace`].
+#[derive(Debug, Clone)]
+pub struct Model {
+    pub config: ModelConfig,
+    pub backbone: Backbone,
+    pub decoder: Decoder,
+}
+
+impl Model {
+    /// Load `dir/model.safetensors` and `dir/model.json` (`config/model/` in a deployment).
+    pub fn load(dir: &Path) -> Result<Self, LoadError> {
+        Self::from_weights(&Weights::load(dir)?)
+    }
+
+    /// Build from checked weights (checks them again: `Weights` fields are public).
+    pub fn from_weights(w: &Weights) -> Result<Self, LoadError> {
+        w.check()?;
+        Ok(Self { config: w.config.clone(), backbone: Backbone::load(w)?, decoder: Decoder::load(w)? })
+    }
+
+    /// The backbone: node and mode features of every valid agent, snapshot layout
+    /// `[agent][1 + MODES][HIDDEN]`. Invalid slots are written as zeros.
+    pub fn backbone(&self, input: &ModelInput, ws: &mut Workspace, features: &mut [f32; SNAPSHOT_FEATURES]) {
+        self.backbone.forward(input, ws, features);
+    }
+
+    /// MPP: ego and SVs decoded jointly, `MODES` joint futures (mode k of every agent together).
+    pub fn decode_mpp(&self, input: &ModelInput, features: &[f32; SNAPSHOT_FEATURES], ws: &mut Workspace, out: &mut Decoded) {
+        self.decoder.forward(input, features, None, ws, out);
+        out.clear_inactive(&ws.agents);
+    }
+
+    /// CMP: the ego's rollout fixed to `ego_rollout` (ego frame σ_0, index t = step t + 1), SVs
+    /// decoded conditioned on it, causally (SV step 5c+1.. sees the ego up to step 5c). The ego's
+    /// output is the rollout itself, scale 1, logits 0.
+    pub fn decode_cmp(
+        &self,
+        input: &ModelInput,
+        features: &[f32; SNAPSHOT_FEATURES],
+        ego_rollout: &[[f32; 2]; HORIZON],
+        ws: &mut Workspace,
+        out: &mut Decoded,
+    ) {
+        self.decoder.forward(input, features, Some(ego_rollout), ws, out);
+        out.clear_inactive(&ws.agents);
+    }
+}

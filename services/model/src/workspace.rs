@@ -1,0 +1,37 @@
+//! Every buffer a forward pass uses, allocated once.
+//!
+//! The planner and monitor run the decoder every tick under a deadline: an allocation there is
+//! a page fault or a lock away from a missed tick. `Workspace::new` sizes everything for the
+//! largest scene (33 agents × 6 modes × 8 neighbours) and warms faer's per-thread GEMM buffer,
+//! so the forward calls on that thread allocate nothing (a test checks it with a counting
+//! allocator).
+
+use crate::attention;
+use crate::backbone;
+use crate::decoder;
+use crate::geometry::Agents;
+use crate::model::Model;
+
+/// Scratch memory of [`Model`]'s forward passes; one per thread that runs them.
+#[derive(Debug)]
+pub struct Workspace {
+    pub(crate) att: attention::Scratch,
+    pub(crate) bb: backbone::Scratch,
+    pub(crate) dec: decoder::Scratch,
+    pub(crate) agents: Agents,
+}
+
+impl Workspace {
+    /// Buffers for `model` (the sizes depend only on the architecture).
+    pub fn new(_model: &Model) -> Self {
+        crate::linalg::warm_up();
+        let rows = decoder::MAX_ROWS.max(vigil_interfaces::MODEL_AGENTS);
+        let keys = decoder::MAX_EDGES.max(backbone::MAX_KEY_ROWS);
+        Self {
+            att: attention::Scratch::new(rows, keys),
+            bb: backbone::Scratch::default(),
+            dec: decoder::Scratch::default(),
+            agents: Agents::EMPTY,
+        }
+    }
+}

@@ -1,0 +1,74 @@
+//! Shared helpers of the integration tests: parity fixtures and constructed scenes.
+#![allow(dead_code)]
+
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+
+use vigil_interfaces::*;
+
+/// `services/model/<rel>`.
+pub fn crate_path(rel: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join(rel)
+}
+
+/// `config/model/` of the workspace (the shipped checkpoint).
+pub fn config_model_dir() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../config/model")
+}
+
+/// A parity fixture: inputs and the PyTorch outputs (f32 tensors by name).
+pub struct Fixture {
+    pub inputs: Vec<Box<ModelInput>>,
+    pub tensors: HashMap<String, (Vec<usize>, Vec<f32>)>,
+}
+
+impl Fixture {
+    pub fn load(path: &Path) -> Fixture {
+        let inputs = vigil_model::dataset::read_inputs(path).unwrap_or_else(|e| panic!("{e}"));
+        let bytes = std::fs::read(path).unwrap();
+        let st = safetensors::SafeTensors::deserialize(&bytes).unwrap();
+        let mut tensors = HashMap::new();
+        for name in ["ego_rollout", "features", "mpp_loc", "mpp_scale", "mpp_logits", "cmp_loc", "cmp_scale", "cmp_logits"] {
+            let t = st.tensor(name).unwrap_or_else(|e| panic!("{path:?}: {name}: {e}"));
+            assert_eq!(t.dtype(), safetensors::Dtype::F32, "{name}");
+            let data = t.data().chunks_exact(4).map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]])).collect();
+            tensors.insert(name.to_string(), (t.shape().to_vec(), data));
+        }
+        Fixture { inputs, tensors }
+    }
+
+    /// Sample `f` of tensor `name`, flattened.
+    pub fn sample(&self, name: &str, f: usize) -> &[f32] {
+        let (shape, data) = &self.tensors[name];
+        let per: usize = shape[1..].iter().product();
+        &data[f * per..(f + 1) * per]
+    }
+
+    pub fn rollout(&self, f: usize) -> [[f32; 2]; HORIZON] {
+        let s = self.sample("ego_rollout", f);
+        let mut r = [[0.0; 2]; HORIZON];
+        for t in 0..HORIZON {
+            r[t] = [s[2 * t], s[2 * t + 1]];
+        }
+        r
+    }
+}
+
+/// Max |a − b| over the valid agents' rows of a per-agent tensor (`per` floats per agent).
+pub fn max_abs_valid(input: &ModelInput, ours: &[f32], theirs: &[f32], per: usize) -> f32 {
+    assert_eq!(ours.len(), MODEL_AGENTS * per);
+    assert_eq!(theirs.len(), MODEL_AGENTS * per);
+    let mut worst = 0.0f32;
+    for i in 0..MODEL_AGENTS {
+        if input.agent_mask[i] == 0.0 {
+            continue;
+        }
+        for j in i * per..(i + 1) * per {
+            let d = (ours[j] - theirs[j]).abs();
+            if !(d <= worst) {
+                worst = if d.is_nan() { f32::INFINITY } else { d };
+            }
+        }
+    }
+    worst
+}

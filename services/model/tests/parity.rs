@@ -1,0 +1,76 @@
+//! Parity of the Rust forward pass with the PyTorch reference (`tools/train`), on the committed
+//! fixtures of `tests/fixtures/` (no PyTorch needed): backbone features, MPP and CMP outputs of
+//! every valid agent within 1e-4 max abs.
+
+mod common;
+
+use std::path::Path;
+
+use common::*;
+use vigil_interfaces::*;
+use vigil_model::{Decoded, Model, Workspace};
+
+const TOL: f32 = 1e-4;
+
+/// Run every sample of `fixture` through `model` and compare; returns the max abs error per
+/// output name.
+fn check(model: &Model, fixture: &Path) -> Vec<(&'static str, f32)> {
+    let fx = Fixture::load(fixture);
+    let mut ws = Workspace::new(model);
+    let mut feats = Box::new([0.0f32; SNAPSHOT_FEATURES]);
+    let mut mpp = Decoded::boxed();
+    let mut cmp = Decoded::boxed();
+    let names = ["features", "mpp_loc", "mpp_scale", "mpp_logits", "cmp_loc", "cmp_scale", "cmp_logits"];
+    let mut worst = vec![0.0f32; names.len()];
+    for (f, input) in fx.inputs.iter().enumerate() {
+        model.backbone(input, &mut ws, &mut feats);
+        // Decode from the reference features too? No: from ours, as in deployment; errors add up.
+        model.decode_mpp(input, &feats, &mut ws, &mut mpp);
+        model.decode_cmp(input, &feats, &fx.rollout(f), &mut ws, &mut cmp);
+        let per_traj = MODES * HORIZON * 2;
+        let errs = [
+            max_abs_valid(input, &feats[..], fx.sample("features", f), (MODES + 1) * HIDDEN),
+            max_abs_valid(input, bytemuck::cast_slice(&mpp.loc), fx.sample("mpp_loc", f), per_traj),
+            max_abs_valid(input, bytemuck::cast_slice(&mpp.scale), fx.sample("mpp_scale", f), per_traj),
+            max_abs_valid(input, bytemuck::cast_slice(&mpp.logits), fx.sample("mpp_logits", f), MODES),
+            max_abs_valid(input, bytemuck::cast_slice(&cmp.loc), fx.sample("cmp_loc", f), per_traj),
+            max_abs_valid(input, bytemuck::cast_slice(&cmp.scale), fx.sample("cmp_scale", f), per_traj),
+            max_abs_valid(input, bytemuck::cast_slice(&cmp.logits), fx.sample("cmp_logits", f), MODES),
+        ];
+        println!("sample {f} ({} agents): {:?}", input.num_agents, names.iter().zip(errs).collect::<Vec<_>>());
+        for (w, e) in worst.iter_mut().zip(errs) {
+            *w = w.max(e);
+        }
+    }
+    names.into_iter().zip(worst).collect()
+}
+
+fn assert_within(errs: &[(&str, f32)]) {
+    for (name, e) in errs {
+        println!("{name}: max abs {e:.3e}");
+    }
+    for (name, e) in errs {
+        assert!(*e <= TOL, "{name}: max abs error {e:.3e} > {TOL:e}");
+    }
+}
+
+#[test]
+fn parity_random_weights() {
+    let dir = crate_path("tests/fixtures/random");
+    let model = Model::load(&dir).unwrap_or_else(|e| panic!("{}: {e}", dir.display()));
+    let errs = check(&model, &dir.join("parity.safetensors"));
+    assert_within(&errs);
+}
+
+#[test]
+fn parity_trained_weights() {
+    let fixture = crate_path("tests/fixtures/parity.safetensors");
+    let dir = config_model_dir();
+    if !fixture.exists() || !dir.join("model.safetensors").exists() {
+        println!("SKIP: no trained checkpoint fixture yet ({} / {})", fixture.display(), dir.display());
+        return;
+    }
+    let model = Model::load(&dir).unwrap_or_else(|e| panic!("{}: {e}", dir.display()));
+    let errs = check(&model, &fixture);
+    assert_within(&errs);
+}
