@@ -166,6 +166,11 @@ impl StackClient {
         }
     }
 
+    /// The next `ActiveTrajectory` of any tick, waiting until `until`.
+    pub fn receive_active_until(&self, until: Instant) -> Result<Option<Received<ActiveTrajectory>>, ClientError> {
+        Ok(self.active.receive_until(until)?)
+    }
+
     /// Plans published since the last call (for plots and reports).
     pub fn drain_plans(&self, mut f: impl FnMut(&Plan)) -> Result<(), ClientError> {
         while let Some(p) = self.plans.try_receive()? {

@@ -94,7 +94,12 @@ enum Command {
     /// Train the network (PyTorch, tools/train).
     Train(ConfigArgs),
     /// End-to-end latency benchmark of the stack on pinned cores.
-    Bench(ConfigArgs),
+    Bench {
+        #[command(flatten)]
+        cfg: ConfigArgs,
+        #[command(flatten)]
+        args: vigil_bench::cli::BenchArgs,
+    },
     /// Inject faults into a running stack, or run a fault campaign.
     Fault(ConfigArgs),
     /// The paper's ablations on a suite.
@@ -162,9 +167,9 @@ fn dispatch(cmd: Command) -> Result<()> {
             let _cfg = c.load("train")?;
             not_built("train", "The network")
         }
-        Command::Bench(c) => {
-            let _cfg = c.load("bench")?;
-            not_built("bench", "End-to-end latency on 2 cores")
+        Command::Bench { cfg, args } => {
+            let config = cfg.load("bench")?;
+            vigil_bench::cli::bench(&config, &cfg.config, &cfg.overrides, &args)
         }
         Command::Fault(c) => {
             let _cfg = c.load("fault")?;

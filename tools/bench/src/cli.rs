@@ -1,0 +1,393 @@
+//! `vigil bench`.
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, Result, bail};
+use clap::Args;
+use serde::Serialize;
+use vigil_interfaces::config::Config;
+use vigil_interfaces::time::now_ns;
+use vigil_interfaces::*;
+use vigil_supervisor::client::{StackClient, StackProcess, vigil_exe};
+
+use crate::hist::{Latency, Percentiles};
+use crate::procstat::{self, ProcStat};
+use crate::transport::{self, TransportReport};
+
+/// `vigil bench` options.
+#[derive(Args, Debug, Clone)]
+pub struct BenchArgs {
+    /// Scenario suite to take the scene from.
+    #[arg(long, default_value = "val")]
+    pub suite: String,
+    /// Scenario name (e.g. `val/near_multiple_vehicles/003`); default: the densest
+    /// near_multiple_vehicles scenario of the suite.
+    #[arg(long)]
+    pub scenario: Option<String>,
+    /// Surrounding vehicles the network must see (copies are added when the scenario has fewer).
+    #[arg(long, default_value_t = 32)]
+    pub agents: usize,
+    /// Seconds to run at 10 Hz (600 for a soak).
+    #[arg(long, default_value_t = 60.0)]
+    pub seconds: f64,
+    /// Seconds at the start not measured (page faults, first plans).
+    #[arg(long, default_value_t = 3.0)]
+    pub warmup: f64,
+    /// Cores to pin every process of the stack (and the scene source) to.
+    #[arg(long, default_value = "0,1", value_delimiter = ',')]
+    pub cores: Vec<usize>,
+    /// Run a CPU hog on each core beside the stack.
+    #[arg(long)]
+    pub load: bool,
+    /// Ask for SCHED_FIFO real-time scheduling (refused without CAP_SYS_NICE: a message says so).
+    #[arg(long)]
+    pub rt: bool,
+    /// Samples per transport in the iceoryx2-vs-socket measurement (0 skips it).
+    #[arg(long, default_value_t = 2000)]
+    pub transport_samples: usize,
+    /// Seconds between RSS samples of each process (the soak report).
+    #[arg(long, default_value_t = 10.0)]
+    pub rss_interval: f64,
+    /// Write the full report as JSON.
+    #[arg(long, value_name = "FILE")]
+    pub json: Option<PathBuf>,
+    /// Draw latency CDFs and per-stage histograms as PNG.
+    #[arg(long, value_name = "FILE")]
+    pub plot: Option<PathBuf>,
+    #[arg(long, hide = true)]
+    pub transport_peer: Option<String>,
+    #[arg(long, hide = true, default_value = "")]
+    pub endpoint: String,
+    #[arg(long, hide = true, default_value_t = 0)]
+    pub count: usize,
+}
+
+/// Latencies of one kind of tick.
+#[derive(Default)]
+struct Stages {
+    encoder: Latency,
+    monitor: Latency,
+    planner: Latency,
+    supervisor: Latency,
+    e2e: Latency,
+}
+
+/// The benchmark report (`--json`).
+#[derive(Debug, Serialize)]
+pub struct BenchReport {
+    pub scenario: String,
+    pub agents_min: usize,
+    pub agents_max: usize,
+    pub seconds: f64,
+    pub cores: Vec<usize>,
+    pub load: bool,
+    pub realtime: String,
+    pub ticks_sent: u64,
+    pub ticks_answered: u64,
+    pub deadline_misses: u64,
+    pub plan_deadline_misses: u64,
+    pub verdict_deadline_misses: u64,
+    pub snapshot_deadline_misses: u64,
+    pub fallback_ticks: u64,
+    pub replans: u64,
+    pub e2e_tick_p99_ms: f64,
+    pub e2e_replan_p99_ms: f64,
+    pub ipc_hop_p99_us: f64,
+    pub tick: StageReport,
+    pub replan: StageReport,
+    pub transport: Option<TransportReport>,
+    pub processes: Vec<ProcStat>,
+    /// RSS samples `(seconds, [(process, KiB)])` over the run.
+    pub rss: Vec<(f64, Vec<(String, u64)>)>,
+    /// Growth of each process's RSS from the first sample after warm-up to the last, KiB.
+    pub rss_growth_kib: Vec<(String, i64)>,
+}
+
+/// Per-stage percentiles.
+#[derive(Debug, Serialize, Default)]
+pub struct StageReport {
+    /// Scene published → snapshot out.
+    pub encoder: Percentiles,
+    /// Snapshot out → verdict out.
+    pub monitor: Percentiles,
+    /// Plan request → plan out.
+    pub planner: Percentiles,
+    /// Tick start → active trajectory out (the supervisor's own time, waits included).
+    pub supervisor: Percentiles,
+    /// Scene published → active trajectory received.
+    pub e2e: Percentiles,
+}
+
+/// Borrowed view of a tick kind's latencies, for the plot.
+pub(crate) struct StagesView<'a> {
+    pub encoder: &'a Latency,
+    pub monitor: &'a Latency,
+    pub planner: &'a Latency,
+    pub supervisor: &'a Latency,
+    pub e2e: &'a Latency,
+}
+
+impl Stages {
+    fn view(&self) -> StagesView<'_> {
+        StagesView { encoder: &self.encoder, monitor: &self.monitor, planner: &self.planner, supervisor: &self.supervisor, e2e: &self.e2e }
+    }
+
+    fn report(&self) -> StageReport {
+        StageReport {
+            encoder: self.encoder.percentiles(),
+            monitor: self.monitor.percentiles(),
+            planner: self.planner.percentiles(),
+            supervisor: self.supervisor.percentiles(),
+            e2e: self.e2e.percentiles(),
+        }
+    }
+}
+
+fn spin_hogs(cores: &[usize], stop: Arc<AtomicBool>) -> Vec<std::thread::JoinHandle<()>> {
+    cores
+        .iter()
+        .map(|&c| {
+            let stop = stop.clone();
+            std::thread::spawn(move || {
+                let _ = procstat::pin(&[c]);
+                let mut x = 1u64;
+                while !stop.load(Ordering::Relaxed) {
+                    for _ in 0..10_000 {
+                        x = x.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+                    }
+                    std::hint::black_box(x);
+                }
+            })
+        })
+        .collect()
+}
+
+/// Run `vigil bench`.
+pub fn bench(cfg: &Config, config_path: &Path, overrides: &[String], args: &BenchArgs) -> Result<()> {
+    if let Some(mode) = &args.transport_peer {
+        return transport::peer(mode, &args.endpoint, args.count);
+    }
+    if !(args.seconds > 0.0) || args.seconds > 24.0 * 3600.0 {
+        bail!("--seconds {} must be in (0, 86400]", args.seconds);
+    }
+    let ncpu = std::thread::available_parallelism().map_or(1, |n| n.get());
+    if let Some(&c) = args.cores.iter().find(|&&c| c >= ncpu) {
+        bail!("--cores: core {c} does not exist (this machine has {ncpu})");
+    }
+    procstat::pin(&args.cores).with_context(|| format!("pinning to cores {:?}", args.cores))?;
+    let realtime = if args.rt {
+        match procstat::realtime(50) {
+            Ok(()) => "SCHED_FIFO 50".to_string(),
+            Err(e) => {
+                eprintln!("vigil bench: real-time scheduling refused ({e}); it needs root or CAP_SYS_NICE (e.g. `sudo setcap cap_sys_nice+ep target/release/vigil`). Continuing with the normal scheduler.");
+                format!("refused: {e}")
+            }
+        }
+    } else {
+        "off".to_string()
+    };
+    let exe = vigil_exe();
+    let suites_dir = config_path.parent().unwrap_or(Path::new("config")).join("suites");
+    eprintln!("vigil bench: preparing scenes from suite {} …", args.suite);
+    let scenes = crate::source::load(&suites_dir, &args.suite, args.scenario.as_deref(), args.agents)?;
+    eprintln!(
+        "vigil bench: scenario {} ({} ticks, {}–{} surrounding vehicles in range)",
+        scenes.name,
+        scenes.scenes.len(),
+        scenes.agents_min,
+        scenes.agents_max
+    );
+
+    let transport = if args.transport_samples > 0 {
+        eprintln!("vigil bench: transport, {} samples of {} bytes each way …", args.transport_samples, transport::SAMPLE_BYTES);
+        Some(transport::measure(&exe, args.transport_samples, Duration::from_micros(500))?)
+    } else {
+        None
+    };
+
+    let stop_hogs = Arc::new(AtomicBool::new(false));
+    let hogs = if args.load { spin_hogs(&args.cores, stop_hogs.clone()) } else { vec![] };
+
+    let prefix = format!("bench_{}", std::process::id());
+    let client = StackClient::connect(&prefix, "bench_source")?;
+    let mut stack = StackProcess::spawn(&exe, config_path, overrides, &prefix, None)?;
+    client.wait_ready(Duration::from_secs(60), Some(&mut stack)).context("starting the stack")?;
+    let sup_pid = stack.pid().context("supervisor pid")?;
+    eprintln!("vigil bench: stack running (prefix {prefix}); {} s at 10 Hz{} …", args.seconds, if args.load { " with load" } else { "" });
+
+    let mut tick = Stages::default();
+    let mut replan = Stages::default();
+    let mut hop = Latency::default();
+    let (mut sent, mut answered) = (0u64, 0u64);
+    let mut report = vigil_supervisor::report::RunReport::default();
+    let mut rss: Vec<(f64, Vec<(String, u64)>)> = Vec::new();
+    let t_safe = Duration::from_secs_f64(cfg.scheduling.t_safe);
+    let start = Instant::now();
+    let total = (args.seconds / cfg.scheduling.t_safe).round() as u64;
+    let warm_ticks = (args.warmup / cfg.scheduling.t_safe).round() as u64;
+    let mut next_rss = 0.0;
+    let n = scenes.scenes.len();
+    for k in 0..total {
+        let release = start + t_safe * k as u32;
+        let now = Instant::now();
+        if release > now {
+            std::thread::sleep(release - now);
+        }
+        let lap = (k as usize / n) as u32;
+        let mut scene = scenes.scenes[k as usize % n].clone();
+        scene.episode = lap;
+        let header = Header::new(k, scene.history_time_ns[HISTORY - 1]);
+        client.publish(&header, &scene)?;
+        sent += 1;
+        // Collect answers until the next release.
+        let next = start + t_safe * (k + 1) as u32;
+        while let Some(a) = client_receive(&client, next)? {
+            let t_rx = now_ns();
+            let h = *a.user_header();
+            let at = *a.payload();
+            drop(a);
+            answered += 1;
+            if h.seq < warm_ticks {
+                continue;
+            }
+            report.observe(&at);
+            let st = if at.replan_reason != 255 { &mut replan } else { &mut tick };
+            if let Some(src) = h.at(Stage::Source) {
+                st.e2e.record_ns(t_rx.saturating_sub(src));
+            }
+            let rec = |l: &mut Latency, a: Stage, b: Stage| {
+                if let Some(d) = h.between(a, b) {
+                    l.record_ns(d);
+                }
+            };
+            rec(&mut st.encoder, Stage::Source, Stage::EncoderOut);
+            rec(&mut st.monitor, Stage::EncoderOut, Stage::MonitorOut);
+            rec(&mut st.planner, Stage::RequestOut, Stage::PlannerOut);
+            rec(&mut st.supervisor, Stage::SupervisorIn, Stage::SupervisorOut);
+            rec(&mut hop, Stage::Source, Stage::EncoderIn);
+        }
+        let el = start.elapsed().as_secs_f64();
+        if el >= next_rss {
+            rss.push((el, procstat::stack(sup_pid).into_iter().map(|p| (p.name, p.rss_kib)).collect()));
+            next_rss += args.rss_interval;
+        }
+    }
+    // Let the last answers arrive.
+    while let Some(a) = client_receive(&client, Instant::now() + Duration::from_millis(300))? {
+        drop(a);
+        answered += 1;
+    }
+    let processes = procstat::stack(sup_pid);
+    stop_hogs.store(true, Ordering::Relaxed);
+    for h in hogs {
+        let _ = h.join();
+    }
+    let status = stack.stop(Duration::from_secs(10));
+    if let Some(s) = status {
+        if !s.success() {
+            eprintln!("vigil bench: the stack exited with {s}");
+        }
+    }
+
+    let growth = rss_growth(&rss, args.warmup);
+    let r = BenchReport {
+        scenario: scenes.name.clone(),
+        agents_min: scenes.agents_min,
+        agents_max: scenes.agents_max,
+        seconds: args.seconds,
+        cores: args.cores.clone(),
+        load: args.load,
+        realtime,
+        ticks_sent: sent,
+        ticks_answered: answered,
+        deadline_misses: report.deadline_misses(),
+        plan_deadline_misses: report.plan_deadline_misses,
+        verdict_deadline_misses: report.verdict_deadline_misses,
+        snapshot_deadline_misses: report.snapshot_deadline_misses,
+        fallback_ticks: report.fallback_ticks,
+        replans: report.replans_total,
+        e2e_tick_p99_ms: tick.e2e.percentiles().p99_ms,
+        e2e_replan_p99_ms: replan.e2e.percentiles().p99_ms,
+        ipc_hop_p99_us: transport.as_ref().map_or(hop.percentiles().p99_ms * 1e3, |t| t.iceoryx2_us.p99),
+        tick: tick.report(),
+        replan: replan.report(),
+        transport,
+        processes,
+        rss,
+        rss_growth_kib: growth,
+    };
+    print_table(&r);
+    if let Some(p) = &args.json {
+        std::fs::write(p, serde_json::to_string_pretty(&r)?).with_context(|| format!("writing {}", p.display()))?;
+    }
+    if let Some(p) = &args.plot {
+        crate::plot::draw(p, &tick.view(), &replan.view(), &r).with_context(|| format!("drawing {}", p.display()))?;
+    }
+    println!(
+        "e2e_tick_p99_ms: {:.2}  e2e_replan_p99_ms: {:.2}  ipc_hop_p99_us: {:.1}  deadline_misses: {}",
+        r.e2e_tick_p99_ms, r.e2e_replan_p99_ms, r.ipc_hop_p99_us, r.deadline_misses
+    );
+    Ok(())
+}
+
+fn client_receive(client: &StackClient, until: Instant) -> Result<Option<vigil_interfaces::ipc::Received<ActiveTrajectory>>> {
+    // `wait_tick` with an impossible tick drains until the deadline; use the raw subscriber.
+    Ok(client.receive_active_until(until)?)
+}
+
+fn rss_growth(rss: &[(f64, Vec<(String, u64)>)], warmup: f64) -> Vec<(String, i64)> {
+    let after: Vec<&(f64, Vec<(String, u64)>)> = rss.iter().filter(|s| s.0 >= warmup).collect();
+    let (Some(first), Some(last)) = (after.first(), after.last()) else { return vec![] };
+    first
+        .1
+        .iter()
+        .filter_map(|(name, a)| last.1.iter().find(|(n, _)| n == name).map(|(_, b)| (name.clone(), *b as i64 - *a as i64)))
+        .collect()
+}
+
+fn row(name: &str, p: &Percentiles) {
+    println!(
+        "  {name:<28} {:>7.2} {:>7.2} {:>7.2} {:>8.2} {:>7.2} {:>7}",
+        p.p50_ms, p.p90_ms, p.p99_ms, p.p999_ms, p.max_ms, p.count
+    );
+}
+
+fn print_table(r: &BenchReport) {
+    println!(
+        "vigil bench — {} ({}–{} SVs), {} s, cores {:?}, load {}, realtime {}",
+        r.scenario, r.agents_min, r.agents_max, r.seconds, r.cores, r.load, r.realtime
+    );
+    for (title, s) in [("ticks without a replan", &r.tick), ("ticks with a replan", &r.replan)] {
+        println!("{title} (ms):");
+        println!("  {:<28} {:>7} {:>7} {:>7} {:>8} {:>7} {:>7}", "stage", "p50", "p90", "p99", "p99.9", "max", "n");
+        row("scene in → snapshot out", &s.encoder);
+        row("snapshot → verdict", &s.monitor);
+        row("plan request → plan", &s.planner);
+        row("tick → active trajectory", &s.supervisor);
+        row("end to end", &s.e2e);
+    }
+    if let Some(t) = &r.transport {
+        println!("transport, one hop of {} bytes (µs):", t.bytes);
+        for (name, p) in [("iceoryx2 (zero copy)", &t.iceoryx2_us), ("unix domain socket", &t.uds_us)] {
+            println!("  {name:<28} {:>7.1} {:>7.1} {:>7.1} {:>8.1} {:>7.1} {:>7}", p.p50, p.p90, p.p99, p.p999, p.max, p.count);
+        }
+        if t.iceoryx2_us.p50 > 0.0 {
+            println!("  socket / iceoryx2 at p50: {:.1}×", t.uds_us.p50 / t.iceoryx2_us.p50);
+        }
+    }
+    println!(
+        "ticks: sent {} answered {}  replans {}  fallback ticks {}  deadline misses {} (snapshot {}, verdict {}, plan {})",
+        r.ticks_sent, r.ticks_answered, r.replans, r.fallback_ticks, r.deadline_misses, r.snapshot_deadline_misses, r.verdict_deadline_misses, r.plan_deadline_misses
+    );
+    println!("processes:");
+    for p in &r.processes {
+        println!("  {:<12} pid {:>7}  cpu {:>7.2} s  rss {:>7} KiB  peak {:>7} KiB", p.name, p.pid, p.cpu_s, p.rss_kib, p.peak_rss_kib);
+    }
+    if !r.rss_growth_kib.is_empty() {
+        let g: Vec<String> = r.rss_growth_kib.iter().map(|(n, d)| format!("{n} {d:+} KiB")).collect();
+        println!("rss growth after warm-up: {}", g.join(", "));
+    }
+}
