@@ -31,16 +31,26 @@ pub fn stop_along(
     for j in 0..TRAJ_POINTS {
         let (p, h) = along_path(&path[..n_path], &s[..n_path], dist);
         out.points[j] = TrajPoint { t: j as f32 * DT, x: p.x, y: p.y, yaw: h, v, a, kappa: 0.0 };
-        // Next step: deceleration ramps at `jerk` up to `decel`; the stop is exact.
-        let a_next = if v > 0.0 { (a - jerk * DT).max(-decel) } else { 0.0 };
-        let v_next = (v + a_next * DT).max(0.0);
-        dist += 0.5 * (v + v_next) * DT;
-        if v_next == 0.0 && v > 0.0 {
-            // Reached standstill within this step: no residual deceleration afterwards.
-            a = a_next;
-        } else {
-            a = if v_next > 0.0 { a_next } else { 0.0 };
+        // Next step: deceleration builds up at `jerk` to `decel`, and is released at `jerk`
+        // in time to reach standstill with no step in acceleration (the speed lost while
+        // releasing from `a` is a²/2j plus a step's worth).
+        let mut a_next = 0.0;
+        if v > 0.0 {
+            a_next = (a - jerk * DT).max(-decel);
+            if v + a_next * DT < a_next * a_next / (2.0 * jerk) + a_next.abs() * DT {
+                a_next = (a + jerk * DT).min(0.0);
+            }
+            if a_next == 0.0 && a == 0.0 {
+                // Creeping: the last bit of speed goes within one step.
+                a_next = -(v / DT).min(jerk * DT);
+            }
         }
+        let mut v_next = (v + a_next * DT).max(0.0);
+        if v_next < 0.05 {
+            v_next = 0.0;
+        }
+        dist += 0.5 * (v + v_next) * DT;
+        a = if v_next > 0.0 { a_next } else { 0.0 };
         v = v_next;
     }
     // Standstill points carry no acceleration.
