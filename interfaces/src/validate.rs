@@ -102,6 +102,8 @@ pub enum SceneError {
     NotValidNow { field: Field },
     #[error("{field} = {value} is not a known value")]
     BadEnum { field: Field, value: u32 },
+    #[error("{field}: moved {distance:.1} m in one step ({speed:.0} m/s): a teleport, not motion")]
+    Teleport { field: Field, distance: f32, speed: f32 },
     #[error("{field}: lane id {lane_id} is not among the lane points")]
     UnknownLane { field: Field, lane_id: u32 },
 }
@@ -122,6 +124,7 @@ impl SceneError {
             | BadStep { field, .. }
             | NotValidNow { field }
             | BadEnum { field, .. }
+            | Teleport { field, .. }
             | UnknownLane { field, .. } => Some(field),
             HistoryNotCurrent { .. } => None,
         }
@@ -184,14 +187,26 @@ fn state(base: Field, t: usize, s: &AgentState) -> Result<(), SceneError> {
     Ok(())
 }
 
-fn history(base: Field, valid: u32, hist: &[AgentState; HISTORY]) -> Result<(), SceneError> {
+fn history(base: Field, valid: u32, hist: &[AgentState; HISTORY], times: &[i64; HISTORY]) -> Result<(), SceneError> {
     if valid & (1 << (HISTORY - 1)) == 0 {
         return Err(SceneError::NotValidNow { field: base.sub("valid") });
     }
+    let mut prev: Option<usize> = None;
     for (t, s) in hist.iter().enumerate() {
-        if valid & (1 << t) != 0 {
-            state(base, t, s)?;
+        if valid & (1 << t) == 0 {
+            continue;
         }
+        state(base, t, s)?;
+        if let Some(p) = prev {
+            // Positions of consecutive valid steps must be reachable at a plausible speed.
+            let q = &hist[p];
+            let d = ((s.x - q.x).powi(2) + (s.y - q.y).powi(2)).sqrt();
+            let dt = ((times[t] - times[p]) as f64 * 1e-9) as f32;
+            if dt > 0.0 && d / dt > MAX_SPEED {
+                return Err(SceneError::Teleport { field: base.sub_at("history", t), distance: d, speed: d / dt });
+            }
+        }
+        prev = Some(t);
     }
     Ok(())
 }
@@ -239,7 +254,7 @@ pub fn validate_scene(header: &Header, scene: &SceneInput, prev_time_ns: Option<
     size(e.leaf("wheelbase"), ego.wheelbase, MAX_LENGTH)?;
     finite(e.leaf("accel"), ego.accel)?;
     finite(e.leaf("steer"), ego.steer)?;
-    history(e, ego.valid, &ego.history)?;
+    history(e, ego.valid, &ego.history, times)?;
 
     for (i, a) in scene.agents().iter().enumerate() {
         let f = Field::new("agents").at(i);
@@ -248,7 +263,7 @@ pub fn validate_scene(header: &Header, scene: &SceneInput, prev_time_ns: Option<
         }
         size(f.leaf("length"), a.length, MAX_LENGTH)?;
         size(f.leaf("width"), a.width, MAX_WIDTH)?;
-        history(f, a.valid, &a.history)?;
+        history(f, a.valid, &a.history, times)?;
     }
     for (i, p) in scene.lane_points().iter().enumerate() {
         let f = Field::new("lane_points").at(i);
@@ -463,6 +478,15 @@ mod tests {
         let e = check(&s).unwrap_err();
         assert!(matches!(e, SceneError::NotValidNow { .. }), "{e}");
         assert_eq!(field_of(e), "agents[1].valid");
+    }
+
+    #[test]
+    fn teleporting_agent_is_rejected() {
+        let mut s = valid_scene(T);
+        s.agents[0].history[HISTORY - 1].x += 50.0;
+        let e = check(&s).unwrap_err();
+        assert!(matches!(e, SceneError::Teleport { .. }), "{e}");
+        assert_eq!(field_of(e), "agents[0].history[20]");
     }
 
     #[test]
