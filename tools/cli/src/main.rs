@@ -101,7 +101,12 @@ enum Command {
         args: vigil_bench::cli::BenchArgs,
     },
     /// Inject faults into a running stack, or run a fault campaign.
-    Fault(ConfigArgs),
+    Fault {
+        #[command(flatten)]
+        cfg: ConfigArgs,
+        #[command(flatten)]
+        args: vigil_fault::cli::FaultArgs,
+    },
     /// The paper's ablations on a suite.
     Ablation(ConfigArgs),
     /// Run CommonRoad 2020a scenes closed loop through the stack.
@@ -171,9 +176,9 @@ fn dispatch(cmd: Command) -> Result<()> {
             let config = cfg.load("bench")?;
             vigil_bench::cli::bench(&config, &cfg.config, &cfg.overrides, &args)
         }
-        Command::Fault(c) => {
-            let _cfg = c.load("fault")?;
-            not_built("fault", "Fault injection")
+        Command::Fault { cfg, args } => {
+            let config = cfg.load("fault")?;
+            vigil_fault::cli::fault(&config, &cfg.source(), &args)
         }
         Command::Ablation(c) => {
             let _cfg = c.load("ablation")?;

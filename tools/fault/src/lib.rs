@@ -6,6 +6,7 @@
 //! on their own outputs; input faults publish bad scenes into the stack's input. The
 //! [`safety`] module judges every published trajectory: the one number that must stay 0.
 
+pub mod campaign;
 pub mod cli;
 pub mod inject;
 pub mod safety;

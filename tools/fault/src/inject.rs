@@ -1,0 +1,221 @@
+//! The faults themselves: signals to worker processes, fault commands to their outputs, bad
+//! scenes into the stack's input.
+
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, Result, bail};
+use vigil_interfaces::ipc::{Ipc, Publisher, Subscriber};
+use vigil_interfaces::*;
+
+/// Every fault `vigil fault` can inject.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, serde::Serialize)]
+pub enum FaultType {
+    Kill,
+    Stall,
+    Delay,
+    Drop,
+    Corrupt,
+    SceneNan,
+    SceneBackwards,
+    SceneRepeat,
+    SceneOverCapacity,
+    SceneTeleport,
+    SceneFlood,
+    SourceStop,
+}
+
+impl FaultType {
+    /// All kinds, in report order.
+    pub const ALL: [FaultType; 12] = [
+        FaultType::Kill,
+        FaultType::Stall,
+        FaultType::Delay,
+        FaultType::Drop,
+        FaultType::Corrupt,
+        FaultType::SceneNan,
+        FaultType::SceneBackwards,
+        FaultType::SceneRepeat,
+        FaultType::SceneOverCapacity,
+        FaultType::SceneTeleport,
+        FaultType::SceneFlood,
+        FaultType::SourceStop,
+    ];
+    /// Name in reports and on the command line.
+    pub fn name(self) -> &'static str {
+        match self {
+            FaultType::Kill => "kill",
+            FaultType::Stall => "stall",
+            FaultType::Delay => "delay",
+            FaultType::Drop => "drop",
+            FaultType::Corrupt => "corrupt",
+            FaultType::SceneNan => "scene_nan",
+            FaultType::SceneBackwards => "scene_backwards",
+            FaultType::SceneRepeat => "scene_repeat",
+            FaultType::SceneOverCapacity => "scene_over_capacity",
+            FaultType::SceneTeleport => "scene_teleport",
+            FaultType::SceneFlood => "scene_flood",
+            FaultType::SourceStop => "source_stop",
+        }
+    }
+}
+
+/// The worker called `name`.
+pub fn worker(name: &str) -> Result<WorkerKind> {
+    match WorkerKind::from_name(name) {
+        Some(k @ (WorkerKind::Encoder | WorkerKind::Planner | WorkerKind::Monitor | WorkerKind::Supervisor)) => Ok(k),
+        _ => bail!("unknown worker `{name}` (encoder, planner, monitor, supervisor)"),
+    }
+}
+
+/// A connection to a running stack for injecting faults.
+pub struct Injector {
+    _node: iceoryx2::node::Node<iceoryx2::prelude::ipc::Service>,
+    heartbeats: Subscriber<Heartbeat>,
+    faults: Publisher<FaultCommand>,
+    scenes: Publisher<SceneInput>,
+    scene_tap: Subscriber<SceneInput>,
+    next_id: u64,
+}
+
+impl Injector {
+    /// Connect to the stack under `prefix`.
+    pub fn connect(prefix: &str) -> Result<Self> {
+        let ipc = Ipc::new(prefix)?;
+        let node = ipc.node(&format!("fault_{}", std::process::id()))?;
+        ipc.create_all(&node)?;
+        Ok(Self {
+            heartbeats: ipc.subscriber(&node)?,
+            faults: ipc.publisher(&node)?,
+            scenes: ipc.publisher(&node)?,
+            scene_tap: ipc.subscriber(&node)?,
+            _node: node,
+            next_id: 1,
+        })
+    }
+
+    /// The PID of `kind`, learnt from its heartbeats within `timeout`.
+    pub fn pid_of(&self, kind: WorkerKind, timeout: Duration) -> Result<u32> {
+        let until = Instant::now() + timeout;
+        let mut found = None;
+        while Instant::now() < until {
+            match self.heartbeats.receive_until(until)? {
+                Some(s) => {
+                    let hb = s.payload();
+                    if hb.worker == kind as u8 && hb.state != WorkerState::Stopping as u8 {
+                        found = Some(hb.pid);
+                        // Keep reading briefly: a restarted worker's newest PID wins.
+                        if self.heartbeats.try_receive()?.is_none() {
+                            break;
+                        }
+                    }
+                }
+                None => break,
+            }
+        }
+        found.with_context(|| format!("no heartbeat from the {} within {timeout:?}: is a stack running under this prefix?", kind.name()))
+    }
+
+    /// SIGKILL the worker.
+    pub fn kill(&self, kind: WorkerKind) -> Result<u32> {
+        let pid = self.pid_of(kind, Duration::from_secs(2))?;
+        signal(pid, libc::SIGKILL)?;
+        Ok(pid)
+    }
+
+    /// SIGSTOP the worker, wait `ms`, SIGCONT.
+    pub fn stall(&self, kind: WorkerKind, ms: u64) -> Result<u32> {
+        let pid = self.pid_of(kind, Duration::from_secs(2))?;
+        signal(pid, libc::SIGSTOP)?;
+        std::thread::sleep(Duration::from_millis(ms));
+        // The supervisor may have killed it meanwhile; that is the point.
+        let _ = signal(pid, libc::SIGCONT);
+        Ok(pid)
+    }
+
+    /// Stop the worker now (SIGSTOP), to be resumed with [`Injector::resume`].
+    pub fn stop_process(&self, kind: WorkerKind) -> Result<u32> {
+        let pid = self.pid_of(kind, Duration::from_secs(2))?;
+        signal(pid, libc::SIGSTOP)?;
+        Ok(pid)
+    }
+
+    /// SIGCONT a stopped process (ignored when it is gone).
+    pub fn resume(&self, pid: u32) {
+        let _ = signal(pid, libc::SIGCONT);
+    }
+
+    /// Send a fault command to `target`'s outputs.
+    pub fn command(&mut self, target: WorkerKind, kind: FaultKind, delay_ms: u32, count: u32, duration_ms: u32) -> Result<()> {
+        let c = FaultCommand { id: self.next_id, target: target as u8, kind: kind as u8, _pad: [0; 2], delay_ms, count, duration_ms };
+        self.next_id += 1;
+        self.faults.update_connections();
+        self.faults.publish_copy(&Header::default(), &c)?;
+        Ok(())
+    }
+
+    /// The latest scene the stack was sent, if one arrives within `timeout`.
+    pub fn latest_scene(&self, timeout: Duration) -> Result<Option<(Header, Box<SceneInput>)>> {
+        let until = Instant::now() + timeout;
+        let mut last = None;
+        while let Some(s) = self.scene_tap.receive_until(if last.is_some() { Instant::now() } else { until })? {
+            last = Some((*s.user_header(), Box::new(*s.payload())));
+        }
+        Ok(last)
+    }
+
+    /// Publish a scene into the stack's input.
+    pub fn publish_scene(&self, h: &Header, s: &SceneInput) -> Result<()> {
+        self.scenes.update_connections();
+        let mut h = *h;
+        h.stamp(Stage::Source);
+        self.scenes.publish(&h, |m| *m = *s)?;
+        Ok(())
+    }
+}
+
+fn signal(pid: u32, sig: i32) -> Result<()> {
+    // SAFETY: kill(2) with a PID we learnt and a valid signal number.
+    if unsafe { libc::kill(pid as i32, sig) } != 0 {
+        bail!("signal {sig} to pid {pid}: {}", std::io::Error::last_os_error());
+    }
+    Ok(())
+}
+
+/// Turn a good scene into a bad one of `kind` (for the input faults). `prev_time_ns` is the
+/// time of the previous scene the stack received.
+pub fn corrupt_scene(kind: FaultType, h: &mut Header, s: &mut SceneInput, prev_time_ns: i64) {
+    match kind {
+        FaultType::SceneNan => {
+            s.ego.history[HISTORY - 1].x = f32::NAN;
+            if s.num_agents > 0 {
+                s.agents[0].history[HISTORY - 1].vx = f32::NAN;
+            }
+        }
+        FaultType::SceneBackwards => {
+            let t = prev_time_ns - 5 * DT_NS;
+            for k in 0..HISTORY {
+                s.history_time_ns[k] = t - (HISTORY - 1 - k) as i64 * DT_NS;
+            }
+            h.scene_time_ns = t;
+        }
+        FaultType::SceneRepeat => {
+            for k in 0..HISTORY {
+                s.history_time_ns[k] = prev_time_ns - (HISTORY - 1 - k) as i64 * DT_NS;
+            }
+            h.scene_time_ns = prev_time_ns;
+        }
+        FaultType::SceneOverCapacity => {
+            s.num_agents = MAX_AGENTS as u32 + 7;
+            s.num_lane_points = u32::MAX;
+        }
+        FaultType::SceneTeleport => {
+            let n = s.num_agents.min(MAX_AGENTS as u32) as usize;
+            if n > 0 {
+                s.agents[0].history[HISTORY - 1].x += 80.0;
+            } else {
+                s.ego.history[HISTORY - 1].y += 80.0;
+            }
+        }
+        _ => {}
+    }
+}
