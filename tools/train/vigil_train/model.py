@@ -70,6 +70,35 @@ class MHA(nn.Module):
         return self.o(out.flatten(-2))
 
 
+def fused_edge_attention(attn: MHA, edge: nn.Sequential, x, g, m):
+    """attn(x, edge(g), m) computed without materialising per-edge keys and values.
+
+    With e_j = W3 h_j + b3 (h_j the edge MLP's hidden ReLU(LN(W0 g_j + b0))), per head h:
+    k_j = (Wk_h W3) h_j + const (the constant shifts every score of a row by the same amount,
+    which softmax ignores), v_j = (Wv_h W3) h_j + (Wv_h b3 + bv_h); so the scores are
+    h_j · (W3ᵀ Wk_hᵀ q_h) and the output is (Wv_h W3) Σ_j w_j h_j + (Wv_h b3 + bv_h) Σ_j w_j.
+    Per edge only the MLP's first layer runs; mathematically identical to the reference path
+    (a unit test holds them within float tolerance). Training speed only.
+    """
+    hh, dh = attn.heads, attn.dh
+    lin0, ln, lin3 = edge[0], edge[1], edge[3]
+    hid = F.relu(ln(F.linear(g, lin0.weight, lin0.bias)))                # [..., M, D]
+    q = attn.q(x).unflatten(-1, (hh, dh))                                 # [..., h, dh]
+    wk = attn.k.weight.view(hh, dh, -1)
+    wv = attn.v.weight.view(hh, dh, -1)
+    a = torch.matmul(wk, lin3.weight)                                     # [h, dh, D]
+    bm = torch.matmul(wv, lin3.weight)                                    # [h, dh, D]
+    dv = torch.matmul(wv, lin3.bias) + attn.v.bias.view(hh, dh)           # [h, dh]
+    qt = torch.einsum("...hd,hdc->...hc", q, a)                           # [..., h, D]
+    s = torch.matmul(hid, qt.transpose(-1, -2)) / 4.0                     # [..., M, h]
+    mm = m.unsqueeze(-1).to(s.dtype)
+    s = s.masked_fill(mm == 0, -1e9)
+    w = torch.softmax(s, dim=-2) * mm                                     # [..., M, h]
+    hbar = torch.matmul(w.transpose(-1, -2), hid)                         # [..., h, D]
+    out = torch.einsum("...hc,hdc->...hd", hbar, bm) + w.sum(-2).unsqueeze(-1) * dv
+    return attn.o(out.flatten(-2))
+
+
 class Block(nn.Module):
     """Post-norm transformer block: x ← norm1(x + attn(x, e, m)); x ← norm2(x + ffn(x))."""
 
@@ -82,6 +111,12 @@ class Block(nn.Module):
 
     def forward(self, x, e, m):
         x = self.norm1(x + self.attn(x, e, m))
+        return self.norm2(x + self.ffn(x))
+
+    def forward_edges(self, x, edge: nn.Sequential, g, m, fused: bool):
+        """The block with keys/values e = edge(g) (an MLP): reference or fused path."""
+        a = fused_edge_attention(self.attn, edge, x, g, m) if fused else self.attn(x, edge(g), m)
+        x = self.norm1(x + a)
         return self.norm2(x + self.ffn(x))
 
 
@@ -99,25 +134,67 @@ def rot(c, s, v):
     return torch.stack((c * vx - s * vy, s * vx + c * vy), dim=-1)
 
 
-def bgather(src: torch.Tensor, idx: torch.Tensor) -> torch.Tensor:
-    """Per-sample gather: src [B, M, *F], idx [B, *I] (−1 allowed, read as 0) -> [B, *I, *F]."""
-    b, m = src.shape[:2]
-    feat = src.shape[2:]
-    flat = src.reshape(b * m, *feat)
-    off = torch.arange(b, device=idx.device).view(b, *([1] * (idx.dim() - 1))) * m
-    j = (idx.clamp(min=0).long() + off).reshape(-1)
-    return flat.index_select(0, j).view(*idx.shape, *feat)
+def take(src: torch.Tensor, idx: torch.Tensor) -> torch.Tensor:
+    """src [A, *F], idx [*I] (−1 allowed, read as row 0) -> [*I, *F]."""
+    return src.index_select(0, idx.clamp(min=0).reshape(-1)).view(*idx.shape, *src.shape[1:])
 
 
-def geometry(inp: dict) -> dict:
-    """Per-agent frame quantities shared by backbone and decoder."""
+class Rows:
+    """The agent rows a forward pass computes, flattened over the batch.
+
+    Row order: the B ego rows (slot 0 of each sample) first, then the SV rows sample-major.
+    `compact=False` takes every slot (the spec: invalid agents are computed like the others;
+    used for fixtures), `compact=True` only slots with agent_mask = 1 (training speed; the
+    outputs of valid agents are identical because no valid agent's neighbourhood lists an
+    invalid one; a reference to an unselected slot would be masked).
+    """
+
+    def __init__(self, inp: dict, compact: bool):
+        mask = inp["agent_mask"]
+        b, n = mask.shape
+        dev = mask.device
+        sel = (mask > 0) if compact else torch.ones_like(mask, dtype=torch.bool)
+        sv_b, sv_n = torch.nonzero(sel[:, 1:], as_tuple=True)
+        self.b, self.n, self.ne = b, n, b
+        self.rb = torch.cat((torch.arange(b, device=dev), sv_b))          # sample of each row
+        self.rn = torch.cat((torch.zeros(b, dtype=torch.long, device=dev), sv_n + 1))  # slot
+        self.a = self.rb.shape[0]
+        self.row_of = torch.full((b, n), -1, dtype=torch.long, device=dev)
+        self.row_of[self.rb, self.rn] = torch.arange(self.a, device=dev)
+
+    def per_row(self, x: torch.Tensor) -> torch.Tensor:
+        """[B, N, …] -> [A, …]"""
+        return x[self.rb, self.rn]
+
+    def agents(self, idx: torch.Tensor) -> torch.Tensor:
+        """Slot indices [B, N, M] (−1 = none) -> row indices [A, M] (−1 = none or unselected)."""
+        i = self.per_row(idx).long()
+        r = self.row_of[self.rb.unsqueeze(1), i.clamp(min=0)]
+        return torch.where(i >= 0, r, torch.full_like(r, -1))
+
+    def items(self, idx: torch.Tensor, count: int) -> torch.Tensor:
+        """Per-sample item indices [B, N, M] (lanes, obstacles) -> flat indices into [B·count]."""
+        i = self.per_row(idx).long()
+        return torch.where(i >= 0, i + (self.rb * count).unsqueeze(1), torch.full_like(i, -1))
+
+    def scatter(self, x: torch.Tensor, fill: float = 0.0) -> torch.Tensor:
+        """[A, …] -> [B, N, …] (`fill` in unselected slots)."""
+        out = x.new_full((self.b, self.n, *x.shape[1:]), fill)
+        out[self.rb, self.rn] = x
+        return out
+
+
+def geometry(inp: dict, rows: Rows | None = None) -> dict:
+    """Per-agent frame quantities shared by backbone and decoder ([B,N,…], or [A,…] per row)."""
     xy = inp["agent_xy"]
     valid = inp["agent_valid"]
     yaw = inp["agent_yaw"]
-    p = xy[:, :, H - 1]                                            # [B,N,2]
-    c, s = torch.cos(yaw), torch.sin(yaw)                          # [B,N]
-    both = (valid[:, :, H - 1] * valid[:, :, H - 2]).unsqueeze(-1)
-    d = (xy[:, :, H - 1] - xy[:, :, H - 2]) * both                 # [B,N,2] (0 unless both valid)
+    if rows is not None:
+        xy, valid, yaw = rows.per_row(xy), rows.per_row(valid), rows.per_row(yaw)
+    p = xy[..., H - 1, :]
+    c, s = torch.cos(yaw), torch.sin(yaw)
+    both = (valid[..., H - 1] * valid[..., H - 2]).unsqueeze(-1)
+    d = (xy[..., H - 1, :] - xy[..., H - 2, :]) * both          # 0 unless both valid
     return {"p": p, "c": c, "s": s, "yaw": yaw, "d": d}
 
 
@@ -135,55 +212,55 @@ class Backbone(nn.Module):
         self.la_edge = mlp(4 + LANE_ATTR)
         self.la = Block()
         self.add_module("global", Block())
+        self.fused = False
         self.modes = nn.Linear(D, K * D)
         self.modes_norm = nn.LayerNorm(D, eps=1e-5)
 
-    def forward(self, inp: dict, geo: dict):
-        xy = inp["agent_xy"]                       # [B,N,H,2]
-        valid = inp["agent_valid"]                 # [B,N,H]
-        attr = inp["agent_attr"]                   # [B,N,5]
-        b, n = xy.shape[:2]
+    def forward(self, inp: dict, rows: Rows, geo: dict):
+        xy = rows.per_row(inp["agent_xy"])          # [A,H,2]
+        valid = rows.per_row(inp["agent_valid"])    # [A,H]
+        attr = rows.per_row(inp["agent_attr"])      # [A,5]
+        a = xy.shape[0]
         p, c, s, yaw, d = geo["p"], geo["c"], geo["s"], geo["yaw"], geo["d"]
-        ci, si = c.unsqueeze(-1), s.unsqueeze(-1)  # [B,N,1]
+        ci, si = c.unsqueeze(-1), s.unsqueeze(-1)   # [A,1]
 
         # 1. node tokens
-        rel = rot_t(ci, si, xy - p.unsqueeze(2))
-        step_ok = valid[:, :, 1:] * valid[:, :, :-1]
-        dx = (xy[:, :, 1:] - xy[:, :, :-1]) * step_ok.unsqueeze(-1)
-        dx = torch.cat((torch.zeros_like(xy[:, :, :1]), dx), dim=2)
-        u = torch.cat((rel, rot_t(ci, si, dx), attr.unsqueeze(2).expand(b, n, H, AGENT_ATTR)), dim=-1)
+        rel = rot_t(ci, si, xy - p.unsqueeze(1))
+        step_ok = valid[:, 1:] * valid[:, :-1]
+        dx = (xy[:, 1:] - xy[:, :-1]) * step_ok.unsqueeze(-1)
+        dx = torch.cat((torch.zeros_like(xy[:, :1]), dx), dim=1)
+        u = torch.cat((rel, rot_t(ci, si, dx), attr.unsqueeze(1).expand(a, H, AGENT_ATTR)), dim=-1)
         u = u * valid.unsqueeze(-1)
-        z = self.node_emb(u) + self.pos_emb                         # [B,N,H,D]
+        z = self.node_emb(u) + self.pos_emb                       # [A,H,D]
 
         # 2. temporal aggregation
-        nd = self.temporal(z[:, :, H - 1], z, valid)                # [B,N,D]
+        nd = self.temporal(z[:, H - 1], z, valid)                 # [A,D]
 
         # 3. agent–agent
-        aa = inp["aa_index"]
+        aa = rows.agents(inp["aa_index"])                         # [A,Ka] rows
         m_aa = (aa >= 0).to(nd.dtype)
-        pj = bgather(p, aa)                                         # [B,N,Ka,2]
-        dj = bgather(d, aa)
-        yj = bgather(yaw, aa)                                       # [B,N,Ka]
-        dyaw = yj - yaw.unsqueeze(-1)
-        g = torch.cat((rot_t(ci, si, dj), rot_t(ci, si, pj - p.unsqueeze(2)),
+        dyaw = take(yaw, aa) - yaw.unsqueeze(-1)
+        g = torch.cat((rot_t(ci, si, take(d, aa)), rot_t(ci, si, take(p, aa) - p.unsqueeze(1)),
                        torch.cos(dyaw).unsqueeze(-1), torch.sin(dyaw).unsqueeze(-1)), dim=-1)
-        e = self.aa_edge(g) + bgather(self.aa_nbr(nd), aa)
+        e = self.aa_edge(g) + take(self.aa_nbr(nd), aa)
         nd = self.aa(nd, e, m_aa)
 
         # 4. lane–agent
-        la = inp["la_index"]
+        b, nl = inp["lane_xy"].shape[:2]
+        la = rows.items(inp["la_index"], nl)                      # [A,Kl] into [B·L]
         m_la = (la >= 0).to(nd.dtype)
-        lxy = bgather(inp["lane_xy"], la)                           # [B,N,Kl,2]
-        ldir = bgather(inp["lane_dir"], la)
-        lattr = bgather(inp["lane_attr"], la)
-        g = torch.cat((rot_t(ci, si, ldir), rot_t(ci, si, lxy - p.unsqueeze(2)), lattr), dim=-1)
-        nd = self.la(nd, self.la_edge(g), m_la)
+        g = torch.cat((rot_t(ci, si, take(inp["lane_dir"].reshape(b * nl, 2), la)),
+                       rot_t(ci, si, take(inp["lane_xy"].reshape(b * nl, 2), la) - p.unsqueeze(1)),
+                       take(inp["lane_attr"].reshape(b * nl, -1), la)), dim=-1)
+        nd = self.la.forward_edges(nd, self.la_edge, g, m_la, self.fused)
 
-        # 5. global
-        nd = getattr(self, "global")(nd, nd.unsqueeze(1), inp["agent_mask"].unsqueeze(1))
+        # 5. global: every valid agent of the same sample
+        keys = rows.row_of[rows.rb]                               # [A,N] rows of the sample
+        m_g = (keys >= 0).to(nd.dtype) * inp["agent_mask"][rows.rb]
+        nd = getattr(self, "global")(nd, take(nd, keys), m_g)
 
         # 6. multimodal projection
-        modes = self.modes_norm(self.modes(nd).view(b, n, K, D))
+        modes = self.modes_norm(self.modes(nd).view(a, K, D))
         return nd, modes
 
 
@@ -212,98 +289,102 @@ class Decoder(nn.Module):
         self.sv_head = head(4 * S)
         self.ego_conf = head(1)
         self.sv_conf = head(1)
+        # Fused edge attention (training speed); the reference path when False.
+        self.fused = False
 
-    def forward(self, inp: dict, geo: dict, node: torch.Tensor, modes: torch.Tensor,
+    def forward(self, inp: dict, rows: Rows, geo: dict, node: torch.Tensor, modes: torch.Tensor,
                 ego_traj: torch.Tensor | None = None, fixed: torch.Tensor | None = None):
-        b, n = node.shape[:2]
-        p, c, s, yaw, d = geo["p"], geo["c"], geo["s"], geo["yaw"], geo["d"]
-        c3, s3 = c.view(b, n, 1), s.view(b, n, 1)                 # broadcast over K
-        c4, s4 = c.view(b, n, 1, 1), s.view(b, n, 1, 1)           # over K and neighbours
+        """Rows as in `Rows` (ego rows [:B] first). Returns loc, scale [A,K,T,2], logits [A,K]."""
+        a = node.shape[0]
+        b = rows.ne
+        fz = self.fused
+        p, c, s, yaw = geo["p"], geo["c"], geo["s"], geo["yaw"]
+        c3, s3 = c.view(a, 1), s.view(a, 1)                       # broadcast over K
+        c4, s4 = c.view(a, 1, 1), s.view(a, 1, 1)                 # over K and neighbours
 
         # Constant context of the chunk loop.
-        aa = inp["aa_index"]                                      # [B,N,Ka]
-        m_aa = (aa >= 0).to(node.dtype).unsqueeze(2)              # [B,N,1,Ka]
-        dyaw = bgather(yaw, aa) - yaw.unsqueeze(-1)               # [B,N,Ka]
-        cs_aa = torch.stack((torch.cos(dyaw), torch.sin(dyaw)), -1).unsqueeze(2)  # [B,N,1,Ka,2]
+        aa = rows.agents(inp["aa_index"])                         # [A,Ka]
+        m_aa = (aa >= 0).to(node.dtype).unsqueeze(1)              # [A,1,Ka]
+        dyaw = take(yaw, aa) - yaw.unsqueeze(-1)                  # [A,Ka]
+        cs_aa = torch.stack((torch.cos(dyaw), torch.sin(dyaw)), -1).unsqueeze(1)  # [A,1,Ka,2]
         ka = aa.shape[-1]
 
-        ob = inp["obs_index"]                                     # [B,N,Ko]
-        m_ob = (ob >= 0).to(node.dtype).unsqueeze(2)              # [B,N,1,Ko]
-        oxy = bgather(inp["obs_xy"], ob).unsqueeze(2)             # [B,N,1,Ko,2]
-        oyaw = bgather(inp["obs_yaw"], ob) - yaw.unsqueeze(-1)
+        no = inp["obs_xy"].shape[1]
+        ob = rows.items(inp["obs_index"], no)                     # [A,Ko]
+        m_ob = (ob >= 0).to(node.dtype).unsqueeze(1)              # [A,1,Ko]
+        oxy = take(inp["obs_xy"].reshape(-1, 2), ob).unsqueeze(1)  # [A,1,Ko,2]
+        oyaw = take(inp["obs_yaw"].reshape(-1), ob) - yaw.unsqueeze(-1)
         ostat = torch.cat((torch.cos(oyaw).unsqueeze(-1), torch.sin(oyaw).unsqueeze(-1),
-                           bgather(inp["obs_size"], ob)), -1).unsqueeze(2)  # [B,N,1,Ko,4]
+                           take(inp["obs_size"].reshape(-1, 2), ob)), -1).unsqueeze(1)  # [A,1,Ko,4]
         ko = ob.shape[-1]
 
-        c0, s0 = c[:, 0].view(b, 1, 1), s[:, 0].view(b, 1, 1)
+        c0, s0 = c[:b].view(b, 1, 1), s[:b].view(b, 1, 1)
         rxy = inp["route_xy"].unsqueeze(1)                        # [B,1,R,2]
-        rstat = torch.cat((rot_t(c[:, 0].view(b, 1), s[:, 0].view(b, 1), inp["route_dir"]),
+        rstat = torch.cat((rot_t(c[:b].view(b, 1), s[:b].view(b, 1), inp["route_dir"]),
                            inp["route_attr"]), -1).unsqueeze(1)   # [B,1,R,7]
         m_r = inp["route_mask"].unsqueeze(1)                      # [B,1,R]
         nr = rxy.shape[2]
 
-        node_e = node[:, 0].unsqueeze(1).expand(b, K, D)
-        node_s = node[:, 1:].unsqueeze(2).expand(b, n - 1, K, D)
+        node_e = node[:b].unsqueeze(1).expand(b, K, D)
+        node_s = node[b:].unsqueeze(1).expand(a - b, K, D)
 
-        pk = p.unsqueeze(2)                                       # [B,N,1,2]
-        h = modes                                                 # [B,N,K,D]
-        yhat = torch.zeros(b, n, K, 2, dtype=node.dtype, device=node.device)
-        delta = (S * rot_t(c, s, d)).unsqueeze(2).expand(b, n, K, 2)
+        pk = p.unsqueeze(1)                                       # [A,1,2]
+        h = modes                                                 # [A,K,D]
+        yhat = torch.zeros(a, K, 2, dtype=node.dtype, device=node.device)
+        delta = (S * rot_t(c, s, geo["d"])).unsqueeze(1).expand(a, K, 2)
 
         if ego_traj is not None:
             if fixed is None:
                 fixed = torch.ones(b, dtype=torch.bool, device=node.device)
-            fx = fixed.view(b, 1, 1, 1, 1)
+            fx = fixed.view(b, 1, 1, 1)
             ego_traj = ego_traj.to(node.dtype)
 
         locs, scales = [], []
         for ch in range(CHUNKS):
             # 1. interaction (shared parameters): geometry of neighbours j in frame σ_i
-            w = rot(c3, s3, yhat) + pk                            # [B,N,K,2] scene (rel. origin)
+            w = rot(c3, s3, yhat) + pk                            # [A,K,2] scene (rel. origin)
             dsc = rot(c3, s3, delta)
-            wj = bgather(w, aa).transpose(2, 3)                   # [B,N,K,Ka,2]
-            dj = bgather(dsc, aa).transpose(2, 3)
-            yij = rot_t(c4, s4, wj - pk.unsqueeze(3))
+            wj = take(w, aa).transpose(1, 2)                      # [A,K,Ka,2]
+            dj = take(dsc, aa).transpose(1, 2)
+            yij = rot_t(c4, s4, wj - pk.unsqueeze(2))
             dij = rot_t(c4, s4, dj)
-            g = torch.cat((dij, yij - yhat.unsqueeze(3), cs_aa.expand(b, n, K, ka, 2)), -1)
-            h = self.int(h, self.int_edge(g), m_aa)
+            g = torch.cat((dij, yij - yhat.unsqueeze(2), cs_aa.expand(a, K, ka, 2)), -1)
+            h = self.int.forward_edges(h, self.int_edge, g, m_aa, fz)
 
             # 2. local fusion: obstacles (ego and SV parameters), route (ego)
-            rel = rot_t(c4, s4, oxy - w.unsqueeze(3))             # [B,N,K,Ko,2]
-            g = torch.cat((rel, ostat.expand(b, n, K, ko, 4)), -1)
-            he = self.ego_obs(h[:, 0], self.ego_obs_edge(g[:, 0]), m_ob[:, 0])
-            hs = self.sv_obs(h[:, 1:], self.sv_obs_edge(g[:, 1:]), m_ob[:, 1:])
-            rrel = rot_t(c0, s0, rxy - w[:, 0].unsqueeze(2))      # [B,K,R,2]
+            rel = rot_t(c4, s4, oxy - w.unsqueeze(2))             # [A,K,Ko,2]
+            g = torch.cat((rel, ostat.expand(a, K, ko, 4)), -1)
+            he = self.ego_obs.forward_edges(h[:b], self.ego_obs_edge, g[:b], m_ob[:b], fz)
+            hs = self.sv_obs.forward_edges(h[b:], self.sv_obs_edge, g[b:], m_ob[b:], fz)
+            rrel = rot_t(c0, s0, rxy - w[:b].unsqueeze(2))        # [B,K,R,2]
             g = torch.cat((rrel, rstat.expand(b, K, nr, 2 + ROUTE_ATTR)), -1)
-            he = self.ego_route(he, self.ego_route_edge(g), m_r)
+            he = self.ego_route.forward_edges(he, self.ego_route_edge, g, m_r, fz)
 
             # 3. fusion
-            f = self.ego_fuse(torch.cat((he, node_e, yhat[:, 0] / 10.0), -1))
+            f = self.ego_fuse(torch.cat((he, node_e, yhat[:b] / 10.0), -1))
             he = self.ego_fuse_norm(he + f)
-            f = self.sv_fuse(torch.cat((hs, node_s, yhat[:, 1:] / 10.0), -1))
+            f = self.sv_fuse(torch.cat((hs, node_s, yhat[b:] / 10.0), -1))
             hs = self.sv_fuse_norm(hs + f)
-            h = torch.cat((he.unsqueeze(1), hs), 1)
+            h = torch.cat((he, hs), 0)
 
             # 4. head
-            o = torch.cat((self.ego_head(he).view(b, 1, K, S, 4),
-                           self.sv_head(hs).view(b, n - 1, K, S, 4)), 1)
-            loc = yhat.unsqueeze(3) + torch.cumsum(o[..., :2], dim=3)     # [B,N,K,S,2]
+            o = torch.cat((self.ego_head(he), self.sv_head(hs)), 0).view(a, K, S, 4)
+            loc = yhat.unsqueeze(2) + torch.cumsum(o[..., :2], dim=2)     # [A,K,S,2]
             scale = F.elu(o[..., 2:]) + 1.0 + 1e-3
             if ego_traj is not None:
-                y = ego_traj[:, ch * S:(ch + 1) * S].view(b, 1, 1, S, 2).expand(b, 1, K, S, 2)
-                loc = torch.cat((torch.where(fx, y, loc[:, :1]), loc[:, 1:]), 1)
-                scale = torch.cat((torch.where(fx, torch.ones_like(y), scale[:, :1]), scale[:, 1:]), 1)
-            delta = loc[:, :, :, S - 1] - yhat
-            yhat = loc[:, :, :, S - 1]
+                y = ego_traj[:, ch * S:(ch + 1) * S].view(b, 1, S, 2).expand(b, K, S, 2)
+                loc = torch.cat((torch.where(fx, y, loc[:b]), loc[b:]), 0)
+                scale = torch.cat((torch.where(fx, torch.ones_like(y), scale[:b]), scale[b:]), 0)
+            delta = loc[:, :, S - 1] - yhat
+            yhat = loc[:, :, S - 1]
             locs.append(loc)
             scales.append(scale)
 
-        logits = torch.cat((self.ego_conf(h[:, 0]).view(b, 1, K),
-                            self.sv_conf(h[:, 1:]).view(b, n - 1, K)), 1)
+        logits = torch.cat((self.ego_conf(h[:b]), self.sv_conf(h[b:])), 0).view(a, K)
         if ego_traj is not None:
-            logits = torch.cat((torch.where(fixed.view(b, 1, 1), torch.zeros_like(logits[:, :1]),
-                                            logits[:, :1]), logits[:, 1:]), 1)
-        return torch.cat(locs, 3), torch.cat(scales, 3), logits
+            logits = torch.cat((torch.where(fixed.view(b, 1), torch.zeros_like(logits[:b]), logits[:b]),
+                                logits[b:]), 0)
+        return torch.cat(locs, 2), torch.cat(scales, 2), logits
 
 
 # ----------------------------------------------------------------------------- the network
@@ -313,22 +394,33 @@ class VigilNet(nn.Module):
         super().__init__()
         self.bb = Backbone()
         self.dec = Decoder()
+        self.compact = False
 
-    def backbone(self, inp: dict):
-        return self.bb(inp, geometry(inp))
+    def set_fast(self, on: bool = True) -> "VigilNet":
+        """Training speed: fused edge attention and only valid agent rows. Off (the default)
+        is the reference path of MODEL.md, used for fixtures."""
+        self.bb.fused = on
+        self.dec.fused = on
+        self.compact = on
+        return self
 
     def features(self, inp: dict) -> torch.Tensor:
         """Backbone context in the snapshot layout [B, N, 1+K, D]."""
-        node, modes = self.backbone(inp)
-        return torch.cat((node.unsqueeze(2), modes), 2)
+        rows = Rows(inp, self.compact)
+        node, modes = self.bb(inp, rows, geometry(inp, rows))
+        return rows.scatter(torch.cat((node.unsqueeze(1), modes), 1))
 
     def forward(self, inp: dict, ego_traj: torch.Tensor | None = None,
                 fixed: torch.Tensor | None = None, return_features: bool = False):
-        geo = geometry(inp)
-        node, modes = self.bb(inp, geo)
-        out = self.dec(inp, geo, node, modes, ego_traj, fixed)
+        """loc, scale [B,N,K,T,2], logits [B,N,K] (unselected slots when compact: loc 0,
+        scale 1, logits 0)."""
+        rows = Rows(inp, self.compact)
+        geo = geometry(inp, rows)
+        node, modes = self.bb(inp, rows, geo)
+        loc, scale, logits = self.dec(inp, rows, geo, node, modes, ego_traj, fixed)
+        out = (rows.scatter(loc), rows.scatter(scale, 1.0), rows.scatter(logits))
         if return_features:
-            return out + (torch.cat((node.unsqueeze(2), modes), 2),)
+            return out + (rows.scatter(torch.cat((node.unsqueeze(1), modes), 1)),)
         return out
 
     def mpp(self, inp: dict):

@@ -1,0 +1,244 @@
+"""Plain unittest: cd tools/train && ~/venv/bin/python -m unittest discover -s tests -v"""
+
+import os
+import sys
+import tempfile
+import unittest
+
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
+
+import numpy as np  # noqa: E402
+import torch  # noqa: E402
+
+from vigil_train import caps, export, fixtures, synth  # noqa: E402
+from vigil_train import loss as L  # noqa: E402
+from vigil_train.data import ShardDataset, ShardError, open_shard, to_torch, write_shard  # noqa: E402
+from vigil_train.model import VigilNet, geometry  # noqa: E402
+
+torch.set_num_threads(2)
+REPO = os.path.abspath(os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "..", ".."))
+RANDOM_FIX = os.path.join(REPO, "services", "model", "tests", "fixtures", "random")
+
+_CACHE = {}
+
+
+def samples(n, seed=11):
+    key = (n, seed)
+    if key not in _CACHE:
+        _CACHE[key] = [synth.make_sample(seed, i) for i in range(n)]
+    return _CACHE[key]
+
+
+def batch_of(n, seed=11):
+    s = samples(n, seed)
+    b = {k: np.stack([x[0][k] for x in s]) for k in caps.INPUT_FIELDS}
+    b.update({k: np.stack([x[1][k] for x in s]) for k in caps.TARGET_FIELDS})
+    return to_torch(b)
+
+
+def random_model(seed=7):
+    return export.randomize(VigilNet(), seed).eval()
+
+
+class Shapes(unittest.TestCase):
+    def test_output_shapes_and_names(self):
+        m = random_model()
+        b = batch_of(3)
+        with torch.no_grad():
+            loc, scale, logits, feats = m(b, return_features=True)
+            cl, cs, cg = m.cmp(b, torch.zeros(3, caps.T, 2))
+        N, K, T = caps.MODEL_AGENTS, caps.MODES, caps.HORIZON
+        self.assertEqual(tuple(loc.shape), (3, N, K, T, 2))
+        self.assertEqual(tuple(scale.shape), (3, N, K, T, 2))
+        self.assertEqual(tuple(logits.shape), (3, N, K))
+        self.assertEqual(tuple(feats.shape), (3, N, 1 + K, caps.HIDDEN))
+        self.assertEqual(tuple(cl.shape), (3, N, K, T, 2))
+        self.assertTrue(bool((scale > 1e-3).all()))
+        for t in (loc, scale, logits, feats, cl, cs, cg):
+            self.assertTrue(bool(torch.isfinite(t).all()))
+        names = set(m.state_dict())
+        for need in ["bb.pos_emb", "bb.node_emb.3.weight", "bb.temporal.attn.q.weight", "bb.aa_nbr.weight",
+                     "bb.global.ffn.2.bias", "bb.modes.weight", "bb.modes_norm.bias", "dec.int.norm2.weight",
+                     "dec.int_edge.1.weight", "dec.ego_route_edge.0.weight", "dec.sv_fuse.0.weight",
+                     "dec.ego_head.2.weight", "dec.sv_conf.2.bias", "dec.ego_fuse_norm.weight"]:
+            self.assertIn(need, names)
+        sd = m.state_dict()
+        self.assertEqual(tuple(sd["dec.ego_fuse.0.weight"].shape), (64, 130))
+        self.assertEqual(tuple(sd["dec.sv_head.2.weight"].shape), (20, 64))
+        self.assertEqual(tuple(sd["bb.modes.weight"].shape), (384, 64))
+        self.assertEqual(tuple(sd["bb.la_edge.0.weight"].shape), (64, 12))
+        self.assertEqual(tuple(sd["dec.ego_route_edge.0.weight"].shape), (64, 9))
+        self.assertTrue(all(v.dtype == torch.float32 for v in sd.values()))
+
+    def test_fast_path_matches_reference(self):
+        m = random_model()
+        b = batch_of(4)
+        geo = geometry(b)
+        ego = L.local_gt(b, geo)[:, 0]
+        fixed = torch.tensor([True, False, True, False])
+        with torch.no_grad():
+            ref = m(b, ego, fixed, return_features=True)
+            m.set_fast(True)
+            fast = m(b, ego, fixed, return_features=True)
+        valid = b["agent_mask"] > 0
+        for r, f in zip(ref, fast):
+            self.assertLess(float((r - f)[valid].abs().max()), 1e-4)
+
+    def test_batch_independence(self):
+        m = random_model()
+        b = batch_of(3)
+        one = {k: v[1:2] for k, v in b.items()}
+        with torch.no_grad():
+            full = m(b)
+            single = m(one)
+        for x, y in zip(full, single):
+            self.assertLess(float((x[1:2] - y).abs().max()), 1e-5)
+
+
+class Causality(unittest.TestCase):
+    def test_cmp_is_temporally_causal(self):
+        m = random_model()
+        b = batch_of(2)
+        geo = geometry(b)
+        ego = L.local_gt(b, geo)[:, 0].clone()
+        for tau in (10, 37, 60):
+            ego2 = ego.clone()
+            ego2[:, tau:] += torch.tensor([0.0, 4.0])   # steps tau+1.. change (row t = step t+1)
+            with torch.no_grad():
+                l1, s1, g1 = m.cmp(b, ego)
+                l2, s2, g2 = m.cmp(b, ego2)
+            sv = b["agent_mask"][:, 1:] > 0
+            a1, a2 = l1[:, 1:][sv], l2[:, 1:][sv]
+            # SV outputs up to step tau are unchanged, bit for bit
+            self.assertTrue(torch.equal(a1[:, :, :tau], a2[:, :, :tau]), f"tau={tau}")
+            self.assertTrue(torch.equal(s1[:, 1:][sv][:, :, :tau], s2[:, 1:][sv][:, :, :tau]))
+            # ... and change afterwards
+            self.assertGreater(float((a1[:, :, tau:] - a2[:, :, tau:]).abs().max()), 1e-6, f"tau={tau}")
+            # the ego rollout is the fixed one, scale 1, logits 0
+            self.assertTrue(torch.equal(l2[:, 0], ego2.unsqueeze(1).expand(-1, caps.MODES, -1, -1)))
+            self.assertTrue(bool((s2[:, 0] == 1).all()) and bool((g2[:, 0] == 0).all()))
+
+    def test_mpp_sv_depends_on_ego_rollout(self):
+        # CMP with a different ego changes SV predictions (the SVs condition on the ego)
+        m = random_model()
+        b = batch_of(2)
+        with torch.no_grad():
+            a = m.cmp(b, torch.zeros(2, caps.T, 2))[0]
+            c = m.cmp(b, torch.cumsum(torch.full((2, caps.T, 2), 1.0), 1))[0]
+        sv = b["agent_mask"][:, 1:] > 0
+        self.assertGreater(float((a[:, 1:][sv] - c[:, 1:][sv]).abs().max()), 1e-4)
+
+
+class Loss(unittest.TestCase):
+    def test_loss_finite_and_teacher_forcing_blocks_ego_gradients(self):
+        m = random_model().train().set_fast(True)
+        b = batch_of(4)
+        geo = geometry(b)
+        ego = L.local_gt(b, geo)[:, 0]
+        fixed = torch.ones(4, dtype=torch.bool)
+        out = m(b, ego, fixed)
+        total, parts = L.loss(out, b, geo, fixed)
+        self.assertTrue(all(np.isfinite(v) for v in parts.values()), parts)
+        total.backward()
+        ego_grad = sum(float(p.grad.abs().sum()) for n, p in m.named_parameters()
+                       if n.startswith(("dec.ego_head", "dec.ego_conf", "dec.ego_fuse", "dec.ego_route")) and p.grad is not None)
+        sv_grad = sum(float(p.grad.abs().sum()) for n, p in m.named_parameters()
+                      if n.startswith("dec.sv_head") and p.grad is not None)
+        self.assertEqual(ego_grad, 0.0)
+        self.assertGreater(sv_grad, 0.0)
+
+    def test_teacher_mask(self):
+        b = batch_of(8)
+        f = L.teacher_mask(b, 0.5, torch.Generator().manual_seed(0))
+        self.assertEqual(int(f.sum()), 4)
+
+    def test_tiny_overfit(self):
+        torch.manual_seed(0)
+        m = VigilNet().set_fast(True).train()
+        b = batch_of(16, seed=5)
+        geo = geometry(b)
+        ego = L.local_gt(b, geo)[:, 0]
+        gen = torch.Generator().manual_seed(0)
+        opt = torch.optim.Adam(m.parameters(), lr=3e-3)
+        losses = []
+        for _ in range(40):
+            fixed = L.teacher_mask(b, 0.5, gen)
+            total, parts = L.loss(m(b, ego, fixed), b, geo, fixed)
+            opt.zero_grad()
+            total.backward()
+            torch.nn.utils.clip_grad_norm_(m.parameters(), 5.0)
+            opt.step()
+            losses.append(parts["loss"])
+        first, last = np.mean(losses[:3]), np.mean(losses[-3:])
+        self.assertLess(last, first - 0.5 * abs(first) if first > 0 else first - 1.0, losses)
+
+
+class Data(unittest.TestCase):
+    def test_shard_round_trip_and_errors(self):
+        s = samples(5)
+        with tempfile.TemporaryDirectory() as d:
+            write_shard(os.path.join(d, "shard_00000.safetensors"), s[:3])
+            write_shard(os.path.join(d, "shard_00001.safetensors"), s[3:])
+            for in_ram in (True, False):
+                ds = ShardDataset(d, in_ram=in_ram)
+                self.assertEqual(len(ds), 5)
+                got = ds.batch([4, 0, 3])
+                for j, i in enumerate([4, 0, 3]):
+                    for k in caps.INPUT_FIELDS:
+                        np.testing.assert_array_equal(got[k][j], s[i][0][k])
+                    np.testing.assert_array_equal(got["fut_xy"][j], s[i][1]["fut_xy"])
+                    np.testing.assert_array_equal(got["meta"][j], s[i][2])
+            from safetensors.numpy import save_file
+            bad = os.path.join(d, "bad.safetensors")
+            arr = {k: v for k, v in open_shard(os.path.join(d, "shard_00000.safetensors")).items()}
+            arr = {k: np.ascontiguousarray(v) for k, v in arr.items()}
+            arr["origin"] = np.zeros((3, 3), np.float32)
+            save_file(arr, bad)
+            with self.assertRaises(ShardError) as e:
+                open_shard(bad)
+            self.assertIn("`origin`", str(e.exception))
+
+    def test_synthetic_samples_are_plausible(self):
+        for inp, tgt, meta in samples(6):
+            na = int(inp["num_agents"])
+            self.assertGreaterEqual(na, 1)
+            self.assertTrue(np.all(inp["agent_mask"][:na] == 1) and np.all(inp["agent_mask"][na:] == 0))
+            self.assertTrue(np.all(inp["agent_valid"][:na, -1] == 1))
+            np.testing.assert_allclose(inp["agent_xy"][0, -1], 0.0, atol=1e-4)
+            self.assertTrue(np.all(inp["aa_index"][:na] < na))
+            # the ego moves roughly along its heading
+            d = tgt["fut_xy"][0, 9] - inp["agent_xy"][0, -1]
+            if np.hypot(*d) > 1.0:
+                yaw = inp["agent_yaw"][0]
+                self.assertGreater(np.cos(yaw) * d[0] + np.sin(yaw) * d[1], 0.5 * np.hypot(*d))
+
+
+class ExportAndFixtures(unittest.TestCase):
+    def test_export_round_trip(self):
+        m = random_model(3)
+        with tempfile.TemporaryDirectory() as d:
+            cfg = export.export(m, d, {"samples": 0})
+            self.assertEqual(cfg["agents"], 33)
+            m2 = export.load_exported(d)
+        for (k, v), (k2, v2) in zip(m.state_dict().items(), m2.state_dict().items()):
+            self.assertEqual(k, k2)
+            self.assertTrue(torch.equal(v, v2))
+
+    def test_committed_random_fixtures_reproduce(self):
+        """The committed fixtures come from this code: a change to the model shows here."""
+        from safetensors.numpy import load_file
+        path = os.path.join(RANDOM_FIX, "parity.safetensors")
+        if not os.path.exists(path):
+            self.skipTest("no committed fixtures")
+        m = export.load_exported(RANDOM_FIX)
+        f = load_file(path)
+        ref = fixtures.reference(m, [{k: f[k][i] for k in caps.INPUT_FIELDS} for i in range(len(f["origin"]))],
+                                 f["ego_rollout"])
+        mask = f["agent_mask"] > 0
+        for k, v in ref.items():
+            self.assertLess(float(np.abs(v - f[k])[mask].max()), 1e-5, k)
+
+
+if __name__ == "__main__":
+    unittest.main()

@@ -1,0 +1,198 @@
+"""The paper's loss (§3.4) as MODEL.md "Loss" and its [train] clarifications state it, and the
+open-loop metrics used by validation and evaluate.py.
+
+    L = L_reg(k*) + L_reg(k°) + α₁ L_conf + α₂ L_obs
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+import torch.nn.functional as F
+
+from .caps import HORIZON, K
+from .model import geometry, rot_t
+
+ALPHA_CONF = 1.0
+ALPHA_OBS = 0.1
+SOFT_A = 1.0
+OBS_NEAR = 10.0     # m from the ego's GT path
+OBS_FLOOR = 3.0     # m from μ
+
+
+def local_gt(batch: dict, geo: dict) -> torch.Tensor:
+    """Ground truth in each agent's frame: ȳ_i^t = Rᵀ_i (y_i^t − p_i), [B,N,T,2]."""
+    c, s = geo["c"].unsqueeze(-1), geo["s"].unsqueeze(-1)
+    return rot_t(c, s, batch["fut_xy"] - geo["p"].unsqueeze(2))
+
+
+def last_valid(v: torch.Tensor) -> torch.Tensor:
+    """Index of the last valid step [B,N] (0 when none)."""
+    t = torch.arange(1, v.shape[-1] + 1, device=v.device, dtype=v.dtype)
+    return ((v > 0) * t).argmax(-1)
+
+
+def at_step(x: torch.Tensor, tau: torch.Tensor) -> torch.Tensor:
+    """x [B,N,K,T,2] at step tau [B,N] -> [B,N,K,2]."""
+    b, n, k = x.shape[:3]
+    idx = tau.view(b, n, 1, 1, 1).expand(b, n, k, 1, 2)
+    return x.gather(3, idx).squeeze(3)
+
+
+def pick_mode(x: torch.Tensor, k: torch.Tensor) -> torch.Tensor:
+    """x [B,N,K,...] at mode k [B,N] -> [B,N,...]."""
+    shape = x.shape
+    idx = k.view(shape[0], shape[1], 1, *([1] * (x.dim() - 3))).expand(shape[0], shape[1], 1, *shape[3:])
+    return x.gather(2, idx).squeeze(2)
+
+
+def teacher_mask(batch: dict, rho: float, gen: torch.Generator | None = None) -> torch.Tensor:
+    """round(ρ·B) samples at random among those whose ego future is valid at every step."""
+    ok = (batch["fut_valid"][:, 0] > 0).all(-1)
+    b = ok.shape[0]
+    n = int(round(rho * b))
+    fixed = torch.zeros(b, dtype=torch.bool)
+    cand = torch.nonzero(ok).flatten()
+    if n > 0 and len(cand) > 0:
+        perm = cand[torch.randperm(len(cand), generator=gen)[:n]]
+        fixed[perm] = True
+    return fixed
+
+
+def loss(out, batch: dict, geo: dict, fixed: torch.Tensor | None = None):
+    """Total loss and its parts (floats) for one batch. `fixed` [B]: teacher-forced samples."""
+    loc, scale, logits = out
+    b, n = logits.shape[:2]
+    y = local_gt(batch, geo)                                     # [B,N,T,2]
+    v = batch["fut_valid"]                                       # [B,N,T]
+    has = batch["agent_mask"] * (v.sum(-1) > 0)                  # [B,N]
+    w = has.clone()
+    if fixed is not None:
+        w[:, 0] = w[:, 0] * (~fixed).to(w.dtype)
+    tau = last_valid(v)
+    y_tau = y.gather(2, tau.view(b, n, 1, 1).expand(b, n, 1, 2)).squeeze(2)   # [B,N,2]
+    loc_tau = at_step(loc, tau)                                  # [B,N,K,2]
+    diff_tau = loc_tau - y_tau.unsqueeze(2)
+    k_star = diff_tau.norm(dim=-1).argmin(-1)                    # [B,N]
+    k_conf = logits.argmax(-1)
+
+    nll = (torch.log(2 * scale) + (y.unsqueeze(2) - loc).abs() / scale).sum(-1)   # [B,N,K,T]
+    vw = v * w.unsqueeze(-1)
+    cnt = vw.sum().clamp(min=1.0)
+    l_star = (pick_mode(nll, k_star) * vw).sum() / cnt
+    l_conf_mode = (pick_mode(nll, k_conf) * vw).sum() / cnt
+    l_reg = l_star + l_conf_mode
+
+    q = torch.softmax(-SOFT_A * diff_tau.abs().sum(-1), -1).detach()
+    logp = F.log_softmax(logits, -1)
+    l_cls = -((q * logp).sum(-1) * w).sum() / (K * w.sum().clamp(min=1.0))
+
+    # obstacle penalty on the ego's most confident mode (MPP samples)
+    ego_w = w[:, 0]                                             # [B]
+    c0, s0 = geo["c"][:, 0].view(b, 1), geo["s"][:, 0].view(b, 1)
+    ob = rot_t(c0, s0, batch["obs_xy"] - geo["p"][:, :1])       # [B,O,2] in σ_0
+    v0 = v[:, 0]                                                # [B,T]
+    dist = (y[:, 0].unsqueeze(2) - ob.unsqueeze(1)).norm(dim=-1)            # [B,T,O]
+    dist = torch.where(v0.unsqueeze(-1) > 0, dist, torch.full_like(dist, math.inf))
+    near = (dist.min(1).values <= OBS_NEAR) & (batch["obs_mask"] > 0)       # [B,O]
+    mu = pick_mode(loc[:, :1], k_conf[:, :1]).squeeze(1)        # [B,T,2]
+    bs = pick_mode(scale[:, :1], k_conf[:, :1]).squeeze(1).detach()
+    u = ob.unsqueeze(1) - mu.unsqueeze(2)                       # [B,T,O,2]
+    r = u.norm(dim=-1, keepdim=True)
+    u = torch.where(r < OBS_FLOOR, u, (u * OBS_FLOOR / r.clamp(min=1e-6)).detach())
+    logd = (-torch.log(2 * bs).unsqueeze(2) - u.abs() / bs.unsqueeze(2)).sum(-1)   # [B,T,O]
+    ow = near.unsqueeze(1).to(v.dtype) * v0.unsqueeze(-1) * ego_w.view(b, 1, 1)
+    l_obs = (logd * ow).sum() / ow.sum().clamp(min=1.0)
+
+    total = l_reg + ALPHA_CONF * l_cls + ALPHA_OBS * l_obs
+    parts = {"loss": total.item(), "reg_star": l_star.item(), "reg_conf": l_conf_mode.item(),
+             "conf": l_cls.item(), "obs": l_obs.item()}
+    return total, parts
+
+
+# ----------------------------------------------------------------------------- metrics
+
+def cv_baseline(geo: dict, t: int = HORIZON) -> torch.Tensor:
+    """Constant velocity in each agent's frame: step s at s · Rᵀ_i d_i, [B,N,T,2]."""
+    d = rot_t(geo["c"], geo["s"], geo["d"])                      # [B,N,2]
+    steps = torch.arange(1, t + 1, dtype=d.dtype).view(1, 1, t, 1)
+    return d.unsqueeze(2) * steps
+
+
+class Metrics:
+    """Accumulates open-loop metrics (sums and counts) over batches."""
+
+    def __init__(self):
+        self.s = {}
+
+    def add(self, name, total, count):
+        a, c = self.s.get(name, (0.0, 0.0))
+        self.s[name] = (a + float(total), c + float(count))
+
+    def result(self) -> dict:
+        return {k: (a / c if c > 0 else float("nan")) for k, (a, c) in self.s.items()}
+
+    def update(self, out, batch, geo, prefix="", cv=True, ego=True, sv=True, select=None):
+        loc, scale, logits = out
+        b, n = logits.shape[:2]
+        y = local_gt(batch, geo)
+        v = batch["fut_valid"]
+        has = batch["agent_mask"] * (v.sum(-1) > 0)
+        if select is not None:
+            has = has * select.view(b, 1).to(has.dtype)
+        tau = last_valid(v)
+        err = (loc - y.unsqueeze(2)).norm(dim=-1)               # [B,N,K,T]
+        vt = v.sum(-1).clamp(min=1.0)
+        ade_k = (err * v.unsqueeze(2)).sum(-1) / vt.unsqueeze(-1)   # [B,N,K]
+        fde_k = err.gather(3, tau.view(b, n, 1, 1).expand(b, n, K, 1)).squeeze(-1)
+        top = logits.argmax(-1)
+        ade_top = pick_mode(ade_k, top)
+        fde_top = pick_mode(fde_k, top)
+        if ego:
+            he = has[:, 0]
+            self.add(prefix + "ego_ade", (ade_top[:, 0] * he).sum(), he.sum())
+            self.add(prefix + "ego_fde", (fde_top[:, 0] * he).sum(), he.sum())
+            self.add(prefix + "ego_minade", (ade_k[:, 0].min(-1).values * he).sum(), he.sum())
+        if sv:
+            hs = has[:, 1:]
+            cnt = hs.sum()
+            self.add(prefix + "sv_minade", (ade_k[:, 1:].min(-1).values * hs).sum(), cnt)
+            mf = fde_k[:, 1:].min(-1).values
+            self.add(prefix + "sv_minfde", (mf * hs).sum(), cnt)
+            self.add(prefix + "sv_miss2", ((mf > 2.0).to(hs.dtype) * hs).sum(), cnt)
+            self.add(prefix + "sv_ade", (ade_top[:, 1:] * hs).sum(), cnt)
+            self.add(prefix + "sv_fde", (fde_top[:, 1:] * hs).sum(), cnt)
+        if cv:
+            cvl = cv_baseline(geo)
+            e = (cvl - y).norm(dim=-1)                          # [B,N,T]
+            ade = (e * v).sum(-1) / vt
+            fde = e.gather(2, tau.view(b, n, 1)).squeeze(-1)
+            if ego:
+                he = has[:, 0]
+                self.add("cv_ego_ade", (ade[:, 0] * he).sum(), he.sum())
+                self.add("cv_ego_fde", (fde[:, 0] * he).sum(), he.sum())
+            if sv:
+                hs = has[:, 1:]
+                self.add("cv_sv_ade", (ade[:, 1:] * hs).sum(), hs.sum())
+                self.add("cv_sv_fde", (fde[:, 1:] * hs).sum(), hs.sum())
+                self.add("cv_sv_miss2", ((fde[:, 1:] > 2.0).to(hs.dtype) * hs).sum(), hs.sum())
+
+
+@torch.no_grad()
+def evaluate_batches(model, batches, threads=None):
+    """Open-loop metrics over an iterable of torch batches: MPP for everything, and CMP with
+    the ego fixed to its ground truth vs MPP on the same samples (ego future fully valid)."""
+    model.eval()
+    m = Metrics()
+    for batch in batches:
+        geo = geometry(batch)
+        out = model(batch)
+        m.update(out, batch, geo)
+        ok = (batch["fut_valid"][:, 0] > 0).all(-1)
+        if ok.any():
+            ego = local_gt(batch, geo)[:, 0]
+            cout = model(batch, ego)
+            m.update(cout, batch, geo, prefix="cmp_", cv=False, ego=False, select=ok)
+            m.update(out, batch, geo, prefix="mppc_", cv=False, ego=False, select=ok)
+    return m.result()
