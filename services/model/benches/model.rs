@@ -1,1 +1,198 @@
-fn main() {}
+//! Latency of the network on one core at 32 surrounding vehicles: backbone, MPP and CMP decode
+//! (p50 / p99 over ≥ 200 runs after warm-up), the GFLOP/s of the GEMMs they issue, and faer's
+//! GEMM throughput on the same shapes measured in the same run.
+//!
+//! `cargo bench -p vigil-model --bench model [-- --runs N]`
+//!
+//! Weights: `config/model/` when it holds a checkpoint, else seeded random ones (the FLOPs do not
+//! depend on the values). Scene: sample 0 of the committed parity fixture (a full scene, 33
+//! slots), so the numbers are for the real neighbourhood structure.
+//!
+//! `gemm_efficiency` = (time the issued GEMMs take at faer's isolated, hot-cache speed) ÷ (time
+//! of the whole pass): 1.0 would mean the pass is nothing but GEMMs at peak.
+
+use std::path::Path;
+use std::time::Instant;
+
+use vigil_interfaces::*;
+use vigil_model::linalg::{self, Shape};
+use vigil_model::{Decoded, Model, Weights, Workspace};
+
+struct Pass {
+    name: &'static str,
+    times_ms: Vec<f64>,
+    flops: u64,
+    calls: u64,
+    shapes: Vec<Shape>,
+}
+
+impl Pass {
+    fn pct(&self, p: f64) -> f64 {
+        let mut t = self.times_ms.clone();
+        t.sort_by(f64::total_cmp);
+        let i = ((t.len() as f64 - 1.0) * p).round() as usize;
+        t[i]
+    }
+}
+
+/// Time `f` `runs` times after `warm` warm-up runs; also record the GEMMs of one run.
+fn measure(name: &'static str, runs: usize, warm: usize, mut f: impl FnMut()) -> Pass {
+    for _ in 0..warm {
+        f();
+    }
+    linalg::reset_stats();
+    f();
+    let st = linalg::stats();
+    let mut times_ms = Vec::with_capacity(runs);
+    for _ in 0..runs {
+        let t = Instant::now();
+        f();
+        times_ms.push(t.elapsed().as_secs_f64() * 1e3);
+    }
+    Pass { name, times_ms, flops: st.flops, calls: st.calls, shapes: st.shapes().to_vec() }
+}
+
+/// Best time of one GEMM of shape (m, k, n) in isolation, hot cache, the forward pass's layout
+/// (row-major x and y, W `[n][k]`), in seconds.
+fn gemm_time(s: &Shape) -> f64 {
+    let (m, k, n) = (s.m as usize, s.k as usize, s.n as usize);
+    let x: Vec<f32> = (0..m * k).map(|i| ((i * 7919) % 13) as f32 * 0.1 - 0.6).collect();
+    let w: Vec<f32> = (0..n * k).map(|i| ((i * 104729) % 11) as f32 * 0.1 - 0.5).collect();
+    let mut y = vec![0.0f32; m * n];
+    let reps = (2e7 / (2.0 * (m * k * n) as f64)).clamp(20.0, 20000.0) as usize;
+    let mut best = f64::MAX;
+    for _ in 0..7 {
+        let t = Instant::now();
+        for _ in 0..reps {
+            linalg::xwt(&mut y, n, &x, k, &w, k, m, k, n, false);
+        }
+        best = best.min(t.elapsed().as_secs_f64() / reps as f64);
+    }
+    std::hint::black_box(&y);
+    best
+}
+
+/// Run one pass `runs` times and nothing else (no GEMM calibration), for `perf record`.
+fn profile(only: &str, runs: usize) {
+    let (model, _) = setup_model();
+    let input = &setup_scene()[0];
+    let rollout = rollout();
+    let mut ws = Workspace::new(&model);
+    let mut feats = Box::new([0.0f32; SNAPSHOT_FEATURES]);
+    let mut out = Decoded::boxed();
+    model.backbone(input, &mut ws, &mut feats);
+    let t = Instant::now();
+    for _ in 0..runs {
+        match only {
+            "backbone" => model.backbone(input, &mut ws, &mut feats),
+            "cmp" => model.decode_cmp(input, &feats, &rollout, &mut ws, &mut out),
+            _ => model.decode_mpp(input, &feats, &mut ws, &mut out),
+        }
+    }
+    println!("{only}: {:.3} ms per run", t.elapsed().as_secs_f64() * 1e3 / runs as f64);
+}
+
+fn setup_model() -> (Model, &'static str) {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let cfg = root.join("../../config/model");
+    if cfg.join("model.safetensors").exists() {
+        (Model::load(&cfg).expect("config/model"), "config/model (trained)")
+    } else {
+        (Model::from_weights(&Weights::random(1)).expect("random weights"), "random (seed 1)")
+    }
+}
+
+fn setup_scene() -> Vec<Box<ModelInput>> {
+    let fixture = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/random/parity.safetensors");
+    vigil_model::dataset::read_inputs(&fixture).unwrap_or_else(|e| panic!("scene: {e}"))
+}
+
+/// A plausible ego plan: 12 m/s straight ahead, in the ego frame.
+fn rollout() -> [[f32; 2]; HORIZON] {
+    let mut rollout = [[0.0f32; 2]; HORIZON];
+    for (t, r) in rollout.iter_mut().enumerate() {
+        *r = [(t + 1) as f32 * 1.2, 0.0];
+    }
+    rollout
+}
+
+fn main() {
+    let mut runs = 300usize;
+    let args: Vec<String> = std::env::args().collect();
+    if let Some(i) = args.iter().position(|a| a == "--runs") {
+        runs = args.get(i + 1).and_then(|v| v.parse().ok()).unwrap_or(runs);
+    }
+    // `--only mpp` (or backbone, cmp): loop that pass alone, for a profiler.
+    if let Some(i) = args.iter().position(|a| a == "--only") {
+        let only = args.get(i + 1).cloned().unwrap_or_default();
+        return profile(&only, runs);
+    }
+    let (model, which) = setup_model();
+    let inputs = setup_scene();
+    let input = &inputs[0];
+    let svs = input.agent_mask.iter().skip(1).filter(|m| **m != 0.0).count();
+    let rollout = rollout();
+
+    let mut ws = Workspace::new(&model);
+    let mut feats = Box::new([0.0f32; SNAPSHOT_FEATURES]);
+    let mut out = Decoded::boxed();
+    model.backbone(input, &mut ws, &mut feats);
+
+    println!("vigil-model bench: weights {which}, {svs} SVs ({} slots), one core, {runs} runs", input.num_agents);
+    let bb = measure("backbone", runs, 30, || model.backbone(input, &mut ws, &mut feats));
+    let cmp = measure("cmp", runs, 10, || model.decode_cmp(input, &feats, &rollout, &mut ws, &mut out));
+    let mpp = measure("mpp", runs, 10, || model.decode_mpp(input, &feats, &mut ws, &mut out));
+
+    println!(
+        "{:<9} {:>9} {:>9} {:>9} {:>7} {:>9} {:>10} {:>10} {:>8}",
+        "pass", "p50 ms", "p99 ms", "min ms", "gemms", "MFLOP", "GFLOP/s", "peak GF/s", "gemm %"
+    );
+    let mut tot_p50 = 0.0;
+    let mut tot_peak = 0.0;
+    let mut all = [bb, cmp, mpp];
+    for p in &mut all {
+        let peak_s: f64 = p.shapes.iter().map(|s| gemm_time(s) * s.count as f64).sum();
+        let p50 = p.pct(0.5);
+        let achieved = p.flops as f64 / (p50 * 1e-3) / 1e9;
+        let peak = p.flops as f64 / peak_s / 1e9;
+        tot_p50 += p50;
+        tot_peak += peak_s * 1e3;
+        println!(
+            "{:<9} {:>9.3} {:>9.3} {:>9.3} {:>7} {:>9.1} {:>10.1} {:>10.1} {:>7.0}%",
+            p.name,
+            p50,
+            p.pct(0.99),
+            p.pct(0.0),
+            p.calls,
+            p.flops as f64 / 1e6,
+            achieved,
+            peak,
+            100.0 * peak_s * 1e3 / p50
+        );
+        if std::env::var_os("VIGIL_BENCH_SHAPES").is_some() {
+            let mut sh = p.shapes.clone();
+            sh.sort_by_key(|s| std::cmp::Reverse(s.flops() * s.count as u64));
+            for s in sh {
+                let t = gemm_time(&s);
+                println!(
+                    "    {:>5}x{:<4}x{:<4} ×{:<4} {:>7.2} MFLOP  {:>6.1} GF/s  {:>7.3} ms",
+                    s.m,
+                    s.k,
+                    s.n,
+                    s.count,
+                    (s.flops() * s.count as u64) as f64 / 1e6,
+                    s.flops() as f64 / t / 1e9,
+                    t * s.count as f64 * 1e3
+                );
+            }
+        }
+    }
+    let [bb, cmp, mpp] = &all;
+    println!(
+        "backbone_p50_ms: {:.3}  cmp_p50_ms: {:.3}  mpp_p50_ms: {:.3}  gemm_efficiency: {:.2}",
+        bb.pct(0.5),
+        cmp.pct(0.5),
+        mpp.pct(0.5),
+        tot_peak / tot_p50
+    );
+}

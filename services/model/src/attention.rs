@@ -20,7 +20,7 @@ use vigil_interfaces::caps::HIDDEN;
 
 use crate::layers::{LayerNorm, Linear, Mlp, Tail};
 use crate::linalg::xwt;
-use crate::simd::{dot, exp, vectorize};
+use crate::simd::{axpy, dot, exp, softmax};
 use crate::weights::{HEAD_DIM, HEADS, LoadError, Weights};
 
 const D: usize = HIDDEN;
@@ -88,6 +88,10 @@ pub struct Scratch {
     pub rbar: Vec<f32>,
     pub wsum: Vec<f32>,
     pub eh: Vec<f32>,
+    /// Queries of an [`EdgeBlock`] call that have at least one key, and their inputs.
+    pub qrows: Vec<usize>,
+    pub xg: Vec<f32>,
+    pub og: Vec<f32>,
 }
 
 impl Scratch {
@@ -103,6 +107,9 @@ impl Scratch {
             rbar: vec![0.0; rows * HEADS * D],
             wsum: vec![0.0; rows * HEADS],
             eh: vec![0.0; keys * D],
+            qrows: vec![0; rows],
+            xg: vec![0.0; rows * D],
+            og: vec![0.0; rows * D],
         }
     }
 }
@@ -133,34 +140,7 @@ impl Block {
         };
         self.q.forward(x, D, &mut s.q, D, m);
         self.kv.forward(e, D, &mut s.kv, 2 * D, nk);
-        let (q, kv, att) = (&s.q, &s.kv, &mut s.att);
-        vectorize(|| {
-            let mut sc = [0.0f32; MAX_KEYS];
-            let mut ok = [false; MAX_KEYS];
-            for r in 0..m {
-                let range = keys.range(r);
-                let n = range.len();
-                for (t, j) in range.clone().enumerate() {
-                    ok[t] = mask[j] != 0.0;
-                }
-                for h in 0..HEADS {
-                    let qh = &q[r * D + h * HEAD_DIM..r * D + (h + 1) * HEAD_DIM];
-                    for (t, j) in range.clone().enumerate() {
-                        let kh = &kv[j * 2 * D + h * HEAD_DIM..j * 2 * D + (h + 1) * HEAD_DIM];
-                        sc[t] = dot(qh, kh) / 4.0;
-                    }
-                    masked_softmax(&mut sc[..n], &ok[..n]);
-                    let out = &mut att[r * D + h * HEAD_DIM..r * D + (h + 1) * HEAD_DIM];
-                    out.fill(0.0);
-                    for (t, j) in range.clone().enumerate() {
-                        if ok[t] {
-                            let vh = &kv[j * 2 * D + D + h * HEAD_DIM..j * 2 * D + D + (h + 1) * HEAD_DIM];
-                            crate::simd::axpy(out, sc[t], vh);
-                        }
-                    }
-                }
-            }
-        });
+        block_attention(&s.q, &s.kv, keys, mask, m, &mut s.att);
         self.tail.forward(x, &s.att, &mut s.tmp, &mut s.hid, m);
     }
 }
@@ -234,78 +214,149 @@ impl EdgeBlock {
         })
     }
 
-    /// `x[m×D] ← Block(x, MLP(g), mask)` with `e` edges per query: `geom` `[m·e × inp]`, `mask`
-    /// `[m·e]`.
-    pub fn forward(&self, x: &mut [f32], m: usize, geom: &[f32], e: usize, mask: &[f32], s: &mut Scratch) {
+    /// `x[m×D] ← Block(x, MLP(g), ·)` over compacted edges: query `r`'s keys are the valid edges
+    /// `start[r] .. start[r + 1]` of `geom` (`[start[m] × inp]`; masked edges are simply absent).
+    ///
+    /// Queries without a key get attention `o.bias` exactly (zero weights), so the q, q̃, value
+    /// and `o` products run only on the queries that have keys.
+    pub fn forward(&self, x: &mut [f32], m: usize, geom: &[f32], start: &[u32], s: &mut Scratch) {
         if m == 0 {
             return;
         }
-        let ne = m * e;
-        // Edge hidden r = ReLU(LN(W0 g + b0)).
-        self.edge0.forward(geom, self.inp, &mut s.eh, D, ne);
-        self.edge_ln.apply(&mut s.eh, D, ne, true);
-        // q, then q̃_h per head.
-        self.q.forward(x, D, &mut s.q, D, m);
-        for h in 0..HEADS {
-            xwt(
-                &mut s.qt[h * D..],
-                HEADS * D,
-                &s.q[h * HEAD_DIM..],
-                D,
-                &self.qk[h * D * HEAD_DIM..(h + 1) * D * HEAD_DIM],
-                HEAD_DIM,
-                m,
-                HEAD_DIM,
-                D,
-                false,
-            );
+        let ne = start[m] as usize;
+        let mut nq = 0;
+        for r in 0..m {
+            if start[r + 1] > start[r] {
+                s.qrows[nq] = r;
+                nq += 1;
+            }
         }
-        // Scores, softmax, r̄_h = Σ_j w_j r_j.
-        let (qt, eh, rbar, wsum) = (&s.qt, &s.eh, &mut s.rbar, &mut s.wsum);
-        vectorize(|| {
-            let mut sc = [[0.0f32; MAX_KEYS]; HEADS];
-            let mut ok = [false; MAX_KEYS];
-            for r in 0..m {
-                for t in 0..e {
-                    ok[t] = mask[r * e + t] != 0.0;
+        if nq > 0 {
+            // Edge hidden r = ReLU(LN(W0 g + b0)).
+            self.edge0.forward_raw(geom, self.inp, &mut s.eh, D, ne);
+            self.edge_ln.apply_biased(&mut s.eh, D, ne, &self.edge0.b, true);
+            // Queries with keys (all of them in the common case: no copy).
+            let dense = nq == m;
+            if !dense {
+                for (qi, &r) in s.qrows[..nq].iter().enumerate() {
+                    s.xg[qi * D..(qi + 1) * D].copy_from_slice(&x[r * D..(r + 1) * D]);
                 }
-                let q = &qt[r * HEADS * D..(r + 1) * HEADS * D];
-                for t in 0..e {
-                    if ok[t] {
-                        let row = &eh[(r * e + t) * D..(r * e + t + 1) * D];
-                        for h in 0..HEADS {
-                            sc[h][t] = dot(&q[h * D..(h + 1) * D], row);
-                        }
-                    }
+            }
+            let xq: &[f32] = if dense { x } else { &s.xg };
+            // q, then q̃_h per head.
+            self.q.forward(xq, D, &mut s.q, D, nq);
+            for h in 0..HEADS {
+                xwt(
+                    &mut s.qt[h * D..],
+                    HEADS * D,
+                    &s.q[h * HEAD_DIM..],
+                    D,
+                    &self.qk[h * D * HEAD_DIM..(h + 1) * D * HEAD_DIM],
+                    HEAD_DIM,
+                    nq,
+                    HEAD_DIM,
+                    D,
+                    false,
+                );
+            }
+            // Scores, softmax, r̄_h = Σ_j w_j r_j.
+            edge_attention(&s.qt, &s.eh, start, &s.qrows[..nq], &mut s.rbar, &mut s.wsum);
+            // Values: att[:, h] = cv_h Σw + r̄_h·(Wv W3)_hᵀ.
+            value_bias(&s.wsum, &self.cv, nq, &mut s.att);
+            for h in 0..HEADS {
+                xwt(&mut s.att[h * HEAD_DIM..], D, &s.rbar[h * D..], HEADS * D, &self.mv[h * HEAD_DIM * D..], D, nq, D, HEAD_DIM, true);
+            }
+            if dense {
+                self.tail.o.forward_raw(&s.att, D, &mut s.tmp, D, m);
+            } else {
+                self.tail.o.forward_raw(&s.att, D, &mut s.og, D, nq);
+                s.tmp[..m * D].fill(0.0);
+                for (qi, &r) in s.qrows[..nq].iter().enumerate() {
+                    s.tmp[r * D..(r + 1) * D].copy_from_slice(&s.og[qi * D..(qi + 1) * D]);
                 }
-                for h in 0..HEADS {
-                    wsum[r * HEADS + h] = masked_softmax(&mut sc[h][..e], &ok[..e]);
+            }
+        } else {
+            s.tmp[..m * D].fill(0.0);
+        }
+        self.tail.after_o(x, &mut s.tmp, &mut s.hid, m);
+    }
+}
+
+crate::simd_kernel! {
+    /// Per query `r` and head: scores q_h·k_jh / 4 over its keys, masked softmax, weighted sum of
+    /// v_jh into `att`. `kv` rows are `[k | v]`.
+    fn block_attention<V>(q: &[f32], kv: &[f32], keys: Keys, mask: &[f32], m: usize, att: &mut [f32]) {
+        let mut sc = [0.0f32; MAX_KEYS];
+        let mut ok = [false; MAX_KEYS];
+        for r in 0..m {
+            let range = keys.range(r);
+            let n = range.len();
+            for (t, j) in range.clone().enumerate() {
+                ok[t] = mask[j] != 0.0;
+            }
+            for h in 0..HEADS {
+                let qh = &q[r * D + h * HEAD_DIM..r * D + (h + 1) * HEAD_DIM];
+                for (t, j) in range.clone().enumerate() {
+                    let kh = &kv[j * 2 * D + h * HEAD_DIM..j * 2 * D + (h + 1) * HEAD_DIM];
+                    sc[t] = dot::<V>(qh, kh) / 4.0;
                 }
-                let out = &mut rbar[r * HEADS * D..(r + 1) * HEADS * D];
+                masked_softmax(&mut sc[..n], &ok[..n]);
+                let out = &mut att[r * D + h * HEAD_DIM..r * D + (h + 1) * HEAD_DIM];
                 out.fill(0.0);
-                for t in 0..e {
+                for (t, j) in range.clone().enumerate() {
                     if ok[t] {
-                        let row = &eh[(r * e + t) * D..(r * e + t + 1) * D];
-                        for h in 0..HEADS {
-                            crate::simd::axpy(&mut out[h * D..(h + 1) * D], sc[h][t], row);
-                        }
+                        let vh = &kv[j * 2 * D + D + h * HEAD_DIM..j * 2 * D + D + (h + 1) * HEAD_DIM];
+                        axpy::<V>(out, sc[t], vh);
                     }
                 }
             }
-        });
-        // Values: att[:, h] = r̄_h·(Wv W3)_hᵀ + cv_h Σw.
-        for h in 0..HEADS {
-            xwt(&mut s.att[h * HEAD_DIM..], D, &s.rbar[h * D..], HEADS * D, &self.mv[h * HEAD_DIM * D..], D, m, D, HEAD_DIM, false);
         }
+    }
+}
+
+crate::simd_kernel! {
+    /// The re-associated attention core: per query `qi` (row `qrows[qi]`, keys
+    /// `start[row]..start[row + 1]`, at least one) and head h: scores q̃_h·r_j, softmax,
+    /// r̄_h = Σ_j w_j r_j and Σ_j w_j.
+    fn edge_attention<V>(qt: &[f32], eh: &[f32], start: &[u32], qrows: &[usize], rbar: &mut [f32], wsum: &mut [f32]) {
+        let mut sc = [[0.0f32; MAX_KEYS]; HEADS];
+        for (qi, &r) in qrows.iter().enumerate() {
+            let (k0, k1) = (start[r] as usize, start[r + 1] as usize);
+            let n = k1 - k0;
+            let q = &qt[qi * HEADS * D..(qi + 1) * HEADS * D];
+            for t in 0..n {
+                let row = &eh[(k0 + t) * D..(k0 + t + 1) * D];
+                for h in 0..HEADS {
+                    sc[h][t] = dot::<V>(&q[h * D..(h + 1) * D], row);
+                }
+            }
+            for h in 0..HEADS {
+                wsum[qi * HEADS + h] = softmax::<V>(&mut sc[h], n);
+            }
+            let out = &mut rbar[qi * HEADS * D..(qi + 1) * HEADS * D];
+            out.fill(0.0);
+            for t in 0..n {
+                let row = &eh[(k0 + t) * D..(k0 + t + 1) * D];
+                for h in 0..HEADS {
+                    axpy::<V>(&mut out[h * D..(h + 1) * D], sc[h][t], row);
+                }
+            }
+        }
+    }
+}
+
+crate::simd_kernel! {
+    /// `att[r, h·16..] = cv_h · wsum[r, h]`: the value bias of the re-associated form.
+    fn value_bias<V>(wsum: &[f32], cv: &[f32], m: usize, att: &mut [f32]) {
         for r in 0..m {
             for h in 0..HEADS {
-                let w = s.wsum[r * HEADS + h];
-                for c in 0..HEAD_DIM {
-                    s.att[r * D + h * HEAD_DIM + c] += self.cv[h * HEAD_DIM + c] * w;
+                let w = V::splat(wsum[r * HEADS + h]);
+                for i in 0..HEAD_DIM / 8 {
+                    let o = r * D + h * HEAD_DIM + 8 * i;
+                    V::load(&cv[h * HEAD_DIM + 8 * i..]).mul(w).store(&mut att[o..]);
                 }
             }
         }
-        self.tail.forward(x, &s.att, &mut s.tmp, &mut s.hid, m);
     }
 }
 
@@ -403,8 +454,19 @@ mod tests {
         mask[4 * e..5 * e].fill(0.0); // query 4: no valid key
         let x0 = rand_vec(&mut rng, m * D, 1.0);
         let mut s = Scratch::new(m, m * e);
+        // Compact the valid edges.
+        let mut cgeom = Vec::new();
+        let mut start = vec![0u32];
+        for r in 0..m {
+            for t in 0..e {
+                if mask[r * e + t] != 0.0 {
+                    cgeom.extend_from_slice(&geom[(r * e + t) * 6..(r * e + t + 1) * 6]);
+                }
+            }
+            start.push((cgeom.len() / 6) as u32);
+        }
         let mut a = x0.clone();
-        eb.forward(&mut a, m, &geom, e, &mask, &mut s);
+        eb.forward(&mut a, m, &cgeom, &start, &mut s);
         let mut hid = vec![0.0; m * e * D];
         let mut edges = vec![0.0; m * e * D];
         mlp.forward(&geom, 6, &mut hid, &mut edges, m * e);

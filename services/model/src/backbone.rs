@@ -138,29 +138,25 @@ impl Backbone {
         }
         self.aa.forward(&mut b.node[..n * D], n, &b.edges, Keys::Grouped(K_AA), &b.emask, &mut ws.att);
 
-        // 4. Lane–agent.
+        // 4. Lane–agent (valid edges only).
+        let mut ne = 0;
+        b.start[0] = 0;
         for a in 0..n {
             let i = ag.slot[a];
             let (c, s, p) = (ag.c[a], ag.s[a], ag.p[a]);
             for m in 0..K_LA {
-                let e = a * K_LA + m;
-                let g = &mut b.geom[e * LA_GEOM..(e + 1) * LA_GEOM];
-                match index(input.la_index[i][m], MODEL_LANES) {
-                    Some(l) => {
-                        let dir = rot_t(c, s, Vec2::from(input.lane_dir[l]));
-                        let rel = rot_t(c, s, Vec2::from(input.lane_xy[l]) - p);
-                        g[..4].copy_from_slice(&[dir.x, dir.y, rel.x, rel.y]);
-                        g[4..].copy_from_slice(&input.lane_attr[l]);
-                        b.emask[e] = 1.0;
-                    }
-                    None => {
-                        g.fill(0.0);
-                        b.emask[e] = 0.0;
-                    }
+                if let Some(l) = index(input.la_index[i][m], MODEL_LANES) {
+                    let g = &mut b.geom[ne * LA_GEOM..(ne + 1) * LA_GEOM];
+                    let dir = rot_t(c, s, Vec2::from(input.lane_dir[l]));
+                    let rel = rot_t(c, s, Vec2::from(input.lane_xy[l]) - p);
+                    g[..4].copy_from_slice(&[dir.x, dir.y, rel.x, rel.y]);
+                    g[4..].copy_from_slice(&input.lane_attr[l]);
+                    ne += 1;
                 }
             }
+            b.start[a + 1] = ne as u32;
         }
-        self.la.forward(&mut b.node[..n * D], n, &b.geom, K_LA, &b.emask, &mut ws.att);
+        self.la.forward(&mut b.node[..n * D], n, &b.geom, &b.start, &mut ws.att);
 
         // 5. Global: every valid agent, keys = the node features before the update.
         b.edges[..n * D].copy_from_slice(&b.node[..n * D]);
@@ -195,6 +191,7 @@ pub struct Scratch {
     geom: Vec<f32>,
     emask: Vec<f32>,
     enbr: Vec<i32>,
+    start: Vec<u32>,
     edges: Vec<f32>,
     modes: Vec<f32>,
 }
@@ -213,6 +210,7 @@ impl Default for Scratch {
             geom: vec![0.0; edges * AA_GEOM.max(LA_GEOM)],
             emask: vec![0.0; edges.max(n)],
             enbr: vec![-1; n * K_AA],
+            start: vec![0; n + 1],
             edges: vec![0.0; edges.max(n) * D],
             modes: vec![0.0; n * MODES * D],
         }

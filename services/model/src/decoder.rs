@@ -17,7 +17,7 @@ use crate::attention::EdgeBlock;
 use crate::geometry::{Agents, index, rot, rot_t};
 use crate::layers::{LayerNorm, Mlp, TwoLayer};
 use crate::model::Decoded;
-use crate::simd::{exp, vectorize};
+use crate::simd::exp;
 use crate::weights::{LoadError, Weights};
 use crate::workspace::Workspace;
 
@@ -76,8 +76,9 @@ pub struct Scratch {
     /// Scene position R ŷ + p and scene displacement R δ of every row.
     w: Vec<Vec2>,
     dsc: Vec<Vec2>,
+    /// Compacted edge geometry of the Block being built and its per-query offsets.
     geom: Vec<f32>,
-    mask: Vec<f32>,
+    start: Vec<u32>,
     /// Per agent: the fusion's constant part `W[:, D..2D]·n + b`.
     fuse_n: Vec<f32>,
     f0: Vec<f32>,
@@ -106,7 +107,7 @@ impl Default for Scratch {
             w: vec![Vec2::ZERO; MAX_ROWS],
             dsc: vec![Vec2::ZERO; MAX_ROWS],
             geom: vec![0.0; MAX_EDGES * EDGE_GEOM.max(ROUTE_GEOM)],
-            mask: vec![0.0; MAX_EDGES],
+            start: vec![0; MAX_ROWS + 1],
             fuse_n: vec![0.0; n * D],
             f0: vec![0.0; MAX_ROWS * D],
             f1: vec![0.0; MAX_ROWS * D],
@@ -171,18 +172,16 @@ impl Decoder {
                 }
             }
 
-            // 1. Interaction (shared parameters).
+            // 1. Interaction (shared parameters), valid edges only.
+            let mut ne = 0;
+            d.start[0] = 0;
             for r in r0..rows {
                 let a = r / K;
                 let k = r % K;
                 let (ca, sa, pa, y) = (ag.c[a], ag.s[a], ag.p[a], d.yhat[r]);
                 for m in 0..K_AA {
-                    let e = (r - r0) * K_AA + m;
-                    let g = &mut d.geom[e * EDGE_GEOM..(e + 1) * EDGE_GEOM];
                     let j = d.nb[a * K_AA + m];
                     if j < 0 {
-                        g.fill(0.0);
-                        d.mask[e] = 0.0;
                         continue;
                     }
                     let rj = j as usize * K + k;
@@ -190,57 +189,41 @@ impl Decoder {
                     let dij = rot_t(ca, sa, d.dsc[rj]);
                     let rel = yij - y;
                     let cs = d.nb_cs[a * K_AA + m];
-                    g.copy_from_slice(&[dij.x, dij.y, rel.x, rel.y, cs[0], cs[1]]);
-                    d.mask[e] = 1.0;
+                    d.geom[ne * EDGE_GEOM..(ne + 1) * EDGE_GEOM].copy_from_slice(&[dij.x, dij.y, rel.x, rel.y, cs[0], cs[1]]);
+                    ne += 1;
                 }
+                d.start[r - r0 + 1] = ne as u32;
             }
-            self.int.forward(&mut d.h[r0 * D..rows * D], rows - r0, &d.geom, K_AA, &d.mask, &mut ws.att);
+            self.int.forward(&mut d.h[r0 * D..rows * D], rows - r0, &d.geom, &d.start, &mut ws.att);
 
-            // 2. Local fusion: obstacles (rows r0..), then the ego's route.
-            for r in r0..rows {
-                let a = r / K;
-                let (ca, sa, wr) = (ag.c[a], ag.s[a], d.w[r]);
-                for o in 0..K_OBS {
-                    let e = (r - r0) * K_OBS + o;
-                    let g = &mut d.geom[e * EDGE_GEOM..(e + 1) * EDGE_GEOM];
-                    if d.ob[a * K_OBS + o] < 0 {
-                        g.fill(0.0);
-                        d.mask[e] = 0.0;
-                        continue;
-                    }
-                    let rel = rot_t(ca, sa, d.ob_xy[a * K_OBS + o] - wr);
-                    let st = d.ob_stat[a * K_OBS + o];
-                    g.copy_from_slice(&[rel.x, rel.y, st[0], st[1], st[2], st[3]]);
-                    d.mask[e] = 1.0;
-                }
-            }
-            let sv_edges = if r0 == 0 { K * K_OBS } else { 0 };
+            // 2. Local fusion: obstacles (ego rows with the ego's parameters, then SV rows), then
+            // the ego's route.
             if r0 == 0 {
-                self.ego_obs.forward(&mut d.h[..K * D], K, &d.geom, K_OBS, &d.mask, &mut ws.att);
+                self.obstacle_edges(d, &ag, 0, K);
+                self.ego_obs.forward(&mut d.h[..K * D], K, &d.geom, &d.start, &mut ws.att);
             }
-            self.sv_obs.forward(
-                &mut d.h[K * D..rows * D],
-                rows - K,
-                &d.geom[sv_edges * EDGE_GEOM..],
-                K_OBS,
-                &d.mask[sv_edges..],
-                &mut ws.att,
-            );
+            self.obstacle_edges(d, &ag, K, rows);
+            self.sv_obs.forward(&mut d.h[K * D..rows * D], rows - K, &d.geom, &d.start, &mut ws.att);
             if r0 == 0 {
                 let (c0, s0) = (ag.c[0], ag.s[0]);
+                let mut ne = 0;
+                d.start[0] = 0;
                 for k in 0..K {
                     let w0 = d.w[k];
                     for q in 0..MODEL_ROUTE {
-                        let e = k * MODEL_ROUTE + q;
-                        let g = &mut d.geom[e * ROUTE_GEOM..(e + 1) * ROUTE_GEOM];
+                        if input.route_mask[q] == 0.0 {
+                            continue;
+                        }
+                        let g = &mut d.geom[ne * ROUTE_GEOM..(ne + 1) * ROUTE_GEOM];
                         let rel = rot_t(c0, s0, Vec2::from(input.route_xy[q]) - w0);
                         g[0] = rel.x;
                         g[1] = rel.y;
                         g[2..].copy_from_slice(&d.route_stat[q]);
-                        d.mask[e] = input.route_mask[q];
+                        ne += 1;
                     }
+                    d.start[k + 1] = ne as u32;
                 }
-                self.ego_route.forward(&mut d.h[..K * D], K, &d.geom, MODEL_ROUTE, &d.mask, &mut ws.att);
+                self.ego_route.forward(&mut d.h[..K * D], K, &d.geom, &d.start, &mut ws.att);
             }
 
             // 3. Fusion and 4. head, per parameter set.
@@ -282,6 +265,26 @@ impl Decoder {
             for k in 0..K {
                 out.confidence[i][k] /= tot;
             }
+        }
+    }
+
+    /// Valid obstacle edges of rows `lo..hi` into `geom` / `start` (relative to `lo`).
+    fn obstacle_edges(&self, d: &mut Scratch, ag: &Agents, lo: usize, hi: usize) {
+        let mut ne = 0;
+        d.start[0] = 0;
+        for r in lo..hi {
+            let a = r / K;
+            let (ca, sa, wr) = (ag.c[a], ag.s[a], d.w[r]);
+            for o in 0..K_OBS {
+                if d.ob[a * K_OBS + o] < 0 {
+                    continue;
+                }
+                let rel = rot_t(ca, sa, d.ob_xy[a * K_OBS + o] - wr);
+                let st = d.ob_stat[a * K_OBS + o];
+                d.geom[ne * EDGE_GEOM..(ne + 1) * EDGE_GEOM].copy_from_slice(&[rel.x, rel.y, st[0], st[1], st[2], st[3]]);
+                ne += 1;
+            }
+            d.start[r - lo + 1] = ne as u32;
         }
     }
 
@@ -354,27 +357,31 @@ impl Decoder {
         }
         l0.forward_cols(&d.h[lo * D..hi * D], D, 0..D, &mut d.f0, D, m, true);
         side.fuse.ln.apply(&mut d.f0, D, m, true);
-        side.fuse.l3.forward(&d.f0, D, &mut d.f1, D, m);
-        side.fuse_norm.residual(&mut d.h[lo * D..hi * D], &d.f1, m);
+        side.fuse.l3.forward_raw(&d.f0, D, &mut d.f1, D, m);
+        side.fuse_norm.residual(&mut d.h[lo * D..hi * D], &d.f1, Some(&side.fuse.l3.b), m);
         // Head: o [S][4] per row.
         side.head.forward(&d.h[lo * D..hi * D], &mut d.hid, &mut d.out, 4 * S, m);
-        let (yhat, delta, o) = (&mut d.yhat, &mut d.delta, &d.out);
-        vectorize(|| {
-            for r in lo..hi {
-                let (a, k) = (r / K, r % K);
-                let i = ag.slot[a];
-                let row = &o[(r - lo) * 4 * S..(r - lo + 1) * 4 * S];
-                let mut cum = Vec2::ZERO;
-                let mut loc = yhat[r];
-                for s in 0..S {
-                    cum += Vec2::new(row[4 * s], row[4 * s + 1]);
-                    loc = yhat[r] + cum;
-                    out.loc[i][k][c * S + s] = loc.into();
-                    out.scale[i][k][c * S + s] = [scale_of(row[4 * s + 2]), scale_of(row[4 * s + 3])];
-                }
-                delta[r] = loc - yhat[r];
-                yhat[r] = loc;
+        head_update(&d.out, lo, hi, c, &ag.slot, &mut d.yhat, &mut d.delta, out);
+    }
+}
+
+crate::simd_kernel! {
+    /// Head outputs `o` of rows `lo..hi` → loc (ŷ + cumulative Δ), scale, and the new ŷ, δ.
+    fn head_update<V>(o: &[f32], lo: usize, hi: usize, c: usize, slot: &[usize; MODEL_AGENTS], yhat: &mut [Vec2], delta: &mut [Vec2], out: &mut Decoded) {
+        for r in lo..hi {
+            let (a, k) = (r / K, r % K);
+            let i = slot[a];
+            let row = &o[(r - lo) * 4 * S..(r - lo + 1) * 4 * S];
+            let mut cum = Vec2::ZERO;
+            let mut loc = yhat[r];
+            for s in 0..S {
+                cum += Vec2::new(row[4 * s], row[4 * s + 1]);
+                loc = yhat[r] + cum;
+                out.loc[i][k][c * S + s] = loc.into();
+                out.scale[i][k][c * S + s] = [scale_of(row[4 * s + 2]), scale_of(row[4 * s + 3])];
             }
-        });
+            delta[r] = loc - yhat[r];
+            yhat[r] = loc;
+        }
     }
 }

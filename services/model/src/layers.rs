@@ -9,7 +9,7 @@
 use vigil_interfaces::caps::HIDDEN;
 
 use crate::linalg::xwt;
-use crate::simd::{LANES, hsum, sum, vectorize};
+use crate::simd::V8;
 use crate::weights::{LoadError, Weights};
 
 const D: usize = HIDDEN;
@@ -44,6 +44,11 @@ impl Linear {
         xwt(y, ldy, x, ldx, &self.w, self.inp, m, self.inp, self.out, true);
     }
 
+    /// `y[m×out] = x[m×in]·Wᵀ` without the bias (a following pass adds it).
+    pub fn forward_raw(&self, x: &[f32], ldx: usize, y: &mut [f32], ldy: usize, m: usize) {
+        xwt(y, ldy, x, ldx, &self.w, self.inp, m, self.inp, self.out, false);
+    }
+
     /// Columns `cols` of the input only: `y = x·W[:, cols]ᵀ` without bias. Splits a product over
     /// a concatenated input (`[h, n, ŷ/10]` of the decoder's fusion) into its parts.
     pub fn forward_cols(&self, x: &[f32], ldx: usize, cols: std::ops::Range<usize>, y: &mut [f32], ldy: usize, m: usize, accumulate: bool) {
@@ -66,25 +71,50 @@ pub struct LayerNorm {
     pub b: Vec<f32>,
 }
 
-/// Normalise one row in place, then optionally ReLU.
+/// One row of `HIDDEN`: `x ← LN(x + y + bias)` (absent terms skipped), then optionally ReLU.
+/// Two-pass mean / biased variance like PyTorch.
 #[inline(always)]
-fn ln_row(x: &mut [f32], g: &[f32], b: &[f32], relu: bool) {
-    let n = x.len() as f32;
-    let mean = sum(x) / n;
-    let mut acc = [0.0f32; LANES];
-    for c in x.chunks_exact(LANES) {
-        for l in 0..LANES {
-            let t = c[l] - mean;
-            acc[l] += t * t;
+fn ln_row<V: V8>(x: &mut [f32], y: Option<&[f32]>, bias: Option<&[f32]>, g: &[f32], b: &[f32], relu: bool) {
+    const NV: usize = D / 8;
+    let mut v = [V::splat(0.0); NV];
+    for (i, vi) in v.iter_mut().enumerate() {
+        let mut t = V::load(&x[8 * i..]);
+        match (y, bias) {
+            (Some(y), Some(c)) => t = t.add(V::load(&y[8 * i..]).add(V::load(&c[8 * i..]))),
+            (Some(y), None) => t = t.add(V::load(&y[8 * i..])),
+            (None, Some(c)) => t = t.add(V::load(&c[8 * i..])),
+            (None, None) => {}
         }
+        *vi = t;
     }
-    let var = hsum(acc) / n;
-    let rstd = 1.0 / (var + LN_EPS).sqrt();
-    for ((x, g), b) in x.iter_mut().zip(g).zip(b) {
-        let y = (*x - mean) * rstd * *g + *b;
-        *x = if relu { y.max(0.0) } else { y };
+    let mut s = [V::splat(0.0); NV / 2];
+    for (i, si) in s.iter_mut().enumerate() {
+        *si = v[2 * i].add(v[2 * i + 1]);
+    }
+    let tot = s[0].add(s[1]).add(s[2].add(s[3]));
+    let mean = tot.hsum() / D as f32;
+    let mv = V::splat(mean);
+    for vi in v.iter_mut() {
+        *vi = vi.sub(mv);
+    }
+    let mut even = v[0].mul(v[0]);
+    let mut odd = v[1].mul(v[1]);
+    for i in 1..NV / 2 {
+        even = v[2 * i].fma(v[2 * i], even);
+        odd = v[2 * i + 1].fma(v[2 * i + 1], odd);
+    }
+    let var = even.add(odd).hsum() / D as f32;
+    let rstd = V::splat(1.0 / (var + LN_EPS).sqrt());
+    let zero = V::splat(0.0);
+    for (i, vi) in v.iter().enumerate() {
+        let mut o = vi.mul(rstd).fma(V::load(&g[8 * i..]), V::load(&b[8 * i..]));
+        if relu {
+            o = o.max(zero);
+        }
+        o.store(&mut x[8 * i..]);
     }
 }
+const _: () = assert!(D == 64, "ln_row's reduction tree is written for 8 blocks of 8");
 
 impl LayerNorm {
     /// `prefix.weight`, `prefix.bias`.
@@ -94,24 +124,47 @@ impl LayerNorm {
 
     /// `x ← LN(x)` on `m` rows of stride `ld` (optionally followed by ReLU).
     pub fn apply(&self, x: &mut [f32], ld: usize, m: usize, relu: bool) {
-        vectorize(|| {
-            for r in 0..m {
-                ln_row(&mut x[r * ld..r * ld + D], &self.g, &self.b, relu);
-            }
-        })
+        ln_rows(x, ld, m, None, &self.g, &self.b, relu);
     }
 
-    /// `x ← LN(x + y)` on `m` dense rows of `HIDDEN`: the residual of a post-norm block.
-    pub fn residual(&self, x: &mut [f32], y: &[f32], m: usize) {
-        vectorize(|| {
-            for r in 0..m {
-                let row = &mut x[r * D..(r + 1) * D];
-                for (a, b) in row.iter_mut().zip(&y[r * D..(r + 1) * D]) {
-                    *a += *b;
-                }
-                ln_row(row, &self.g, &self.b, false);
+    /// `x ← LN(x + bias)` (then ReLU if asked): a Linear's bias folded into the norm's pass.
+    pub fn apply_biased(&self, x: &mut [f32], ld: usize, m: usize, bias: &[f32], relu: bool) {
+        ln_rows(x, ld, m, Some(bias), &self.g, &self.b, relu);
+    }
+
+    /// `x ← LN(x + (y + bias))` on `m` dense rows of `HIDDEN`: the residual of a post-norm
+    /// block, `y` a Linear's output without its bias.
+    pub fn residual(&self, x: &mut [f32], y: &[f32], bias: Option<&[f32]>, m: usize) {
+        ln_residual_rows(x, y, bias, m, &self.g, &self.b);
+    }
+}
+
+crate::simd_kernel! {
+    fn ln_rows<V>(x: &mut [f32], ld: usize, m: usize, bias: Option<&[f32]>, g: &[f32], b: &[f32], relu: bool) {
+        for r in 0..m {
+            ln_row::<V>(&mut x[r * ld..r * ld + D], None, bias, g, b, relu);
+        }
+    }
+}
+
+crate::simd_kernel! {
+    fn ln_residual_rows<V>(x: &mut [f32], y: &[f32], bias: Option<&[f32]>, m: usize, g: &[f32], b: &[f32]) {
+        for r in 0..m {
+            ln_row::<V>(&mut x[r * D..(r + 1) * D], Some(&y[r * D..(r + 1) * D]), bias, g, b, false);
+        }
+    }
+}
+
+crate::simd_kernel! {
+    /// `x ← max(x + bias, 0)` on `m` rows of `bias.len()` (a multiple of 8), stride `ld`.
+    pub fn bias_relu_rows<V>(x: &mut [f32], ld: usize, m: usize, bias: &[f32]) {
+        let zero = V::splat(0.0);
+        for r in 0..m {
+            let row = &mut x[r * ld..r * ld + bias.len()];
+            for i in 0..bias.len() / 8 {
+                V::load(&row[8 * i..]).add(V::load(&bias[8 * i..])).max(zero).store(&mut row[8 * i..]);
             }
-        })
+        }
     }
 }
 
@@ -134,8 +187,8 @@ impl Mlp {
 
     /// The first half: `hid[m×D] = ReLU(LN(x·W0ᵀ + b0))`.
     pub fn hidden(&self, x: &[f32], ldx: usize, hid: &mut [f32], m: usize) {
-        self.l0.forward(x, ldx, hid, D, m);
-        self.ln.apply(hid, D, m, true);
+        self.l0.forward_raw(x, ldx, hid, D, m);
+        self.ln.apply_biased(hid, D, m, &self.l0.b, true);
     }
 
     /// `y[m×D] = MLP(x)`, `hid` scratch of `m×D`.
@@ -160,19 +213,10 @@ impl TwoLayer {
     /// `y[m×out] = l2(ReLU(l0(x)))`; `x` dense `m×D`, `hid` scratch `m×l0.out`.
     pub fn forward(&self, x: &[f32], hid: &mut [f32], y: &mut [f32], ldy: usize, m: usize) {
         let h = self.l0.out;
-        self.l0.forward(x, self.l0.inp, hid, h, m);
-        relu(&mut hid[..m * h]);
+        self.l0.forward_raw(x, self.l0.inp, hid, h, m);
+        bias_relu_rows(hid, h, m, &self.l0.b);
         self.l2.forward(hid, h, y, ldy, m);
     }
-}
-
-/// `x ← max(x, 0)`.
-pub fn relu(x: &mut [f32]) {
-    vectorize(|| {
-        for v in x.iter_mut() {
-            *v = v.max(0.0);
-        }
-    })
 }
 
 /// What follows the attention in a post-norm Block:
@@ -199,10 +243,19 @@ impl Tail {
     /// Apply to `m` dense rows: `att` is the attention output before `o` (`m×D`), consumed;
     /// `tmp` `m×D` and `hid` `m×2D` scratch.
     pub fn forward(&self, x: &mut [f32], att: &[f32], tmp: &mut [f32], hid: &mut [f32], m: usize) {
-        self.o.forward(att, D, tmp, D, m);
-        self.norm1.residual(x, tmp, m);
-        self.ffn.forward(x, hid, tmp, D, m);
-        self.norm2.residual(x, tmp, m);
+        self.o.forward_raw(att, D, tmp, D, m);
+        self.after_o(x, tmp, hid, m);
+    }
+
+    /// The tail from `tmp = o(a) − o.bias` on (the bias is added here): rows whose attention is
+    /// known to be `o.bias` (no valid key) pass `tmp = 0` and skip the `o` product.
+    pub fn after_o(&self, x: &mut [f32], tmp: &mut [f32], hid: &mut [f32], m: usize) {
+        self.norm1.residual(x, tmp, Some(&self.o.b), m);
+        let f = &self.ffn;
+        f.l0.forward_raw(x, D, hid, f.l0.out, m);
+        bias_relu_rows(hid, f.l0.out, m, &f.l0.b);
+        f.l2.forward_raw(hid, f.l0.out, tmp, D, m);
+        self.norm2.residual(x, tmp, Some(&f.l2.b), m);
     }
 }
 

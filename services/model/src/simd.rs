@@ -1,69 +1,283 @@
-//! Element-wise kernels written so LLVM vectorises them, run under AVX2/FMA when the CPU has it.
+//! Element-wise kernels on 8-lane vectors, run under AVX2/FMA when the CPU has it.
 //!
-//! The workspace builds for baseline x86-64, so plain loops would get SSE2 only. [`vectorize`]
-//! runs a closure inside pulp's runtime-dispatched `#[target_feature]` context; every helper
-//! here is `#[inline(always)]` so it is compiled into that context.
+//! The workspace builds for baseline x86-64, so plain loops get SSE2 at best — and LLVM
+//! scalarised the LayerNorm reductions outright (measured: 3× slower). Kernels are therefore
+//! written once, generically over [`V8`], and [`simd_kernel!`] compiles each twice: with [`Avx2`]
+//! (intrinsics) inside a `#[target_feature(enable = "avx2,fma")]` function, and with [`Emu`] (an
+//! `[f32; 8]` emulation) for other CPUs; the choice is a cached feature test per call.
 //!
-//! Determinism and parity: no helper relies on FMA contraction or on reassociation. Reductions
-//! use [`LANES`] explicit partial sums combined in a fixed order, so the scalar fallback and the
-//! AVX2 path produce the same bits.
+//! Determinism and parity: [`Emu`] performs exactly the operations of [`Avx2`] in the same order
+//! (fused multiply-add via `f32::mul_add`, the same horizontal-sum tree), so both give the same
+//! bits, and every reduction has a fixed order: two runs are bit-identical.
 
-/// Width of the explicit partial sums of every reduction.
-pub const LANES: usize = 16;
-
-/// Run `f` with the best instruction set of this CPU enabled for everything inlined into it.
+/// Whether this CPU runs the AVX2 + FMA versions of the kernels.
 #[inline(always)]
-pub fn vectorize<R>(f: impl FnOnce() -> R) -> R {
-    pulp::Arch::new().dispatch(f)
-}
-
-/// Sum of the lanes in a fixed tree order.
-#[inline(always)]
-pub fn hsum(a: [f32; LANES]) -> f32 {
-    let mut b = [0.0f32; 8];
-    for l in 0..8 {
-        b[l] = a[l] + a[l + 8];
+pub fn has_avx2() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
     }
-    let c = [b[0] + b[4], b[1] + b[5], b[2] + b[6], b[3] + b[7]];
-    (c[0] + c[2]) + (c[1] + c[3])
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
+    }
 }
 
-/// `Σ a[i]·b[i]`; `a.len()` must be a multiple of [`LANES`] (callers use `HIDDEN`-wide rows).
-#[inline(always)]
-pub fn dot(a: &[f32], b: &[f32]) -> f32 {
-    let mut acc = [0.0f32; LANES];
-    for (ca, cb) in a.chunks_exact(LANES).zip(b.chunks_exact(LANES)) {
-        for l in 0..LANES {
-            acc[l] += ca[l] * cb[l];
+/// Eight f32 lanes.
+///
+/// # Safety
+/// An implementation may use CPU features; [`simd_kernel!`] instantiates [`Avx2`] only inside a
+/// function compiled for, and called only on CPUs with, AVX2 and FMA. Nothing else may.
+pub unsafe trait V8: Copy {
+    /// Lanes `s[0..8]` (panics if `s` is shorter).
+    fn load(s: &[f32]) -> Self;
+    fn store(self, s: &mut [f32]);
+    fn splat(x: f32) -> Self;
+    fn add(self, o: Self) -> Self;
+    fn sub(self, o: Self) -> Self;
+    fn mul(self, o: Self) -> Self;
+    /// `self·a + b`, rounded once.
+    fn fma(self, a: Self, b: Self) -> Self;
+    fn max(self, o: Self) -> Self;
+    fn min(self, o: Self) -> Self;
+    fn floor(self) -> Self;
+    /// 2ⁿ for lanes holding integers n in [−126, 127].
+    fn pow2(self) -> Self;
+    /// Per lane: `yes` where `self < bound`, else `no`.
+    fn select_lt(self, bound: Self, yes: Self, no: Self) -> Self;
+    /// ((l0+l4)+(l2+l6)) + ((l1+l5)+(l3+l7)).
+    fn hsum(self) -> f32;
+    /// The same tree with `max`.
+    fn hmax(self) -> f32;
+}
+
+/// The portable emulation of [`Avx2`], bit for bit.
+#[derive(Clone, Copy)]
+pub struct Emu([f32; 8]);
+
+// SAFETY: plain Rust, no CPU features.
+unsafe impl V8 for Emu {
+    #[inline(always)]
+    fn load(s: &[f32]) -> Self {
+        let mut a = [0.0; 8];
+        a.copy_from_slice(&s[..8]);
+        Emu(a)
+    }
+    #[inline(always)]
+    fn store(self, s: &mut [f32]) {
+        s[..8].copy_from_slice(&self.0);
+    }
+    #[inline(always)]
+    fn splat(x: f32) -> Self {
+        Emu([x; 8])
+    }
+    #[inline(always)]
+    fn add(self, o: Self) -> Self {
+        Emu(std::array::from_fn(|l| self.0[l] + o.0[l]))
+    }
+    #[inline(always)]
+    fn sub(self, o: Self) -> Self {
+        Emu(std::array::from_fn(|l| self.0[l] - o.0[l]))
+    }
+    #[inline(always)]
+    fn mul(self, o: Self) -> Self {
+        Emu(std::array::from_fn(|l| self.0[l] * o.0[l]))
+    }
+    #[inline(always)]
+    fn fma(self, a: Self, b: Self) -> Self {
+        Emu(std::array::from_fn(|l| self.0[l].mul_add(a.0[l], b.0[l])))
+    }
+    #[inline(always)]
+    fn max(self, o: Self) -> Self {
+        // `maxps` semantics: the second operand when either is NaN or both are zero.
+        Emu(std::array::from_fn(|l| if self.0[l] > o.0[l] { self.0[l] } else { o.0[l] }))
+    }
+    #[inline(always)]
+    fn min(self, o: Self) -> Self {
+        // `minps` semantics: the second operand when either is NaN or both are zero.
+        Emu(std::array::from_fn(|l| if self.0[l] < o.0[l] { self.0[l] } else { o.0[l] }))
+    }
+    #[inline(always)]
+    fn floor(self) -> Self {
+        Emu(self.0.map(f32::floor))
+    }
+    #[inline(always)]
+    fn pow2(self) -> Self {
+        Emu(self.0.map(|n| f32::from_bits(((n as i32 + 127) as u32) << 23)))
+    }
+    #[inline(always)]
+    fn select_lt(self, bound: Self, yes: Self, no: Self) -> Self {
+        Emu(std::array::from_fn(|l| if self.0[l] < bound.0[l] { yes.0[l] } else { no.0[l] }))
+    }
+    #[inline(always)]
+    fn hsum(self) -> f32 {
+        let a = self.0;
+        let s4 = [a[0] + a[4], a[1] + a[5], a[2] + a[6], a[3] + a[7]];
+        let s2 = [s4[0] + s4[2], s4[1] + s4[3]];
+        s2[0] + s2[1]
+    }
+    #[inline(always)]
+    fn hmax(self) -> f32 {
+        let m = |x: f32, y: f32| if x > y { x } else { y };
+        let a = self.0;
+        let s4 = [m(a[0], a[4]), m(a[1], a[5]), m(a[2], a[6]), m(a[3], a[7])];
+        let s2 = [m(s4[0], s4[2]), m(s4[1], s4[3])];
+        m(s2[0], s2[1])
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+pub use avx2::Avx2;
+
+#[cfg(target_arch = "x86_64")]
+mod avx2 {
+    use std::arch::x86_64::*;
+
+    use super::V8;
+
+    /// AVX2 lanes (see the safety contract of [`V8`]).
+    #[derive(Clone, Copy)]
+    pub struct Avx2(__m256);
+
+    // SAFETY: used only through `simd_kernel!`, inside `#[target_feature(enable = "avx2,fma")]`
+    // functions called after `has_avx2()`; every load/store is bounds-checked by slicing.
+    unsafe impl V8 for Avx2 {
+        #[inline(always)]
+        fn load(s: &[f32]) -> Self {
+            let s = &s[..8];
+            unsafe { Avx2(_mm256_loadu_ps(s.as_ptr())) }
+        }
+        #[inline(always)]
+        fn store(self, s: &mut [f32]) {
+            let s = &mut s[..8];
+            unsafe { _mm256_storeu_ps(s.as_mut_ptr(), self.0) }
+        }
+        #[inline(always)]
+        fn splat(x: f32) -> Self {
+            unsafe { Avx2(_mm256_set1_ps(x)) }
+        }
+        #[inline(always)]
+        fn add(self, o: Self) -> Self {
+            unsafe { Avx2(_mm256_add_ps(self.0, o.0)) }
+        }
+        #[inline(always)]
+        fn sub(self, o: Self) -> Self {
+            unsafe { Avx2(_mm256_sub_ps(self.0, o.0)) }
+        }
+        #[inline(always)]
+        fn mul(self, o: Self) -> Self {
+            unsafe { Avx2(_mm256_mul_ps(self.0, o.0)) }
+        }
+        #[inline(always)]
+        fn fma(self, a: Self, b: Self) -> Self {
+            unsafe { Avx2(_mm256_fmadd_ps(self.0, a.0, b.0)) }
+        }
+        #[inline(always)]
+        fn max(self, o: Self) -> Self {
+            unsafe { Avx2(_mm256_max_ps(self.0, o.0)) }
+        }
+        #[inline(always)]
+        fn min(self, o: Self) -> Self {
+            unsafe { Avx2(_mm256_min_ps(self.0, o.0)) }
+        }
+        #[inline(always)]
+        fn floor(self) -> Self {
+            unsafe { Avx2(_mm256_floor_ps(self.0)) }
+        }
+        #[inline(always)]
+        fn pow2(self) -> Self {
+            unsafe {
+                let n = _mm256_add_epi32(_mm256_cvtps_epi32(self.0), _mm256_set1_epi32(127));
+                Avx2(_mm256_castsi256_ps(_mm256_slli_epi32::<23>(n)))
+            }
+        }
+        #[inline(always)]
+        fn select_lt(self, bound: Self, yes: Self, no: Self) -> Self {
+            unsafe { Avx2(_mm256_blendv_ps(no.0, yes.0, _mm256_cmp_ps::<_CMP_LT_OQ>(self.0, bound.0))) }
+        }
+        #[inline(always)]
+        fn hsum(self) -> f32 {
+            unsafe {
+                let lo = _mm256_castps256_ps128(self.0);
+                let hi = _mm256_extractf128_ps::<1>(self.0);
+                let s4 = _mm_add_ps(lo, hi);
+                let s2 = _mm_add_ps(s4, _mm_movehl_ps(s4, s4));
+                let s1 = _mm_add_ss(s2, _mm_shuffle_ps::<0b01>(s2, s2));
+                _mm_cvtss_f32(s1)
+            }
+        }
+        #[inline(always)]
+        fn hmax(self) -> f32 {
+            unsafe {
+                let lo = _mm256_castps256_ps128(self.0);
+                let hi = _mm256_extractf128_ps::<1>(self.0);
+                let s4 = _mm_max_ps(lo, hi);
+                let s2 = _mm_max_ps(s4, _mm_movehl_ps(s4, s4));
+                let s1 = _mm_max_ss(s2, _mm_shuffle_ps::<0b01>(s2, s2));
+                _mm_cvtss_f32(s1)
+            }
         }
     }
-    hsum(acc)
 }
 
-/// `Σ a[i]`; `a.len()` a multiple of [`LANES`].
-#[inline(always)]
-pub fn sum(a: &[f32]) -> f32 {
-    let mut acc = [0.0f32; LANES];
-    for ca in a.chunks_exact(LANES) {
-        for l in 0..LANES {
-            acc[l] += ca[l];
+/// `simd_kernel! { pub fn name<V>(args) -> R { body generic over V: V8 } }`.
+#[macro_export]
+macro_rules! simd_kernel {
+    ($(#[$m:meta])* $vis:vis fn $name:ident<$V:ident>($($a:ident : $t:ty),* $(,)?) $(-> $r:ty)? $body:block) => {
+        $(#[$m])*
+        #[allow(clippy::too_many_arguments)]
+        $vis fn $name($($a: $t),*) $(-> $r)? {
+            #[inline(always)]
+            #[allow(clippy::too_many_arguments)]
+            fn imp<$V: $crate::simd::V8>($($a: $t),*) $(-> $r)? $body
+            #[cfg(target_arch = "x86_64")]
+            {
+                #[target_feature(enable = "avx2,fma")]
+                #[allow(clippy::too_many_arguments)]
+                unsafe fn fast($($a: $t),*) $(-> $r)? { imp::<$crate::simd::Avx2>($($a),*) }
+                if $crate::simd::has_avx2() {
+                    // SAFETY: the CPU has the features `fast` is compiled for.
+                    return unsafe { fast($($a),*) };
+                }
+            }
+            imp::<$crate::simd::Emu>($($a),*)
         }
-    }
-    hsum(acc)
+    };
 }
 
-/// `y += s·x`.
+/// `Σ a[i]·b[i]` over whole 8-lane blocks, two accumulators (even / odd blocks).
 #[inline(always)]
-pub fn axpy(y: &mut [f32], s: f32, x: &[f32]) {
-    for (y, x) in y.iter_mut().zip(x) {
-        *y += s * *x;
+pub fn dot<V: V8>(a: &[f32], b: &[f32]) -> f32 {
+    let n = a.len().min(b.len()) / 8;
+    let mut e = V::splat(0.0);
+    let mut o = V::splat(0.0);
+    let mut i = 0;
+    while i + 1 < n {
+        e = V::load(&a[8 * i..]).fma(V::load(&b[8 * i..]), e);
+        o = V::load(&a[8 * i + 8..]).fma(V::load(&b[8 * i + 8..]), o);
+        i += 2;
+    }
+    if i < n {
+        e = V::load(&a[8 * i..]).fma(V::load(&b[8 * i..]), e);
+    }
+    e.add(o).hsum()
+}
+
+/// `y += s·x` over whole 8-lane blocks.
+#[inline(always)]
+pub fn axpy<V: V8>(y: &mut [f32], s: f32, x: &[f32]) {
+    let sv = V::splat(s);
+    for i in 0..y.len().min(x.len()) / 8 {
+        let r = sv.fma(V::load(&x[8 * i..]), V::load(&y[8 * i..]));
+        r.store(&mut y[8 * i..]);
     }
 }
 
-/// `eˣ` for the softmax and the ELU, branch-free so a loop of it vectorises.
+/// `eˣ` for the softmax and the ELU, branch-free.
 ///
 /// Cephes' single-precision polynomial after the range reduction x = n·ln2 + r (relative error
 /// below 2·10⁻⁷ on [−87, 88]); below −87.3 the result flushes to 0, above 88 it saturates at e⁸⁸.
+/// Scalar code written without FMA, so it is the same on every CPU.
 #[inline(always)]
 pub fn exp(x: f32) -> f32 {
     const LOG2E: f32 = std::f32::consts::LOG2_E;
@@ -86,9 +300,78 @@ pub fn exp(x: f32) -> f32 {
     if under { 0.0 } else { v }
 }
 
+/// [`exp`] on 8 lanes, the same operations (so the same bits) as the scalar version.
+#[inline(always)]
+pub fn exp8<V: V8>(x: V) -> V {
+    let lo = V::splat(-87.336_54);
+    let xc = x.max(lo).min(V::splat(88.0));
+    let n = xc.mul(V::splat(std::f32::consts::LOG2_E)).add(V::splat(0.5)).floor();
+    let r = xc.sub(n.mul(V::splat(0.693_359_4))).sub(n.mul(V::splat(-2.121_944_4e-4)));
+    let r2 = r.mul(r);
+    let mut p = V::splat(1.987_569_1e-4);
+    for c in [1.398_199_9e-3, 8.333_452e-3, 4.166_579_6e-2, 1.666_666_5e-1, 5.000_000_1e-1] {
+        p = p.mul(r).add(V::splat(c));
+    }
+    let y = p.mul(r2).add(r).add(V::splat(1.0));
+    x.select_lt(lo, V::splat(0.0), y.mul(n.pow2()))
+}
+
+/// Softmax of `s[..n]` in place (`n ≥ 1`; `s` has room up to the next multiple of 8, which is
+/// overwritten). Returns the sum of the weights (1 up to rounding).
+#[inline(always)]
+pub fn softmax<V: V8>(s: &mut [f32], n: usize) -> f32 {
+    let nb = n.div_ceil(8);
+    s[n..nb * 8].fill(f32::NEG_INFINITY);
+    let mut mx = V::load(s);
+    for b in 1..nb {
+        mx = mx.max(V::load(&s[8 * b..]));
+    }
+    let mx = V::splat(mx.hmax());
+    let mut tot = V::splat(0.0);
+    for b in 0..nb {
+        let e = exp8(V::load(&s[8 * b..]).sub(mx));
+        e.store(&mut s[8 * b..]);
+        tot = tot.add(e);
+    }
+    let inv = V::splat(1.0 / tot.hsum());
+    let mut wsum = V::splat(0.0);
+    for b in 0..nb {
+        let w = V::load(&s[8 * b..]).mul(inv);
+        w.store(&mut s[8 * b..]);
+        wsum = wsum.add(w);
+    }
+    wsum.hsum()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    crate::simd_kernel! { fn dot_k<V>(a: &[f32], b: &[f32]) -> f32 { dot::<V>(a, b) } }
+    crate::simd_kernel! { fn exp_k<V>(x: &mut [f32]) { exp8::<V>(V::load(x)).store(x) } }
+    crate::simd_kernel! { fn softmax_k<V>(x: &mut [f32], n: usize) -> f32 { softmax::<V>(x, n) } }
+
+    #[test]
+    fn vector_exp_and_softmax() {
+        let xs = [-100.0f32, -87.0, -10.5, -1.0, 0.0, 0.3, 5.0, 87.9];
+        let mut v = xs;
+        exp_k(&mut v);
+        let mut e = xs;
+        exp8::<Emu>(Emu::load(&e)).store(&mut e);
+        assert_eq!(v.map(f32::to_bits), e.map(f32::to_bits));
+        for (x, y) in xs.iter().zip(v) {
+            assert_eq!(y.to_bits(), exp(*x).to_bits(), "{x}");
+        }
+        let mut s = [1.0f32, 2.0, 3.0, 0.0, 0.0, 0.0, 0.0, 0.0, 9.0, 9.0, 9.0, 9.0, 9.0, 9.0, 9.0, 9.0];
+        let w = softmax_k(&mut s, 3);
+        let z: f64 = [1.0f64, 2.0, 3.0].iter().map(|x| x.exp()).sum();
+        for (i, x) in [1.0f64, 2.0, 3.0].iter().enumerate() {
+            assert!((s[i] as f64 - x.exp() / z).abs() < 1e-6);
+        }
+        assert!((w - 1.0).abs() < 1e-6);
+        let mut t = [0.5f32; 16];
+        assert!((softmax_k(&mut t, 10) - 1.0).abs() < 1e-6 && (t[3] - 0.1).abs() < 1e-6 && t[12] == 0.0);
+    }
 
     #[test]
     fn exp_is_accurate() {
@@ -96,7 +379,7 @@ mod tests {
         let mut x = -87.0f32;
         while x < 88.0 {
             let want = (x as f64).exp();
-            let got = vectorize(|| exp(x)) as f64;
+            let got = exp(x) as f64;
             worst = worst.max(((got - want) / want).abs());
             x += 0.0137;
         }
@@ -106,12 +389,38 @@ mod tests {
     }
 
     #[test]
-    fn reductions_fixed_order() {
+    fn dot_and_axpy() {
         let a: Vec<f32> = (0..64).map(|i| i as f32 * 0.5).collect();
         let b: Vec<f32> = (0..64).map(|i| 1.0 - i as f32 * 0.01).collect();
-        let want: f32 = a.iter().zip(&b).map(|(x, y)| x * y).sum();
-        assert!((dot(&a, &b) - want).abs() < 1e-3);
-        assert_eq!(sum(&a), 1008.0);
-        assert_eq!(vectorize(|| dot(&a, &b)).to_bits(), dot(&a, &b).to_bits());
+        let want: f64 = a.iter().zip(&b).map(|(x, y)| *x as f64 * *y as f64).sum();
+        assert!((dot::<Emu>(&a, &b) as f64 - want).abs() < 1e-3);
+        assert_eq!(dot_k(&a, &b).to_bits(), dot::<Emu>(&a, &b).to_bits(), "AVX2 and emulation agree");
+        let mut y = vec![1.0f32; 16];
+        axpy::<Emu>(&mut y, 2.0, &a[..16]);
+        assert_eq!(y[3], 1.0 + 2.0 * 1.5);
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[test]
+    fn avx2_lanes_match_emulation() {
+        if !has_avx2() {
+            return;
+        }
+        crate::simd_kernel! {
+            fn ops<V>(a: &[f32], b: &[f32], out: &mut [f32]) {
+                let (x, y) = (V::load(a), V::load(b));
+                x.fma(y, x.sub(y)).max(y.mul(x)).add(V::splat(0.25)).store(out);
+                out[8] = x.hsum();
+            }
+        }
+        let a = [1.5f32, -2.0, 3.25, 0.1, 1e-3, -7.0, 2.5, 9.0];
+        let b = [0.3f32, 4.0, -1.0, 0.7, 3.0, -0.5, 1e4, -2.0];
+        let mut fast = [0.0f32; 9];
+        ops(&a, &b, &mut fast);
+        let mut emu = [0.0f32; 9];
+        let (x, y) = (Emu::load(&a), Emu::load(&b));
+        x.fma(y, x.sub(y)).max(y.mul(x)).add(Emu::splat(0.25)).store(&mut emu);
+        emu[8] = x.hsum();
+        assert_eq!(fast.map(f32::to_bits), emu.map(f32::to_bits));
     }
 }

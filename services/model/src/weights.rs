@@ -23,7 +23,7 @@ pub const HEAD_DIM: usize = HIDDEN / HEADS;
 pub const VERSION: u32 = 1;
 
 const _: () = assert!(HIDDEN % HEADS == 0 && HEAD_DIM == 16, "MODEL.md scales scores by 1/4 = 1/sqrt(16)");
-const _: () = assert!(HIDDEN % crate::simd::LANES == 0, "the kernels work on whole lanes");
+const _: () = assert!(HIDDEN % 16 == 0, "the kernels work on whole 8-lane blocks, heads of 16");
 
 /// Errors loading or checking a model.
 #[derive(Debug, Error)]
