@@ -48,6 +48,12 @@ impl Default for ExpertConfig {
     }
 }
 
+/// Speed past a crosswalk where a pedestrian waits at the kerb, m/s.
+const CROSSWALK_CAUTION_SPEED: f64 = 5.0;
+
+/// Largest deceleration a lane change may impose on the ego or its new follower, m/s².
+const SAFE_DECEL: f64 = 1.2;
+
 #[derive(Debug, Clone, Copy)]
 struct LaneChange {
     /// Target lane and the arc length on it where the change started.
@@ -228,16 +234,19 @@ impl Expert {
             }
             let ds = pa.s - pe.s;
             let ext = 0.5 * a.length;
+            // MOBIL's safety criterion, with the IDM the expert itself drives by: neither the
+            // ego behind its new leader nor the new follower behind the ego may need to brake
+            // harder than `SAFE_DECEL`.
+            let v0 = net.lane(target).speed_limit;
             if ds >= 0.0 {
                 let gap = ds - ext - hl;
-                let need = (0.6 * ego.v).max(4.0) + (ego.v - a.v).max(0.0) * 1.5;
-                if gap < need {
+                if gap < 3.0 || self.cfg.idm.accel(ego.v, v0, gap, ego.v - a.v) < -SAFE_DECEL {
                     return false;
                 }
             } else {
                 let gap = -ds - ext - hl;
-                let need = (0.6 * a.v).max(5.0) + (a.v - ego.v).max(0.0) * 2.5;
-                if gap < need {
+                let follower = Idm { a: 1.5, b: 2.0, t: 1.4, s0: 2.5 };
+                if gap < 3.0 + 0.3 * a.v || follower.accel(a.v, v0, gap, a.v - ego.v) < -SAFE_DECEL {
                     return false;
                 }
             }
@@ -307,6 +316,8 @@ impl Expert {
         let hw = 0.5 * self.shape.width;
         let s_e = pb.s_ego;
         let mut cons: Vec<Constraint> = vec![];
+        // Speed caps `(path arc length, speed)`: crosswalks with someone waiting at the kerb.
+        let mut caps: Vec<(f64, f64)> = vec![];
 
         // Vehicles and parked cars in the corridor.
         let corridor = |p: V2, w: f64| {
@@ -404,6 +415,35 @@ impl Expert {
                     cons.push(Constraint { s: a, v: 0.0, s0: 0.8 });
                 }
             }
+            // Yield to pedestrians on (or stepping onto) a crosswalk the path crosses.
+            for &(cw, sc) in &lane.crossings {
+                let s_cross = a + sc;
+                let cwk = &net.crosswalks[cw];
+                if s_cross - cwk.half_width < s_e + hl - 0.5 || s_cross > path.length() {
+                    continue;
+                }
+                let h = path.heading_at(s_cross);
+                let gap = s_cross - cwk.half_width - (s_e + hl);
+                for ped in agents.iter().filter(|p| p.kind == AgentKind::Pedestrian) {
+                    let pc = cwk.path.project(ped.pos());
+                    if pc.lat.abs() > cwk.half_width + 1.0 || pc.s < -3.0 || pc.s > cwk.path.length() + 3.0 {
+                        continue;
+                    }
+                    let lat = path.project(ped.pos()).lat;
+                    let v_lat = ped.vel().dot(left(h));
+                    let near = lat.abs() < hw + 1.8;
+                    let approaching = ped.v > 0.2 && lat * v_lat < 0.0 && lat.abs() < 15.0;
+                    // Too late to stop comfortably for someone still far from the lane: go.
+                    let late = !near && ego.v * ego.v / (2.0 * gap.max(0.1)) > 3.5;
+                    if ped.v <= 0.2 && lat.abs() < 15.0 {
+                        caps.push((s_cross - cwk.half_width, CROSSWALK_CAUTION_SPEED));
+                    }
+                    if (near || approaching) && !late {
+                        cons.push(Constraint { s: s_cross - cwk.half_width, v: 0.0, s0: 1.5 });
+                        break;
+                    }
+                }
+            }
             let last = k + 1 == pb.spans.len();
             if last && lane.successors.is_empty() && (pending_change || lane.left.is_some()) {
                 let margin = if pending_change { 8.0 } else { 1.0 };
@@ -419,6 +459,13 @@ impl Expert {
             let limit = pb.spans.iter().find(|sp| s >= sp.1 && s <= sp.2).map_or(30.0, |sp| net.lane(sp.0).speed_limit);
             let k = path.curvature_at(s).abs().max(1e-4);
             *vm = limit.min((self.cfg.lat_accel / k).sqrt());
+        }
+        for &(s_cap, v_cap) in &caps {
+            let lo = (s_cap - 6.0).max(0.0) as usize;
+            let hi = ((s_cap + 6.0).max(0.0) as usize).min(n - 1);
+            for vm in &mut vmax[lo..=hi] {
+                *vm = vm.min(v_cap);
+            }
         }
         for i in (0..n - 1).rev() {
             let lim = (vmax[i + 1] * vmax[i + 1] + 2.0 * self.cfg.anticipate_decel).sqrt();

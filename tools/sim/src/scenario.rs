@@ -623,7 +623,7 @@ fn street_scenario(kind: ScenarioType, rng: &mut Pcg32, rot: f64, shift: V2, nee
             for i in 0..n {
                 let t0 = g.rng.range(-1.0, 1.5) + i as f64 * g.rng.range(0.5, 2.0);
                 let speed = g.rng.range(1.0, 1.5);
-                let off = g.rng.range(-1.0, 1.0);
+                let off = g.rng.range(-1.2, 1.2);
                 let fwd = g.rng.chance(0.7);
                 g.pedestrian(cw, fwd, t0, speed, off);
             }

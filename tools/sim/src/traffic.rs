@@ -76,6 +76,8 @@ pub struct Pedestrian {
     pub init: PedInit,
     walked: f64,
     pub done: bool,
+    /// Waiting because a vehicle stands in the way.
+    blocked: bool,
 }
 
 /// The ego as the traffic sees it.
@@ -134,7 +136,7 @@ impl Traffic {
         let next_id = vehicles.iter().map(|v| v.id).max().unwrap_or(0).max(100) + 1;
         Self {
             vehicles,
-            peds: scn.pedestrians.iter().map(|p| Pedestrian { init: p.clone(), walked: 0.0, done: false }).collect(),
+            peds: scn.pedestrians.iter().map(|p| Pedestrian { init: p.clone(), walked: 0.0, done: false, blocked: false }).collect(),
             spawns: scn.spawns.clone(),
             rng: Pcg32::new(scn.seed as u64 ^ 0x5eed, 99),
             next_id,
@@ -160,6 +162,17 @@ impl Traffic {
         let mut occ = vec![Vec::new(); net.lanes.len()];
         for (i, v) in self.vehicles.iter().enumerate() {
             occ[v.lane() as usize].push(Occ { who: i, s: v.s, hl: 0.5 * v.length, v: v.v });
+            // Just past a fork its body still covers the sibling connectors' starts.
+            let lane = net.lane(v.lane());
+            if lane.kind == LaneKind::Connector && v.s - 0.5 * v.length < 8.0 {
+                for &p in &lane.predecessors {
+                    for &sib in &net.lane(p).successors {
+                        if sib != v.lane() {
+                            occ[sib as usize].push(Occ { who: i, s: v.s, hl: 0.5 * v.length, v: v.v });
+                        }
+                    }
+                }
+            }
             if let Some(lc) = &v.lc {
                 if v.lat().abs() > 0.8 {
                     let (p, _) = v.pose(net);
@@ -211,7 +224,9 @@ impl Traffic {
                     veh.plan = extend(net, vec![target], None);
                     veh.idx = 0;
                     veh.s = s.max(0.0).min(tl.path.length());
-                    veh.lc = Some(LaneChange { from, lat0: pr.lat, progress: 0.0, duration: 4.0 });
+                    // Slower vehicles take longer, so the heading stays plausible.
+                    let duration = (14.0 / veh.v.max(1.0)).clamp(4.0, 10.0);
+                    veh.lc = Some(LaneChange { from, lat0: pr.lat, progress: 0.0, duration });
                     veh.lc_cooldown = 6.0;
                 }
             }
@@ -252,9 +267,20 @@ impl Traffic {
             }
         }
         self.vehicles.retain(|v| v.v >= 0.0);
+        let ego_box = ego.map(|e| e.shape.bbox(&e.state));
         for p in &mut self.peds {
             let t1 = t + dt;
+            // Pedestrians do not walk into vehicles: wait while one stands in the way.
+            p.blocked = false;
             if t1 > p.init.start_t {
+                if let Some(me) = agents_now.iter().find(|a| a.id == p.init.id) {
+                    let ahead = me.pos() + crate::geom::dir(me.yaw) * 1.2;
+                    let in_way = |b: &crate::geom::Obb| b.distance(ahead) < 0.9 || b.distance(me.pos()) < 0.5;
+                    p.blocked = ego_box.as_ref().is_some_and(in_way)
+                        || agents_now.iter().any(|a| a.kind != AgentKind::Pedestrian && in_way(&a.bbox()));
+                }
+            }
+            if t1 > p.init.start_t && !p.blocked {
                 p.walked += p.init.speed * dt.min(t1 - p.init.start_t);
             }
             if p.walked > net.crosswalks[p.init.crosswalk].path.length() + 3.0 {
@@ -422,7 +448,7 @@ impl Traffic {
             return None;
         }
         let must = lane.successors.is_empty() && lane.left.is_some() && lane.path.length() - v.s < 150.0;
-        if !v.mobil && !must {
+        if (!v.mobil || v.v < 5.0) && !must {
             return None;
         }
         let a_now = self.accel(net, i, t, occ, peds);
@@ -523,7 +549,9 @@ fn ped_state(net: &RoadNetwork, p: &Pedestrian, t: f64) -> Option<AgentState> {
     }
     let cw = &net.crosswalks[p.init.crosswalk];
     let len = cw.path.length();
-    let s = if p.init.forward { p.walked - 1.0 } else { len + 1.0 - p.walked };
+    // Waiting pedestrians stand back from the kerb at different distances.
+    let back = 1.0 + 0.9 * (p.init.id % 3) as f64;
+    let s = if p.init.forward { p.walked - back } else { len + back - p.walked };
     let heading = cw.path.heading_at(s.clamp(0.0, len));
     let yaw = if p.init.forward { heading } else { wrap(heading + std::f64::consts::PI) };
     let pos = cw.path.point_at(s) + left(heading) * p.init.offset;
@@ -534,7 +562,7 @@ fn ped_state(net: &RoadNetwork, p: &Pedestrian, t: f64) -> Option<AgentState> {
         x: pos.x,
         y: pos.y,
         yaw,
-        v: if walking { p.init.speed } else { 0.0 },
+        v: if walking && !p.blocked { p.init.speed } else { 0.0 },
         length: 0.6,
         width: 0.6,
     })
