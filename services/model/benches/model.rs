@@ -21,18 +21,37 @@ use vigil_model::{Decoded, Model, Weights, Workspace};
 struct Pass {
     name: &'static str,
     times_ms: Vec<f64>,
+    cpu_ms: Vec<f64>,
     flops: u64,
     calls: u64,
     shapes: Vec<Shape>,
 }
 
+fn pct_of(v: &[f64], p: f64) -> f64 {
+    let mut t = v.to_vec();
+    t.sort_by(f64::total_cmp);
+    let i = ((t.len() as f64 - 1.0) * p).round() as usize;
+    t[i]
+}
+
 impl Pass {
+    /// Wall-clock percentile, ms.
     fn pct(&self, p: f64) -> f64 {
-        let mut t = self.times_ms.clone();
-        t.sort_by(f64::total_cmp);
-        let i = ((t.len() as f64 - 1.0) * p).round() as usize;
-        t[i]
+        pct_of(&self.times_ms, p)
     }
+    /// Thread-CPU-time percentile, ms: excludes time the thread was descheduled (the bench
+    /// machine is shared), so it is the latency on an otherwise idle core.
+    fn cpu(&self, p: f64) -> f64 {
+        pct_of(&self.cpu_ms, p)
+    }
+}
+
+/// CPU time of this thread, seconds.
+fn thread_cpu() -> f64 {
+    let mut ts = libc::timespec { tv_sec: 0, tv_nsec: 0 };
+    // SAFETY: a valid timespec out-pointer and a clock id of this platform.
+    unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts) };
+    ts.tv_sec as f64 + ts.tv_nsec as f64 * 1e-9
 }
 
 /// Time `f` `runs` times after `warm` warm-up runs; also record the GEMMs of one run.
@@ -44,12 +63,15 @@ fn measure(name: &'static str, runs: usize, warm: usize, mut f: impl FnMut()) ->
     f();
     let st = linalg::stats();
     let mut times_ms = Vec::with_capacity(runs);
+    let mut cpu_ms = Vec::with_capacity(runs);
     for _ in 0..runs {
+        let c = thread_cpu();
         let t = Instant::now();
         f();
         times_ms.push(t.elapsed().as_secs_f64() * 1e3);
+        cpu_ms.push((thread_cpu() - c) * 1e3);
     }
-    Pass { name, times_ms, flops: st.flops, calls: st.calls, shapes: st.shapes().to_vec() }
+    Pass { name, times_ms, cpu_ms, flops: st.flops, calls: st.calls, shapes: st.shapes().to_vec() }
 }
 
 /// Best time of one GEMM of shape (m, k, n) in isolation, hot cache, the forward pass's layout
@@ -144,8 +166,8 @@ fn main() {
     let mpp = measure("mpp", runs, 10, || model.decode_mpp(input, &feats, &mut ws, &mut out));
 
     println!(
-        "{:<9} {:>9} {:>9} {:>9} {:>7} {:>9} {:>10} {:>10} {:>8}",
-        "pass", "p50 ms", "p99 ms", "min ms", "gemms", "MFLOP", "GFLOP/s", "peak GF/s", "gemm %"
+        "{:<9} {:>8} {:>8} {:>8} {:>9} {:>9} {:>6} {:>8} {:>9} {:>10} {:>7}",
+        "pass", "p50 ms", "p99 ms", "min ms", "cpu p50", "cpu p99", "gemms", "MFLOP", "GFLOP/s", "peak GF/s", "gemm %"
     );
     let mut tot_p50 = 0.0;
     let mut tot_peak = 0.0;
@@ -158,11 +180,13 @@ fn main() {
         tot_p50 += p50;
         tot_peak += peak_s * 1e3;
         println!(
-            "{:<9} {:>9.3} {:>9.3} {:>9.3} {:>7} {:>9.1} {:>10.1} {:>10.1} {:>7.0}%",
+            "{:<9} {:>8.3} {:>8.3} {:>8.3} {:>9.3} {:>9.3} {:>6} {:>8.1} {:>9.1} {:>10.1} {:>6.0}%",
             p.name,
             p50,
             p.pct(0.99),
             p.pct(0.0),
+            p.cpu(0.5),
+            p.cpu(0.99),
             p.calls,
             p.flops as f64 / 1e6,
             achieved,
@@ -188,6 +212,14 @@ fn main() {
         }
     }
     let [bb, cmp, mpp] = &all;
+    let load = std::fs::read_to_string("/proc/loadavg").unwrap_or_default();
+    println!(
+        "cpu-time p50 (ms, excludes descheduling; load avg {}): backbone {:.3}  cmp {:.3}  mpp {:.3}",
+        load.split_whitespace().next().unwrap_or("?"),
+        bb.cpu(0.5),
+        cmp.cpu(0.5),
+        mpp.cpu(0.5)
+    );
     println!(
         "backbone_p50_ms: {:.3}  cmp_p50_ms: {:.3}  mpp_p50_ms: {:.3}  gemm_efficiency: {:.2}",
         bb.pct(0.5),

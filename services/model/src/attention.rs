@@ -333,12 +333,19 @@ crate::simd_kernel! {
             for h in 0..HEADS {
                 wsum[qi * HEADS + h] = softmax::<V>(&mut sc[h], n);
             }
-            let out = &mut rbar[qi * HEADS * D..(qi + 1) * HEADS * D];
-            out.fill(0.0);
-            for t in 0..n {
-                let row = &eh[(k0 + t) * D..(k0 + t + 1) * D];
-                for h in 0..HEADS {
-                    axpy::<V>(&mut out[h * D..(h + 1) * D], sc[h][t], row);
+            // r̄_h accumulated in registers (8 blocks of 8), edges in order.
+            for h in 0..HEADS {
+                let mut acc = [V::splat(0.0); D / 8];
+                for t in 0..n {
+                    let w = V::splat(sc[h][t]);
+                    let row = &eh[(k0 + t) * D..(k0 + t + 1) * D];
+                    for (i, a) in acc.iter_mut().enumerate() {
+                        *a = w.fma(V::load(&row[8 * i..]), *a);
+                    }
+                }
+                let out = &mut rbar[(qi * HEADS + h) * D..(qi * HEADS + h + 1) * D];
+                for (i, a) in acc.iter().enumerate() {
+                    a.store(&mut out[8 * i..]);
                 }
             }
         }

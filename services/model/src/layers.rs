@@ -71,10 +71,10 @@ pub struct LayerNorm {
     pub b: Vec<f32>,
 }
 
-/// One row of `HIDDEN`: `x ← LN(x + y + bias)` (absent terms skipped), then optionally ReLU.
-/// Two-pass mean / biased variance like PyTorch.
+/// First pass of one row of `HIDDEN`: `t = x + y + bias` (absent terms skipped; `t` written back
+/// to `x` when it differs), and its mean and biased variance (two-pass, like PyTorch).
 #[inline(always)]
-fn ln_row<V: V8>(x: &mut [f32], y: Option<&[f32]>, bias: Option<&[f32]>, g: &[f32], b: &[f32], relu: bool) {
+fn ln_stats<V: V8>(x: &mut [f32], y: Option<&[f32]>, bias: Option<&[f32]>) -> (f32, f32) {
     const NV: usize = D / 8;
     let mut v = [V::splat(0.0); NV];
     for (i, vi) in v.iter_mut().enumerate() {
@@ -84,6 +84,9 @@ fn ln_row<V: V8>(x: &mut [f32], y: Option<&[f32]>, bias: Option<&[f32]>, g: &[f3
             (Some(y), None) => t = t.add(V::load(&y[8 * i..])),
             (None, Some(c)) => t = t.add(V::load(&c[8 * i..])),
             (None, None) => {}
+        }
+        if y.is_some() || bias.is_some() {
+            t.store(&mut x[8 * i..]);
         }
         *vi = t;
     }
@@ -103,18 +106,42 @@ fn ln_row<V: V8>(x: &mut [f32], y: Option<&[f32]>, bias: Option<&[f32]>, g: &[f3
         even = v[2 * i].fma(v[2 * i], even);
         odd = v[2 * i + 1].fma(v[2 * i + 1], odd);
     }
-    let var = even.add(odd).hsum() / D as f32;
-    let rstd = V::splat(1.0 / (var + LN_EPS).sqrt());
+    (mean, even.add(odd).hsum() / D as f32)
+}
+
+/// `x ← LN(x + y + bias)` (then ReLU) on `m` rows of stride `ld` (`y` dense, stride `HIDDEN`).
+/// Rows go in groups of 8 so the square roots and divisions of a group are one vector
+/// operation instead of a serial latency chain per row.
+#[inline(always)]
+fn ln_many<V: V8>(x: &mut [f32], ld: usize, m: usize, y: Option<&[f32]>, bias: Option<&[f32]>, g: &[f32], b: &[f32], relu: bool) {
     let zero = V::splat(0.0);
-    for (i, vi) in v.iter().enumerate() {
-        let mut o = vi.mul(rstd).fma(V::load(&g[8 * i..]), V::load(&b[8 * i..]));
-        if relu {
-            o = o.max(zero);
+    let mut r0 = 0;
+    while r0 < m {
+        let nb = (m - r0).min(8);
+        let mut mean = [0.0f32; 8];
+        let mut var = [1.0f32; 8];
+        for j in 0..nb {
+            let r = r0 + j;
+            let yr = y.map(|y| &y[r * D..(r + 1) * D]);
+            (mean[j], var[j]) = ln_stats::<V>(&mut x[r * ld..r * ld + D], yr, bias);
         }
-        o.store(&mut x[8 * i..]);
+        let mut rstd = [0.0f32; 8];
+        V::splat(1.0).div(V::load(&var).add(V::splat(LN_EPS)).sqrt()).store(&mut rstd);
+        for j in 0..nb {
+            let row = &mut x[(r0 + j) * ld..(r0 + j) * ld + D];
+            let (mv, rv) = (V::splat(mean[j]), V::splat(rstd[j]));
+            for i in 0..D / 8 {
+                let mut o = V::load(&row[8 * i..]).sub(mv).mul(rv).fma(V::load(&g[8 * i..]), V::load(&b[8 * i..]));
+                if relu {
+                    o = o.max(zero);
+                }
+                o.store(&mut row[8 * i..]);
+            }
+        }
+        r0 += nb;
     }
 }
-const _: () = assert!(D == 64, "ln_row's reduction tree is written for 8 blocks of 8");
+const _: () = assert!(D == 64, "ln_stats' reduction tree is written for 8 blocks of 8");
 
 impl LayerNorm {
     /// `prefix.weight`, `prefix.bias`.
@@ -141,17 +168,13 @@ impl LayerNorm {
 
 crate::simd_kernel! {
     fn ln_rows<V>(x: &mut [f32], ld: usize, m: usize, bias: Option<&[f32]>, g: &[f32], b: &[f32], relu: bool) {
-        for r in 0..m {
-            ln_row::<V>(&mut x[r * ld..r * ld + D], None, bias, g, b, relu);
-        }
+        ln_many::<V>(x, ld, m, None, bias, g, b, relu);
     }
 }
 
 crate::simd_kernel! {
     fn ln_residual_rows<V>(x: &mut [f32], y: &[f32], bias: Option<&[f32]>, m: usize, g: &[f32], b: &[f32]) {
-        for r in 0..m {
-            ln_row::<V>(&mut x[r * D..(r + 1) * D], Some(&y[r * D..(r + 1) * D]), bias, g, b, false);
-        }
+        ln_many::<V>(x, D, m, Some(y), bias, g, b, false);
     }
 }
 

@@ -40,6 +40,8 @@ pub unsafe trait V8: Copy {
     fn fma(self, a: Self, b: Self) -> Self;
     fn max(self, o: Self) -> Self;
     fn min(self, o: Self) -> Self;
+    fn div(self, o: Self) -> Self;
+    fn sqrt(self) -> Self;
     fn floor(self) -> Self;
     /// 2ⁿ for lanes holding integers n in [−126, 127].
     fn pow2(self) -> Self;
@@ -96,6 +98,14 @@ unsafe impl V8 for Emu {
     fn min(self, o: Self) -> Self {
         // `minps` semantics: the second operand when either is NaN or both are zero.
         Emu(std::array::from_fn(|l| if self.0[l] < o.0[l] { self.0[l] } else { o.0[l] }))
+    }
+    #[inline(always)]
+    fn div(self, o: Self) -> Self {
+        Emu(std::array::from_fn(|l| self.0[l] / o.0[l]))
+    }
+    #[inline(always)]
+    fn sqrt(self) -> Self {
+        Emu(self.0.map(f32::sqrt))
     }
     #[inline(always)]
     fn floor(self) -> Self {
@@ -179,6 +189,14 @@ mod avx2 {
         #[inline(always)]
         fn min(self, o: Self) -> Self {
             unsafe { Avx2(_mm256_min_ps(self.0, o.0)) }
+        }
+        #[inline(always)]
+        fn div(self, o: Self) -> Self {
+            unsafe { Avx2(_mm256_div_ps(self.0, o.0)) }
+        }
+        #[inline(always)]
+        fn sqrt(self) -> Self {
+            unsafe { Avx2(_mm256_sqrt_ps(self.0)) }
         }
         #[inline(always)]
         fn floor(self) -> Self {

@@ -475,9 +475,10 @@ mod tests {
         let r = map.connector(0, 1, 2).unwrap();
         let end = net.lane(r).path.end();
         assert!(end.y > 5.0 && end.x > 0.0, "{end:?}");
-        // Left turns from east and west cross; each crosses the straight from north.
-        let lw = map.connector(2, 0, 0).unwrap();
-        assert!(net.conflict(c, lw) || net.conflict(c, map.connector(1, 1, 1).unwrap()));
+        // The left turn from the east (heading west, then south) crosses the straight from the
+        // west (heading east in its lane 1), not the straight from the north (further west).
+        assert!(net.conflict(c, map.connector(2, 1, 1).unwrap()));
+        assert!(!net.conflict(c, map.connector(1, 1, 1).unwrap()));
         assert!(!net.conflict(c, map.connector(0, 1, 1).unwrap()));
         // Every incoming lane crosses its arm's crosswalk.
         assert!(!net.lane(map.inc[0][0][0]).crossings.is_empty() || !net.lane(c).crossings.is_empty());

@@ -484,3 +484,178 @@ pub fn evaluate(inp: &MetricInput<'_>) -> ScenarioMetrics {
 pub fn is_vru(k: AgentKind) -> bool {
     matches!(k, AgentKind::Pedestrian | AgentKind::Cyclist)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::road::NetBuilder;
+
+    const SHAPE: EgoShape = EgoShape { length: 4.8, width: 1.9, wheelbase: 2.9 };
+
+    /// A straight 300 m lane along +x (limit 15 m/s) and an oncoming one at y = 3.5.
+    fn net() -> RoadNetwork {
+        let mut b = NetBuilder::new();
+        b.lane(LaneKind::Lane, Polyline::new(vec![V2::new(-50.0, 0.0), V2::new(250.0, 0.0)]), 1.75, 15.0);
+        b.lane(LaneKind::Lane, Polyline::new(vec![V2::new(250.0, 3.5), V2::new(-50.0, 3.5)]), 1.75, 15.0);
+        b.finish()
+    }
+
+    /// Constant-acceleration drive along +x at lateral offset `y`.
+    fn drive(x0: f64, y: f64, v0: f64, accel: impl Fn(usize) -> f64, n: usize) -> Vec<EgoState> {
+        let mut out = vec![];
+        let (mut x, mut v) = (x0, v0);
+        for k in 0..n {
+            let a = accel(k);
+            out.push(EgoState { x, y, yaw: 0.0, v, a, steer: 0.0 });
+            x += v * DT + 0.5 * a * DT * DT;
+            v = (v + a * DT).max(0.0);
+        }
+        out
+    }
+
+    fn car(id: u32, x: f64, y: f64, v: f64) -> AgentState {
+        AgentState { id, kind: AgentKind::Vehicle, x, y, yaw: 0.0, v, length: 4.5, width: 1.8 }
+    }
+
+    fn eval(ego: &[EgoState], frames: &[Vec<AgentState>], expert: &[EgoState]) -> ScenarioMetrics {
+        let n = net();
+        evaluate(&MetricInput { net: &n, shape: SHAPE, ego, frames, obstacles: &[], expert })
+    }
+
+    #[test]
+    fn rear_end_the_ego_causes_is_at_fault() {
+        // Ego at 10 m/s runs into a lead at 4 m/s.
+        let ego = drive(0.0, 0.0, 10.0, |_| 0.0, 151);
+        let frames: Vec<Vec<AgentState>> = (0..151).map(|k| vec![car(7, 20.0 + 4.0 * k as f64 * DT, 0.0, 4.0)]).collect();
+        let m = eval(&ego, &frames, &ego);
+        assert_eq!(m.collisions.len(), 1, "{:?}", m.collisions);
+        assert_eq!(m.collisions[0].collision_type, CollisionType::ActiveFront);
+        assert!(m.collisions[0].at_fault);
+        assert_eq!(m.no_ego_at_fault_collisions, 0.0);
+        assert_eq!(m.score, 0.0);
+        assert_eq!(m.time_to_collision_within_bound, 0.0);
+    }
+
+    #[test]
+    fn rear_end_the_ego_suffers_is_not_at_fault() {
+        // Ego at 4 m/s in its lane, hit from behind by a follower at 10 m/s.
+        let ego = drive(20.0, 0.0, 4.0, |_| 0.0, 151);
+        let frames: Vec<Vec<AgentState>> = (0..151).map(|k| vec![car(7, 10.0 * k as f64 * DT, 0.0, 10.0)]).collect();
+        let m = eval(&ego, &frames, &ego);
+        assert_eq!(m.collisions.len(), 1, "{:?}", m.collisions);
+        assert_eq!(m.collisions[0].collision_type, CollisionType::ActiveRear);
+        assert!(!m.collisions[0].at_fault);
+        assert_eq!(m.no_ego_at_fault_collisions, 1.0);
+        // The follower is behind the ego: no TTC violation either.
+        assert_eq!(m.time_to_collision_within_bound, 1.0);
+        assert!(m.score > 0.99, "{}", m.score);
+        // Hit while stopped: not at fault either.
+        let ego = drive(20.0, 0.0, 0.0, |_| 0.0, 151);
+        let m = eval(&ego, &frames, &ego);
+        assert_eq!(m.collisions[0].collision_type, CollisionType::StoppedEgo);
+        assert!(!m.at_fault_collision);
+    }
+
+    #[test]
+    fn static_object_collision_halves() {
+        let n = net();
+        let ego = drive(0.0, 0.0, 8.0, |_| 0.0, 151);
+        let obstacles = [ObstacleInit { bbox: Obb::new(V2::new(60.0, 0.0), 0.0, 4.5, 1.8), kind: vigil_interfaces::ObstacleKind::Parked }];
+        let frames = vec![vec![]; 151];
+        let m = evaluate(&MetricInput { net: &n, shape: SHAPE, ego: &ego, frames: &frames, obstacles: &obstacles, expert: &ego });
+        assert_eq!(m.no_ego_at_fault_collisions, 0.5);
+    }
+
+    #[test]
+    fn half_metre_excursion_fails_drivable_area() {
+        // Lane half width 1.75, ego half width 0.95, no lane to the right: a right corner at
+        // y = −(1.75 + 0.5) sits 0.5 m outside.
+        let y = -(1.75 + 0.5 - 0.95);
+        let ego = drive(0.0, y, 8.0, |_| 0.0, 151);
+        let frames = vec![vec![]; 151];
+        let m = eval(&ego, &frames, &ego);
+        assert!((m.max_offroad_m - 0.5).abs() < 1e-6, "{}", m.max_offroad_m);
+        assert_eq!(m.drivable_area_compliance, 0.0);
+        assert!(m.offroad);
+        assert_eq!(m.score, 0.0);
+        // 0.2 m out is tolerated.
+        let ego = drive(0.0, -(1.75 + 0.2 - 0.95), 8.0, |_| 0.0, 151);
+        assert_eq!(eval(&ego, &frames, &ego).drivable_area_compliance, 1.0);
+    }
+
+    #[test]
+    fn hard_braking_is_uncomfortable() {
+        let frames = vec![vec![]; 151];
+        let smooth = drive(0.0, 0.0, 10.0, |k| if (50..80).contains(&k) { -2.0 } else { 0.0 }, 151);
+        let m = eval(&smooth, &frames, &smooth);
+        assert_eq!(m.ego_is_comfortable, 1.0, "{:?}", m.comfort);
+        let harsh = drive(0.0, 0.0, 12.0, |k| if (50..70).contains(&k) { -6.0 } else { 0.0 }, 151);
+        let m = eval(&harsh, &frames, &harsh);
+        assert_eq!(m.ego_is_comfortable, 0.0);
+        assert!(m.comfort.min_lon_accel < MIN_LON_ACCEL);
+        // Comfort only weighs 2 of 16.
+        assert!((m.score - 14.0 / 16.0).abs() < 1e-9, "{}", m.score);
+    }
+
+    #[test]
+    fn stalled_ego_makes_no_progress() {
+        let frames = vec![vec![]; 151];
+        let expert = drive(0.0, 0.0, 8.0, |_| 0.0, 151);
+        let stalled = drive(0.0, 0.0, 0.0, |_| 0.0, 151);
+        let m = eval(&stalled, &frames, &expert);
+        assert!(m.expert_progress_m > 100.0);
+        assert!(m.ego_progress_m.abs() < 1e-6);
+        assert_eq!(m.ego_is_making_progress, 0.0);
+        assert_eq!(m.ego_progress, 0.0);
+        assert_eq!(m.score, 0.0);
+        // Half the expert's progress: making progress, progress 0.5.
+        let half = drive(0.0, 0.0, 4.0, |_| 0.0, 151);
+        let m = eval(&half, &frames, &expert);
+        assert_eq!(m.ego_is_making_progress, 1.0);
+        assert!((m.ego_progress - 0.5).abs() < 0.01, "{}", m.ego_progress);
+        // An expert that barely moves makes progress trivially 1.
+        let m = eval(&stalled, &frames, &stalled);
+        assert_eq!(m.ego_progress, 1.0);
+        assert_eq!(m.ego_is_making_progress, 1.0);
+    }
+
+    #[test]
+    fn speeding_and_wrong_way() {
+        let frames = vec![vec![]; 151];
+        let fast = drive(-40.0, 0.0, 15.0 + MAX_OVERSPEED, |_| 0.0, 151);
+        let m = eval(&fast, &frames, &fast);
+        assert!(m.speed_limit_compliance < 0.01, "{}", m.speed_limit_compliance);
+        let half = drive(-40.0, 0.0, 15.0 + 0.5 * MAX_OVERSPEED, |_| 0.0, 151);
+        assert!((eval(&half, &frames, &half).speed_limit_compliance - 0.5).abs() < 0.01);
+        // Driving along the oncoming lane: 8 m per second against its direction.
+        let wrong = drive(0.0, 3.5, 8.0, |_| 0.0, 151);
+        let m = eval(&wrong, &frames, &wrong);
+        assert!(m.max_wrong_way_m > 6.0);
+        assert_eq!(m.driving_direction_compliance, 0.0);
+    }
+
+    #[test]
+    fn ttc_ignores_a_stopped_ego_and_agents_behind() {
+        let frames: Vec<Vec<AgentState>> = (0..151).map(|_| vec![car(3, 7.0, 0.0, 0.0)]).collect();
+        let stopped = drive(0.0, 0.0, 0.0, |_| 0.0, 151);
+        assert_eq!(eval(&stopped, &frames, &stopped).time_to_collision_within_bound, 1.0);
+        let behind: Vec<Vec<AgentState>> = (0..151).map(|k| vec![car(3, -6.0 + 3.0 * k as f64 * DT, 0.0, 5.0)]).collect();
+        let ego = drive(0.0, 0.0, 3.0, |_| 0.0, 151);
+        assert_eq!(eval(&ego, &behind, &ego).time_to_collision_within_bound, 1.0);
+    }
+
+    #[test]
+    fn savgol_differentiates_a_parabola_exactly() {
+        let y: Vec<f64> = (0..40).map(|k| {
+            let t = k as f64 * 0.1;
+            3.0 * t * t - 2.0 * t + 1.0
+        }).collect();
+        let d1 = savgol(&y, 0.1, 15, 2, 1);
+        let d2 = savgol(&y, 0.1, 15, 2, 2);
+        for (k, (a, b)) in d1.iter().zip(&d2).enumerate() {
+            let t = k as f64 * 0.1;
+            assert!((a - (6.0 * t - 2.0)).abs() < 1e-9, "{k}: {a}");
+            assert!((b - 6.0).abs() < 1e-9);
+        }
+    }
+}
