@@ -17,7 +17,7 @@ use crate::attention::EdgeBlock;
 use crate::geometry::{Agents, index, rot, rot_t};
 use crate::layers::{LayerNorm, Mlp, TwoLayer};
 use crate::model::Decoded;
-use crate::simd::exp;
+use crate::simd::{V8, exp8};
 use crate::weights::{LoadError, Weights};
 use crate::workspace::Workspace;
 
@@ -51,6 +51,8 @@ pub struct Decoder {
 #[derive(Debug, Clone)]
 pub struct Side {
     pub fuse: Mlp,
+    /// Columns `2D` and `2D + 1` of `fuse.0.weight` (the weights of ŷ/10), contiguous.
+    pub fuse_wy: [Vec<f32>; 2],
     pub fuse_norm: LayerNorm,
     pub head: TwoLayer,
     pub conf: TwoLayer,
@@ -58,8 +60,12 @@ pub struct Side {
 
 impl Side {
     fn load(w: &Weights, who: &str) -> Result<Self, LoadError> {
+        let fuse = Mlp::load(w, &format!("dec.{who}_fuse"))?;
+        let col = |c: usize| (0..D).map(|o| fuse.l0.w[o * FUSE_IN + c]).collect::<Vec<f32>>();
+        let fuse_wy = [col(2 * D), col(2 * D + 1)];
         Ok(Self {
-            fuse: Mlp::load(w, &format!("dec.{who}_fuse"))?,
+            fuse,
+            fuse_wy,
             fuse_norm: LayerNorm::load(w, &format!("dec.{who}_fuse_norm"))?,
             head: TwoLayer::load(w, &format!("dec.{who}_head"))?,
             conf: TwoLayer::load(w, &format!("dec.{who}_conf"))?,
@@ -124,11 +130,13 @@ impl Default for Scratch {
     }
 }
 
-/// ELU(x) + 1 + 1e-3 (α = 1).
+/// ELU(x) + 1 + 1e-3 (α = 1) on 8 lanes.
 #[inline(always)]
-fn scale_of(x: f32) -> f32 {
-    let e = if x > 0.0 { x } else { exp(x) - 1.0 };
-    e + 1.0 + 1e-3
+fn scale8<V: V8>(x: V) -> V {
+    let zero = V::splat(0.0);
+    let neg = exp8(x.min(zero)).sub(V::splat(1.0));
+    // x > 0 ? x : eˣ − 1, then + 1 + 1e-3 (in that order, as PyTorch).
+    zero.select_lt(x, x, neg).add(V::splat(1.0)).add(V::splat(1e-3))
 }
 
 impl Decoder {
@@ -346,15 +354,7 @@ impl Decoder {
         }
         // f0 = W[:, 0..D]·h + (W[:, D..2D]·n + b) + W[:, 2D..]·ŷ/10, then LN, ReLU.
         let l0 = &side.fuse.l0;
-        for r in lo..hi {
-            let a = r / K;
-            let y = d.yhat[r] / 10.0;
-            let row = &mut d.f0[(r - lo) * D..(r - lo + 1) * D];
-            row.copy_from_slice(&d.fuse_n[a * D..(a + 1) * D]);
-            for (o, v) in row.iter_mut().enumerate() {
-                *v += l0.w[o * FUSE_IN + 2 * D] * y.x + l0.w[o * FUSE_IN + 2 * D + 1] * y.y;
-            }
-        }
+        fuse_init(&mut d.f0, &d.fuse_n, &d.yhat, &side.fuse_wy[0], &side.fuse_wy[1], lo, hi);
         l0.forward_cols(&d.h[lo * D..hi * D], D, 0..D, &mut d.f0, D, m, true);
         side.fuse.ln.apply(&mut d.f0, D, m, true);
         side.fuse.l3.forward_raw(&d.f0, D, &mut d.f1, D, m);
@@ -368,20 +368,43 @@ impl Decoder {
 crate::simd_kernel! {
     /// Head outputs `o` of rows `lo..hi` → loc (ŷ + cumulative Δ), scale, and the new ŷ, δ.
     fn head_update<V>(o: &[f32], lo: usize, hi: usize, c: usize, slot: &[usize; MODEL_AGENTS], yhat: &mut [Vec2], delta: &mut [Vec2], out: &mut Decoded) {
+        let mut raw = [0.0f32; 16];
         for r in lo..hi {
             let (a, k) = (r / K, r % K);
             let i = slot[a];
             let row = &o[(r - lo) * 4 * S..(r - lo + 1) * 4 * S];
+            for s in 0..S {
+                raw[2 * s] = row[4 * s + 2];
+                raw[2 * s + 1] = row[4 * s + 3];
+            }
+            scale8(V::load(&raw)).store(&mut raw);
+            scale8(V::load(&raw[8..])).store(&mut raw[8..]);
             let mut cum = Vec2::ZERO;
             let mut loc = yhat[r];
             for s in 0..S {
                 cum += Vec2::new(row[4 * s], row[4 * s + 1]);
                 loc = yhat[r] + cum;
                 out.loc[i][k][c * S + s] = loc.into();
-                out.scale[i][k][c * S + s] = [scale_of(row[4 * s + 2]), scale_of(row[4 * s + 3])];
+                out.scale[i][k][c * S + s] = [raw[2 * s], raw[2 * s + 1]];
             }
             delta[r] = loc - yhat[r];
             yhat[r] = loc;
+        }
+    }
+}
+
+crate::simd_kernel! {
+    /// `f0[r] = (W_n·n_a + b) + w_x·ŷx/10 + w_y·ŷy/10` for rows `lo..hi`: the fusion's first
+    /// layer without its `h` part (added by a GEMM after).
+    fn fuse_init<V>(f0: &mut [f32], fuse_n: &[f32], yhat: &[Vec2], wx: &[f32], wy: &[f32], lo: usize, hi: usize) {
+        for r in lo..hi {
+            let a = r / K;
+            let y = yhat[r] / 10.0;
+            let (yx, yy) = (V::splat(y.x), V::splat(y.y));
+            for i in 0..D / 8 {
+                let t = V::load(&wx[8 * i..]).mul(yx).add(V::load(&wy[8 * i..]).mul(yy));
+                V::load(&fuse_n[a * D + 8 * i..]).add(t).store(&mut f0[(r - lo) * D + 8 * i..]);
+            }
         }
     }
 }
