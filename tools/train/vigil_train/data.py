@@ -82,7 +82,10 @@ def write_shard(path: str, samples) -> None:
 
 
 def shard_paths(d: str) -> list[str]:
+    """The shards of a directory, or of its subdirectories (one level) when it has none."""
     paths = sorted(glob.glob(os.path.join(d, "*.safetensors")))
+    if not paths:
+        paths = sorted(glob.glob(os.path.join(d, "*", "*.safetensors")))
     if not paths:
         raise ShardError(f"{d}: no *.safetensors shards")
     return paths

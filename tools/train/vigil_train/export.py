@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import re
 import subprocess
@@ -72,9 +73,19 @@ def export(model: VigilNet, out: str, train: dict) -> dict:
     return cfg
 
 
+def _finite(x):
+    if isinstance(x, float) and not math.isfinite(x):
+        return None
+    if isinstance(x, dict):
+        return {k: _finite(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_finite(v) for v in x]
+    return x
+
+
 def dumps(cfg: dict) -> str:
-    """JSON with one line per tensor."""
-    text = json.dumps(cfg, indent=1)
+    """JSON with one line per tensor (non-finite numbers written as null)."""
+    text = json.dumps(_finite(cfg), indent=1, allow_nan=False)
     return re.sub(r"\[\s*([-\d.e,\s]*?)\s*\]", lambda m: "[" + ", ".join(x.strip() for x in m.group(1).split(",")) + "]", text) + "\n"
 
 

@@ -76,27 +76,33 @@ def fused_edge_attention(attn: MHA, edge: nn.Sequential, x, g, m):
     With e_j = W3 h_j + b3 (h_j the edge MLP's hidden ReLU(LN(W0 g_j + b0))), per head h:
     k_j = (Wk_h W3) h_j + const (the constant shifts every score of a row by the same amount,
     which softmax ignores), v_j = (Wv_h W3) h_j + (Wv_h b3 + bv_h); so the scores are
-    h_j · (W3ᵀ Wk_hᵀ q_h) and the output is (Wv_h W3) Σ_j w_j h_j + (Wv_h b3 + bv_h) Σ_j w_j.
-    Per edge only the MLP's first layer runs; mathematically identical to the reference path
-    (a unit test holds them within float tolerance). Training speed only.
+    h_j · (W3ᵀ Wk_hᵀ q_h) and the output is (Wv_h W3) Σ_j w_j h_j + (Wv_h b3 + bv_h) Σ_j w_j,
+    followed by `o`. The per-head maps are folded into block-diagonal matrices so that each
+    step is one matrix product. Per edge only the MLP's first layer runs. Mathematically
+    identical to the reference path (a unit test holds them within float tolerance); used for
+    training speed only.
     """
     hh, dh = attn.heads, attn.dh
     lin0, ln, lin3 = edge[0], edge[1], edge[3]
+    dm = lin3.weight.shape[0]
     hid = F.relu(ln(F.linear(g, lin0.weight, lin0.bias)))                # [..., M, D]
-    q = attn.q(x).unflatten(-1, (hh, dh))                                 # [..., h, dh]
-    wk = attn.k.weight.view(hh, dh, -1)
-    wv = attn.v.weight.view(hh, dh, -1)
-    a = torch.matmul(wk, lin3.weight)                                     # [h, dh, D]
-    bm = torch.matmul(wv, lin3.weight)                                    # [h, dh, D]
-    dv = torch.matmul(wv, lin3.bias) + attn.v.bias.view(hh, dh)           # [h, dh]
-    qt = torch.einsum("...hd,hdc->...hc", q, a)                           # [..., h, D]
+    wk = attn.k.weight.view(hh, dh, dm)
+    wv = attn.v.weight.view(hh, dh, dm)
+    a_blk = torch.block_diag(*torch.matmul(wk, lin3.weight).unbind(0))    # [h·dh, h·D]
+    q_map = attn.q.weight.t() @ a_blk                                     # [D, h·D]
+    q_bias = attn.q.bias @ a_blk                                          # [h·D]
+    qt = (F.linear(x, q_map.t(), q_bias)).unflatten(-1, (hh, dm))        # [..., h, D]
     s = torch.matmul(hid, qt.transpose(-1, -2)) / 4.0                     # [..., M, h]
     mm = m.unsqueeze(-1).to(s.dtype)
     s = s.masked_fill(mm == 0, -1e9)
     w = torch.softmax(s, dim=-2) * mm                                     # [..., M, h]
-    hbar = torch.matmul(w.transpose(-1, -2), hid)                         # [..., h, D]
-    out = torch.einsum("...hc,hdc->...hd", hbar, bm) + w.sum(-2).unsqueeze(-1) * dv
-    return attn.o(out.flatten(-2))
+    hbar = torch.matmul(w.transpose(-1, -2), hid).flatten(-2)             # [..., h·D]
+    wo_t = attn.o.weight.t()                                              # [D, D]
+    b_blk = torch.block_diag(*torch.matmul(wv, lin3.weight).transpose(1, 2).unbind(0))  # [h·D, h·dh]
+    dv = torch.matmul(wv, lin3.bias) + attn.v.bias.view(hh, dh)           # [h, dh]
+    dv_blk = torch.block_diag(*dv.unsqueeze(1).unbind(0))                 # [h, h·dh]
+    out = hbar @ (b_blk @ wo_t) + w.sum(-2) @ (dv_blk @ wo_t) + attn.o.bias
+    return out
 
 
 class Block(nn.Module):
@@ -182,6 +188,21 @@ class Rows:
         out = x.new_full((self.b, self.n, *x.shape[1:]), fill)
         out[self.rb, self.rn] = x
         return out
+
+
+def trim_inputs(inp: dict) -> dict:
+    """Drop trailing neighbour columns and route points that are empty in the whole batch.
+    Exact: a masked key gets weight 0, so removing it changes nothing (training speed)."""
+    out = dict(inp)
+    for k in ("aa_index", "la_index", "obs_index"):
+        used = (inp[k] >= 0).reshape(-1, inp[k].shape[-1]).any(0)
+        n = int(torch.nonzero(used).max()) + 1 if bool(used.any()) else 1
+        out[k] = inp[k][..., :n]
+    used = (inp["route_mask"] > 0).any(0)
+    n = int(torch.nonzero(used).max()) + 1 if bool(used.any()) else 1
+    for k in ("route_xy", "route_dir", "route_attr", "route_mask"):
+        out[k] = inp[k][:, :n]
+    return out
 
 
 def geometry(inp: dict, rows: Rows | None = None) -> dict:
@@ -414,6 +435,8 @@ class VigilNet(nn.Module):
                 fixed: torch.Tensor | None = None, return_features: bool = False):
         """loc, scale [B,N,K,T,2], logits [B,N,K] (unselected slots when compact: loc 0,
         scale 1, logits 0)."""
+        if self.compact:
+            inp = trim_inputs(inp)
         rows = Rows(inp, self.compact)
         geo = geometry(inp, rows)
         node, modes = self.bb(inp, rows, geo)
