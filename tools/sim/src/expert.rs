@@ -325,7 +325,17 @@ impl Expert {
             (pr.s > s_e && pr.s < path.length() && pr.lat.abs() < hw + 0.5 * w + 0.45).then_some(pr)
         };
         let in_box = |p: V2| net.areas.iter().any(|a| a.contains(p));
-        for a in agents {
+        // The connector each moving vehicle inside an intersection is on (located once).
+        let on_conn: Vec<Option<u32>> = agents
+            .iter()
+            .map(|o| {
+                if o.kind == AgentKind::Pedestrian || o.v <= 0.2 || !in_box(o.pos()) {
+                    return None;
+                }
+                net.locate(o.pos(), o.yaw).map(|l| l.lane).filter(|&l| net.lane(l).kind == LaneKind::Connector)
+            })
+            .collect();
+        for (ai, a) in agents.iter().enumerate() {
             if a.pos().distance(p) > path.length() + 10.0 {
                 continue;
             }
@@ -349,7 +359,7 @@ impl Expert {
             }
             // Crossing traffic inside the intersection: where its straight-line motion meets
             // the path, if the ego would get there at about the same time.
-            if a.v > 0.5 && (in_box(a.pos()) || net.locate(a.pos(), a.yaw).is_some_and(|l| net.lane(l.lane).kind == LaneKind::Connector)) {
+            if a.v > 0.5 && (in_box(a.pos()) || on_conn[ai].is_some()) {
                 let vel = a.vel();
                 for k in 1..=6 {
                     let dt = 0.5 * k as f64;
@@ -403,14 +413,7 @@ impl Expert {
                 }
             }
             if lane.kind == LaneKind::Connector && a > s_e + hl - 0.5 && a < s_e + 40.0 {
-                let busy = agents.iter().any(|o| {
-                    o.kind != AgentKind::Pedestrian && o.v > 0.2 && {
-                        match net.locate(o.pos(), o.yaw) {
-                            Some(loc) => net.lane(loc.lane).kind == LaneKind::Connector && net.conflict(loc.lane, l),
-                            None => false,
-                        }
-                    }
-                });
+                let busy = on_conn.iter().flatten().any(|&c| net.conflict(c, l));
                 if busy {
                     cons.push(Constraint { s: a, v: 0.0, s0: 0.8 });
                 }

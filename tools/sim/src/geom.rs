@@ -77,7 +77,7 @@ impl Polyline {
         for i in 1..n - 1 {
             let a = clean[i] - clean[i - 1];
             let b = clean[i + 1] - clean[i];
-            let turn = wrap(b.y.atan2(b.x) - a.y.atan2(a.x));
+            let turn = a.perp_dot(b).atan2(a.dot(b));
             kappa[i] = turn / (0.5 * (a.length() + b.length()));
         }
         if n > 2 {
@@ -168,10 +168,12 @@ impl Polyline {
         self.kappa[i] * (1.0 - u) + self.kappa[i + 1] * u
     }
 
-    fn proj_seg(&self, i: usize, p: V2) -> (f64, f64, f64) {
+    /// Squared distance from `p` to segment `i` and the segment parameter of the foot point
+    /// (unclamped past the polyline's ends, where the end segments extrapolate).
+    #[inline]
+    fn seg_d2(&self, i: usize, p: V2) -> (f64, f64) {
         let a = self.pts[i];
-        let b = self.pts[i + 1];
-        let d = b - a;
+        let d = self.pts[i + 1] - a;
         let l2 = d.length_squared();
         let mut u = (p - a).dot(d) / l2;
         let first = i == 0;
@@ -179,10 +181,7 @@ impl Polyline {
         if !(first && u < 0.0) && !(last && u > 1.0) {
             u = u.clamp(0.0, 1.0);
         }
-        let foot = a + d * u;
-        let l = l2.sqrt();
-        let lat = d.perp_dot(p - a) / l;
-        (self.s[i] + u * l, lat, foot.distance(p))
+        ((a + d * u).distance_squared(p), u)
     }
 
     /// Closest point over the whole polyline.
@@ -199,14 +198,18 @@ impl Polyline {
     }
 
     fn project_range(&self, p: V2, i0: usize, i1: usize) -> Proj {
-        let mut best = Proj { s: 0.0, lat: 0.0, dist: f64::INFINITY };
+        let mut best = (f64::INFINITY, i0, 0.0);
         for i in i0..i1 {
-            let (s, lat, dist) = self.proj_seg(i, p);
-            if dist < best.dist - 1e-12 {
-                best = Proj { s, lat, dist };
+            let (d2, u) = self.seg_d2(i, p);
+            if d2 < best.0 - 1e-18 {
+                best = (d2, i, u);
             }
         }
-        best
+        let (d2, i, u) = best;
+        let a = self.pts[i];
+        let d = self.pts[i + 1] - a;
+        let l = d.length();
+        Proj { s: self.s[i] + u * l, lat: d.perp_dot(p - a) / l, dist: d2.sqrt() }
     }
 
     /// Points every `step` metres (both ends included).
