@@ -20,7 +20,7 @@ use vigil_interfaces::caps::HIDDEN;
 
 use crate::layers::{LayerNorm, Linear, Mlp, Tail};
 use crate::linalg::xwt;
-use crate::simd::{axpy, dot, exp, softmax};
+use crate::simd::{V8, axpy, dot, exp, softmax};
 use crate::weights::{HEAD_DIM, HEADS, LoadError, Weights};
 
 const D: usize = HIDDEN;
@@ -162,6 +162,8 @@ pub struct EdgeBlock {
     pub tail: Tail,
     /// Width of the geometry input.
     pub inp: usize,
+    /// `edge0.weight` transposed, `[inp][D]`: column j of W0 contiguous, for the fused edge kernel.
+    pub w0t: Vec<f32>,
 }
 
 /// `A·B` of two row-major `D×D` matrices, accumulated in f64.
@@ -202,6 +204,7 @@ impl EdgeBlock {
             })
             .collect();
         let inp = mlp.l0.inp;
+        let w0t = (0..inp * D).map(|x| mlp.l0.w[(x % D) * inp + x / D]).collect();
         Ok(Self {
             edge0: mlp.l0,
             edge_ln: mlp.ln,
@@ -211,6 +214,7 @@ impl EdgeBlock {
             cv,
             tail: Tail::load(w, block_prefix)?,
             inp,
+            w0t,
         })
     }
 
@@ -223,7 +227,6 @@ impl EdgeBlock {
         if m == 0 {
             return;
         }
-        let ne = start[m] as usize;
         let mut nq = 0;
         for r in 0..m {
             if start[r + 1] > start[r] {
@@ -232,9 +235,6 @@ impl EdgeBlock {
             }
         }
         if nq > 0 {
-            // Edge hidden r = ReLU(LN(W0 g + b0)).
-            self.edge0.forward_raw(geom, self.inp, &mut s.eh, D, ne);
-            self.edge_ln.apply_biased(&mut s.eh, D, ne, &self.edge0.b, true);
             // Queries with keys (all of them in the common case: no copy).
             let dense = nq == m;
             if !dense {
@@ -259,8 +259,11 @@ impl EdgeBlock {
                     false,
                 );
             }
-            // Scores, softmax, r̄_h = Σ_j w_j r_j.
-            edge_attention(&s.qt, &s.eh, start, &s.qrows[..nq], &mut s.rbar, &mut s.wsum);
+            // Edge hidden r_j = ReLU(LN(W0 g_j + b0)), scores q̃_h·r_j, softmax,
+            // r̄_h = Σ_j w_j r_j: one pass over the edges.
+            let ln = &self.edge_ln;
+            let p = EdgeParams { w0t: &self.w0t, b0: &self.edge0.b, g: &ln.g, b: &ln.b, inp: self.inp };
+            edge_attention(&p, geom, start, &s.qrows[..nq], &s.qt, &mut s.eh, &mut s.rbar, &mut s.wsum);
             // Values: att[:, h] = cv_h Σw + r̄_h·(Wv W3)_hᵀ.
             value_bias(&s.wsum, &self.cv, nq, &mut s.att);
             for h in 0..HEADS {
@@ -314,21 +317,89 @@ crate::simd_kernel! {
     }
 }
 
+/// The edge MLP's first half, as the fused kernel reads it.
+#[derive(Clone, Copy)]
+struct EdgeParams<'a> {
+    w0t: &'a [f32],
+    b0: &'a [f32],
+    g: &'a [f32],
+    b: &'a [f32],
+    inp: usize,
+}
+
+/// First half of one edge's hidden row: `t = b0 + Σ_j W0[:, j]·g_j` (input order), written to
+/// `out` centred (`t − mean(t)`); returns the biased variance. [`edge_finish`] normalises.
+#[inline(always)]
+fn edge_centred<V: V8>(p: &EdgeParams, geom: &[f32], out: &mut [f32]) -> f32 {
+    const NV: usize = D / 8;
+    let mut v = [V::splat(0.0); NV];
+    for (i, vi) in v.iter_mut().enumerate() {
+        *vi = V::load(&p.b0[8 * i..]);
+    }
+    for (j, &gj) in geom[..p.inp].iter().enumerate() {
+        let gv = V::splat(gj);
+        let col = &p.w0t[j * D..(j + 1) * D];
+        for (i, vi) in v.iter_mut().enumerate() {
+            *vi = V::load(&col[8 * i..]).fma(gv, *vi);
+        }
+    }
+    let tot = v[0].add(v[1]).add(v[2].add(v[3])).add(v[4].add(v[5]).add(v[6].add(v[7])));
+    let mv = V::splat(tot.hsum() / D as f32);
+    for vi in v.iter_mut() {
+        *vi = vi.sub(mv);
+    }
+    let mut even = v[0].mul(v[0]);
+    let mut odd = v[1].mul(v[1]);
+    for i in 1..NV / 2 {
+        even = v[2 * i].fma(v[2 * i], even);
+        odd = v[2 * i + 1].fma(v[2 * i + 1], odd);
+    }
+    for (i, vi) in v.iter().enumerate() {
+        vi.store(&mut out[8 * i..]);
+    }
+    even.add(odd).hsum() / D as f32
+}
+
+/// Second half: `row ← ReLU(row·rstd·γ + β)`.
+#[inline(always)]
+fn edge_finish<V: V8>(p: &EdgeParams, rstd: f32, row: &mut [f32]) {
+    let (rv, zero) = (V::splat(rstd), V::splat(0.0));
+    for i in 0..D / 8 {
+        V::load(&row[8 * i..]).mul(rv).fma(V::load(&p.g[8 * i..]), V::load(&p.b[8 * i..])).max(zero).store(&mut row[8 * i..]);
+    }
+}
+
 crate::simd_kernel! {
-    /// The re-associated attention core: per query `qi` (row `qrows[qi]`, keys
-    /// `start[row]..start[row + 1]`, at least one) and head h: scores q̃_h·r_j, softmax,
+    /// The re-associated attention core, fused with the edge MLP's first half: per query `qi`
+    /// (row `qrows[qi]`, keys `start[row]..start[row + 1]`, at least one) the edge rows
+    /// r_j = ReLU(LN(W0 g_j + b0)) (kept in `eh`), then per head h: scores q̃_h·r_j, softmax,
     /// r̄_h = Σ_j w_j r_j and Σ_j w_j.
-    fn edge_attention<V>(qt: &[f32], eh: &[f32], start: &[u32], qrows: &[usize], rbar: &mut [f32], wsum: &mut [f32]) {
+    fn edge_attention<V>(p: &EdgeParams, geom: &[f32], start: &[u32], qrows: &[usize], qt: &[f32], eh: &mut [f32], rbar: &mut [f32], wsum: &mut [f32]) {
         let mut sc = [[0.0f32; MAX_KEYS]; HEADS];
         for (qi, &r) in qrows.iter().enumerate() {
             let (k0, k1) = (start[r] as usize, start[r + 1] as usize);
             let n = k1 - k0;
             let q = &qt[qi * HEADS * D..(qi + 1) * HEADS * D];
-            for t in 0..n {
-                let row = &eh[(k0 + t) * D..(k0 + t + 1) * D];
-                for h in 0..HEADS {
-                    sc[h][t] = dot::<V>(&q[h * D..(h + 1) * D], row);
+            // Edges in groups of 8: the group's square roots and divisions are one vector op.
+            let mut t0 = 0;
+            while t0 < n {
+                let nb = (n - t0).min(8);
+                let mut var = [1.0f32; 8];
+                for (j, v) in var.iter_mut().enumerate().take(nb) {
+                    let e = k0 + t0 + j;
+                    *v = edge_centred::<V>(p, &geom[e * p.inp..], &mut eh[e * D..(e + 1) * D]);
                 }
+                let mut rstd = [0.0f32; 8];
+                V::splat(1.0).div(V::load(&var).add(V::splat(crate::layers::LN_EPS)).sqrt()).store(&mut rstd);
+                for j in 0..nb {
+                    let (t, e) = (t0 + j, k0 + t0 + j);
+                    let row = &mut eh[e * D..(e + 1) * D];
+                    edge_finish::<V>(p, rstd[j], row);
+                    for h in 0..HEADS {
+                        sc[h][t] = dot::<V>(&q[h * D..(h + 1) * D], row);
+                    }
+                }
+                t0 += nb;
             }
             for h in 0..HEADS {
                 wsum[qi * HEADS + h] = softmax::<V>(&mut sc[h], n);
