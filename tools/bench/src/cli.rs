@@ -275,10 +275,13 @@ pub fn bench(cfg: &Config, config_path: &Path, overrides: &[String], args: &Benc
             next_rss += args.rss_interval;
         }
     }
-    // Let the last answers arrive.
-    while let Some(a) = client_receive(&client, Instant::now() + Duration::from_millis(300))? {
-        drop(a);
-        answered += 1;
+    // Let the last answers arrive (the supervisor keeps publishing stops once the source is
+    // silent, so the wait has a fixed end).
+    let until = Instant::now() + Duration::from_millis(300);
+    while let Some(a) = client_receive(&client, until)? {
+        if a.payload().tick + 1 >= sent {
+            answered += 1;
+        }
     }
     let processes = procstat::stack(sup_pid);
     stop_hogs.store(true, Ordering::Relaxed);

@@ -152,16 +152,28 @@ pub fn peer(mode: &str, endpoint: &str, count: usize) -> Result<()> {
             let sub = ipc.subscriber::<SceneSnapshot>(&node)?;
             writeln!(out, "ready")?;
             out.flush()?;
-            let mut n = 0;
-            while n < count + 10 {
-                let Some(s) = sub.receive_timeout(Duration::from_secs(10))? else { bail!("no sample within 10 s") };
+            // A subscriber that falls behind loses the oldest samples (safe overflow): stop at
+            // the last index rather than after a count.
+            let last = (count + 9) as u32;
+            let mut first = true;
+            loop {
+                let wait = if first { Duration::from_secs(10) } else { Duration::from_secs(2) };
+                let Some(s) = sub.receive_timeout(wait)? else {
+                    if first {
+                        bail!("no sample within 10 s");
+                    }
+                    break;
+                };
+                first = false;
                 let t = now_ns();
                 // Read the payload in place (what a consumer does).
                 let k = s.payload().backbone_us;
                 if k >= 10 {
                     lat.record_ns(t.saturating_sub(s.user_header().stamps[Stage::Source as usize]));
                 }
-                n += 1;
+                if k >= last {
+                    break;
+                }
             }
         }
         "uds" => {
