@@ -133,6 +133,10 @@ pub mod events {
     pub const WORKER_RESTARTED: u16 = 1 << 7;
     /// The monitor reported danger this tick.
     pub const DANGER: u16 = 1 << 8;
+    /// The watchdog found a worker dead or hung this tick (it is being restarted).
+    pub const WORKER_FAILED: u16 = 1 << 9;
+    /// A worker reached its restart limit and is no longer restarted.
+    pub const WORKER_GIVEN_UP: u16 = 1 << 10;
 }
 
 /// Bits of `LanePoint::flags`.

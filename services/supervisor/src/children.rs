@@ -53,6 +53,9 @@ pub struct Children {
     env: Vec<(String, String)>,
     cfg: WatchdogConfig,
     children: Vec<Child>,
+    gave_up_pending: Vec<WorkerKind>,
+    /// A worker was reaped since the last cleanup of dead iceoryx2 nodes.
+    needs_cleanup: bool,
 }
 
 fn subcommand(kind: WorkerKind) -> &'static str {
@@ -68,7 +71,7 @@ fn subcommand(kind: WorkerKind) -> &'static str {
 impl Children {
     /// Workers run as `exe <subcommand> args…` with `env` added.
     pub fn new(exe: PathBuf, args: Vec<String>, env: Vec<(String, String)>, cfg: WatchdogConfig) -> Self {
-        Self { exe, args, env, cfg, children: Vec::new() }
+        Self { exe, args, env, cfg, children: Vec::new(), gave_up_pending: Vec::new(), needs_cleanup: false }
     }
 
     fn start(&self, kind: WorkerKind) -> std::io::Result<std::process::Child> {
@@ -149,6 +152,7 @@ impl Children {
         let backoff_base = self.cfg.restart_backoff_ms;
         let backoff_max = self.cfg.restart_backoff_max_ms;
         let limit = self.cfg.restart_limit;
+        self.needs_cleanup = true;
         let c = &mut self.children[i];
         if let Some(mut p) = c.process.take() {
             if kill {
@@ -160,6 +164,7 @@ impl Children {
         c.consecutive_failures += 1;
         if c.consecutive_failures > limit {
             c.gave_up = true;
+            self.gave_up_pending.push(c.kind);
             c.restart_at = None;
             tracing::error!(worker = c.kind.name(), failures = c.consecutive_failures, "restart limit reached; giving up on the worker");
         } else {
@@ -176,7 +181,6 @@ impl Children {
         let now = now_ns();
         let timeout_ns = self.cfg.heartbeat_timeout_ms * 1_000_000;
         let startup = Duration::from_millis(self.cfg.startup_timeout_ms);
-        let mut reaped = false;
         for i in 0..self.children.len() {
             let kind = self.children[i].kind;
             let exited = match self.children[i].process.as_mut() {
@@ -187,7 +191,6 @@ impl Children {
                 tracing::error!(worker = kind.name(), "worker died");
                 self.fail(i, false);
                 events.push(ChildEvent::Died(kind));
-                reaped = true;
                 continue;
             }
             let c = &self.children[i];
@@ -197,20 +200,22 @@ impl Children {
                         tracing::error!(worker = kind.name(), silent_ms = now.saturating_sub(t) / 1_000_000, "worker hung; killing it");
                         self.fail(i, true);
                         events.push(ChildEvent::Hung(kind));
-                        reaped = true;
                     }
                     None if c.spawned.elapsed() > startup => {
                         tracing::error!(worker = kind.name(), "worker did not start in time; killing it");
                         self.fail(i, true);
                         events.push(ChildEvent::StartupTimeout(kind));
-                        reaped = true;
                     }
                     _ => {}
                 }
             }
         }
-        if reaped {
+        if self.needs_cleanup {
             cleanup();
+            self.needs_cleanup = false;
+        }
+        for k in self.gave_up_pending.drain(..) {
+            events.push(ChildEvent::GaveUp(k));
         }
         for i in 0..self.children.len() {
             let due = self.children[i].restart_at.is_some_and(|t| Instant::now() >= t);

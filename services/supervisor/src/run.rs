@@ -95,6 +95,7 @@ pub fn run(cfg: &Config, spawn: &SpawnConfig, shutdown: Shutdown) -> Result<RunR
         episode: None,
         last_ego: None,
         last_tick: None,
+        degraded: false,
     };
     let result = sup.serve(&node, &mut beat, &shutdown);
     let _ = beat.set_state(WorkerState::Stopping);
@@ -122,6 +123,8 @@ struct Supervisor {
     episode: Option<u32>,
     last_ego: Option<Ego>,
     last_tick: Option<(u64, i64, Instant)>,
+    /// A worker was given up: the stack only publishes fallbacks from now on.
+    degraded: bool,
 }
 
 impl Supervisor {
@@ -134,6 +137,10 @@ impl Supervisor {
                 running = true;
                 beat.set_state(WorkerState::Running)?;
                 tracing::info!(prefix = self.cfg.ipc.prefix, "stack running");
+            }
+            if self.degraded && beat.beat.state != WorkerState::Degraded as u8 {
+                beat.set_state(WorkerState::Degraded)?;
+                tracing::error!(given_up = ?self.children.given_up(), "stack degraded: a worker reached its restart limit; publishing minimal-risk stops only");
             }
             beat.tick()?;
             if last_forgive.elapsed() > Duration::from_secs(1) {
@@ -167,6 +174,13 @@ impl Supervisor {
             let s = node.blocking_cleanup_dead_nodes(Duration::from_millis(100));
             tracing::info!(cleaned = s.cleanups, failed = s.failed_cleanups, "stale iceoryx2 resources cleaned");
         });
+        if events.iter().any(|e| matches!(e, ChildEvent::Died(_) | ChildEvent::Hung(_) | ChildEvent::StartupTimeout(_))) {
+            self.sched.flag(events::WORKER_FAILED);
+        }
+        if events.iter().any(|e| matches!(e, ChildEvent::GaveUp(_))) {
+            self.sched.flag(events::WORKER_GIVEN_UP);
+            self.degraded = true;
+        }
         if events.iter().any(|e| matches!(e, ChildEvent::Restarted(_))) {
             self.sched.flag(events::WORKER_RESTARTED);
             // New publishers: connect to them now rather than on the next receive.
@@ -223,7 +237,7 @@ impl Supervisor {
         let snap = receive_matching(&self.ports.snapshot, deadline(self.cfg.deadline.snapshot_ms), |_, hh| hh.seq.cmp(&h.seq))?;
         let Some(snap) = snap else {
             self.sched.flag(events::SNAPSHOT_DEADLINE_MISS);
-            self.children.on_deadline_miss(WorkerKind::Encoder, &mut self.events);
+            self.deadline_miss(WorkerKind::Encoder);
             self.sched.unchecked_tick(now, &ego);
             return self.publish(&h, now, &ego, None);
         };
@@ -248,7 +262,7 @@ impl Supervisor {
                 h.merge_stamps(s.user_header());
             } else {
                 self.sched.flag(events::VERDICT_DEADLINE_MISS);
-                self.children.on_deadline_miss(WorkerKind::Monitor, &mut self.events);
+                self.deadline_miss(WorkerKind::Monitor);
             }
             drop(v);
             if let Some(r) = self.sched.on_verdict(now, verdict.as_ref()) {
@@ -264,7 +278,7 @@ impl Supervisor {
                 if let Some(s) = &p {
                     h.merge_stamps(s.user_header());
                 } else {
-                    self.children.on_deadline_miss(WorkerKind::Planner, &mut self.events);
+                    self.deadline_miss(WorkerKind::Planner);
                 }
                 let outcome = self.sched.on_plan(now, &ego, r, p.as_ref().map(|s| s.payload()), h.seq);
                 if let crate::scheduler::PlanOutcome::Invalid(e) = outcome {
@@ -274,6 +288,16 @@ impl Supervisor {
             _ => self.sched.without_plan(now, &ego),
         }
         self.publish(&h, now, &ego, reason)
+    }
+
+    /// A worker missed its output deadline: if it is also silent, it is stalled — killed now
+    /// (and restarted by the watchdog), within one tick plus its deadline.
+    fn deadline_miss(&mut self, kind: WorkerKind) {
+        let mut ev = Vec::new();
+        if self.children.on_deadline_miss(kind, &mut ev) {
+            tracing::error!(worker = kind.name(), "worker missed its deadline and is silent: hung; killed");
+            self.sched.flag(events::WORKER_FAILED);
+        }
     }
 
     fn request(&mut self, h: &mut Header, reason: PlanReason) -> Result<u64, SupervisorError> {
