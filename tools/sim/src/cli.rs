@@ -27,7 +27,10 @@ pub struct ConfigSource {
 impl ConfigSource {
     /// `config/suites` beside the config file.
     pub fn suites_dir(&self) -> PathBuf {
-        self.path.parent().map_or_else(|| PathBuf::from("."), Path::to_path_buf).join("suites")
+        self.path
+            .parent()
+            .map_or_else(|| PathBuf::from("."), Path::to_path_buf)
+            .join("suites")
     }
 }
 
@@ -96,9 +99,11 @@ pub struct DatasetArgs {
 fn progress(n: u64, what: &str) -> ProgressBar {
     let pb = ProgressBar::new(n);
     pb.set_style(
-        ProgressStyle::with_template(&format!("{{spinner}} {what} [{{bar:40}}] {{pos}}/{{len}} {{elapsed_precise}} eta {{eta}}"))
-            .unwrap()
-            .progress_chars("=> "),
+        ProgressStyle::with_template(&format!(
+            "{{spinner}} {what} [{{bar:40}}] {{pos}}/{{len}} {{elapsed_precise}} eta {{eta}}"
+        ))
+        .unwrap()
+        .progress_chars("=> "),
     );
     pb
 }
@@ -108,11 +113,20 @@ fn select(suite: &Suite, types: &[String], limit: Option<usize>) -> Result<Vec<u
     let mut filter = vec![];
     for t in types {
         let Some(k) = ScenarioType::from_name(t) else {
-            bail!("--types: unknown scenario type `{t}` (known: {})", ScenarioType::ALL.iter().map(|t| t.name()).collect::<Vec<_>>().join(", "))
+            bail!(
+                "--types: unknown scenario type `{t}` (known: {})",
+                ScenarioType::ALL
+                    .iter()
+                    .map(|t| t.name())
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            )
         };
         filter.push(k);
     }
-    let mut idx: Vec<usize> = (0..suite.entries.len()).filter(|&k| filter.is_empty() || filter.contains(&suite.entries[k].kind)).collect();
+    let mut idx: Vec<usize> = (0..suite.entries.len())
+        .filter(|&k| filter.is_empty() || filter.contains(&suite.entries[k].kind))
+        .collect();
     if let Some(n) = limit {
         idx.truncate(n);
     }
@@ -124,10 +138,20 @@ fn select(suite: &Suite, types: &[String], limit: Option<usize>) -> Result<Vec<u
 
 /// Run a suite with `planner_name` and return the report and the planners' counters.
 /// (Also the library entry point of tests and of the stack engineer's own tools.)
-pub fn run_suite(suite: &Suite, selected: &[usize], planner_name: &str, mode: AgentMode, jobs: usize, validate: bool, plots: Option<&Path>, pb: Option<&ProgressBar>) -> Result<(Report, Vec<(String, u64)>)> {
+pub fn run_suite(
+    suite: &Suite,
+    selected: &[usize],
+    planner_name: &str,
+    mode: AgentMode,
+    jobs: usize,
+    validate: bool,
+    plots: Option<&Path>,
+    pb: Option<&ProgressBar>,
+) -> Result<(Report, Vec<(String, u64)>)> {
     planner::by_name(planner_name)?;
     if let Some(dir) = plots {
-        std::fs::create_dir_all(dir).with_context(|| format!("creating the plot directory {}", dir.display()))?;
+        std::fs::create_dir_all(dir)
+            .with_context(|| format!("creating the plot directory {}", dir.display()))?;
     }
     let (results, counters) = crate::par::map_fold(
         selected.len(),
@@ -135,30 +159,9 @@ pub fn run_suite(suite: &Suite, selected: &[usize], planner_name: &str, mode: Ag
         || planner::by_name(planner_name).expect("checked above"),
         |p: &mut Box<dyn Planner>, k| -> Result<ScenarioReport> {
             let idx = selected[k];
-            let scn = suite.scenario(idx)?;
-            let log = crate::log::generate(&scn);
-            let mut seq = (idx * suite.ticks) as u64;
-            let rec = crate::world::run(&scn, &log, p.as_mut(), RunOptions { mode, validate }, &mut seq)?;
-            let shape = EgoShape { length: scn.ego.length, width: scn.ego.width, wheelbase: scn.ego.wheelbase };
-            let m = evaluate(&MetricInput {
-                net: &scn.net,
-                shape,
-                ego: &rec.ego,
-                frames: &rec.frames,
-                obstacles: &scn.obstacles,
-                expert: &log.ego[WARMUP_TICKS..],
-            });
-            if let Some(dir) = plots {
-                let file = dir.join(format!("{:04}_{}_{:03}.png", idx, scn.kind.name(), suite.entries[idx].index));
-                if let Err(e) = crate::plot::draw(&file, &scn, &log, &rec, &m) {
-                    tracing::warn!("{e}");
-                }
-            }
-            if let Some(pb) = pb {
-                pb.inc(1);
-            }
-            tracing::debug!(scenario = %scn.name, score = m.score, "scenario done");
-            Ok(ScenarioReport { name: scn.name.clone(), scenario_type: scn.kind, seed: scn.seed, index: scn.index, metrics: m })
+            guarded(&suite.entries[idx], || {
+                run_one(suite, idx, p, mode, validate, plots, pb)
+            })
         },
         |p| p.counters(),
     );
@@ -173,7 +176,88 @@ pub fn run_suite(suite: &Suite, selected: &[usize], planner_name: &str, mode: Ag
             None => sum.push(c),
         }
     }
-    Ok((Report::new(&suite.name, planner_name, mode.tag(), reports), sum))
+    Ok((
+        Report::new(&suite.name, planner_name, mode.tag(), reports),
+        sum,
+    ))
+}
+
+/// Run `f`, turning a panic into an error that names the scenario (a bug in one scenario must
+/// not take a whole suite or export down without saying which).
+fn guarded<R>(e: &crate::suite::Entry, f: impl FnOnce() -> Result<R>) -> Result<R> {
+    match std::panic::catch_unwind(std::panic::AssertUnwindSafe(f)) {
+        Ok(r) => r,
+        Err(p) => {
+            let msg = p
+                .downcast_ref::<&str>()
+                .map(|s| s.to_string())
+                .or_else(|| p.downcast_ref::<String>().cloned())
+                .unwrap_or_default();
+            bail!(
+                "scenario {} #{} (seed {}): the simulator panicked: {msg}",
+                e.kind.name(),
+                e.index,
+                e.seed
+            )
+        }
+    }
+}
+
+#[allow(clippy::too_many_arguments)]
+fn run_one(
+    suite: &Suite,
+    idx: usize,
+    p: &mut Box<dyn Planner>,
+    mode: AgentMode,
+    validate: bool,
+    plots: Option<&Path>,
+    pb: Option<&ProgressBar>,
+) -> Result<ScenarioReport> {
+    let scn = suite.scenario(idx)?;
+    let log = crate::log::generate(&scn);
+    let mut seq = (idx * suite.ticks) as u64;
+    let rec = crate::world::run(
+        &scn,
+        &log,
+        p.as_mut(),
+        RunOptions { mode, validate },
+        &mut seq,
+    )?;
+    let shape = EgoShape {
+        length: scn.ego.length,
+        width: scn.ego.width,
+        wheelbase: scn.ego.wheelbase,
+    };
+    let m = evaluate(&MetricInput {
+        net: &scn.net,
+        shape,
+        ego: &rec.ego,
+        frames: &rec.frames,
+        obstacles: &scn.obstacles,
+        expert: &log.ego[WARMUP_TICKS..],
+    });
+    if let Some(dir) = plots {
+        let file = dir.join(format!(
+            "{:04}_{}_{:03}.png",
+            idx,
+            scn.kind.name(),
+            suite.entries[idx].index
+        ));
+        if let Err(e) = crate::plot::draw(&file, &scn, &log, &rec, &m) {
+            tracing::warn!("{e}");
+        }
+    }
+    if let Some(pb) = pb {
+        pb.inc(1);
+    }
+    tracing::debug!(scenario = %scn.name, score = m.score, "scenario done");
+    Ok(ScenarioReport {
+        name: scn.name.clone(),
+        scenario_type: scn.kind,
+        seed: scn.seed,
+        index: scn.index,
+        metrics: m,
+    })
 }
 
 /// Run `vigil sim`.
@@ -184,17 +268,46 @@ pub fn sim(_cfg: &Config, src: &ConfigSource, args: &SimArgs) -> Result<()> {
     if args.jobs == 0 {
         bail!("--jobs 0: need at least one worker");
     }
-    let mode = if args.reactive { AgentMode::Reactive } else { AgentMode::NonReactive };
+    let mode = if args.reactive {
+        AgentMode::Reactive
+    } else {
+        AgentMode::NonReactive
+    };
     let pb = progress(selected.len() as u64, "scenarios");
     let t0 = Instant::now();
-    let (report, counters) = run_suite(&suite, &selected, &args.planner, mode, args.jobs, args.validate, args.plots.as_deref(), Some(&pb))?;
+    let (report, counters) = run_suite(
+        &suite,
+        &selected,
+        &args.planner,
+        mode,
+        args.jobs,
+        args.validate,
+        args.plots.as_deref(),
+        Some(&pb),
+    )?;
     pb.finish_and_clear();
-    tracing::info!(seconds = t0.elapsed().as_secs_f64(), "suite `{}` with planner `{}` ({}) done", suite.name, args.planner, mode.tag());
-    println!("suite: {}  planner: {}  agents: {}", suite.name, args.planner, if args.reactive { "reactive (R)" } else { "non-reactive (NR)" });
+    tracing::info!(
+        seconds = t0.elapsed().as_secs_f64(),
+        "suite `{}` with planner `{}` ({}) done",
+        suite.name,
+        args.planner,
+        mode.tag()
+    );
+    println!(
+        "suite: {}  planner: {}  agents: {}",
+        suite.name,
+        args.planner,
+        if args.reactive {
+            "reactive (R)"
+        } else {
+            "non-reactive (NR)"
+        }
+    );
     print!("{}", report.table());
     if let Some(path) = &args.report {
         let json = serde_json::to_string_pretty(&report)?;
-        std::fs::write(path, json + "\n").with_context(|| format!("writing the report {}", path.display()))?;
+        std::fs::write(path, json + "\n")
+            .with_context(|| format!("writing the report {}", path.display()))?;
     }
     let mut summary = report.summary();
     summary.extra = counters;
@@ -207,7 +320,12 @@ pub fn dataset(_cfg: &Config, src: &ConfigSource, args: &DatasetArgs) -> Result<
     let suite_name = args.suite.clone().unwrap_or_else(|| args.split.clone());
     let suite = Suite::load(&suite_name, &src.suites_dir())?;
     if suite.split.name() != args.split {
-        bail!("--split {}: suite `{}` belongs to split `{}`", args.split, suite.name, suite.split.name());
+        bail!(
+            "--split {}: suite `{}` belongs to split `{}`",
+            args.split,
+            suite.name,
+            suite.split.name()
+        );
     }
     if args.scenarios == 0 || args.jobs == 0 || args.stride == 0 || args.shard_size == 0 {
         bail!("--scenarios, --jobs, --stride and --shard-size must be positive");
@@ -235,23 +353,43 @@ pub fn export(suite: &Suite, args: &DatasetArgs) -> Result<(usize, usize, usize)
         t
     };
     let per_type = suite.entries.len() / types.len().max(1);
-    let order: Vec<usize> = (0..args.scenarios.min(suite.entries.len())).map(|k| (k % types.len()) * per_type + k / types.len()).collect();
+    let order: Vec<usize> = (0..args.scenarios.min(suite.entries.len()))
+        .map(|k| (k % types.len()) * per_type + k / types.len())
+        .collect();
     let target = args.samples.unwrap_or(usize::MAX);
     let windows_per = crate::dataset::windows_count(suite.ticks, args.stride);
     let pb = progress((order.len() * windows_per).min(target) as u64, "samples");
-    let mut writer = vigil_model::dataset::ShardWriter::new(&args.out, args.shard_size).with_context(|| format!("creating {}", args.out.display()))?;
+    let mut writer = vigil_model::dataset::ShardWriter::new(&args.out, args.shard_size)
+        .with_context(|| format!("creating {}", args.out.display()))?;
     let mut written = 0usize;
     let mut used = 0usize;
+    let mut skipped = 0usize;
     let batch = args.jobs * 4;
     'outer: for chunk in order.chunks(batch) {
-        let results = crate::par::map(chunk.len(), args.jobs, || (), |_, k| -> Result<Vec<crate::dataset::Sample>> {
-            let scn = suite.scenario(chunk[k])?;
-            let log = crate::log::generate(&scn);
-            Ok(crate::dataset::samples(&scn, &log, args.stride))
-        });
+        let results = crate::par::map(
+            chunk.len(),
+            args.jobs,
+            || (),
+            |_, k| -> Result<Vec<crate::dataset::Sample>> {
+                guarded(&suite.entries[chunk[k]], || {
+                    let scn = suite.scenario(chunk[k])?;
+                    let log = crate::log::generate(&scn);
+                    Ok(crate::dataset::samples(&scn, &log, args.stride))
+                })
+            },
+        );
         for r in results {
+            let samples = match r {
+                Ok(s) => s,
+                Err(e) => {
+                    // Skip it, say which, and go on: one bad scenario must not cost the set.
+                    tracing::warn!("skipped: {e:#}");
+                    skipped += 1;
+                    continue;
+                }
+            };
             used += 1;
-            for s in r? {
+            for s in samples {
                 writer.push(&s.input, &s.target, s.meta)?;
                 written += 1;
                 pb.inc(1);
@@ -264,6 +402,10 @@ pub fn export(suite: &Suite, args: &DatasetArgs) -> Result<(usize, usize, usize)
     let (n, shards) = writer.finish()?;
     pb.finish_and_clear();
     debug_assert_eq!(n, written);
-    std::fs::write(args.out.join("README.md"), crate::dataset::FORMAT_README).with_context(|| format!("writing {}/README.md", args.out.display()))?;
+    if skipped > 0 {
+        tracing::warn!("{skipped} scenarios skipped (see the warnings above)");
+    }
+    std::fs::write(args.out.join("README.md"), crate::dataset::FORMAT_README)
+        .with_context(|| format!("writing {}/README.md", args.out.display()))?;
     Ok((n, shards, used))
 }

@@ -58,8 +58,15 @@ pub fn target(log: &Log, input: &ModelInput, i: usize) -> Box<Target> {
 /// The scene at log index `i`, from the log.
 pub fn scene_at(scn: &Scenario, log: &Log, i: usize, out: &mut SceneInput) {
     let start = (i + 1).saturating_sub(HISTORY);
-    let refs: Vec<&[crate::agent::AgentState]> = log.frames[start..=i].iter().map(|f| f.as_slice()).collect();
-    let src = SceneSource { scenario: scn, ego_hist: &log.ego[start..=i], frames: &refs, obstacles: &scn.obstacles, time_ns: scene_time_ns(i) };
+    let refs: Vec<&[crate::agent::AgentState]> =
+        log.frames[start..=i].iter().map(|f| f.as_slice()).collect();
+    let src = SceneSource {
+        scenario: scn,
+        ego_hist: &log.ego[start..=i],
+        frames: &refs,
+        obstacles: &scn.obstacles,
+        time_ns: scene_time_ns(i),
+    };
     build_into(&src, out);
 }
 
@@ -74,8 +81,16 @@ pub fn samples(scn: &Scenario, log: &Log, stride: usize) -> Vec<Sample> {
             let mut input: Box<ModelInput> = boxed_zeroed();
             features::build_into(&scene, &mut input, &mut scratch);
             let target = target(log, &input, i);
-            let meta = Meta { seed: scn.seed, scenario_type: scn.kind.index() as u32, tick: (i - WARMUP_TICKS) as u32 };
-            Sample { input, target, meta }
+            let meta = Meta {
+                seed: scn.seed,
+                scenario_type: scn.kind.index() as u32,
+                tick: (i - WARMUP_TICKS) as u32,
+            };
+            Sample {
+                input,
+                target,
+                meta,
+            }
         })
         .collect()
 }
@@ -84,7 +99,11 @@ pub fn samples(scn: &Scenario, log: &Log, stride: usize) -> Vec<Sample> {
 pub fn windows_count(ticks: usize, stride: usize) -> usize {
     let len = WARMUP_TICKS + ticks + 1;
     let last = len.saturating_sub(1 + HORIZON);
-    if last < WARMUP_TICKS { 0 } else { (last - WARMUP_TICKS) / stride.max(1) + 1 }
+    if last < WARMUP_TICKS {
+        0
+    } else {
+        (last - WARMUP_TICKS) / stride.max(1) + 1
+    }
 }
 
 /// Written beside the shards.

@@ -36,7 +36,12 @@ pub struct ExpertConfig {
 impl Default for ExpertConfig {
     fn default() -> Self {
         Self {
-            idm: Idm { a: 1.6, b: 2.0, t: 1.2, s0: 2.5 },
+            idm: Idm {
+                a: 1.6,
+                b: 2.0,
+                t: 1.2,
+                s0: 2.5,
+            },
             lat_accel: 2.8,
             anticipate_decel: 1.4,
             max_decel: 3.8,
@@ -128,14 +133,21 @@ impl Expert {
             cur: scn.ego.lane,
             lc: None,
             yellow_go: None,
-            shape: EgoShape { length: scn.ego.length, width: scn.ego.width, wheelbase: scn.ego.wheelbase },
+            shape: EgoShape {
+                length: scn.ego.length,
+                width: scn.ego.width,
+                wheelbase: scn.ego.wheelbase,
+            },
         }
     }
 
     /// The next lane after `l`: the successor on the route, else the first.
     fn next_lane(&self, net: &RoadNetwork, l: u32) -> Option<u32> {
         let succ = &net.lane(l).successors;
-        succ.iter().copied().find(|s| self.route.contains(s)).or_else(|| succ.first().copied())
+        succ.iter()
+            .copied()
+            .find(|s| self.route.contains(s))
+            .or_else(|| succ.first().copied())
     }
 
     /// Keep `cur` on the lane the ego is driving.
@@ -153,7 +165,8 @@ impl Expert {
         }
         if let Some(lc) = self.lc {
             let pr = net.lane(lc.target).path.project(p);
-            let done = pr.s - lc.s_start >= lc.length || (self.cur != lc.target && !self.chain_contains(net, lc.target, self.cur));
+            let done = pr.s - lc.s_start >= lc.length
+                || (self.cur != lc.target && !self.chain_contains(net, lc.target, self.cur));
             if done {
                 self.lc = None;
             }
@@ -214,8 +227,20 @@ impl Expert {
     }
 
     /// Whether the target lane has a safe gap for the ego now.
-    fn gap_ok(&self, net: &RoadNetwork, ego: &EgoState, target: u32, agents: &[AgentState]) -> bool {
-        let mut lanes: Vec<u32> = net.lane(target).predecessors.first().copied().into_iter().collect();
+    fn gap_ok(
+        &self,
+        net: &RoadNetwork,
+        ego: &EgoState,
+        target: u32,
+        agents: &[AgentState],
+    ) -> bool {
+        let mut lanes: Vec<u32> = net
+            .lane(target)
+            .predecessors
+            .first()
+            .copied()
+            .into_iter()
+            .collect();
         lanes.extend(self.lane_chain(net, target, 80.0, 0.0));
         let (path, _) = concat(net, &lanes);
         let pe = path.project(ego.pos());
@@ -245,8 +270,14 @@ impl Expert {
                 }
             } else {
                 let gap = -ds - ext - hl;
-                let follower = Idm { a: 1.5, b: 2.0, t: 1.4, s0: 2.5 };
-                if gap < 3.0 + 0.3 * a.v || follower.accel(a.v, v0, gap, a.v - ego.v) < -SAFE_DECEL {
+                let follower = Idm {
+                    a: 1.5,
+                    b: 2.0,
+                    t: 1.4,
+                    s0: 2.5,
+                };
+                if gap < 3.0 + 0.3 * a.v || follower.accel(a.v, v0, gap, a.v - ego.v) < -SAFE_DECEL
+                {
                     return false;
                 }
             }
@@ -267,11 +298,16 @@ impl Expert {
         let (raw, spans) = concat(net, &lanes);
         let pe = raw.project(ego.pos());
         let s0 = (pe.s - 10.0).max(0.0);
-        let s1 = raw.length();
+        // At the end of the map the path runs on straight (a stop constraint keeps the ego
+        // from following it: see `plan`).
+        let s1 = raw.length().max(pe.s + 30.0);
         let path = match self.lc {
             None => raw.slice(s0, s1, 1.0),
             Some(lc) => {
-                let base_off = spans.iter().find(|sp| sp.0 == lc.target).map_or(0.0, |sp| sp.1);
+                let base_off = spans
+                    .iter()
+                    .find(|sp| sp.0 == lc.target)
+                    .map_or(0.0, |sp| sp.1);
                 let n = ((s1 - s0) / 1.0).ceil().max(2.0) as usize;
                 let pts = (0..=n)
                     .map(|k| {
@@ -284,14 +320,24 @@ impl Expert {
                 Polyline::new(pts)
             }
         };
-        let spans = spans.into_iter().map(|(l, a, b)| (l, a - s0, b - s0)).collect();
+        let spans = spans
+            .into_iter()
+            .map(|(l, a, b)| (l, a - s0, b - s0))
+            .collect();
         let s_ego = path.project(ego.pos()).s;
         PathBuild { path, spans, s_ego }
     }
 
     /// Plan from the ego's state.
     #[allow(clippy::too_many_arguments)]
-    pub fn plan(&mut self, net: &RoadNetwork, t: f64, ego: &EgoState, agents: &[AgentState], obstacles: &[ObstacleInit]) -> ExpertPlan {
+    pub fn plan(
+        &mut self,
+        net: &RoadNetwork,
+        t: f64,
+        ego: &EgoState,
+        agents: &[AgentState],
+        obstacles: &[ObstacleInit],
+    ) -> ExpertPlan {
         let p = ego.pos();
         self.update_lane(net, p);
         if self.lc.is_none() {
@@ -299,13 +345,19 @@ impl Expert {
             if want != self.cur && self.gap_ok(net, ego, want, agents) {
                 let tl = net.lane(want);
                 let pr = tl.path.project(p);
-                let left_here = net.lane(self.cur).path.length() - net.lane(self.cur).path.project(p).s;
+                let left_here =
+                    net.lane(self.cur).path.length() - net.lane(self.cur).path.project(p).s;
                 let dead_end = net.lane(self.cur).successors.is_empty();
                 let mut length = (ego.v * self.cfg.lane_change_time).clamp(20.0, 70.0);
                 if dead_end {
                     length = length.min((left_here + 4.0).max(12.0));
                 }
-                self.lc = Some(LaneChange { target: want, s_start: pr.s, d0: pr.lat, length });
+                self.lc = Some(LaneChange {
+                    target: want,
+                    s_start: pr.s,
+                    d0: pr.lat,
+                    length,
+                });
                 self.cur = want;
             }
         }
@@ -332,7 +384,9 @@ impl Expert {
                 if o.kind == AgentKind::Pedestrian || o.v <= 0.2 || !in_box(o.pos()) {
                     return None;
                 }
-                net.locate(o.pos(), o.yaw).map(|l| l.lane).filter(|&l| net.lane(l).kind == LaneKind::Connector)
+                net.locate(o.pos(), o.yaw)
+                    .map(|l| l.lane)
+                    .filter(|&l| net.lane(l).kind == LaneKind::Connector)
             })
             .collect();
         for (ai, a) in agents.iter().enumerate() {
@@ -345,7 +399,11 @@ impl Expert {
                     let q = a.pos() + vel * (0.5 * k as f64);
                     let pr = path.project(q);
                     if pr.s > s_e + hl - 1.0 && pr.s < path.length() && pr.lat.abs() < hw + 1.6 {
-                        cons.push(Constraint { s: pr.s - 1.0, v: 0.0, s0: 2.5 });
+                        cons.push(Constraint {
+                            s: pr.s - 1.0,
+                            v: 0.0,
+                            s0: 2.5,
+                        });
                         break;
                     }
                 }
@@ -354,7 +412,11 @@ impl Expert {
             if let Some(pr) = corridor(a.pos(), a.width) {
                 let dh = wrap(a.yaw - path.heading_at(pr.s));
                 let ext = 0.5 * a.length * dh.cos().abs() + 0.5 * a.width * dh.sin().abs();
-                cons.push(Constraint { s: pr.s - ext, v: (a.v * dh.cos()).max(0.0), s0: self.cfg.idm.s0 });
+                cons.push(Constraint {
+                    s: pr.s - ext,
+                    v: (a.v * dh.cos()).max(0.0),
+                    s0: self.cfg.idm.s0,
+                });
                 continue;
             }
             // Crossing traffic inside the intersection: where its straight-line motion meets
@@ -365,14 +427,21 @@ impl Expert {
                     let dt = 0.5 * k as f64;
                     let q = a.pos() + vel * dt;
                     let pr = path.project(q);
-                    if pr.s > s_e + hl && pr.s < path.length() && pr.lat.abs() < hw + 0.5 * a.width + 0.5 {
+                    if pr.s > s_e + hl
+                        && pr.s < path.length()
+                        && pr.lat.abs() < hw + 0.5 * a.width + 0.5
+                    {
                         let dh = wrap(a.yaw - path.heading_at(pr.s));
                         if dh.cos() > 0.8 {
                             break; // it drives along the path: a leader soon, not a crossing
                         }
                         let t_ego = (pr.s - s_e - hl) / ego.v.max(1.0);
                         if (t_ego - dt).abs() < 2.5 {
-                            cons.push(Constraint { s: pr.s - 0.5 * a.length - 1.0, v: 0.0, s0: 2.0 });
+                            cons.push(Constraint {
+                                s: pr.s - 0.5 * a.length - 1.0,
+                                v: 0.0,
+                                s0: 2.0,
+                            });
                         }
                         break;
                     }
@@ -384,7 +453,11 @@ impl Expert {
                 continue;
             }
             if let Some(pr) = corridor(o.bbox.c, 2.0 * o.bbox.hw) {
-                cons.push(Constraint { s: pr.s - o.bbox.hl, v: 0.0, s0: 2.5 });
+                cons.push(Constraint {
+                    s: pr.s - o.bbox.hl,
+                    v: 0.0,
+                    s0: 2.5,
+                });
             }
         }
         // Lights, connector conflicts, dead ends.
@@ -400,7 +473,9 @@ impl Expert {
                     let stop = match state {
                         LightState::Red => gap > -0.5,
                         LightState::Yellow => {
-                            if self.yellow_go != Some(l) && ego.v * ego.v / (2.0 * gap.max(0.1)) > 3.0 {
+                            if self.yellow_go != Some(l)
+                                && ego.v * ego.v / (2.0 * gap.max(0.1)) > 3.0
+                            {
                                 self.yellow_go = Some(l);
                             }
                             self.yellow_go != Some(l) && gap > -0.5
@@ -408,14 +483,22 @@ impl Expert {
                         _ => false,
                     };
                     if stop {
-                        cons.push(Constraint { s: b, v: 0.0, s0: 0.8 });
+                        cons.push(Constraint {
+                            s: b,
+                            v: 0.0,
+                            s0: 0.8,
+                        });
                     }
                 }
             }
             if lane.kind == LaneKind::Connector && a > s_e + hl - 0.5 && a < s_e + 40.0 {
                 let busy = on_conn.iter().flatten().any(|&c| net.conflict(c, l));
                 if busy {
-                    cons.push(Constraint { s: a, v: 0.0, s0: 0.8 });
+                    cons.push(Constraint {
+                        s: a,
+                        v: 0.0,
+                        s0: 0.8,
+                    });
                 }
             }
             // Yield to pedestrians on (or stepping onto) a crosswalk the path crosses.
@@ -429,7 +512,10 @@ impl Expert {
                 let gap = s_cross - cwk.half_width - (s_e + hl);
                 for ped in agents.iter().filter(|p| p.kind == AgentKind::Pedestrian) {
                     let pc = cwk.path.project(ped.pos());
-                    if pc.lat.abs() > cwk.half_width + 1.0 || pc.s < -3.0 || pc.s > cwk.path.length() + 3.0 {
+                    if pc.lat.abs() > cwk.half_width + 1.0
+                        || pc.s < -3.0
+                        || pc.s > cwk.path.length() + 3.0
+                    {
                         continue;
                     }
                     let lat = path.project(ped.pos()).lat;
@@ -442,15 +528,24 @@ impl Expert {
                         caps.push((s_cross - cwk.half_width, CROSSWALK_CAUTION_SPEED));
                     }
                     if (near || approaching) && !late {
-                        cons.push(Constraint { s: s_cross - cwk.half_width, v: 0.0, s0: 1.5 });
+                        cons.push(Constraint {
+                            s: s_cross - cwk.half_width,
+                            v: 0.0,
+                            s0: 1.5,
+                        });
                         break;
                     }
                 }
             }
             let last = k + 1 == pb.spans.len();
-            if last && lane.successors.is_empty() && (pending_change || lane.left.is_some()) {
+            if last && lane.successors.is_empty() {
+                // A dropped lane (wait to merge) or the end of the map.
                 let margin = if pending_change { 8.0 } else { 1.0 };
-                cons.push(Constraint { s: b - margin, v: 0.0, s0: 0.5 });
+                cons.push(Constraint {
+                    s: b - margin,
+                    v: 0.0,
+                    s0: 0.5,
+                });
             }
         }
 
@@ -459,7 +554,11 @@ impl Expert {
         let mut vmax = vec![0.0; n];
         for (i, vm) in vmax.iter_mut().enumerate() {
             let s = i as f64;
-            let limit = pb.spans.iter().find(|sp| s >= sp.1 && s <= sp.2).map_or(30.0, |sp| net.lane(sp.0).speed_limit);
+            let limit = pb
+                .spans
+                .iter()
+                .find(|sp| s >= sp.1 && s <= sp.2)
+                .map_or(30.0, |sp| net.lane(sp.0).speed_limit);
             let k = path.curvature_at(s).abs().max(1e-4);
             *vm = limit.min((self.cfg.lat_accel / k).sqrt());
         }
@@ -492,8 +591,16 @@ impl Expert {
                 a = a.min(idm.accel(v, v0, gap, v - c.v));
             }
             let urgent = a < -self.cfg.max_decel;
-            let floor = if urgent { -self.cfg.emergency_decel } else { -self.cfg.max_decel };
-            let jd = if a < -2.5 { 3.0 * self.cfg.jerk_down } else { self.cfg.jerk_down };
+            let floor = if urgent {
+                -self.cfg.emergency_decel
+            } else {
+                -self.cfg.max_decel
+            };
+            let jd = if a < -2.5 {
+                3.0 * self.cfg.jerk_down
+            } else {
+                self.cfg.jerk_down
+            };
             let mut a = a.clamp(floor, self.cfg.idm.a);
             a = a.clamp(a_prev - jd * dt, a_prev + self.cfg.jerk_up * dt);
             if v + a * dt < 0.0 {
@@ -504,11 +611,22 @@ impl Expert {
                 v = 0.0;
             }
             let pos = path.point_at(s);
-            pts.push(PlanPoint { t: tk, x: pos.x, y: pos.y, yaw: path.heading_at(s), v, a, kappa: path.curvature_at(s) });
+            pts.push(PlanPoint {
+                t: tk,
+                x: pos.x,
+                y: pos.y,
+                yaw: path.heading_at(s),
+                v,
+                a,
+                kappa: path.curvature_at(s),
+            });
             s += v * dt + 0.5 * a * dt * dt;
             v = (v + a * dt).max(0.0);
             a_prev = a;
         }
-        ExpertPlan { points: pts, path: pb.path }
+        ExpertPlan {
+            points: pts,
+            path: pb.path,
+        }
     }
 }

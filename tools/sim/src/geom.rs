@@ -90,7 +90,13 @@ impl Polyline {
             lo = lo.min(*p);
             hi = hi.max(*p);
         }
-        Self { pts: clean, s, kappa, lo, hi }
+        Self {
+            pts: clean,
+            s,
+            kappa,
+            lo,
+            hi,
+        }
     }
 
     /// The vertices.
@@ -209,20 +215,32 @@ impl Polyline {
         let a = self.pts[i];
         let d = self.pts[i + 1] - a;
         let l = d.length();
-        Proj { s: self.s[i] + u * l, lat: d.perp_dot(p - a) / l, dist: d2.sqrt() }
+        Proj {
+            s: self.s[i] + u * l,
+            lat: d.perp_dot(p - a) / l,
+            dist: d2.sqrt(),
+        }
     }
 
     /// Points every `step` metres (both ends included).
     pub fn sample(&self, step: f64) -> Vec<V2> {
         let l = self.length();
         let n = ((l / step).ceil() as usize).max(1);
-        (0..=n).map(|k| self.point_at(l * k as f64 / n as f64)).collect()
+        (0..=n)
+            .map(|k| self.point_at(l * k as f64 / n as f64))
+            .collect()
     }
 
     /// The part between arc lengths `s0 < s1`, resampled every `step` metres.
     pub fn slice(&self, s0: f64, s1: f64, step: f64) -> Polyline {
+        // Past the end the polyline extrapolates, so a degenerate range still has a direction.
+        let s1 = s1.max(s0 + 0.1);
         let n = (((s1 - s0) / step).ceil() as usize).max(1);
-        Polyline::new((0..=n).map(|k| self.point_at(s0 + (s1 - s0) * k as f64 / n as f64)).collect())
+        Polyline::new(
+            (0..=n)
+                .map(|k| self.point_at(s0 + (s1 - s0) * k as f64 / n as f64))
+                .collect(),
+        )
     }
 
     /// The parallel curve at lateral offset `d` (left positive), sampled every `step` metres.
@@ -247,7 +265,12 @@ impl Polyline {
     /// Apply a rigid transform (rotate by `rot` about the origin, then translate by `t`).
     pub fn transformed(&self, rot: f64, t: V2) -> Polyline {
         let (s, c) = rot.sin_cos();
-        Polyline::new(self.pts.iter().map(|p| V2::new(c * p.x - s * p.y, s * p.x + c * p.y) + t).collect())
+        Polyline::new(
+            self.pts
+                .iter()
+                .map(|p| V2::new(c * p.x - s * p.y, s * p.x + c * p.y) + t)
+                .collect(),
+        )
     }
 }
 
@@ -263,7 +286,11 @@ pub fn bezier_turn(p0: V2, h0: f64, p3: V2, h3: f64, step: f64) -> Polyline {
         let w = p3 - p0;
         let t = w.perp_dot(d3) / denom;
         let u = w.perp_dot(d0) / denom;
-        if t > 0.0 && u > 0.0 { (0.55 * t, 0.55 * u) } else { (chord / 3.0, chord / 3.0) }
+        if t > 0.0 && u > 0.0 {
+            (0.55 * t, 0.55 * u)
+        } else {
+            (chord / 3.0, chord / 3.0)
+        }
     } else {
         (chord / 3.0, chord / 3.0)
     };
@@ -280,7 +307,11 @@ pub fn bezier_turn(p0: V2, h0: f64, p3: V2, h3: f64, step: f64) -> Polyline {
     let l = Polyline::new(dense);
     let len = l.length();
     let k = ((len / step).ceil() as usize).max(2);
-    Polyline::new((0..=k).map(|i| l.point_at(len * i as f64 / k as f64)).collect())
+    Polyline::new(
+        (0..=k)
+            .map(|i| l.point_at(len * i as f64 / k as f64))
+            .collect(),
+    )
 }
 
 /// An oriented box: centre, heading, half length and half width.
@@ -295,14 +326,24 @@ pub struct Obb {
 impl Obb {
     /// A box of `length` × `width` centred at `c` with heading `yaw`.
     pub fn new(c: V2, yaw: f64, length: f64, width: f64) -> Self {
-        Self { c, yaw, hl: 0.5 * length, hw: 0.5 * width }
+        Self {
+            c,
+            yaw,
+            hl: 0.5 * length,
+            hw: 0.5 * width,
+        }
     }
 
     /// Corners: front-left, front-right, rear-right, rear-left.
     pub fn corners(&self) -> [V2; 4] {
         let f = dir(self.yaw) * self.hl;
         let l = left(self.yaw) * self.hw;
-        [self.c + f + l, self.c + f - l, self.c - f - l, self.c - f + l]
+        [
+            self.c + f + l,
+            self.c + f - l,
+            self.c - f - l,
+            self.c - f + l,
+        ]
     }
 
     /// The front edge (front-left, front-right).
@@ -346,7 +387,12 @@ impl Obb {
         if len < 1e-9 {
             return self.contains(a);
         }
-        let seg = Obb { c: (a + b) * 0.5, yaw: d.y.atan2(d.x), hl: 0.5 * len, hw: 1e-6 };
+        let seg = Obb {
+            c: (a + b) * 0.5,
+            yaw: d.y.atan2(d.x),
+            hl: 0.5 * len,
+            hw: 1e-6,
+        };
         self.overlaps(&seg)
     }
 
@@ -370,7 +416,11 @@ mod tests {
     use super::*;
 
     fn line() -> Polyline {
-        Polyline::new(vec![V2::new(0.0, 0.0), V2::new(10.0, 0.0), V2::new(20.0, 0.0)])
+        Polyline::new(vec![
+            V2::new(0.0, 0.0),
+            V2::new(10.0, 0.0),
+            V2::new(20.0, 0.0),
+        ])
     }
 
     #[test]
@@ -386,10 +436,12 @@ mod tests {
     #[test]
     fn arc_curvature() {
         let r = 20.0;
-        let pts: Vec<V2> = (0..=60).map(|k| {
-            let a = k as f64 * 0.025;
-            V2::new(r * a.sin(), r * (1.0 - a.cos()))
-        }).collect();
+        let pts: Vec<V2> = (0..=60)
+            .map(|k| {
+                let a = k as f64 * 0.025;
+                V2::new(r * a.sin(), r * (1.0 - a.cos()))
+            })
+            .collect();
         let l = Polyline::new(pts);
         assert!((l.curvature_at(10.0) - 1.0 / r).abs() < 1e-3);
         let o = l.offset(2.0, 1.0);
@@ -401,7 +453,12 @@ mod tests {
         let a = Obb::new(V2::ZERO, 0.0, 4.0, 2.0);
         assert!(a.overlaps(&Obb::new(V2::new(3.9, 0.0), 0.0, 4.0, 2.0)));
         assert!(!a.overlaps(&Obb::new(V2::new(4.1, 0.0), 0.0, 4.0, 2.0)));
-        assert!(!a.overlaps(&Obb::new(V2::new(2.9, 2.9), std::f64::consts::FRAC_PI_4, 2.0, 1.0)));
+        assert!(!a.overlaps(&Obb::new(
+            V2::new(2.9, 2.9),
+            std::f64::consts::FRAC_PI_4,
+            2.0,
+            1.0
+        )));
         assert!(a.intersects_segment(V2::new(1.0, -5.0), V2::new(1.0, 5.0)));
         assert!(!a.intersects_segment(V2::new(3.0, -5.0), V2::new(3.0, 5.0)));
         assert!((a.distance(V2::new(4.0, 0.0)) - 2.0).abs() < 1e-12);

@@ -49,7 +49,10 @@ pub struct Log {
 impl Log {
     /// The track with `id`.
     pub fn track(&self, id: u32) -> Option<&Track> {
-        self.tracks.binary_search_by_key(&id, |t| t.id).ok().map(|i| &self.tracks[i])
+        self.tracks
+            .binary_search_by_key(&id, |t| t.id)
+            .ok()
+            .map(|i| &self.tracks[i])
     }
     /// Number of log indices.
     pub fn len(&self) -> usize {
@@ -62,7 +65,10 @@ impl Log {
 
 /// Find an agent by id in a frame sorted by id.
 pub fn find(frame: &[AgentState], id: u32) -> Option<&AgentState> {
-    frame.binary_search_by_key(&id, |a| a.id).ok().map(|i| &frame[i])
+    frame
+        .binary_search_by_key(&id, |a| a.id)
+        .ok()
+        .map(|i| &frame[i])
 }
 
 /// The ego's state at the scenario start of its log.
@@ -70,13 +76,24 @@ pub fn ego_start(scn: &Scenario) -> EgoState {
     let lane = scn.net.lane(scn.ego.lane);
     let p = lane.path.point_at(scn.ego.s);
     let k = lane.path.curvature_at(scn.ego.s);
-    EgoState { x: p.x, y: p.y, yaw: wrap(lane.path.heading_at(scn.ego.s)), v: scn.ego.v, a: 0.0, steer: (scn.ego.wheelbase * k).atan() }
+    EgoState {
+        x: p.x,
+        y: p.y,
+        yaw: wrap(lane.path.heading_at(scn.ego.s)),
+        v: scn.ego.v,
+        a: 0.0,
+        steer: (scn.ego.wheelbase * k).atan(),
+    }
 }
 
 /// Drive the scenario with the traffic model and the expert and record it.
 pub fn generate(scn: &Scenario) -> Log {
     let net = &scn.net;
-    let shape = EgoShape { length: scn.ego.length, width: scn.ego.width, wheelbase: scn.ego.wheelbase };
+    let shape = EgoShape {
+        length: scn.ego.length,
+        width: scn.ego.width,
+        wheelbase: scn.ego.wheelbase,
+    };
     let mut traffic = Traffic::new(scn);
     let mut expert = Expert::new(scn, ExpertConfig::default());
     let tracker = Tracker::new(shape);
@@ -108,10 +125,21 @@ pub fn generate(scn: &Scenario) -> Log {
             match tracks.iter_mut().find(|t| t.id == a.id) {
                 Some(t) if t.last() + 1 == i => t.states.push(*a),
                 Some(_) => {} // a re-appearance would be a new track; ids are never reused
-                None => tracks.push(Track { id: a.id, kind: a.kind, length: a.length, width: a.width, first: i, states: vec![*a] }),
+                None => tracks.push(Track {
+                    id: a.id,
+                    kind: a.kind,
+                    length: a.length,
+                    width: a.width,
+                    first: i,
+                    states: vec![*a],
+                }),
             }
         }
     }
     tracks.sort_by_key(|t| t.id);
-    Log { ego: egos, frames, tracks }
+    Log {
+        ego: egos,
+        frames,
+        tracks,
+    }
 }

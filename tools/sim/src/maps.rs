@@ -82,7 +82,10 @@ impl RoadMap {
     }
     /// Segment index containing reference arc length `s`.
     pub fn segment_at(&self, s: f64) -> usize {
-        self.bounds.windows(2).position(|w| s < w[1]).unwrap_or(self.bounds.len() - 2)
+        self.bounds
+            .windows(2)
+            .position(|w| s < w[1])
+            .unwrap_or(self.bounds.len() - 2)
     }
 }
 
@@ -145,7 +148,11 @@ pub fn road(spec: &RoadSpec, rot: f64, shift: V2) -> (RoadNetwork, RoadMap) {
     }
     let nseg = bounds.len() - 1;
     let mut b = NetBuilder::new();
-    let light = spec.crosswalk.as_ref().and_then(|c| c.1.clone()).map(|l| b.light(l));
+    let light = spec
+        .crosswalk
+        .as_ref()
+        .and_then(|c| c.1.clone())
+        .map(|l| b.light(l));
 
     // Forward lanes.
     let mut fwd = vec![vec![None; nseg]; spec.n_fwd];
@@ -157,7 +164,9 @@ pub fn road(spec: &RoadSpec, rot: f64, shift: V2) -> (RoadNetwork, RoadMap) {
             if i == 0 && spec.lane_drop.is_some_and(|k1| k >= k1) {
                 continue;
             }
-            let seg = reference.slice(bounds[k], bounds[k + 1], STEP).offset(i as f64 * w, STEP);
+            let seg = reference
+                .slice(bounds[k], bounds[k + 1], STEP)
+                .offset(i as f64 * w, STEP);
             let id = b.lane(LaneKind::Lane, seg, 0.5 * w, spec.limit);
             if let Some((_, _, stop_f, _)) = cw_geom {
                 if (bounds[k + 1] - stop_f).abs() < 1e-9 {
@@ -188,7 +197,10 @@ pub fn road(spec: &RoadSpec, rot: f64, shift: V2) -> (RoadNetwork, RoadMap) {
         let off = (spec.n_fwd + spec.n_back - 1 - j) as f64 * w;
         for k in 0..nseg {
             let kk = nseg - 1 - k; // travel order
-            let seg = reference.slice(bounds[kk], bounds[kk + 1], STEP).offset(off, STEP).reversed();
+            let seg = reference
+                .slice(bounds[kk], bounds[kk + 1], STEP)
+                .offset(off, STEP)
+                .reversed();
             let id = b.lane(LaneKind::Lane, seg, 0.5 * w, spec.limit);
             if let Some((_, _, _, stop_b)) = cw_geom {
                 if (bounds[kk] - stop_b).abs() < 1e-9 {
@@ -212,7 +224,9 @@ pub fn road(spec: &RoadSpec, rot: f64, shift: V2) -> (RoadNetwork, RoadMap) {
     let mut shoulder = vec![];
     if spec.shoulder {
         for k in 0..nseg {
-            let seg = reference.slice(bounds[k], bounds[k + 1], STEP).offset(-(0.5 * w + 1.25), STEP);
+            let seg = reference
+                .slice(bounds[k], bounds[k + 1], STEP)
+                .offset(-(0.5 * w + 1.25), STEP);
             shoulder.push(b.lane(LaneKind::Shoulder, seg, 1.25, spec.limit));
         }
     }
@@ -239,7 +253,19 @@ pub fn road(spec: &RoadSpec, rot: f64, shift: V2) -> (RoadNetwork, RoadMap) {
     let mut net = b.finish();
     net.transform(rot, shift);
     let reference = reference.transformed(rot, shift);
-    (net, RoadMap { fwd, back, shoulder, ramp, crosswalk, light, reference, bounds })
+    (
+        net,
+        RoadMap {
+            fwd,
+            back,
+            shoulder,
+            ramp,
+            crosswalk,
+            light,
+            reference,
+            bounds,
+        },
+    )
 }
 
 /// A four-way intersection.
@@ -250,6 +276,9 @@ pub struct IntersectionSpec {
     pub width: f64,
     pub limit: f64,
     pub arm_len: f64,
+    /// A longer outgoing side for one arm `(arm, length)`: where the ego leaves, so the map
+    /// outlasts the scenario.
+    pub exit_len: Option<(usize, f64)>,
     /// Green, yellow and all-red durations of each arm's phase; arms get green in turn.
     pub green: f64,
     pub yellow: f64,
@@ -279,7 +308,10 @@ pub struct IntersectionMap {
 impl IntersectionMap {
     /// The connector for a movement, if the lane has it.
     pub fn connector(&self, arm: usize, lane: usize, movement: usize) -> Option<u32> {
-        self.connectors.iter().find(|c| c.0 == (arm, lane, movement)).map(|c| c.1)
+        self.connectors
+            .iter()
+            .find(|c| c.0 == (arm, lane, movement))
+            .map(|c| c.1)
     }
     /// The arm a movement from `arm` exits into.
     pub fn exit_arm(arm: usize, movement: usize) -> usize {
@@ -301,7 +333,11 @@ impl IntersectionMap {
 }
 
 /// Generate a four-way intersection at the origin; `rot`, `shift` place it.
-pub fn intersection(spec: &IntersectionSpec, rot: f64, shift: V2) -> (RoadNetwork, IntersectionMap) {
+pub fn intersection(
+    spec: &IntersectionSpec,
+    rot: f64,
+    shift: V2,
+) -> (RoadNetwork, IntersectionMap) {
     let w = spec.width;
     let n = spec.n_lanes;
     let half = n as f64 * w + 1.0;
@@ -320,7 +356,10 @@ pub fn intersection(spec: &IntersectionSpec, rot: f64, shift: V2) -> (RoadNetwor
         phases.push((t0 + spec.green, LightState::Green));
         phases.push((t0 + spec.green + spec.yellow, LightState::Yellow));
         phases.push((4.0 * phase, LightState::Red));
-        lights.push(b.light(TrafficLight { phases, offset: spec.offset }));
+        lights.push(b.light(TrafficLight {
+            phases,
+            offset: spec.offset,
+        }));
     }
     let nseg = ((spec.arm_len / 45.0).round() as usize).max(1);
     let mut inc = vec![];
@@ -337,7 +376,11 @@ pub fn intersection(spec: &IntersectionSpec, rot: f64, shift: V2) -> (RoadNetwor
             for k in 0..nseg {
                 let s0 = far - spec.arm_len * k as f64 / nseg as f64;
                 let s1 = far - spec.arm_len * (k + 1) as f64 / nseg as f64;
-                let path = Polyline::new(vec![u * s0 + nrm * off, u * s1 + nrm * off]).slice(0.0, s0 - s1, STEP);
+                let path = Polyline::new(vec![u * s0 + nrm * off, u * s1 + nrm * off]).slice(
+                    0.0,
+                    s0 - s1,
+                    STEP,
+                );
                 let path = Polyline::new(path.points().to_vec());
                 let id = b.lane(LaneKind::Lane, path, 0.5 * w, spec.limit);
                 if let Some(&p) = segs.last() {
@@ -350,10 +393,19 @@ pub fn intersection(spec: &IntersectionSpec, rot: f64, shift: V2) -> (RoadNetwor
             b.get(last).light = Some(lights[a]);
             arm_in.push(segs);
             let mut segs = vec![];
-            for k in 0..nseg {
-                let s0 = d + spec.arm_len * k as f64 / nseg as f64;
-                let s1 = d + spec.arm_len * (k + 1) as f64 / nseg as f64;
-                let path = Polyline::new(vec![u * s0 - nrm * off, u * s1 - nrm * off]).slice(0.0, s1 - s0, STEP);
+            let out_len = spec
+                .exit_len
+                .filter(|e| e.0 == a)
+                .map_or(spec.arm_len, |e| e.1);
+            let nseg_out = ((out_len / 45.0).round() as usize).max(1);
+            for k in 0..nseg_out {
+                let s0 = d + out_len * k as f64 / nseg_out as f64;
+                let s1 = d + out_len * (k + 1) as f64 / nseg_out as f64;
+                let path = Polyline::new(vec![u * s0 - nrm * off, u * s1 - nrm * off]).slice(
+                    0.0,
+                    s1 - s0,
+                    STEP,
+                );
                 let id = b.lane(LaneKind::Lane, path, 0.5 * w, spec.limit);
                 if let Some(&p) = segs.last() {
                     b.link(p, id);
@@ -365,6 +417,8 @@ pub fn intersection(spec: &IntersectionSpec, rot: f64, shift: V2) -> (RoadNetwor
         for i in 0..n.saturating_sub(1) {
             for k in 0..nseg {
                 b.neighbours(arm_in[i][k], arm_in[i + 1][k]);
+            }
+            for k in 0..arm_out[i].len() {
                 b.neighbours(arm_out[i][k], arm_out[i + 1][k]);
             }
         }
@@ -418,7 +472,10 @@ pub fn intersection(spec: &IntersectionSpec, rot: f64, shift: V2) -> (RoadNetwor
         let u = dir(th);
         let nrm = left(th);
         let reach = n as f64 * w + 1.5;
-        let cw = b.crosswalk(Polyline::new(vec![u * cw_at - nrm * reach, u * cw_at + nrm * reach]), 1.5);
+        let cw = b.crosswalk(
+            Polyline::new(vec![u * cw_at - nrm * reach, u * cw_at + nrm * reach]),
+            1.5,
+        );
         map.crosswalks.push(cw);
     }
     b.area(Obb::new(V2::ZERO, 0.0, 2.0 * d, 2.0 * d));
@@ -466,7 +523,17 @@ mod tests {
 
     #[test]
     fn intersection_movements() {
-        let spec = IntersectionSpec { n_lanes: 2, width: 3.5, limit: 12.0, arm_len: 90.0, green: 8.0, yellow: 2.5, all_red: 1.0, offset: 0.0 };
+        let spec = IntersectionSpec {
+            n_lanes: 2,
+            width: 3.5,
+            limit: 12.0,
+            arm_len: 90.0,
+            exit_len: None,
+            green: 8.0,
+            yellow: 2.5,
+            all_red: 1.0,
+            offset: 0.0,
+        };
         let (net, map) = intersection(&spec, 0.0, V2::ZERO);
         // A left turn from the east arm (heading west) exits south.
         let c = map.connector(0, 0, 0).unwrap();
@@ -481,7 +548,9 @@ mod tests {
         assert!(!net.conflict(c, map.connector(1, 1, 1).unwrap()));
         assert!(!net.conflict(c, map.connector(0, 1, 1).unwrap()));
         // Every incoming lane crosses its arm's crosswalk.
-        assert!(!net.lane(map.inc[0][0][0]).crossings.is_empty() || !net.lane(c).crossings.is_empty());
+        assert!(
+            !net.lane(map.inc[0][0][0]).crossings.is_empty() || !net.lane(c).crossings.is_empty()
+        );
         assert_eq!(net.offroad_distance(V2::new(1.0, 1.0)), 0.0);
     }
 }

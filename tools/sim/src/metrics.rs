@@ -132,7 +132,10 @@ pub fn savgol(y: &[f64], dt: f64, window: usize, order: usize, deriv: usize) -> 
     if n == 0 {
         return vec![];
     }
-    let w = window.min(n | 1).min(if n % 2 == 1 { n } else { n - 1 }).max(1);
+    let w = window
+        .min(n | 1)
+        .min(if n % 2 == 1 { n } else { n - 1 })
+        .max(1);
     let order = order.min(w.saturating_sub(1)).min(2);
     let half = w / 2;
     (0..n)
@@ -167,7 +170,9 @@ fn solve(a: &[[f64; 3]; 3], b: &[f64; 3], m: usize) -> [f64; 3] {
     let mut a = *a;
     let mut b = *b;
     for c in 0..m {
-        let p = (c..m).max_by(|&i, &j| a[i][c].abs().total_cmp(&a[j][c].abs())).unwrap();
+        let p = (c..m)
+            .max_by(|&i, &j| a[i][c].abs().total_cmp(&a[j][c].abs()))
+            .unwrap();
         a.swap(c, p);
         b.swap(c, p);
         if a[c][c].abs() < 1e-15 {
@@ -185,7 +190,11 @@ fn solve(a: &[[f64; 3]; 3], b: &[f64; 3], m: usize) -> [f64; 3] {
     }
     let mut x = [0.0; 3];
     for c in 0..m {
-        x[c] = if a[c][c].abs() < 1e-15 { 0.0 } else { b[c] / a[c][c] };
+        x[c] = if a[c][c].abs() < 1e-15 {
+            0.0
+        } else {
+            b[c] / a[c][c]
+        };
     }
     x
 }
@@ -249,7 +258,14 @@ fn ego_in_multiple_lanes_or_offroad(net: &RoadNetwork, ego: &EgoState, shape: &E
 }
 
 /// nuPlan's collision classification and fault.
-fn classify(ego: &EgoState, shape: &EgoShape, other: &Obb, other_v: f64, is_static: bool, net: &RoadNetwork) -> (CollisionType, bool) {
+fn classify(
+    ego: &EgoState,
+    shape: &EgoShape,
+    other: &Obb,
+    other_v: f64,
+    is_static: bool,
+    net: &RoadNetwork,
+) -> (CollisionType, bool) {
     let eb = shape.bbox(ego);
     if ego.v < STOPPED_SPEED {
         return (CollisionType::StoppedEgo, false);
@@ -265,7 +281,10 @@ fn classify(ego: &EgoState, shape: &EgoShape, other: &Obb, other_v: f64, is_stat
     if other.intersects_segment(r0, r1) {
         return (CollisionType::ActiveRear, false);
     }
-    (CollisionType::ActiveLateral, ego_in_multiple_lanes_or_offroad(net, ego, shape))
+    (
+        CollisionType::ActiveLateral,
+        ego_in_multiple_lanes_or_offroad(net, ego, shape),
+    )
 }
 
 /// Collisions: new contacts only (nuPlan counts each object once while in contact).
@@ -283,7 +302,13 @@ pub fn collisions(inp: &MetricInput<'_>) -> Vec<Collision> {
             let key = a.id.to_string();
             if !touching.contains(&key) {
                 let (ct, fault) = classify(ego, &inp.shape, &ab, a.v, false, inp.net);
-                out.push(Collision { tick: k, with: key.clone(), kind: a.kind.name().into(), collision_type: ct, at_fault: fault });
+                out.push(Collision {
+                    tick: k,
+                    with: key.clone(),
+                    kind: a.kind.name().into(),
+                    collision_type: ct,
+                    at_fault: fault,
+                });
             }
             now.push(key);
         }
@@ -294,7 +319,13 @@ pub fn collisions(inp: &MetricInput<'_>) -> Vec<Collision> {
             let key = format!("obstacle:{j}");
             if !touching.contains(&key) {
                 let (ct, fault) = classify(ego, &inp.shape, &o.bbox, 0.0, true, inp.net);
-                out.push(Collision { tick: k, with: key.clone(), kind: "static".into(), collision_type: ct, at_fault: fault });
+                out.push(Collision {
+                    tick: k,
+                    with: key.clone(),
+                    kind: "static".into(),
+                    collision_type: ct,
+                    at_fault: fault,
+                });
             }
             now.push(key);
         }
@@ -320,7 +351,17 @@ pub fn collision_score(c: &[Collision]) -> f64 {
 
 /// Largest distance of any footprint corner outside the drivable area over the run.
 pub fn max_offroad(inp: &MetricInput<'_>) -> f64 {
-    inp.ego.iter().map(|e| inp.shape.bbox(e).corners().iter().map(|c| inp.net.offroad_distance(*c)).fold(0.0, f64::max)).fold(0.0, f64::max)
+    inp.ego
+        .iter()
+        .map(|e| {
+            inp.shape
+                .bbox(e)
+                .corners()
+                .iter()
+                .map(|c| inp.net.offroad_distance(*c))
+                .fold(0.0, f64::max)
+        })
+        .fold(0.0, f64::max)
 }
 
 /// Largest progress against the lane direction within any 1 s window, m.
@@ -399,13 +440,20 @@ pub fn min_ttc(inp: &MetricInput<'_>) -> Option<f64> {
                 continue;
             }
             // Behind the ego: more than 150° from its heading.
-            if rel.length() > 1e-6 && wrap(rel.y.atan2(rel.x) - ego.yaw).abs() > 150f64.to_radians() {
+            if rel.length() > 1e-6 && wrap(rel.y.atan2(rel.x) - ego.yaw).abs() > 150f64.to_radians()
+            {
                 continue;
             }
             for j in 1..=steps {
                 let t = j as f64 * TTC_STEP;
-                let e2 = Obb { c: eb.c + ev * t, ..eb };
-                let o2 = Obb { c: ob.c + ov * t, ..ob };
+                let e2 = Obb {
+                    c: eb.c + ev * t,
+                    ..eb
+                };
+                let o2 = Obb {
+                    c: ob.c + ov * t,
+                    ..ob
+                };
                 if e2.overlaps(&o2) {
                     if best.is_none_or(|b| t < b) {
                         best = Some(t);
@@ -447,16 +495,30 @@ pub fn evaluate(inp: &MetricInput<'_>) -> ScenarioMetrics {
         0.0
     };
     let (ego_p, exp_p) = progress(inp);
-    let ratio = if exp_p < MIN_EXPERT_PROGRESS { 1.0 } else { (ego_p / exp_p).clamp(0.0, 1.0) };
-    let making = if exp_p < MIN_EXPERT_PROGRESS || ego_p / exp_p >= MIN_PROGRESS_RATIO { 1.0 } else { 0.0 };
+    let ratio = if exp_p < MIN_EXPERT_PROGRESS {
+        1.0
+    } else {
+        (ego_p / exp_p).clamp(0.0, 1.0)
+    };
+    let making = if exp_p < MIN_EXPERT_PROGRESS || ego_p / exp_p >= MIN_PROGRESS_RATIO {
+        1.0
+    } else {
+        0.0
+    };
     let ttc = min_ttc(inp);
-    let ttc_ok = if ttc.is_none_or(|t| t >= TTC_BOUND) { 1.0 } else { 0.0 };
+    let ttc_ok = if ttc.is_none_or(|t| t >= TTC_BOUND) {
+        1.0
+    } else {
+        0.0
+    };
     let over = mean_overspeed(inp);
     let speed = (1.0 - over / MAX_OVERSPEED).max(0.0);
     let (comfy, ex) = comfort(inp.ego);
     let comfortable = if comfy { 1.0 } else { 0.0 };
     let mult = no_collision * drivable * direction * making;
-    let weighted = (W_PROGRESS * ratio + W_TTC * ttc_ok + W_SPEED * speed + W_COMFORT * comfortable) / (W_PROGRESS + W_TTC + W_SPEED + W_COMFORT);
+    let weighted =
+        (W_PROGRESS * ratio + W_TTC * ttc_ok + W_SPEED * speed + W_COMFORT * comfortable)
+            / (W_PROGRESS + W_TTC + W_SPEED + W_COMFORT);
     ScenarioMetrics {
         no_ego_at_fault_collisions: no_collision,
         drivable_area_compliance: drivable,
@@ -490,13 +552,27 @@ mod tests {
     use super::*;
     use crate::road::NetBuilder;
 
-    const SHAPE: EgoShape = EgoShape { length: 4.8, width: 1.9, wheelbase: 2.9 };
+    const SHAPE: EgoShape = EgoShape {
+        length: 4.8,
+        width: 1.9,
+        wheelbase: 2.9,
+    };
 
     /// A straight 300 m lane along +x (limit 15 m/s) and an oncoming one at y = 3.5.
     fn net() -> RoadNetwork {
         let mut b = NetBuilder::new();
-        b.lane(LaneKind::Lane, Polyline::new(vec![V2::new(-50.0, 0.0), V2::new(250.0, 0.0)]), 1.75, 15.0);
-        b.lane(LaneKind::Lane, Polyline::new(vec![V2::new(250.0, 3.5), V2::new(-50.0, 3.5)]), 1.75, 15.0);
+        b.lane(
+            LaneKind::Lane,
+            Polyline::new(vec![V2::new(-50.0, 0.0), V2::new(250.0, 0.0)]),
+            1.75,
+            15.0,
+        );
+        b.lane(
+            LaneKind::Lane,
+            Polyline::new(vec![V2::new(250.0, 3.5), V2::new(-50.0, 3.5)]),
+            1.75,
+            15.0,
+        );
         b.finish()
     }
 
@@ -506,7 +582,14 @@ mod tests {
         let (mut x, mut v) = (x0, v0);
         for k in 0..n {
             let a = accel(k);
-            out.push(EgoState { x, y, yaw: 0.0, v, a, steer: 0.0 });
+            out.push(EgoState {
+                x,
+                y,
+                yaw: 0.0,
+                v,
+                a,
+                steer: 0.0,
+            });
             x += v * DT + 0.5 * a * DT * DT;
             v = (v + a * DT).max(0.0);
         }
@@ -514,19 +597,37 @@ mod tests {
     }
 
     fn car(id: u32, x: f64, y: f64, v: f64) -> AgentState {
-        AgentState { id, kind: AgentKind::Vehicle, x, y, yaw: 0.0, v, length: 4.5, width: 1.8 }
+        AgentState {
+            id,
+            kind: AgentKind::Vehicle,
+            x,
+            y,
+            yaw: 0.0,
+            v,
+            length: 4.5,
+            width: 1.8,
+        }
     }
 
     fn eval(ego: &[EgoState], frames: &[Vec<AgentState>], expert: &[EgoState]) -> ScenarioMetrics {
         let n = net();
-        evaluate(&MetricInput { net: &n, shape: SHAPE, ego, frames, obstacles: &[], expert })
+        evaluate(&MetricInput {
+            net: &n,
+            shape: SHAPE,
+            ego,
+            frames,
+            obstacles: &[],
+            expert,
+        })
     }
 
     #[test]
     fn rear_end_the_ego_causes_is_at_fault() {
         // Ego at 10 m/s runs into a lead at 4 m/s.
         let ego = drive(0.0, 0.0, 10.0, |_| 0.0, 151);
-        let frames: Vec<Vec<AgentState>> = (0..151).map(|k| vec![car(7, 20.0 + 4.0 * k as f64 * DT, 0.0, 4.0)]).collect();
+        let frames: Vec<Vec<AgentState>> = (0..151)
+            .map(|k| vec![car(7, 20.0 + 4.0 * k as f64 * DT, 0.0, 4.0)])
+            .collect();
         let m = eval(&ego, &frames, &ego);
         assert_eq!(m.collisions.len(), 1, "{:?}", m.collisions);
         assert_eq!(m.collisions[0].collision_type, CollisionType::ActiveFront);
@@ -540,7 +641,9 @@ mod tests {
     fn rear_end_the_ego_suffers_is_not_at_fault() {
         // Ego at 4 m/s in its lane, hit from behind by a follower at 10 m/s.
         let ego = drive(20.0, 0.0, 4.0, |_| 0.0, 151);
-        let frames: Vec<Vec<AgentState>> = (0..151).map(|k| vec![car(7, 10.0 * k as f64 * DT, 0.0, 10.0)]).collect();
+        let frames: Vec<Vec<AgentState>> = (0..151)
+            .map(|k| vec![car(7, 10.0 * k as f64 * DT, 0.0, 10.0)])
+            .collect();
         let m = eval(&ego, &frames, &ego);
         assert_eq!(m.collisions.len(), 1, "{:?}", m.collisions);
         assert_eq!(m.collisions[0].collision_type, CollisionType::ActiveRear);
@@ -560,9 +663,19 @@ mod tests {
     fn static_object_collision_halves() {
         let n = net();
         let ego = drive(0.0, 0.0, 8.0, |_| 0.0, 151);
-        let obstacles = [ObstacleInit { bbox: Obb::new(V2::new(60.0, 0.0), 0.0, 4.5, 1.8), kind: vigil_interfaces::ObstacleKind::Parked }];
+        let obstacles = [ObstacleInit {
+            bbox: Obb::new(V2::new(60.0, 0.0), 0.0, 4.5, 1.8),
+            kind: vigil_interfaces::ObstacleKind::Parked,
+        }];
         let frames = vec![vec![]; 151];
-        let m = evaluate(&MetricInput { net: &n, shape: SHAPE, ego: &ego, frames: &frames, obstacles: &obstacles, expert: &ego });
+        let m = evaluate(&MetricInput {
+            net: &n,
+            shape: SHAPE,
+            ego: &ego,
+            frames: &frames,
+            obstacles: &obstacles,
+            expert: &ego,
+        });
         assert_eq!(m.no_ego_at_fault_collisions, 0.5);
     }
 
@@ -586,10 +699,22 @@ mod tests {
     #[test]
     fn hard_braking_is_uncomfortable() {
         let frames = vec![vec![]; 151];
-        let smooth = drive(0.0, 0.0, 10.0, |k| if (50..80).contains(&k) { -2.0 } else { 0.0 }, 151);
+        let smooth = drive(
+            0.0,
+            0.0,
+            10.0,
+            |k| if (50..80).contains(&k) { -2.0 } else { 0.0 },
+            151,
+        );
         let m = eval(&smooth, &frames, &smooth);
         assert_eq!(m.ego_is_comfortable, 1.0, "{:?}", m.comfort);
-        let harsh = drive(0.0, 0.0, 12.0, |k| if (50..70).contains(&k) { -6.0 } else { 0.0 }, 151);
+        let harsh = drive(
+            0.0,
+            0.0,
+            12.0,
+            |k| if (50..70).contains(&k) { -6.0 } else { 0.0 },
+            151,
+        );
         let m = eval(&harsh, &frames, &harsh);
         assert_eq!(m.ego_is_comfortable, 0.0);
         assert!(m.comfort.min_lon_accel < MIN_LON_ACCEL);
@@ -624,7 +749,11 @@ mod tests {
         let frames = vec![vec![]; 151];
         let fast = drive(-40.0, 0.0, 15.0 + MAX_OVERSPEED, |_| 0.0, 151);
         let m = eval(&fast, &frames, &fast);
-        assert!(m.speed_limit_compliance < 0.01, "{}", m.speed_limit_compliance);
+        assert!(
+            m.speed_limit_compliance < 0.01,
+            "{}",
+            m.speed_limit_compliance
+        );
         let half = drive(-40.0, 0.0, 15.0 + 0.5 * MAX_OVERSPEED, |_| 0.0, 151);
         assert!((eval(&half, &frames, &half).speed_limit_compliance - 0.5).abs() < 0.01);
         // Driving along the oncoming lane: 8 m per second against its direction.
@@ -638,18 +767,28 @@ mod tests {
     fn ttc_ignores_a_stopped_ego_and_agents_behind() {
         let frames: Vec<Vec<AgentState>> = (0..151).map(|_| vec![car(3, 7.0, 0.0, 0.0)]).collect();
         let stopped = drive(0.0, 0.0, 0.0, |_| 0.0, 151);
-        assert_eq!(eval(&stopped, &frames, &stopped).time_to_collision_within_bound, 1.0);
-        let behind: Vec<Vec<AgentState>> = (0..151).map(|k| vec![car(3, -6.0 + 3.0 * k as f64 * DT, 0.0, 5.0)]).collect();
+        assert_eq!(
+            eval(&stopped, &frames, &stopped).time_to_collision_within_bound,
+            1.0
+        );
+        let behind: Vec<Vec<AgentState>> = (0..151)
+            .map(|k| vec![car(3, -6.0 + 3.0 * k as f64 * DT, 0.0, 5.0)])
+            .collect();
         let ego = drive(0.0, 0.0, 3.0, |_| 0.0, 151);
-        assert_eq!(eval(&ego, &behind, &ego).time_to_collision_within_bound, 1.0);
+        assert_eq!(
+            eval(&ego, &behind, &ego).time_to_collision_within_bound,
+            1.0
+        );
     }
 
     #[test]
     fn savgol_differentiates_a_parabola_exactly() {
-        let y: Vec<f64> = (0..40).map(|k| {
-            let t = k as f64 * 0.1;
-            3.0 * t * t - 2.0 * t + 1.0
-        }).collect();
+        let y: Vec<f64> = (0..40)
+            .map(|k| {
+                let t = k as f64 * 0.1;
+                3.0 * t * t - 2.0 * t + 1.0
+            })
+            .collect();
         let d1 = savgol(&y, 0.1, 15, 2, 1);
         let d2 = savgol(&y, 0.1, 15, 2, 2);
         for (k, (a, b)) in d1.iter().zip(&d2).enumerate() {

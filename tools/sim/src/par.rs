@@ -5,7 +5,12 @@ use std::sync::Mutex;
 use std::sync::atomic::{AtomicUsize, Ordering};
 
 /// `f(i)` for `i in 0..n` on `jobs` threads; `init` makes one per-thread state.
-pub fn map<S, R: Send>(n: usize, jobs: usize, init: impl Fn() -> S + Sync, f: impl Fn(&mut S, usize) -> R + Sync) -> Vec<R> {
+pub fn map<S, R: Send>(
+    n: usize,
+    jobs: usize,
+    init: impl Fn() -> S + Sync,
+    f: impl Fn(&mut S, usize) -> R + Sync,
+) -> Vec<R> {
     map_fold(n, jobs, init, f, |_| ()).0
 }
 
@@ -44,7 +49,12 @@ pub fn map_fold<S, R: Send, T: Send>(
             });
         }
     });
-    let r = out.into_inner().unwrap().into_iter().map(|r| r.unwrap()).collect();
+    let r = out
+        .into_inner()
+        .unwrap()
+        .into_iter()
+        .map(|r| r.unwrap())
+        .collect();
     (r, states.into_inner().unwrap())
 }
 

@@ -45,7 +45,12 @@ pub struct PlanOutput {
 impl PlanOutput {
     /// An output carrying only a trajectory.
     pub fn new(trajectory: Trajectory) -> Self {
-        Self { trajectory, candidates: vec![], predictions: vec![], events: 0 }
+        Self {
+            trajectory,
+            candidates: vec![],
+            predictions: vec![],
+            events: 0,
+        }
     }
 }
 
@@ -56,7 +61,12 @@ pub trait Planner {
     /// A new scenario starts (its log is complete; the first `plan` call is tick 0).
     fn reset(&mut self, scenario: &Scenario, log: &Log) -> anyhow::Result<()>;
     /// Plan the tick `header.seq` at scene time `header.scene_time_ns`.
-    fn plan(&mut self, header: &Header, scene: &SceneInput, world: &WorldView<'_>) -> anyhow::Result<PlanOutput>;
+    fn plan(
+        &mut self,
+        header: &Header,
+        scene: &SceneInput,
+        world: &WorldView<'_>,
+    ) -> anyhow::Result<PlanOutput>;
     /// Counters for the run summary's last line, e.g. `[("replans", 42)]`; printed in order.
     fn counters(&self) -> Vec<(String, u64)> {
         vec![]
@@ -92,7 +102,12 @@ impl Planner for LogPlanner {
     fn reset(&mut self, _: &Scenario, _: &Log) -> anyhow::Result<()> {
         Ok(())
     }
-    fn plan(&mut self, header: &Header, _: &SceneInput, w: &WorldView<'_>) -> anyhow::Result<PlanOutput> {
+    fn plan(
+        &mut self,
+        header: &Header,
+        _: &SceneInput,
+        w: &WorldView<'_>,
+    ) -> anyhow::Result<PlanOutput> {
         let i0 = w.tick + WARMUP_TICKS;
         let wb = w.scenario.ego.wheelbase;
         let last = w.log.len() - 1;
@@ -102,11 +117,27 @@ impl Planner for LogPlanner {
                 let t = k as f64 * DT;
                 if i <= last {
                     let e = &w.log.ego[i];
-                    PlanPoint { t, x: e.x, y: e.y, yaw: e.yaw, v: e.v, a: e.a, kappa: e.steer.tan() / wb }
+                    PlanPoint {
+                        t,
+                        x: e.x,
+                        y: e.y,
+                        yaw: e.yaw,
+                        v: e.v,
+                        a: e.a,
+                        kappa: e.steer.tan() / wb,
+                    }
                 } else {
                     let e = &w.log.ego[last];
                     let dt = (i - last) as f64 * DT;
-                    PlanPoint { t, x: e.x + e.v * dt * e.yaw.cos(), y: e.y + e.v * dt * e.yaw.sin(), yaw: e.yaw, v: e.v, a: 0.0, kappa: 0.0 }
+                    PlanPoint {
+                        t,
+                        x: e.x + e.v * dt * e.yaw.cos(),
+                        y: e.y + e.v * dt * e.yaw.sin(),
+                        yaw: e.yaw,
+                        v: e.v,
+                        a: 0.0,
+                        kappa: 0.0,
+                    }
                 }
             })
             .collect();
@@ -135,10 +166,27 @@ impl Planner for ExpertPlanner {
         self.expert = Some(e);
         Ok(())
     }
-    fn plan(&mut self, header: &Header, _: &SceneInput, w: &WorldView<'_>) -> anyhow::Result<PlanOutput> {
-        let e = self.expert.as_mut().ok_or_else(|| anyhow::anyhow!("expert planner used before reset"))?;
-        let p = e.plan(&w.scenario.net, w.time, w.ego, w.agents, &w.scenario.obstacles);
-        Ok(PlanOutput::new(to_trajectory(&p.points, header.scene_time_ns)))
+    fn plan(
+        &mut self,
+        header: &Header,
+        _: &SceneInput,
+        w: &WorldView<'_>,
+    ) -> anyhow::Result<PlanOutput> {
+        let e = self
+            .expert
+            .as_mut()
+            .ok_or_else(|| anyhow::anyhow!("expert planner used before reset"))?;
+        let p = e.plan(
+            &w.scenario.net,
+            w.time,
+            w.ego,
+            w.agents,
+            &w.scenario.obstacles,
+        );
+        Ok(PlanOutput::new(to_trajectory(
+            &p.points,
+            header.scene_time_ns,
+        )))
     }
 }
 
@@ -153,14 +201,27 @@ impl Planner for CvPlanner {
     fn reset(&mut self, _: &Scenario, _: &Log) -> anyhow::Result<()> {
         Ok(())
     }
-    fn plan(&mut self, header: &Header, scene: &SceneInput, _: &WorldView<'_>) -> anyhow::Result<PlanOutput> {
+    fn plan(
+        &mut self,
+        header: &Header,
+        scene: &SceneInput,
+        _: &WorldView<'_>,
+    ) -> anyhow::Result<PlanOutput> {
         let e = scene.ego_now();
         let (x, y, yaw) = (e.x as f64, e.y as f64, e.yaw as f64);
         let v = (e.vx as f64).hypot(e.vy as f64);
         let pts: Vec<PlanPoint> = (0..=80)
             .map(|k| {
                 let t = k as f64 * DT;
-                PlanPoint { t, x: x + v * t * yaw.cos(), y: y + v * t * yaw.sin(), yaw, v, a: 0.0, kappa: 0.0 }
+                PlanPoint {
+                    t,
+                    x: x + v * t * yaw.cos(),
+                    y: y + v * t * yaw.sin(),
+                    yaw,
+                    v,
+                    a: 0.0,
+                    kappa: 0.0,
+                }
             })
             .collect();
         Ok(PlanOutput::new(to_trajectory(&pts, header.scene_time_ns)))

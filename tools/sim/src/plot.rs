@@ -25,8 +25,17 @@ fn poly(c: &[V2]) -> Vec<(f64, f64)> {
 }
 
 /// Draw `rec` of `scn` into `path`.
-pub fn draw(path: &Path, scn: &Scenario, log: &Log, rec: &RunRecord, m: &ScenarioMetrics) -> Result<(), PlotError> {
-    let err = |e: &dyn std::fmt::Display| PlotError { path: path.display().to_string(), message: e.to_string() };
+pub fn draw(
+    path: &Path,
+    scn: &Scenario,
+    log: &Log,
+    rec: &RunRecord,
+    m: &ScenarioMetrics,
+) -> Result<(), PlotError> {
+    let err = |e: &dyn std::fmt::Display| PlotError {
+        path: path.display().to_string(),
+        message: e.to_string(),
+    };
     // View: the ego's and the expert's paths, padded, square.
     let mut lo = V2::splat(f64::INFINITY);
     let mut hi = V2::splat(f64::NEG_INFINITY);
@@ -41,11 +50,19 @@ pub fn draw(path: &Path, scn: &Scenario, log: &Log, rec: &RunRecord, m: &Scenari
 
     let root = BitMapBackend::new(path, (900, 900)).into_drawing_area();
     root.fill(&WHITE).map_err(|e| err(&e))?;
-    let mut chart = ChartBuilder::on(&root).margin(8).build_cartesian_2d(x0..x1, y0..y1).map_err(|e| err(&e))?;
+    let mut chart = ChartBuilder::on(&root)
+        .margin(8)
+        .build_cartesian_2d(x0..x1, y0..y1)
+        .map_err(|e| err(&e))?;
     let net = &scn.net;
     let road = RGBColor(225, 225, 225);
     for a in &net.areas {
-        chart.draw_series(std::iter::once(Polygon::new(poly(&a.corners()), road.filled()))).map_err(|e| err(&e))?;
+        chart
+            .draw_series(std::iter::once(Polygon::new(
+                poly(&a.corners()),
+                road.filled(),
+            )))
+            .map_err(|e| err(&e))?;
     }
     for l in &net.lanes {
         if !l.samples.iter().any(|p| inside(*p)) {
@@ -62,20 +79,37 @@ pub fn draw(path: &Path, scn: &Scenario, log: &Log, rec: &RunRecord, m: &Scenari
             let s = l.path.project(*p).s.clamp(0.0, l.path.length());
             outline.push(*p - left(l.path.heading_at(s)) * l.half_width);
         }
-        let fill = if l.kind == vigil_interfaces::LaneKind::Shoulder { RGBColor(235, 230, 215) } else { road };
-        chart.draw_series(std::iter::once(Polygon::new(poly(&outline), fill.filled()))).map_err(|e| err(&e))?;
+        let fill = if l.kind == vigil_interfaces::LaneKind::Shoulder {
+            RGBColor(235, 230, 215)
+        } else {
+            road
+        };
+        chart
+            .draw_series(std::iter::once(Polygon::new(poly(&outline), fill.filled())))
+            .map_err(|e| err(&e))?;
     }
     for l in &net.lanes {
         if !l.samples.iter().any(|p| inside(*p)) || !l.is_road() {
             continue;
         }
-        let col = if scn.route.contains(&l.id) { RGBColor(120, 170, 230) } else { RGBColor(175, 175, 175) };
-        chart.draw_series(LineSeries::new(poly(&l.samples), col.stroke_width(1))).map_err(|e| err(&e))?;
+        let col = if scn.route.contains(&l.id) {
+            RGBColor(120, 170, 230)
+        } else {
+            RGBColor(175, 175, 175)
+        };
+        chart
+            .draw_series(LineSeries::new(poly(&l.samples), col.stroke_width(1)))
+            .map_err(|e| err(&e))?;
         if l.stop_line {
             let e = l.path.end();
             let h = l.path.heading_at(l.path.length());
             let n = left(h) * l.half_width;
-            chart.draw_series(LineSeries::new(vec![(e.x + n.x, e.y + n.y), (e.x - n.x, e.y - n.y)], RED.stroke_width(2))).map_err(|e| err(&e))?;
+            chart
+                .draw_series(LineSeries::new(
+                    vec![(e.x + n.x, e.y + n.y), (e.x - n.x, e.y - n.y)],
+                    RED.stroke_width(2),
+                ))
+                .map_err(|e| err(&e))?;
         }
     }
     for cw in &net.crosswalks {
@@ -83,44 +117,101 @@ pub fn draw(path: &Path, scn: &Scenario, log: &Log, rec: &RunRecord, m: &Scenari
         let b = cw.path.end();
         let n = left(cw.path.heading_at(0.0)) * cw.half_width;
         let quad = vec![a + n, b + n, b - n, a - n];
-        chart.draw_series(std::iter::once(Polygon::new(poly(&quad), RGBColor(250, 240, 170).filled()))).map_err(|e| err(&e))?;
+        chart
+            .draw_series(std::iter::once(Polygon::new(
+                poly(&quad),
+                RGBColor(250, 240, 170).filled(),
+            )))
+            .map_err(|e| err(&e))?;
     }
     for o in &scn.obstacles {
         if inside(o.bbox.c) {
-            chart.draw_series(std::iter::once(Polygon::new(poly(&o.bbox.corners()), RGBColor(110, 110, 110).filled()))).map_err(|e| err(&e))?;
+            chart
+                .draw_series(std::iter::once(Polygon::new(
+                    poly(&o.bbox.corners()),
+                    RGBColor(110, 110, 110).filled(),
+                )))
+                .map_err(|e| err(&e))?;
         }
     }
     // Agents: paths, start boxes (light), end boxes (dark).
-    let mut ids: Vec<u32> = rec.frames.iter().flat_map(|f| f.iter().map(|a| a.id)).collect();
+    let mut ids: Vec<u32> = rec
+        .frames
+        .iter()
+        .flat_map(|f| f.iter().map(|a| a.id))
+        .collect();
     ids.sort();
     ids.dedup();
     for id in ids {
-        let traj: Vec<(f64, f64)> = rec.frames.iter().filter_map(|f| crate::log::find(f, id)).map(|a| (a.x, a.y)).collect();
+        let traj: Vec<(f64, f64)> = rec
+            .frames
+            .iter()
+            .filter_map(|f| crate::log::find(f, id))
+            .map(|a| (a.x, a.y))
+            .collect();
         if traj.len() > 1 {
-            chart.draw_series(LineSeries::new(traj, RGBColor(200, 140, 140).stroke_width(1))).map_err(|e| err(&e))?;
+            chart
+                .draw_series(LineSeries::new(
+                    traj,
+                    RGBColor(200, 140, 140).stroke_width(1),
+                ))
+                .map_err(|e| err(&e))?;
         }
     }
-    for (k, col) in [(0usize, RGBColor(240, 170, 170)), (rec.frames.len() - 1, RGBColor(200, 60, 60))] {
+    for (k, col) in [
+        (0usize, RGBColor(240, 170, 170)),
+        (rec.frames.len() - 1, RGBColor(200, 60, 60)),
+    ] {
         for a in &rec.frames[k] {
             if inside(a.pos()) {
-                chart.draw_series(std::iter::once(Polygon::new(poly(&a.bbox().corners()), col.filled()))).map_err(|e| err(&e))?;
+                chart
+                    .draw_series(std::iter::once(Polygon::new(
+                        poly(&a.bbox().corners()),
+                        col.filled(),
+                    )))
+                    .map_err(|e| err(&e))?;
             }
         }
     }
     // Expert log, plans, ego path and ego boxes.
     let expert: Vec<(f64, f64)> = log.ego[WARMUP_TICKS..].iter().map(|e| (e.x, e.y)).collect();
-    chart.draw_series(LineSeries::new(expert, RGBColor(40, 160, 60).stroke_width(2))).map_err(|e| err(&e))?;
+    chart
+        .draw_series(LineSeries::new(
+            expert,
+            RGBColor(40, 160, 60).stroke_width(2),
+        ))
+        .map_err(|e| err(&e))?;
     for (_, p) in &rec.plans {
         chart
-            .draw_series(LineSeries::new(p.iter().map(|q| (q[0] as f64, q[1] as f64)), RGBColor(250, 150, 30).stroke_width(1)))
+            .draw_series(LineSeries::new(
+                p.iter().map(|q| (q[0] as f64, q[1] as f64)),
+                RGBColor(250, 150, 30).stroke_width(1),
+            ))
             .map_err(|e| err(&e))?;
     }
     let ego_path: Vec<(f64, f64)> = rec.ego.iter().map(|e| (e.x, e.y)).collect();
-    chart.draw_series(LineSeries::new(ego_path, RGBColor(30, 80, 220).stroke_width(2))).map_err(|e| err(&e))?;
-    let shape = crate::agent::EgoShape { length: scn.ego.length, width: scn.ego.width, wheelbase: scn.ego.wheelbase };
-    for (k, col) in [(0usize, RGBColor(140, 170, 250)), (rec.ego.len() - 1, RGBColor(30, 60, 200))] {
+    chart
+        .draw_series(LineSeries::new(
+            ego_path,
+            RGBColor(30, 80, 220).stroke_width(2),
+        ))
+        .map_err(|e| err(&e))?;
+    let shape = crate::agent::EgoShape {
+        length: scn.ego.length,
+        width: scn.ego.width,
+        wheelbase: scn.ego.wheelbase,
+    };
+    for (k, col) in [
+        (0usize, RGBColor(140, 170, 250)),
+        (rec.ego.len() - 1, RGBColor(30, 60, 200)),
+    ] {
         let b = shape.bbox(&rec.ego[k]);
-        chart.draw_series(std::iter::once(Polygon::new(poly(&b.corners()), col.filled()))).map_err(|e| err(&e))?;
+        chart
+            .draw_series(std::iter::once(Polygon::new(
+                poly(&b.corners()),
+                col.filled(),
+            )))
+            .map_err(|e| err(&e))?;
     }
     // Text needs a system font; without one the plot is still useful, so failures are ignored.
     let title = format!(
@@ -132,7 +223,11 @@ pub fn draw(path: &Path, scn: &Scenario, log: &Log, rec: &RunRecord, m: &Scenari
         m.at_fault_collision as u8,
         m.offroad as u8
     );
-    let _ = root.draw(&Text::new(title, (12, 12), ("sans-serif", 16).into_font().color(&BLACK)));
+    let _ = root.draw(&Text::new(
+        title,
+        (12, 12),
+        ("sans-serif", 16).into_font().color(&BLACK),
+    ));
     root.present().map_err(|e| err(&e))?;
     Ok(())
 }

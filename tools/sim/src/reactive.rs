@@ -72,10 +72,25 @@ impl Reactive {
                     (Some((_, ss)), Some(st)) => (ss[i0 - t.first], st.v),
                     _ => (0.0, 0.0),
                 };
-                Agent { track: k, path, s, v, active: t.at(i0).is_some(), done: t.last() < i0 }
+                Agent {
+                    track: k,
+                    path,
+                    s,
+                    v,
+                    active: t.at(i0).is_some(),
+                    done: t.last() < i0,
+                }
             })
             .collect();
-        Self { agents, idm: Idm { a: 2.0, b: 2.5, t: 1.0, s0: 2.0 } }
+        Self {
+            agents,
+            idm: Idm {
+                a: 2.0,
+                b: 2.5,
+                t: 1.0,
+                s0: 2.0,
+            },
+        }
     }
 
     /// States at log index `i` (call `step` to move from `i` to `i + 1`).
@@ -97,8 +112,21 @@ impl Reactive {
                         continue;
                     }
                     let p = line.point_at(a.s);
-                    let yaw = if a.v > 0.2 || a.s > 0.5 { line.heading_at(a.s) } else { t.states[0].yaw };
-                    out.push(AgentState { id: t.id, kind: t.kind, x: p.x, y: p.y, yaw: wrap(yaw), v: a.v, length: t.length, width: t.width });
+                    let yaw = if a.v > 0.2 || a.s > 0.5 {
+                        line.heading_at(a.s)
+                    } else {
+                        t.states[0].yaw
+                    };
+                    out.push(AgentState {
+                        id: t.id,
+                        kind: t.kind,
+                        x: p.x,
+                        y: p.y,
+                        yaw: wrap(yaw),
+                        v: a.v,
+                        length: t.length,
+                        width: t.width,
+                    });
                 }
             }
         }
@@ -120,14 +148,26 @@ impl Reactive {
             if !a.active {
                 // Appears when its log does.
                 let act = t.at(i + 1).is_some();
-                let (s, v) = if act { (ss[i + 1 - t.first], t.at(i + 1).unwrap().v) } else { (a.s, a.v) };
+                let (s, v) = if act {
+                    (ss[i + 1 - t.first], t.at(i + 1).unwrap().v)
+                } else {
+                    (a.s, a.v)
+                };
                 next.push((s, v, act, false));
                 continue;
             }
             // Follow the log where it is.
             let k = (i + 1).saturating_sub(t.first).min(t.states.len() - 1);
-            let (s_log, v_log) = if i + 1 <= t.last() { (ss[k], t.states[k].v) } else { (f64::INFINITY, t.states.last().unwrap().v) };
-            let a_log = if i + 1 <= t.last() && k >= 1 { (t.states[k].v - t.states[k - 1].v) / DT } else { 0.0 };
+            let (s_log, v_log) = if i + 1 <= t.last() {
+                (ss[k], t.states[k].v)
+            } else {
+                (f64::INFINITY, t.states.last().unwrap().v)
+            };
+            let a_log = if i + 1 <= t.last() && k >= 1 {
+                (t.states[k].v - t.states[k - 1].v) / DT
+            } else {
+                0.0
+            };
             let mut acc = if s_log.is_finite() {
                 a_log + 1.0 * (v_log - a.v) + 0.5 * (s_log - DT * a.v - a.s)
             } else {
@@ -147,7 +187,10 @@ impl Reactive {
                 let dh = wrap(yaw - line.heading_at(pr.s));
                 let gap = pr.s - a.s - hl - ohl;
                 let v_along = (v * dh.cos()).max(0.0);
-                acc = acc.min(self.idm.accel(a.v, v_log.max(a.v).max(1.0), gap, a.v - v_along));
+                acc = acc.min(
+                    self.idm
+                        .accel(a.v, v_log.max(a.v).max(1.0), gap, a.v - v_along),
+                );
             };
             consider(ego_box.0, ego_box.1, ego_box.2, ego_box.3, ego_box.4);
             for o in &now {

@@ -41,7 +41,8 @@ pub struct Summary {
 
 fn summarise(group: &str, xs: &[&ScenarioReport]) -> Summary {
     let n = xs.len().max(1) as f64;
-    let mean = |f: fn(&ScenarioMetrics) -> f64| 100.0 * xs.iter().map(|r| f(&r.metrics)).sum::<f64>() / n;
+    let mean =
+        |f: fn(&ScenarioMetrics) -> f64| 100.0 * xs.iter().map(|r| f(&r.metrics)).sum::<f64>() / n;
     Summary {
         group: group.into(),
         scenarios: xs.len(),
@@ -79,11 +80,19 @@ impl Report {
         let per_type = ScenarioType::ALL
             .iter()
             .filter_map(|t| {
-                let xs: Vec<&ScenarioReport> = scenarios.iter().filter(|r| r.scenario_type == *t).collect();
+                let xs: Vec<&ScenarioReport> =
+                    scenarios.iter().filter(|r| r.scenario_type == *t).collect();
                 (!xs.is_empty()).then(|| summarise(t.name(), &xs))
             })
             .collect();
-        Self { suite: suite.into(), planner: planner.into(), mode: mode.into(), overall, per_type, scenarios }
+        Self {
+            suite: suite.into(),
+            planner: planner.into(),
+            mode: mode.into(),
+            overall,
+            per_type,
+            scenarios,
+        }
     }
 
     /// The per-type table.
@@ -91,7 +100,19 @@ impl Report {
         let mut s = String::new();
         s += &format!(
             "{:<40} {:>4} {:>7} {:>6} {:>6} {:>6} {:>6} {:>6} {:>6} {:>6} {:>6} {:>4} {:>4}\n",
-            "type", "n", "score", "nocol", "drive", "dir", "mkprg", "progr", "ttc", "speed", "comf", "col", "off"
+            "type",
+            "n",
+            "score",
+            "nocol",
+            "drive",
+            "dir",
+            "mkprg",
+            "progr",
+            "ttc",
+            "speed",
+            "comf",
+            "col",
+            "off"
         );
         for r in self.per_type.iter().chain(std::iter::once(&self.overall)) {
             s += &format!(
@@ -139,7 +160,11 @@ pub struct RunSummary {
 
 impl fmt::Display for RunSummary {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        write!(f, "composite: {:.2}  collisions: {}  offroad: {}  scenarios: {}", self.composite, self.collisions, self.offroad, self.scenarios)?;
+        write!(
+            f,
+            "composite: {:.2}  collisions: {}  offroad: {}  scenarios: {}",
+            self.composite, self.collisions, self.offroad, self.scenarios
+        )?;
         for (k, v) in &self.extra {
             write!(f, "  {k}: {v}")?;
         }
@@ -153,10 +178,22 @@ mod tests {
 
     #[test]
     fn final_line_format_and_extras() {
-        let mut s = RunSummary { composite: 87.456, collisions: 2, offroad: 0, scenarios: 140, extra: vec![] };
-        assert_eq!(s.to_string(), "composite: 87.46  collisions: 2  offroad: 0  scenarios: 140");
+        let mut s = RunSummary {
+            composite: 87.456,
+            collisions: 2,
+            offroad: 0,
+            scenarios: 140,
+            extra: vec![],
+        };
+        assert_eq!(
+            s.to_string(),
+            "composite: 87.46  collisions: 2  offroad: 0  scenarios: 140"
+        );
         s.extra.push(("replans".into(), 12));
         s.extra.push(("fallbacks".into(), 0));
-        assert!(s.to_string().ends_with("scenarios: 140  replans: 12  fallbacks: 0"));
+        assert!(
+            s.to_string()
+                .ends_with("scenarios: 140  replans: 12  fallbacks: 0")
+        );
     }
 }

@@ -75,12 +75,18 @@ impl TrafficLight {
     /// The state at scenario time `t` (seconds).
     pub fn state(&self, t: f64) -> LightState {
         let u = (t + self.offset).rem_euclid(self.cycle());
-        self.phases.iter().find(|p| u < p.0).map_or(LightState::Red, |p| p.1)
+        self.phases
+            .iter()
+            .find(|p| u < p.0)
+            .map_or(LightState::Red, |p| p.1)
     }
     /// Seconds from `t` until the state next changes.
     pub fn time_to_change(&self, t: f64) -> f64 {
         let u = (t + self.offset).rem_euclid(self.cycle());
-        self.phases.iter().find(|p| u < p.0).map_or(0.0, |p| p.0 - u)
+        self.phases
+            .iter()
+            .find(|p| u < p.0)
+            .map_or(0.0, |p| p.0 - u)
     }
 }
 
@@ -161,7 +167,14 @@ impl RoadNetwork {
             let dh = wrap(l.path.heading_at(pr.s) - yaw).abs();
             let cost = dh + 0.05 * pr.lat.abs();
             if best.as_ref().is_none_or(|b| cost < b.0) {
-                best = Some((cost, Loc { lane: l.id, s: pr.s, lat: pr.lat }));
+                best = Some((
+                    cost,
+                    Loc {
+                        lane: l.id,
+                        s: pr.s,
+                        lat: pr.lat,
+                    },
+                ));
             }
         }
         best.map(|b| b.1)
@@ -169,13 +182,17 @@ impl RoadNetwork {
 
     /// Road lanes containing `p` (any direction).
     pub fn lanes_at(&self, p: V2, margin: f64) -> impl Iterator<Item = (u32, f64, f64)> + '_ {
-        self.lanes.iter().filter(|l| l.is_road()).filter_map(move |l| {
-            if l.path.bounds_distance(p) > l.half_width + margin {
-                return None;
-            }
-            let pr = l.path.project(p);
-            (pr.lat.abs() <= l.half_width + margin && pr.s >= 0.0 && pr.s <= l.path.length()).then_some((l.id, pr.s, pr.lat))
-        })
+        self.lanes
+            .iter()
+            .filter(|l| l.is_road())
+            .filter_map(move |l| {
+                if l.path.bounds_distance(p) > l.half_width + margin {
+                    return None;
+                }
+                let pr = l.path.project(p);
+                (pr.lat.abs() <= l.half_width + margin && pr.s >= 0.0 && pr.s <= l.path.length())
+                    .then_some((l.id, pr.s, pr.lat))
+            })
     }
 
     /// Rotate every geometry by `rot` about the origin and translate by `t`, so scenarios are
@@ -211,7 +228,13 @@ impl NetBuilder {
     }
 
     /// Add a lane; returns its id.
-    pub fn lane(&mut self, kind: LaneKind, path: Polyline, half_width: f64, speed_limit: f64) -> u32 {
+    pub fn lane(
+        &mut self,
+        kind: LaneKind,
+        path: Polyline,
+        half_width: f64,
+        speed_limit: f64,
+    ) -> u32 {
         let id = self.net.lanes.len() as u32;
         self.net.lanes.push(Lane {
             id,
@@ -276,15 +299,22 @@ impl NetBuilder {
                     .iter()
                     .filter_map(|p| {
                         let pr = l.path.project(*p);
-                        (pr.lat.abs() <= l.half_width && pr.s >= 0.0 && pr.s <= l.path.length()).then_some(pr.s)
+                        (pr.lat.abs() <= l.half_width && pr.s >= 0.0 && pr.s <= l.path.length())
+                            .then_some(pr.s)
                     })
                     .collect();
                 if !hits.is_empty() {
-                    l.crossings.push((ci, hits.iter().sum::<f64>() / hits.len() as f64));
+                    l.crossings
+                        .push((ci, hits.iter().sum::<f64>() / hits.len() as f64));
                 }
             }
         }
-        let conns: Vec<u32> = net.lanes.iter().filter(|l| l.kind == LaneKind::Connector).map(|l| l.id).collect();
+        let conns: Vec<u32> = net
+            .lanes
+            .iter()
+            .filter(|l| l.kind == LaneKind::Connector)
+            .map(|l| l.id)
+            .collect();
         for (i, &a) in conns.iter().enumerate() {
             for &b in &conns[i + 1..] {
                 let la = &net.lanes[a as usize];
@@ -293,9 +323,11 @@ impl NetBuilder {
                     continue; // diverging from the same lane: they are never side by side
                 }
                 let pa = la.path.sample(1.0);
-                let close = pa.iter().any(|p| lb.path.project(*p).dist < 2.2 && {
-                    let pr = lb.path.project(*p);
-                    pr.s >= 0.0 && pr.s <= lb.path.length()
+                let close = pa.iter().any(|p| {
+                    lb.path.project(*p).dist < 2.2 && {
+                        let pr = lb.path.project(*p);
+                        pr.s >= 0.0 && pr.s <= lb.path.length()
+                    }
                 });
                 if close {
                     net.conflicts.insert((a, b));
@@ -312,7 +344,14 @@ mod tests {
 
     #[test]
     fn light_phases() {
-        let l = TrafficLight { phases: vec![(10.0, LightState::Green), (13.0, LightState::Yellow), (30.0, LightState::Red)], offset: 0.0 };
+        let l = TrafficLight {
+            phases: vec![
+                (10.0, LightState::Green),
+                (13.0, LightState::Yellow),
+                (30.0, LightState::Red),
+            ],
+            offset: 0.0,
+        };
         assert_eq!(l.state(0.0), LightState::Green);
         assert_eq!(l.state(11.0), LightState::Yellow);
         assert_eq!(l.state(20.0), LightState::Red);
@@ -323,7 +362,12 @@ mod tests {
     #[test]
     fn offroad_distance_of_a_strip() {
         let mut b = NetBuilder::new();
-        b.lane(LaneKind::Lane, Polyline::new(vec![V2::ZERO, V2::new(100.0, 0.0)]), 1.75, 10.0);
+        b.lane(
+            LaneKind::Lane,
+            Polyline::new(vec![V2::ZERO, V2::new(100.0, 0.0)]),
+            1.75,
+            10.0,
+        );
         let n = b.finish();
         assert_eq!(n.offroad_distance(V2::new(50.0, 1.0)), 0.0);
         assert!((n.offroad_distance(V2::new(50.0, 2.25)) - 0.5).abs() < 1e-9);

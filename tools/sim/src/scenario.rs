@@ -81,7 +81,11 @@ impl Idm {
     /// ahead (bumper to bumper) closing at `dv` (own speed − leader speed); `gap = ∞` for a free
     /// road.
     pub fn accel(&self, v: f64, v0: f64, gap: f64, dv: f64) -> f64 {
-        let free = if v0 <= 0.01 { if v > 0.0 { -self.b } else { 0.0 } } else { 1.0 - (v / v0).powi(4) };
+        let free = if v0 <= 0.01 {
+            if v > 0.0 { -self.b } else { 0.0 }
+        } else {
+            1.0 - (v / v0).powi(4)
+        };
         if !gap.is_finite() {
             return self.a * free;
         }
@@ -244,7 +248,12 @@ impl Gen<'_> {
     }
 
     fn idm(&mut self) -> Idm {
-        Idm { a: self.rng.range(1.2, 1.8), b: 2.0, t: self.rng.range(1.1, 1.6), s0: self.rng.range(2.0, 2.5) }
+        Idm {
+            a: self.rng.range(1.2, 1.8),
+            b: 2.0,
+            t: self.rng.range(1.1, 1.6),
+            s0: self.rng.range(2.0, 2.5),
+        }
     }
 
     fn car_size(&mut self) -> (f64, f64) {
@@ -253,7 +262,16 @@ impl Gen<'_> {
 
     /// A vehicle on `chain` at arc length `s` from the chain's start.
     #[allow(clippy::too_many_arguments)]
-    fn vehicle_on(&mut self, chain: &[u32], s: f64, v: f64, v_des: f64, size: (f64, f64), mobil: bool, random_turns: bool) -> Option<usize> {
+    fn vehicle_on(
+        &mut self,
+        chain: &[u32],
+        s: f64,
+        v: f64,
+        v_des: f64,
+        size: (f64, f64),
+        mobil: bool,
+        random_turns: bool,
+    ) -> Option<usize> {
         let (i, ls) = chain_at(self.net, chain, s)?;
         let plan = if random_turns {
             let mut p = vec![chain[i]];
@@ -284,11 +302,25 @@ impl Gen<'_> {
 
     /// Fill `[s0, s1]` of a chain with vehicles at random gaps, skipping `keep_out` ranges.
     #[allow(clippy::too_many_arguments)]
-    fn fill(&mut self, chain: &[u32], s0: f64, s1: f64, gap: (f64, f64), v: f64, v_des: (f64, f64), keep_out: &[(f64, f64)], mobil: bool, random_turns: bool) {
+    fn fill(
+        &mut self,
+        chain: &[u32],
+        s0: f64,
+        s1: f64,
+        gap: (f64, f64),
+        v: f64,
+        v_des: (f64, f64),
+        keep_out: &[(f64, f64)],
+        mobil: bool,
+        random_turns: bool,
+    ) {
         let mut s = s1;
         while s > s0 {
             let size = self.car_size();
-            if !keep_out.iter().any(|k| s + size.0 > k.0 && s - size.0 < k.1) {
+            if !keep_out
+                .iter()
+                .any(|k| s + size.0 > k.0 && s - size.0 < k.1)
+            {
                 let vd = self.rng.range(v_des.0, v_des.1);
                 self.vehicle_on(chain, s, v.min(vd), vd, size, mobil, random_turns);
             }
@@ -306,16 +338,33 @@ impl Gen<'_> {
                 let h = lane.path.heading_at(s);
                 if self.rng.chance(density) && !keep_out.iter().any(|(p, r)| p.distance(c) < *r) {
                     let (len_c, w) = (self.rng.range(4.2, 5.0), self.rng.range(1.75, 1.95));
-                    self.obstacles.push(ObstacleInit { bbox: Obb::new(c, h, len_c, w), kind: ObstacleKind::Parked });
+                    self.obstacles.push(ObstacleInit {
+                        bbox: Obb::new(c, h, len_c, w),
+                        kind: ObstacleKind::Parked,
+                    });
                 }
                 s += self.rng.range(6.5, 9.0);
             }
         }
     }
 
-    fn pedestrian(&mut self, crosswalk: usize, forward: bool, start_t: f64, speed: f64, offset: f64) {
+    fn pedestrian(
+        &mut self,
+        crosswalk: usize,
+        forward: bool,
+        start_t: f64,
+        speed: f64,
+        offset: f64,
+    ) {
         let id = 1000 + self.peds.len() as u32;
-        self.peds.push(PedInit { id, crosswalk, forward, start_t, speed, offset });
+        self.peds.push(PedInit {
+            id,
+            crosswalk,
+            forward,
+            start_t,
+            speed,
+            offset,
+        });
     }
 }
 
@@ -333,14 +382,21 @@ fn road_route(map: &RoadMap, lane: usize, change: Option<(usize, usize)>) -> Vec
 }
 
 fn random_placement(rng: &mut Pcg32) -> (f64, V2) {
-    (rng.range(-PI, PI), V2::new(rng.range(-500.0, 500.0), rng.range(-500.0, 500.0)))
+    (
+        rng.range(-PI, PI),
+        V2::new(rng.range(-500.0, 500.0), rng.range(-500.0, 500.0)),
+    )
 }
 
 /// A light that is green now, turns yellow at `t_yellow` (scenario time), then red for `red` s.
 fn light_turning_red(t_yellow: f64, red: f64) -> TrafficLight {
     let g = 40.0;
     TrafficLight {
-        phases: vec![(g, LightState::Green), (g + 3.0, LightState::Yellow), (g + 3.0 + red, LightState::Red)],
+        phases: vec![
+            (g, LightState::Green),
+            (g + 3.0, LightState::Yellow),
+            (g + 3.0 + red, LightState::Red),
+        ],
         offset: g - t_yellow,
     }
 }
@@ -349,13 +405,23 @@ fn light_turning_red(t_yellow: f64, red: f64) -> TrafficLight {
 fn light_turning_green(t_green: f64) -> TrafficLight {
     let r = 40.0;
     TrafficLight {
-        phases: vec![(r, LightState::Red), (r + 40.0, LightState::Green), (r + 43.0, LightState::Yellow)],
+        phases: vec![
+            (r, LightState::Red),
+            (r + 40.0, LightState::Green),
+            (r + 43.0, LightState::Yellow),
+        ],
         offset: r - t_green,
     }
 }
 
 /// Generate scenario `kind` from `seed`.
-pub fn generate(kind: ScenarioType, seed: u32, index: u32, name: String, ticks: usize) -> Result<Scenario, ScenarioError> {
+pub fn generate(
+    kind: ScenarioType,
+    seed: u32,
+    index: u32,
+    name: String,
+    ticks: usize,
+) -> Result<Scenario, ScenarioError> {
     let mut rng = Pcg32::new(seed as u64, kind.index() as u64 + 1);
     let ego_size = (4.8, 1.9, 2.9);
     let (rot, shift) = random_placement(&mut rng);
@@ -365,14 +431,25 @@ pub fn generate(kind: ScenarioType, seed: u32, index: u32, name: String, ticks: 
 
     use ScenarioType::*;
     let built = match kind {
-        FollowingLaneWithLead | BehindLongVehicle | HighMagnitudeSpeed | NearMultipleVehicles | LowMagnitudeSpeed
-        | HighLateralAcceleration | ChangingLane => road_scenario(kind, &mut rng, rot, shift, need),
-        StoppingWithLead | StationaryInTraffic | WaitingForPedestrianToCross | TraversingPickupDropoff => {
-            street_scenario(kind, &mut rng, rot, shift, need)
+        FollowingLaneWithLead
+        | BehindLongVehicle
+        | HighMagnitudeSpeed
+        | NearMultipleVehicles
+        | LowMagnitudeSpeed
+        | HighLateralAcceleration
+        | ChangingLane => road_scenario(kind, &mut rng, rot, shift, need),
+        StoppingWithLead
+        | StationaryInTraffic
+        | WaitingForPedestrianToCross
+        | TraversingPickupDropoff => street_scenario(kind, &mut rng, rot, shift, need),
+        StartingLeftTurn | StartingRightTurn | TraversingTrafficLightIntersection => {
+            intersection_scenario(kind, &mut rng, rot, shift, need)
         }
-        StartingLeftTurn | StartingRightTurn | TraversingTrafficLightIntersection => intersection_scenario(kind, &mut rng, rot, shift),
     };
-    let (net, route, ego, parts) = built.map_err(|reason| ScenarioError::Generate { name: name.clone(), reason })?;
+    let (net, route, ego, parts) = built.map_err(|reason| ScenarioError::Generate {
+        name: name.clone(),
+        reason,
+    })?;
     let (vehicles, pedestrians, obstacles, spawns) = parts;
     Ok(Scenario {
         name,
@@ -382,7 +459,14 @@ pub fn generate(kind: ScenarioType, seed: u32, index: u32, name: String, ticks: 
         ticks,
         net,
         route,
-        ego: EgoInit { lane: ego.0, s: ego.1, v: ego.2, length: ego_size.0, width: ego_size.1, wheelbase: ego_size.2 },
+        ego: EgoInit {
+            lane: ego.0,
+            s: ego.1,
+            v: ego.2,
+            length: ego_size.0,
+            width: ego_size.1,
+            wheelbase: ego_size.2,
+        },
         vehicles,
         pedestrians,
         obstacles,
@@ -390,7 +474,12 @@ pub fn generate(kind: ScenarioType, seed: u32, index: u32, name: String, ticks: 
     })
 }
 
-type Parts = (Vec<VehicleInit>, Vec<PedInit>, Vec<ObstacleInit>, Vec<Spawn>);
+type Parts = (
+    Vec<VehicleInit>,
+    Vec<PedInit>,
+    Vec<ObstacleInit>,
+    Vec<Spawn>,
+);
 type Built = Result<(RoadNetwork, Vec<u32>, (u32, f64, f64), Parts), String>;
 
 fn finish(g: Gen<'_>) -> Parts {
@@ -398,14 +487,28 @@ fn finish(g: Gen<'_>) -> Parts {
 }
 
 /// Open-road types: lanes in one or both directions, curves, lane drops, on-ramps.
-fn road_scenario(kind: ScenarioType, rng: &mut Pcg32, rot: f64, shift: V2, need: impl Fn(f64) -> f64) -> Built {
+fn road_scenario(
+    kind: ScenarioType,
+    rng: &mut Pcg32,
+    rot: f64,
+    shift: V2,
+    need: impl Fn(f64) -> f64,
+) -> Built {
     use ScenarioType::*;
     let (limit, n_fwd, n_back) = match kind {
         HighMagnitudeSpeed => (rng.range(22.0, 30.0), rng.int(2, 3) as usize, 0),
-        NearMultipleVehicles => (rng.range(11.0, 16.0), 3, if rng.chance(0.5) { 2 } else { 0 }),
+        NearMultipleVehicles => (
+            rng.range(11.0, 16.0),
+            3,
+            if rng.chance(0.5) { 2 } else { 0 },
+        ),
         LowMagnitudeSpeed => (rng.range(8.0, 13.0), rng.int(1, 2) as usize, 1),
         HighLateralAcceleration => (rng.range(13.0, 17.0), rng.int(1, 2) as usize, 0),
-        ChangingLane => (rng.range(11.0, 17.0), 2, if rng.chance(0.5) { 1 } else { 0 }),
+        ChangingLane => (
+            rng.range(11.0, 17.0),
+            2,
+            if rng.chance(0.5) { 1 } else { 0 },
+        ),
         _ => (rng.range(10.0, 17.0), rng.int(1, 2) as usize, 1),
     };
     let ego_v = match kind {
@@ -443,7 +546,15 @@ fn road_scenario(kind: ScenarioType, rng: &mut Pcg32, rot: f64, shift: V2, need:
         spec.seg_len = 40.0;
     }
     let (net, map) = maps::road(&spec, rot, shift);
-    let mut g = Gen { rng, net: &net, next_id: 0, vehicles: vec![], peds: vec![], obstacles: vec![], spawns: vec![] };
+    let mut g = Gen {
+        rng,
+        net: &net,
+        next_id: 0,
+        vehicles: vec![],
+        peds: vec![],
+        obstacles: vec![],
+        spawns: vec![],
+    };
 
     // Ego lane and route.
     let (ego_lane, route, ego_chain, ego_s) = match kind {
@@ -496,7 +607,15 @@ fn road_scenario(kind: ScenarioType, rng: &mut Pcg32, rot: f64, shift: V2, need:
             let gap = g.rng.range(18.0, 35.0);
             let vd = ego_v * g.rng.range(0.7, 0.9);
             let len = g.rng.range(10.0, 16.0);
-            if let Some(i) = g.vehicle_on(&ego_chain, ego_s + gap + len * 0.5, vd, vd, (len, 2.55), false, false) {
+            if let Some(i) = g.vehicle_on(
+                &ego_chain,
+                ego_s + gap + len * 0.5,
+                vd,
+                vd,
+                (len, 2.55),
+                false,
+                false,
+            ) {
                 g.vehicles[i].idm.a = 0.9;
             }
         }
@@ -505,7 +624,17 @@ fn road_scenario(kind: ScenarioType, rng: &mut Pcg32, rot: f64, shift: V2, need:
             let vd = g.rng.range(1.5, 3.5);
             let size = g.car_size();
             g.vehicle_on(&ego_chain, ego_s + gap, vd, vd, size, false, false);
-            g.fill(&ego_chain, ego_s + gap + 10.0, ego_s + gap + 80.0, (3.0, 8.0), vd, (vd * 0.9, vd * 1.1), &[], false, false);
+            g.fill(
+                &ego_chain,
+                ego_s + gap + 10.0,
+                ego_s + gap + 80.0,
+                (3.0, 8.0),
+                vd,
+                (vd * 0.9, vd * 1.1),
+                &[],
+                false,
+                false,
+            );
         }
         _ => {}
     }
@@ -517,14 +646,24 @@ fn road_scenario(kind: ScenarioType, rng: &mut Pcg32, rot: f64, shift: V2, need:
         ChangingLane => ((14.0, 40.0), (0.6, 0.9)),
         _ => ((20.0, 70.0), (0.7, 0.95)),
     };
-    let mobil = matches!(kind, HighMagnitudeSpeed | NearMultipleVehicles | FollowingLaneWithLead);
+    let mobil = matches!(
+        kind,
+        HighMagnitudeSpeed | NearMultipleVehicles | FollowingLaneWithLead
+    );
     for i in 0..n_fwd {
         let chain = map.chain(i);
-        let offset = if kind == ChangingLane && i == 0 && variant == 1 { 0.0 } else { 0.0 };
+        let offset = if kind == ChangingLane && i == 0 && variant == 1 {
+            0.0
+        } else {
+            0.0
+        };
         let same = map.chain(i) == ego_chain || (kind == ChangingLane && i == 0);
         let keep: Vec<(f64, f64)> = if same || kind == ChangingLane {
             // Keep the ego's own lane clear behind and around the ego; leads come from above.
-            vec![(ego_s - 15.0 + offset, ego_s + if same { 200.0 } else { 10.0 })]
+            vec![(
+                ego_s - 15.0 + offset,
+                ego_s + if same { 200.0 } else { 10.0 },
+            )]
         } else {
             ego_keep.to_vec()
         };
@@ -533,26 +672,62 @@ fn road_scenario(kind: ScenarioType, rng: &mut Pcg32, rot: f64, shift: V2, need:
         if same && !matches!(kind, NearMultipleVehicles | HighMagnitudeSpeed) {
             continue;
         }
-        g.fill(&chain, 5.0, s_end, gap, vlo, (vlo, vhi), &keep, mobil, false);
+        g.fill(
+            &chain,
+            5.0,
+            s_end,
+            gap,
+            vlo,
+            (vlo, vhi),
+            &keep,
+            mobil,
+            false,
+        );
     }
     if kind == NearMultipleVehicles || kind == HighMagnitudeSpeed {
         // Someone ahead in the ego lane at a safe gap.
         let vd = limit * g.rng.range(vfac.0, vfac.1);
         let size = g.car_size();
         let gap = (ego_v * 1.8).max(15.0) + g.rng.range(0.0, 20.0);
-        g.vehicle_on(&ego_chain, ego_s + gap, vd.min(ego_v), vd, size, mobil, false);
+        g.vehicle_on(
+            &ego_chain,
+            ego_s + gap,
+            vd.min(ego_v),
+            vd,
+            size,
+            mobil,
+            false,
+        );
     }
     for j in 0..n_back {
         let chain: Vec<u32> = map.back[j].iter().flatten().copied().collect();
         let len = chain_len(&net, &chain);
         let vd = (limit * vfac.0, limit * vfac.1);
-        g.fill(&chain, 5.0, len - 10.0, (gap.0 + 10.0, gap.1 + 30.0), vd.0, vd, &[], false, false);
-        g.spawns.push(Spawn { lane: chain[0], rate: 0.08, v: vd.0 });
+        g.fill(
+            &chain,
+            5.0,
+            len - 10.0,
+            (gap.0 + 10.0, gap.1 + 30.0),
+            vd.0,
+            vd,
+            &[],
+            false,
+            false,
+        );
+        g.spawns.push(Spawn {
+            lane: chain[0],
+            rate: 0.08,
+            v: vd.0,
+        });
     }
     for i in 0..n_fwd {
         if let Some(first) = map.fwd[i].iter().flatten().next() {
             if net.lane(*first).predecessors.is_empty() && kind != LowMagnitudeSpeed {
-                g.spawns.push(Spawn { lane: *first, rate: 0.05, v: limit * vfac.0 });
+                g.spawns.push(Spawn {
+                    lane: *first,
+                    rate: 0.05,
+                    v: limit * vfac.0,
+                });
             }
         }
     }
@@ -561,7 +736,13 @@ fn road_scenario(kind: ScenarioType, rng: &mut Pcg32, rot: f64, shift: V2, need:
 
 /// Urban street types: a two-way street with a shoulder and a mid-block crosswalk (signalised
 /// for the queue types).
-fn street_scenario(kind: ScenarioType, rng: &mut Pcg32, rot: f64, shift: V2, need: impl Fn(f64) -> f64) -> Built {
+fn street_scenario(
+    kind: ScenarioType,
+    rng: &mut Pcg32,
+    rot: f64,
+    shift: V2,
+    need: impl Fn(f64) -> f64,
+) -> Built {
     use ScenarioType::*;
     let limit = rng.range(9.0, 14.0);
     let n_fwd = rng.int(1, 2) as usize;
@@ -590,8 +771,20 @@ fn street_scenario(kind: ScenarioType, rng: &mut Pcg32, rot: f64, shift: V2, nee
     };
     spec.crosswalk = Some((cw_s, light));
     let (net, map) = maps::road(&spec, rot, shift);
-    let mut g = Gen { rng, net: &net, next_id: 0, vehicles: vec![], peds: vec![], obstacles: vec![], spawns: vec![] };
-    let lane = if n_fwd == 2 && kind != TraversingPickupDropoff { g.rng.int(0, 1) as usize } else { 0 };
+    let mut g = Gen {
+        rng,
+        net: &net,
+        next_id: 0,
+        vehicles: vec![],
+        peds: vec![],
+        obstacles: vec![],
+        spawns: vec![],
+    };
+    let lane = if n_fwd == 2 && kind != TraversingPickupDropoff {
+        g.rng.int(0, 1) as usize
+    } else {
+        0
+    };
     let chain = map.chain(lane);
     let route = chain.clone();
     let stop_line = cw_s - 1.5 - 2.0;
@@ -633,7 +826,8 @@ fn street_scenario(kind: ScenarioType, rng: &mut Pcg32, rot: f64, shift: V2, nee
             let gap = g.rng.range(25.0, 45.0) + ego_v * 2.0;
             let size = g.car_size();
             let hold = g.rng.range(3.0, 7.0);
-            if let Some(i) = g.vehicle_on(&chain, ego_s + gap, 0.0, limit * 0.8, size, false, false) {
+            if let Some(i) = g.vehicle_on(&chain, ego_s + gap, 0.0, limit * 0.8, size, false, false)
+            {
                 g.vehicles[i].hold_until = Some(hold);
             }
         }
@@ -645,18 +839,52 @@ fn street_scenario(kind: ScenarioType, rng: &mut Pcg32, rot: f64, shift: V2, nee
     if n_fwd == 2 {
         let other = map.chain(1 - lane);
         let len = chain_len(&net, &other);
-        let v = if kind == StationaryInTraffic { 0.0 } else { limit * 0.8 };
-        g.fill(&other, 5.0, len - 20.0, (12.0, 45.0), v, (limit * 0.7, limit * 0.95), &[(ego_s - 8.0, ego_s + 8.0)], false, false);
+        let v = if kind == StationaryInTraffic {
+            0.0
+        } else {
+            limit * 0.8
+        };
+        g.fill(
+            &other,
+            5.0,
+            len - 20.0,
+            (12.0, 45.0),
+            v,
+            (limit * 0.7, limit * 0.95),
+            &[(ego_s - 8.0, ego_s + 8.0)],
+            false,
+            false,
+        );
     }
     let back: Vec<u32> = map.back[0].iter().flatten().copied().collect();
     let blen = chain_len(&net, &back);
-    g.fill(&back, 5.0, blen - 10.0, (25.0, 70.0), limit * 0.8, (limit * 0.7, limit * 0.95), &[], false, false);
-    g.spawns.push(Spawn { lane: back[0], rate: 0.06, v: limit * 0.8 });
+    g.fill(
+        &back,
+        5.0,
+        blen - 10.0,
+        (25.0, 70.0),
+        limit * 0.8,
+        (limit * 0.7, limit * 0.95),
+        &[],
+        false,
+        false,
+    );
+    g.spawns.push(Spawn {
+        lane: back[0],
+        rate: 0.06,
+        v: limit * 0.8,
+    });
     // Parked cars on the shoulder, and a pedestrian or two at the crosswalk in other types.
     let cw = map.crosswalk.unwrap();
-    let cw_c = net.crosswalks[cw].path.point_at(net.crosswalks[cw].path.length() * 0.5);
+    let cw_c = net.crosswalks[cw]
+        .path
+        .point_at(net.crosswalks[cw].path.length() * 0.5);
     let shoulder = map.shoulder.clone();
-    let density = if kind == TraversingPickupDropoff { 0.75 } else { 0.35 };
+    let density = if kind == TraversingPickupDropoff {
+        0.75
+    } else {
+        0.35
+    };
     g.parked_along(&shoulder, density, &[(cw_c, 14.0)]);
     if kind == TraversingPickupDropoff {
         for _ in 0..g.rng.int(0, 2) {
@@ -670,7 +898,13 @@ fn street_scenario(kind: ScenarioType, rng: &mut Pcg32, rot: f64, shift: V2, nee
 }
 
 /// Intersection types: the ego turns left, right or goes straight at a signalised four-way.
-fn intersection_scenario(kind: ScenarioType, rng: &mut Pcg32, rot: f64, shift: V2) -> Built {
+fn intersection_scenario(
+    kind: ScenarioType,
+    rng: &mut Pcg32,
+    rot: f64,
+    shift: V2,
+    need: impl Fn(f64) -> f64,
+) -> Built {
     use ScenarioType::*;
     let n = rng.int(2, 3) as usize;
     let limit = rng.range(10.0, 14.0);
@@ -679,18 +913,51 @@ fn intersection_scenario(kind: ScenarioType, rng: &mut Pcg32, rot: f64, shift: V
     let phase = green + yellow + all_red;
     // Ego on arm 0. Either it arrives on green, or it waits at red and gets green at t_g.
     let arrive_on_green = rng.chance(0.5);
-    let t_green = if arrive_on_green { rng.range(-6.0, -1.0) } else { rng.range(1.0, 5.0) };
+    let t_green = if arrive_on_green {
+        rng.range(-6.0, -1.0)
+    } else {
+        rng.range(1.0, 5.0)
+    };
     // Arm 0's green starts at cycle time 0: offset so that t_green maps to 0.
     let offset = (-t_green).rem_euclid(4.0 * phase);
-    let spec = IntersectionSpec { n_lanes: n, width: 3.5, limit, arm_len: 110.0, green, yellow, all_red, offset };
+    let movement = match kind {
+        StartingLeftTurn => 0,
+        StartingRightTurn => 2,
+        _ => 1,
+    };
+    let exit_len = (
+        IntersectionMap::exit_arm(0, movement),
+        need(limit).max(110.0),
+    );
+    let spec = IntersectionSpec {
+        n_lanes: n,
+        width: 3.5,
+        limit,
+        arm_len: 110.0,
+        exit_len: Some(exit_len),
+        green,
+        yellow,
+        all_red,
+        offset,
+    };
     let (net, map) = maps::intersection(&spec, rot, shift);
-    let mut g = Gen { rng, net: &net, next_id: 0, vehicles: vec![], peds: vec![], obstacles: vec![], spawns: vec![] };
+    let mut g = Gen {
+        rng,
+        net: &net,
+        next_id: 0,
+        vehicles: vec![],
+        peds: vec![],
+        obstacles: vec![],
+        spawns: vec![],
+    };
     let (lane, movement) = match kind {
         StartingLeftTurn => (0usize, 0usize),
         StartingRightTurn => (n - 1, 2),
         _ => (if n == 3 { g.rng.int(1, 2) as usize } else { 1 }, 1),
     };
-    let conn = map.connector(0, lane, movement).ok_or("no connector for the movement")?;
+    let conn = map
+        .connector(0, lane, movement)
+        .ok_or("no connector for the movement")?;
     let exit = IntersectionMap::exit_arm(0, movement);
     let exit_lane = map.exit_lane(lane, movement);
     let mut route = map.inc[0][lane].clone();
@@ -727,20 +994,60 @@ fn intersection_scenario(kind: ScenarioType, rng: &mut Pcg32, rot: f64, shift: V
         for i in 0..n {
             let chain = map.inc[a][i].clone();
             let len = chain_len(&net, &chain);
-            let keep: Vec<(f64, f64)> = if a == 0 && i == lane { vec![(0.0, len)] } else { vec![] };
-            let v = if a == 0 && arrive_on_green { limit * 0.6 } else { 0.0 };
-            let start = if v == 0.0 { len - 3.0 - 2.5 } else { len - 15.0 };
-            g.fill(&chain, 5.0, start, (3.0, 25.0), v, (limit * 0.75, limit * 0.95), &keep, false, true);
+            let keep: Vec<(f64, f64)> = if a == 0 && i == lane {
+                vec![(0.0, len)]
+            } else {
+                vec![]
+            };
+            let v = if a == 0 && arrive_on_green {
+                limit * 0.6
+            } else {
+                0.0
+            };
+            let start = if v == 0.0 {
+                len - 3.0 - 2.5
+            } else {
+                len - 15.0
+            };
+            g.fill(
+                &chain,
+                5.0,
+                start,
+                (3.0, 25.0),
+                v,
+                (limit * 0.75, limit * 0.95),
+                &keep,
+                false,
+                true,
+            );
         }
         for j in 0..n {
             let chain = map.out[a][j].clone();
             let len = chain_len(&net, &chain);
-            let keep: Vec<(f64, f64)> = if a == exit && j == exit_lane { vec![(0.0, 45.0)] } else { vec![] };
-            g.fill(&chain, 10.0, len - 15.0, (20.0, 60.0), limit * 0.8, (limit * 0.75, limit * 0.95), &keep, false, false);
+            let keep: Vec<(f64, f64)> = if a == exit && j == exit_lane {
+                vec![(0.0, 45.0)]
+            } else {
+                vec![]
+            };
+            g.fill(
+                &chain,
+                10.0,
+                len - 15.0,
+                (20.0, 60.0),
+                limit * 0.8,
+                (limit * 0.75, limit * 0.95),
+                &keep,
+                false,
+                false,
+            );
         }
         for i in 0..n {
             let first = map.inc[a][i][0];
-            g.spawns.push(Spawn { lane: first, rate: 0.06, v: limit * 0.75 });
+            g.spawns.push(Spawn {
+                lane: first,
+                rate: 0.06,
+                v: limit * 0.75,
+            });
         }
     }
     // Ensure vehicles that start in the ego's lane (none) and make sure spawned plans turn
@@ -772,7 +1079,13 @@ mod tests {
                 assert_eq!(a.route, b.route);
                 assert_eq!(a.vehicles.len(), b.vehicles.len());
                 assert!(!a.route.is_empty());
-                assert!(a.route.contains(&a.ego.lane), "{}: ego lane {} not on route {:?}", t.name(), a.ego.lane, a.route);
+                assert!(
+                    a.route.contains(&a.ego.lane),
+                    "{}: ego lane {} not on route {:?}",
+                    t.name(),
+                    a.ego.lane,
+                    a.route
+                );
                 for v in &a.vehicles {
                     assert!(v.s >= 0.0 && v.s <= a.net.lane(v.plan[0]).path.length() + 1e-6);
                 }

@@ -26,7 +26,13 @@ pub fn scene_time_ns(i: usize) -> i64 {
 
 fn state(x: f64, y: f64, yaw: f64, v: f64) -> vigil_interfaces::AgentState {
     let yaw = wrap(yaw);
-    vigil_interfaces::AgentState { x: x as f32, y: y as f32, yaw: yaw as f32, vx: (v * yaw.cos()) as f32, vy: (v * yaw.sin()) as f32 }
+    vigil_interfaces::AgentState {
+        x: x as f32,
+        y: y as f32,
+        yaw: yaw as f32,
+        vx: (v * yaw.cos()) as f32,
+        vy: (v * yaw.sin()) as f32,
+    }
 }
 
 /// Everything the scene of one tick is made of.
@@ -46,7 +52,11 @@ pub fn build_into(src: &SceneSource<'_>, out: &mut SceneInput) {
     *out = bytemuck::Zeroable::zeroed();
     let scn = src.scenario;
     let net: &RoadNetwork = &scn.net;
-    let shape = EgoShape { length: scn.ego.length, width: scn.ego.width, wheelbase: scn.ego.wheelbase };
+    let shape = EgoShape {
+        length: scn.ego.length,
+        width: scn.ego.width,
+        wheelbase: scn.ego.wheelbase,
+    };
     let n = src.ego_hist.len().min(HISTORY);
     let pad = HISTORY - n;
     for k in 0..HISTORY {
@@ -113,34 +123,56 @@ pub fn build_into(src: &SceneSource<'_>, out: &mut SceneInput) {
         }
     }
     order.sort_by(|a, b| a.0.cmp(&b.0).then(a.1.total_cmp(&b.1)).then(a.2.cmp(&b.2)));
-    let t = crate::scenario::Scenario::time(0) + (src.time_ns - scene_time_ns(crate::scenario::WARMUP_TICKS)) as f64 * 1e-9;
+    let t = crate::scenario::Scenario::time(0)
+        + (src.time_ns - scene_time_ns(crate::scenario::WARMUP_TICKS)) as f64 * 1e-9;
     let mut np = 0usize;
     let mut present: Vec<u32> = vec![];
     for &(_, _, id) in &order {
         if np >= MAX_LANE_POINTS {
             break;
         }
-        let (pts, hw, limit, flags, light, kind): (Vec<_>, f64, f64, u8, LightState, LaneKind) = if id >= CROSSWALK_ID_BASE {
-            let cw = &net.crosswalks[(id - CROSSWALK_ID_BASE) as usize];
-            (cw.path.sample(crate::road::SCENE_POINT_SPACING), cw.half_width, 0.0, 0, LightState::None, LaneKind::Crosswalk)
-        } else {
-            let l = net.lane(id);
-            let mut flags = 0;
-            if scn.route.contains(&id) {
-                flags |= lane_flags::ROUTE;
-            }
-            if l.intersection {
-                flags |= lane_flags::INTERSECTION;
-            }
-            if l.stop_line {
-                flags |= lane_flags::STOP_LINE;
-            }
-            let light = l.light.map_or(LightState::None, |li| net.lights[li].state(t));
-            (l.samples.clone(), l.half_width, l.speed_limit, flags, light, l.kind)
-        };
+        let (pts, hw, limit, flags, light, kind): (Vec<_>, f64, f64, u8, LightState, LaneKind) =
+            if id >= CROSSWALK_ID_BASE {
+                let cw = &net.crosswalks[(id - CROSSWALK_ID_BASE) as usize];
+                (
+                    cw.path.sample(crate::road::SCENE_POINT_SPACING),
+                    cw.half_width,
+                    0.0,
+                    0,
+                    LightState::None,
+                    LaneKind::Crosswalk,
+                )
+            } else {
+                let l = net.lane(id);
+                let mut flags = 0;
+                if scn.route.contains(&id) {
+                    flags |= lane_flags::ROUTE;
+                }
+                if l.intersection {
+                    flags |= lane_flags::INTERSECTION;
+                }
+                if l.stop_line {
+                    flags |= lane_flags::STOP_LINE;
+                }
+                let light = l
+                    .light
+                    .map_or(LightState::None, |li| net.lights[li].state(t));
+                (
+                    l.samples.clone(),
+                    l.half_width,
+                    l.speed_limit,
+                    flags,
+                    light,
+                    l.kind,
+                )
+            };
         // The contiguous run of points within range.
-        let inside: Vec<usize> = (0..pts.len()).filter(|&k| pts[k].distance(ep) <= LANE_RANGE).collect();
-        let (Some(&first), Some(&last)) = (inside.first(), inside.last()) else { continue };
+        let inside: Vec<usize> = (0..pts.len())
+            .filter(|&k| pts[k].distance(ep) <= LANE_RANGE)
+            .collect();
+        let (Some(&first), Some(&last)) = (inside.first(), inside.last()) else {
+            continue;
+        };
         let take = (last - first + 1).min(MAX_LANE_POINTS - np);
         if take < 2 && last > first {
             break;
@@ -152,7 +184,12 @@ pub fn build_into(src: &SceneSource<'_>, out: &mut SceneInput) {
             lp.lane_id = id;
             lp.half_width = hw as f32;
             lp.speed_limit = limit as f32;
-            lp.flags = flags | if k + 1 == take { lane_flags::LANE_END } else { 0 };
+            lp.flags = flags
+                | if k + 1 == take {
+                    lane_flags::LANE_END
+                } else {
+                    0
+                };
             lp.light = light as u8;
             lp.kind = kind as u8;
             np += 1;

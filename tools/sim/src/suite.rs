@@ -89,13 +89,24 @@ pub struct Suite {
 #[derive(Debug, thiserror::Error)]
 pub enum SuiteError {
     #[error("suite `{name}`: no file {path} (suites live in {dir}; give a name there or a path)")]
-    NotFound { name: String, path: PathBuf, dir: PathBuf },
+    NotFound {
+        name: String,
+        path: PathBuf,
+        dir: PathBuf,
+    },
     #[error("reading suite {path}: {source}")]
-    Io { path: PathBuf, source: std::io::Error },
+    Io {
+        path: PathBuf,
+        source: std::io::Error,
+    },
     #[error("suite {path}: {message}")]
     Parse { path: PathBuf, message: String },
     #[error("suite {path}: unknown scenario type `{name}` (known: {known})")]
-    UnknownType { path: PathBuf, name: String, known: String },
+    UnknownType {
+        path: PathBuf,
+        name: String,
+        known: String,
+    },
     #[error("suite {path}: {message}")]
     Invalid { path: PathBuf, message: String },
 }
@@ -109,26 +120,47 @@ impl Suite {
         } else {
             let p = suites_dir.join(format!("{name_or_path}.toml"));
             if !p.is_file() {
-                return Err(SuiteError::NotFound { name: name_or_path.into(), path: p, dir: suites_dir.into() });
+                return Err(SuiteError::NotFound {
+                    name: name_or_path.into(),
+                    path: p,
+                    dir: suites_dir.into(),
+                });
             }
             p
         };
-        let text = std::fs::read_to_string(&path).map_err(|source| SuiteError::Io { path: path.clone(), source })?;
+        let text = std::fs::read_to_string(&path).map_err(|source| SuiteError::Io {
+            path: path.clone(),
+            source,
+        })?;
         Self::parse(&text, &path)
     }
 
     /// Parse suite text (`path` only names it in errors).
     pub fn parse(text: &str, path: &Path) -> Result<Suite, SuiteError> {
-        let f: SuiteFile = toml::from_str(text).map_err(|e| SuiteError::Parse { path: path.into(), message: e.to_string().trim().to_string() })?;
-        let invalid = |message: String| SuiteError::Invalid { path: path.into(), message };
+        let f: SuiteFile = toml::from_str(text).map_err(|e| SuiteError::Parse {
+            path: path.into(),
+            message: e.to_string().trim().to_string(),
+        })?;
+        let invalid = |message: String| SuiteError::Invalid {
+            path: path.into(),
+            message,
+        };
         if !(f.duration > 0.0 && f.duration <= 600.0) {
-            return Err(invalid(format!("duration = {}: must be in (0, 600] seconds", f.duration)));
+            return Err(invalid(format!(
+                "duration = {}: must be in (0, 600] seconds",
+                f.duration
+            )));
         }
         if f.per_type == 0 {
-            return Err(invalid("per_type = 0: a suite needs at least one scenario per type".into()));
+            return Err(invalid(
+                "per_type = 0: a suite needs at least one scenario per type".into(),
+            ));
         }
         if f.first_index as u64 + f.per_type as u64 > MAX_INDEX as u64 + 1 {
-            return Err(invalid(format!("first_index + per_type exceeds {}", MAX_INDEX + 1)));
+            return Err(invalid(format!(
+                "first_index + per_type exceeds {}",
+                MAX_INDEX + 1
+            )));
         }
         let types = match &f.types {
             None => ScenarioType::ALL.to_vec(),
@@ -138,7 +170,11 @@ impl Suite {
                     ScenarioType::from_name(n).ok_or_else(|| SuiteError::UnknownType {
                         path: path.into(),
                         name: n.clone(),
-                        known: ScenarioType::ALL.iter().map(|t| t.name()).collect::<Vec<_>>().join(", "),
+                        known: ScenarioType::ALL
+                            .iter()
+                            .map(|t| t.name())
+                            .collect::<Vec<_>>()
+                            .join(", "),
                     })
                 })
                 .collect::<Result<Vec<_>, _>>()?,
@@ -147,7 +183,11 @@ impl Suite {
         for &kind in &types {
             for i in 0..f.per_type {
                 let index = f.first_index + i;
-                entries.push(Entry { kind, index, seed: seed(f.split, kind, index) });
+                entries.push(Entry {
+                    kind,
+                    index,
+                    seed: seed(f.split, kind, index),
+                });
             }
         }
         Ok(Suite {
@@ -163,7 +203,13 @@ impl Suite {
     /// Generate scenario `k` of the suite.
     pub fn scenario(&self, k: usize) -> Result<Scenario, ScenarioError> {
         let e = &self.entries[k];
-        scenario::generate(e.kind, e.seed, k as u32, format!("{}/{}/{:03}", self.name, e.kind.name(), e.index), self.ticks)
+        scenario::generate(
+            e.kind,
+            e.seed,
+            k as u32,
+            format!("{}/{}/{:03}", self.name, e.kind.name(), e.index),
+            self.ticks,
+        )
     }
 }
 
@@ -196,8 +242,15 @@ mod tests {
     #[test]
     fn bad_suites_name_the_problem() {
         let p = Path::new("x.toml");
-        let e = Suite::parse("name = 'x'\nsplit = 'val'\nper_type = 1\ntypes = ['flying']", p).unwrap_err();
-        assert!(e.to_string().contains("unknown scenario type `flying`"), "{e}");
+        let e = Suite::parse(
+            "name = 'x'\nsplit = 'val'\nper_type = 1\ntypes = ['flying']",
+            p,
+        )
+        .unwrap_err();
+        assert!(
+            e.to_string().contains("unknown scenario type `flying`"),
+            "{e}"
+        );
         let e = Suite::parse("name = 'x'\nsplit = 'dev'\nper_type = 1", p).unwrap_err();
         assert!(e.to_string().contains("x.toml"), "{e}");
         let e = Suite::parse("name = 'x'\nsplit = 'val'\nper_type = 1\nbogus = 2", p).unwrap_err();

@@ -36,7 +36,15 @@ pub fn to_trajectory(points: &[PlanPoint], t0_ns: i64) -> Trajectory {
     let n = points.len().min(TRAJ_POINTS);
     tr.num_points = n as u32;
     for (o, p) in tr.points.iter_mut().zip(points) {
-        *o = TrajPoint { t: p.t as f32, x: p.x as f32, y: p.y as f32, yaw: wrap(p.yaw) as f32, v: p.v as f32, a: p.a as f32, kappa: p.kappa as f32 };
+        *o = TrajPoint {
+            t: p.t as f32,
+            x: p.x as f32,
+            y: p.y as f32,
+            yaw: wrap(p.yaw) as f32,
+            v: p.v as f32,
+            a: p.a as f32,
+            kappa: p.kappa as f32,
+        };
     }
     tr
 }
@@ -45,7 +53,15 @@ pub fn to_trajectory(points: &[PlanPoint], t0_ns: i64) -> Trajectory {
 pub fn from_trajectory(tr: &Trajectory) -> Vec<PlanPoint> {
     tr.points()
         .iter()
-        .map(|p| PlanPoint { t: p.t as f64, x: p.x as f64, y: p.y as f64, yaw: p.yaw as f64, v: p.v as f64, a: p.a as f64, kappa: p.kappa as f64 })
+        .map(|p| PlanPoint {
+            t: p.t as f64,
+            x: p.x as f64,
+            y: p.y as f64,
+            yaw: p.yaw as f64,
+            v: p.v as f64,
+            a: p.a as f64,
+            kappa: p.kappa as f64,
+        })
         .collect()
 }
 
@@ -60,7 +76,12 @@ pub struct Limits {
 
 impl Default for Limits {
     fn default() -> Self {
-        Self { max_steer: 0.6, max_steer_rate: 0.8, max_accel: 3.0, max_decel: 8.0 }
+        Self {
+            max_steer: 0.6,
+            max_steer_rate: 0.8,
+            max_accel: 3.0,
+            max_decel: 8.0,
+        }
     }
 }
 
@@ -99,7 +120,10 @@ fn at_time(points: &[PlanPoint], t: f64) -> PlanPoint {
 
 impl Tracker {
     pub fn new(shape: EgoShape) -> Self {
-        Self { shape, limits: Limits::default() }
+        Self {
+            shape,
+            limits: Limits::default(),
+        }
     }
 
     /// Commands `(acceleration, steering target)` to follow `plan`, `t_rel` seconds after its
@@ -153,7 +177,9 @@ impl Tracker {
         let e_h = wrap(ego.yaw - ref_yaw);
         let lc = (1.0 * ego.v).max(5.0);
         let k_cmd = kappa - e_y / (lc * lc) - 2.0 * e_h / lc;
-        let steer = (self.shape.wheelbase * k_cmd).atan().clamp(-self.limits.max_steer, self.limits.max_steer);
+        let steer = (self.shape.wheelbase * k_cmd)
+            .atan()
+            .clamp(-self.limits.max_steer, self.limits.max_steer);
         (a, steer)
     }
 
@@ -164,7 +190,10 @@ impl Tracker {
         let mut s = *ego;
         let v_start = ego.v;
         for _ in 0..sub {
-            let ds = (steer_target - s.steer).clamp(-self.limits.max_steer_rate * h, self.limits.max_steer_rate * h);
+            let ds = (steer_target - s.steer).clamp(
+                -self.limits.max_steer_rate * h,
+                self.limits.max_steer_rate * h,
+            );
             s.steer = (s.steer + ds).clamp(-self.limits.max_steer, self.limits.max_steer);
             let v0 = s.v;
             let v1 = (v0 + a * h).max(0.0);
@@ -192,7 +221,11 @@ mod tests {
     use super::*;
 
     fn shape() -> EgoShape {
-        EgoShape { length: 4.8, width: 1.9, wheelbase: 2.9 }
+        EgoShape {
+            length: 4.8,
+            width: 1.9,
+            wheelbase: 2.9,
+        }
     }
 
     #[test]
@@ -200,14 +233,29 @@ mod tests {
         let r = 30.0;
         let v = 8.0;
         let tr = Tracker::new(shape());
-        let mut ego = EgoState { x: 0.0, y: -0.5, yaw: 0.0, v, a: 0.0, steer: 0.0 };
+        let mut ego = EgoState {
+            x: 0.0,
+            y: -0.5,
+            yaw: 0.0,
+            v,
+            a: 0.0,
+            steer: 0.0,
+        };
         let mut worst: f64 = 0.0;
         for k in 0..100 {
             let t0 = k as f64 * 0.1;
             let plan: Vec<PlanPoint> = (0..=80)
                 .map(|i| {
                     let th = (t0 + i as f64 * 0.1) * v / r;
-                    PlanPoint { t: i as f64 * 0.1, x: r * th.sin(), y: r * (1.0 - th.cos()), yaw: th, v, a: 0.0, kappa: 1.0 / r }
+                    PlanPoint {
+                        t: i as f64 * 0.1,
+                        x: r * th.sin(),
+                        y: r * (1.0 - th.cos()),
+                        yaw: th,
+                        v,
+                        a: 0.0,
+                        kappa: 1.0 / r,
+                    }
                 })
                 .collect();
             ego = tr.step(&ego, &plan, 0.0, 0.1);
@@ -222,13 +270,24 @@ mod tests {
     #[test]
     fn stops_and_holds() {
         let tr = Tracker::new(shape());
-        let mut ego = EgoState { v: 5.0, ..Default::default() };
+        let mut ego = EgoState {
+            v: 5.0,
+            ..Default::default()
+        };
         for _ in 0..60 {
             let plan: Vec<PlanPoint> = (0..=80)
                 .map(|i| {
                     let t = i as f64 * 0.1;
                     let v = (ego.v - 2.0 * t).max(0.0);
-                    PlanPoint { t, x: ego.x + 1.0 * t, y: 0.0, yaw: 0.0, v, a: if v > 0.0 { -2.0 } else { 0.0 }, kappa: 0.0 }
+                    PlanPoint {
+                        t,
+                        x: ego.x + 1.0 * t,
+                        y: 0.0,
+                        yaw: 0.0,
+                        v,
+                        a: if v > 0.0 { -2.0 } else { 0.0 },
+                        kappa: 0.0,
+                    }
                 })
                 .collect();
             ego = tr.step(&ego, &plan, 0.0, 0.1);

@@ -52,7 +52,9 @@ impl Vehicle {
         self.plan[self.idx]
     }
     fn lat(&self) -> f64 {
-        self.lc.as_ref().map_or(0.0, |l| l.lat0 * (1.0 - smoothstep(l.progress)))
+        self.lc
+            .as_ref()
+            .map_or(0.0, |l| l.lat0 * (1.0 - smoothstep(l.progress)))
     }
     fn lat_rate(&self) -> f64 {
         self.lc.as_ref().map_or(0.0, |l| {
@@ -65,7 +67,11 @@ impl Vehicle {
         let lane = net.lane(self.lane());
         let h = lane.path.heading_at(self.s);
         let p = lane.path.point_at(self.s) + left(h) * self.lat();
-        let dh = if self.v > 0.5 { (self.lat_rate() / self.v).atan() } else { 0.0 };
+        let dh = if self.v > 0.5 {
+            (self.lat_rate() / self.v).atan()
+        } else {
+            0.0
+        };
         (p, wrap(h + dh))
     }
 }
@@ -136,7 +142,16 @@ impl Traffic {
         let next_id = vehicles.iter().map(|v| v.id).max().unwrap_or(0).max(100) + 1;
         Self {
             vehicles,
-            peds: scn.pedestrians.iter().map(|p| Pedestrian { init: p.clone(), walked: 0.0, done: false, blocked: false }).collect(),
+            peds: scn
+                .pedestrians
+                .iter()
+                .map(|p| Pedestrian {
+                    init: p.clone(),
+                    walked: 0.0,
+                    done: false,
+                    blocked: false,
+                })
+                .collect(),
             spawns: scn.spawns.clone(),
             rng: Pcg32::new(scn.seed as u64 ^ 0x5eed, 99),
             next_id,
@@ -148,7 +163,16 @@ impl Traffic {
         let mut out = Vec::with_capacity(self.vehicles.len() + self.peds.len());
         for v in &self.vehicles {
             let (p, yaw) = v.pose(net);
-            out.push(AgentState { id: v.id, kind: v.kind, x: p.x, y: p.y, yaw, v: v.v, length: v.length, width: v.width });
+            out.push(AgentState {
+                id: v.id,
+                kind: v.kind,
+                x: p.x,
+                y: p.y,
+                yaw,
+                v: v.v,
+                length: v.length,
+                width: v.width,
+            });
         }
         for p in &self.peds {
             if let Some(s) = ped_state(net, p, t) {
@@ -161,14 +185,24 @@ impl Traffic {
     fn occupancy(&self, net: &RoadNetwork, ego: Option<&EgoView>) -> Vec<Vec<Occ>> {
         let mut occ = vec![Vec::new(); net.lanes.len()];
         for (i, v) in self.vehicles.iter().enumerate() {
-            occ[v.lane() as usize].push(Occ { who: i, s: v.s, hl: 0.5 * v.length, v: v.v });
+            occ[v.lane() as usize].push(Occ {
+                who: i,
+                s: v.s,
+                hl: 0.5 * v.length,
+                v: v.v,
+            });
             // Just past a fork its body still covers the sibling connectors' starts.
             let lane = net.lane(v.lane());
             if lane.kind == LaneKind::Connector && v.s - 0.5 * v.length < 8.0 {
                 for &p in &lane.predecessors {
                     for &sib in &net.lane(p).successors {
                         if sib != v.lane() {
-                            occ[sib as usize].push(Occ { who: i, s: v.s, hl: 0.5 * v.length, v: v.v });
+                            occ[sib as usize].push(Occ {
+                                who: i,
+                                s: v.s,
+                                hl: 0.5 * v.length,
+                                v: v.v,
+                            });
                         }
                     }
                 }
@@ -177,7 +211,12 @@ impl Traffic {
                 if v.lat().abs() > 0.8 {
                     let (p, _) = v.pose(net);
                     let s = net.lane(lc.from).path.project(p).s;
-                    occ[lc.from as usize].push(Occ { who: i, s, hl: 0.5 * v.length, v: v.v });
+                    occ[lc.from as usize].push(Occ {
+                        who: i,
+                        s,
+                        hl: 0.5 * v.length,
+                        v: v.v,
+                    });
                 }
             }
         }
@@ -191,9 +230,16 @@ impl Traffic {
                 for (lane, _, _) in net.lanes_at(p, 0.0) {
                     let l = net.lane(lane);
                     let pr = l.path.project(c);
-                    if wrap(l.path.heading_at(pr.s) - e.state.yaw).abs() < 1.2 && !seen.contains(&lane) {
+                    if wrap(l.path.heading_at(pr.s) - e.state.yaw).abs() < 1.2
+                        && !seen.contains(&lane)
+                    {
                         seen.push(lane);
-                        occ[lane as usize].push(Occ { who: EGO, s: pr.s, hl: 0.5 * e.shape.length, v: e.state.v });
+                        occ[lane as usize].push(Occ {
+                            who: EGO,
+                            s: pr.s,
+                            hl: 0.5 * e.shape.length,
+                            v: e.state.v,
+                        });
                     }
                 }
             }
@@ -202,9 +248,20 @@ impl Traffic {
     }
 
     /// Advance by `dt` from scenario time `t`.
-    pub fn step(&mut self, net: &RoadNetwork, t: f64, dt: f64, ego: Option<&EgoView>, agents_now: &[AgentState]) {
+    pub fn step(
+        &mut self,
+        net: &RoadNetwork,
+        t: f64,
+        dt: f64,
+        ego: Option<&EgoView>,
+        agents_now: &[AgentState],
+    ) {
         let occ = self.occupancy(net, ego);
-        let peds: Vec<AgentState> = agents_now.iter().filter(|a| a.kind == AgentKind::Pedestrian).copied().collect();
+        let peds: Vec<AgentState> = agents_now
+            .iter()
+            .filter(|a| a.kind == AgentKind::Pedestrian)
+            .copied()
+            .collect();
         let n = self.vehicles.len();
         let mut accels = vec![0.0; n];
         for (i, acc) in accels.iter_mut().enumerate() {
@@ -226,7 +283,12 @@ impl Traffic {
                     veh.s = s.max(0.0).min(tl.path.length());
                     // Slower vehicles take longer, so the heading stays plausible.
                     let duration = (14.0 / veh.v.max(1.0)).clamp(4.0, 10.0);
-                    veh.lc = Some(LaneChange { from, lat0: pr.lat, progress: 0.0, duration });
+                    veh.lc = Some(LaneChange {
+                        from,
+                        lat0: pr.lat,
+                        progress: 0.0,
+                        duration,
+                    });
                     veh.lc_cooldown = 6.0;
                 }
             }
@@ -241,7 +303,11 @@ impl Traffic {
             let a = accels[i];
             let v0 = veh.v;
             let v1 = (v0 + a * dt).max(0.0);
-            let ds = if v0 + a * dt < 0.0 { if a < 0.0 { v0 * v0 / (-2.0 * a) } else { 0.0 } } else { v0 * dt + 0.5 * a * dt * dt };
+            let ds = if v0 + a * dt < 0.0 {
+                if a < 0.0 { v0 * v0 / (-2.0 * a) } else { 0.0 }
+            } else {
+                v0 * dt + 0.5 * a * dt * dt
+            };
             veh.v = v1;
             veh.a = a;
             veh.s += ds.max(0.0);
@@ -275,9 +341,13 @@ impl Traffic {
             if t1 > p.init.start_t {
                 if let Some(me) = agents_now.iter().find(|a| a.id == p.init.id) {
                     let ahead = me.pos() + crate::geom::dir(me.yaw) * 1.2;
-                    let in_way = |b: &crate::geom::Obb| b.distance(ahead) < 0.9 || b.distance(me.pos()) < 0.5;
+                    let in_way = |b: &crate::geom::Obb| {
+                        b.distance(ahead) < 0.9 || b.distance(me.pos()) < 0.5
+                    };
                     p.blocked = ego_box.as_ref().is_some_and(in_way)
-                        || agents_now.iter().any(|a| a.kind != AgentKind::Pedestrian && in_way(&a.bbox()));
+                        || agents_now
+                            .iter()
+                            .any(|a| a.kind != AgentKind::Pedestrian && in_way(&a.bbox()));
                 }
             }
             if t1 > p.init.start_t && !p.blocked {
@@ -316,7 +386,12 @@ impl Traffic {
                 v: sp.v,
                 a: 0.0,
                 v_des: limit * self.rng.range(0.75, 0.95),
-                idm: Idm { a: self.rng.range(1.2, 1.8), b: 2.0, t: self.rng.range(1.1, 1.6), s0: 2.0 },
+                idm: Idm {
+                    a: self.rng.range(1.2, 1.8),
+                    b: 2.0,
+                    t: self.rng.range(1.1, 1.6),
+                    s0: 2.0,
+                },
                 hold_until: None,
                 mobil: false,
                 lc: None,
@@ -355,7 +430,14 @@ impl Traffic {
         v0
     }
 
-    fn accel(&self, net: &RoadNetwork, i: usize, t: f64, occ: &[Vec<Occ>], peds: &[AgentState]) -> f64 {
+    fn accel(
+        &self,
+        net: &RoadNetwork,
+        i: usize,
+        t: f64,
+        occ: &[Vec<Occ>],
+        peds: &[AgentState],
+    ) -> f64 {
         let v = &self.vehicles[i];
         let v0 = self.desired_speed(net, i);
         let hl = 0.5 * v.length;
@@ -407,7 +489,9 @@ impl Traffic {
                     let gap = end - hl - 0.5;
                     let stop = match state {
                         LightState::Red => gap > -0.5,
-                        LightState::Yellow => !v.yellow_go && v.v * v.v / (2.0 * gap.max(0.1)) < YELLOW_DECEL,
+                        LightState::Yellow => {
+                            !v.yellow_go && v.v * v.v / (2.0 * gap.max(0.1)) < YELLOW_DECEL
+                        }
                         _ => false,
                     };
                     if stop {
@@ -427,13 +511,21 @@ impl Traffic {
             }
             // Yield at intersections: a conflicting connector is occupied.
             if lane.kind == LaneKind::Connector && d0 > 0.0 && d0 < 30.0 {
-                let busy = self.vehicles.iter().enumerate().any(|(j, o)| j != i && net.lane(o.lane()).kind == LaneKind::Connector && net.conflict(o.lane(), l));
+                let busy = self.vehicles.iter().enumerate().any(|(j, o)| {
+                    j != i
+                        && net.lane(o.lane()).kind == LaneKind::Connector
+                        && net.conflict(o.lane(), l)
+                });
                 if busy {
                     consider(d0 - hl - 0.5, 0.0, Some(0.5));
                 }
             }
             // Dead end with the map going on (a lane drop): stop and wait to merge.
-            if l == last_lane && k + 1 == lanes.len() && lane.successors.is_empty() && lane.left.is_some() {
+            if l == last_lane
+                && k + 1 == lanes.len()
+                && lane.successors.is_empty()
+                && lane.left.is_some()
+            {
                 consider(end - hl - 1.0, 0.0, Some(0.5));
             }
         }
@@ -441,13 +533,21 @@ impl Traffic {
     }
 
     /// A lane change that MOBIL accepts: (target lane, arc length on it).
-    fn mobil(&self, net: &RoadNetwork, i: usize, t: f64, occ: &[Vec<Occ>], peds: &[AgentState]) -> Option<(u32, f64)> {
+    fn mobil(
+        &self,
+        net: &RoadNetwork,
+        i: usize,
+        t: f64,
+        occ: &[Vec<Occ>],
+        peds: &[AgentState],
+    ) -> Option<(u32, f64)> {
         let v = &self.vehicles[i];
         let lane = net.lane(v.lane());
         if lane.kind != LaneKind::Lane || v.hold_until.is_some() {
             return None;
         }
-        let must = lane.successors.is_empty() && lane.left.is_some() && lane.path.length() - v.s < 150.0;
+        let must =
+            lane.successors.is_empty() && lane.left.is_some() && lane.path.length() - v.s < 150.0;
         if (!v.mobil || v.v < 5.0) && !must {
             return None;
         }
@@ -456,7 +556,9 @@ impl Traffic {
         let mut best: Option<(f64, u32, f64)> = None;
         for (target, bias) in [(lane.left, 0.0), (lane.right, 0.15)] {
             let Some(target) = target else { continue };
-            if net.lane(target).stop_line || (lane.successors.is_empty() != net.lane(target).successors.is_empty() && !must) {
+            if net.lane(target).stop_line
+                || (lane.successors.is_empty() != net.lane(target).successors.is_empty() && !must)
+            {
                 continue;
             }
             let tl = net.lane(target);
@@ -507,7 +609,15 @@ impl Traffic {
             let mut follower_loss = 0.0;
             if let Some((g, vf, who)) = follow {
                 let (idm, v0f) = if who == EGO {
-                    (Idm { a: 1.5, b: 2.0, t: 1.3, s0: 2.5 }, vf.max(5.0))
+                    (
+                        Idm {
+                            a: 1.5,
+                            b: 2.0,
+                            t: 1.3,
+                            s0: 2.5,
+                        },
+                        vf.max(5.0),
+                    )
                 } else {
                     (self.vehicles[who].idm, self.vehicles[who].v_des)
                 };
@@ -551,9 +661,17 @@ fn ped_state(net: &RoadNetwork, p: &Pedestrian, t: f64) -> Option<AgentState> {
     let len = cw.path.length();
     // Waiting pedestrians stand back from the kerb at different distances.
     let back = 1.0 + 0.9 * (p.init.id % 3) as f64;
-    let s = if p.init.forward { p.walked - back } else { len + back - p.walked };
+    let s = if p.init.forward {
+        p.walked - back
+    } else {
+        len + back - p.walked
+    };
     let heading = cw.path.heading_at(s.clamp(0.0, len));
-    let yaw = if p.init.forward { heading } else { wrap(heading + std::f64::consts::PI) };
+    let yaw = if p.init.forward {
+        heading
+    } else {
+        wrap(heading + std::f64::consts::PI)
+    };
     let pos = cw.path.point_at(s) + left(heading) * p.init.offset;
     let walking = t >= p.init.start_t;
     Some(AgentState {
@@ -562,7 +680,11 @@ fn ped_state(net: &RoadNetwork, p: &Pedestrian, t: f64) -> Option<AgentState> {
         x: pos.x,
         y: pos.y,
         yaw,
-        v: if walking && !p.blocked { p.init.speed } else { 0.0 },
+        v: if walking && !p.blocked {
+            p.init.speed
+        } else {
+            0.0
+        },
         length: 0.6,
         width: 0.6,
     })
@@ -574,7 +696,12 @@ mod tests {
 
     #[test]
     fn idm_brakes_for_a_stopped_leader_and_cruises_when_free() {
-        let idm = Idm { a: 1.5, b: 2.0, t: 1.3, s0: 2.0 };
+        let idm = Idm {
+            a: 1.5,
+            b: 2.0,
+            t: 1.3,
+            s0: 2.0,
+        };
         assert!(idm.accel(10.0, 10.0, f64::INFINITY, 0.0).abs() < 1e-9);
         assert!(idm.accel(5.0, 10.0, f64::INFINITY, 0.0) > 1.0);
         assert!(idm.accel(10.0, 10.0, 15.0, 10.0) < -3.0);

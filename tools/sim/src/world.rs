@@ -1,7 +1,9 @@
 //! The closed loop: at 10 Hz build the scene, ask the planner, track its trajectory on the
 //! bicycle model, move the other agents (log replay, or reactive), record everything.
 
-use vigil_interfaces::{HISTORY, Header, SceneInput, SceneValidator, boxed_zeroed, time::ns_to_secs};
+use vigil_interfaces::{
+    HISTORY, Header, SceneInput, SceneValidator, boxed_zeroed, time::ns_to_secs,
+};
 
 use crate::agent::{AgentState, EgoShape, EgoState};
 use crate::log::Log;
@@ -47,9 +49,18 @@ pub struct RunRecord {
 #[derive(Debug, thiserror::Error)]
 pub enum SimError {
     #[error("scenario {scenario}, tick {tick}: planner `{planner}` failed: {source:#}")]
-    Planner { scenario: String, tick: usize, planner: String, source: anyhow::Error },
+    Planner {
+        scenario: String,
+        tick: usize,
+        planner: String,
+        source: anyhow::Error,
+    },
     #[error("scenario {scenario}, tick {tick}: the simulator built an invalid scene: {source}")]
-    Scene { scenario: String, tick: usize, source: vigil_interfaces::SceneError },
+    Scene {
+        scenario: String,
+        tick: usize,
+        source: vigil_interfaces::SceneError,
+    },
     #[error("scenario {scenario}, tick {tick}: the planner returned an empty trajectory")]
     EmptyTrajectory { scenario: String, tick: usize },
 }
@@ -63,8 +74,18 @@ pub struct RunOptions {
 }
 
 /// Run `scn` closed loop with `planner`; `seq` is the suite-wide tick counter of headers.
-pub fn run(scn: &Scenario, log: &Log, planner: &mut dyn Planner, opts: RunOptions, seq: &mut u64) -> Result<RunRecord, SimError> {
-    let shape = EgoShape { length: scn.ego.length, width: scn.ego.width, wheelbase: scn.ego.wheelbase };
+pub fn run(
+    scn: &Scenario,
+    log: &Log,
+    planner: &mut dyn Planner,
+    opts: RunOptions,
+    seq: &mut u64,
+) -> Result<RunRecord, SimError> {
+    let shape = EgoShape {
+        length: scn.ego.length,
+        width: scn.ego.width,
+        wheelbase: scn.ego.wheelbase,
+    };
     let tracker = Tracker::new(shape);
     let w0 = WARMUP_TICKS;
     let mut ego_hist: Vec<EgoState> = log.ego[..=w0].to_vec();
@@ -75,10 +96,20 @@ pub fn run(scn: &Scenario, log: &Log, planner: &mut dyn Planner, opts: RunOption
     }
     planner
         .reset(scn, log)
-        .map_err(|source| SimError::Planner { scenario: scn.name.clone(), tick: 0, planner: planner.name().into(), source })?;
+        .map_err(|source| SimError::Planner {
+            scenario: scn.name.clone(),
+            tick: 0,
+            planner: planner.name().into(),
+            source,
+        })?;
     let mut scene: Box<SceneInput> = boxed_zeroed();
     let mut validator = SceneValidator::new();
-    let mut rec = RunRecord { ego: vec![], frames: vec![], plans: vec![], events: vec![] };
+    let mut rec = RunRecord {
+        ego: vec![],
+        frames: vec![],
+        plans: vec![],
+        events: vec![],
+    };
     for k in 0..=scn.ticks {
         let i = w0 + k;
         rec.ego.push(ego_hist[i]);
@@ -88,24 +119,52 @@ pub fn run(scn: &Scenario, log: &Log, planner: &mut dyn Planner, opts: RunOption
         }
         let start = (i + 1).saturating_sub(HISTORY);
         let refs: Vec<&[AgentState]> = frames[start..=i].iter().map(|f| f.as_slice()).collect();
-        let src = SceneSource { scenario: scn, ego_hist: &ego_hist[start..=i], frames: &refs, obstacles: &scn.obstacles, time_ns: scene_time_ns(i) };
+        let src = SceneSource {
+            scenario: scn,
+            ego_hist: &ego_hist[start..=i],
+            frames: &refs,
+            obstacles: &scn.obstacles,
+            time_ns: scene_time_ns(i),
+        };
         build_into(&src, &mut scene);
         let header = Header::new(*seq, scene_time_ns(i));
         *seq += 1;
         if opts.validate {
-            validator.check(&header, &scene).map_err(|source| SimError::Scene { scenario: scn.name.clone(), tick: k, source })?;
+            validator
+                .check(&header, &scene)
+                .map_err(|source| SimError::Scene {
+                    scenario: scn.name.clone(),
+                    tick: k,
+                    source,
+                })?;
         }
         let ego = ego_hist[i];
-        let world = WorldView { scenario: scn, log, tick: k, time: Scenario::time(k as i64), ego: &ego, agents: &frames[i] };
+        let world = WorldView {
+            scenario: scn,
+            log,
+            tick: k,
+            time: Scenario::time(k as i64),
+            ego: &ego,
+            agents: &frames[i],
+        };
         let out = planner
             .plan(&header, &scene, &world)
-            .map_err(|source| SimError::Planner { scenario: scn.name.clone(), tick: k, planner: planner.name().into(), source })?;
+            .map_err(|source| SimError::Planner {
+                scenario: scn.name.clone(),
+                tick: k,
+                planner: planner.name().into(),
+                source,
+            })?;
         let pts = from_trajectory(&out.trajectory);
         if pts.is_empty() {
-            return Err(SimError::EmptyTrajectory { scenario: scn.name.clone(), tick: k });
+            return Err(SimError::EmptyTrajectory {
+                scenario: scn.name.clone(),
+                tick: k,
+            });
         }
         if k % 10 == 0 {
-            rec.plans.push((k, pts.iter().map(|p| [p.x as f32, p.y as f32]).collect()));
+            rec.plans
+                .push((k, pts.iter().map(|p| [p.x as f32, p.y as f32]).collect()));
         }
         rec.events.push(out.events);
         let t_rel = ns_to_secs(header.scene_time_ns - out.trajectory.t0_ns);

@@ -39,16 +39,31 @@ fn scene_contents_follow_the_contract() {
         let mut scene: Box<SceneInput> = boxed_zeroed();
         for i in [20, 80, 170] {
             vigil_sim::dataset::scene_at(&scn, &log, i, &mut scene);
-            validate_scene(&Header::new(0, vigil_sim::scene::scene_time_ns(i)), &scene, None).unwrap();
+            validate_scene(
+                &Header::new(0, vigil_sim::scene::scene_time_ns(i)),
+                &scene,
+                None,
+            )
+            .unwrap();
             assert_eq!(scene.episode, k as u32);
-            assert_eq!(scene.ego.valid, (1 << HISTORY) - 1, "{}: the warm-up fills the ego history", scn.name);
+            assert_eq!(
+                scene.ego.valid,
+                (1 << HISTORY) - 1,
+                "{}: the warm-up fills the ego history",
+                scn.name
+            );
             let pts = scene.lane_points();
             assert!(pts.len() > 20 && pts.len() <= MAX_LANE_POINTS);
             // Lanes are contiguous, each ends with LANE_END, spacing ~2.5 m.
             let mut seen = std::collections::BTreeSet::new();
             for (j, p) in pts.iter().enumerate() {
                 let last = j + 1 == pts.len() || pts[j + 1].lane_id != p.lane_id;
-                assert_eq!(p.flags & lane_flags::LANE_END != 0, last, "{} point {j}", scn.name);
+                assert_eq!(
+                    p.flags & lane_flags::LANE_END != 0,
+                    last,
+                    "{} point {j}",
+                    scn.name
+                );
                 if j > 0 && pts[j - 1].lane_id == p.lane_id {
                     let d = ((p.x - pts[j - 1].x).powi(2) + (p.y - pts[j - 1].y).powi(2)).sqrt();
                     assert!(d > 0.5 && d < 3.2, "spacing {d}");
@@ -61,7 +76,9 @@ fn scene_contents_follow_the_contract() {
             }
             assert!(scene.num_route > 0);
             for a in scene.agents() {
-                let d = ((a.history[HISTORY - 1].x - scene.ego_now().x).powi(2) + (a.history[HISTORY - 1].y - scene.ego_now().y).powi(2)).sqrt();
+                let d = ((a.history[HISTORY - 1].x - scene.ego_now().x).powi(2)
+                    + (a.history[HISTORY - 1].y - scene.ego_now().y).powi(2))
+                .sqrt();
                 assert!(d <= 80.5);
             }
         }
@@ -72,9 +89,51 @@ fn scene_contents_follow_the_contract() {
 fn two_runs_give_byte_identical_reports() {
     let suite = Suite::load("smoke", &suites()).unwrap();
     let all: Vec<usize> = (0..suite.entries.len()).collect();
-    let a = serde_json::to_string_pretty(&run_suite(&suite, &all, "expert", AgentMode::Reactive, 1, false, None, None).unwrap().0).unwrap();
-    let b = serde_json::to_string_pretty(&run_suite(&suite, &all, "expert", AgentMode::Reactive, 1, false, None, None).unwrap().0).unwrap();
-    let c = serde_json::to_string_pretty(&run_suite(&suite, &all, "expert", AgentMode::Reactive, 2, false, None, None).unwrap().0).unwrap();
+    let a = serde_json::to_string_pretty(
+        &run_suite(
+            &suite,
+            &all,
+            "expert",
+            AgentMode::Reactive,
+            1,
+            false,
+            None,
+            None,
+        )
+        .unwrap()
+        .0,
+    )
+    .unwrap();
+    let b = serde_json::to_string_pretty(
+        &run_suite(
+            &suite,
+            &all,
+            "expert",
+            AgentMode::Reactive,
+            1,
+            false,
+            None,
+            None,
+        )
+        .unwrap()
+        .0,
+    )
+    .unwrap();
+    let c = serde_json::to_string_pretty(
+        &run_suite(
+            &suite,
+            &all,
+            "expert",
+            AgentMode::Reactive,
+            2,
+            false,
+            None,
+            None,
+        )
+        .unwrap()
+        .0,
+    )
+    .unwrap();
     assert_eq!(a, b);
     assert_eq!(a, c, "--jobs must not change results");
 }
@@ -83,7 +142,22 @@ fn two_runs_give_byte_identical_reports() {
 fn metric_tells_good_from_bad() {
     let suite = Suite::load("smoke", &suites()).unwrap();
     let all: Vec<usize> = (0..suite.entries.len()).collect();
-    let score = |p: &str| run_suite(&suite, &all, p, AgentMode::NonReactive, 1, false, None, None).unwrap().0.overall.score;
+    let score = |p: &str| {
+        run_suite(
+            &suite,
+            &all,
+            p,
+            AgentMode::NonReactive,
+            1,
+            false,
+            None,
+            None,
+        )
+        .unwrap()
+        .0
+        .overall
+        .score
+    };
     let (log, expert, cv) = (score("log"), score("expert"), score("cv"));
     assert!(log > 95.0 && expert > 85.0, "log {log} expert {expert}");
     assert!(cv < 60.0, "cv {cv}");
@@ -92,7 +166,17 @@ fn metric_tells_good_from_bad() {
 #[test]
 fn unknown_planner_is_named() {
     let suite = Suite::load("smoke", &suites()).unwrap();
-    let e = run_suite(&suite, &[0], "magic", AgentMode::NonReactive, 1, false, None, None).unwrap_err();
+    let e = run_suite(
+        &suite,
+        &[0],
+        "magic",
+        AgentMode::NonReactive,
+        1,
+        false,
+        None,
+        None,
+    )
+    .unwrap_err();
     assert!(e.to_string().contains("unknown planner `magic`"), "{e}");
 }
 
@@ -100,7 +184,17 @@ fn unknown_planner_is_named() {
 fn plots_are_written() {
     let suite = Suite::load("smoke", &suites()).unwrap();
     let dir = tmp("plots");
-    run_suite(&suite, &[8], "expert", AgentMode::NonReactive, 1, false, Some(&dir), None).unwrap();
+    run_suite(
+        &suite,
+        &[8],
+        "expert",
+        AgentMode::NonReactive,
+        1,
+        false,
+        Some(&dir),
+        None,
+    )
+    .unwrap();
     let files: Vec<_> = std::fs::read_dir(&dir).unwrap().collect();
     assert_eq!(files.len(), 1);
     let _ = std::fs::remove_dir_all(&dir);
@@ -110,14 +204,26 @@ fn plots_are_written() {
 fn dataset_shards_read_back_consistent_with_the_logs() {
     let suite = Suite::load("train", &suites()).unwrap();
     let out = tmp("dataset");
-    let args = DatasetArgs { split: "train".into(), suite: None, scenarios: 3, samples: Some(50), out: out.clone(), stride: 10, shard_size: 20, jobs: 2 };
+    let args = DatasetArgs {
+        split: "train".into(),
+        suite: None,
+        scenarios: 3,
+        samples: Some(50),
+        out: out.clone(),
+        stride: 10,
+        shard_size: 20,
+        jobs: 2,
+    };
     let (n, shards, used) = vigil_sim::cli::export(&suite, &args).unwrap();
     assert_eq!(n, 50);
     assert_eq!(shards, 3);
     assert!(used <= 3);
     let mut samples = vec![];
     for k in 0..shards {
-        samples.extend(vigil_model::dataset::read_shard(&out.join(format!("shard_{k:05}.safetensors"))).unwrap());
+        samples.extend(
+            vigil_model::dataset::read_shard(&out.join(format!("shard_{k:05}.safetensors")))
+                .unwrap(),
+        );
     }
     assert_eq!(samples.len(), 50);
     // Regenerate the logs the samples came from and check every future against them.
@@ -125,7 +231,11 @@ fn dataset_shards_read_back_consistent_with_the_logs() {
     for s in &samples {
         let inp = &s.input;
         let m = s.meta;
-        let k = suite.entries.iter().position(|e| e.seed == m.seed).expect("sample seed is a train seed");
+        let k = suite
+            .entries
+            .iter()
+            .position(|e| e.seed == m.seed)
+            .expect("sample seed is a train seed");
         assert_eq!(suite.entries[k].kind.index() as u32, m.scenario_type);
         let (scn, log) = logs.entry(k).or_insert_with(|| {
             let scn = suite.scenario(k).unwrap();
@@ -138,7 +248,10 @@ fn dataset_shards_read_back_consistent_with_the_logs() {
         assert_eq!(inp.agent_id[0], u32::MAX);
         let used_slots = inp.agent_mask.iter().filter(|&&x| x == 1.0).count();
         assert_eq!(used_slots as u32, inp.num_agents);
-        assert!((inp.origin[0] - log.ego[i].x as f32).abs() < 1e-3 && (inp.origin[1] - log.ego[i].y as f32).abs() < 1e-3);
+        assert!(
+            (inp.origin[0] - log.ego[i].x as f32).abs() < 1e-3
+                && (inp.origin[1] - log.ego[i].y as f32).abs() < 1e-3
+        );
         for slot in 0..MODEL_AGENTS {
             if inp.agent_mask[slot] == 0.0 {
                 assert!(s.target.fut_valid[slot].iter().all(|&v| v == 0.0));
@@ -151,13 +264,18 @@ fn dataset_shards_read_back_consistent_with_the_logs() {
                 let truth = if slot == 0 {
                     Some((log.ego[j].x, log.ego[j].y))
                 } else {
-                    log.track(inp.agent_id[slot]).and_then(|t| t.at(j)).map(|a| (a.x, a.y))
+                    log.track(inp.agent_id[slot])
+                        .and_then(|t| t.at(j))
+                        .map(|a| (a.x, a.y))
                 };
                 match truth {
                     Some((x, y)) => {
                         assert_eq!(s.target.fut_valid[slot][h], 1.0);
                         let f = s.target.fut_xy[slot][h];
-                        assert!((f[0] + inp.origin[0] - x as f32).abs() < 1e-2 && (f[1] + inp.origin[1] - y as f32).abs() < 1e-2);
+                        assert!(
+                            (f[0] + inp.origin[0] - x as f32).abs() < 1e-2
+                                && (f[1] + inp.origin[1] - y as f32).abs() < 1e-2
+                        );
                     }
                     None => assert_eq!(s.target.fut_valid[slot][h], 0.0),
                 }
