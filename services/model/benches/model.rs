@@ -103,15 +103,24 @@ fn profile(only: &str, runs: usize) {
     let mut feats = Box::new([0.0f32; SNAPSHOT_FEATURES]);
     let mut out = Decoded::boxed();
     model.backbone(input, &mut ws, &mut feats);
+    let mut cpu = Vec::with_capacity(runs);
     let t = Instant::now();
     for _ in 0..runs {
+        let c = thread_cpu();
         match only {
             "backbone" => model.backbone(input, &mut ws, &mut feats),
             "cmp" => model.decode_cmp(input, &feats, &rollout, &mut ws, &mut out),
             _ => model.decode_mpp(input, &feats, &mut ws, &mut out),
         }
+        cpu.push((thread_cpu() - c) * 1e3);
     }
-    println!("{only}: {:.3} ms per run", t.elapsed().as_secs_f64() * 1e3 / runs as f64);
+    println!(
+        "{only}: {:.3} ms per run (wall mean); cpu min {:.3} p10 {:.3} p50 {:.3}",
+        t.elapsed().as_secs_f64() * 1e3 / runs as f64,
+        pct_of(&cpu, 0.0),
+        pct_of(&cpu, 0.1),
+        pct_of(&cpu, 0.5)
+    );
 }
 
 fn setup_model() -> (Model, &'static str) {

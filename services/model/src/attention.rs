@@ -20,12 +20,13 @@ use vigil_interfaces::caps::HIDDEN;
 
 use crate::layers::{LayerNorm, Linear, Mlp, Tail};
 use crate::linalg::xwt;
-use crate::simd::{V8, axpy, dot, exp, softmax};
+use crate::simd::{V8, axpy, dot, dot4, exp, softmax};
 use crate::weights::{HEAD_DIM, HEADS, LoadError, Weights};
 
 const D: usize = HIDDEN;
 /// Most keys of one query in any Block (the route: `MODEL_ROUTE`).
 pub const MAX_KEYS: usize = 64;
+const _: () = assert!(HEADS == 4, "dot4 scores the heads at once");
 const _: () = assert!(vigil_interfaces::caps::MODEL_ROUTE <= MAX_KEYS && vigil_interfaces::caps::MODEL_AGENTS <= MAX_KEYS);
 
 /// Which key rows a query attends to.
@@ -395,8 +396,9 @@ crate::simd_kernel! {
                     let (t, e) = (t0 + j, k0 + t0 + j);
                     let row = &mut eh[e * D..(e + 1) * D];
                     edge_finish::<V>(p, rstd[j], row);
+                    let d4 = dot4::<V>(q, row);
                     for h in 0..HEADS {
-                        sc[h][t] = dot::<V>(&q[h * D..(h + 1) * D], row);
+                        sc[h][t] = d4[h];
                     }
                 }
                 t0 += nb;

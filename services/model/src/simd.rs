@@ -51,6 +51,9 @@ pub unsafe trait V8: Copy {
     fn hsum(self) -> f32;
     /// The same tree with `max`.
     fn hmax(self) -> f32;
+    /// The four lane sums of `a, b, c, d` through `hadd` trees:
+    /// x ↦ ((x0+x1)+(x2+x3)) + ((x4+x5)+(x6+x7)).
+    fn hsum4(a: Self, b: Self, c: Self, d: Self) -> [f32; 4];
 }
 
 /// The portable emulation of [`Avx2`], bit for bit.
@@ -125,6 +128,11 @@ unsafe impl V8 for Emu {
         let s4 = [a[0] + a[4], a[1] + a[5], a[2] + a[6], a[3] + a[7]];
         let s2 = [s4[0] + s4[2], s4[1] + s4[3]];
         s2[0] + s2[1]
+    }
+    #[inline(always)]
+    fn hsum4(a: Self, b: Self, c: Self, d: Self) -> [f32; 4] {
+        let t = |x: [f32; 8]| ((x[0] + x[1]) + (x[2] + x[3])) + ((x[4] + x[5]) + (x[6] + x[7]));
+        [t(a.0), t(b.0), t(c.0), t(d.0)]
     }
     #[inline(always)]
     fn hmax(self) -> f32 {
@@ -225,6 +233,18 @@ mod avx2 {
             }
         }
         #[inline(always)]
+        fn hsum4(a: Self, b: Self, c: Self, d: Self) -> [f32; 4] {
+            unsafe {
+                let h1 = _mm256_hadd_ps(a.0, b.0);
+                let h2 = _mm256_hadd_ps(c.0, d.0);
+                let h3 = _mm256_hadd_ps(h1, h2);
+                let s = _mm_add_ps(_mm256_castps256_ps128(h3), _mm256_extractf128_ps::<1>(h3));
+                let mut out = [0.0f32; 4];
+                _mm_storeu_ps(out.as_mut_ptr(), s);
+                out
+            }
+        }
+        #[inline(always)]
         fn hmax(self) -> f32 {
             unsafe {
                 let lo = _mm256_castps256_ps128(self.0);
@@ -279,6 +299,21 @@ pub fn dot<V: V8>(a: &[f32], b: &[f32]) -> f32 {
         e = V::load(&a[8 * i..]).fma(V::load(&b[8 * i..]), e);
     }
     e.add(o).hsum()
+}
+
+/// The four dot products `q[h·D..(h+1)·D]·row` (`D = HIDDEN`) of the heads at once: one
+/// accumulator per head, lanes summed by [`V8::hsum4`].
+#[inline(always)]
+pub fn dot4<V: V8>(q: &[f32], row: &[f32]) -> [f32; 4] {
+    const D: usize = vigil_interfaces::HIDDEN;
+    let mut acc = [V::splat(0.0); 4];
+    for i in 0..D / 8 {
+        let r = V::load(&row[8 * i..]);
+        for (h, a) in acc.iter_mut().enumerate() {
+            *a = V::load(&q[h * D + 8 * i..]).fma(r, *a);
+        }
+    }
+    V::hsum4(acc[0], acc[1], acc[2], acc[3])
 }
 
 /// `y += s·x` over whole 8-lane blocks.
@@ -435,6 +470,15 @@ mod tests {
         let b = [0.3f32, 4.0, -1.0, 0.7, 3.0, -0.5, 1e4, -2.0];
         let mut fast = [0.0f32; 9];
         ops(&a, &b, &mut fast);
+        crate::simd_kernel! {
+            fn sums<V>(a: &[f32], b: &[f32]) -> [f32; 4] {
+                let (x, y) = (V::load(a), V::load(b));
+                V::hsum4(x, y, x.mul(y), y.sub(x))
+            }
+        }
+        let (x, y) = (Emu::load(&a), Emu::load(&b));
+        let want = Emu::hsum4(x, y, x.mul(y), y.sub(x));
+        assert_eq!(sums(&a, &b).map(f32::to_bits), want.map(f32::to_bits));
         let mut emu = [0.0f32; 9];
         let (x, y) = (Emu::load(&a), Emu::load(&b));
         x.fma(y, x.sub(y)).max(y.mul(x)).add(Emu::splat(0.25)).store(&mut emu);

@@ -72,3 +72,19 @@ pub fn max_abs_valid(input: &ModelInput, ours: &[f32], theirs: &[f32], per: usiz
     }
     worst
 }
+
+/// The random-weight model of the parity fixtures.
+pub fn random_model() -> vigil_model::Model {
+    let dir = crate_path("tests/fixtures/random");
+    vigil_model::Model::load(&dir).unwrap_or_else(|e| panic!("{}: {e}", dir.display()))
+}
+
+/// The fixture scenes (sample 0: full scene, 32 SVs; 1: intersection; 2: partial histories).
+pub fn fixture_scenes() -> Vec<Box<ModelInput>> {
+    vigil_model::dataset::read_inputs(&crate_path("tests/fixtures/random/parity.safetensors")).unwrap()
+}
+
+/// Straight ahead at `v` m/s in the ego frame, steps 1..=HORIZON.
+pub fn straight(v: f32) -> [[f32; 2]; HORIZON] {
+    std::array::from_fn(|t| [(t + 1) as f32 * DT * v, 0.0])
+}

@@ -1,0 +1,89 @@
+//! Loading refuses bad models with an error that names the culprit.
+
+use std::path::PathBuf;
+
+use vigil_model::weights::{Tensor, Weights};
+use vigil_model::{LoadError, Model};
+
+fn dir(tag: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("vigil_load_{tag}_{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    d
+}
+
+fn load_err(w: &Weights, tag: &str) -> String {
+    let d = dir(tag);
+    w.save(&d).unwrap();
+    let e = Model::load(&d).unwrap_err();
+    std::fs::remove_dir_all(&d).unwrap();
+    e.to_string()
+}
+
+#[test]
+fn good_model_loads() {
+    let d = dir("good");
+    Weights::random(4).save(&d).unwrap();
+    let m = Model::load(&d).unwrap();
+    assert_eq!(m.config.hidden, 64);
+    std::fs::remove_dir_all(&d).unwrap();
+}
+
+#[test]
+fn wrong_shape_names_the_tensor() {
+    let mut w = Weights::random(4);
+    let t = w.tensors.get_mut("dec.sv_head.2.weight").unwrap();
+    *t = Tensor { shape: vec![19, 64], data: vec![0.0; 19 * 64] };
+    // model.json's table agrees with the file, so the safetensors check is what fires.
+    w.config.tensors.insert("dec.sv_head.2.weight".into(), vec![19, 64]);
+    let e = load_err(&w, "shape");
+    assert!(e.contains("`dec.sv_head.2.weight`") && e.contains("[19, 64]") && e.contains("[20, 64]"), "{e}");
+}
+
+#[test]
+fn missing_tensor_is_named() {
+    let mut w = Weights::random(4);
+    w.tensors.remove("bb.la.norm2.bias");
+    let e = load_err(&w, "missing");
+    assert!(e.contains("`bb.la.norm2.bias`") && e.contains("missing"), "{e}");
+    // Also when model.json still lists it.
+    let mut w = Weights::random(4);
+    w.tensors.remove("bb.pos_emb");
+    w.config.tensors.remove("bb.pos_emb");
+    let e = load_err(&w, "missing2");
+    assert!(e.contains("`bb.pos_emb`") && e.contains("missing"), "{e}");
+}
+
+#[test]
+fn extra_tensor_is_named() {
+    let mut w = Weights::random(4);
+    w.tensors.insert("dec.extra.weight".into(), Tensor { shape: vec![2], data: vec![0.0; 2] });
+    let e = load_err(&w, "extra");
+    assert!(e.contains("`dec.extra.weight`"), "{e}");
+}
+
+#[test]
+fn dimension_disagreeing_with_caps_names_the_key() {
+    for (key, set) in [
+        ("hidden", (|c: &mut vigil_model::weights::ModelConfig| c.hidden = 128) as fn(&mut _)),
+        ("modes", |c| c.modes = 8),
+        ("agents", |c| c.agents = 17),
+        ("k_aa", |c| c.k_aa = 6),
+        ("horizon", |c| c.horizon = 60),
+    ] {
+        let mut w = Weights::random(4);
+        set(&mut w.config);
+        let e = load_err(&w, key);
+        assert!(e.contains(&format!("`{key}`")) && e.contains("caps"), "{key}: {e}");
+    }
+    let mut w = Weights::random(4);
+    w.config.version = 2;
+    assert!(load_err(&w, "version").contains("version 2"));
+}
+
+#[test]
+fn from_weights_checks_too() {
+    let mut w = Weights::random(4);
+    w.tensors.get_mut("dec.int.attn.k.weight").unwrap().data.pop();
+    let e = Model::from_weights(&w).unwrap_err();
+    assert!(matches!(&e, LoadError::Shape { name, .. } if name == "dec.int.attn.k.weight"), "{e}");
+}
