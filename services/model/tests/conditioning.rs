@@ -4,6 +4,8 @@
 //! moving into) must differ measurably from the one with the plan fixed *away from it* (the ego
 //! brakes and stays back). Uses the shipped checkpoint `config/model/`; skips with a message
 //! when it is absent (random weights would say nothing about learnt behaviour).
+//! `cargo test -p vigil-model --release --test conditioning -- --nocapture` prints the numbers;
+//! `VIGIL_CONDITIONING_MODEL=dir` runs it on another model.
 
 mod common;
 
@@ -31,7 +33,7 @@ fn cut_in() -> Box<ModelInput> {
         let back = (n - 1 - k) as f32 * DT;
         // Straight in its lane until 1 s ago, then 1 m/s to the right.
         let y = 3.2 - (1.0 - back).max(0.0) * 1.0;
-        let vy = if back < 1.0 { -1.0 } else { 0.0 };
+        let vy: f32 = if back < 1.0 { -1.0 } else { 0.0 };
         a.history[k] = AgentState { x: 15.0 - 13.0 * back, y, yaw: vy.atan2(13.0), vx: 13.0, vy };
     }
     vigil_model::features::build(&s)
@@ -44,7 +46,7 @@ fn mean_disp(a: &[[f32; 2]; HORIZON], b: &[[f32; 2]; HORIZON]) -> f32 {
 
 #[test]
 fn cut_in_prediction_depends_on_the_ego_plan() {
-    let dir = config_model_dir();
+    let dir = std::env::var_os("VIGIL_CONDITIONING_MODEL").map_or_else(config_model_dir, Into::into);
     if !dir.join("model.safetensors").exists() {
         println!("SKIP: no trained checkpoint in {} (train one: see tools/train); conditioning check not run", dir.display());
         return;
