@@ -29,10 +29,12 @@ fn cross(a: P2, b: P2) -> f64 {
     a[0] * b[1] - a[1] * b[0]
 }
 
-/// An angle wrapped into `[-π, π]`.
+/// An angle wrapped into `[-π, π]`. A non-finite angle stays as it is, so that a NaN from a
+/// caller reaches validation instead of turning into a plausible 0.
 pub fn wrap(a: f64) -> f64 {
-    if !a.is_finite() {
-        return 0.0;
+    // In range (and non-finite) stays bit-exact: recorded orientations pass through unchanged.
+    if !a.is_finite() || (-PI..=PI).contains(&a) {
+        return a;
     }
     let mut w = (a + PI).rem_euclid(2.0 * PI) - PI;
     // rem_euclid can land a hair outside through rounding.
@@ -183,7 +185,8 @@ mod tests {
 
     #[test]
     fn wrap_stays_in_range() {
-        for a in [-10.0, -PI, -3.0, 0.0, 3.0, PI, 7.0, 1e9, f64::NAN] {
+        assert!(wrap(f64::NAN).is_nan());
+        for a in [-10.0, -PI, -3.0, 0.0, 3.0, PI, 7.0, 1e9] {
             let w = wrap(a);
             assert!((-PI..=PI).contains(&w), "{a} -> {w}");
         }

@@ -17,12 +17,17 @@ use crate::model::*;
 
 /// Target spacing of resampled centre-line points, metres.
 pub const POINT_SPACING: f64 = 2.5;
+/// Most centre-line points of one lanelet (10 km at `POINT_SPACING`); a longer lanelet is
+/// sampled more coarsely rather than without bound.
+pub const MAX_SAMPLES: usize = 4096;
 /// Cost of a lane change in the route search, metres of driving: enough that a route keeps to
 /// its lane where it can, small against the length of a lanelet.
 pub const LANE_CHANGE_COST: f64 = 10.0;
 /// A start position outside every lanelet is snapped to a lanelet whose centre line is at
 /// most this far, metres (recorded starts can sit a little off the mapped lanes).
 pub const START_SNAP: f64 = 5.0;
+/// A start lanelet's direction must be within this of the vehicle's heading, radians (45°).
+pub const START_HEADING: f64 = std::f64::consts::FRAC_PI_4;
 
 /// A lanelet prepared for scenes and routing.
 #[derive(Debug, Clone, PartialEq)]
@@ -59,7 +64,7 @@ impl Lane {
         let raw: Vec<P2> = (0..n).map(|i| mid(lb[i], rb[i])).collect();
         let s_raw = arc_lengths(&raw);
         let length = s_raw.last().copied().unwrap_or(0.0);
-        let segs = ((length / POINT_SPACING).ceil() as usize).max(1);
+        let segs = ((length / POINT_SPACING).ceil() as usize).clamp(1, MAX_SAMPLES - 1);
         let (mut centre, mut half_width, mut s) = (vec![], vec![], vec![]);
         for k in 0..=segs {
             let at = length * k as f64 / segs as f64;
@@ -251,12 +256,13 @@ impl Map {
     }
 
     /// The lanelets a vehicle at `p` heading `yaw` is on: those containing `p` whose direction
-    /// is within 90° of `yaw` (all containing ones if none is), else the nearest within
-    /// [`START_SNAP`].
+    /// is within [`START_HEADING`] of `yaw` (all containing ones if none is), else the nearest
+    /// within [`START_SNAP`]. (At Peachtree Street the start lies where two lanelets fork and
+    /// a crossing lanelet 86° off overlaps them: a 90° test would keep the crossing one.)
     pub fn lanes_for(&self, p: P2, yaw: f64) -> Vec<u32> {
         let inside: Vec<&Lane> = self.lanes.iter().filter(|l| l.contains(p)).collect();
         let aligned: Vec<u32> =
-            inside.iter().filter(|l| wrap(l.heading_near(p) - yaw).abs() < std::f64::consts::FRAC_PI_2).map(|l| l.id).collect();
+            inside.iter().filter(|l| wrap(l.heading_near(p) - yaw).abs() < START_HEADING).map(|l| l.id).collect();
         if !aligned.is_empty() {
             return aligned;
         }

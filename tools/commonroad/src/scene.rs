@@ -46,7 +46,7 @@ pub fn initial_history(problem: &PlanningProblem) -> Vec<EgoState> {
     let (s, c) = i.orientation.sin_cos();
     (0..HISTORY)
         .map(|k| {
-            let back = (HISTORY - 1 - k) as f64 * DT as f64 * i.velocity;
+            let back = (HISTORY - 1 - k) as f64 * (DT_NS as f64 * 1e-9) * i.velocity;
             EgoState {
                 x: i.position[0] - back * c,
                 y: i.position[1] - back * s,
@@ -177,7 +177,7 @@ pub fn recorded_future(scn: &Scenario, step: usize, horizon: usize) -> Vec<Recor
             id: o.id,
             xy: (1..=horizon)
                 .map(|j| {
-                    let t = (now_ns + j as i64 * DT_NS) as f64 * 1e-9;
+                    let t = now_ns.saturating_add(j as i64 * DT_NS) as f64 * 1e-9;
                     sample(o, t, dt).map(|s| [s.pos[0] as f32, s.pos[1] as f32])
                 })
                 .collect(),

@@ -20,9 +20,10 @@ use crate::model::*;
 
 /// The only `commonRoadVersion` this reader accepts.
 pub const VERSION: &str = "2020a";
-/// Largest coordinate accepted, metres. CommonRoad scenes are local; a larger value is a broken
-/// file, and refusing it keeps every later computation finite.
-pub const MAX_COORD: f64 = 1.0e7;
+/// Largest coordinate accepted, metres: vigil's own limit for the scene frame
+/// (`validate::MAX_COORD`), since the file's frame is the scene frame. CommonRoad scenes are
+/// local; a larger value is a broken file, and refusing it keeps every later computation finite.
+pub const MAX_COORD: f64 = vigil_interfaces::validate::MAX_COORD as f64;
 
 /// Where in the file something is: an element path and its 1-based line.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -131,9 +132,10 @@ fn path_of(n: Node) -> String {
                 format!("{name}[id={id}]")
             } else if e.parent_element().is_some() {
                 let same = |s: &Node| s.is_element() && s.tag_name().name() == name;
+                // Both sibling iterators start with the node itself: `k` is 1-based.
                 let k = e.prev_siblings().filter(same).count();
-                let total = k + e.next_siblings().filter(same).count();
-                if total > 1 { format!("{name}[{}]", k + 1) } else { name.to_string() }
+                let total = k + e.next_siblings().filter(same).count() - 1;
+                if total > 1 { format!("{name}[{k}]") } else { name.to_string() }
             } else {
                 name.to_string()
             };
@@ -196,7 +198,7 @@ fn num_child(n: Node, name: &'static str) -> R<f64> {
 fn coord(n: Node) -> R<f64> {
     let v = num(n)?;
     if v.abs() > MAX_COORD {
-        return Err(bad_number(n, "coordinate", text(n), "a coordinate within ±10,000 km"));
+        return Err(bad_number(n, "coordinate", text(n), "a coordinate within ±1000 km"));
     }
     Ok(v)
 }
