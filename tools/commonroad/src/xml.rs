@@ -101,9 +101,17 @@ type R<T> = Result<T, ReadError>;
 
 /// Reads a CommonRoad 2020a document from its text.
 pub fn read(text: &str) -> R<CommonRoad> {
-    let doc = Document::parse(text).map_err(|e| {
-        let p = e.pos();
-        ReadError::Xml { line: p.row, column: p.col, message: e.to_string() }
+    let doc = Document::parse(text).map_err(|e| match e {
+        // roxmltree places this at the root's start; the damage is at the end of the text.
+        roxmltree::Error::UnclosedRootNode => ReadError::Xml {
+            line: text.lines().count().max(1) as u32,
+            column: text.lines().last().map_or(1, |l| l.chars().count() as u32 + 1),
+            message: "the text ends before the root element is closed (a truncated file?)".into(),
+        },
+        e => {
+            let p = e.pos();
+            ReadError::Xml { line: p.row, column: p.col, message: e.to_string() }
+        }
     })?;
     read_document(&doc)
 }
