@@ -36,15 +36,8 @@ pub fn wrap(a: f64) -> f64 {
     if !a.is_finite() || (-PI..=PI).contains(&a) {
         return a;
     }
-    let mut w = (a + PI).rem_euclid(2.0 * PI) - PI;
     // rem_euclid can land a hair outside through rounding.
-    if w > PI {
-        w = PI;
-    }
-    if w < -PI {
-        w = -PI;
-    }
-    w
+    ((a + PI).rem_euclid(2.0 * PI) - PI).clamp(-PI, PI)
 }
 
 /// Interpolates two angles along the shorter arc.

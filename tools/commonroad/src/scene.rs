@@ -66,8 +66,8 @@ pub enum BuildError {
     EmptyEgoHistory,
     /// The built scene fails the wire contract's validation (e.g. the supplied ego history
     /// holds a NaN or a jump); it is not handed out.
-    #[error("the scene built at step {step} fails validation: {source}")]
-    Invalid { step: usize, source: SceneError },
+    #[error("the scene built for time {time_ns} ns fails validation: {source}")]
+    Invalid { time_ns: i64, source: SceneError },
 }
 
 /// A recorded vehicle's state at some time.
@@ -152,7 +152,13 @@ fn size(v: f64, max: f32) -> f32 {
 
 /// Every recorded vehicle's state at time step `step` (those recorded then), by id.
 pub fn obstacle_states_at(scn: &Scenario, step: usize) -> Vec<ObstacleState> {
-    let t = scn.time_ns(step) as f64 * 1e-9;
+    obstacle_states_at_time(scn, scn.time_ns(step))
+}
+
+/// Every recorded vehicle's state at scene time `t_ns` (interpolated between recorded steps),
+/// by id: for a closed loop whose 0.1 s ticks fall between the file's steps.
+pub fn obstacle_states_at_time(scn: &Scenario, t_ns: i64) -> Vec<ObstacleState> {
+    let t = t_ns as f64 * 1e-9;
     scn.file
         .dynamic_obstacles
         .iter()
@@ -167,7 +173,11 @@ pub fn obstacle_states_at(scn: &Scenario, step: usize) -> Vec<ObstacleState> {
 /// The recorded future of every vehicle recorded at `step`: its positions `DT`, `2·DT`, …,
 /// `horizon·DT` later (the times vigil's predictions are for), for prediction error.
 pub fn recorded_future(scn: &Scenario, step: usize, horizon: usize) -> Vec<RecordedFuture> {
-    let now_ns = scn.time_ns(step);
+    recorded_future_at_time(scn, scn.time_ns(step), horizon)
+}
+
+/// [`recorded_future`] from scene time `now_ns`.
+pub fn recorded_future_at_time(scn: &Scenario, now_ns: i64, horizon: usize) -> Vec<RecordedFuture> {
     let dt = scn.dt();
     scn.file
         .dynamic_obstacles
@@ -185,16 +195,27 @@ pub fn recorded_future(scn: &Scenario, step: usize, horizon: usize) -> Vec<Recor
         .collect()
 }
 
-/// The scene at time step `step` of `task`'s scenario; see [`scene_into`].
+/// The scene at time step `step` of `task`'s scenario; see [`scene_into_at_time`].
 pub fn scene_at(scn: &Scenario, task: &Task, step: usize, ego_hist: &[EgoState], episode: u32) -> Result<Box<SceneInput>, BuildError> {
+    scene_at_time(scn, task, scn.time_ns(step), ego_hist, episode)
+}
+
+/// The scene at scene time `t_ns`; see [`scene_into_at_time`].
+pub fn scene_at_time(scn: &Scenario, task: &Task, t_ns: i64, ego_hist: &[EgoState], episode: u32) -> Result<Box<SceneInput>, BuildError> {
     let mut out = boxed_zeroed::<SceneInput>();
-    scene_into(scn, task, step, ego_hist, episode, &mut out)?;
+    scene_into_at_time(scn, task, t_ns, ego_hist, episode, &mut out)?;
     Ok(out)
 }
 
-/// Builds the scene at time step `step` into `out` (overwritten whole), and validates it.
+/// [`scene_into_at_time`] at time step `step`.
+pub fn scene_into(scn: &Scenario, task: &Task, step: usize, ego_hist: &[EgoState], episode: u32, out: &mut SceneInput) -> Result<(), BuildError> {
+    scene_into_at_time(scn, task, scn.time_ns(step), ego_hist, episode, out)
+}
+
+/// Builds the scene at scene time `now_ns` into `out` (overwritten whole), and validates it.
 ///
-/// - time: `scn.time_ns(step)`; use `scn.header(step)` as the sample's header;
+/// - time: `now_ns` (`scn.time_ns(step)` for a step; use `Header::new(seq, now_ns)`, e.g.
+///   `scn.header(step)`, as the sample's header); traffic lights show the recorded step's phase;
 /// - ego: the last `HISTORY` entries of `ego_hist` (fewer: the earlier steps are invalid);
 /// - agents: the recorded vehicles present at `step` within `agent_range`, nearest first, with
 ///   their 21-step history (steps before they appeared are invalid); a vehicle no longer
@@ -204,14 +225,22 @@ pub fn scene_at(scn: &Scenario, task: &Task, step: usize, ego_hist: &[EgoState],
 ///   last), up to `MAX_LANE_POINTS`;
 /// - route: the route's lanelets that made it into the lane points; goal: the route's goal point;
 /// - obstacles: static obstacles within `obstacle_range`, nearest first.
-pub fn scene_into(scn: &Scenario, task: &Task, step: usize, ego_hist: &[EgoState], episode: u32, out: &mut SceneInput) -> Result<(), BuildError> {
+pub fn scene_into_at_time(
+    scn: &Scenario,
+    task: &Task,
+    now_ns: i64,
+    ego_hist: &[EgoState],
+    episode: u32,
+    out: &mut SceneInput,
+) -> Result<(), BuildError> {
     *out = bytemuck::Zeroable::zeroed();
     let Some(now) = ego_hist.last() else { return Err(BuildError::EmptyEgoHistory) };
     let opts = &task.opts;
     let dt = scn.dt();
-    let now_ns = scn.time_ns(step);
+    // The recorded step now is in effect (a light changes phase at a step).
+    let step = (now_ns as f64 * 1e-9 / dt + 1e-6).floor() as i64;
     for k in 0..HISTORY {
-        out.history_time_ns[k] = now_ns - (HISTORY - 1 - k) as i64 * DT_NS;
+        out.history_time_ns[k] = now_ns.saturating_sub((HISTORY - 1 - k) as i64 * DT_NS);
     }
     let t_at = |k: usize| out.history_time_ns[k] as f64 * 1e-9;
     let times: Vec<f64> = (0..HISTORY).map(t_at).collect();
@@ -303,7 +332,7 @@ pub fn scene_into(scn: &Scenario, task: &Task, step: usize, ego_hist: &[EgoState
         let light = lane
             .traffic_light
             .and_then(|id| scn.file.traffic_light(id))
-            .and_then(|l| l.color_at(step as i64))
+            .and_then(|l| l.color_at(step))
             .map_or(LightState::None, |c| c.to_wire());
         let limit = lane.speed_limit.unwrap_or(opts.default_speed_limit).clamp(0.0, validate::MAX_SPEED as f64);
         for (j, k) in (first..first + take).enumerate() {
@@ -372,7 +401,7 @@ pub fn scene_into(scn: &Scenario, task: &Task, step: usize, ego_hist: &[EgoState
     out.num_obstacles = obs.len() as u32;
     out.episode = episode;
 
-    validate_scene(&Header::new(step as u64, now_ns), out, None).map_err(|source| BuildError::Invalid { step, source })
+    validate_scene(&Header::new(0, now_ns), out, None).map_err(|source| BuildError::Invalid { time_ns: now_ns, source })
 }
 
 #[cfg(test)]

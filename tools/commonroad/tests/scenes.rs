@@ -307,6 +307,75 @@ fn ego_history_from_the_closed_loop() {
     bad[HISTORY - 1].yaw = f64::NAN;
     bad[HISTORY - 2].v = 1e6;
     let e = scene_at(&scn, &task, 30, &bad, 0).unwrap_err();
-    assert!(matches!(e, BuildError::Invalid { step: 30, .. }), "{e}");
+    assert!(matches!(e, BuildError::Invalid { time_ns: 3_000_000_000, .. }), "{e}");
     assert!(e.to_string().contains("ego.history[19].vx"), "{e}");
+}
+
+/// `text` with every exact velocity multiplied by `f`.
+fn scale_velocities(text: &str, f: f64) -> String {
+    let mut out = String::with_capacity(text.len());
+    let mut rest = text;
+    while let Some(i) = rest.find("<velocity>") {
+        let (head, tail) = rest.split_at(i);
+        out.push_str(head);
+        rest = tail;
+        let (Some(a), Some(b)) = (tail.find("<exact>"), tail.find("</exact>")) else { break };
+        if a > 40 {
+            // An interval (a goal), not an exact value.
+            out.push_str("<velocity>");
+            rest = &tail["<velocity>".len()..];
+            continue;
+        }
+        let v: f64 = tail[a + 7..b].trim().parse().unwrap();
+        out.push_str(&tail[..a + 7]);
+        out.push_str(&(v * f).to_string());
+        rest = &tail[b..];
+    }
+    out.push_str(rest);
+    out
+}
+
+#[test]
+fn a_wrong_header_is_replayed_at_the_data_step() {
+    let text = std::fs::read_to_string(path(US101)).unwrap();
+    let right = load(US101);
+    // The header claims 25 Hz; the motion says 10 Hz: replayed exactly like the right file.
+    let wrong = Scenario::parse(&text.replacen("timeStepSize=\"0.1\"", "timeStepSize=\"0.04\"", 1)).unwrap();
+    let c = &wrong.time_step;
+    println!("{c}");
+    assert!(c.header_wrong() && c.header == 0.04 && c.effective == 0.1, "{c}");
+    let (tr, tw) = (right.first_task().unwrap(), wrong.first_task().unwrap());
+    let hist = initial_history(&tr.problem);
+    for step in [0, 30, 77] {
+        assert_eq!(*scene_at(&right, &tr, step, &hist, 0).unwrap(), *scene_at(&wrong, &tw, step, &hist, 0).unwrap());
+    }
+
+    // Speeds doubled: the same positions now imply 20 Hz, so a 0.1 s tick spans two steps and
+    // history step k of the scene at step 40 is recorded step 40 − 2·(20 − k).
+    let fast = Scenario::parse(&scale_velocities(&text, 2.0)).unwrap();
+    let c = &fast.time_step;
+    assert!(c.header_wrong() && c.effective == 0.05, "{c}");
+    assert_eq!(fast.steps_per_tick(), 2.0);
+    let task = fast.first_task().unwrap();
+    let hist = initial_history(&task.problem);
+    let s = scene_at(&fast, &task, 40, &hist, 0).unwrap();
+    assert_eq!(s.history_time_ns[HISTORY - 1], 2_000_000_000);
+    for a in s.agents() {
+        let o = fast.file.dynamic_obstacle(a.id).unwrap();
+        for k in 0..HISTORY {
+            let r = o.state_at((40 - 2 * (HISTORY - 1 - k)) as u32).unwrap();
+            assert_eq!([a.history[k].x, a.history[k].y], [r.position[0] as f32, r.position[1] as f32]);
+            assert!((a.history[k].vx.hypot(a.history[k].vy) as f64 - r.velocity.unwrap()).abs() < 1e-3);
+        }
+    }
+    // Between two recorded steps (2.025 s is step 40.5) the states are interpolated.
+    let s = scene_at_time(&fast, &task, 2_025_000_000, &hist, 0).unwrap();
+    let a = s.agents().iter().find(|a| a.id == 427).unwrap();
+    let o = fast.file.dynamic_obstacle(427).unwrap();
+    let (p0, p1) = (o.state_at(40).unwrap().position, o.state_at(41).unwrap().position);
+    let now = a.history[HISTORY - 1];
+    assert!((now.x as f64 - 0.5 * (p0[0] + p1[0])).abs() < 1e-3 && (now.y as f64 - 0.5 * (p0[1] + p1[1])).abs() < 1e-3);
+    let st = obstacle_states_at_time(&fast, 2_025_000_000);
+    assert!(st.iter().any(|s| s.id == 427 && (s.x - 0.5 * (p0[0] + p1[0])).abs() < 1e-9));
+    assert_eq!(recorded_future_at_time(&fast, 2_025_000_000, 4).iter().find(|f| f.id == 427).unwrap().xy.len(), 4);
 }
