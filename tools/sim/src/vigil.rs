@@ -1,0 +1,128 @@
+//! The service stack as the simulator's planner: `vigil run` under a fresh prefix, driven in
+//! lockstep over iceoryx2 — the simulator publishes each tick's `SceneInput` and tracks the
+//! `ActiveTrajectory` the supervisor answers for the same tick. The planner sees only what the
+//! vehicle would send (header and scene); the world view is not used.
+
+use std::path::PathBuf;
+use std::time::Duration;
+
+use anyhow::{Context, Result};
+use vigil_interfaces::{Header, MAX_SV, PlanReason, SceneInput, events};
+use vigil_supervisor::client::{StackClient, StackProcess};
+use vigil_supervisor::report::RunReport;
+
+use crate::log::Log;
+use crate::planner::{PlanOutput, Planner, WorldView};
+use crate::scenario::Scenario;
+
+/// How to start the stack.
+#[derive(Debug, Clone)]
+pub struct StackSpec {
+    /// The `vigil` executable.
+    pub exe: PathBuf,
+    /// Its config file.
+    pub config: PathBuf,
+    /// `key=value` overrides passed through to the stack.
+    pub overrides: Vec<String>,
+    /// IPC prefix of this stack (one per parallel job).
+    pub prefix: String,
+    /// How long a tick may take before the run fails.
+    pub tick_timeout: Duration,
+}
+
+/// The real stack, in lockstep.
+pub struct VigilPlanner {
+    client: StackClient,
+    stack: StackProcess,
+    timeout: Duration,
+    /// What the stack did, counted from its answers.
+    pub report: RunReport,
+    last_candidates: Vec<Vec<[f32; 2]>>,
+    last_predictions: Vec<Vec<[f32; 2]>>,
+}
+
+impl VigilPlanner {
+    /// Start the stack and wait until it is ready.
+    pub fn start(spec: &StackSpec) -> Result<Self> {
+        let client = StackClient::connect(&spec.prefix, "sim").context("connecting to the stack's services")?;
+        let mut stack = StackProcess::spawn(&spec.exe, &spec.config, &spec.overrides, &spec.prefix, None)
+            .context("starting `vigil run`")?;
+        client
+            .wait_ready(Duration::from_secs(60), Some(&mut stack))
+            .with_context(|| format!("waiting for the stack under prefix {}", spec.prefix))?;
+        Ok(Self {
+            client,
+            stack,
+            timeout: spec.tick_timeout,
+            report: RunReport::default(),
+            last_candidates: vec![],
+            last_predictions: vec![],
+        })
+    }
+
+    /// Stop the stack (SIGINT) and return its exit status.
+    pub fn stop(&mut self) -> Option<std::process::ExitStatus> {
+        self.stack.stop(Duration::from_secs(10))
+    }
+}
+
+impl Planner for VigilPlanner {
+    fn name(&self) -> &str {
+        "vigil"
+    }
+
+    fn reset(&mut self, _: &Scenario, _: &Log) -> Result<()> {
+        // The scenes carry the scenario index as `episode`; the supervisor starts afresh on it.
+        Ok(())
+    }
+
+    fn plan(&mut self, header: &Header, scene: &SceneInput, _: &WorldView<'_>) -> Result<PlanOutput> {
+        let a = self.client.step(header, scene, self.timeout).with_context(|| format!("tick {}", header.seq))?;
+        let active = *a.payload();
+        drop(a);
+        self.report.observe(&active);
+        // Keep the latest plan's candidates and predictions for plots.
+        let mut cands = None;
+        self.client.drain_plans(|p| {
+            if p.snapshot_seq == header.seq {
+                let c: Vec<Vec<[f32; 2]>> = p.candidates.iter().map(|m| m.to_vec()).collect();
+                cands = Some(c);
+            }
+        })?;
+        if let Some(c) = cands {
+            self.last_candidates = c;
+        }
+        let mut preds = None;
+        self.client.drain_verdicts(|v| {
+            if v.snapshot_seq == header.seq {
+                let n = (v.predictions.num_agents as usize).min(MAX_SV);
+                preds = Some(v.predictions.xy[..n].iter().map(|p| p.to_vec()).collect::<Vec<_>>());
+            }
+        })?;
+        if let Some(p) = preds {
+            self.last_predictions = p;
+        }
+        let mut out = PlanOutput::new(active.trajectory);
+        out.events = active.events;
+        if PlanReason::try_from(active.replan_reason).is_ok() {
+            out.events |= events::REPLANNED;
+        }
+        out.candidates = self.last_candidates.clone();
+        out.predictions = self.last_predictions.clone();
+        Ok(out)
+    }
+
+    fn counters(&self) -> Vec<(String, u64)> {
+        vec![
+            ("replans".into(), self.report.replans_total),
+            ("fallbacks".into(), self.report.fallbacks),
+            ("deadline_misses".into(), self.report.deadline_misses()),
+        ]
+    }
+}
+
+impl Drop for VigilPlanner {
+    fn drop(&mut self) {
+        self.stop();
+    }
+}
