@@ -104,6 +104,7 @@ fn profile(only: &str, runs: usize) {
     let mut out = Decoded::boxed();
     model.backbone(input, &mut ws, &mut feats);
     let mut cpu = Vec::with_capacity(runs);
+    vigil_model::prof::reset();
     let t = Instant::now();
     for _ in 0..runs {
         let c = thread_cpu();
@@ -121,6 +122,10 @@ fn profile(only: &str, runs: usize) {
         pct_of(&cpu, 0.1),
         pct_of(&cpu, 0.5)
     );
+    let tot: f64 = cpu.iter().sum::<f64>() * 1e-3;
+    for (name, secs) in vigil_model::prof::totals() {
+        println!("  {name:<32} {:>7.3} ms/run  {:>5.1}%", secs * 1e3 / runs as f64, 100.0 * secs / tot);
+    }
 }
 
 fn setup_model() -> (Model, &'static str) {

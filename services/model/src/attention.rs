@@ -20,7 +20,8 @@ use vigil_interfaces::caps::HIDDEN;
 
 use crate::layers::{LayerNorm, Linear, Mlp, Tail};
 use crate::linalg::xwt;
-use crate::simd::{V8, axpy, dot, dot4, exp, softmax};
+use crate::simd::{V8, axpy, dot, dot4_acc, exp, softmax};
+use crate::simd16::V16;
 use crate::weights::{HEAD_DIM, HEADS, LoadError, Weights};
 
 const D: usize = HIDDEN;
@@ -163,8 +164,10 @@ pub struct EdgeBlock {
     pub tail: Tail,
     /// Width of the geometry input.
     pub inp: usize,
-    /// `edge0.weight` transposed, `[inp][D]`: column j of W0 contiguous, for the fused edge kernel.
+    /// `edge0.weight` centred per column and transposed, `[inp][D]`, and `edge0.bias` centred:
+    /// the fused edge kernel's form of the first layer (see `edge_centred`).
     pub w0t: Vec<f32>,
+    pub b0c: Vec<f32>,
 }
 
 /// `A·B` of two row-major `D×D` matrices, accumulated in f64.
@@ -205,7 +208,12 @@ impl EdgeBlock {
             })
             .collect();
         let inp = mlp.l0.inp;
-        let w0t = (0..inp * D).map(|x| mlp.l0.w[(x % D) * inp + x / D]).collect();
+        // W0 and b0 centred over the output dimension (in f64), W0 transposed.
+        let w0 = &mlp.l0.w;
+        let col_mean: Vec<f64> = (0..inp).map(|j| (0..D).map(|d| w0[d * inp + j] as f64).sum::<f64>() / D as f64).collect();
+        let w0t = (0..inp * D).map(|x| (w0[(x % D) * inp + x / D] as f64 - col_mean[x / D]) as f32).collect();
+        let b_mean = mlp.l0.b.iter().map(|b| *b as f64).sum::<f64>() / D as f64;
+        let b0c = mlp.l0.b.iter().map(|b| (*b as f64 - b_mean) as f32).collect();
         Ok(Self {
             edge0: mlp.l0,
             edge_ln: mlp.ln,
@@ -216,6 +224,7 @@ impl EdgeBlock {
             tail: Tail::load(w, block_prefix)?,
             inp,
             w0t,
+            b0c,
         })
     }
 
@@ -245,6 +254,7 @@ impl EdgeBlock {
             }
             let xq: &[f32] = if dense { x } else { &s.xg };
             // q, then q̃_h per head.
+            let t = crate::prof::span("edge: q, q~ gemm");
             self.q.forward(xq, D, &mut s.q, D, nq);
             for h in 0..HEADS {
                 xwt(
@@ -260,11 +270,15 @@ impl EdgeBlock {
                     false,
                 );
             }
+            drop(t);
+            let t = crate::prof::span("edge: kernel");
             // Edge hidden r_j = ReLU(LN(W0 g_j + b0)), scores q̃_h·r_j, softmax,
             // r̄_h = Σ_j w_j r_j: one pass over the edges.
             let ln = &self.edge_ln;
-            let p = EdgeParams { w0t: &self.w0t, b0: &self.edge0.b, g: &ln.g, b: &ln.b, inp: self.inp };
-            edge_attention(&p, geom, start, &s.qrows[..nq], &s.qt, &mut s.eh, &mut s.rbar, &mut s.wsum);
+            let p = EdgeParams { w0t: &self.w0t, b0: &self.b0c, g: &ln.g, b: &ln.b, inp: self.inp };
+            edge_attention_any(&p, geom, start, &s.qrows[..nq], &s.qt, &mut s.eh, &mut s.rbar, &mut s.wsum);
+            drop(t);
+            let _t = crate::prof::span("edge: values, o gemm");
             // Values: att[:, h] = cv_h Σw + r̄_h·(Wv W3)_hᵀ.
             value_bias(&s.wsum, &self.cv, nq, &mut s.att);
             for h in 0..HEADS {
@@ -282,6 +296,7 @@ impl EdgeBlock {
         } else {
             s.tmp[..m * D].fill(0.0);
         }
+        let _t = crate::prof::span("block tail: norm1, ffn, norm2");
         self.tail.after_o(x, &mut s.tmp, &mut s.hid, m);
     }
 }
@@ -328,10 +343,13 @@ struct EdgeParams<'a> {
     inp: usize,
 }
 
-/// First half of one edge's hidden row: `t = b0 + Σ_j W0[:, j]·g_j` (input order), written to
-/// `out` centred (`t − mean(t)`); returns the biased variance. [`edge_finish`] normalises.
+/// First half of one edge's hidden row: `t − mean(t)` for `t = b0 + Σ_j W0[:, j]·g_j`, computed
+/// directly as `b0c + Σ_j W0c[:, j]·g_j` (input order) with the weights and bias centred at load
+/// (the mean of a linear map is linear, so the LayerNorm's mean pass folds into the weights),
+/// written to `out`; returns the squares' partial sums (the variance is their lane sum / D).
+/// [`edge_finish`] normalises.
 #[inline(always)]
-fn edge_centred<V: V8>(p: &EdgeParams, geom: &[f32], out: &mut [f32]) -> f32 {
+fn edge_centred<V: V8>(p: &EdgeParams, geom: &[f32], out: &mut [f32]) -> V {
     const NV: usize = D / 8;
     let mut v = [V::splat(0.0); NV];
     for (i, vi) in v.iter_mut().enumerate() {
@@ -344,11 +362,6 @@ fn edge_centred<V: V8>(p: &EdgeParams, geom: &[f32], out: &mut [f32]) -> f32 {
             *vi = V::load(&col[8 * i..]).fma(gv, *vi);
         }
     }
-    let tot = v[0].add(v[1]).add(v[2].add(v[3])).add(v[4].add(v[5]).add(v[6].add(v[7])));
-    let mv = V::splat(tot.hsum() / D as f32);
-    for vi in v.iter_mut() {
-        *vi = vi.sub(mv);
-    }
     let mut even = v[0].mul(v[0]);
     let mut odd = v[1].mul(v[1]);
     for i in 1..NV / 2 {
@@ -358,7 +371,7 @@ fn edge_centred<V: V8>(p: &EdgeParams, geom: &[f32], out: &mut [f32]) -> f32 {
     for (i, vi) in v.iter().enumerate() {
         vi.store(&mut out[8 * i..]);
     }
-    even.add(odd).hsum() / D as f32
+    even.add(odd)
 }
 
 /// Second half: `row ← ReLU(row·rstd·γ + β)`.
@@ -381,25 +394,31 @@ crate::simd_kernel! {
             let (k0, k1) = (start[r] as usize, start[r + 1] as usize);
             let n = k1 - k0;
             let q = &qt[qi * HEADS * D..(qi + 1) * HEADS * D];
-            // Edges in groups of 8: the group's square roots and divisions are one vector op.
+            // Edges in groups of 8: the group's lane sums, square roots and divisions are one
+            // vector op each, and its scores come out as one vector per head.
             let mut t0 = 0;
             while t0 < n {
                 let nb = (n - t0).min(8);
-                let mut var = [1.0f32; 8];
-                for (j, v) in var.iter_mut().enumerate().take(nb) {
+                let mut sq = [V::splat(0.0); 8];
+                for (j, v) in sq.iter_mut().enumerate().take(nb) {
                     let e = k0 + t0 + j;
                     *v = edge_centred::<V>(p, &geom[e * p.inp..], &mut eh[e * D..(e + 1) * D]);
                 }
+                let var = V::hsum8(sq).div(V::splat(D as f32));
                 let mut rstd = [0.0f32; 8];
-                V::splat(1.0).div(V::load(&var).add(V::splat(crate::layers::LN_EPS)).sqrt()).store(&mut rstd);
-                for j in 0..nb {
-                    let (t, e) = (t0 + j, k0 + t0 + j);
+                V::splat(1.0).div(var.add(V::splat(crate::layers::LN_EPS)).sqrt()).store(&mut rstd);
+                let mut acc = [[V::splat(0.0); 8]; HEADS];
+                for (j, &rs) in rstd.iter().enumerate().take(nb) {
+                    let e = k0 + t0 + j;
                     let row = &mut eh[e * D..(e + 1) * D];
-                    edge_finish::<V>(p, rstd[j], row);
-                    let d4 = dot4::<V>(q, row);
+                    edge_finish::<V>(p, rs, row);
+                    let a4 = dot4_acc::<V>(q, row);
                     for h in 0..HEADS {
-                        sc[h][t] = d4[h];
+                        acc[h][j] = a4[h];
                     }
+                }
+                for h in 0..HEADS {
+                    V::hsum8(acc[h]).store(&mut sc[h][t0..]);
                 }
                 t0 += nb;
             }
@@ -423,6 +442,110 @@ crate::simd_kernel! {
             }
         }
     }
+}
+
+/// [`edge_attention`] on 16-lane vectors (a `HIDDEN` row is 4 vectors): the same steps, half
+/// the instructions. Scores, softmax and the variance's lane sums run on the 8-lane half type.
+#[inline(always)]
+fn edge_attention16<W: V16>(p: &EdgeParams, geom: &[f32], start: &[u32], qrows: &[usize], qt: &[f32], eh: &mut [f32], rbar: &mut [f32], wsum: &mut [f32]) {
+    type H<W> = <W as V16>::Half;
+    const NV: usize = D / 16;
+    let mut sc = [[0.0f32; MAX_KEYS]; HEADS];
+    for (qi, &r) in qrows.iter().enumerate() {
+        let (k0, k1) = (start[r] as usize, start[r + 1] as usize);
+        let n = k1 - k0;
+        let q = &qt[qi * HEADS * D..(qi + 1) * HEADS * D];
+        let mut t0 = 0;
+        while t0 < n {
+            let nb = (n - t0).min(8);
+            let mut sq = [H::<W>::splat(0.0); 8];
+            for (j, sqj) in sq.iter_mut().enumerate().take(nb) {
+                let e = k0 + t0 + j;
+                let g = &geom[e * p.inp..(e + 1) * p.inp];
+                let mut v = [W::splat(0.0); NV];
+                for (i, vi) in v.iter_mut().enumerate() {
+                    *vi = W::load(&p.b0[16 * i..]);
+                }
+                for (jj, &gj) in g.iter().enumerate() {
+                    let gv = W::splat(gj);
+                    let col = &p.w0t[jj * D..(jj + 1) * D];
+                    for (i, vi) in v.iter_mut().enumerate() {
+                        *vi = W::load(&col[16 * i..]).fma(gv, *vi);
+                    }
+                }
+                let mut acc = v[0].mul(v[0]);
+                for vi in &v[1..] {
+                    acc = vi.fma(*vi, acc);
+                }
+                *sqj = acc.fold();
+                let row = &mut eh[e * D..(e + 1) * D];
+                for (i, vi) in v.iter().enumerate() {
+                    vi.store(&mut row[16 * i..]);
+                }
+            }
+            let var = H::<W>::hsum8(sq).div(H::<W>::splat(D as f32));
+            let mut rstd = [0.0f32; 8];
+            H::<W>::splat(1.0).div(var.add(H::<W>::splat(crate::layers::LN_EPS)).sqrt()).store(&mut rstd);
+            let mut acc = [[H::<W>::splat(0.0); 8]; HEADS];
+            let zero = W::splat(0.0);
+            for (j, &rs) in rstd.iter().enumerate().take(nb) {
+                let e = k0 + t0 + j;
+                let row = &mut eh[e * D..(e + 1) * D];
+                let rv = W::splat(rs);
+                let mut x = [W::splat(0.0); NV];
+                for (i, xi) in x.iter_mut().enumerate() {
+                    *xi = W::load(&row[16 * i..]).mul(rv).fma(W::load(&p.g[16 * i..]), W::load(&p.b[16 * i..])).max(zero);
+                    xi.store(&mut row[16 * i..]);
+                }
+                for h in 0..HEADS {
+                    let mut a = W::load(&q[h * D..]).mul(x[0]);
+                    for (i, xi) in x.iter().enumerate().skip(1) {
+                        a = W::load(&q[h * D + 16 * i..]).fma(*xi, a);
+                    }
+                    acc[h][j] = a.fold();
+                }
+            }
+            for h in 0..HEADS {
+                H::<W>::hsum8(acc[h]).store(&mut sc[h][t0..]);
+            }
+            t0 += nb;
+        }
+        for h in 0..HEADS {
+            wsum[qi * HEADS + h] = softmax::<H<W>>(&mut sc[h], n);
+        }
+        for h in 0..HEADS {
+            let mut acc = [W::splat(0.0); NV];
+            for t in 0..n {
+                let w = W::splat(sc[h][t]);
+                let row = &eh[(k0 + t) * D..(k0 + t + 1) * D];
+                for (i, a) in acc.iter_mut().enumerate() {
+                    *a = w.fma(W::load(&row[16 * i..]), *a);
+                }
+            }
+            let out = &mut rbar[(qi * HEADS + h) * D..(qi * HEADS + h + 1) * D];
+            for (i, a) in acc.iter().enumerate() {
+                a.store(&mut out[16 * i..]);
+            }
+        }
+    }
+}
+
+/// The edge kernel for this CPU: 16 lanes with AVX-512, else [`edge_attention`].
+#[allow(clippy::too_many_arguments)]
+fn edge_attention_any(p: &EdgeParams, geom: &[f32], start: &[u32], qrows: &[usize], qt: &[f32], eh: &mut [f32], rbar: &mut [f32], wsum: &mut [f32]) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        #[target_feature(enable = "avx2,fma,avx512f,avx512vl")]
+        #[allow(clippy::too_many_arguments)]
+        fn wide(p: &EdgeParams, geom: &[f32], start: &[u32], qrows: &[usize], qt: &[f32], eh: &mut [f32], rbar: &mut [f32], wsum: &mut [f32]) {
+            edge_attention16::<crate::simd16::Avx512>(p, geom, start, qrows, qt, eh, rbar, wsum)
+        }
+        if crate::simd::level() == crate::simd::Level::Avx512Vl {
+            // SAFETY: the CPU has the features `wide` is compiled for.
+            return unsafe { wide(p, geom, start, qrows, qt, eh, rbar, wsum) };
+        }
+    }
+    edge_attention(p, geom, start, qrows, qt, eh, rbar, wsum)
 }
 
 crate::simd_kernel! {

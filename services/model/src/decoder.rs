@@ -181,6 +181,7 @@ impl Decoder {
             }
 
             // 1. Interaction (shared parameters), valid edges only.
+            let t = crate::prof::span("dec: geometry");
             let mut ne = 0;
             d.start[0] = 0;
             for r in r0..rows {
@@ -202,6 +203,7 @@ impl Decoder {
                 }
                 d.start[r - r0 + 1] = ne as u32;
             }
+            drop(t);
             self.int.forward(&mut d.h[r0 * D..rows * D], rows - r0, &d.geom, &d.start, &mut ws.att);
 
             // 2. Local fusion: obstacles (ego rows with the ego's parameters, then SV rows), then
@@ -235,6 +237,7 @@ impl Decoder {
             }
 
             // 3. Fusion and 4. head, per parameter set.
+            let _t = crate::prof::span("dec: fusion, head");
             if r0 == 0 {
                 self.fuse_and_head(&self.ego, d, 0, K, c, out, &ag);
             }

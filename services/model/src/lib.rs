@@ -20,7 +20,9 @@ pub mod layers;
 pub mod linalg;
 pub mod model;
 pub mod predict;
+pub mod prof;
 pub mod simd;
+pub mod simd16;
 pub mod weights;
 pub mod workspace;
 

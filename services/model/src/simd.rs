@@ -23,6 +23,53 @@ pub fn has_avx2() -> bool {
     }
 }
 
+/// The instruction set the kernels run with on this CPU.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Level {
+    Baseline,
+    Avx2,
+    Avx512Vl,
+}
+
+/// [`Level`] of this CPU (`VIGIL_SIMD=avx2|baseline` caps it, for tests and comparisons).
+#[inline(always)]
+pub fn level() -> Level {
+    use std::sync::atomic::{AtomicU8, Ordering};
+    static LEVEL: AtomicU8 = AtomicU8::new(0);
+    match LEVEL.load(Ordering::Relaxed) {
+        1 => Level::Baseline,
+        2 => Level::Avx2,
+        3 => Level::Avx512Vl,
+        _ => {
+            let mut l = if !has_avx2() {
+                Level::Baseline
+            } else if has_avx512vl() {
+                Level::Avx512Vl
+            } else {
+                Level::Avx2
+            };
+            match std::env::var("VIGIL_SIMD").as_deref() {
+                Ok("baseline") => l = Level::Baseline,
+                Ok("avx2") if l != Level::Baseline => l = Level::Avx2,
+                _ => {}
+            }
+            LEVEL.store(l as u8 + 1, Ordering::Relaxed);
+            l
+        }
+    }
+}
+
+fn has_avx512vl() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        std::arch::is_x86_feature_detected!("avx512f") && std::arch::is_x86_feature_detected!("avx512vl")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
+    }
+}
+
 /// Eight f32 lanes.
 ///
 /// # Safety
@@ -54,6 +101,8 @@ pub unsafe trait V8: Copy {
     /// The four lane sums of `a, b, c, d` through `hadd` trees:
     /// x ↦ ((x0+x1)+(x2+x3)) + ((x4+x5)+(x6+x7)).
     fn hsum4(a: Self, b: Self, c: Self, d: Self) -> [f32; 4];
+    /// Lane j = the lane sum of `v[j]`, same tree as [`V8::hsum4`].
+    fn hsum8(v: [Self; 8]) -> Self;
 }
 
 /// The portable emulation of [`Avx2`], bit for bit.
@@ -135,6 +184,11 @@ unsafe impl V8 for Emu {
         [t(a.0), t(b.0), t(c.0), t(d.0)]
     }
     #[inline(always)]
+    fn hsum8(v: [Self; 8]) -> Self {
+        let t = |x: [f32; 8]| ((x[0] + x[1]) + (x[2] + x[3])) + ((x[4] + x[5]) + (x[6] + x[7]));
+        Emu(v.map(|e| t(e.0)))
+    }
+    #[inline(always)]
     fn hmax(self) -> f32 {
         let m = |x: f32, y: f32| if x > y { x } else { y };
         let a = self.0;
@@ -156,6 +210,14 @@ mod avx2 {
     /// AVX2 lanes (see the safety contract of [`V8`]).
     #[derive(Clone, Copy)]
     pub struct Avx2(__m256);
+
+    impl Avx2 {
+        /// Wrap a register (for the 16-lane kernels' folds).
+        #[inline(always)]
+        pub(crate) fn from_m256(v: __m256) -> Self {
+            Avx2(v)
+        }
+    }
 
     // SAFETY: used only through `simd_kernel!`, inside `#[target_feature(enable = "avx2,fma")]`
     // functions called after `has_avx2()`; every load/store is bounds-checked by slicing.
@@ -245,6 +307,20 @@ mod avx2 {
             }
         }
         #[inline(always)]
+        fn hsum8(v: [Self; 8]) -> Self {
+            unsafe {
+                let h01 = _mm256_hadd_ps(v[0].0, v[1].0);
+                let h23 = _mm256_hadd_ps(v[2].0, v[3].0);
+                let h45 = _mm256_hadd_ps(v[4].0, v[5].0);
+                let h67 = _mm256_hadd_ps(v[6].0, v[7].0);
+                let q0 = _mm256_hadd_ps(h01, h23);
+                let q1 = _mm256_hadd_ps(h45, h67);
+                let lo = _mm256_permute2f128_ps::<0x20>(q0, q1);
+                let hi = _mm256_permute2f128_ps::<0x31>(q0, q1);
+                Avx2(_mm256_add_ps(lo, hi))
+            }
+        }
+        #[inline(always)]
         fn hmax(self) -> f32 {
             unsafe {
                 let lo = _mm256_castps256_ps128(self.0);
@@ -273,9 +349,16 @@ macro_rules! simd_kernel {
                 #[target_feature(enable = "avx2,fma")]
                 #[allow(clippy::too_many_arguments)]
                 unsafe fn fast($($a: $t),*) $(-> $r)? { imp::<$crate::simd::Avx2>($($a),*) }
-                if $crate::simd::has_avx2() {
-                    // SAFETY: the CPU has the features `fast` is compiled for.
-                    return unsafe { fast($($a),*) };
+                // The same 256-bit code with AVX-512VL encodings: 32 vector registers (fewer
+                // spills) and memory broadcasts; the same operations, so the same bits.
+                #[target_feature(enable = "avx2,fma,avx512f,avx512vl")]
+                #[allow(clippy::too_many_arguments)]
+                unsafe fn fast_vl($($a: $t),*) $(-> $r)? { imp::<$crate::simd::Avx2>($($a),*) }
+                match $crate::simd::level() {
+                    // SAFETY: the CPU has the features each function is compiled for.
+                    $crate::simd::Level::Avx512Vl => return unsafe { fast_vl($($a),*) },
+                    $crate::simd::Level::Avx2 => return unsafe { fast($($a),*) },
+                    $crate::simd::Level::Baseline => {}
                 }
             }
             imp::<$crate::simd::Emu>($($a),*)
@@ -314,6 +397,20 @@ pub fn dot4<V: V8>(q: &[f32], row: &[f32]) -> [f32; 4] {
         }
     }
     V::hsum4(acc[0], acc[1], acc[2], acc[3])
+}
+
+/// [`dot4`] before the lane sums: one accumulator per head.
+#[inline(always)]
+pub fn dot4_acc<V: V8>(q: &[f32], row: &[f32]) -> [V; 4] {
+    const D: usize = vigil_interfaces::HIDDEN;
+    let mut acc = [V::splat(0.0); 4];
+    for i in 0..D / 8 {
+        let r = V::load(&row[8 * i..]);
+        for (h, a) in acc.iter_mut().enumerate() {
+            *a = V::load(&q[h * D + 8 * i..]).fma(r, *a);
+        }
+    }
+    acc
 }
 
 /// `y += s·x` over whole 8-lane blocks.
@@ -479,6 +576,18 @@ mod tests {
         let (x, y) = (Emu::load(&a), Emu::load(&b));
         let want = Emu::hsum4(x, y, x.mul(y), y.sub(x));
         assert_eq!(sums(&a, &b).map(f32::to_bits), want.map(f32::to_bits));
+        crate::simd_kernel! {
+            fn sums8<V>(a: &[f32], b: &[f32], out: &mut [f32]) {
+                let (x, y) = (V::load(a), V::load(b));
+                V::hsum8([x, y, x.mul(y), y.sub(x), x.add(y), x.mul(x), y.mul(y), x.max(y)]).store(out);
+            }
+        }
+        let mut got = [0.0f32; 8];
+        sums8(&a, &b, &mut got);
+        let mut want8 = [0.0f32; 8];
+        Emu::hsum8([x, y, x.mul(y), y.sub(x), x.add(y), x.mul(x), y.mul(y), x.max(y)]).store(&mut want8);
+        assert_eq!(got.map(f32::to_bits), want8.map(f32::to_bits));
+        assert_eq!(want8[0], Emu::hsum4(x, y, x, y)[0]);
         let mut emu = [0.0f32; 9];
         let (x, y) = (Emu::load(&a), Emu::load(&b));
         x.fma(y, x.sub(y)).max(y.mul(x)).add(Emu::splat(0.25)).store(&mut emu);
