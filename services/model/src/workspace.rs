@@ -2,8 +2,8 @@
 //!
 //! The planner and monitor run the decoder every tick under a deadline: an allocation there is
 //! a page fault or a lock away from a missed tick. `Workspace::new` sizes everything for the
-//! largest scene (33 agents × 6 modes × 8 neighbours) and warms faer's per-thread GEMM buffer,
-//! so the forward calls on that thread allocate nothing (a test checks it with a counting
+//! largest scene (33 agents × 6 modes × 8 neighbours), warms faer's per-thread GEMM buffer and
+//! resolves the kernels' instruction set, so the forward calls on that thread allocate nothing (a test checks it with a counting
 //! allocator).
 
 use crate::attention;
@@ -25,6 +25,8 @@ impl Workspace {
     /// Buffers for `model` (the sizes depend only on the architecture).
     pub fn new(_model: &Model) -> Self {
         crate::linalg::warm_up();
+        // Resolve the kernels' instruction set now (its first call reads the environment).
+        crate::simd::level();
         let rows = decoder::MAX_ROWS.max(vigil_interfaces::MODEL_AGENTS);
         let keys = decoder::MAX_EDGES.max(backbone::MAX_KEY_ROWS);
         Self {
