@@ -9,6 +9,7 @@
 //! - score: q_h·(Wk_h e + bk_h)/4 = (¼ (Wk W3)_hᵀ q_h)·r + const(query, head); a constant
 //!   per query and head cancels in the softmax, so only q̃_h = ¼ (Wk W3)_hᵀ q_h is needed;
 //! - value: Σ_j w_j v_j,h = (Wv W3)_h (Σ_j w_j r_j) + (Wv b3 + bv)_h Σ_j w_j.
+//!
 //! Per edge that leaves 4 heads × 2 dot products of `HIDDEN` instead of three `HIDDEN×HIDDEN`
 //! products; per query, four small GEMMs. The decoder runs 16 chunks over up to 1584 edges, so
 //! this is most of its speed. The products Wk·W3, Wv·W3 are formed once at load in f64.

@@ -75,11 +75,9 @@ impl Agents {
             for i in 0..MODEL_AGENTS {
                 if want[i] {
                     for &j in &input.aa_index[i] {
-                        if let Some(j) = index(j, MODEL_AGENTS) {
-                            if !want[j] {
-                                want[j] = true;
-                                changed = true;
-                            }
+                        if let Some(j) = index(j, MODEL_AGENTS).filter(|&j| !want[j]) {
+                            want[j] = true;
+                            changed = true;
                         }
                     }
                 }

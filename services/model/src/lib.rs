@@ -10,6 +10,10 @@
 //! - [`backbone`], [`decoder`]: the two halves of the forward pass;
 //! - [`model`]: the public entry points [`Model`], [`Workspace`], [`Decoded`].
 
+// Numeric kernels index several parallel arrays by the same loop variable, and the layer
+// entry points take (matrix, stride, rows) triples: both lints would make them harder to read.
+#![allow(clippy::needless_range_loop, clippy::too_many_arguments)]
+
 pub mod attention;
 pub mod backbone;
 pub mod dataset;

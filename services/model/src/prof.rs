@@ -57,6 +57,11 @@ mod imp {
     /// Nothing (the `profile` feature is off).
     pub struct Span;
 
+    impl Drop for Span {
+        #[inline(always)]
+        fn drop(&mut self) {}
+    }
+
     #[inline(always)]
     pub fn span(_name: &'static str) -> Span {
         Span

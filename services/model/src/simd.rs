@@ -443,7 +443,7 @@ pub fn exp(x: f32) -> f32 {
     p = p * r + 8.333_452e-3;
     p = p * r + 4.166_579_6e-2;
     p = p * r + 1.666_666_5e-1;
-    p = p * r + 5.000_000_1e-1;
+    p = p * r + 0.5;
     let y = p * r2 + r + 1.0;
     let bits = ((n as i32 + 127) as u32) << 23;
     let v = y * f32::from_bits(bits);
@@ -459,7 +459,7 @@ pub fn exp8<V: V8>(x: V) -> V {
     let r = xc.sub(n.mul(V::splat(0.693_359_4))).sub(n.mul(V::splat(-2.121_944_4e-4)));
     let r2 = r.mul(r);
     let mut p = V::splat(1.987_569_1e-4);
-    for c in [1.398_199_9e-3, 8.333_452e-3, 4.166_579_6e-2, 1.666_666_5e-1, 5.000_000_1e-1] {
+    for c in [1.398_199_9e-3, 8.333_452e-3, 4.166_579_6e-2, 1.666_666_5e-1, 0.5] {
         p = p.mul(r).add(V::splat(c));
     }
     let y = p.mul(r2).add(r).add(V::splat(1.0));

@@ -22,8 +22,8 @@ pub const HEAD_DIM: usize = HIDDEN / HEADS;
 /// Format version of `model.json` this loader reads.
 pub const VERSION: u32 = 1;
 
-const _: () = assert!(HIDDEN % HEADS == 0 && HEAD_DIM == 16, "MODEL.md scales scores by 1/4 = 1/sqrt(16)");
-const _: () = assert!(HIDDEN % 16 == 0, "the kernels work on whole 8-lane blocks, heads of 16");
+const _: () = assert!(HIDDEN.is_multiple_of(HEADS) && HEAD_DIM == 16, "MODEL.md scales scores by 1/4 = 1/sqrt(16)");
+const _: () = assert!(HIDDEN.is_multiple_of(16), "the kernels work on whole 8-lane blocks, heads of 16");
 
 /// Errors loading or checking a model.
 #[derive(Debug, Error)]

@@ -65,9 +65,8 @@ pub fn max_abs_valid(input: &ModelInput, ours: &[f32], theirs: &[f32], per: usiz
         }
         for j in i * per..(i + 1) * per {
             let d = (ours[j] - theirs[j]).abs();
-            if !(d <= worst) {
-                worst = if d.is_nan() { f32::INFINITY } else { d };
-            }
+            // NaN counts as infinitely wrong.
+            worst = if d.is_nan() { f32::INFINITY } else { worst.max(d) };
         }
     }
     worst
