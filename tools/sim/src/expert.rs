@@ -522,8 +522,9 @@ impl Expert {
                     let v_lat = ped.vel().dot(left(h));
                     let near = lat.abs() < hw + 1.8;
                     let approaching = ped.v > 0.2 && lat * v_lat < 0.0 && lat.abs() < 15.0;
-                    // Too late to stop comfortably for someone still far from the lane: go.
-                    let late = !near && ego.v * ego.v / (2.0 * gap.max(0.1)) > 3.5;
+                    // Too late to stop comfortably (short of the standstill gap) for someone
+                    // not yet at the lane: go; they are still metres away when the ego passes.
+                    let late = !near && ego.v * ego.v / (2.0 * (gap - 1.5).max(0.1)) > 2.0;
                     if ped.v <= 0.2 && lat.abs() < 15.0 {
                         caps.push((s_cross - cwk.half_width, CROSSWALK_CAUTION_SPEED));
                     }
