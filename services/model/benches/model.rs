@@ -10,6 +10,11 @@
 //!
 //! `gemm_efficiency` = (time the issued GEMMs take at faer's isolated, hot-cache speed) ÷ (time
 //! of the whole pass): 1.0 would mean the pass is nothing but GEMMs at peak.
+//!
+//! Latencies are wall-clock; next to them the thread's CPU time per run, which leaves out the time
+//! other processes held the core (the bench machine is shared; on a dedicated core the two agree).
+//! `--only backbone|cmp|mpp` loops one pass for a profiler; with `--features profile` it also
+//! prints the decoder's phase timers.
 
 use std::path::Path;
 use std::time::Instant;
@@ -226,14 +231,25 @@ fn main() {
         }
     }
     let [bb, cmp, mpp] = &all;
-    let load = std::fs::read_to_string("/proc/loadavg").unwrap_or_default();
+    let load: f64 = std::fs::read_to_string("/proc/loadavg")
+        .ok()
+        .and_then(|l| l.split_whitespace().next().and_then(|v| v.parse().ok()))
+        .unwrap_or(0.0);
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let cpu_total = bb.cpu(0.5) + cmp.cpu(0.5) + mpp.cpu(0.5);
     println!(
-        "cpu-time p50 (ms, excludes descheduling; load avg {}): backbone {:.3}  cmp {:.3}  mpp {:.3}",
-        load.split_whitespace().next().unwrap_or("?"),
+        "cpu-time p50 (ms; the thread's CPU time, without the time it was descheduled): backbone {:.3}  cmp {:.3}  mpp {:.3}  gemm_efficiency {:.2}",
         bb.cpu(0.5),
         cmp.cpu(0.5),
-        mpp.cpu(0.5)
+        mpp.cpu(0.5),
+        tot_peak / cpu_total
     );
+    if load > cores as f64 * 0.75 {
+        println!(
+            "note: load average {load:.2} on {cores} cores while measuring: the wall-clock figures include time \
+             other processes held this core; the cpu-time line above is the undisturbed latency"
+        );
+    }
     println!(
         "backbone_p50_ms: {:.3}  cmp_p50_ms: {:.3}  mpp_p50_ms: {:.3}  gemm_efficiency: {:.2}",
         bb.pct(0.5),

@@ -12,7 +12,9 @@ use crate::decoder;
 use crate::geometry::Agents;
 use crate::model::Model;
 
-/// Scratch memory of [`Model`]'s forward passes; one per thread that runs them.
+/// Scratch memory of [`Model`]'s forward passes; one per thread that runs them, created on that
+/// thread (the GEMM buffer it warms is the creating thread's; a workspace moved to another thread
+/// still works, but that thread's first product allocates its buffer once).
 #[derive(Debug)]
 pub struct Workspace {
     pub(crate) att: attention::Scratch,
