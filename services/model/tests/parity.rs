@@ -62,10 +62,14 @@ fn parity_random_weights() {
     assert_within(&errs);
 }
 
+/// The shipped checkpoint `config/model/` against `tests/fixtures/parity.safetensors`; skipped
+/// while either is absent. `VIGIL_PARITY_MODEL=dir VIGIL_PARITY_FIXTURE=file` checks another pair
+/// (e.g. a training run's export before it is shipped).
 #[test]
 fn parity_trained_weights() {
-    let fixture = crate_path("tests/fixtures/parity.safetensors");
-    let dir = config_model_dir();
+    let fixture = std::env::var_os("VIGIL_PARITY_FIXTURE")
+        .map_or_else(|| crate_path("tests/fixtures/parity.safetensors"), Into::into);
+    let dir = std::env::var_os("VIGIL_PARITY_MODEL").map_or_else(config_model_dir, Into::into);
     if !fixture.exists() || !dir.join("model.safetensors").exists() {
         println!("SKIP: no trained checkpoint fixture yet ({} / {})", fixture.display(), dir.display());
         return;
