@@ -466,8 +466,8 @@ impl Expert {
             if b < s_e - 1.0 || a > path.length() {
                 continue;
             }
-            if lane.stop_line {
-                if let Some(li) = lane.light {
+            if lane.stop_line
+                && let Some(li) = lane.light {
                     let state = net.lights[li].state(t);
                     let gap = b - (s_e + hl);
                     let stop = match state {
@@ -490,7 +490,6 @@ impl Expert {
                         });
                     }
                 }
-            }
             if lane.kind == LaneKind::Connector && a > s_e + hl - 0.5 && a < s_e + 40.0 {
                 let busy = on_conn.iter().flatten().any(|&c| net.conflict(c, l));
                 if busy {

@@ -9,6 +9,9 @@
 //! expert) → [`world::run`] (scene → planner → tracker, agents replayed or reactive) →
 //! [`metrics::evaluate`] → [`report`].
 
+// Loops over several parallel arrays read clearer indexed.
+#![allow(clippy::needless_range_loop)]
+
 pub mod agent;
 pub mod cli;
 pub mod dataset;

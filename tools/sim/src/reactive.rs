@@ -158,12 +158,12 @@ impl Reactive {
             }
             // Follow the log where it is.
             let k = (i + 1).saturating_sub(t.first).min(t.states.len() - 1);
-            let (s_log, v_log) = if i + 1 <= t.last() {
+            let (s_log, v_log) = if i < t.last() {
                 (ss[k], t.states[k].v)
             } else {
                 (f64::INFINITY, t.states.last().unwrap().v)
             };
-            let a_log = if i + 1 <= t.last() && k >= 1 {
+            let a_log = if i < t.last() && k >= 1 {
                 (t.states[k].v - t.states[k - 1].v) / DT
             } else {
                 0.0

@@ -652,16 +652,11 @@ fn road_scenario(
     );
     for i in 0..n_fwd {
         let chain = map.chain(i);
-        let offset = if kind == ChangingLane && i == 0 && variant == 1 {
-            0.0
-        } else {
-            0.0
-        };
         let same = map.chain(i) == ego_chain || (kind == ChangingLane && i == 0);
         let keep: Vec<(f64, f64)> = if same || kind == ChangingLane {
             // Keep the ego's own lane clear behind and around the ego; leads come from above.
             vec![(
-                ego_s - 15.0 + offset,
+                ego_s - 15.0,
                 ego_s + if same { 200.0 } else { 10.0 },
             )]
         } else {
@@ -721,15 +716,14 @@ fn road_scenario(
         });
     }
     for i in 0..n_fwd {
-        if let Some(first) = map.fwd[i].iter().flatten().next() {
-            if net.lane(*first).predecessors.is_empty() && kind != LowMagnitudeSpeed {
+        if let Some(first) = map.fwd[i].iter().flatten().next()
+            && net.lane(*first).predecessors.is_empty() && kind != LowMagnitudeSpeed {
                 g.spawns.push(Spawn {
                     lane: *first,
                     rate: 0.05,
                     v: limit * vfac.0,
                 });
             }
-        }
     }
     Ok((net.clone(), route, ego, finish(g)))
 }

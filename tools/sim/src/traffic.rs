@@ -207,8 +207,8 @@ impl Traffic {
                     }
                 }
             }
-            if let Some(lc) = &v.lc {
-                if v.lat().abs() > 0.8 {
+            if let Some(lc) = &v.lc
+                && v.lat().abs() > 0.8 {
                     let (p, _) = v.pose(net);
                     let s = net.lane(lc.from).path.project(p).s;
                     occ[lc.from as usize].push(Occ {
@@ -218,7 +218,6 @@ impl Traffic {
                         v: v.v,
                     });
                 }
-            }
         }
         if let Some(e) = ego {
             let c = e.state.pos();
@@ -271,8 +270,8 @@ impl Traffic {
         let tick = (t / dt).round() as i64;
         for i in 0..n {
             let v = &self.vehicles[i];
-            if v.lc.is_none() && (tick + v.id as i64) % 10 == 0 && v.lc_cooldown <= 0.0 {
-                if let Some((target, s)) = self.mobil(net, i, t, &occ, &peds) {
+            if v.lc.is_none() && (tick + v.id as i64) % 10 == 0 && v.lc_cooldown <= 0.0
+                && let Some((target, s)) = self.mobil(net, i, t, &occ, &peds) {
                     let (p, _) = self.vehicles[i].pose(net);
                     let tl = net.lane(target);
                     let pr = tl.path.project(p);
@@ -291,7 +290,6 @@ impl Traffic {
                     });
                     veh.lc_cooldown = 6.0;
                 }
-            }
         }
         for (i, veh) in self.vehicles.iter_mut().enumerate() {
             veh.lc_cooldown -= dt;
@@ -338,8 +336,8 @@ impl Traffic {
             let t1 = t + dt;
             // Pedestrians do not walk into vehicles: wait while one stands in the way.
             p.blocked = false;
-            if t1 > p.init.start_t {
-                if let Some(me) = agents_now.iter().find(|a| a.id == p.init.id) {
+            if t1 > p.init.start_t
+                && let Some(me) = agents_now.iter().find(|a| a.id == p.init.id) {
                     let ahead = me.pos() + crate::geom::dir(me.yaw) * 1.2;
                     let in_way = |b: &crate::geom::Obb| {
                         b.distance(ahead) < 0.9 || b.distance(me.pos()) < 0.5
@@ -349,7 +347,6 @@ impl Traffic {
                             .iter()
                             .any(|a| a.kind != AgentKind::Pedestrian && in_way(&a.bbox()));
                 }
-            }
             if t1 > p.init.start_t && !p.blocked {
                 p.walked += p.init.speed * dt.min(t1 - p.init.start_t);
             }
@@ -458,13 +455,12 @@ impl Traffic {
                 break;
             }
         }
-        if let Some(lc) = &v.lc {
-            if v.lat().abs() > 0.8 {
+        if let Some(lc) = &v.lc
+            && v.lat().abs() > 0.8 {
                 let (p, _) = v.pose(net);
                 let s = net.lane(lc.from).path.project(p).s;
                 lanes.push((lc.from, -s));
             }
-        }
         // Leaders.
         for &(l, d0) in &lanes {
             for o in &occ[l as usize] {
@@ -483,8 +479,8 @@ impl Traffic {
             let lane = net.lane(l);
             let end = d0 + lane.path.length();
             // Traffic lights.
-            if lane.stop_line && end > hl - 0.5 {
-                if let Some(li) = lane.light {
+            if lane.stop_line && end > hl - 0.5
+                && let Some(li) = lane.light {
                     let state = net.lights[li].state(t);
                     let gap = end - hl - 0.5;
                     let stop = match state {
@@ -498,7 +494,6 @@ impl Traffic {
                         consider(gap.max(0.0), 0.0, Some(0.5));
                     }
                 }
-            }
             // Crosswalks.
             for &(cw, sc) in &lane.crossings {
                 let stop_at = d0 + sc - net.crosswalks[cw].half_width - 1.5;
