@@ -229,12 +229,31 @@ impl EdgeBlock {
         })
     }
 
+    /// `out = b0 + W0[:, var..]·g_const` (centred, see `edge_centred`), `var = inp − g_const.len()`:
+    /// the constant part of an edge's first layer, for [`Edges::base`]. Scalar, fixed order.
+    pub fn base_row(&self, g_const: &[f32], out: &mut [f32]) {
+        let var = self.inp - g_const.len();
+        for (d, o) in out[..D].iter_mut().enumerate() {
+            let mut t = self.b0c[d];
+            for (j, g) in g_const.iter().enumerate() {
+                t += self.w0t[(var + j) * D + d] * *g;
+            }
+            *o = t;
+        }
+    }
+
+    /// The base table for edges whose every column is per edge (`var = inp`): `b0` alone.
+    pub fn bias_only(&self) -> &[f32] {
+        &self.b0c
+    }
+
     /// `x[m×D] ← Block(x, MLP(g), ·)` over compacted edges: query `r`'s keys are the valid edges
-    /// `start[r] .. start[r + 1]` of `geom` (`[start[m] × inp]`; masked edges are simply absent).
+    /// `start[r] .. start[r + 1]` (masked edges are simply absent).
     ///
     /// Queries without a key get attention `o.bias` exactly (zero weights), so the q, q̃, value
     /// and `o` products run only on the queries that have keys.
-    pub fn forward(&self, x: &mut [f32], m: usize, geom: &[f32], start: &[u32], s: &mut Scratch) {
+    pub fn forward(&self, x: &mut [f32], m: usize, edges: &Edges, s: &mut Scratch) {
+        let start = edges.start;
         if m == 0 {
             return;
         }
@@ -276,8 +295,8 @@ impl EdgeBlock {
             // Edge hidden r_j = ReLU(LN(W0 g_j + b0)), scores q̃_h·r_j, softmax,
             // r̄_h = Σ_j w_j r_j: one pass over the edges.
             let ln = &self.edge_ln;
-            let p = EdgeParams { w0t: &self.w0t, b0: &self.b0c, g: &ln.g, b: &ln.b, inp: self.inp };
-            edge_attention_any(&p, geom, start, &s.qrows[..nq], &s.qt, &mut s.eh, &mut s.rbar, &mut s.wsum);
+            let p = EdgeParams { w0t: &self.w0t, g: &ln.g, b: &ln.b, edges };
+            edge_attention_any(&p, start, &s.qrows[..nq], &s.qt, &mut s.eh, &mut s.rbar, &mut s.wsum);
             drop(t);
             let _t = crate::prof::span("edge: values, o gemm");
             // Values: att[:, h] = cv_h Σw + r̄_h·(Wv W3)_hᵀ.
@@ -338,10 +357,44 @@ crate::simd_kernel! {
 #[derive(Clone, Copy)]
 struct EdgeParams<'a> {
     w0t: &'a [f32],
-    b0: &'a [f32],
     g: &'a [f32],
     b: &'a [f32],
-    inp: usize,
+    edges: &'a Edges<'a>,
+}
+
+impl EdgeParams<'_> {
+    /// The first layer's constant part of edge `e`: its row of `edges.base`.
+    #[inline(always)]
+    fn base(&self, e: usize) -> &[f32] {
+        let i = self.edges.bidx.get(e).map_or(0, |&i| i as usize);
+        &self.edges.base[i * D..(i + 1) * D]
+    }
+    /// The per-edge geometry of edge `e`.
+    #[inline(always)]
+    fn geom(&self, e: usize) -> &[f32] {
+        let v = self.edges.var;
+        &self.edges.geom[e * v..(e + 1) * v]
+    }
+}
+
+/// The compacted edges of an [`EdgeBlock`] call.
+///
+/// An edge's geometry g splits into the columns that change from chunk to chunk (the first
+/// `var`: positions, displacements) and constant ones (headings, sizes, attributes). The first
+/// layer's constant part b0 + W0[:, var..]·g[var..] is computed once per decode by
+/// [`EdgeBlock::base_row`] into a small table (`base`, one row per neighbour, obstacle or route
+/// point) that edges index (`bidx`); per edge only the `var` columns are multiplied.
+#[derive(Debug, Clone, Copy)]
+pub struct Edges<'a> {
+    /// `[edges × var]`, the per-edge columns.
+    pub geom: &'a [f32],
+    pub var: usize,
+    /// Rows of `HIDDEN`: constant parts (`EdgeBlock::base_row`).
+    pub base: &'a [f32],
+    /// Row of `base` of each edge; empty: row 0 for every edge.
+    pub bidx: &'a [u32],
+    /// Query `r`'s edges are `start[r] .. start[r + 1]`.
+    pub start: &'a [u32],
 }
 
 /// First half of one edge's hidden row: `t − mean(t)` for `t = b0 + Σ_j W0[:, j]·g_j`, computed
@@ -350,13 +403,14 @@ struct EdgeParams<'a> {
 /// written to `out`; returns the squares' partial sums (the variance is their lane sum / D).
 /// [`edge_finish`] normalises.
 #[inline(always)]
-fn edge_centred<V: V8>(p: &EdgeParams, geom: &[f32], out: &mut [f32]) -> V {
+fn edge_centred<V: V8>(p: &EdgeParams, e: usize, out: &mut [f32]) -> V {
     const NV: usize = D / 8;
     let mut v = [V::splat(0.0); NV];
+    let base = p.base(e);
     for (i, vi) in v.iter_mut().enumerate() {
-        *vi = V::load(&p.b0[8 * i..]);
+        *vi = V::load(&base[8 * i..]);
     }
-    for (j, &gj) in geom[..p.inp].iter().enumerate() {
+    for (j, &gj) in p.geom(e).iter().enumerate() {
         let gv = V::splat(gj);
         let col = &p.w0t[j * D..(j + 1) * D];
         for (i, vi) in v.iter_mut().enumerate() {
@@ -389,7 +443,7 @@ crate::simd_kernel! {
     /// (row `qrows[qi]`, keys `start[row]..start[row + 1]`, at least one) the edge rows
     /// r_j = ReLU(LN(W0 g_j + b0)) (kept in `eh`), then per head h: scores q̃_h·r_j, softmax,
     /// r̄_h = Σ_j w_j r_j and Σ_j w_j.
-    fn edge_attention<V>(p: &EdgeParams, geom: &[f32], start: &[u32], qrows: &[usize], qt: &[f32], eh: &mut [f32], rbar: &mut [f32], wsum: &mut [f32]) {
+    fn edge_attention<V>(p: &EdgeParams, start: &[u32], qrows: &[usize], qt: &[f32], eh: &mut [f32], rbar: &mut [f32], wsum: &mut [f32]) {
         let mut sc = [[0.0f32; MAX_KEYS]; HEADS];
         for (qi, &r) in qrows.iter().enumerate() {
             let (k0, k1) = (start[r] as usize, start[r + 1] as usize);
@@ -403,7 +457,7 @@ crate::simd_kernel! {
                 let mut sq = [V::splat(0.0); 8];
                 for (j, v) in sq.iter_mut().enumerate().take(nb) {
                     let e = k0 + t0 + j;
-                    *v = edge_centred::<V>(p, &geom[e * p.inp..], &mut eh[e * D..(e + 1) * D]);
+                    *v = edge_centred::<V>(p, e, &mut eh[e * D..(e + 1) * D]);
                 }
                 let var = V::hsum8(sq).div(V::splat(D as f32));
                 let mut rstd = [0.0f32; 8];
@@ -448,7 +502,7 @@ crate::simd_kernel! {
 /// [`edge_attention`] on 16-lane vectors (a `HIDDEN` row is 4 vectors): the same steps, half
 /// the instructions. Scores, softmax and the variance's lane sums run on the 8-lane half type.
 #[inline(always)]
-fn edge_attention16<W: V16>(p: &EdgeParams, geom: &[f32], start: &[u32], qrows: &[usize], qt: &[f32], eh: &mut [f32], rbar: &mut [f32], wsum: &mut [f32]) {
+fn edge_attention16<W: V16>(p: &EdgeParams, start: &[u32], qrows: &[usize], qt: &[f32], eh: &mut [f32], rbar: &mut [f32], wsum: &mut [f32]) {
     type H<W> = <W as V16>::Half;
     const NV: usize = D / 16;
     let mut sc = [[0.0f32; MAX_KEYS]; HEADS];
@@ -462,10 +516,11 @@ fn edge_attention16<W: V16>(p: &EdgeParams, geom: &[f32], start: &[u32], qrows: 
             let mut sq = [H::<W>::splat(0.0); 8];
             for (j, sqj) in sq.iter_mut().enumerate().take(nb) {
                 let e = k0 + t0 + j;
-                let g = &geom[e * p.inp..(e + 1) * p.inp];
+                let g = p.geom(e);
+                let base = p.base(e);
                 let mut v = [W::splat(0.0); NV];
                 for (i, vi) in v.iter_mut().enumerate() {
-                    *vi = W::load(&p.b0[16 * i..]);
+                    *vi = W::load(&base[16 * i..]);
                 }
                 for (jj, &gj) in g.iter().enumerate() {
                     let gv = W::splat(gj);
@@ -533,20 +588,20 @@ fn edge_attention16<W: V16>(p: &EdgeParams, geom: &[f32], start: &[u32], qrows: 
 
 /// The edge kernel for this CPU: 16 lanes with AVX-512, else [`edge_attention`].
 #[allow(clippy::too_many_arguments)]
-fn edge_attention_any(p: &EdgeParams, geom: &[f32], start: &[u32], qrows: &[usize], qt: &[f32], eh: &mut [f32], rbar: &mut [f32], wsum: &mut [f32]) {
+fn edge_attention_any(p: &EdgeParams, start: &[u32], qrows: &[usize], qt: &[f32], eh: &mut [f32], rbar: &mut [f32], wsum: &mut [f32]) {
     #[cfg(target_arch = "x86_64")]
     {
         #[target_feature(enable = "avx2,fma,avx512f,avx512vl")]
         #[allow(clippy::too_many_arguments)]
-        fn wide(p: &EdgeParams, geom: &[f32], start: &[u32], qrows: &[usize], qt: &[f32], eh: &mut [f32], rbar: &mut [f32], wsum: &mut [f32]) {
-            edge_attention16::<crate::simd16::Avx512>(p, geom, start, qrows, qt, eh, rbar, wsum)
+        fn wide(p: &EdgeParams, start: &[u32], qrows: &[usize], qt: &[f32], eh: &mut [f32], rbar: &mut [f32], wsum: &mut [f32]) {
+            edge_attention16::<crate::simd16::Avx512>(p, start, qrows, qt, eh, rbar, wsum)
         }
         if crate::simd::level() == crate::simd::Level::Avx512Vl {
             // SAFETY: the CPU has the features `wide` is compiled for.
-            return unsafe { wide(p, geom, start, qrows, qt, eh, rbar, wsum) };
+            return unsafe { wide(p, start, qrows, qt, eh, rbar, wsum) };
         }
     }
-    edge_attention(p, geom, start, qrows, qt, eh, rbar, wsum)
+    edge_attention(p, start, qrows, qt, eh, rbar, wsum)
 }
 
 crate::simd_kernel! {
@@ -670,7 +725,21 @@ mod tests {
             start.push((cgeom.len() / 6) as u32);
         }
         let mut a = x0.clone();
-        eb.forward(&mut a, m, &cgeom, &start, &mut s);
+        let edges = Edges { geom: &cgeom, var: 6, base: eb.bias_only(), bidx: &[], start: &start };
+        eb.forward(&mut a, m, &edges, &mut s);
+        // The same with the last two columns folded into per-edge base rows.
+        let n = cgeom.len() / 6;
+        let mut vgeom = Vec::new();
+        let mut base = vec![0.0f32; n * D];
+        for e in 0..n {
+            vgeom.extend_from_slice(&cgeom[e * 6..e * 6 + 4]);
+            eb.base_row(&cgeom[e * 6 + 4..e * 6 + 6], &mut base[e * D..(e + 1) * D]);
+        }
+        let bidx: Vec<u32> = (0..n as u32).collect();
+        let mut a2 = x0.clone();
+        eb.forward(&mut a2, m, &Edges { geom: &vgeom, var: 4, base: &base, bidx: &bidx, start: &start }, &mut s);
+        let err2 = a.iter().zip(&a2).map(|(x, y)| (x - y).abs()).fold(0.0f32, f32::max);
+        assert!(err2 < 1e-5, "split base {err2}");
         let mut hid = vec![0.0; m * e * D];
         let mut edges = vec![0.0; m * e * D];
         mlp.forward(&geom, 6, &mut hid, &mut edges, m * e);

@@ -8,7 +8,7 @@
 use glam::Vec2;
 use vigil_interfaces::*;
 
-use crate::attention::{Block, EdgeBlock, Keys};
+use crate::attention::{Block, EdgeBlock, Edges, Keys};
 use crate::geometry::{Agents, index, rot_t};
 use crate::layers::{LayerNorm, Linear, Mlp};
 use crate::weights::{LoadError, Weights};
@@ -156,7 +156,8 @@ impl Backbone {
             }
             b.start[a + 1] = ne as u32;
         }
-        self.la.forward(&mut b.node[..n * D], n, &b.geom, &b.start, &mut ws.att);
+        let edges = Edges { geom: &b.geom, var: LA_GEOM, base: self.la.bias_only(), bidx: &[], start: &b.start };
+        self.la.forward(&mut b.node[..n * D], n, &edges, &mut ws.att);
 
         // 5. Global: every valid agent, keys = the node features before the update.
         b.edges[..n * D].copy_from_slice(&b.node[..n * D]);

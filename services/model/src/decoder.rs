@@ -13,7 +13,7 @@
 use glam::Vec2;
 use vigil_interfaces::*;
 
-use crate::attention::EdgeBlock;
+use crate::attention::{EdgeBlock, Edges};
 use crate::geometry::{Agents, index, rot, rot_t};
 use crate::layers::{LayerNorm, Mlp, TwoLayer};
 use crate::model::Decoded;
@@ -24,10 +24,11 @@ use crate::workspace::Workspace;
 const D: usize = HIDDEN;
 const K: usize = MODES;
 const S: usize = CHUNK;
-/// Interaction / obstacle edge geometry width.
-pub const EDGE_GEOM: usize = 6;
-/// Route edge geometry width.
-pub const ROUTE_GEOM: usize = 2 + 2 + ROUTE_ATTR;
+/// Per-edge (chunk-dependent) geometry columns: interaction [δ_ij, ŷ_ij − ŷ_i], obstacle and
+/// route [relative position]; the rest of each edge's input is constant over the decode.
+pub const INT_VAR: usize = 4;
+pub const OBS_VAR: usize = 2;
+pub const ROUTE_VAR: usize = 2;
 /// Fusion input width `[h, n, ŷ/10]`.
 pub const FUSE_IN: usize = 2 * D + 2;
 /// Most rows (agents × modes).
@@ -92,15 +93,19 @@ pub struct Scratch {
     hid: Vec<f32>,
     out: Vec<f32>,
     logit: Vec<f32>,
-    /// Per (agent, neighbour): active index (−1 none) and (cos, sin) of the heading difference.
+    /// Per (agent, neighbour): active index (−1 none).
     nb: Vec<i32>,
-    nb_cs: Vec<[f32; 2]>,
-    /// Per (agent, obstacle): index (−1 none), position, and [cos, sin, length, width].
+    /// Per (agent, obstacle): index (−1 none) and position.
     ob: Vec<i32>,
     ob_xy: Vec<Vec2>,
-    ob_stat: Vec<[f32; 4]>,
-    /// Per route point: [Rᵀ_0 dir (2), attributes] and the mask.
-    route_stat: Vec<[f32; 2 + ROUTE_ATTR]>,
+    /// Constant parts of the edges' first layers (`Edges::base`): per (agent, neighbour) from the
+    /// heading difference, per (agent, obstacle) from its heading and size, per route point from
+    /// its direction and attributes.
+    int_base: Vec<f32>,
+    obs_base: Vec<f32>,
+    route_base: Vec<f32>,
+    /// Base row of each edge of the Block being built.
+    bidx: Vec<u32>,
 }
 
 impl Default for Scratch {
@@ -112,7 +117,7 @@ impl Default for Scratch {
             delta: vec![Vec2::ZERO; MAX_ROWS],
             w: vec![Vec2::ZERO; MAX_ROWS],
             dsc: vec![Vec2::ZERO; MAX_ROWS],
-            geom: vec![0.0; MAX_EDGES * EDGE_GEOM.max(ROUTE_GEOM)],
+            geom: vec![0.0; MAX_EDGES * INT_VAR],
             start: vec![0; MAX_ROWS + 1],
             fuse_n: vec![0.0; n * D],
             f0: vec![0.0; MAX_ROWS * D],
@@ -121,11 +126,12 @@ impl Default for Scratch {
             out: vec![0.0; MAX_ROWS * 4 * S],
             logit: vec![0.0; MAX_ROWS],
             nb: vec![-1; n * K_AA],
-            nb_cs: vec![[0.0; 2]; n * K_AA],
             ob: vec![-1; n * K_OBS],
             ob_xy: vec![Vec2::ZERO; n * K_OBS],
-            ob_stat: vec![[0.0; 4]; n * K_OBS],
-            route_stat: vec![[0.0; 2 + ROUTE_ATTR]; MODEL_ROUTE],
+            int_base: vec![0.0; n * K_AA * D],
+            obs_base: vec![0.0; n * K_OBS * D],
+            route_base: vec![0.0; MODEL_ROUTE * D],
+            bidx: vec![0; MAX_EDGES],
         }
     }
 }
@@ -197,23 +203,26 @@ impl Decoder {
                     let yij = rot_t(ca, sa, d.w[rj] - pa);
                     let dij = rot_t(ca, sa, d.dsc[rj]);
                     let rel = yij - y;
-                    let cs = d.nb_cs[a * K_AA + m];
-                    d.geom[ne * EDGE_GEOM..(ne + 1) * EDGE_GEOM].copy_from_slice(&[dij.x, dij.y, rel.x, rel.y, cs[0], cs[1]]);
+                    d.geom[ne * INT_VAR..(ne + 1) * INT_VAR].copy_from_slice(&[dij.x, dij.y, rel.x, rel.y]);
+                    d.bidx[ne] = (a * K_AA + m) as u32;
                     ne += 1;
                 }
                 d.start[r - r0 + 1] = ne as u32;
             }
             drop(t);
-            self.int.forward(&mut d.h[r0 * D..rows * D], rows - r0, &d.geom, &d.start, &mut ws.att);
+            let edges = Edges { geom: &d.geom, var: INT_VAR, base: &d.int_base, bidx: &d.bidx, start: &d.start };
+            self.int.forward(&mut d.h[r0 * D..rows * D], rows - r0, &edges, &mut ws.att);
 
             // 2. Local fusion: obstacles (ego rows with the ego's parameters, then SV rows), then
             // the ego's route.
             if r0 == 0 {
                 self.obstacle_edges(d, &ag, 0, K);
-                self.ego_obs.forward(&mut d.h[..K * D], K, &d.geom, &d.start, &mut ws.att);
+                let edges = Edges { geom: &d.geom, var: OBS_VAR, base: &d.obs_base, bidx: &d.bidx, start: &d.start };
+                self.ego_obs.forward(&mut d.h[..K * D], K, &edges, &mut ws.att);
             }
             self.obstacle_edges(d, &ag, K, rows);
-            self.sv_obs.forward(&mut d.h[K * D..rows * D], rows - K, &d.geom, &d.start, &mut ws.att);
+            let edges = Edges { geom: &d.geom, var: OBS_VAR, base: &d.obs_base, bidx: &d.bidx, start: &d.start };
+            self.sv_obs.forward(&mut d.h[K * D..rows * D], rows - K, &edges, &mut ws.att);
             if r0 == 0 {
                 let (c0, s0) = (ag.c[0], ag.s[0]);
                 let mut ne = 0;
@@ -224,16 +233,15 @@ impl Decoder {
                         if input.route_mask[q] == 0.0 {
                             continue;
                         }
-                        let g = &mut d.geom[ne * ROUTE_GEOM..(ne + 1) * ROUTE_GEOM];
                         let rel = rot_t(c0, s0, Vec2::from(input.route_xy[q]) - w0);
-                        g[0] = rel.x;
-                        g[1] = rel.y;
-                        g[2..].copy_from_slice(&d.route_stat[q]);
+                        d.geom[ne * ROUTE_VAR..(ne + 1) * ROUTE_VAR].copy_from_slice(&[rel.x, rel.y]);
+                        d.bidx[ne] = q as u32;
                         ne += 1;
                     }
                     d.start[k + 1] = ne as u32;
                 }
-                self.ego_route.forward(&mut d.h[..K * D], K, &d.geom, &d.start, &mut ws.att);
+                let edges = Edges { geom: &d.geom, var: ROUTE_VAR, base: &d.route_base, bidx: &d.bidx, start: &d.start };
+                self.ego_route.forward(&mut d.h[..K * D], K, &edges, &mut ws.att);
             }
 
             // 3. Fusion and 4. head, per parameter set.
@@ -291,8 +299,8 @@ impl Decoder {
                     continue;
                 }
                 let rel = rot_t(ca, sa, d.ob_xy[a * K_OBS + o] - wr);
-                let st = d.ob_stat[a * K_OBS + o];
-                d.geom[ne * EDGE_GEOM..(ne + 1) * EDGE_GEOM].copy_from_slice(&[rel.x, rel.y, st[0], st[1], st[2], st[3]]);
+                d.geom[ne * OBS_VAR..(ne + 1) * OBS_VAR].copy_from_slice(&[rel.x, rel.y]);
+                d.bidx[ne] = (a * K_OBS + o) as u32;
                 ne += 1;
             }
             d.start[r - lo + 1] = ne as u32;
@@ -316,7 +324,8 @@ impl Decoder {
                 d.nb[a * K_AA + m] = j.map_or(-1, |j| j as i32);
                 if let Some(j) = j {
                     let dyaw = ag.yaw[j] - ag.yaw[a];
-                    d.nb_cs[a * K_AA + m] = [dyaw.cos(), dyaw.sin()];
+                    let e = a * K_AA + m;
+                    self.int.base_row(&[dyaw.cos(), dyaw.sin()], &mut d.int_base[e * D..(e + 1) * D]);
                 }
             }
             for o in 0..K_OBS {
@@ -327,7 +336,8 @@ impl Decoder {
                         d.ob_xy[e] = Vec2::from(input.obs_xy[j]);
                         let dyaw = input.obs_yaw[j] - ag.yaw[a];
                         let sz = input.obs_size[j];
-                        d.ob_stat[e] = [dyaw.cos(), dyaw.sin(), sz[0], sz[1]];
+                        let blk = if a == 0 { &self.ego_obs } else { &self.sv_obs };
+                        blk.base_row(&[dyaw.cos(), dyaw.sin(), sz[0], sz[1]], &mut d.obs_base[e * D..(e + 1) * D]);
                     }
                     None => d.ob[e] = -1,
                 }
@@ -341,10 +351,13 @@ impl Decoder {
         let (c0, s0) = (ag.c[0], ag.s[0]);
         for q in 0..MODEL_ROUTE {
             let dir = rot_t(c0, s0, Vec2::from(input.route_dir[q]));
-            let st = &mut d.route_stat[q];
+            let mut st = [0.0f32; 2 + ROUTE_ATTR];
             st[0] = dir.x;
             st[1] = dir.y;
             st[2..].copy_from_slice(&input.route_attr[q]);
+            if input.route_mask[q] != 0.0 {
+                self.ego_route.base_row(&st, &mut d.route_base[q * D..(q + 1) * D]);
+            }
         }
     }
 
