@@ -148,6 +148,28 @@ fn setup_scene() -> Vec<Box<ModelInput>> {
     vigil_model::dataset::read_inputs(&fixture).unwrap_or_else(|e| panic!("scene: {e}"))
 }
 
+/// `input` with 16 obstacles and every valid agent's `obs_index` full (4 obstacles each).
+fn with_obstacles(input: &ModelInput) -> Box<ModelInput> {
+    let mut w = Box::new(*input);
+    for o in 0..MODEL_OBSTACLES {
+        let a = 1 + o % (MODEL_AGENTS - 1);
+        let p = input.agent_xy[a][HISTORY - 1];
+        w.obs_xy[o] = [p[0] + 6.0, p[1] + 3.0];
+        w.obs_yaw[o] = 0.3 * o as f32;
+        w.obs_size[o] = [2.0, 1.0];
+        w.obs_mask[o] = 1.0;
+    }
+    w.num_obstacles = MODEL_OBSTACLES as u32;
+    for i in 0..MODEL_AGENTS {
+        if input.agent_mask[i] != 0.0 {
+            for k in 0..K_OBS {
+                w.obs_index[i][k] = ((i + 3 * k) % MODEL_OBSTACLES) as i32;
+            }
+        }
+    }
+    w
+}
+
 /// A plausible ego plan: 12 m/s straight ahead, in the ego frame.
 fn rollout() -> [[f32; 2]; HORIZON] {
     let mut rollout = [[0.0f32; 2]; HORIZON];
@@ -183,6 +205,13 @@ fn main() {
     let bb = measure("backbone", runs, 30, || model.backbone(input, &mut ws, &mut feats));
     let cmp = measure("cmp", runs, 10, || model.decode_cmp(input, &feats, &rollout, &mut ws, &mut out));
     let mpp = measure("mpp", runs, 10, || model.decode_mpp(input, &feats, &mut ws, &mut out));
+    // Worst case for the decoder: the same scene with every agent next to 4 obstacles (the
+    // fixture scene has none, so its obstacle attention is empty).
+    let worst = with_obstacles(input);
+    let mut wfeats = Box::new([0.0f32; SNAPSHOT_FEATURES]);
+    model.backbone(&worst, &mut ws, &mut wfeats);
+    let cmp_w = measure("cmp+obs", runs / 2, 5, || model.decode_cmp(&worst, &wfeats, &rollout, &mut ws, &mut out));
+    let mpp_w = measure("mpp+obs", runs / 2, 5, || model.decode_mpp(&worst, &wfeats, &mut ws, &mut out));
 
     println!(
         "{:<9} {:>8} {:>8} {:>8} {:>9} {:>9} {:>6} {:>8} {:>9} {:>10} {:>7}",
@@ -190,14 +219,18 @@ fn main() {
     );
     let mut tot_p50 = 0.0;
     let mut tot_peak = 0.0;
-    let mut all = [bb, cmp, mpp];
-    for p in &mut all {
+    let all = [bb, cmp, mpp];
+    let extra = [cmp_w, mpp_w];
+    for (i, p) in all.iter().chain(extra.iter()).enumerate() {
+        let in_total = i < 3;
         let peak_s: f64 = p.shapes.iter().map(|s| gemm_time(s) * s.count as f64).sum();
         let p50 = p.pct(0.5);
         let achieved = p.flops as f64 / (p50 * 1e-3) / 1e9;
         let peak = p.flops as f64 / peak_s / 1e9;
-        tot_p50 += p50;
-        tot_peak += peak_s * 1e3;
+        if in_total {
+            tot_p50 += p50;
+            tot_peak += peak_s * 1e3;
+        }
         println!(
             "{:<9} {:>8.3} {:>8.3} {:>8.3} {:>9.3} {:>9.3} {:>6} {:>8.1} {:>9.1} {:>10.1} {:>6.0}%",
             p.name,
