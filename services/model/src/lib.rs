@@ -6,9 +6,32 @@
 //! - [`features`]: `SceneInput` → `ModelInput` (what the network sees);
 //! - [`dataset`]: training samples on disk;
 //! - [`weights`]: the tensor table, loading and checking `model.safetensors` + `model.json`;
-//! - [`linalg`], [`simd`], [`layers`], [`attention`]: the building blocks on faer;
-//! - [`backbone`], [`decoder`]: the two halves of the forward pass;
-//! - [`model`]: the public entry points [`Model`], [`Workspace`], [`Decoded`].
+//! - [`linalg`] (faer GEMMs), [`simd`] / [`simd16`] (element-wise kernels), [`layers`],
+//!   [`attention`]: the building blocks;
+//! - [`backbone`], [`decoder`]: the two halves of the forward pass; [`geometry`]: frames;
+//! - [`model`]: the public entry points [`Model`], [`Workspace`], [`Decoded`]; [`predict`]:
+//!   reading a [`Decoded`] in the scene frame.
+//!
+//! ```no_run
+//! # use vigil_interfaces::*;
+//! # fn demo(input: &ModelInput, plan: &[[f32; 2]; HORIZON]) -> Result<(), vigil_model::LoadError> {
+//! use vigil_model::{Decoded, Model, Workspace};
+//! let model = Model::load(std::path::Path::new("config/model"))?; // checked against caps
+//! let mut ws = Workspace::new(&model); // every buffer, once, on the thread that runs the model
+//! let mut features = Box::new([0.0f32; SNAPSHOT_FEATURES]);
+//! let mut out = Decoded::boxed();
+//! model.backbone(input, &mut ws, &mut features); // encoder, once per tick
+//! model.decode_mpp(input, &features, &mut ws, &mut out); // planner: ego + SVs jointly
+//! model.decode_cmp(input, &features, plan, &mut ws, &mut out); // monitor: SVs given the plan
+//! let k = out.best_mode(1);
+//! let xy = out.scene_point(input, 1, k, HORIZON - 1); // R_i·loc + p_i + origin
+//! # let _ = xy; Ok(()) }
+//! ```
+//!
+//! The forward calls allocate nothing and are bit-for-bit deterministic (single-threaded faer,
+//! fixed summation orders). Cost at 32 SVs on one core (`benches/model.rs`): backbone ≈ 0.5 ms,
+//! CMP ≈ 5.4 ms, MPP ≈ 6 ms of CPU time; the decoder's GEMMs alone are ≈ 3.6 ms of that at
+//! faer's peak on this machine.
 
 // Numeric kernels index several parallel arrays by the same loop variable, and the layer
 // entry points take (matrix, stride, rows) triples: both lints would make them harder to read.

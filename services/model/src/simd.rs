@@ -2,13 +2,15 @@
 //!
 //! The workspace builds for baseline x86-64, so plain loops get SSE2 at best — and LLVM
 //! scalarised the LayerNorm reductions outright (measured: 3× slower). Kernels are therefore
-//! written once, generically over [`V8`], and [`simd_kernel!`] compiles each twice: with [`Avx2`]
-//! (intrinsics) inside a `#[target_feature(enable = "avx2,fma")]` function, and with [`Emu`] (an
-//! `[f32; 8]` emulation) for other CPUs; the choice is a cached feature test per call.
+//! written once, generically over [`V8`], and [`simd_kernel!`](crate::simd_kernel) compiles
+//! each for [`Avx2`] (intrinsics) inside `#[target_feature(enable = "avx2,fma")]` — once more
+//! with AVX-512VL encodings (32 registers, same operations) — and for [`Emu`] (an `[f32; 8]`
+//! emulation) on other CPUs; [`level`] picks one per process.
 //!
 //! Determinism and parity: [`Emu`] performs exactly the operations of [`Avx2`] in the same order
 //! (fused multiply-add via `f32::mul_add`, the same horizontal-sum tree), so both give the same
-//! bits, and every reduction has a fixed order: two runs are bit-identical.
+//! bits (a test runs both and compares), and every reduction has a fixed order: two runs are
+//! bit-identical. The one 16-lane kernel ([`crate::simd16`]) agrees with them to rounding.
 
 /// Whether this CPU runs the AVX2 + FMA versions of the kernels.
 #[inline(always)]
@@ -73,8 +75,9 @@ fn has_avx512vl() -> bool {
 /// Eight f32 lanes.
 ///
 /// # Safety
-/// An implementation may use CPU features; [`simd_kernel!`] instantiates [`Avx2`] only inside a
-/// function compiled for, and called only on CPUs with, AVX2 and FMA. Nothing else may.
+/// An implementation may use CPU features; [`simd_kernel!`](crate::simd_kernel) instantiates
+/// [`Avx2`] only inside a function compiled for, and called only on CPUs with, AVX2 and FMA.
+/// Nothing else may.
 pub unsafe trait V8: Copy {
     /// Lanes `s[0..8]` (panics if `s` is shorter).
     fn load(s: &[f32]) -> Self;

@@ -2,7 +2,7 @@
 //!
 //! The edge kernel is instruction-bound: a `HIDDEN` row is 8 AVX2 vectors but 4 AVX-512 ones,
 //! so on CPUs with AVX-512 it runs a 16-lane version ([`crate::attention`] picks it from
-//! [`crate::simd::level`]). [`V16`] mirrors [`V8`](crate::simd::V8) with a fold to 8 lanes for
+//! [`crate::simd::level`]). [`V16`] mirrors [`V8`] with a fold to 8 lanes for
 //! the reductions; [`Emu16`] emulates [`Avx512`] bit for bit (a test checks), so the 16-lane
 //! kernel is as deterministic as the 8-lane one. Its sums group differently from the 8-lane
 //! kernel's, so the two paths agree to rounding, not to the bit.
