@@ -86,8 +86,9 @@ impl Message for FaultCommand {
     const BUFFER: usize = 16;
 }
 
-/// Subscriber samples borrowed at once.
-const BORROWED: usize = 2;
+/// Subscriber samples borrowed at once: a worker may hold its current snapshot while `latest`
+/// holds one and receives the next.
+const BORROWED: usize = 4;
 
 /// The handle on one stack's IPC world: its prefix and its isolated iceoryx2 config.
 #[derive(Debug, Clone)]

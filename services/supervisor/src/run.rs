@@ -218,8 +218,11 @@ impl Supervisor {
         let deadline = |ms: u64| deadline_instant(release, ms);
         let s = scene.payload();
         if self.episode != Some(s.episode) {
+            // A new episode restarts scene time: nothing of the last one may carry over.
             self.sched.reset();
             self.episode = Some(s.episode);
+            self.last_tick = None;
+            self.last_ego = None;
         }
         // The supervisor checks the scene itself: a NaN ego must never shape a trajectory.
         let scene_ok = validate_scene(&h, s, None).is_ok();

@@ -40,9 +40,15 @@ pub struct SimArgs {
     /// Scenario suite (a file in config/suites/ by name, or a path).
     #[arg(long, default_value = "val")]
     pub suite: String,
-    /// Planner driving the ego: log | expert | cv.
-    #[arg(long, default_value = "expert")]
+    /// Planner driving the ego: vigil (the real service stack over iceoryx2, in lockstep) |
+    /// log | expert | cv.
+    #[arg(long, default_value = "vigil")]
     pub planner: String,
+    /// Under `--planner vigil`: keep the config's wall-clock deadlines. By default a lockstep
+    /// run gives every stage 2 s, so a loaded machine cannot change the result (latency is
+    /// what `vigil bench` measures).
+    #[arg(long)]
+    pub keep_deadlines: bool,
     /// Other agents follow their logged path with IDM reacting to the ego (R) instead of
     /// replaying their log (NR).
     #[arg(long)]
@@ -59,7 +65,7 @@ pub struct SimArgs {
     /// Only the first N scenarios (after the type filter).
     #[arg(long, value_name = "N")]
     pub limit: Option<usize>,
-    /// Worker threads (in-process planners only).
+    /// Worker threads (with `--planner vigil`: one stack per job).
     #[arg(long, default_value_t = 1)]
     pub jobs: usize,
     /// Check every scene with the wire contract's validation.
@@ -136,34 +142,84 @@ fn select(suite: &Suite, types: &[String], limit: Option<usize>) -> Result<Vec<u
     Ok(idx)
 }
 
-/// Run a suite with `planner_name` and return the report and the planners' counters.
-/// (Also the library entry point of tests and of the stack engineer's own tools.)
+/// Which planner a run uses, and how to make one per job.
+#[derive(Debug, Clone)]
+pub enum PlannerChoice {
+    /// An in-process baseline by name (`log`, `expert`, `cv`).
+    InProcess(String),
+    /// The real stack; job `j` runs its own stack under `prefix` + `j`.
+    Vigil(crate::vigil::StackSpec),
+}
+
+impl PlannerChoice {
+    /// The planner called `name`; `vigil` starts stacks from `src` with `overrides` added.
+    pub fn from_name(name: &str, src: &ConfigSource, cfg: &Config, overrides: &[String]) -> Result<Self> {
+        if name == "vigil" {
+            let mut o = src.overrides.clone();
+            o.extend(overrides.iter().cloned());
+            return Ok(PlannerChoice::Vigil(crate::vigil::StackSpec {
+                exe: vigil_supervisor::client::vigil_exe(),
+                config: src.path.clone(),
+                overrides: o,
+                prefix: format!("{}_sim{}", cfg.ipc.prefix, std::process::id() % 100_000),
+                tick_timeout: std::time::Duration::from_secs(30),
+            }));
+        }
+        planner::by_name(name).map_err(|e| anyhow::anyhow!("--planner: {e} (or vigil)"))?;
+        Ok(PlannerChoice::InProcess(name.to_string()))
+    }
+
+    /// The name in reports.
+    pub fn name(&self) -> &str {
+        match self {
+            PlannerChoice::InProcess(n) => n,
+            PlannerChoice::Vigil(_) => "vigil",
+        }
+    }
+
+    /// A planner for job `job`.
+    pub fn make(&self, job: usize) -> Result<Box<dyn Planner>> {
+        match self {
+            PlannerChoice::InProcess(n) => Ok(planner::by_name(n)?),
+            PlannerChoice::Vigil(spec) => {
+                let mut spec = spec.clone();
+                spec.prefix = format!("{}_{job}", spec.prefix);
+                Ok(Box::new(crate::vigil::VigilPlanner::start(&spec)?))
+            }
+        }
+    }
+}
+
+/// Run a suite with `choice` and return the report and the planners' counters.
+/// (Also the library entry point of tests and of the other tools: ablation, fault campaign.)
+#[allow(clippy::too_many_arguments)]
 pub fn run_suite(
     suite: &Suite,
     selected: &[usize],
-    planner_name: &str,
+    choice: &PlannerChoice,
     mode: AgentMode,
     jobs: usize,
     validate: bool,
     plots: Option<&Path>,
     pb: Option<&ProgressBar>,
 ) -> Result<(Report, Vec<(String, u64)>)> {
-    planner::by_name(planner_name)?;
     if let Some(dir) = plots {
         std::fs::create_dir_all(dir)
             .with_context(|| format!("creating the plot directory {}", dir.display()))?;
     }
+    let job = std::sync::atomic::AtomicUsize::new(0);
     let (results, counters) = crate::par::map_fold(
         selected.len(),
         jobs,
-        || planner::by_name(planner_name).expect("checked above"),
-        |p: &mut Box<dyn Planner>, k| -> Result<ScenarioReport> {
+        || choice.make(job.fetch_add(1, std::sync::atomic::Ordering::Relaxed)).map_err(|e| format!("{e:#}")),
+        |p: &mut std::result::Result<Box<dyn Planner>, String>, k| -> Result<ScenarioReport> {
+            let p = p.as_mut().map_err(|e| anyhow::anyhow!("starting the planner: {e}"))?;
             let idx = selected[k];
             guarded(&suite.entries[idx], || {
                 run_one(suite, idx, p, mode, validate, plots, pb)
             })
         },
-        |p| p.counters(),
+        |p| p.map(|p| p.counters()).unwrap_or_default(),
     );
     let mut reports = Vec::with_capacity(results.len());
     for r in results {
@@ -177,7 +233,7 @@ pub fn run_suite(
         }
     }
     Ok((
-        Report::new(&suite.name, planner_name, mode.tag(), reports),
+        Report::new(&suite.name, choice.name(), mode.tag(), reports),
         sum,
     ))
 }
@@ -260,11 +316,24 @@ fn run_one(
     })
 }
 
+/// Deadlines of a lockstep run under `--planner vigil` (see `SimArgs::keep_deadlines`).
+pub const LOCKSTEP_DEADLINES: &[&str] = &[
+    "deadline.snapshot_ms=2000",
+    "deadline.verdict_ms=2000",
+    "deadline.plan_ms=2000",
+    "watchdog.heartbeat_timeout_ms=5000",
+];
+
 /// Run `vigil sim`.
-pub fn sim(_cfg: &Config, src: &ConfigSource, args: &SimArgs) -> Result<()> {
+pub fn sim(cfg: &Config, src: &ConfigSource, args: &SimArgs) -> Result<()> {
     let suite = Suite::load(&args.suite, &src.suites_dir())?;
     let selected = select(&suite, &args.types, args.limit)?;
-    planner::by_name(&args.planner).context("--planner")?;
+    let lockstep: Vec<String> = if args.keep_deadlines {
+        vec![]
+    } else {
+        LOCKSTEP_DEADLINES.iter().map(|s| s.to_string()).collect()
+    };
+    let choice = PlannerChoice::from_name(&args.planner, src, cfg, &lockstep)?;
     if args.jobs == 0 {
         bail!("--jobs 0: need at least one worker");
     }
@@ -278,7 +347,7 @@ pub fn sim(_cfg: &Config, src: &ConfigSource, args: &SimArgs) -> Result<()> {
     let (report, counters) = run_suite(
         &suite,
         &selected,
-        &args.planner,
+        &choice,
         mode,
         args.jobs,
         args.validate,

@@ -33,3 +33,4 @@ pub mod suite;
 pub mod tracker;
 pub mod traffic;
 pub mod world;
+pub mod vigil;

@@ -5,7 +5,7 @@
 use std::path::{Path, PathBuf};
 
 use vigil_interfaces::*;
-use vigil_sim::cli::{DatasetArgs, run_suite};
+use vigil_sim::cli::{DatasetArgs, PlannerChoice, run_suite};
 use vigil_sim::suite::Suite;
 use vigil_sim::world::AgentMode;
 
@@ -25,7 +25,7 @@ fn every_scene_of_every_type_is_valid() {
     let all: Vec<usize> = (0..suite.entries.len()).collect();
     for mode in [AgentMode::NonReactive, AgentMode::Reactive] {
         // `validate = true` runs `validate_scene` on every tick's scene and fails the run on error.
-        let (report, _) = run_suite(&suite, &all, "log", mode, 1, true, None, None).unwrap();
+        let (report, _) = run_suite(&suite, &all, &PlannerChoice::InProcess("log".into()), mode, 1, true, None, None).unwrap();
         assert_eq!(report.scenarios.len(), 14);
     }
 }
@@ -93,7 +93,7 @@ fn two_runs_give_byte_identical_reports() {
         &run_suite(
             &suite,
             &all,
-            "expert",
+            &PlannerChoice::InProcess("expert".into()),
             AgentMode::Reactive,
             1,
             false,
@@ -108,7 +108,7 @@ fn two_runs_give_byte_identical_reports() {
         &run_suite(
             &suite,
             &all,
-            "expert",
+            &PlannerChoice::InProcess("expert".into()),
             AgentMode::Reactive,
             1,
             false,
@@ -123,7 +123,7 @@ fn two_runs_give_byte_identical_reports() {
         &run_suite(
             &suite,
             &all,
-            "expert",
+            &PlannerChoice::InProcess("expert".into()),
             AgentMode::Reactive,
             2,
             false,
@@ -146,7 +146,7 @@ fn metric_tells_good_from_bad() {
         run_suite(
             &suite,
             &all,
-            p,
+            &PlannerChoice::InProcess(p.into()),
             AgentMode::NonReactive,
             1,
             false,
@@ -169,7 +169,7 @@ fn unknown_planner_is_named() {
     let e = run_suite(
         &suite,
         &[0],
-        "magic",
+        &PlannerChoice::InProcess("magic".into()),
         AgentMode::NonReactive,
         1,
         false,
@@ -187,7 +187,7 @@ fn plots_are_written() {
     run_suite(
         &suite,
         &[8],
-        "expert",
+        &PlannerChoice::InProcess("expert".into()),
         AgentMode::NonReactive,
         1,
         false,
