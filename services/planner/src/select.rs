@@ -4,7 +4,8 @@ use vigil_interfaces::config::Config;
 use vigil_interfaces::*;
 use vigil_model::Decoded;
 use vigil_model::predict::{most_confident, to_scene};
-use vigil_safety::kinematics::from_positions;
+use vigil_interfaces::config::LimitsConfig;
+use vigil_safety::shape::Shaper;
 use vigil_safety::ttc::{NEVER, Track, first_conflict, headings};
 
 /// Buffers and settings of the selection, allocated once.
@@ -16,6 +17,8 @@ pub struct Selector {
     ego_yaw: Box<[[f32; TRAJ_POINTS]; MODES]>,
     sv_xy: Box<[[[f32; 2]; TRAJ_POINTS]; MODEL_AGENTS]>,
     sv_yaw: Box<[[f32; TRAJ_POINTS]; MODEL_AGENTS]>,
+    shaper: Box<Shaper>,
+    limits: LimitsConfig,
 }
 
 impl Selector {
@@ -29,6 +32,8 @@ impl Selector {
             ego_yaw: Box::new([[0.0; TRAJ_POINTS]; MODES]),
             sv_xy: Box::new([[[0.0; 2]; TRAJ_POINTS]; MODEL_AGENTS]),
             sv_yaw: Box::new([[0.0; TRAJ_POINTS]; MODEL_AGENTS]),
+            shaper: Box::default(),
+            limits: cfg.limits.clone(),
         }
     }
 
@@ -81,6 +86,8 @@ impl Selector {
         let ego = scene.ego_now();
         let speed = (ego.vx * ego.vx + ego.vy * ego.vy).sqrt();
         plan.trajectory.t0_ns = t0_ns;
-        plan.trajectory.num_points = from_positions(&self.ego_xy[best], ego.yaw, speed, &mut plan.trajectory.points) as u32;
+        // The selected mode made drivable (see `vigil_safety::shape`); the candidates stay raw.
+        plan.trajectory.num_points =
+            self.shaper.shape(&self.ego_xy[best], ego.yaw, speed, &self.limits, &mut plan.trajectory.points) as u32;
     }
 }

@@ -9,6 +9,7 @@
 pub mod drivable;
 pub mod footprint;
 pub mod kinematics;
+pub mod shape;
 pub mod ttc;
 pub mod validate;
 

@@ -50,7 +50,10 @@ pub fn validate_trajectory(traj: &Trajectory, ego: Vec2, limits: &LimitsConfig) 
         lim(i, "acceleration", p.a, limits.max_accel)?;
         lim(i, "deceleration", -p.a, limits.max_decel)?;
         lim(i, "curvature", p.kappa.abs(), limits.max_curvature)?;
-        lim(i, "lateral acceleration", p.v * p.v * p.kappa.abs(), limits.max_lat_accel)?;
+        // Point 0 is the vehicle's present state, which no plan can change.
+        if i > 0 {
+            lim(i, "lateral acceleration", p.v * p.v * p.kappa.abs(), limits.max_lat_accel)?;
+        }
         if i > 0 {
             lim(i, "jerk", ((p.a - pts[i - 1].a) / DT).abs(), limits.max_jerk)?;
         }

@@ -108,6 +108,7 @@ pub struct Scheduler {
     s: Box<[f32; TRAJ_POINTS]>,
     last_events: u16,
     last_jump: Jump,
+    shaper: Box<vigil_safety::shape::Shaper>,
 }
 
 impl Scheduler {
@@ -126,6 +127,7 @@ impl Scheduler {
             s: Box::new([0.0; TRAJ_POINTS]),
             last_events: 0,
             last_jump: Jump::default(),
+            shaper: Box::default(),
         }
     }
 
@@ -225,8 +227,10 @@ impl Scheduler {
             Some(p) => {
                 let old = self.plan.is_some().then_some(&*self.active);
                 let old = if self.fallback.is_some() { Some(&*self.fallback_traj) } else { old };
-                let jump = stitch(&p.trajectory, old, ego.pos, ego.speed, self.cfg.max_deviation, &mut self.xy, &mut self.scratch);
-                match validate_trajectory(&self.scratch, ego.pos, &self.cfg.limits) {
+                // The plan as received must already be valid (the planner shapes it; a corrupt
+                // one is refused here, not made drivable by the stitch), and so must the result.
+                let jump = stitch(&p.trajectory, old, ego.pos, ego.speed, self.cfg.max_deviation, &self.cfg.limits, &mut self.shaper, &mut self.xy, &mut self.scratch);
+                match validate_trajectory(&p.trajectory, ego.pos, &self.cfg.limits).and_then(|()| validate_trajectory(&self.scratch, ego.pos, &self.cfg.limits)) {
                     Ok(()) => {
                         core::mem::swap(&mut self.active, &mut self.scratch);
                         self.plan = Some(PlanState { plan_id: p.plan_id, adopted_ns: now_ns, confirmed_ns: now_ns });

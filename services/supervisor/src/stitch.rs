@@ -3,13 +3,15 @@
 //!
 //! Replanning is where imitation planners lose G² continuity (the paper's motivation for long
 //! `T_plan`). The jump between the old trajectory at the stitch time and the new plan's start is
-//! reported; the published trajectory blends from the old into the new over `BLEND_S`, then
-//! heading, speed, acceleration and curvature are re-derived from the blended positions so the
-//! vehicle sees no step in any of them.
+//! reported; the published trajectory blends from the old into the new over `BLEND_S`, then is
+//! shaped again (`vigil_safety::shape`): heading, speed, acceleration and curvature come from the
+//! blended positions within the limits, so the vehicle sees no step in any of them.
 
 use glam::Vec2;
 use vigil_interfaces::{DT, TRAJ_POINTS, Trajectory};
-use vigil_safety::kinematics::{from_positions, sample_at, wrap};
+use vigil_interfaces::config::LimitsConfig;
+use vigil_safety::kinematics::{sample_at, wrap};
+use vigil_safety::shape::Shaper;
 
 /// Seconds over which the old trajectory hands over to the new one.
 pub const BLEND_S: f32 = 1.0;
@@ -32,6 +34,8 @@ pub fn stitch(
     ego: Vec2,
     ego_speed: f32,
     max_deviation: f32,
+    limits: &LimitsConfig,
+    shaper: &mut Shaper,
     xy: &mut [[f32; 2]; TRAJ_POINTS],
     out: &mut Trajectory,
 ) -> Jump {
@@ -67,7 +71,7 @@ pub fn stitch(
     }
     *out = bytemuck::Zeroable::zeroed();
     out.t0_ns = t0;
-    out.num_points = from_positions(&xy[..n], yaw0, v0, &mut out.points) as u32;
+    out.num_points = shaper.shape(&xy[..n], yaw0, v0, limits, &mut out.points) as u32;
     jump
 }
 
@@ -111,6 +115,10 @@ mod tests {
     use super::*;
     use vigil_interfaces::TrajPoint;
 
+    fn limits() -> LimitsConfig {
+        vigil_interfaces::config::Config::default().limits
+    }
+
     fn line(t0_ns: i64, y: f32, v: f32) -> Trajectory {
         let mut t: Trajectory = bytemuck::Zeroable::zeroed();
         t.t0_ns = t0_ns;
@@ -131,10 +139,10 @@ mod tests {
         }
         let mut xy = [[0.0; 2]; TRAJ_POINTS];
         let mut out: Trajectory = bytemuck::Zeroable::zeroed();
-        let jump = stitch(&plan, Some(&old), Vec2::new(10.0, 0.0), 10.0, 1.0, &mut xy, &mut out);
+        let jump = stitch(&plan, Some(&old), Vec2::new(10.0, 0.0), 10.0, 1.0, &limits(), &mut Shaper::default(), &mut xy, &mut out);
         assert!((jump.position - 0.5).abs() < 1e-4);
         assert_eq!(out.points[0].y, 0.0, "starts on the old trajectory");
-        assert!((out.points[20].y - 0.5).abs() < 1e-4, "ends on the new plan");
+        assert!((out.points[20].y - 0.5).abs() < 0.05, "ends on the new plan: {}", out.points[20].y);
         assert!(out.points.windows(2).all(|w| (w[1].y - w[0].y).abs() < 0.1));
         assert!(out.points().iter().all(|p| p.kappa.abs() < 0.1));
     }
@@ -145,7 +153,7 @@ mod tests {
         let plan = line(0, 3.0, 10.0);
         let mut xy = [[0.0; 2]; TRAJ_POINTS];
         let mut out: Trajectory = bytemuck::Zeroable::zeroed();
-        let jump = stitch(&plan, Some(&old), Vec2::new(0.0, 3.0), 10.0, 1.0, &mut xy, &mut out);
+        let jump = stitch(&plan, Some(&old), Vec2::new(0.0, 3.0), 10.0, 1.0, &limits(), &mut Shaper::default(), &mut xy, &mut out);
         assert_eq!(jump, Jump::default());
         assert_eq!(out.points[0].y, 3.0);
     }
