@@ -93,6 +93,10 @@ pub struct PlannerConfig {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct MonitorConfig {
+    /// Under `adaptive`: whether the supervisor runs the safety monitor at all. `false` is the
+    /// paper's "without the safety monitor" ablation (Fig. 4): replans only on cycle end,
+    /// deviation or an invalid plan, and a plan needs no confirmation.
+    pub enabled: bool,
     pub prediction: MonitorPrediction,
     /// Danger when the predicted time to collision along the plan falls below this, seconds.
     pub ttc_threshold: f64,
@@ -211,7 +215,7 @@ impl Default for PlannerConfig {
 }
 impl Default for MonitorConfig {
     fn default() -> Self {
-        Self { prediction: MonitorPrediction::Cmp, ttc_threshold: 1.0, horizon: 3.0, min_remaining: 3.0, offroad_margin: 0.3 }
+        Self { enabled: true, prediction: MonitorPrediction::Cmp, ttc_threshold: 1.0, horizon: 3.0, min_remaining: 3.0, offroad_margin: 0.3 }
     }
 }
 impl Default for DeadlineConfig {

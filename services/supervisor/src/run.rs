@@ -77,7 +77,7 @@ pub fn run(cfg: &Config, spawn: &SpawnConfig, shutdown: Shutdown) -> Result<RunR
         cfg.watchdog.clone(),
     );
     let mut workers = vec![WorkerKind::Encoder, WorkerKind::Planner];
-    if cfg.scheduling.mode == SchedulingMode::Adaptive {
+    if cfg.scheduling.mode == SchedulingMode::Adaptive && cfg.monitor.enabled {
         workers.push(WorkerKind::Monitor);
     }
     for &w in &workers {
@@ -258,7 +258,7 @@ impl Supervisor {
         if let Some(r) = reason {
             request = Some(self.request(&mut h, r)?);
         }
-        if self.cfg.scheduling.mode == SchedulingMode::Adaptive {
+        if self.cfg.scheduling.mode == SchedulingMode::Adaptive && self.cfg.monitor.enabled {
             let v = receive_matching(&self.ports.verdict, deadline(self.cfg.deadline.verdict_ms), |v, _| v.snapshot_seq.cmp(&h.seq))?;
             let verdict = v.as_ref().map(|s| *s.payload());
             if let Some(s) = &v {

@@ -30,6 +30,8 @@ pub struct SchedulerConfig {
     pub max_heading_deviation: f32,
     pub min_remaining_ns: i64,
     pub max_unconfirmed_ns: i64,
+    /// Adaptive scheduling without the monitor: nothing confirms a plan, none is required.
+    pub unmonitored: bool,
     pub comfort_decel: f32,
     pub emergency_decel: f32,
     pub emergency_ttc: f32,
@@ -46,6 +48,7 @@ impl From<&Config> for SchedulerConfig {
             max_heading_deviation: c.scheduling.max_heading_deviation as f32,
             min_remaining_ns: time::secs_to_ns(c.monitor.min_remaining),
             max_unconfirmed_ns: c.fallback.max_unconfirmed_ms as i64 * 1_000_000,
+            unmonitored: c.scheduling.mode == SchedulingMode::Adaptive && !c.monitor.enabled,
             comfort_decel: c.fallback.comfort_decel as f32,
             emergency_decel: c.fallback.emergency_decel as f32,
             emergency_ttc: c.fallback.emergency_ttc as f32,
@@ -271,7 +274,7 @@ impl Scheduler {
     fn keep_or_fall_back(&mut self, now_ns: i64, ego: &Ego, reason: PlanReason) {
         if let Some(p) = self.plan {
             let remaining = self.active.end_ns() - now_ns;
-            let confirmed = now_ns - p.confirmed_ns <= self.cfg.max_unconfirmed_ns;
+            let confirmed = self.cfg.unmonitored || now_ns - p.confirmed_ns <= self.cfg.max_unconfirmed_ns;
             let safe = self.danger_ttc >= vigil_safety::ttc::NEVER || reason != PlanReason::Safety;
             if self.fallback.is_none() && remaining >= self.cfg.min_remaining_ns && confirmed && safe {
                 return; // keep the current plan

@@ -107,10 +107,20 @@ enum Command {
         #[command(flatten)]
         args: vigil_fault::cli::FaultArgs,
     },
-    /// The paper's ablations on a suite.
-    Ablation(ConfigArgs),
+    /// The paper's ablations on a suite, through the real stack (Markdown tables and a plot).
+    Ablation {
+        #[command(flatten)]
+        cfg: ConfigArgs,
+        #[command(flatten)]
+        args: vigil_sim::ablation::AblationArgs,
+    },
     /// Run CommonRoad 2020a scenes closed loop through the stack.
-    Commonroad(ConfigArgs),
+    Commonroad {
+        #[command(flatten)]
+        cfg: ConfigArgs,
+        #[command(flatten)]
+        args: vigil_commonroad::cli::CommonroadArgs,
+    },
 }
 
 fn not_built(name: &str, issue: &str) -> Result<()> {
@@ -180,13 +190,13 @@ fn dispatch(cmd: Command) -> Result<()> {
             let config = cfg.load("fault")?;
             vigil_fault::cli::fault(&config, &cfg.source(), &args)
         }
-        Command::Ablation(c) => {
-            let _cfg = c.load("ablation")?;
-            not_built("ablation", "Evaluation")
+        Command::Ablation { cfg, args } => {
+            let config = cfg.load("ablation")?;
+            vigil_sim::ablation::ablation(&config, &cfg.source(), &args)
         }
-        Command::Commonroad(c) => {
-            let _cfg = c.load("commonroad")?;
-            not_built("commonroad", "Evaluation")
+        Command::Commonroad { cfg, args } => {
+            let config = cfg.load("commonroad")?;
+            vigil_commonroad::cli::commonroad(&config, &cfg.source(), &args)
         }
     }
 }

@@ -102,11 +102,11 @@ pub struct DatasetArgs {
     pub jobs: usize,
 }
 
-fn progress(n: u64, what: &str) -> ProgressBar {
+pub(crate) fn progress(n: u64, what: &str) -> ProgressBar {
     let pb = ProgressBar::new(n);
     pb.set_style(
         ProgressStyle::with_template(&format!(
-            "{{spinner}} {what} [{{bar:40}}] {{pos}}/{{len}} {{elapsed_precise}} eta {{eta}}"
+            "{{spinner}} {what} [{{bar:40}}] {{pos}}/{{len}} {{elapsed_precise}} eta {{eta}} {{msg}}"
         ))
         .unwrap()
         .progress_chars("=> "),
@@ -115,7 +115,7 @@ fn progress(n: u64, what: &str) -> ProgressBar {
 }
 
 /// Which suite entries a run covers.
-fn select(suite: &Suite, types: &[String], limit: Option<usize>) -> Result<Vec<usize>> {
+pub(crate) fn select(suite: &Suite, types: &[String], limit: Option<usize>) -> Result<Vec<usize>> {
     let mut filter = vec![];
     for t in types {
         let Some(k) = ScenarioType::from_name(t) else {
@@ -313,6 +313,8 @@ fn run_one(
         seed: scn.seed,
         index: scn.index,
         metrics: m,
+        monitor_ade_m: rec.prediction_error().map(|e| e.0),
+        monitor_fde_m: rec.prediction_error().and_then(|e| e.1),
     })
 }
 

@@ -34,3 +34,4 @@ pub mod tracker;
 pub mod traffic;
 pub mod world;
 pub mod vigil;
+pub mod ablation;

@@ -40,6 +40,9 @@ pub struct PlanOutput {
     pub predictions: Vec<Vec<[f32; 2]>>,
     /// `vigil_interfaces::events` bits of this tick (e.g. `REPLANNED`, `FALLBACK`).
     pub events: u16,
+    /// The safety monitor's predictions made this tick, by agent id (scene frame, steps
+    /// 1..=HORIZON): what the prediction error of the monitor is measured on.
+    pub monitor_predictions: Vec<(u32, Vec<[f32; 2]>)>,
 }
 
 impl PlanOutput {
@@ -50,6 +53,7 @@ impl PlanOutput {
             candidates: vec![],
             predictions: vec![],
             events: 0,
+            monitor_predictions: vec![],
         }
     }
 }

@@ -17,6 +17,12 @@ pub struct ScenarioReport {
     pub index: u32,
     #[serde(flatten)]
     pub metrics: ScenarioMetrics,
+    /// Displacement error of the safety monitor's predictions against what the agents did
+    /// (mean over predicted steps; final at the horizon), metres; absent without a monitor.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub monitor_ade_m: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub monitor_fde_m: Option<f64>,
 }
 
 /// Averages over a group of scenarios, ×100.

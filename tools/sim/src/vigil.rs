@@ -93,10 +93,18 @@ impl Planner for VigilPlanner {
             self.last_candidates = c;
         }
         let mut preds = None;
+        let mut monitor_predictions = vec![];
         self.client.drain_verdicts(|v| {
             if v.snapshot_seq == header.seq {
                 let n = (v.predictions.num_agents as usize).min(MAX_SV);
                 preds = Some(v.predictions.xy[..n].iter().map(|p| p.to_vec()).collect::<Vec<_>>());
+                // Slot indices of the scene's agents, as ids the world knows.
+                for j in 0..n {
+                    let slot = v.predictions.agent_index[j] as usize;
+                    if slot < scene.num_agents as usize {
+                        monitor_predictions.push((scene.agents[slot].id, v.predictions.xy[j].to_vec()));
+                    }
+                }
             }
         })?;
         if let Some(p) = preds {
@@ -109,6 +117,7 @@ impl Planner for VigilPlanner {
         }
         out.candidates = self.last_candidates.clone();
         out.predictions = self.last_predictions.clone();
+        out.monitor_predictions = monitor_predictions;
         Ok(out)
     }
 

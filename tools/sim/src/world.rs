@@ -43,6 +43,40 @@ pub struct RunRecord {
     pub plans: Vec<(usize, Vec<[f32; 2]>)>,
     /// `events` bits of each tick's plan.
     pub events: Vec<u16>,
+    /// The monitor's predictions every second, `(tick, [(agent id, xy)])`.
+    pub predictions: Vec<(usize, Vec<(u32, Vec<[f32; 2]>)>)>,
+}
+
+impl RunRecord {
+    /// Mean displacement error of the recorded monitor predictions against what the agents
+    /// then did in this run (their positions in `frames`), over every predicted step that the
+    /// run covers; and the final displacement error at the horizon's end where the run reaches
+    /// it. `None` without predictions.
+    pub fn prediction_error(&self) -> Option<(f64, Option<f64>)> {
+        let (mut ade, mut n) = (0.0, 0usize);
+        let (mut fde, mut nf) = (0.0, 0usize);
+        for (tick, preds) in &self.predictions {
+            for (id, xy) in preds {
+                let (mut sum, mut m) = (0.0, 0usize);
+                for (t, p) in xy.iter().enumerate() {
+                    let Some(f) = self.frames.get(tick + 1 + t) else { break };
+                    let Some(a) = f.iter().find(|a| a.id == *id) else { break };
+                    let d = ((a.x - p[0] as f64).powi(2) + (a.y - p[1] as f64).powi(2)).sqrt();
+                    sum += d;
+                    m += 1;
+                    if t + 1 == xy.len() {
+                        fde += d;
+                        nf += 1;
+                    }
+                }
+                if m > 0 {
+                    ade += sum / m as f64;
+                    n += 1;
+                }
+            }
+        }
+        (n > 0).then(|| (ade / n as f64, (nf > 0).then(|| fde / nf as f64)))
+    }
 }
 
 /// A closed-loop run failed.
@@ -109,6 +143,7 @@ pub fn run(
         frames: vec![],
         plans: vec![],
         events: vec![],
+        predictions: vec![],
     };
     for k in 0..=scn.ticks {
         let i = w0 + k;
@@ -167,6 +202,9 @@ pub fn run(
                 .push((k, pts.iter().map(|p| [p.x as f32, p.y as f32]).collect()));
         }
         rec.events.push(out.events);
+        if k % 10 == 0 && !out.monitor_predictions.is_empty() {
+            rec.predictions.push((k, out.monitor_predictions));
+        }
         let t_rel = ns_to_secs(header.scene_time_ns - out.trajectory.t0_ns);
         let next = tracker.step(&ego, &pts, t_rel, DT);
         let next_frame = match &mut reactive {
