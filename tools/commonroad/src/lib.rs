@@ -19,8 +19,13 @@
 //! Modules: [`xml`] reads the file into the typed [`model`]; [`timestep`] checks the header's
 //! time step against the recorded motion; [`map`] builds centre lines, the lanelet graph,
 //! routes and the goal test; [`scene`] builds scenes and recorded futures; [`scenario`] holds
-//! them together.
+//! them together. [`closed_loop`] drives a file's planning problem through the real stack,
+//! [`eval`] measures the run (collisions, drivable area, progress, comfort, TTC, prediction
+//! error), and [`cli`] is `vigil commonroad`.
 
+pub mod cli;
+pub mod closed_loop;
+pub mod eval;
 pub mod geom;
 pub mod map;
 pub mod model;

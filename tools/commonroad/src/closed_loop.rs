@@ -1,0 +1,388 @@
+//! A CommonRoad planning problem driven closed loop through the real service stack.
+//!
+//! `vigil run` is started under its own IPC prefix and driven in lockstep, as `vigil sim
+//! --planner vigil` drives it: every 0.1 s tick the scene of the current scene time is built
+//! from the file ([`crate::scene_into_at_time`]: recorded vehicles replayed, the ego's own
+//! driven history), published, and the stack's `ActiveTrajectory` for that tick is tracked by
+//! the simulator's tracker on its kinematic bicycle (`vigil_sim::tracker`) for one tick. The
+//! run ends when the goal is reached, when the goal's time interval is over, or when the
+//! recording ends (the replayed vehicles would vanish), whichever comes first.
+//!
+//! Besides the closed loop, every `prediction_every` ticks the network runs in-process on the
+//! very scene the stack got, because the stack publishes only each SV's most confident mode
+//! and minADE/minFDE need all `MODES`. Its most confident modes are checked against the stack's
+//! `Plan` of the same tick (`StackCheck`), which shows the in-process features are built
+//! the way the encoder builds them.
+
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+use serde::Serialize;
+use thiserror::Error;
+use vigil_interfaces::*;
+use vigil_model::features::{Scratch, build_into};
+use vigil_model::{Decoded, Model, Workspace};
+use vigil_sim::metrics::ComfortExtremes;
+use vigil_sim::tracker::{Tracker, from_trajectory};
+use vigil_sim::vigil::StackSpec;
+use vigil_supervisor::client::{ClientError, StackClient, StackProcess};
+use vigil_supervisor::report::RunReport;
+
+use crate::eval::{self, Contact, Offroad, PredictionError, Progress, Tick};
+use crate::map::{GoalProbe, RouteError};
+use crate::scenario::{Scenario, Task};
+use crate::scene::{BuildError, EgoState, initial_history, obstacle_states_at_time, recorded_future_at_time, scene_into_at_time};
+use crate::xml::ReadError;
+
+/// Why a file could not be run. Every variant names the file.
+#[derive(Debug, Error)]
+pub enum ClosedLoopError {
+    #[error("{file}: {source}")]
+    Read { file: PathBuf, source: ReadError },
+    #[error("{file}: {source}")]
+    Route { file: PathBuf, source: RouteError },
+    #[error("{file}: tick {tick}: {source}")]
+    Scene { file: PathBuf, tick: usize, source: BuildError },
+    #[error("{file}: starting the stack under prefix {prefix}: {source}")]
+    StackStart { file: PathBuf, prefix: String, source: ClientError },
+    #[error("{file}: tick {tick}: the stack failed: {source}")]
+    Stack { file: PathBuf, tick: usize, source: ClientError },
+    #[error("{file}: tick {tick}: the stack answered with an empty trajectory")]
+    EmptyTrajectory { file: PathBuf, tick: usize },
+}
+
+/// A file read and its task prepared: everything that can be wrong with the file itself is
+/// found here, before a stack is started for it.
+pub struct Prepared {
+    pub file: PathBuf,
+    pub scenario: Scenario,
+    pub task: Task,
+}
+
+/// Reads `file` and prepares its first planning problem.
+pub fn prepare(file: &Path) -> Result<Prepared, ClosedLoopError> {
+    let scenario = Scenario::load(file).map_err(|source| ClosedLoopError::Read { file: file.to_path_buf(), source })?;
+    let task = scenario.first_task().map_err(|source| ClosedLoopError::Route { file: file.to_path_buf(), source })?;
+    Ok(Prepared { file: file.to_path_buf(), scenario, task })
+}
+
+/// How to run.
+#[derive(Debug, Clone)]
+pub struct Options {
+    /// Ticks between open-loop prediction samples (10 = every second).
+    pub prediction_every: usize,
+    /// `SceneInput::episode` of the run.
+    pub episode: u32,
+}
+
+impl Default for Options {
+    fn default() -> Self {
+        Self { prediction_every: 10, episode: 0 }
+    }
+}
+
+/// Why a run ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Stop {
+    GoalReached,
+    /// The last goal time interval is over.
+    GoalTimeOver,
+    /// No vehicle is recorded any more.
+    RecordingEnded,
+}
+
+impl Stop {
+    pub fn name(self) -> &'static str {
+        match self {
+            Stop::GoalReached => "goal",
+            Stop::GoalTimeOver => "goal-time",
+            Stop::RecordingEnded => "recording",
+        }
+    }
+}
+
+/// The in-process network's most confident SV modes against the stack's `Plan` of the same
+/// scene: they agree when the features are built as the encoder builds them.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize)]
+pub struct StackCheck {
+    /// Plans compared (sampled ticks on which the stack also planned).
+    pub plans: usize,
+    /// SV paths compared.
+    pub paths: usize,
+    /// SVs the stack predicted that the in-process run did not decode (should be 0).
+    pub missing: usize,
+    /// Largest distance between the two at any step, metres.
+    pub max_deviation_m: f64,
+}
+
+/// Everything measured on one file.
+#[derive(Debug, Clone, Serialize)]
+pub struct FileReport {
+    pub file: PathBuf,
+    pub benchmark_id: String,
+    pub planning_problem: u32,
+    pub route: Vec<u32>,
+    /// The file's effective time step, seconds.
+    pub time_step_s: f64,
+    /// Ticks recorded, the initial state included.
+    pub ticks: usize,
+    pub duration_s: f64,
+    pub stop: Stop,
+    pub goal_reached: bool,
+    /// Seconds after the start at which the goal was reached.
+    pub goal_reached_s: Option<f64>,
+    pub collision: bool,
+    pub at_fault_collision: bool,
+    pub collisions: Vec<Contact>,
+    pub offroad: Offroad,
+    pub progress: Progress,
+    pub comfortable: bool,
+    pub comfort: ComfortExtremes,
+    /// Largest |longitudinal acceleration|, m/s².
+    pub max_abs_accel: f64,
+    pub min_ttc_s: Option<f64>,
+    /// `min_ttc_s` at least nuPlan's bound (`vigil_sim::metrics::TTC_BOUND`).
+    pub ttc_within_bound: bool,
+    pub prediction: PredictionError,
+    pub stack_check: StackCheck,
+    /// What the stack did (replans, fallbacks, deadline misses), from its answers.
+    pub stack: RunReport,
+    pub wall_s: f64,
+    /// The driven ego states, one per tick (for plots and for looking into a run).
+    pub trajectory: Vec<EgoSample>,
+}
+
+/// The ego at one tick of the report.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct EgoSample {
+    /// Seconds after the start.
+    pub t: f64,
+    pub x: f64,
+    pub y: f64,
+    pub yaw: f64,
+    pub v: f64,
+    pub a: f64,
+}
+
+/// Converts between this crate's ego state and the simulator's (same fields).
+pub fn to_sim(e: &EgoState) -> vigil_sim::agent::EgoState {
+    vigil_sim::agent::EgoState { x: e.x, y: e.y, yaw: e.yaw, v: e.v, a: e.a, steer: e.steer }
+}
+
+fn from_sim(e: &vigil_sim::agent::EgoState) -> EgoState {
+    EgoState { x: e.x, y: e.y, yaw: e.yaw, v: e.v, a: e.a, steer: e.steer }
+}
+
+/// The network run in-process, with every buffer allocated once.
+pub struct Predictor<'m> {
+    model: &'m Model,
+    ws: Workspace,
+    scratch: Scratch,
+    input: Box<ModelInput>,
+    features: Box<[f32; SNAPSHOT_FEATURES]>,
+    decoded: Box<Decoded>,
+}
+
+impl<'m> Predictor<'m> {
+    pub fn new(model: &'m Model) -> Self {
+        Self {
+            model,
+            ws: Workspace::new(model),
+            scratch: Scratch::default(),
+            input: boxed_zeroed(),
+            features: boxed_zeroed(),
+            decoded: Decoded::boxed(),
+        }
+    }
+
+    /// Features, backbone and MPP decoder on `scene`, as encoder and planner run them.
+    pub fn run(&mut self, scene: &SceneInput) -> (&ModelInput, &Decoded) {
+        build_into(scene, &mut self.input, &mut self.scratch);
+        self.model.backbone(&self.input, &mut self.ws, &mut self.features);
+        self.model.decode_mpp(&self.input, &self.features, &mut self.ws, &mut self.decoded);
+        (&self.input, &self.decoded)
+    }
+}
+
+/// A `vigil run` child in lockstep. Stopped when dropped.
+struct Stack {
+    client: StackClient,
+    process: StackProcess,
+    timeout: Duration,
+}
+
+impl Stack {
+    fn start(spec: &StackSpec) -> Result<Self, ClientError> {
+        let client = StackClient::connect(&spec.prefix, "commonroad")?;
+        let mut process = StackProcess::spawn(&spec.exe, &spec.config, &spec.overrides, &spec.prefix, None)?;
+        client.wait_ready(Duration::from_secs(60), Some(&mut process))?;
+        Ok(Self { client, process, timeout: spec.tick_timeout })
+    }
+}
+
+impl Drop for Stack {
+    fn drop(&mut self) {
+        self.process.stop(Duration::from_secs(10));
+    }
+}
+
+/// The time step of the file that is in effect at scene time `t_ns` (a step's state holds
+/// until the next step).
+fn step_at(scn: &Scenario, t_ns: i64) -> u32 {
+    (t_ns as f64 * 1e-9 / scn.dt() + 1e-6).floor().clamp(0.0, u32::MAX as f64) as u32
+}
+
+/// Runs a prepared file closed loop through a stack started from `spec`, with `model` (the
+/// stack's model) in-process for the prediction error.
+pub fn run(p: &Prepared, spec: &StackSpec, model: &Model, opts: &Options) -> Result<FileReport, ClosedLoopError> {
+    let _span = tracing::info_span!("commonroad", file = %p.file.display()).entered();
+    let wall = Instant::now();
+    let (scn, task) = (&p.scenario, &p.task);
+    let file = || p.file.clone();
+    let t0 = scn.time_ns(task.problem.initial.step as usize);
+    let goal_end = task.problem.goals.iter().map(|g| g.time.end).max().unwrap_or(0);
+    let t_goal_end = scn.time_ns(goal_end as usize);
+    let t_rec_end = scn.time_ns(scn.last_step() as usize);
+    let (t_end, end_reason) =
+        if t_goal_end <= t_rec_end { (t_goal_end, Stop::GoalTimeOver) } else { (t_rec_end, Stop::RecordingEnded) };
+
+    let stack = Stack::start(spec).map_err(|source| ClosedLoopError::StackStart { file: file(), prefix: spec.prefix.clone(), source })?;
+    tracing::debug!(prefix = %spec.prefix, "stack ready");
+    let tracker = Tracker::new(vigil_sim::agent::EgoShape { length: task.ego.length, width: task.ego.width, wheelbase: task.ego.wheelbase });
+    let statics = eval::static_obstacles(scn);
+    let mut predictor = Predictor::new(model);
+    let mut hist = initial_history(&task.problem);
+    let mut scene: Box<SceneInput> = boxed_zeroed();
+    let mut ticks: Vec<Tick> = vec![];
+    let mut prediction = PredictionError::default();
+    let mut check = StackCheck::default();
+    // The sampled tick's most confident SV paths, by index into `scene.agents`, until the
+    // stack's plan of that tick arrives.
+    let mut pending: Option<(u64, Vec<SvPath>)> = None;
+    let mut report = RunReport::default();
+    let mut goal_reached_s = None;
+    let every = opts.prediction_every.max(1);
+
+    let stop = loop {
+        let k = ticks.len();
+        let t = t0 + k as i64 * DT_NS;
+        let ego = *hist.last().expect("the history starts non-empty");
+        let mut others = obstacle_states_at_time(scn, t);
+        others.extend_from_slice(&statics);
+        ticks.push(Tick { t_ns: t, ego, others });
+        let probe = GoalProbe { position: [ego.x, ego.y], orientation: ego.yaw, velocity: ego.v, step: step_at(scn, t) };
+        if scn.map.goal_reached(&task.problem, &probe) {
+            goal_reached_s = Some((t - t0) as f64 * 1e-9);
+            break Stop::GoalReached;
+        }
+        if t + DT_NS > t_end {
+            break end_reason;
+        }
+
+        scene_into_at_time(scn, task, t, &hist, opts.episode, &mut scene)
+            .map_err(|source| ClosedLoopError::Scene { file: file(), tick: k, source })?;
+        let header = Header::new(k as u64, t);
+        if k.is_multiple_of(every) {
+            let (input, decoded) = predictor.run(&scene);
+            let futures = recorded_future_at_time(scn, t, HORIZON);
+            prediction.add(&eval::sv_errors(input, decoded, &futures));
+            let mut best = Vec::with_capacity(input.num_agents as usize);
+            for slot in 1..input.num_agents as usize {
+                let mut path = [[0.0f32; 2]; HORIZON];
+                decoded.scene_path(input, slot, decoded.best_mode(slot), &mut path);
+                best.push((input.agent_index[slot], path));
+            }
+            pending = Some((header.seq, best));
+        }
+
+        let stack_err = |source| ClosedLoopError::Stack { file: file(), tick: k, source };
+        let answer = stack.client.step(&header, &scene, stack.timeout).map_err(stack_err)?;
+        let active = *answer.payload();
+        drop(answer);
+        report.observe(&active);
+        stack
+            .client
+            .drain_plans(|plan| {
+                if let Some((_, paths)) = pending.as_ref().filter(|(seq, _)| plan.snapshot_seq == *seq) {
+                    compare(plan, paths, &mut check);
+                }
+            })
+            .map_err(stack_err)?;
+        stack.client.drain_verdicts(|_| {}).map_err(stack_err)?;
+
+        let pts = from_trajectory(&active.trajectory);
+        if pts.is_empty() {
+            return Err(ClosedLoopError::EmptyTrajectory { file: file(), tick: k });
+        }
+        let t_rel = time::ns_to_secs(header.scene_time_ns - active.trajectory.t0_ns);
+        let next = tracker.step(&to_sim(&ego), &pts, t_rel, eval::DT_S);
+        hist.push(from_sim(&next));
+    };
+    drop(stack);
+
+    let collisions = eval::collisions(&ticks, &task.ego);
+    let (comfortable, comfort) = eval::comfort(&ticks);
+    let min_ttc_s = eval::min_ttc(&ticks, &task.ego);
+    let r = FileReport {
+        file: p.file.clone(),
+        benchmark_id: scn.name().to_string(),
+        planning_problem: task.problem.id,
+        route: task.route.lanes.clone(),
+        time_step_s: scn.dt(),
+        ticks: ticks.len(),
+        duration_s: (ticks.len().saturating_sub(1)) as f64 * eval::DT_S,
+        stop,
+        goal_reached: stop == Stop::GoalReached,
+        goal_reached_s,
+        collision: !collisions.is_empty(),
+        at_fault_collision: collisions.iter().any(|c| c.at_fault),
+        collisions,
+        offroad: eval::offroad(&scn.map, &ticks, &task.ego),
+        progress: eval::progress(&scn.map, &task.route, &ticks),
+        comfortable,
+        max_abs_accel: comfort.max_lon_accel.abs().max(comfort.min_lon_accel.abs()),
+        comfort,
+        min_ttc_s,
+        ttc_within_bound: min_ttc_s.is_none_or(|t| t >= vigil_sim::metrics::TTC_BOUND),
+        prediction,
+        stack_check: check,
+        stack: report,
+        wall_s: wall.elapsed().as_secs_f64(),
+        trajectory: ticks
+            .iter()
+            .map(|t| EgoSample { t: (t.t_ns - t0) as f64 * 1e-9, x: t.ego.x, y: t.ego.y, yaw: t.ego.yaw, v: t.ego.v, a: t.ego.a })
+            .collect(),
+    };
+    tracing::info!(
+        ticks = r.ticks,
+        stop = r.stop.name(),
+        collision = r.collision,
+        offroad = r.offroad.offroad,
+        min_ade = ?r.prediction.min_ade_m,
+        "closed loop done in {:.1} s",
+        r.wall_s
+    );
+    Ok(r)
+}
+
+/// An SV's most confident predicted path, by its index into `scene.agents`.
+type SvPath = (i32, [[f32; 2]; HORIZON]);
+
+/// Compares the stack's plan predictions with the in-process most confident paths.
+fn compare(plan: &Plan, paths: &[SvPath], check: &mut StackCheck) {
+    check.plans += 1;
+    let n = (plan.predictions.num_agents as usize).min(MAX_SV);
+    for j in 0..n {
+        let idx = plan.predictions.agent_index[j];
+        let Some((_, mine)) = paths.iter().find(|(i, _)| *i == idx) else {
+            check.missing += 1;
+            continue;
+        };
+        check.paths += 1;
+        for (a, b) in plan.predictions.xy[j].iter().zip(mine) {
+            let d = ((a[0] - b[0]) as f64).hypot((a[1] - b[1]) as f64);
+            check.max_deviation_m = check.max_deviation_m.max(d);
+        }
+    }
+}
