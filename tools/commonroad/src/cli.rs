@@ -33,7 +33,8 @@ pub struct CommonroadArgs {
     /// 2 s (as `vigil sim` does), so a loaded machine cannot change the result.
     #[arg(long)]
     pub keep_deadlines: bool,
-    /// Seconds between the open-loop prediction samples (minADE/minFDE).
+    /// Seconds between the open-loop prediction samples (minADE/minFDE), which start 2 s
+    /// into the recording (once the network has a full history of every vehicle).
     #[arg(long, default_value_t = 1.0, value_name = "S")]
     pub prediction_every: f64,
 }

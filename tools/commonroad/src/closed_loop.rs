@@ -10,7 +10,10 @@
 //!
 //! Besides the closed loop, every `prediction_every` ticks the network runs in-process on the
 //! very scene the stack got, because the stack publishes only each SV's most confident mode
-//! and minADE/minFDE need all `MODES`. Its most confident modes are checked against the stack's
+//! and minADE/minFDE need all `MODES`. Sampling starts once the recording has run for the
+//! 2 s of history the network takes in ([`PREDICTION_WARMUP_NS`]): before that every SV's
+//! history is cut short by the start of the recording, not by the SV, and both the network and
+//! the constant-velocity yardstick would be judged on inputs no deployment would give them. Its most confident modes are checked against the stack's
 //! `Plan` of the same tick (`StackCheck`), which shows the in-process features are built
 //! the way the encoder builds them.
 
@@ -33,6 +36,9 @@ use crate::map::{GoalProbe, RouteError};
 use crate::scenario::{Scenario, Task};
 use crate::scene::{BuildError, EgoState, initial_history, obstacle_states_at_time, recorded_future_at_time, scene_into_at_time};
 use crate::xml::ReadError;
+
+/// Recording time before the first prediction sample: the network's history, 2 s.
+pub const PREDICTION_WARMUP_NS: i64 = (HISTORY as i64 - 1) * DT_NS;
 
 /// Why a file could not be run. Every variant names the file.
 #[derive(Debug, Error)]
@@ -263,6 +269,8 @@ pub fn run(p: &Prepared, spec: &StackSpec, model: &Model, opts: &Options) -> Res
     let mut report = RunReport::default();
     let mut goal_reached_s = None;
     let every = opts.prediction_every.max(1);
+    let recording_start = scn.file.dynamic_obstacles.iter().map(|o| o.first_step()).min().unwrap_or(0);
+    let first_sample = scn.time_ns(recording_start as usize) + PREDICTION_WARMUP_NS;
 
     let stop = loop {
         let k = ticks.len();
@@ -283,7 +291,7 @@ pub fn run(p: &Prepared, spec: &StackSpec, model: &Model, opts: &Options) -> Res
         scene_into_at_time(scn, task, t, &hist, opts.episode, &mut scene)
             .map_err(|source| ClosedLoopError::Scene { file: file(), tick: k, source })?;
         let header = Header::new(k as u64, t);
-        if k.is_multiple_of(every) {
+        if k.is_multiple_of(every) && t >= first_sample {
             let (input, decoded) = predictor.run(&scene);
             let futures = recorded_future_at_time(scn, t, HORIZON);
             prediction.add(&eval::sv_errors(input, decoded, &futures));
