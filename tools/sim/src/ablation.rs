@@ -183,7 +183,9 @@ pub fn ablation(cfg: &Config, src: &ConfigSource, args: &AblationArgs) -> Result
     let lockstep: Vec<String> = LOCKSTEP_DEADLINES.iter().map(|s| s.to_string()).collect();
     for (k, (v, mode)) in runs.iter().enumerate() {
         pb.set_message(format!("{} {}", v.label(), mode.tag()));
-        pb.println(format!("run {}/{}: {} ({})", k + 1, runs.len(), v.label(), mode.tag().to_uppercase()));
+        let line = format!("run {}/{}: {} ({}) at {:.0} s", k + 1, runs.len(), v.label(), mode.tag().to_uppercase(), t0.elapsed().as_secs_f64());
+        // Without a terminal the bar is hidden: progress goes to stderr as lines instead.
+        if pb.is_hidden() { eprintln!("{line}") } else { pb.println(line) }
         let choice = if v.planner == "vigil" {
             let mut o = lockstep.clone();
             o.extend(v.overrides());

@@ -68,6 +68,10 @@ pub struct SimArgs {
     /// Worker threads (with `--planner vigil`: one stack per job).
     #[arg(long, default_value_t = 1)]
     pub jobs: usize,
+    /// Write an HTML report (summary tables, per-scenario frame strips with the plan, the
+    /// monitor's predictions and the replan events) into DIR/index.html.
+    #[arg(long, value_name = "DIR")]
+    pub html: Option<PathBuf>,
     /// Check every scene with the wire contract's validation.
     #[arg(long)]
     pub validate: bool,
@@ -203,6 +207,22 @@ pub fn run_suite(
     plots: Option<&Path>,
     pb: Option<&ProgressBar>,
 ) -> Result<(Report, Vec<(String, u64)>)> {
+    run_suite_html(suite, selected, choice, mode, jobs, validate, plots, None, pb)
+}
+
+/// [`run_suite`], also drawing the HTML report's frames into `html` (see [`crate::html`]).
+#[allow(clippy::too_many_arguments)]
+pub fn run_suite_html(
+    suite: &Suite,
+    selected: &[usize],
+    choice: &PlannerChoice,
+    mode: AgentMode,
+    jobs: usize,
+    validate: bool,
+    plots: Option<&Path>,
+    html: Option<&Path>,
+    pb: Option<&ProgressBar>,
+) -> Result<(Report, Vec<(String, u64)>)> {
     if let Some(dir) = plots {
         std::fs::create_dir_all(dir)
             .with_context(|| format!("creating the plot directory {}", dir.display()))?;
@@ -216,7 +236,7 @@ pub fn run_suite(
             let p = p.as_mut().map_err(|e| anyhow::anyhow!("starting the planner: {e}"))?;
             let idx = selected[k];
             guarded(&suite.entries[idx], || {
-                run_one(suite, idx, p, mode, validate, plots, pb)
+                run_one(suite, idx, p, mode, validate, plots, html, pb)
             })
         },
         |p| p.map(|p| p.counters()).unwrap_or_default(),
@@ -259,6 +279,36 @@ fn guarded<R>(e: &crate::suite::Entry, f: impl FnOnce() -> Result<R>) -> Result<
     }
 }
 
+/// Frames every 3 s and the event ticks of one run, for the HTML report in `dir`.
+fn html_frames(dir: &Path, idx: usize, scn: &crate::scenario::Scenario, rec: &crate::world::RunRecord) -> Result<crate::html::Timeline> {
+    use vigil_interfaces::events;
+    let frames_dir = dir.join("frames");
+    std::fs::create_dir_all(&frames_dir).with_context(|| format!("creating {}", frames_dir.display()))?;
+    let mut tl = crate::html::Timeline { ticks: rec.events.len(), ..Default::default() };
+    for (k, &e) in rec.events.iter().enumerate() {
+        if e & events::REPLANNED != 0 {
+            tl.replans.push(k);
+        }
+        if e & events::FALLBACK != 0 {
+            tl.fallbacks.push(k);
+        }
+        if e & events::DANGER != 0 {
+            tl.dangers.push(k);
+        }
+    }
+    let last = rec.events.len().saturating_sub(1) / 10 * 10;
+    let mut ticks: Vec<usize> = (0..=last).step_by(30).collect();
+    if ticks.last() != Some(&last) {
+        ticks.push(last);
+    }
+    for t in ticks {
+        let name = format!("frames/{idx:04}_{t:03}.png");
+        crate::plot::draw_frame(&dir.join(&name), scn, rec, t, 260)?;
+        tl.frames.push((t, name));
+    }
+    Ok(tl)
+}
+
 #[allow(clippy::too_many_arguments)]
 fn run_one(
     suite: &Suite,
@@ -267,6 +317,7 @@ fn run_one(
     mode: AgentMode,
     validate: bool,
     plots: Option<&Path>,
+    html: Option<&Path>,
     pb: Option<&ProgressBar>,
 ) -> Result<ScenarioReport> {
     let scn = suite.scenario(idx)?;
@@ -303,6 +354,10 @@ fn run_one(
             tracing::warn!("{e}");
         }
     }
+    let timeline = match html {
+        Some(dir) => Some(html_frames(dir, idx, &scn, &rec)?),
+        None => None,
+    };
     if let Some(pb) = pb {
         pb.inc(1);
     }
@@ -315,6 +370,7 @@ fn run_one(
         metrics: m,
         monitor_ade_m: rec.prediction_error().map(|e| e.0),
         monitor_fde_m: rec.prediction_error().and_then(|e| e.1),
+        timeline,
     })
 }
 
@@ -346,7 +402,7 @@ pub fn sim(cfg: &Config, src: &ConfigSource, args: &SimArgs) -> Result<()> {
     };
     let pb = progress(selected.len() as u64, "scenarios");
     let t0 = Instant::now();
-    let (report, counters) = run_suite(
+    let (report, counters) = run_suite_html(
         &suite,
         &selected,
         &choice,
@@ -354,8 +410,14 @@ pub fn sim(cfg: &Config, src: &ConfigSource, args: &SimArgs) -> Result<()> {
         args.jobs,
         args.validate,
         args.plots.as_deref(),
+        args.html.as_deref(),
         Some(&pb),
     )?;
+    if let Some(dir) = &args.html {
+        let timelines: Vec<_> = report.scenarios.iter().map(|s| s.timeline.clone().unwrap_or_default()).collect();
+        crate::html::write(dir, &report, &counters, &timelines)?;
+        eprintln!("HTML report: {}", dir.join("index.html").display());
+    }
     pb.finish_and_clear();
     tracing::info!(
         seconds = t0.elapsed().as_secs_f64(),

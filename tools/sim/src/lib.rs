@@ -35,3 +35,4 @@ pub mod traffic;
 pub mod world;
 pub mod vigil;
 pub mod ablation;
+pub mod html;

@@ -23,6 +23,9 @@ pub struct ScenarioReport {
     pub monitor_ade_m: Option<f64>,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub monitor_fde_m: Option<f64>,
+    /// Events and frames for the HTML report (`--html`); not part of the JSON.
+    #[serde(skip)]
+    pub timeline: Option<crate::html::Timeline>,
 }
 
 /// Averages over a group of scenarios, ×100.
