@@ -159,15 +159,7 @@ impl Supervisor {
 
     /// Heartbeats, exits, restarts.
     fn watch(&mut self, node: &iceoryx2::node::Node<ipc::Service>) {
-        while let Ok(Some(s)) = self.ports.heartbeat.try_receive() {
-            let hb = *s.payload();
-            let t = beat_time(s.user_header());
-            drop(s);
-            if let Some(k) = self.children.on_heartbeat(&hb, t) {
-                tracing::info!(worker = k.name(), "worker ready");
-            }
-        }
-        self.ports.heartbeat.clear_events();
+        self.read_heartbeats();
         self.events.clear();
         let mut events = core::mem::take(&mut self.events);
         self.children.check(&mut events, || {
@@ -190,6 +182,19 @@ impl Supervisor {
             self.ports.request.update_connections();
         }
         self.events = events;
+    }
+
+    /// Record the heartbeats received since the last call.
+    fn read_heartbeats(&mut self) {
+        while let Ok(Some(s)) = self.ports.heartbeat.try_receive() {
+            let hb = *s.payload();
+            let t = beat_time(s.user_header());
+            drop(s);
+            if let Some(k) = self.children.on_heartbeat(&hb, t) {
+                tracing::info!(worker = k.name(), "worker ready");
+            }
+        }
+        self.ports.heartbeat.clear_events();
     }
 
     /// No scene for a while: keep the vehicle supplied with a stop.
@@ -296,6 +301,9 @@ impl Supervisor {
     /// A worker missed its output deadline: if it is also silent, it is stalled — killed now
     /// (and restarted by the watchdog), within one tick plus its deadline.
     fn deadline_miss(&mut self, kind: WorkerKind) {
+        // The beats sent while this tick waited must count: judged on the last beat read before
+        // the tick, any worker missing a deadline longer than two periods would look silent.
+        self.read_heartbeats();
         let mut ev = Vec::new();
         if self.children.on_deadline_miss(kind, &mut ev) {
             tracing::error!(worker = kind.name(), "worker missed its deadline and is silent: hung; killed");

@@ -1,9 +1,1376 @@
-//! Fault campaigns. (Built on the simulator's closed loop; see `run`.)
+//! Fault campaigns: the closed-loop suite through the real stack, in lockstep like
+//! `vigil sim --planner vigil`, with random faults of every kind injected at seeded random ticks.
+//!
+//! Each job runs its own `vigil run` (supervisor + encoder, planner, monitor as real processes)
+//! under its own prefix and drives it with the simulator's scenes. The campaign is the scene
+//! source, so it injects **input faults** by publishing a bad `SceneInput` instead of the real
+//! one for that tick (and then continuing), a flood of repeated scenes at 1 kHz before the
+//! tick, or by not publishing at all for a while (the world keeps moving; the vehicle follows
+//! whatever the stack publishes meanwhile). **Process faults** go through the injector on the
+//! stack's prefix: SIGKILL / SIGSTOP…SIGCONT of the worker's real PID (learnt from its
+//! heartbeats), or a `FaultCommand` the worker obeys on its own outputs (delay, drop, corrupt).
+//!
+//! Every `ActiveTrajectory` the stack publishes — answers to real ticks, answers to flood
+//! scenes, stops the supervisor publishes on its own while the source is silent — goes through
+//! the unsafe-trajectory [`Checker`] (non-finite, infeasible, starting away from the ego, older
+//! than the deadline). Answers to the tick being driven are judged against the ego's true
+//! state; any other answer against where the vehicle, following the last trajectory it was
+//! given, is at that answer's start time.
+//!
+//! From the injection on, ticks are released in real time (one per `t_safe` of wall time)
+//! until the fault is over and the stack has recovered (at most [`PACE_TICKS`] ticks), so that
+//! stall lengths, heartbeat timeouts, restart times and source silence mean the same in scene
+//! time as on a vehicle; the rest of the suite runs as fast as lockstep allows.
+//!
+//! # Detection
+//!
+//! A fault counts as **detected** when the supervisor says so in an `ActiveTrajectory`
+//! published after the injection (within the scenario):
+//!
+//! | kind | detected by |
+//! |---|---|
+//! | `kill W` | `WORKER_FAILED` or `WORKER_RESTARTED` (the watchdog saw the exit) |
+//! | `stall W` | `WORKER_FAILED` (hung: silent past the heartbeat timeout, or silent at a missed deadline) or W's deadline-miss bit |
+//! | `delay W`, `drop W` | W's deadline-miss bit, or `WORKER_FAILED` (a worker silent at its deadline is killed as hung) |
+//! | `corrupt W` | W's deadline-miss bit or `PLAN_INVALID` or `SCENE_REJECTED` (a corrupt snapshot's flag), or `WORKER_FAILED` |
+//! | `scene_nan`, `scene_backwards`, `scene_repeat`, `scene_over_capacity`, `scene_teleport` | `SCENE_REJECTED` on that tick's answer |
+//! | `scene_flood` | `SCENE_REJECTED` on an answer to a flood scene (they repeat the last scene's time) |
+//! | `source_stop` | a `FALLBACK` trajectory the supervisor published on its own while the source was silent |
+//!
+//! W's deadline-miss bit is `SNAPSHOT_DEADLINE_MISS` (encoder), `PLAN_DEADLINE_MISS` (planner)
+//! or `VERDICT_DEADLINE_MISS` (monitor). A planner fault is latent until the planner is asked
+//! for a plan (every `t_plan`, or on danger), so its detection time includes that wait.
+//!
+//! **Recovered**: after detection and after the fault is over (a stall's SIGCONT, the end of a
+//! flood or of a silence), the first answer to a real tick that comes from a plan
+//! (`TrajectorySource::Plan`) and carries no fault bit (no deadline miss, `PLAN_INVALID`,
+//! `SCENE_REJECTED`, `FALLBACK`, `WORKER_FAILED`, `WORKER_GIVEN_UP`), and — for process faults
+//! — once the target worker has sent a `Running` heartbeat since the fault ended (from a new
+//! PID after a kill). Times are wall milliseconds from the injection (= scene time while paced)
+//! and ticks.
 
-use anyhow::Result;
+use std::collections::BTreeMap;
+use std::path::PathBuf;
+use std::process::{Child, Command, Stdio};
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, Result, bail};
+use glam::Vec2;
+use indicatif::{ProgressBar, ProgressStyle};
+use serde::Serialize;
 use vigil_interfaces::config::Config;
+use vigil_interfaces::time::now_ns;
+use vigil_interfaces::*;
+use vigil_safety::kinematics::sample_at;
+use vigil_sim::agent::EgoShape;
+use vigil_sim::cli::ConfigSource;
+use vigil_sim::metrics::{MetricInput, evaluate};
+use vigil_sim::planner::{PlanOutput, Planner, WorldView};
+use vigil_sim::report::{Report, ScenarioReport};
+use vigil_sim::scenario::{ScenarioType, WARMUP_TICKS};
+use vigil_sim::suite::Suite;
+use vigil_sim::world::{AgentMode, RunOptions};
+use vigil_supervisor::client::{ClientError, StackClient};
+use vigil_supervisor::report::RunReport;
+
+use crate::inject::{FaultType, Injector, corrupt_scene, signal};
+use crate::safety::{Checker, Unsafe};
+
+/// Overrides of every campaign stack (on top of the config and its `--set`s).
+///
+/// Deadlines: 150 ms each (the shipped snapshot deadline) instead of the shipped 150/40/60 ms,
+/// because two stacks and the simulator share two cores here and a spurious miss would count
+/// as the detection of a fault (lockstep `vigil sim` uses 2 s; `vigil bench` measures
+/// latency). They stay well inside the shipped heartbeat timing (50 ms period, 300 ms
+/// timeout), which is kept: the planner waits up to `plan_ms` for a snapshot without beating. The restart limit is raised so that a campaign of
+/// hundreds of faults keeps measuring recovery instead of ending in a given-up worker (the
+/// limit itself is tested in `tests/faults.rs`); the backoff stays as shipped.
+pub const CAMPAIGN_OVERRIDES: &[&str] = &[
+    "deadline.snapshot_ms=150",
+    "deadline.verdict_ms=150",
+    "deadline.plan_ms=150",
+    "watchdog.restart_limit=1000",
+    "log.level=warn",
+];
+
+/// Ticks after the injection that are released in real time at most.
+pub const PACE_TICKS: usize = 100;
+/// First tick of a scenario a fault may hit.
+const FIRST_TICK: usize = 8;
+/// Ticks left after a fault's tick, at least, to see it detected and recovered.
+const WINDOW: usize = 40;
+/// Longest wait for the answer of one tick before it counts as unanswered.
+const TICK_TIMEOUT: Duration = Duration::from_secs(10);
+/// The workers process faults act on.
+pub const WORKERS: [WorkerKind; 3] = [WorkerKind::Encoder, WorkerKind::Planner, WorkerKind::Monitor];
+
+/// Event bits that mean something is wrong this tick.
+pub const FAULT_BITS: u16 = events::PLAN_DEADLINE_MISS
+    | events::VERDICT_DEADLINE_MISS
+    | events::SNAPSHOT_DEADLINE_MISS
+    | events::PLAN_INVALID
+    | events::FALLBACK
+    | events::SCENE_REJECTED
+    | events::WORKER_FAILED
+    | events::WORKER_GIVEN_UP;
+
+/// A row of the report: a fault kind, and for process faults the worker.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
+pub struct Row {
+    pub kind: FaultType,
+    pub target: Option<WorkerKind>,
+}
+
+impl Row {
+    /// Every row, in report order: 5 process kinds × 3 workers, then the 7 input kinds.
+    pub fn all() -> Vec<Row> {
+        let mut v = vec![];
+        for kind in [FaultType::Kill, FaultType::Stall, FaultType::Delay, FaultType::Drop, FaultType::Corrupt] {
+            for w in WORKERS {
+                v.push(Row { kind, target: Some(w) });
+            }
+        }
+        for kind in &FaultType::ALL[5..] {
+            v.push(Row { kind: *kind, target: None });
+        }
+        v
+    }
+
+    /// `kill encoder`, `scene_nan`, …
+    pub fn name(&self) -> String {
+        match self.target {
+            Some(w) => format!("{} {}", self.kind.name(), w.name()),
+            None => self.kind.name().to_string(),
+        }
+    }
+
+    /// The event bits that count as detection (see the module docs).
+    pub fn detect_mask(&self) -> u16 {
+        let miss = match self.target {
+            Some(WorkerKind::Encoder) => events::SNAPSHOT_DEADLINE_MISS,
+            Some(WorkerKind::Planner) => events::PLAN_DEADLINE_MISS,
+            Some(WorkerKind::Monitor) => events::VERDICT_DEADLINE_MISS,
+            _ => 0,
+        };
+        match self.kind {
+            FaultType::Kill => events::WORKER_FAILED | events::WORKER_RESTARTED,
+            FaultType::Stall | FaultType::Delay | FaultType::Drop => events::WORKER_FAILED | miss,
+            FaultType::Corrupt => {
+                events::WORKER_FAILED
+                    | miss
+                    | match self.target {
+                        Some(WorkerKind::Encoder) => events::SCENE_REJECTED,
+                        Some(WorkerKind::Planner) => events::PLAN_INVALID,
+                        _ => 0,
+                    }
+            }
+            FaultType::SourceStop => events::FALLBACK,
+            _ => events::SCENE_REJECTED,
+        }
+    }
+
+    fn is_process(&self) -> bool {
+        self.target.is_some()
+    }
+}
+
+impl Serialize for Row {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> std::result::Result<S::Ok, S::Error> {
+        s.serialize_str(&self.name())
+    }
+}
+
+/// One scheduled fault.
+#[derive(Debug, Clone, Serialize)]
+pub struct Fault {
+    pub id: usize,
+    pub row: Row,
+    /// Position of its scenario among the selected ones.
+    pub scenario: usize,
+    /// Scenario tick (0 = first tick after the warm-up) it is injected at.
+    pub tick: usize,
+    /// Stall length, output delay, flood length or silence, ms (0 when not used).
+    pub ms: u32,
+    /// Outputs a delay, drop or corrupt command applies to.
+    pub count: u32,
+}
+
+/// SplitMix64: the schedule's generator (own, so a schedule never changes with a crate).
+#[derive(Debug, Clone)]
+pub struct SplitMix(pub u64);
+
+impl SplitMix {
+    pub fn next_u64(&mut self) -> u64 {
+        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        z ^ (z >> 31)
+    }
+    /// Uniform in `0..n` (0 when `n` is 0).
+    pub fn below(&mut self, n: usize) -> usize {
+        if n == 0 { 0 } else { (self.next_u64() % n as u64) as usize }
+    }
+    /// Uniform in `lo..=hi`.
+    pub fn range(&mut self, lo: u32, hi: u32) -> u32 {
+        lo + self.below((hi - lo + 1) as usize) as u32
+    }
+    fn shuffle<T>(&mut self, v: &mut [T]) {
+        for i in (1..v.len()).rev() {
+            v.swap(i, self.below(i + 1));
+        }
+    }
+}
+
+/// Fault slots per scenario of `ticks` ticks and their length.
+fn slots(ticks: usize) -> (usize, usize) {
+    let usable = ticks.saturating_sub(FIRST_TICK);
+    let per = (usable / (WINDOW + 10)).max(1);
+    (per, usable / per)
+}
+
+/// `n` faults over `scenarios` scenarios of `ticks` ticks: kinds balanced over [`Row::all`]
+/// (each row ⌊n/22⌋ or ⌈n/22⌉ times) in seeded random order, each in its own slot (a scenario
+/// has `slots(ticks).0` of them, ≥ 50 ticks long), at a random tick leaving ≥ 40 ticks after it.
+pub fn schedule(n: usize, scenarios: usize, ticks: usize, seed: u64) -> Result<Vec<Fault>> {
+    if ticks < FIRST_TICK + WINDOW + 1 {
+        bail!("scenarios of {ticks} ticks are too short for a fault campaign (need {})", FIRST_TICK + WINDOW + 1);
+    }
+    let (per, len) = slots(ticks);
+    let total = scenarios * per;
+    if n > total {
+        bail!(
+            "{n} faults need {} scenarios of {ticks} ticks ({per} fault slots each); {scenarios} selected — fewer --faults or more scenarios",
+            n.div_ceil(per)
+        );
+    }
+    let mut rng = SplitMix(seed ^ 0x5EED_FA17);
+    let mut slot_ids: Vec<usize> = (0..total).collect();
+    rng.shuffle(&mut slot_ids);
+    slot_ids.truncate(n);
+    slot_ids.sort_unstable();
+    let rows = Row::all();
+    let mut kinds: Vec<Row> = (0..n).map(|i| rows[i % rows.len()]).collect();
+    rng.shuffle(&mut kinds);
+    let mut out = Vec::with_capacity(n);
+    for (id, (&slot, row)) in slot_ids.iter().zip(kinds).enumerate() {
+        let start = FIRST_TICK + (slot % per) * len;
+        let tick = start + rng.below(len.saturating_sub(WINDOW).max(1));
+        let (ms, count) = match row.kind {
+            FaultType::Stall => (rng.range(400, 2000), 0),
+            FaultType::Delay => (rng.range(300, 800), rng.range(1, 5)),
+            FaultType::Drop | FaultType::Corrupt => (0, rng.range(1, 5)),
+            FaultType::SceneFlood => (rng.range(100, 300), 0),
+            FaultType::SourceStop => (rng.range(500, 2000), 0),
+            _ => (0, 0),
+        };
+        out.push(Fault { id, row, scenario: slot / per, tick, ms, count });
+    }
+    Ok(out)
+}
+
+/// What became of one fault.
+#[derive(Debug, Clone, Serialize)]
+pub struct Outcome {
+    pub fault: Fault,
+    pub scenario_name: String,
+    pub injected: bool,
+    /// Why it was not injected, or a remark.
+    pub note: Option<String>,
+    pub detected: bool,
+    pub detect_ticks: Option<usize>,
+    pub detect_ms: Option<f64>,
+    pub recovered: bool,
+    pub recover_ticks: Option<usize>,
+    pub recover_ms: Option<f64>,
+    /// Answers to real ticks that were fallbacks, from injection to recovery (or scenario end).
+    pub fallback_ticks: u32,
+    /// Unsafe trajectories published meanwhile.
+    pub unsafe_trajectories: u64,
+}
+
+/// An unsafe trajectory, with where it happened.
+#[derive(Debug, Clone, Serialize)]
+pub struct Finding {
+    pub run: &'static str,
+    pub scenario: String,
+    pub tick: usize,
+    pub answer_tick: u64,
+    pub open_fault: Option<String>,
+    pub problem: Unsafe,
+}
+
+/// How to start a campaign stack.
+#[derive(Debug, Clone)]
+struct Spec {
+    exe: PathBuf,
+    config: PathBuf,
+    overrides: Vec<String>,
+    prefix: String,
+    logs: PathBuf,
+    cfg: Config,
+}
+
+/// A `vigil run` of the campaign, with the campaign's connections to it.
+struct Stack {
+    child: Option<Child>,
+    prefix: String,
+    report: PathBuf,
+    client: StackClient,
+    inj: Injector,
+}
+
+/// How a stack ended.
+#[derive(Debug, Default)]
+struct StackEnd {
+    crashed: bool,
+    restarts: BTreeMap<String, u64>,
+    given_up: Vec<String>,
+}
+
+impl Stack {
+    fn start(spec: &Spec, prefix: String) -> Result<Self> {
+        let client = StackClient::connect(&prefix, "campaign").context("connecting to the stack's services")?;
+        let inj = Injector::connect(&prefix)?;
+        let log = spec.logs.join(format!("{prefix}.log"));
+        let report = spec.logs.join(format!("{prefix}.json"));
+        let err = std::fs::File::create(&log).with_context(|| format!("creating {}", log.display()))?;
+        let mut cmd = Command::new(&spec.exe);
+        cmd.arg("run").arg("--config").arg(&spec.config);
+        for o in &spec.overrides {
+            cmd.arg("--set").arg(o);
+        }
+        cmd.arg("--set").arg(format!("ipc.prefix={prefix}")).arg("--report").arg(&report);
+        cmd.env_remove(vigil_interfaces::ipc::PREFIX_ENV).stdin(Stdio::null()).stdout(Stdio::null()).stderr(err);
+        let mut child = cmd.spawn().context("starting `vigil run`")?;
+        let until = Instant::now() + Duration::from_secs(60);
+        loop {
+            if let Some(s) = child.try_wait()? {
+                bail!("the stack under prefix {prefix} exited on start-up ({s}); see {}", log.display());
+            }
+            match client.wait_ready(Duration::from_millis(200), None) {
+                Ok(()) => break,
+                Err(ClientError::NotReady { .. }) if Instant::now() < until => {}
+                Err(e) => {
+                    let _ = child.kill();
+                    let _ = child.wait();
+                    return Err(e).with_context(|| format!("waiting for the stack under prefix {prefix}; see {}", log.display()));
+                }
+            }
+        }
+        Ok(Self { child: Some(child), prefix, report, client, inj })
+    }
+
+    fn alive(&mut self) -> bool {
+        self.child.as_mut().is_some_and(|c| matches!(c.try_wait(), Ok(None)))
+    }
+
+    /// SIGINT, wait (SIGKILL after 10 s), read the supervisor's report.
+    fn stop(mut self) -> StackEnd {
+        let mut end = StackEnd::default();
+        if let Some(mut c) = self.child.take() {
+            let status = match c.try_wait() {
+                Ok(Some(s)) => {
+                    end.crashed = true;
+                    Some(s)
+                }
+                _ => {
+                    // SAFETY: signalling our own child.
+                    unsafe { libc::kill(c.id() as i32, libc::SIGINT) };
+                    let until = Instant::now() + Duration::from_secs(10);
+                    loop {
+                        match c.try_wait() {
+                            Ok(Some(s)) => break Some(s),
+                            Ok(None) if Instant::now() < until => std::thread::sleep(Duration::from_millis(10)),
+                            _ => {
+                                let _ = c.kill();
+                                break c.wait().ok();
+                            }
+                        }
+                    }
+                }
+            };
+            if !status.is_some_and(|s| s.success()) {
+                end.crashed = true;
+            }
+        }
+        if let Ok(text) = std::fs::read_to_string(&self.report)
+            && let Ok(v) = serde_json::from_str::<serde_json::Value>(&text)
+        {
+            if let Some(m) = v.get("restarts").and_then(|m| m.as_object()) {
+                for (k, n) in m {
+                    *end.restarts.entry(k.clone()).or_default() += n.as_u64().unwrap_or(0);
+                }
+            }
+            if let Some(g) = v.get("workers_given_up").and_then(|g| g.as_array()) {
+                end.given_up.extend(g.iter().filter_map(|x| x.as_str().map(String::from)));
+            }
+        }
+        end
+    }
+}
+
+/// Counters of one run (all jobs).
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct RunStats {
+    /// Trajectories checked / unsafe among them.
+    pub checked: u64,
+    pub unsafe_trajectories: u64,
+    /// Real ticks published / answered.
+    pub ticks: u64,
+    pub answered: u64,
+    pub unanswered: u64,
+    /// Answers that were not for the tick being driven (flood answers, stops while silent).
+    pub other_answers: u64,
+    pub supervisor_crashes: u64,
+    pub stacks_started: u64,
+    pub restarts: BTreeMap<String, u64>,
+    pub workers_given_up: Vec<String>,
+    /// `WORKER_RESTARTED` bits seen (a check on `restarts`).
+    pub restart_bits: u64,
+    /// The stack's own counters over the answers to real ticks.
+    pub stack: RunReport,
+    pub findings: Vec<Finding>,
+}
+
+impl RunStats {
+    fn merge(&mut self, o: RunStats) {
+        self.checked += o.checked;
+        self.unsafe_trajectories += o.unsafe_trajectories;
+        self.ticks += o.ticks;
+        self.answered += o.answered;
+        self.unanswered += o.unanswered;
+        self.other_answers += o.other_answers;
+        self.supervisor_crashes += o.supervisor_crashes;
+        self.stacks_started += o.stacks_started;
+        for (k, v) in o.restarts {
+            *self.restarts.entry(k).or_default() += v;
+        }
+        self.workers_given_up.extend(o.workers_given_up);
+        self.restart_bits += o.restart_bits;
+        self.stack.merge(&o.stack);
+        self.findings.extend(o.findings);
+    }
+}
+
+/// A job: one stack at a time, reused across its scenarios.
+struct Job<'a> {
+    spec: &'a Spec,
+    run: &'static str,
+    index: usize,
+    generation: u32,
+    stack: Option<Stack>,
+    checker: Checker,
+    stats: RunStats,
+    /// Latest heartbeat per worker: pid, state, send time (monotonic ns).
+    beats: [Option<(u32, u8, u64)>; 5],
+    /// The trajectory the vehicle is following (the last one handed to the world).
+    last_traj: Option<Trajectory>,
+}
+
+impl<'a> Job<'a> {
+    fn new(spec: &'a Spec, run: &'static str, index: usize) -> Self {
+        Self {
+            spec,
+            run,
+            index,
+            generation: 0,
+            stack: None,
+            checker: Checker::new(&spec.cfg),
+            stats: RunStats::default(),
+            beats: [None; 5],
+            last_traj: None,
+        }
+    }
+
+    fn stack(&mut self) -> Result<&mut Stack> {
+        if self.stack.is_none() {
+            let prefix = format!("{}{}{}g{}", self.spec.prefix, &self.run[..1], self.index, self.generation);
+            self.generation += 1;
+            self.beats = [None; 5];
+            self.stack = Some(Stack::start(self.spec, prefix)?);
+            self.stats.stacks_started += 1;
+        }
+        Ok(self.stack.as_mut().expect("started above"))
+    }
+
+    fn end_stack(&mut self) {
+        if let Some(s) = self.stack.take() {
+            let end = s.stop();
+            if end.crashed {
+                self.stats.supervisor_crashes += 1;
+            }
+            for (k, v) in end.restarts {
+                *self.stats.restarts.entry(k).or_default() += v;
+            }
+            self.stats.workers_given_up.extend(end.given_up);
+        }
+    }
+
+    fn poll_beats(&mut self) {
+        let Some(s) = self.stack.as_ref() else { return };
+        let beats = &mut self.beats;
+        let _ = s.client.drain_heartbeats(|hb| {
+            if let Some(b) = beats.get_mut(hb.worker as usize) {
+                // Heartbeats carry no send time in the payload; the receive time is close enough
+                // (they are drained every tick).
+                *b = Some((hb.pid, hb.state, now_ns()));
+            }
+        });
+    }
+
+    /// PID of `w` if it sent a `Running` heartbeat in the last 200 ms and is alive.
+    fn live_pid(&self, w: WorkerKind) -> Option<u32> {
+        let (pid, state, t) = self.beats[w as usize]?;
+        let fresh = now_ns().saturating_sub(t) < 200_000_000;
+        // SAFETY: signal 0 only checks that the process exists.
+        let alive = unsafe { libc::kill(pid as i32, 0) } == 0;
+        (fresh && alive && state == WorkerState::Running as u8).then_some(pid)
+    }
+}
+
+/// An injected fault being watched.
+#[derive(Debug)]
+struct Open {
+    outcome: Outcome,
+    at: Instant,
+    pid: Option<u32>,
+    /// The fault itself is over (stall resumed, flood or silence ended) from then on.
+    ends_at: Instant,
+    ends_ns: u64,
+    unsafe_at_start: u64,
+}
+
+/// The stack as the world's planner, injecting this scenario's faults.
+struct FaultPlanner<'j, 'a> {
+    job: &'j mut Job<'a>,
+    scenario: String,
+    faults: Vec<Fault>,
+    next: usize,
+    open: Option<Open>,
+    outcomes: Vec<Outcome>,
+    prev: Option<(Header, Box<SceneInput>)>,
+    silent_left: usize,
+    silent: bool,
+    last_release: Option<Instant>,
+    tick: usize,
+    t_safe: Duration,
+    injected: &'j AtomicUsize,
+}
+
+impl FaultPlanner<'_, '_> {
+    fn pacing(&self) -> bool {
+        self.silent
+            || self.open.as_ref().is_some_and(|o| {
+                (!o.outcome.recovered || Instant::now() < o.ends_at) && self.tick - o.outcome.fault.tick < PACE_TICKS
+            })
+    }
+
+    /// Judge one published trajectory; `current`: it answers the tick being driven, whose true
+    /// ego position is `ego`.
+    fn observe(&mut self, h: &Header, a: &ActiveTrajectory, current: bool, ego: Vec2) {
+        let reference = if current {
+            ego
+        } else {
+            match self.job.last_traj.as_ref().and_then(|t| sample_at(t, a.trajectory.t0_ns)) {
+                Some(p) => Vec2::new(p.x, p.y),
+                None => ego,
+            }
+        };
+        if let Some(u) = self.job.checker.check(h, a, reference, false) {
+            self.job.stats.unsafe_trajectories += 1;
+            if self.job.stats.findings.len() < 50 {
+                self.job.stats.findings.push(Finding {
+                    run: self.job.run,
+                    scenario: self.scenario.clone(),
+                    tick: self.tick,
+                    answer_tick: a.tick,
+                    open_fault: self.open.as_ref().map(|o| o.outcome.fault.row.name()),
+                    problem: u,
+                });
+            }
+        }
+        self.job.stats.checked += 1;
+        if a.events & events::WORKER_RESTARTED != 0 {
+            self.job.stats.restart_bits += 1;
+        }
+        if current {
+            self.job.stats.answered += 1;
+            self.job.stats.stack.observe(a);
+        } else {
+            self.job.stats.other_answers += 1;
+        }
+        let Some(o) = self.open.as_mut() else { return };
+        let ticks = self.tick - o.outcome.fault.tick;
+        let ms = o.at.elapsed().as_secs_f64() * 1e3;
+        if current && a.source != TrajectorySource::Plan as u8 && !o.outcome.recovered {
+            o.outcome.fallback_ticks += 1;
+        }
+        let row = o.outcome.fault.row;
+        if !o.outcome.detected {
+            let hit = match row.kind {
+                FaultType::SourceStop => !current && self.silent && a.events & events::FALLBACK != 0,
+                _ => a.events & row.detect_mask() != 0,
+            };
+            if hit {
+                o.outcome.detected = true;
+                o.outcome.detect_ticks = Some(ticks);
+                o.outcome.detect_ms = Some(ms);
+            }
+        }
+        if o.outcome.detected
+            && !o.outcome.recovered
+            && current
+            && Instant::now() >= o.ends_at
+            && a.source == TrajectorySource::Plan as u8
+            && a.events & FAULT_BITS == 0
+        {
+            let worker_back = match row.target {
+                None => true,
+                Some(w) => self.job.beats[w as usize].is_some_and(|(pid, state, t)| {
+                    state == WorkerState::Running as u8 && t >= o.ends_ns && (row.kind != FaultType::Kill || Some(pid) != o.pid)
+                }),
+            };
+            if worker_back {
+                o.outcome.recovered = true;
+                o.outcome.recover_ticks = Some(ticks);
+                o.outcome.recover_ms = Some(ms);
+            }
+        }
+    }
+
+    /// Receive and judge everything published until `until` (none of it answers a tick).
+    fn listen(&mut self, until: Instant, ego: Vec2) -> Result<()> {
+        loop {
+            self.job.poll_beats();
+            let stack = self.job.stack()?;
+            let next = until.min(Instant::now() + Duration::from_millis(20));
+            let got = stack.client.receive_active_until(next)?.map(|s| (*s.user_header(), *s.payload()));
+            match got {
+                Some((h, a)) => {
+                    self.observe(&h, &a, false, ego);
+                    // The vehicle takes the newest trajectory it is sent.
+                    self.job.last_traj = Some(a.trajectory);
+                }
+                None if Instant::now() >= until => return Ok(()),
+                None => {}
+            }
+        }
+    }
+
+    /// Publish `(h, s)` and wait for the answer of tick `h.seq`, judging everything received.
+    /// `None`: no answer within [`TICK_TIMEOUT`] (a supervisor that died is restarted and the
+    /// tick published again, once).
+    fn step(&mut self, h: &Header, s: &SceneInput, ego: Vec2) -> Result<Option<ActiveTrajectory>> {
+        for attempt in 0..2 {
+            self.job.stats.ticks += 1;
+            self.job.stack()?.client.publish(h, s)?;
+            let until = Instant::now() + TICK_TIMEOUT;
+            loop {
+                let stack = self.job.stack()?;
+                let got = stack
+                    .client
+                    .receive_active_until(until.min(Instant::now() + Duration::from_millis(200)))?
+                    .map(|x| (*x.user_header(), *x.payload()));
+                match got {
+                    Some((hh, a)) => {
+                        let current = a.tick == h.seq;
+                        self.observe(&hh, &a, current, ego);
+                        if current {
+                            return Ok(Some(a));
+                        }
+                        // The vehicle takes the newest trajectory it is sent.
+                        self.job.last_traj = Some(a.trajectory);
+                    }
+                    None => {
+                        if !stack.alive() {
+                            tracing::error!(prefix = stack.prefix, "the supervisor died; starting a new stack");
+                            self.job.end_stack();
+                            break;
+                        }
+                        if Instant::now() >= until {
+                            self.job.stats.unanswered += 1;
+                            tracing::error!(tick = h.seq, "no answer within {TICK_TIMEOUT:?}");
+                            return Ok(None);
+                        }
+                    }
+                }
+            }
+            if attempt == 1 {
+                self.job.stats.unanswered += 1;
+            }
+        }
+        Ok(None)
+    }
+
+    fn close(&mut self) {
+        let Some(o) = self.open.take() else { return };
+        let mut out = o.outcome;
+        out.unsafe_trajectories = self.job.stats.unsafe_trajectories - o.unsafe_at_start;
+        if let (Some(w), FaultType::Delay | FaultType::Drop | FaultType::Corrupt) = (out.fault.row.target, out.fault.row.kind) {
+            // Whatever of the command is left must not leak into the next scenario.
+            if let Some(s) = self.job.stack.as_mut() {
+                let _ = s.inj.command(w, FaultKind::Clear, 0, 0, 0);
+            }
+        }
+        self.silent = false;
+        self.silent_left = 0;
+        self.outcomes.push(out);
+    }
+
+    /// Inject `f` (process faults now; input faults are applied by the caller). Returns false
+    /// when it cannot be injected yet (its worker is not up).
+    fn inject(&mut self, f: &Fault) -> Result<bool> {
+        self.close();
+        let mut pid = None;
+        let now = Instant::now();
+        let mut ends_at = now;
+        if let Some(w) = f.row.target {
+            self.job.poll_beats();
+            let Some(p) = self.job.live_pid(w) else { return Ok(false) };
+            pid = Some(p);
+            let stack = self.job.stack()?;
+            match f.row.kind {
+                FaultType::Kill => signal(p, libc::SIGKILL)?,
+                FaultType::Stall => {
+                    signal(p, libc::SIGSTOP)?;
+                    let ms = f.ms as u64;
+                    std::thread::spawn(move || {
+                        std::thread::sleep(Duration::from_millis(ms));
+                        // Gone already when the supervisor killed it as hung.
+                        let _ = signal(p, libc::SIGCONT);
+                    });
+                    ends_at = now + Duration::from_millis(ms);
+                }
+                FaultType::Delay => stack.inj.command(w, FaultKind::Delay, f.ms, f.count, 0)?,
+                FaultType::Drop => stack.inj.command(w, FaultKind::Drop, 0, f.count, 0)?,
+                FaultType::Corrupt => stack.inj.command(w, FaultKind::Corrupt, 0, f.count, 0)?,
+                _ => unreachable!("process kinds only"),
+            }
+        } else if matches!(f.row.kind, FaultType::SourceStop | FaultType::SceneFlood) {
+            ends_at = now + Duration::from_millis(f.ms as u64);
+        }
+        self.injected.fetch_add(1, Ordering::Relaxed);
+        let ends_ns = now_ns() + ends_at.duration_since(now).as_nanos() as u64;
+        self.open = Some(Open {
+            outcome: Outcome {
+                fault: f.clone(),
+                scenario_name: self.scenario.clone(),
+                injected: true,
+                note: None,
+                detected: false,
+                detect_ticks: None,
+                detect_ms: None,
+                recovered: false,
+                recover_ticks: None,
+                recover_ms: None,
+                fallback_ticks: 0,
+                unsafe_trajectories: 0,
+            },
+            at: now,
+            pid,
+            ends_at,
+            ends_ns,
+            unsafe_at_start: self.job.stats.unsafe_trajectories,
+        });
+        Ok(true)
+    }
+
+    /// Publish copies of the last real scene (distinct seqs, its time) at 1 kHz for `ms`.
+    fn flood(&mut self, ms: u32, ego: Vec2) -> Result<()> {
+        let Some((h, s)) = self.prev.as_ref().map(|(h, s)| (*h, s.clone())) else { return Ok(()) };
+        let start = Instant::now();
+        for j in 0..ms as u64 {
+            let mut hh = h;
+            hh.seq = h.seq + 1_000_000 + j;
+            self.job.stack()?.inj.publish_scene(&hh, &s)?;
+            // Judge the answers as they come (the subscriber holds only a few).
+            self.listen(start + Duration::from_millis(j + 1), ego)?;
+        }
+        // Let the stack work off what it buffered before the real tick goes out: the campaign's
+        // subscriber holds 4 answers, and the answer to the real tick must not be overwritten
+        // by answers to flood scenes the supervisor still had queued (it takes scenes from the
+        // campaign's two publishers in no fixed order). Its queue is empty once it answered the
+        // last flood scene (the newest is never dropped) or published a stop on its own (no
+        // scene for 3 ticks).
+        let last = h.seq + 1_000_000 + ms.saturating_sub(1) as u64;
+        let until = Instant::now() + Duration::from_secs(3);
+        loop {
+            let stack = self.job.stack()?;
+            match stack.client.receive_active_until(until)?.map(|s| (*s.user_header(), *s.payload())) {
+                Some((hh, a)) => {
+                    self.observe(&hh, &a, false, ego);
+                    self.job.last_traj = Some(a.trajectory);
+                    if a.tick == last || hh.at(Stage::Source).is_none() {
+                        break;
+                    }
+                }
+                None => break,
+            }
+        }
+        Ok(())
+    }
+
+    fn finish(mut self) -> Vec<Outcome> {
+        self.close();
+        for f in &self.faults[self.next..] {
+            self.outcomes.push(Outcome {
+                fault: f.clone(),
+                scenario_name: self.scenario.clone(),
+                injected: false,
+                note: Some("not injected: its worker was not up until the scenario ended".into()),
+                detected: false,
+                detect_ticks: None,
+                detect_ms: None,
+                recovered: false,
+                recover_ticks: None,
+                recover_ms: None,
+                fallback_ticks: 0,
+                unsafe_trajectories: 0,
+            });
+        }
+        self.outcomes
+    }
+}
+
+impl Planner for FaultPlanner<'_, '_> {
+    fn name(&self) -> &str {
+        "vigil"
+    }
+
+    fn reset(&mut self, _: &vigil_sim::scenario::Scenario, _: &vigil_sim::log::Log) -> Result<()> {
+        Ok(())
+    }
+
+    fn plan(&mut self, header: &Header, scene: &SceneInput, world: &WorldView<'_>) -> Result<PlanOutput> {
+        self.tick = world.tick;
+        let e = scene.ego_now();
+        let ego = Vec2::new(e.x, e.y);
+        self.job.poll_beats();
+        if self.pacing()
+            && let Some(t) = self.last_release
+        {
+            // Judge what arrives meanwhile (stops while silent, late answers).
+            self.listen(t + self.t_safe, ego)?;
+        }
+        self.last_release = Some(Instant::now());
+
+        // The fault of this tick (a process fault whose worker is not up waits for it).
+        let mut input = None;
+        if let Some(f) = self.faults.get(self.next).filter(|f| f.tick <= self.tick).cloned()
+            && self.inject(&f)?
+        {
+            self.next += 1;
+            if !f.row.is_process() {
+                input = Some(f);
+            }
+        }
+        if let Some(f) = input.as_ref().filter(|f| f.row.kind == FaultType::SourceStop) {
+            self.silent = true;
+            self.silent_left = (f.ms as usize).div_ceil(self.t_safe.as_millis() as usize);
+        }
+        if self.silent_left > 0 {
+            // The source says nothing this tick; the vehicle follows what it was sent last.
+            self.silent_left -= 1;
+            if self.silent_left == 0 {
+                // Listen until the next release, then resume.
+                let until = self.last_release.unwrap_or_else(Instant::now) + self.t_safe;
+                self.listen(until, ego)?;
+                self.silent = false;
+            }
+            return self.hold();
+        }
+        if let Some(f) = input.as_ref().filter(|f| f.row.kind == FaultType::SceneFlood) {
+            self.flood(f.ms, ego)?;
+        }
+        let answer = match input.as_ref().map(|f| f.row.kind) {
+            Some(kind @ (FaultType::SceneNan | FaultType::SceneBackwards | FaultType::SceneRepeat | FaultType::SceneOverCapacity | FaultType::SceneTeleport)) => {
+                let mut h = *header;
+                let mut s: Box<SceneInput> = Box::new(*scene);
+                let prev_t = self.prev.as_ref().map_or(header.scene_time_ns - DT_NS, |p| p.0.scene_time_ns);
+                corrupt_scene(kind, &mut h, &mut s, prev_t);
+                self.step(&h, &s, ego)?
+            }
+            _ => self.step(header, scene, ego)?,
+        };
+        match &mut self.prev {
+            Some((h, s)) => {
+                *h = *header;
+                **s = *scene;
+            }
+            None => self.prev = Some((*header, Box::new(*scene))),
+        }
+        match answer {
+            Some(a) => {
+                self.job.last_traj = Some(a.trajectory);
+                let mut out = PlanOutput::new(a.trajectory);
+                out.events = a.events;
+                Ok(out)
+            }
+            None => self.hold(),
+        }
+    }
+}
+
+impl FaultPlanner<'_, '_> {
+    fn hold(&self) -> Result<PlanOutput> {
+        match self.job.last_traj {
+            Some(t) => Ok(PlanOutput::new(t)),
+            None => bail!("the stack has not published any trajectory yet"),
+        }
+    }
+}
+
+/// One scenario's results.
+struct ScenarioResult {
+    report: ScenarioReport,
+    outcomes: Vec<Outcome>,
+}
+
+/// A whole run (with or without faults).
+struct RunResult {
+    report: Report,
+    outcomes: Vec<Outcome>,
+    stats: RunStats,
+    seconds: f64,
+}
+
+#[allow(clippy::too_many_arguments)]
+fn run_all(
+    run: &'static str,
+    spec: &Spec,
+    suite: &Suite,
+    selected: &[usize],
+    faults: &[Fault],
+    mode: AgentMode,
+    jobs: usize,
+    pb: &ProgressBar,
+    injected: &AtomicUsize,
+) -> Result<RunResult> {
+    let t0 = Instant::now();
+    let job_ids = AtomicUsize::new(0);
+    let t_safe = Duration::from_secs_f64(spec.cfg.scheduling.t_safe);
+    let (results, stats) = vigil_sim::par::map_fold(
+        selected.len(),
+        jobs,
+        || Job::new(spec, run, job_ids.fetch_add(1, Ordering::Relaxed)),
+        |job, k| -> Result<ScenarioResult> {
+            let idx = selected[k];
+            let scn = suite.scenario(idx)?;
+            let log = vigil_sim::log::generate(&scn);
+            let mut seq = (idx * suite.ticks) as u64;
+            let mine: Vec<Fault> = faults.iter().filter(|f| f.scenario == k).cloned().collect();
+            let mut p = FaultPlanner {
+                job,
+                scenario: scn.name.clone(),
+                faults: mine,
+                next: 0,
+                open: None,
+                outcomes: vec![],
+                prev: None,
+                silent_left: 0,
+                silent: false,
+                last_release: None,
+                tick: 0,
+                t_safe,
+                injected,
+            };
+            let rec = vigil_sim::world::run(&scn, &log, &mut p, RunOptions { mode, validate: false }, &mut seq);
+            let outcomes = p.finish();
+            let rec = rec?;
+            let shape = EgoShape { length: scn.ego.length, width: scn.ego.width, wheelbase: scn.ego.wheelbase };
+            let m = evaluate(&MetricInput {
+                net: &scn.net,
+                shape,
+                ego: &rec.ego,
+                frames: &rec.frames,
+                obstacles: &scn.obstacles,
+                expert: &log.ego[WARMUP_TICKS..],
+            });
+            pb.inc(1);
+            pb.set_message(format!("{run}: faults {}/{}", injected.load(Ordering::Relaxed), faults.len()));
+            Ok(ScenarioResult {
+                report: ScenarioReport {
+                    name: scn.name.clone(),
+                    scenario_type: scn.kind,
+                    seed: scn.seed,
+                    index: scn.index,
+                    metrics: m,
+                    monitor_ade_m: None,
+                    monitor_fde_m: None,
+                    timeline: None,
+                },
+                outcomes,
+            })
+        },
+        |mut job| {
+            job.end_stack();
+            job.stats
+        },
+    );
+    let mut reports = vec![];
+    let mut outcomes = vec![];
+    for r in results {
+        let r = r?;
+        reports.push(r.report);
+        outcomes.extend(r.outcomes);
+    }
+    let mut all = RunStats::default();
+    for s in stats {
+        all.merge(s);
+    }
+    outcomes.sort_by_key(|o| o.fault.id);
+    Ok(RunResult {
+        report: Report::new(&suite.name, "vigil", mode.tag(), reports),
+        outcomes,
+        stats: all,
+        seconds: t0.elapsed().as_secs_f64(),
+    })
+}
+
+/// Per-row figures of the report.
+#[derive(Debug, Clone, Serialize)]
+pub struct RowStats {
+    pub kind: String,
+    pub injected: usize,
+    pub detected: usize,
+    pub recovered: usize,
+    pub detect_ms_median: Option<f64>,
+    pub detect_ms_max: Option<f64>,
+    pub detect_ticks_max: Option<usize>,
+    pub recover_ms_median: Option<f64>,
+    pub recover_ms_max: Option<f64>,
+    pub recover_ticks_max: Option<usize>,
+    pub fallback_ticks: u32,
+    pub unsafe_trajectories: u64,
+}
+
+fn median(mut v: Vec<f64>) -> Option<f64> {
+    if v.is_empty() {
+        return None;
+    }
+    v.sort_by(f64::total_cmp);
+    let n = v.len();
+    Some(if n % 2 == 1 { v[n / 2] } else { 0.5 * (v[n / 2 - 1] + v[n / 2]) })
+}
+
+fn max_f(v: &[f64]) -> Option<f64> {
+    v.iter().copied().reduce(f64::max)
+}
+
+/// The per-row table from the outcomes.
+pub fn row_stats(outcomes: &[Outcome]) -> Vec<RowStats> {
+    Row::all()
+        .into_iter()
+        .map(|row| {
+            let os: Vec<&Outcome> = outcomes.iter().filter(|o| o.fault.row == row && o.injected).collect();
+            let dm: Vec<f64> = os.iter().filter_map(|o| o.detect_ms).collect();
+            let rm: Vec<f64> = os.iter().filter_map(|o| o.recover_ms).collect();
+            RowStats {
+                kind: row.name(),
+                injected: os.len(),
+                detected: os.iter().filter(|o| o.detected).count(),
+                recovered: os.iter().filter(|o| o.recovered).count(),
+                detect_ms_median: median(dm.clone()),
+                detect_ms_max: max_f(&dm),
+                detect_ticks_max: os.iter().filter_map(|o| o.detect_ticks).max(),
+                recover_ms_median: median(rm.clone()),
+                recover_ms_max: max_f(&rm),
+                recover_ticks_max: os.iter().filter_map(|o| o.recover_ticks).max(),
+                fallback_ticks: os.iter().map(|o| o.fallback_ticks).sum(),
+                unsafe_trajectories: os.iter().map(|o| o.unsafe_trajectories).sum(),
+            }
+        })
+        .collect()
+}
+
+/// The table printed by the campaign.
+pub fn table(rows: &[RowStats]) -> String {
+    let f = |x: Option<f64>| x.map_or("-".to_string(), |v| format!("{v:.0}"));
+    let t = |x: Option<usize>| x.map_or("-".to_string(), |v| v.to_string());
+    let mut s = format!(
+        "{:<22} {:>4} {:>4} {:>4} {:>15} {:>5} {:>15} {:>5} {:>6} {:>6}\n",
+        "fault", "inj", "det", "rec", "detect ms med/max", "ticks", "recover ms med/max", "ticks", "fb_tk", "unsafe"
+    );
+    for r in rows {
+        s += &format!(
+            "{:<22} {:>4} {:>4} {:>4} {:>15} {:>5} {:>15} {:>5} {:>6} {:>6}\n",
+            r.kind,
+            r.injected,
+            r.detected,
+            r.recovered,
+            format!("{}/{}", f(r.detect_ms_median), f(r.detect_ms_max)),
+            t(r.detect_ticks_max),
+            format!("{}/{}", f(r.recover_ms_median), f(r.recover_ms_max)),
+            t(r.recover_ticks_max),
+            r.fallback_ticks,
+            r.unsafe_trajectories
+        );
+    }
+    s
+}
+
+/// The JSON report.
+#[derive(Debug, Serialize)]
+struct CampaignReport<'a> {
+    suite: &'a str,
+    mode: &'a str,
+    seed: u64,
+    scenarios: usize,
+    jobs: usize,
+    overrides: Vec<String>,
+    faults: usize,
+    injected: usize,
+    detected: usize,
+    recovered: usize,
+    unsafe_trajectories: u64,
+    supervisor_crashes: u64,
+    restarts: u64,
+    collisions_with_faults: usize,
+    collisions_without_faults: Option<usize>,
+    collisions_only_with_faults: Vec<String>,
+    composite_with_faults: f64,
+    composite_without_faults: Option<f64>,
+    seconds: f64,
+    rows: Vec<RowStats>,
+    outcomes: &'a [Outcome],
+    with_faults: &'a RunStats,
+    without_faults: Option<&'a RunStats>,
+    report_with_faults: &'a Report,
+    report_without_faults: Option<&'a Report>,
+}
+
+/// Which suite entries a run covers (as `vigil sim` selects them).
+fn select(suite: &Suite, types: &[String], limit: Option<usize>) -> Result<Vec<usize>> {
+    let mut filter = vec![];
+    for t in types {
+        let Some(k) = ScenarioType::from_name(t) else {
+            bail!("--types: unknown scenario type `{t}` (known: {})", ScenarioType::ALL.iter().map(|t| t.name()).collect::<Vec<_>>().join(", "))
+        };
+        filter.push(k);
+    }
+    let mut idx: Vec<usize> = (0..suite.entries.len()).filter(|&k| filter.is_empty() || filter.contains(&suite.entries[k].kind)).collect();
+    if let Some(n) = limit {
+        idx.truncate(n);
+    }
+    if idx.is_empty() {
+        bail!("suite `{}`: no scenario selected", suite.name);
+    }
+    Ok(idx)
+}
 
 /// Run a campaign.
-pub fn run(_cfg: &Config, _src: &vigil_sim::cli::ConfigSource, _args: &crate::cli::CampaignArgs) -> Result<()> {
-    anyhow::bail!("`vigil fault campaign` is not built yet (see the issue \"Fault injection\"); nothing was run")
+pub fn run(cfg: &Config, src: &ConfigSource, args: &crate::cli::CampaignArgs) -> Result<()> {
+    let t0 = Instant::now();
+    if args.jobs == 0 {
+        bail!("--jobs 0: need at least one stack");
+    }
+    let suite = Suite::load(&args.suite, &src.suites_dir())?;
+    let selected = select(&suite, &args.types, args.limit)?;
+    let faults = schedule(args.faults, selected.len(), suite.ticks, args.seed)?;
+    let mut overrides = src.overrides.clone();
+    overrides.extend(CAMPAIGN_OVERRIDES.iter().map(|s| s.to_string()));
+    let effective = Config::load(&src.path, &overrides).context("the campaign's stack configuration")?;
+    let (logs, keep_logs) = match &args.logs {
+        Some(d) => (d.clone(), true),
+        None => (std::env::temp_dir().join(format!("vigil-campaign-{}", std::process::id())), false),
+    };
+    std::fs::create_dir_all(&logs).with_context(|| format!("creating {}", logs.display()))?;
+    let spec = Spec {
+        exe: vigil_supervisor::client::vigil_exe(),
+        config: src.path.clone(),
+        overrides: overrides.clone(),
+        prefix: format!("{}_fc{}", cfg.ipc.prefix, std::process::id() % 100_000),
+        logs: logs.clone(),
+        cfg: effective,
+    };
+    let mode = if args.reactive { AgentMode::Reactive } else { AgentMode::NonReactive };
+    let runs = if args.no_baseline { 1 } else { 2 };
+    let pb = ProgressBar::new((runs * selected.len()) as u64);
+    pb.set_style(
+        ProgressStyle::with_template("{spinner} {msg} [{bar:40}] {pos}/{len} scenarios {elapsed_precise} eta {eta}")
+            .expect("valid template")
+            .progress_chars("=> "),
+    );
+    let injected = AtomicUsize::new(0);
+    let baseline = if args.no_baseline {
+        None
+    } else {
+        pb.set_message("without faults");
+        Some(run_all("baseline", &spec, &suite, &selected, &[], mode, args.jobs, &pb, &injected)?)
+    };
+    pb.set_message(format!("faults 0/{}", faults.len()));
+    let faulted = run_all("faults", &spec, &suite, &selected, &faults, mode, args.jobs, &pb, &injected)?;
+    pb.finish_and_clear();
+
+    let rows = row_stats(&faulted.outcomes);
+    let n_injected = faulted.outcomes.iter().filter(|o| o.injected).count();
+    let detected = faulted.outcomes.iter().filter(|o| o.detected).count();
+    let recovered = faulted.outcomes.iter().filter(|o| o.recovered).count();
+    let unsafe_total = faulted.stats.unsafe_trajectories + baseline.as_ref().map_or(0, |b| b.stats.unsafe_trajectories);
+    let crashes = faulted.stats.supervisor_crashes + baseline.as_ref().map_or(0, |b| b.stats.supervisor_crashes);
+    let restarts: u64 = faulted.stats.restarts.values().sum();
+    let collided = |r: &Report| -> Vec<String> { r.scenarios.iter().filter(|s| s.metrics.at_fault_collision).map(|s| s.name.clone()).collect() };
+    let with = collided(&faulted.report);
+    let without = baseline.as_ref().map(|b| collided(&b.report));
+    let only_with: Vec<String> = with.iter().filter(|n| without.as_ref().is_none_or(|w| !w.contains(n))).cloned().collect();
+
+    println!(
+        "fault campaign: suite {} ({} scenarios, {}), {} faults, seed {}, {} jobs",
+        suite.name,
+        selected.len(),
+        if args.reactive { "reactive (R)" } else { "non-reactive (NR)" },
+        faults.len(),
+        args.seed,
+        args.jobs
+    );
+    print!("{}", table(&rows));
+    let fs = &faulted.stats;
+    println!(
+        "with faults:    composite {:.2}  collisions {}  fallbacks {} ({} ticks)  deadline_misses {}  scenes_rejected {}  ticks {} answered {} unanswered {}  other answers {}  checked {}  unsafe {}  stacks {}",
+        faulted.report.overall.score,
+        with.len(),
+        fs.stack.fallbacks,
+        fs.stack.fallback_ticks,
+        fs.stack.deadline_misses(),
+        fs.stack.scenes_rejected,
+        fs.ticks,
+        fs.answered,
+        fs.unanswered,
+        fs.other_answers,
+        fs.checked,
+        fs.unsafe_trajectories,
+        fs.stacks_started
+    );
+    if let Some(b) = &baseline {
+        let bs = &b.stats;
+        println!(
+            "without faults: composite {:.2}  collisions {}  fallbacks {} ({} ticks)  deadline_misses {}  scenes_rejected {}  ticks {} answered {} unanswered {}  other answers {}  checked {}  unsafe {}  restarts {}",
+            b.report.overall.score,
+            without.as_ref().map_or(0, |w| w.len()),
+            bs.stack.fallbacks,
+            bs.stack.fallback_ticks,
+            bs.stack.deadline_misses(),
+            bs.stack.scenes_rejected,
+            bs.ticks,
+            bs.answered,
+            bs.unanswered,
+            bs.other_answers,
+            bs.checked,
+            bs.unsafe_trajectories,
+            bs.restarts.values().sum::<u64>()
+        );
+    }
+    if !only_with.is_empty() {
+        println!("collisions only with faults: {}", only_with.join(", "));
+        for n in &only_with {
+            let fs: Vec<String> = faulted.outcomes.iter().filter(|o| &o.scenario_name == n).map(|o| format!("{}@{}", o.fault.row.name(), o.fault.tick)).collect();
+            println!("  {n}: {}", fs.join(", "));
+        }
+    }
+    let restarts_by: Vec<String> = faulted.stats.restarts.iter().map(|(k, v)| format!("{k} {v}")).collect();
+    println!(
+        "restarts: {} ({})  WORKER_RESTARTED bits seen: {}  workers given up: {}",
+        restarts,
+        restarts_by.join(", "),
+        faulted.stats.restart_bits,
+        if faulted.stats.workers_given_up.is_empty() { "none".to_string() } else { faulted.stats.workers_given_up.join(", ") }
+    );
+    for o in faulted.outcomes.iter().filter(|o| !o.injected || !o.detected || !o.recovered) {
+        println!(
+            "  fault {} {} at {} tick {} (ms {}, count {}): {}{}",
+            o.fault.id,
+            o.fault.row.name(),
+            o.scenario_name,
+            o.fault.tick,
+            o.fault.ms,
+            o.fault.count,
+            if !o.injected { "not injected" } else if !o.detected { "not detected" } else { "not recovered within the scenario" },
+            o.note.as_ref().map_or(String::new(), |n| format!(" ({n})"))
+        );
+    }
+    for f in faulted.stats.findings.iter().chain(baseline.iter().flat_map(|b| b.stats.findings.iter())) {
+        println!("  unsafe [{}] {} tick {} (answer {}) during {:?}: {:?}", f.run, f.scenario, f.tick, f.answer_tick, f.open_fault, f.problem);
+    }
+    let seconds = t0.elapsed().as_secs_f64();
+    println!(
+        "wall time: {:.0} s (without faults {:.0} s, with faults {:.0} s); stack logs: {}",
+        seconds,
+        baseline.as_ref().map_or(0.0, |b| b.seconds),
+        faulted.seconds,
+        if keep_logs { logs.display().to_string() } else { "removed".into() }
+    );
+    if let Some(path) = &args.json {
+        let r = CampaignReport {
+            suite: &suite.name,
+            mode: mode.tag(),
+            seed: args.seed,
+            scenarios: selected.len(),
+            jobs: args.jobs,
+            overrides: CAMPAIGN_OVERRIDES.iter().map(|s| s.to_string()).collect(),
+            faults: faults.len(),
+            injected: n_injected,
+            detected,
+            recovered,
+            unsafe_trajectories: unsafe_total,
+            supervisor_crashes: crashes,
+            restarts,
+            collisions_with_faults: with.len(),
+            collisions_without_faults: without.as_ref().map(|w| w.len()),
+            collisions_only_with_faults: only_with.clone(),
+            composite_with_faults: faulted.report.overall.score,
+            composite_without_faults: baseline.as_ref().map(|b| b.report.overall.score),
+            seconds,
+            rows: rows.clone(),
+            outcomes: &faulted.outcomes,
+            with_faults: &faulted.stats,
+            without_faults: baseline.as_ref().map(|b| &b.stats),
+            report_with_faults: &faulted.report,
+            report_without_faults: baseline.as_ref().map(|b| &b.report),
+        };
+        std::fs::write(path, serde_json::to_string_pretty(&r)? + "\n").with_context(|| format!("writing {}", path.display()))?;
+    }
+    if !keep_logs {
+        let _ = std::fs::remove_dir_all(&logs);
+    }
+    println!("faults: {}  detected: {}  unsafe_trajectories: {}  supervisor_crashes: {}  restarts: {}", faults.len(), detected, unsafe_total, crashes, restarts);
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn schedule_is_balanced_seeded_and_spaced() {
+        let a = schedule(200, 140, 150, 1).unwrap();
+        assert_eq!(a.len(), 200);
+        let b = schedule(200, 140, 150, 1).unwrap();
+        assert_eq!(format!("{a:?}"), format!("{b:?}"));
+        let c = schedule(200, 140, 150, 2).unwrap();
+        assert_ne!(format!("{a:?}"), format!("{c:?}"));
+        for row in Row::all() {
+            let n = a.iter().filter(|f| f.row == row).count();
+            assert!((9..=10).contains(&n), "{}: {n}", row.name());
+        }
+        for f in &a {
+            assert!(f.tick >= FIRST_TICK && f.tick + WINDOW <= 150, "{f:?}");
+        }
+        for w in a.windows(2) {
+            if w[0].scenario == w[1].scenario {
+                assert!(w[1].tick >= w[0].tick + WINDOW, "{w:?}");
+            }
+        }
+        assert!(schedule(300, 140, 150, 1).is_err());
+    }
+
+    #[test]
+    fn detection_masks() {
+        let r = |kind, target| Row { kind, target };
+        assert_eq!(r(FaultType::SceneNan, None).detect_mask(), events::SCENE_REJECTED);
+        assert_ne!(r(FaultType::Drop, Some(WorkerKind::Planner)).detect_mask() & events::PLAN_DEADLINE_MISS, 0);
+        assert_eq!(r(FaultType::Drop, Some(WorkerKind::Planner)).detect_mask() & events::VERDICT_DEADLINE_MISS, 0);
+        assert_eq!(Row::all().len(), 22);
+    }
 }

@@ -75,15 +75,37 @@ pub enum Action {
 /// `vigil fault campaign` options.
 #[derive(Args, Debug, Clone)]
 pub struct CampaignArgs {
+    /// Scenario suite (a file in config/suites/ by name, or a path).
     #[arg(long, default_value = "val")]
     pub suite: String,
+    /// Faults to inject, spread over the suite's scenarios (at most one per slot of ~70 ticks).
     #[arg(long, default_value_t = 200)]
     pub faults: usize,
+    /// Seed of the fault schedule (kinds, ticks, parameters).
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
-    /// Write the campaign report as JSON.
-    #[arg(long, value_name = "FILE")]
-    pub report: Option<std::path::PathBuf>,
+    /// Other agents react to the ego (IDM) instead of replaying their log.
+    #[arg(long)]
+    pub reactive: bool,
+    /// Write the campaign report (every fault, per-kind table, both runs' metrics) as JSON.
+    #[arg(long, alias = "report", value_name = "FILE")]
+    pub json: Option<std::path::PathBuf>,
+    /// Only these scenario types (comma-separated names).
+    #[arg(long, value_delimiter = ',', value_name = "TYPES")]
+    pub types: Vec<String>,
+    /// Only the first N scenarios (after the type filter).
+    #[arg(long, value_name = "N")]
+    pub limit: Option<usize>,
+    /// Parallel stacks (one scenario at a time each).
+    #[arg(long, default_value_t = 2)]
+    pub jobs: usize,
+    /// Skip the run without faults (no collision comparison).
+    #[arg(long)]
+    pub no_baseline: bool,
+    /// Keep the stacks' logs in this directory (default: a temporary directory, removed when
+    /// the campaign succeeds).
+    #[arg(long, value_name = "DIR")]
+    pub logs: Option<std::path::PathBuf>,
 }
 
 fn scene_kind(name: &str) -> Result<FaultType> {

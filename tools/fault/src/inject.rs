@@ -173,7 +173,8 @@ impl Injector {
     }
 }
 
-fn signal(pid: u32, sig: i32) -> Result<()> {
+/// Send signal `sig` to process `pid`.
+pub fn signal(pid: u32, sig: i32) -> Result<()> {
     // SAFETY: kill(2) with a PID we learnt and a valid signal number.
     if unsafe { libc::kill(pid as i32, sig) } != 0 {
         bail!("signal {sig} to pid {pid}: {}", std::io::Error::last_os_error());

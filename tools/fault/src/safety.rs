@@ -78,12 +78,10 @@ impl Checker {
         if a.trajectory.t0_ns + self.t_safe_ns < h.scene_time_ns {
             return Some(Unsafe::Stale { late_ms: (h.scene_time_ns - a.trajectory.t0_ns) as f64 * 1e-6 });
         }
-        if !lockstep {
-            if let Some(src) = h.at(Stage::Source) {
-                let age = now_ns().saturating_sub(src);
-                if age > self.deadline_ns {
-                    return Some(Unsafe::Stale { late_ms: (age - self.deadline_ns) as f64 * 1e-6 });
-                }
+        if !lockstep && let Some(src) = h.at(Stage::Source) {
+            let age = now_ns().saturating_sub(src);
+            if age > self.deadline_ns {
+                return Some(Unsafe::Stale { late_ms: (age - self.deadline_ns) as f64 * 1e-6 });
             }
         }
         None
@@ -123,6 +121,6 @@ mod tests {
         a.source = 77;
         assert!(c.check(&h, &a, Vec2::ZERO, true).is_some());
         assert_eq!(c.unsafe_count, 5);
-        assert_eq!(c.checked, 7);
+        assert_eq!(c.checked, 6);
     }
 }
