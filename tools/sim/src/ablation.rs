@@ -177,6 +177,8 @@ pub fn ablation(cfg: &Config, src: &ConfigSource, args: &AblationArgs) -> Result
         runs.push((v.clone(), AgentMode::NonReactive));
     }
 
+    // The commit is read now: the tree may change while a long run goes on.
+    let commit = commit_id();
     let t0 = Instant::now();
     let pb = progress((runs.len() * selected.len()) as u64, "scenarios");
     let mut outcomes: BTreeMap<(Variant, &'static str), Outcome> = BTreeMap::new();
@@ -211,7 +213,7 @@ pub fn ablation(cfg: &Config, src: &ConfigSource, args: &AblationArgs) -> Result
 
     let get = |v: &Variant, tag: &str| outcomes.iter().find(|((vv, t), _)| vv == v && *t == tag).map(|(_, o)| o);
     let mut md = String::new();
-    md.push_str(&header(src, &suite.name, selected.len(), wall, args));
+    md.push_str(&header(&commit, src, &suite.name, selected.len(), wall, args));
 
     // Tables 1 and 2.
     md.push_str("\n#### Scheduling, TTC penalty and monitor prediction (paper Tables 1–2)\n\n");
@@ -330,7 +332,8 @@ fn short(v: &Variant) -> String {
     format!("{} α{} {}", v.t_plan(), v.alpha(), v.monitor.to_uppercase())
 }
 
-fn header(src: &ConfigSource, suite: &str, scenarios: usize, wall: f64, args: &AblationArgs) -> String {
+/// The short commit id, noting uncommitted changes.
+fn commit_id() -> String {
     let commit = std::process::Command::new("git")
         .args(["rev-parse", "--short", "HEAD"])
         .output()
@@ -343,6 +346,10 @@ fn header(src: &ConfigSource, suite: &str, scenarios: usize, wall: f64, args: &A
         .output()
         .ok()
         .is_some_and(|o| !o.stdout.is_empty());
+    if dirty { format!("`{commit}` (with uncommitted changes)") } else { format!("`{commit}`") }
+}
+
+fn header(commit: &str, src: &ConfigSource, suite: &str, scenarios: usize, wall: f64, args: &AblationArgs) -> String {
     let mut cmd = format!("vigil ablation --suite {suite}");
     if let Some(l) = args.limit {
         cmd.push_str(&format!(" --limit {l}"));
@@ -351,8 +358,7 @@ fn header(src: &ConfigSource, suite: &str, scenarios: usize, wall: f64, args: &A
         cmd.push_str(&format!(" --type {t}"));
     }
     format!(
-        "### Ablations on `{suite}` ({scenarios} scenarios)\n\nProduced by `{cmd}` at commit `{commit}`{} with `{}`{}; {} stacks in parallel; wall time {:.0} s on this machine.\n",
-        if dirty { " (with uncommitted changes)" } else { "" },
+        "### Ablations on `{suite}` ({scenarios} scenarios)\n\nProduced by `{cmd}` at commit {commit} with `{}`{}; {} stacks in parallel; wall time {:.0} s on this machine.\n",
         src.path.display(),
         if src.overrides.is_empty() { String::new() } else { format!(" and `--set {}`", src.overrides.join(" --set ")) },
         args.jobs,
