@@ -69,6 +69,10 @@ pub struct Prepared {
 pub fn prepare(file: &Path) -> Result<Prepared, ClosedLoopError> {
     let scenario = Scenario::load(file).map_err(|source| ClosedLoopError::Read { file: file.to_path_buf(), source })?;
     let task = scenario.first_task().map_err(|source| ClosedLoopError::Route { file: file.to_path_buf(), source })?;
+    if scenario.time_step.header_wrong() {
+        // Replayed at the data's step (see `crate::timestep`); worth saying once.
+        tracing::warn!(file = %file.display(), "{}", scenario.time_step);
+    }
     Ok(Prepared { file: file.to_path_buf(), scenario, task })
 }
 
@@ -131,6 +135,8 @@ pub struct FileReport {
     pub route: Vec<u32>,
     /// The file's effective time step, seconds.
     pub time_step_s: f64,
+    /// The header's time step against the recorded motion ([`crate::TimeStepCheck`]).
+    pub time_step_check: String,
     /// Ticks recorded, the initial state included.
     pub ticks: usize,
     pub duration_s: f64,
@@ -338,6 +344,7 @@ pub fn run(p: &Prepared, spec: &StackSpec, model: &Model, opts: &Options) -> Res
         planning_problem: task.problem.id,
         route: task.route.lanes.clone(),
         time_step_s: scn.dt(),
+        time_step_check: scn.time_step.to_string(),
         ticks: ticks.len(),
         duration_s: (ticks.len().saturating_sub(1)) as f64 * eval::DT_S,
         stop,

@@ -33,10 +33,12 @@ fn vigil_exe() -> PathBuf {
     exe
 }
 
-fn tmp(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("vigil-commonroad-test-{}", std::process::id()));
+/// A fresh scratch directory of one test (removed when the test passes).
+fn scratch(test: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("vigil-commonroad-test-{}-{test}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
     std::fs::create_dir_all(&d).unwrap();
-    d.join(name)
+    d
 }
 
 /// `vigil commonroad ARGS` from the repository root, quiet logs.
@@ -116,7 +118,8 @@ fn check_sane(r: &Value, max_ticks: f64) {
 
 #[test]
 fn peach_runs_closed_loop_and_ends_with_the_summary_line() {
-    let json = tmp("peach.json");
+    let dir = scratch("peach");
+    let json = dir.join("peach.json");
     let out = commonroad(&["--json", json.to_str().unwrap(), PEACH]);
     let stdout = String::from_utf8_lossy(&out.stdout);
     let stderr = String::from_utf8_lossy(&out.stderr);
@@ -137,16 +140,18 @@ fn peach_runs_closed_loop_and_ends_with_the_summary_line() {
     assert_eq!(r["offroad"]["offroad"].as_bool(), Some(offroad == 1));
     assert_eq!(r["goal_reached"].as_bool(), Some(goal == 1));
     assert_eq!(v["summary"]["scenes"], 1);
+    let _ = std::fs::remove_dir_all(&dir);
 }
 
 #[test]
 fn a_malformed_file_is_named_and_the_other_files_still_run() {
     // The Peach file cut off halfway: well-formed up to a point, then the text ends.
     let text = std::fs::read_to_string(root().join(PEACH)).unwrap();
-    let bad = tmp("truncated.xml");
+    let dir = scratch("mixed");
+    let bad = dir.join("truncated.xml");
     std::fs::write(&bad, &text[..text.len() / 2]).unwrap();
-    let missing = tmp("does-not-exist.xml");
-    let json = tmp("mixed.json");
+    let missing = dir.join("does-not-exist.xml");
+    let json = dir.join("mixed.json");
     let (bad_s, missing_s) = (bad.to_str().unwrap(), missing.to_str().unwrap());
     let out = commonroad(&["--json", json.to_str().unwrap(), bad_s, US101, missing_s]);
     let stdout = String::from_utf8_lossy(&out.stdout);
@@ -175,4 +180,5 @@ fn a_malformed_file_is_named_and_the_other_files_still_run() {
     check_sane(&files[1]["report"], 101.0);
     assert!(files[2]["error"].as_str().unwrap().contains(missing_s));
     assert_eq!(v["summary"]["errors"], 2);
+    let _ = std::fs::remove_dir_all(&dir);
 }
