@@ -267,16 +267,9 @@ mod tests {
     use crate::kinematics::from_positions;
     use crate::validate::validate_trajectory;
 
+    /// The shipped limits (`config/default.toml`).
     fn limits() -> LimitsConfig {
-        LimitsConfig {
-            max_speed: 40.0,
-            max_accel: 4.0,
-            max_decel: 9.0,
-            max_lat_accel: 8.0,
-            max_curvature: 0.35,
-            max_jerk: 30.0,
-            start_tolerance: 2.0,
-        }
+        vigil_interfaces::config::Config::default().limits
     }
 
     /// Deterministic jitter of a few centimetres.
