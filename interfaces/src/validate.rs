@@ -227,15 +227,16 @@ pub fn validate_scene(header: &Header, scene: &SceneInput, prev_time_ns: Option<
     let times = &scene.history_time_ns;
     for t in 1..HISTORY {
         let field = Field::new("history_time_ns").at(t);
-        let step = times[t] - times[t - 1];
+        // Exact: the difference of two arbitrary i64 times does not fit an i64.
+        let step = times[t] as i128 - times[t - 1] as i128;
         if step == 0 {
             return Err(SceneError::TimeRepeated { field, now_ns: times[t] });
         }
         if step < 0 {
             return Err(SceneError::TimeNotIncreasing { field, prev_ns: times[t - 1], now_ns: times[t] });
         }
-        if ((step - DT_NS) as f64).abs() > STEP_TOLERANCE * DT_NS as f64 {
-            return Err(SceneError::BadStep { field, step_ns: step });
+        if ((step - DT_NS as i128) as f64).abs() > STEP_TOLERANCE * DT_NS as f64 {
+            return Err(SceneError::BadStep { field, step_ns: step.min(i64::MAX as i128) as i64 });
         }
     }
     if times[HISTORY - 1] != now {
@@ -501,6 +502,21 @@ mod tests {
         s.route[0] = 999;
         let e = check(&s).unwrap_err();
         assert!(matches!(e, SceneError::UnknownLane { lane_id: 999, .. }), "{e}");
+    }
+
+    #[test]
+    fn history_times_far_apart_do_not_overflow() {
+        // Found by tools/fuzz (`scene`): `times[t] - times[t - 1]` overflowed i64.
+        let mut s = valid_scene(T);
+        s.history_time_ns[0] = i64::MIN;
+        let e = check(&s).unwrap_err();
+        assert!(matches!(e, SceneError::BadStep { step_ns: i64::MAX, .. }), "{e}");
+        let mut s = valid_scene(T);
+        s.history_time_ns[3] = i64::MAX;
+        assert!(matches!(check(&s).unwrap_err(), SceneError::BadStep { .. }));
+        let mut s = valid_scene(T);
+        s.history_time_ns[1] = i64::MIN;
+        assert!(matches!(check(&s).unwrap_err(), SceneError::TimeNotIncreasing { .. }));
     }
 
     #[test]
