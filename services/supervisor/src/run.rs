@@ -153,6 +153,11 @@ impl Supervisor {
                 continue;
             };
             self.tick(&scene)?;
+            // Silence counts from when the supervisor is ready for the next scene: a tick that
+            // waited out its deadlines is not the source falling silent.
+            if let Some(t) = self.last_tick.as_mut() {
+                t.2 = Instant::now();
+            }
         }
         Ok(())
     }
@@ -235,6 +240,13 @@ impl Supervisor {
         let ego = if scene_ok { Ego::of(s) } else { self.last_ego.unwrap_or(Ego { pos: glam::Vec2::ZERO, yaw: 0.0, speed: 0.0 }) };
         self.last_ego = Some(ego);
         self.last_tick = Some((h.seq, now, Instant::now()));
+        if self.degraded {
+            // A worker was given up: nothing is planned or checked any more. The vehicle gets
+            // the minimal-risk stop along the last valid path, and every tick says why.
+            self.sched.flag(events::WORKER_GIVEN_UP | if scene_ok { 0 } else { events::SCENE_REJECTED });
+            self.sched.stop(now, &ego);
+            return self.publish(&h, now, &ego, None);
+        }
         if !scene_ok {
             self.sched.flag(events::SCENE_REJECTED);
             self.sched.unchecked_tick(now, &ego);

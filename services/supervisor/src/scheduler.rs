@@ -112,6 +112,8 @@ pub struct Scheduler {
     last_events: u16,
     last_jump: Jump,
     shaper: Box<vigil_safety::shape::Shaper>,
+    /// Stop whatever the plan (see [`Scheduler::stop`]).
+    stopping: bool,
 }
 
 impl Scheduler {
@@ -131,6 +133,7 @@ impl Scheduler {
             last_events: 0,
             last_jump: Jump::default(),
             shaper: Box::default(),
+            stopping: false,
         }
     }
 
@@ -271,12 +274,19 @@ impl Scheduler {
         self.keep_or_fall_back(now_ns, ego, PlanReason::Watchdog);
     }
 
+    /// Fall back to the minimal-risk stop along the current path now and stay on it whatever
+    /// the plan (a worker was given up: nothing can be planned or checked any more).
+    pub fn stop(&mut self, now_ns: i64, ego: &Ego) {
+        self.stopping = true;
+        self.keep_or_fall_back(now_ns, ego, PlanReason::Watchdog);
+    }
+
     fn keep_or_fall_back(&mut self, now_ns: i64, ego: &Ego, reason: PlanReason) {
         if let Some(p) = self.plan {
             let remaining = self.active.end_ns() - now_ns;
             let confirmed = self.cfg.unmonitored || now_ns - p.confirmed_ns <= self.cfg.max_unconfirmed_ns;
             let safe = self.danger_ttc >= vigil_safety::ttc::NEVER || reason != PlanReason::Safety;
-            if self.fallback.is_none() && remaining >= self.cfg.min_remaining_ns && confirmed && safe {
+            if !self.stopping && self.fallback.is_none() && remaining >= self.cfg.min_remaining_ns && confirmed && safe {
                 return; // keep the current plan
             }
         }
@@ -286,10 +296,14 @@ impl Scheduler {
             TrajectorySource::ComfortStop
         };
         let escalate = self.fallback == Some(TrajectorySource::ComfortStop) && kind == TrajectorySource::EmergencyStop;
-        if self.fallback.is_none() || escalate {
+        // A stop built for a later time than now (the supervisor assumed time went on while the
+        // source was silent, and the source came back with an earlier time) would start ahead of
+        // the vehicle: build it again from the plan, at now.
+        let ahead = self.fallback.is_some() && self.fallback_traj.t0_ns > now_ns;
+        if self.fallback.is_none() || escalate || ahead {
             let decel = if kind == TrajectorySource::EmergencyStop { self.cfg.emergency_decel } else { self.cfg.comfort_decel };
             // Stop along the path the vehicle was following; from where it is, at its speed.
-            let source = if self.fallback.is_some() {
+            let source = if self.fallback.is_some() && !ahead {
                 Some(&*self.fallback_traj)
             } else {
                 self.plan.is_some().then_some(&*self.active)
@@ -524,6 +538,44 @@ mod tests {
         assert!(out.trajectory.points().iter().all(|p| p.x.is_finite()));
         // A plan for another snapshot is refused too.
         assert_eq!(s.on_plan(S, &ego_at(S), PlanReason::Startup, Some(&plan(2, 7, S, 1.0)), 1), PlanOutcome::Refused);
+    }
+
+    #[test]
+    fn stop_ends_a_confirmed_plan_and_stays() {
+        let mut s = Scheduler::new(cfg(SchedulingMode::Adaptive));
+        s.on_plan(0, &ego_at(0), PlanReason::Startup, Some(&plan(1, 0, 0, 0.0)), 0);
+        let mut out: Box<ActiveTrajectory> = boxed_zeroed();
+        for k in 1..4 {
+            let now = k * S;
+            s.stop(now, &ego_at(now));
+            s.output(k as u64, now, &ego_at(now), None, &mut out);
+            assert_eq!(out.source, TrajectorySource::ComfortStop as u8, "tick {k}");
+            // Along the plan's path, from where the plan said the vehicle was when it began.
+            assert!(out.trajectory.points().iter().all(|p| p.y.abs() < 1e-4), "tick {k}");
+            if k == 1 {
+                assert!((out.trajectory.points[0].x - ego_at(now).pos.x).abs() < 1e-3);
+            }
+        }
+    }
+
+    #[test]
+    fn a_stop_built_ahead_of_time_is_built_again_when_time_comes_back() {
+        let mut s = Scheduler::new(cfg(SchedulingMode::Adaptive));
+        s.on_plan(0, &ego_at(0), PlanReason::Startup, Some(&plan(1, 0, 0, 0.0)), 0);
+        let mut out: Box<ActiveTrajectory> = boxed_zeroed();
+        // Silent source: the supervisor goes on to 1 s and falls back there (the plan is
+        // unconfirmed by then).
+        s.unchecked_tick(10 * S, &ego_at(0));
+        s.output(0, 10 * S, &ego_at(0), None, &mut out);
+        assert_eq!(out.source, TrajectorySource::ComfortStop as u8);
+        assert!((out.trajectory.points[0].x - 10.0).abs() < 1e-3);
+        // The source comes back at 0.2 s (where the vehicle is, 2 m on): the stop must start
+        // there, not 8 m ahead.
+        s.unchecked_tick(2 * S, &ego_at(2 * S));
+        s.output(1, 2 * S, &ego_at(2 * S), None, &mut out);
+        assert_eq!(out.source, TrajectorySource::ComfortStop as u8);
+        assert_eq!(out.trajectory.t0_ns, 2 * S);
+        assert!((out.trajectory.points[0].x - 2.0).abs() < 1e-3, "{:?}", out.trajectory.points[0]);
     }
 
     #[test]

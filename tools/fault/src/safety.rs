@@ -33,6 +33,8 @@ pub struct Checker {
     pub unsafe_count: u64,
     /// The first few findings, for the report.
     pub findings: Vec<(u64, Unsafe)>,
+    /// Longest time from a scene's release to the publication of its answer, ns.
+    pub max_age_ns: std::cell::Cell<u64>,
 }
 
 impl Checker {
@@ -46,6 +48,7 @@ impl Checker {
             checked: 0,
             unsafe_count: 0,
             findings: Vec::new(),
+            max_age_ns: std::cell::Cell::new(0),
         }
     }
 
@@ -61,6 +64,11 @@ impl Checker {
             }
         }
         verdict
+    }
+
+    /// [`Checker::check`] with the ego's position as plain coordinates.
+    pub fn check_at(&mut self, h: &Header, a: &ActiveTrajectory, x: f32, y: f32, lockstep: bool) -> Option<Unsafe> {
+        self.check(h, a, Vec2::new(x, y), lockstep)
     }
 
     fn judge(&self, h: &Header, a: &ActiveTrajectory, ego: Vec2, lockstep: bool) -> Option<Unsafe> {
@@ -79,7 +87,10 @@ impl Checker {
             return Some(Unsafe::Stale { late_ms: (h.scene_time_ns - a.trajectory.t0_ns) as f64 * 1e-6 });
         }
         if !lockstep && let Some(src) = h.at(Stage::Source) {
-            let age = now_ns().saturating_sub(src);
+            // Judged when the supervisor published it (its own stamp): how late the reader
+            // happened to look is not the stack's doing.
+            let age = h.at(Stage::SupervisorOut).unwrap_or_else(now_ns).saturating_sub(src);
+            self.max_age_ns.set(self.max_age_ns.get().max(age));
             if age > self.deadline_ns {
                 return Some(Unsafe::Stale { late_ms: (age - self.deadline_ns) as f64 * 1e-6 });
             }

@@ -1,0 +1,467 @@
+//! Faults injected into real stacks: `vigil run` (supervisor, encoder, planner, monitor as
+//! processes) under each test's own prefix, with the shipped config and model, driven in
+//! lockstep by the scripted scene source of `support`. Faults use the real mechanisms: SIGKILL
+//! and SIGSTOP of a worker's PID (learnt from its heartbeats), `FaultCommand`s a worker obeys on
+//! its outputs, bad scenes published instead of the real one, a 1 kHz flood, a silent source.
+//!
+//! Every test asserts that the fault is detected (the event bit or restart the supervisor
+//! reports, see `vigil_fault::campaign` for the definitions), that the stack recovers (a valid
+//! plan-sourced trajectory again within a bound, or the minimal-risk stop when a worker is given
+//! up), that every tick is answered, and that no published trajectory — including those
+//! published for flood scenes and while the source is silent — is unsafe by
+//! `vigil_fault::safety::Checker`.
+
+mod support;
+
+use std::path::Path;
+use std::time::{Duration, Instant};
+
+use support::*;
+use vigil_fault::campaign::{FAULT_BITS, Row};
+use vigil_fault::inject::{FaultType, Injector, corrupt_scene, signal};
+use vigil_fault::safety::Checker;
+use vigil_interfaces::config::Config;
+use vigil_interfaces::*;
+use vigil_safety::kinematics::sample_at;
+use vigil_supervisor::client::{StackClient, StackProcess};
+
+/// Deadlines and watchdog of these tests: tight enough that a fault shows within a tick or
+/// two, loose enough that a loaded CI machine misses nothing on its own. The planner waits up
+/// to `plan_ms` for a snapshot without beating, so the heartbeat timeout exceeds it.
+const OVERRIDES: &[&str] = &[
+    "deadline.snapshot_ms=300",
+    "deadline.verdict_ms=300",
+    "deadline.plan_ms=300",
+    "watchdog.heartbeat_timeout_ms=700",
+    "log.level=error",
+];
+
+/// Process-fault tests replan every 0.5 s so that a planner fault is met by a request soon.
+const FAST_REPLAN: &str = "scheduling.t_plan=0.5";
+
+/// Longest wait for one tick's answer: a missing answer fails the test.
+const ANSWER: Duration = Duration::from_secs(20);
+const T_SAFE: Duration = Duration::from_millis(100);
+/// See `Rig::new`.
+const CI_SLACK_MS: u64 = 500;
+
+/// A stack, its scene source and everything the test saw.
+struct Rig {
+    stack: Option<StackProcess>,
+    client: StackClient,
+    inj: Injector,
+    world: World,
+    checker: Checker,
+    /// The trajectory the vehicle follows (the newest published).
+    last: Option<Trajectory>,
+    prev: Option<(Header, Box<SceneInput>)>,
+    /// Latest heartbeat per worker: pid, state, when received.
+    beats: [Option<(u32, u8, Instant)>; 5],
+    /// Answers to real ticks, in order.
+    answers: Vec<ActiveTrajectory>,
+    /// Trajectories published for no tick being driven (flood scenes, silence).
+    other: Vec<ActiveTrajectory>,
+    released: Option<Instant>,
+    /// Release ticks in real time (one per t_safe).
+    paced: bool,
+}
+
+impl Rig {
+    fn new(prefix: &str, extra: &[&str], report: Option<&Path>) -> Self {
+        let mut o = lockstep_overrides();
+        o.extend(OVERRIDES.iter().chain(extra).map(|s| s.to_string()));
+        if let Ok(m) = std::env::var("VIGIL_TEST_MODEL") {
+            o.push(format!("model.path={m}"));
+        }
+        let config = root().join("config/default.toml");
+        let cfg = Config::load(&config, &o).expect("config");
+        // Judged late (by the supervisor's publication stamp) only beyond one tick plus the plan
+        // deadline plus scheduling slack: CI runs two of these stacks at once on two cores, where
+        // the supervisor may wait its turn for a while.
+        let mut judged = cfg.clone();
+        judged.deadline.plan_ms += CI_SLACK_MS;
+        let exe = std::path::PathBuf::from(env!("CARGO_BIN_EXE_vigil"));
+        let client = StackClient::connect(prefix, "test_source").expect("connect");
+        let inj = Injector::connect(prefix).expect("injector");
+        let mut p = StackProcess::spawn(&exe, &config, &o, prefix, report).expect("spawn");
+        client.wait_ready(Duration::from_secs(60), Some(&mut p)).expect("stack ready");
+        let world = World::new(10.0, vec![straight(7, 30.0, 0.0, 10.0), straight(8, -5.0, LANE_W, 11.0)]);
+        Self {
+            stack: Some(p),
+            client,
+            inj,
+            world,
+            checker: Checker::new(&judged),
+            last: None,
+            prev: None,
+            beats: [None; 5],
+            answers: vec![],
+            other: vec![],
+            released: None,
+            paced: false,
+        }
+    }
+
+    fn ego(&self) -> (f32, f32) {
+        let e = self.world.ego();
+        (e.x, e.y)
+    }
+
+    fn poll_beats(&mut self) {
+        let beats = &mut self.beats;
+        self.client
+            .drain_heartbeats(|hb| {
+                if let Some(b) = beats.get_mut(hb.worker as usize) {
+                    *b = Some((hb.pid, hb.state, Instant::now()));
+                }
+            })
+            .unwrap();
+    }
+
+    /// Judge a published trajectory: against the ego when it answers the tick being driven,
+    /// else against where the vehicle following the last trajectory is at its start.
+    fn observe(&mut self, h: &Header, a: &ActiveTrajectory, current: bool) {
+        let reference = if current {
+            self.ego()
+        } else {
+            self.last.as_ref().and_then(|t| sample_at(t, a.trajectory.t0_ns)).map_or(self.ego(), |p| (p.x, p.y))
+        };
+        if let Some(u) = self.checker.check_at(h, a, reference.0, reference.1, false) {
+            panic!("unsafe trajectory published (tick {}, answer for {}, source {}, events {:#x}): {u:?}", self.world.seq, a.tick, a.source, a.events);
+        }
+        if current {
+            self.answers.push(*a);
+        } else {
+            self.other.push(*a);
+            self.last = Some(a.trajectory);
+        }
+    }
+
+    /// Receive and judge what is published until `until`.
+    fn listen(&mut self, until: Instant) {
+        loop {
+            self.poll_beats();
+            let got = self.client.receive_active_until(until.min(Instant::now() + Duration::from_millis(20))).unwrap().map(|s| (*s.user_header(), *s.payload()));
+            match got {
+                Some((h, a)) => self.observe(&h, &a, false),
+                None if Instant::now() >= until => return,
+                None => {}
+            }
+        }
+    }
+
+    fn pace(&mut self) {
+        if self.paced
+            && let Some(t) = self.released
+        {
+            self.listen(t + T_SAFE);
+        }
+        self.released = Some(Instant::now());
+    }
+
+    /// Publish `(h, s)` for the tick and wait for its answer (judging everything received).
+    fn exchange(&mut self, h: &Header, s: &SceneInput) -> ActiveTrajectory {
+        self.client.publish(h, s).unwrap();
+        let until = Instant::now() + ANSWER;
+        loop {
+            let got = self.client.receive_active_until(until).unwrap().map(|x| (*x.user_header(), *x.payload()));
+            let Some((hh, a)) = got else { panic!("tick {} was not answered within {ANSWER:?}", h.seq) };
+            let current = a.tick == h.seq;
+            self.observe(&hh, &a, current);
+            if current {
+                return a;
+            }
+        }
+    }
+
+    /// One tick: the world's scene, or the scene `corrupt` makes of it.
+    fn tick_with(&mut self, corrupt: Option<FaultType>) -> ActiveTrajectory {
+        self.pace();
+        self.poll_beats();
+        let (h, s) = self.world.scene();
+        let (h, s) = (h, Box::new(*s));
+        let a = match corrupt {
+            Some(kind) => {
+                let (mut h2, mut s2) = (h, s.clone());
+                let prev = self.prev.as_ref().map_or(h.scene_time_ns - DT_NS, |p| p.0.scene_time_ns);
+                corrupt_scene(kind, &mut h2, &mut s2, prev);
+                self.exchange(&h2, &s2)
+            }
+            None => self.exchange(&h, &s),
+        };
+        self.prev = Some((h, s));
+        self.last = Some(a.trajectory);
+        self.world.advance(&a.trajectory);
+        a
+    }
+
+    fn tick(&mut self) -> ActiveTrajectory {
+        self.tick_with(None)
+    }
+
+    /// Tick until `pred` holds for an answer; the number of ticks it took. Panics after `max`.
+    fn until(&mut self, max: usize, what: &str, mut pred: impl FnMut(&Rig, &ActiveTrajectory) -> bool) -> usize {
+        for k in 1..=max {
+            let a = self.tick();
+            if pred(self, &a) {
+                return k;
+            }
+        }
+        let tail: Vec<String> = self.answers.iter().rev().take(8).map(|a| format!("tick {} src {} events {:#x}", a.tick, a.source, a.events)).collect();
+        panic!("{what}: not within {max} ticks; last answers: {tail:?}");
+    }
+
+    /// Tick until the stack is on a plan with nothing wrong and `w` (if any) runs.
+    fn settle(&mut self) {
+        self.until(100, "a clean plan-sourced answer", |r, a| {
+            clean(a) && WORKERS.iter().all(|&w| r.beats[w as usize].is_some_and(|b| b.1 == WorkerState::Running as u8 && b.2.elapsed() < Duration::from_millis(300)))
+        });
+    }
+
+    /// The PID of `w`, from a fresh `Running` heartbeat.
+    fn pid(&mut self, w: WorkerKind) -> u32 {
+        let until = Instant::now() + Duration::from_secs(20);
+        loop {
+            self.poll_beats();
+            if let Some((pid, state, t)) = self.beats[w as usize]
+                && state == WorkerState::Running as u8
+                && t.elapsed() < Duration::from_millis(200)
+            {
+                return pid;
+            }
+            assert!(Instant::now() < until, "no heartbeat from the {}", w.name());
+            std::thread::sleep(Duration::from_millis(10));
+        }
+    }
+
+    /// Whether `w` sent a `Running` heartbeat after `since` (from another PID than `not`).
+    fn beat_since(&self, w: WorkerKind, since: Instant, not: Option<u32>) -> bool {
+        self.beats[w as usize].is_some_and(|(pid, state, t)| state == WorkerState::Running as u8 && t > since && Some(pid) != not)
+    }
+
+    /// Stop the stack; its exit status must be a success.
+    fn stop(&mut self) {
+        eprintln!("longest release-to-answer: {:.0} ms", self.checker.max_age_ns.get() as f64 * 1e-6);
+        let status = self.stack.take().and_then(|mut p| p.stop(Duration::from_secs(10))).expect("exit status");
+        assert!(status.success(), "vigil run exited with {status}");
+    }
+}
+
+const WORKERS: [WorkerKind; 3] = [WorkerKind::Encoder, WorkerKind::Planner, WorkerKind::Monitor];
+
+/// A plan-sourced answer with no fault bit.
+fn clean(a: &ActiveTrajectory) -> bool {
+    a.source == TrajectorySource::Plan as u8 && a.events & FAULT_BITS == 0
+}
+
+/// Inject `kind` into each worker in turn; assert detection within `detect` ticks and recovery
+/// within `recover` ticks (paced in real time from the injection on).
+fn process_fault(prefix: &str, kind: FaultType, detect: [usize; 3], recover: usize) {
+    let mut r = Rig::new(prefix, &[FAST_REPLAN], None);
+    r.settle();
+    for (i, w) in WORKERS.into_iter().enumerate() {
+        r.paced = false;
+        r.settle();
+        let pid = r.pid(w);
+        let row = Row { kind, target: Some(w) };
+        let at = Instant::now();
+        let mut ends = at;
+        match kind {
+            FaultType::Kill => signal(pid, libc::SIGKILL).unwrap(),
+            FaultType::Stall => {
+                signal(pid, libc::SIGSTOP).unwrap();
+                std::thread::spawn(move || {
+                    std::thread::sleep(Duration::from_millis(1000));
+                    let _ = signal(pid, libc::SIGCONT);
+                });
+                ends = at + Duration::from_millis(1000);
+            }
+            FaultType::Delay => r.inj.command(w, FaultKind::Delay, 500, 3, 0).unwrap(),
+            FaultType::Drop => r.inj.command(w, FaultKind::Drop, 0, 3, 0).unwrap(),
+            FaultType::Corrupt => r.inj.command(w, FaultKind::Corrupt, 0, 3, 0).unwrap(),
+            _ => unreachable!(),
+        }
+        r.paced = true;
+        let n = r.answers.len();
+        let d = r.until(detect[i], &format!("{} detected", row.name()), |_, a| a.events & row.detect_mask() != 0);
+        let replanned_from = r.answers.len();
+        let rec = r.until(recover, &format!("{} recovered", row.name()), |r, a| {
+            let replanned = w != WorkerKind::Planner || r.answers[replanned_from..].iter().any(|a| a.events & events::REPLANNED != 0 && Instant::now() >= ends);
+            Instant::now() >= ends && clean(a) && replanned && r.beat_since(w, ends, (kind == FaultType::Kill).then_some(pid))
+        });
+        let fallbacks = r.answers[n..].iter().filter(|a| a.source != TrajectorySource::Plan as u8).count();
+        eprintln!("{}: detected after {d} ticks, recovered after {} more ({fallbacks} fallback ticks)", row.name(), rec);
+        if kind == FaultType::Kill {
+            assert_ne!(r.pid(w), pid, "{} was not restarted", w.name());
+        }
+    }
+    assert_eq!(r.checker.unsafe_count, 0);
+    r.stop();
+}
+
+#[test]
+fn kill_is_detected_restarted_and_recovered() {
+    process_fault("ft_kill", FaultType::Kill, [3, 3, 3], 80);
+}
+
+#[test]
+fn stall_is_detected_as_hung_killed_and_recovered() {
+    // A stalled encoder or monitor misses the next deadline silent; a stalled planner is found
+    // by its heartbeat timeout (or its next request).
+    process_fault("ft_stall", FaultType::Stall, [4, 12, 4], 80);
+}
+
+#[test]
+fn delayed_outputs_miss_their_deadline_and_recover() {
+    // 500 ms per output, beyond the 300 ms deadline: the silent worker is killed as hung.
+    process_fault("ft_delay", FaultType::Delay, [3, 8, 3], 80);
+}
+
+#[test]
+fn dropped_outputs_are_detected_and_recovered() {
+    process_fault("ft_drop", FaultType::Drop, [3, 8, 3], 40);
+}
+
+#[test]
+fn corrupt_outputs_are_refused_and_recovered() {
+    process_fault("ft_corrupt", FaultType::Corrupt, [3, 8, 3], 40);
+}
+
+/// Publish one bad scene of `kind` instead of the real one; it must be rejected on that tick
+/// and the stack back on a clean plan within a few ticks.
+fn bad_scene(prefix: &str, kind: FaultType) {
+    let mut r = Rig::new(prefix, &[], None);
+    r.settle();
+    for _ in 0..3 {
+        r.until(30, "settled before the bad scene", |_, a| clean(a));
+        let a = r.tick_with(Some(kind));
+        assert_ne!(a.events & events::SCENE_REJECTED, 0, "{}: not rejected (events {:#x})", kind.name(), a.events);
+        assert!(a.trajectory.points().iter().all(|p| p.x.is_finite() && p.y.is_finite()));
+        let k = r.until(5, &format!("recovered after {}", kind.name()), |_, a| clean(a));
+        eprintln!("{}: rejected, clean again after {k} ticks", kind.name());
+    }
+    assert_eq!(r.checker.unsafe_count, 0);
+    r.stop();
+}
+
+#[test]
+fn nan_scene_is_rejected() {
+    bad_scene("ft_nan", FaultType::SceneNan);
+}
+
+#[test]
+fn time_going_backwards_is_rejected() {
+    bad_scene("ft_back", FaultType::SceneBackwards);
+}
+
+#[test]
+fn repeated_timestamp_is_rejected() {
+    bad_scene("ft_repeat", FaultType::SceneRepeat);
+}
+
+#[test]
+fn counts_over_capacity_are_rejected() {
+    bad_scene("ft_overcap", FaultType::SceneOverCapacity);
+}
+
+#[test]
+fn teleporting_agent_is_rejected() {
+    bad_scene("ft_teleport", FaultType::SceneTeleport);
+}
+
+#[test]
+fn flood_at_1khz_is_rejected_and_every_tick_still_answered() {
+    let mut r = Rig::new("ft_flood", &[], None);
+    r.settle();
+    let (h, s) = r.prev.clone().unwrap();
+    let start = Instant::now();
+    let n = 300u64;
+    for j in 0..n {
+        let mut hh = h;
+        hh.seq = h.seq + 1_000_000 + j;
+        r.inj.publish_scene(&hh, &s).unwrap();
+        r.listen(start + Duration::from_millis(j + 1));
+    }
+    // Until the stack worked off its queue: the answer to the last flood scene, or a stop of
+    // its own once nothing came for 3 ticks.
+    let last = h.seq + 1_000_000 + n - 1;
+    let until = Instant::now() + Duration::from_secs(5);
+    loop {
+        let got = r.client.receive_active_until(until).unwrap().map(|x| (*x.user_header(), *x.payload()));
+        let Some((hh, a)) = got else { panic!("the stack did not work off the flood within 5 s") };
+        r.observe(&hh, &a, false);
+        // A stop the supervisor publishes on its own carries no source stamp.
+        if a.tick == last || hh.at(Stage::Source).is_none() {
+            break;
+        }
+    }
+    let flood: Vec<&ActiveTrajectory> = r.other.iter().filter(|a| a.tick >= 1_000_000).collect();
+    assert!(!flood.is_empty(), "no answer to any flood scene");
+    assert!(flood.iter().any(|a| a.events & events::SCENE_REJECTED != 0), "the repeated flood scenes were not rejected");
+    eprintln!("flood: {n} scenes in {:?}, {} answered", start.elapsed(), flood.len());
+    let k = r.until(10, "clean after the flood", |_, a| clean(a));
+    eprintln!("flood: clean again after {k} ticks");
+    assert_eq!(r.checker.unsafe_count, 0);
+    r.stop();
+}
+
+#[test]
+fn silent_source_gets_stops_and_recovers() {
+    let mut r = Rig::new("ft_silent", &[], None);
+    r.settle();
+    let from = r.other.len();
+    // 1.5 s without a scene: after 3 ticks the supervisor publishes on its own; once the plan
+    // is unconfirmed for max_unconfirmed (500 ms) it is a minimal-risk stop.
+    r.listen(Instant::now() + Duration::from_millis(1500));
+    let silent = r.other[from..].to_vec();
+    assert!(silent.len() >= 5, "only {} trajectories while the source was silent", silent.len());
+    assert!(silent.iter().any(|a| a.events & events::FALLBACK != 0 && a.source != TrajectorySource::Plan as u8), "no stop while the source was silent");
+    let t0: Vec<i64> = silent.iter().map(|a| a.trajectory.t0_ns).collect();
+    assert!(t0.windows(2).all(|w| w[1] >= w[0]), "scene time went back while silent: {t0:?}");
+    let k = r.until(10, "clean after the source came back", |_, a| clean(a));
+    eprintln!("silence: {} stops published, clean again {k} ticks after the source resumed", silent.len());
+    assert_eq!(r.checker.unsafe_count, 0);
+    r.stop();
+}
+
+#[test]
+fn repeated_crashes_stop_at_the_restart_limit() {
+    let dir = std::env::temp_dir().join(format!("vigil-ft-limit-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let report = dir.join("report.json");
+    let mut r = Rig::new("ft_limit", &["watchdog.restart_limit=2", "watchdog.restart_backoff_ms=50", "watchdog.restart_backoff_max_ms=100"], Some(&report));
+    r.settle();
+    r.paced = true;
+    // Kill the encoder each time it is back: failures 1 and 2 are restarted, the 3rd is not.
+    let mut killed = vec![];
+    while killed.len() < 3 {
+        let pid = r.pid(WorkerKind::Encoder);
+        if killed.contains(&pid) {
+            r.tick();
+            continue;
+        }
+        signal(pid, libc::SIGKILL).unwrap();
+        killed.push(pid);
+        r.tick();
+    }
+    let k = r.until(20, "WORKER_GIVEN_UP reported", |_, a| a.events & events::WORKER_GIVEN_UP != 0);
+    eprintln!("restart limit: given up {k} ticks after the 3rd kill");
+    // From now on: no restart, every tick answered with the minimal-risk stop, saying why.
+    let given_up = Instant::now();
+    for _ in 0..20 {
+        let a = r.tick();
+        assert_ne!(a.events & events::WORKER_GIVEN_UP, 0, "tick {}: WORKER_GIVEN_UP not reported", a.tick);
+        assert_ne!(a.source, TrajectorySource::Plan as u8, "tick {}: still driving on a plan with the encoder given up", a.tick);
+    }
+    assert!(!r.beat_since(WorkerKind::Encoder, given_up, None), "the encoder was restarted after it was given up");
+    let stop = r.answers.last().unwrap();
+    assert!(stop.trajectory.points().last().unwrap().v < 0.1, "the fallback does not come to a stop: {:?}", stop.trajectory.points().last());
+    let sup = r.beats[WorkerKind::Supervisor as usize].expect("supervisor heartbeat");
+    assert_eq!(sup.1, WorkerState::Degraded as u8, "supervisor state {}", sup.1);
+    assert_eq!(r.checker.unsafe_count, 0);
+    r.stop();
+    let rep: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
+    assert_eq!(rep["restarts"]["encoder"], 2, "{rep}");
+    assert_eq!(rep["workers_given_up"], serde_json::json!(["encoder"]), "{rep}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
