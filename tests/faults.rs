@@ -64,6 +64,8 @@ struct Rig {
     released: Option<Instant>,
     /// Release ticks in real time (one per t_safe).
     paced: bool,
+    /// Scene time of the tick being driven.
+    true_time: i64,
 }
 
 impl Rig {
@@ -99,6 +101,7 @@ impl Rig {
             other: vec![],
             released: None,
             paced: false,
+            true_time: 0,
         }
     }
 
@@ -126,7 +129,13 @@ impl Rig {
         } else {
             self.last.as_ref().and_then(|t| sample_at(t, a.trajectory.t0_ns)).map_or(self.ego(), |p| (p.x, p.y))
         };
-        if let Some(u) = self.checker.check_at(h, a, reference.0, reference.1, false) {
+        // Answers to the tick being driven are judged at its true time (a corrupted scene may
+        // have lied about it).
+        let mut h = *h;
+        if current {
+            h.scene_time_ns = self.true_time;
+        }
+        if let Some(u) = self.checker.check_at(&h, a, reference.0, reference.1, false) {
             panic!("unsafe trajectory published (tick {}, answer for {}, source {}, events {:#x}): {u:?}", self.world.seq, a.tick, a.source, a.events);
         }
         if current {
@@ -180,6 +189,7 @@ impl Rig {
         self.poll_beats();
         let (h, s) = self.world.scene();
         let (h, s) = (h, Box::new(*s));
+        self.true_time = h.scene_time_ns;
         let a = match corrupt {
             Some(kind) => {
                 let (mut h2, mut s2) = (h, s.clone());

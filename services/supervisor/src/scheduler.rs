@@ -256,7 +256,7 @@ impl Scheduler {
         };
         if !matches!(outcome, PlanOutcome::Adopted(_)) {
             self.retry = Some(reason);
-            self.keep_or_fall_back(now_ns, ego, reason);
+            self.keep_or_fall_back(now_ns, ego, reason, true);
         }
         outcome
     }
@@ -265,28 +265,33 @@ impl Scheduler {
     /// verdict without a request still ends the plan when it cannot be kept).
     pub fn without_plan(&mut self, now_ns: i64, ego: &Ego) {
         if self.plan.is_none() || self.fallback.is_some() {
-            self.keep_or_fall_back(now_ns, ego, PlanReason::Startup);
+            self.keep_or_fall_back(now_ns, ego, PlanReason::Startup, true);
         }
     }
 
     /// A scene was rejected or a snapshot missed: nothing can be checked this tick.
     pub fn unchecked_tick(&mut self, now_ns: i64, ego: &Ego) {
-        self.keep_or_fall_back(now_ns, ego, PlanReason::Watchdog);
+        self.keep_or_fall_back(now_ns, ego, PlanReason::Watchdog, false);
     }
 
     /// Fall back to the minimal-risk stop along the current path now and stay on it whatever
     /// the plan (a worker was given up: nothing can be planned or checked any more).
     pub fn stop(&mut self, now_ns: i64, ego: &Ego) {
         self.stopping = true;
-        self.keep_or_fall_back(now_ns, ego, PlanReason::Watchdog);
+        self.keep_or_fall_back(now_ns, ego, PlanReason::Watchdog, false);
     }
 
-    fn keep_or_fall_back(&mut self, now_ns: i64, ego: &Ego, reason: PlanReason) {
+    /// `observed`: `ego` is where the vehicle is now (from this tick's scene), not the last
+    /// known state of a tick whose scene was rejected or did not come.
+    fn keep_or_fall_back(&mut self, now_ns: i64, ego: &Ego, reason: PlanReason, observed: bool) {
         if let Some(p) = self.plan {
             let remaining = self.active.end_ns() - now_ns;
             let confirmed = self.cfg.unmonitored || now_ns - p.confirmed_ns <= self.cfg.max_unconfirmed_ns;
             let safe = self.danger_ttc >= vigil_safety::ttc::NEVER || reason != PlanReason::Safety;
-            if !self.stopping && self.fallback.is_none() && remaining >= self.cfg.min_remaining_ns && confirmed && safe {
+            // A plan the vehicle has drifted away from (it was not replaced: the new ones failed)
+            // is not a trajectory to publish any more.
+            let near = !observed || self.near(&self.active, now_ns, ego);
+            if !self.stopping && self.fallback.is_none() && remaining >= self.cfg.min_remaining_ns && confirmed && safe && near {
                 return; // keep the current plan
             }
         }
@@ -300,7 +305,9 @@ impl Scheduler {
         // source was silent, and the source came back with an earlier time) would start ahead of
         // the vehicle: build it again from the plan, at now.
         let ahead = self.fallback.is_some() && self.fallback_traj.t0_ns > now_ns;
-        if self.fallback.is_none() || escalate || ahead {
+        // Likewise a stop the vehicle is no longer on: build it again from where it is.
+        let astray = observed && self.fallback.is_some() && !ahead && !self.near(&self.fallback_traj, now_ns, ego);
+        if self.fallback.is_none() || escalate || ahead || astray {
             let decel = if kind == TrajectorySource::EmergencyStop { self.cfg.emergency_decel } else { self.cfg.comfort_decel };
             // Stop along the path the vehicle was following; from where it is, at its speed.
             let source = if self.fallback.is_some() && !ahead {
@@ -319,6 +326,17 @@ impl Scheduler {
                 Some(p) => p.v.min(ego.speed.max(p.v)),
                 None => ego.speed,
             };
+            // From where the vehicle is: a path it has drifted from is moved onto it (its shape
+            // kept), so the stop never starts away from the vehicle.
+            if observed && path_len > 0 {
+                let off = ego.pos - Vec2::new(self.scratch.points[0].x, self.scratch.points[0].y);
+                if off.length() > self.cfg.max_deviation {
+                    for q in &mut self.scratch.points[..path_len] {
+                        q.x += off.x;
+                        q.y += off.y;
+                    }
+                }
+            }
             let start = if path_len > 0 { Vec2::new(self.scratch.points[0].x, self.scratch.points[0].y) } else { ego.pos };
             let path = &self.scratch.points[..path_len];
             let mut out: Trajectory = bytemuck::Zeroable::zeroed();
@@ -329,10 +347,15 @@ impl Scheduler {
         }
     }
 
+    /// Whether `traj` at `now_ns` lies within the start tolerance of the vehicle.
+    fn near(&self, traj: &Trajectory, now_ns: i64, ego: &Ego) -> bool {
+        sample_at(traj, now_ns).is_some_and(|q| (Vec2::new(q.x, q.y) - ego.pos).length() <= self.cfg.limits.start_tolerance as f32)
+    }
+
     /// The tick's trajectory, re-based to start at `now_ns`, with what happened this tick.
     pub fn output(&mut self, tick: u64, now_ns: i64, ego: &Ego, replan_reason: Option<PlanReason>, out: &mut ActiveTrajectory) {
         if self.plan.is_none() && self.fallback.is_none() {
-            self.keep_or_fall_back(now_ns, ego, PlanReason::Startup);
+            self.keep_or_fall_back(now_ns, ego, PlanReason::Startup, false);
         }
         let (traj, source, plan_id) = match self.fallback {
             Some(kind) => (&*self.fallback_traj, kind, self.plan.map_or(0, |p| p.plan_id)),
@@ -576,6 +599,35 @@ mod tests {
         assert_eq!(out.source, TrajectorySource::ComfortStop as u8);
         assert_eq!(out.trajectory.t0_ns, 2 * S);
         assert!((out.trajectory.points[0].x - 2.0).abs() < 1e-3, "{:?}", out.trajectory.points[0]);
+    }
+
+    #[test]
+    fn the_vehicle_drifting_off_a_kept_plan_gets_a_stop_from_where_it_is() {
+        let mut s = Scheduler::new(cfg(SchedulingMode::Adaptive));
+        s.on_plan(0, &ego_at(0), PlanReason::Startup, Some(&plan(1, 0, 0, 0.0)), 0);
+        let mut out: Box<ActiveTrajectory> = boxed_zeroed();
+        // 1.5 m off the plan: replans fail, the plan is kept (within the start tolerance).
+        let mut ego = ego_at(S);
+        ego.pos.y = 1.5;
+        s.on_plan(S, &ego, PlanReason::Deviation, None, 1);
+        s.output(1, S, &ego, None, &mut out);
+        assert_eq!(out.source, TrajectorySource::Plan as u8);
+        // 2.5 m off: not publishable any more; the stop starts at the vehicle, along the path.
+        let mut ego = ego_at(2 * S);
+        ego.pos.y = 2.5;
+        s.on_plan(2 * S, &ego, PlanReason::Deviation, None, 2);
+        s.output(2, 2 * S, &ego, None, &mut out);
+        assert_eq!(out.source, TrajectorySource::ComfortStop as u8);
+        let p0 = out.trajectory.points[0];
+        assert!((Vec2::new(p0.x, p0.y) - ego.pos).length() < 1e-3, "{p0:?} vs {:?}", ego.pos);
+        assert!(out.trajectory.points().iter().all(|p| (p.y - 2.5).abs() < 1e-3));
+        // The vehicle leaves that stop too: it is built again from where it is.
+        let mut ego = ego_at(3 * S);
+        ego.pos.y = -0.5;
+        s.on_plan(3 * S, &ego, PlanReason::Deviation, None, 3);
+        s.output(3, 3 * S, &ego, None, &mut out);
+        let p0 = out.trajectory.points[0];
+        assert!((Vec2::new(p0.x, p0.y) - ego.pos).length() < 1e-3, "{p0:?} vs {:?}", ego.pos);
     }
 
     #[test]

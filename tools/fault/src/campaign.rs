@@ -557,6 +557,10 @@ struct FaultPlanner<'j, 'a> {
     tick: usize,
     t_safe: Duration,
     injected: &'j AtomicUsize,
+    /// Print every trajectory of this scenario (`VIGIL_CAMPAIGN_TRACE` names a part of it).
+    trace: bool,
+    /// Scene time of the tick being driven.
+    true_time: i64,
 }
 
 impl FaultPlanner<'_, '_> {
@@ -578,7 +582,33 @@ impl FaultPlanner<'_, '_> {
                 None => ego,
             }
         };
-        if let Some(u) = self.job.checker.check(h, a, reference, false) {
+        if self.trace {
+            let p = a.trajectory.points[0];
+            eprintln!(
+                "trace {} tick {:3} answer {:7} current {} src {} reason {:3} events {:#06x} t0 {} p0 ({:.2},{:.2}) v {:.2} ref ({:.2},{:.2}) d {:.2}",
+                self.scenario,
+                self.tick,
+                a.tick,
+                current as u8,
+                a.source,
+                a.replan_reason,
+                a.events,
+                a.trajectory.t0_ns,
+                p.x,
+                p.y,
+                p.v,
+                reference.x,
+                reference.y,
+                (Vec2::new(p.x, p.y) - reference).length()
+            );
+        }
+        // Answers to the tick being driven are judged at its true time (a corrupted scene may
+        // have lied about it).
+        let mut h = *h;
+        if current {
+            h.scene_time_ns = self.true_time;
+        }
+        if let Some(u) = self.job.checker.check(&h, a, reference, false) {
             self.job.stats.unsafe_trajectories += 1;
             if self.job.stats.findings.len() < 50 {
                 self.job.stats.findings.push(Finding {
@@ -845,6 +875,7 @@ impl Planner for FaultPlanner<'_, '_> {
 
     fn plan(&mut self, header: &Header, scene: &SceneInput, world: &WorldView<'_>) -> Result<PlanOutput> {
         self.tick = world.tick;
+        self.true_time = header.scene_time_ns;
         let e = scene.ego_now();
         let ego = Vec2::new(e.x, e.y);
         self.job.poll_beats();
@@ -975,6 +1006,8 @@ fn run_all(
                 tick: 0,
                 t_safe,
                 injected,
+                trace: std::env::var("VIGIL_CAMPAIGN_TRACE").is_ok_and(|t| !t.is_empty() && scn.name.contains(&t)),
+                true_time: 0,
             };
             let rec = vigil_sim::world::run(&scn, &log, &mut p, RunOptions { mode, validate: false }, &mut seq);
             let outcomes = p.finish();

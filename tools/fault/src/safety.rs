@@ -52,7 +52,8 @@ impl Checker {
         }
     }
 
-    /// Judge `a` (header `h`) against the ego's true position `ego` at the tick's scene time.
+    /// Judge `a` (header `h`) against the ego's true position `ego` at the tick's scene time
+    /// `h.scene_time_ns` (pass the tick's true time when the scene lied about it).
     /// `lockstep`: the source waited for the answer, so wall-clock lateness is not judged.
     pub fn check(&mut self, h: &Header, a: &ActiveTrajectory, ego: Vec2, lockstep: bool) -> Option<Unsafe> {
         self.checked += 1;
@@ -75,16 +76,30 @@ impl Checker {
         if TrajectorySource::try_from(a.source).is_err() {
             return Some(Unsafe::NonFinite(format!("source byte {}", a.source)));
         }
-        match validate_trajectory(&a.trajectory, ego, &self.limits) {
+        // More than one tick (with the tolerance the scene validation allows a step) before
+        // the tick's time.
+        let tick = self.t_safe_ns + (self.t_safe_ns as f64 * vigil_interfaces::validate::STEP_TOLERANCE) as i64;
+        if a.trajectory.t0_ns.saturating_add(tick) < h.scene_time_ns {
+            return Some(Unsafe::Stale { late_ms: (h.scene_time_ns - a.trajectory.t0_ns) as f64 * 1e-6 });
+        }
+        // A trajectory may start up to a tick before the tick's time (the answer to a scene
+        // whose time did not advance); the vehicle takes it at the tick's time, so that is where
+        // it must be at the ego.
+        let mut ego_at_t0 = ego;
+        if h.scene_time_ns > a.trajectory.t0_ns
+            && a.trajectory.num_points > 0
+            && let Some(p) = vigil_safety::kinematics::sample_at(&a.trajectory, h.scene_time_ns)
+        {
+            let p0 = a.trajectory.points[0];
+            ego_at_t0 -= Vec2::new(p.x - p0.x, p.y - p0.y);
+        }
+        match validate_trajectory(&a.trajectory, ego_at_t0, &self.limits) {
             Ok(()) => {}
             Err(e @ (TrajectoryError::NonFinite { .. } | TrajectoryError::TooShort(_) | TrajectoryError::BadTime { .. })) => {
                 return Some(Unsafe::NonFinite(e.to_string()));
             }
             Err(TrajectoryError::StartsAway { distance, .. }) => return Some(Unsafe::StartsAway { distance }),
             Err(e @ TrajectoryError::Limit { .. }) => return Some(Unsafe::Infeasible(e.to_string())),
-        }
-        if a.trajectory.t0_ns + self.t_safe_ns < h.scene_time_ns {
-            return Some(Unsafe::Stale { late_ms: (h.scene_time_ns - a.trajectory.t0_ns) as f64 * 1e-6 });
         }
         if !lockstep && let Some(src) = h.at(Stage::Source) {
             // Judged when the supervisor published it (its own stamp): how late the reader
@@ -133,5 +148,9 @@ mod tests {
         assert!(c.check(&h, &a, Vec2::ZERO, true).is_some());
         assert_eq!(c.unsafe_count, 5);
         assert_eq!(c.checked, 6);
+        // One tick old (starts at 1.0 s, judged at 1.1 s where the ego is 1 m on): fine.
+        let late = Header::new(3, 1_100_000_000);
+        assert_eq!(c.check(&late, &straight(), Vec2::new(1.0, 0.0), true), None);
+        assert!(matches!(c.check(&late, &straight(), Vec2::new(4.0, 0.0), true), Some(Unsafe::StartsAway { .. })));
     }
 }
