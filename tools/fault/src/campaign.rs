@@ -63,12 +63,10 @@ use vigil_interfaces::config::Config;
 use vigil_interfaces::time::now_ns;
 use vigil_interfaces::*;
 use vigil_safety::kinematics::sample_at;
-use vigil_sim::agent::EgoShape;
 use vigil_sim::cli::ConfigSource;
-use vigil_sim::metrics::{MetricInput, evaluate};
 use vigil_sim::planner::{PlanOutput, Planner, WorldView};
 use vigil_sim::report::{Report, ScenarioReport};
-use vigil_sim::scenario::{ScenarioType, WARMUP_TICKS};
+use vigil_sim::scenario::ScenarioType;
 use vigil_sim::suite::Suite;
 use vigil_sim::world::{AgentMode, RunOptions};
 use vigil_supervisor::client::{ClientError, StackClient};
@@ -1012,15 +1010,7 @@ fn run_all(
             let rec = vigil_sim::world::run(&scn, &log, &mut p, RunOptions { mode, validate: false }, &mut seq);
             let outcomes = p.finish();
             let rec = rec?;
-            let shape = EgoShape { length: scn.ego.length, width: scn.ego.width, wheelbase: scn.ego.wheelbase };
-            let m = evaluate(&MetricInput {
-                net: &scn.net,
-                shape,
-                ego: &rec.ego,
-                frames: &rec.frames,
-                obstacles: &scn.obstacles,
-                expert: &log.ego[WARMUP_TICKS..],
-            });
+            let m = vigil_sim::metrics::evaluate_run(&scn, &log, &rec);
             pb.inc(1);
             pb.set_message(format!("{run}: faults {}/{}", injected.load(Ordering::Relaxed), faults.len()));
             Ok(ScenarioResult {

@@ -8,11 +8,9 @@ use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
 use vigil_interfaces::config::Config;
 
-use crate::agent::EgoShape;
-use crate::metrics::{MetricInput, evaluate};
 use crate::planner::{self, Planner};
 use crate::report::{Report, ScenarioReport};
-use crate::scenario::{ScenarioType, WARMUP_TICKS};
+use crate::scenario::ScenarioType;
 use crate::suite::Suite;
 use crate::world::{AgentMode, RunOptions};
 
@@ -330,19 +328,7 @@ fn run_one(
         RunOptions { mode, validate },
         &mut seq,
     )?;
-    let shape = EgoShape {
-        length: scn.ego.length,
-        width: scn.ego.width,
-        wheelbase: scn.ego.wheelbase,
-    };
-    let m = evaluate(&MetricInput {
-        net: &scn.net,
-        shape,
-        ego: &rec.ego,
-        frames: &rec.frames,
-        obstacles: &scn.obstacles,
-        expert: &log.ego[WARMUP_TICKS..],
-    });
+    let m = crate::metrics::evaluate_run(&scn, &log, &rec);
     if let Some(dir) = plots {
         let file = dir.join(format!(
             "{:04}_{}_{:03}.png",

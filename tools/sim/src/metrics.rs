@@ -481,6 +481,18 @@ pub fn mean_overspeed(inp: &MetricInput<'_>) -> f64 {
 }
 
 /// Compute every metric and the score of one run.
+/// The metrics of a closed-loop run `rec` of `scn`, against the expert's drive in `log`.
+pub fn evaluate_run(scn: &crate::scenario::Scenario, log: &crate::log::Log, rec: &crate::world::RunRecord) -> ScenarioMetrics {
+    evaluate(&MetricInput {
+        net: &scn.net,
+        shape: scn.ego_shape(),
+        ego: &rec.ego,
+        frames: &rec.frames,
+        obstacles: &scn.obstacles,
+        expert: &log.ego[crate::scenario::WARMUP_TICKS..],
+    })
+}
+
 pub fn evaluate(inp: &MetricInput<'_>) -> ScenarioMetrics {
     let coll = collisions(inp);
     let no_collision = collision_score(&coll);

@@ -147,7 +147,7 @@ pub fn draw_frame(path: &Path, scn: &Scenario, rec: &RunRecord, tick: usize, siz
             .draw_series(LineSeries::new(p.iter().map(|q| (q[0] as f64, q[1] as f64)), RGBColor(250, 150, 30).stroke_width(2)))
             .map_err(|e| err(&e))?;
     }
-    let shape = crate::agent::EgoShape { length: scn.ego.length, width: scn.ego.width, wheelbase: scn.ego.wheelbase };
+    let shape = scn.ego_shape();
     chart
         .draw_series(std::iter::once(Polygon::new(poly(&shape.bbox(&rec.ego[tick]).corners()), RGBColor(30, 60, 200).filled())))
         .map_err(|e| err(&e))?;
@@ -248,11 +248,7 @@ pub fn draw(
             RGBColor(30, 80, 220).stroke_width(2),
         ))
         .map_err(|e| err(&e))?;
-    let shape = crate::agent::EgoShape {
-        length: scn.ego.length,
-        width: scn.ego.width,
-        wheelbase: scn.ego.wheelbase,
-    };
+    let shape = scn.ego_shape();
     for (k, col) in [
         (0usize, RGBColor(140, 170, 250)),
         (rec.ego.len() - 1, RGBColor(30, 60, 200)),

@@ -178,6 +178,11 @@ pub struct Scenario {
 }
 
 impl Scenario {
+    /// The ego's footprint and wheelbase.
+    pub fn ego_shape(&self) -> crate::agent::EgoShape {
+        crate::agent::EgoShape { length: self.ego.length, width: self.ego.width, wheelbase: self.ego.wheelbase }
+    }
+
     /// Scenario time of tick `k` (tick 0 is the start; the warm-up has negative times).
     pub fn time(k: i64) -> f64 {
         k as f64 * DT
