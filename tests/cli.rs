@@ -23,8 +23,23 @@ fn help_lists_every_subcommand() {
     let out = vigil().arg("--help").output().unwrap();
     assert!(out.status.success());
     let text = String::from_utf8_lossy(&out.stdout);
-    for sub in ["run", "encoder", "planner", "monitor", "sim", "dataset", "train", "bench", "fault", "ablation", "commonroad"] {
-        assert!(text.lines().any(|l| l.trim_start().starts_with(sub)), "--help lacks {sub}:\n{text}");
+    for sub in [
+        "run",
+        "encoder",
+        "planner",
+        "monitor",
+        "sim",
+        "dataset",
+        "train",
+        "bench",
+        "fault",
+        "ablation",
+        "commonroad",
+    ] {
+        assert!(
+            text.lines().any(|l| l.trim_start().starts_with(sub)),
+            "--help lacks {sub}:\n{text}"
+        );
         let out = vigil().args([sub, "--help"]).output().unwrap();
         assert!(out.status.success(), "{sub} --help failed");
     }
@@ -32,8 +47,16 @@ fn help_lists_every_subcommand() {
 
 #[test]
 fn unknown_key_exits_nonzero_naming_it() {
-    let cfg = tmp_config("unknown.toml", "[scheduling]\nmode = \"adaptive\"\nt_plna = 2.0\n");
-    let out = vigil().arg("run").arg("--config").arg(&cfg).output().unwrap();
+    let cfg = tmp_config(
+        "unknown.toml",
+        "[scheduling]\nmode = \"adaptive\"\nt_plna = 2.0\n",
+    );
+    let out = vigil()
+        .arg("run")
+        .arg("--config")
+        .arg(&cfg)
+        .output()
+        .unwrap();
     assert!(!out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("scheduling.t_plna"), "{err}");
@@ -42,19 +65,30 @@ fn unknown_key_exits_nonzero_naming_it() {
 #[test]
 fn out_of_range_value_exits_nonzero_naming_it() {
     let cfg = tmp_config("range.toml", "[scheduling]\nt_safe = 0.1\nt_plan = 0.35\n");
-    let out = vigil().arg("run").arg("--config").arg(&cfg).output().unwrap();
+    let out = vigil()
+        .arg("run")
+        .arg("--config")
+        .arg(&cfg)
+        .output()
+        .unwrap();
     assert!(!out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("scheduling.t_plan"), "{err}");
 
-    let out = vigil().args(["run", "--set", "planner.tau0=-3"]).output().unwrap();
+    let out = vigil()
+        .args(["run", "--set", "planner.tau0=-3"])
+        .output()
+        .unwrap();
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("planner.tau0"));
 }
 
 #[test]
 fn missing_config_file_is_named() {
-    let out = vigil().args(["run", "--config", "/nonexistent/vigil.toml"]).output().unwrap();
+    let out = vigil()
+        .args(["run", "--config", "/nonexistent/vigil.toml"])
+        .output()
+        .unwrap();
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("/nonexistent/vigil.toml"));
 }

@@ -86,8 +86,16 @@ impl Rig {
         let client = StackClient::connect(prefix, "test_source").expect("connect");
         let inj = Injector::connect(prefix).expect("injector");
         let mut p = StackProcess::spawn(&exe, &config, &o, prefix, report).expect("spawn");
-        client.wait_ready(Duration::from_secs(60), Some(&mut p)).expect("stack ready");
-        let world = World::new(10.0, vec![straight(7, 30.0, 0.0, 10.0), straight(8, -5.0, LANE_W, 11.0)]);
+        client
+            .wait_ready(Duration::from_secs(60), Some(&mut p))
+            .expect("stack ready");
+        let world = World::new(
+            10.0,
+            vec![
+                straight(7, 30.0, 0.0, 10.0),
+                straight(8, -5.0, LANE_W, 11.0),
+            ],
+        );
         Self {
             stack: Some(p),
             client,
@@ -127,7 +135,10 @@ impl Rig {
         let reference = if current {
             self.ego()
         } else {
-            self.last.as_ref().and_then(|t| sample_at(t, a.trajectory.t0_ns)).map_or(self.ego(), |p| (p.x, p.y))
+            self.last
+                .as_ref()
+                .and_then(|t| sample_at(t, a.trajectory.t0_ns))
+                .map_or(self.ego(), |p| (p.x, p.y))
         };
         // Answers to the tick being driven are judged at its true time (a corrupted scene may
         // have lied about it).
@@ -135,8 +146,14 @@ impl Rig {
         if current {
             h.scene_time_ns = self.true_time;
         }
-        if let Some(u) = self.checker.check_at(&h, a, reference.0, reference.1, false) {
-            panic!("unsafe trajectory published (tick {}, answer for {}, source {}, events {:#x}): {u:?}", self.world.seq, a.tick, a.source, a.events);
+        if let Some(u) = self
+            .checker
+            .check_at(&h, a, reference.0, reference.1, false)
+        {
+            panic!(
+                "unsafe trajectory published (tick {}, answer for {}, source {}, events {:#x}): {u:?}",
+                self.world.seq, a.tick, a.source, a.events
+            );
         }
         if current {
             self.answers.push(*a);
@@ -150,7 +167,11 @@ impl Rig {
     fn listen(&mut self, until: Instant) {
         loop {
             self.poll_beats();
-            let got = self.client.receive_active_until(until.min(Instant::now() + Duration::from_millis(20))).unwrap().map(|s| (*s.user_header(), *s.payload()));
+            let got = self
+                .client
+                .receive_active_until(until.min(Instant::now() + Duration::from_millis(20)))
+                .unwrap()
+                .map(|s| (*s.user_header(), *s.payload()));
             match got {
                 Some((h, a)) => self.observe(&h, &a, false),
                 None if Instant::now() >= until => return,
@@ -173,8 +194,14 @@ impl Rig {
         self.client.publish(h, s).unwrap();
         let until = Instant::now() + ANSWER;
         loop {
-            let got = self.client.receive_active_until(until).unwrap().map(|x| (*x.user_header(), *x.payload()));
-            let Some((hh, a)) = got else { panic!("tick {} was not answered within {ANSWER:?}", h.seq) };
+            let got = self
+                .client
+                .receive_active_until(until)
+                .unwrap()
+                .map(|x| (*x.user_header(), *x.payload()));
+            let Some((hh, a)) = got else {
+                panic!("tick {} was not answered within {ANSWER:?}", h.seq)
+            };
             let current = a.tick == h.seq;
             self.observe(&hh, &a, current);
             if current {
@@ -193,7 +220,10 @@ impl Rig {
         let a = match corrupt {
             Some(kind) => {
                 let (mut h2, mut s2) = (h, s.clone());
-                let prev = self.prev.as_ref().map_or(h.scene_time_ns - DT_NS, |p| p.0.scene_time_ns);
+                let prev = self
+                    .prev
+                    .as_ref()
+                    .map_or(h.scene_time_ns - DT_NS, |p| p.0.scene_time_ns);
                 corrupt_scene(kind, &mut h2, &mut s2, prev);
                 self.exchange(&h2, &s2)
             }
@@ -210,21 +240,38 @@ impl Rig {
     }
 
     /// Tick until `pred` holds for an answer; the number of ticks it took. Panics after `max`.
-    fn until(&mut self, max: usize, what: &str, mut pred: impl FnMut(&Rig, &ActiveTrajectory) -> bool) -> usize {
+    fn until(
+        &mut self,
+        max: usize,
+        what: &str,
+        mut pred: impl FnMut(&Rig, &ActiveTrajectory) -> bool,
+    ) -> usize {
         for k in 1..=max {
             let a = self.tick();
             if pred(self, &a) {
                 return k;
             }
         }
-        let tail: Vec<String> = self.answers.iter().rev().take(8).map(|a| format!("tick {} src {} events {:#x}", a.tick, a.source, a.events)).collect();
+        let tail: Vec<String> = self
+            .answers
+            .iter()
+            .rev()
+            .take(8)
+            .map(|a| format!("tick {} src {} events {:#x}", a.tick, a.source, a.events))
+            .collect();
         panic!("{what}: not within {max} ticks; last answers: {tail:?}");
     }
 
     /// Tick until the stack is on a plan with nothing wrong and `w` (if any) runs.
     fn settle(&mut self) {
         self.until(100, "a clean plan-sourced answer", |r, a| {
-            clean(a) && WORKERS.iter().all(|&w| r.beats[w as usize].is_some_and(|b| b.1 == WorkerState::Running as u8 && b.2.elapsed() < Duration::from_millis(300)))
+            clean(a)
+                && WORKERS.iter().all(|&w| {
+                    r.beats[w as usize].is_some_and(|b| {
+                        b.1 == WorkerState::Running as u8
+                            && b.2.elapsed() < Duration::from_millis(300)
+                    })
+                })
         });
     }
 
@@ -246,18 +293,31 @@ impl Rig {
 
     /// Whether `w` sent a `Running` heartbeat after `since` (from another PID than `not`).
     fn beat_since(&self, w: WorkerKind, since: Instant, not: Option<u32>) -> bool {
-        self.beats[w as usize].is_some_and(|(pid, state, t)| state == WorkerState::Running as u8 && t > since && Some(pid) != not)
+        self.beats[w as usize].is_some_and(|(pid, state, t)| {
+            state == WorkerState::Running as u8 && t > since && Some(pid) != not
+        })
     }
 
     /// Stop the stack; its exit status must be a success.
     fn stop(&mut self) {
-        eprintln!("longest release-to-answer: {:.0} ms", self.checker.max_age_ns.get() as f64 * 1e-6);
-        let status = self.stack.take().and_then(|mut p| p.stop(Duration::from_secs(10))).expect("exit status");
+        eprintln!(
+            "longest release-to-answer: {:.0} ms",
+            self.checker.max_age_ns.get() as f64 * 1e-6
+        );
+        let status = self
+            .stack
+            .take()
+            .and_then(|mut p| p.stop(Duration::from_secs(10)))
+            .expect("exit status");
         assert!(status.success(), "vigil run exited with {status}");
     }
 }
 
-const WORKERS: [WorkerKind; 3] = [WorkerKind::Encoder, WorkerKind::Planner, WorkerKind::Monitor];
+const WORKERS: [WorkerKind; 3] = [
+    WorkerKind::Encoder,
+    WorkerKind::Planner,
+    WorkerKind::Monitor,
+];
 
 /// A plan-sourced answer with no fault bit.
 fn clean(a: &ActiveTrajectory) -> bool {
@@ -273,7 +333,10 @@ fn process_fault(prefix: &str, kind: FaultType, detect: [usize; 3], recover: usi
         r.paced = false;
         r.settle();
         let pid = r.pid(w);
-        let row = Row { kind, target: Some(w) };
+        let row = Row {
+            kind,
+            target: Some(w),
+        };
         let at = Instant::now();
         let mut ends = at;
         match kind {
@@ -293,14 +356,29 @@ fn process_fault(prefix: &str, kind: FaultType, detect: [usize; 3], recover: usi
         }
         r.paced = true;
         let n = r.answers.len();
-        let d = r.until(detect[i], &format!("{} detected", row.name()), |_, a| a.events & row.detect_mask() != 0);
+        let d = r.until(detect[i], &format!("{} detected", row.name()), |_, a| {
+            a.events & row.detect_mask() != 0
+        });
         let replanned_from = r.answers.len();
         let rec = r.until(recover, &format!("{} recovered", row.name()), |r, a| {
-            let replanned = w != WorkerKind::Planner || r.answers[replanned_from..].iter().any(|a| a.events & events::REPLANNED != 0 && Instant::now() >= ends);
-            Instant::now() >= ends && clean(a) && replanned && r.beat_since(w, ends, (kind == FaultType::Kill).then_some(pid))
+            let replanned = w != WorkerKind::Planner
+                || r.answers[replanned_from..]
+                    .iter()
+                    .any(|a| a.events & events::REPLANNED != 0 && Instant::now() >= ends);
+            Instant::now() >= ends
+                && clean(a)
+                && replanned
+                && r.beat_since(w, ends, (kind == FaultType::Kill).then_some(pid))
         });
-        let fallbacks = r.answers[n..].iter().filter(|a| a.source != TrajectorySource::Plan as u8).count();
-        eprintln!("{}: detected after {d} ticks, recovered after {} more ({fallbacks} fallback ticks)", row.name(), rec);
+        let fallbacks = r.answers[n..]
+            .iter()
+            .filter(|a| a.source != TrajectorySource::Plan as u8)
+            .count();
+        eprintln!(
+            "{}: detected after {d} ticks, recovered after {} more ({fallbacks} fallback ticks)",
+            row.name(),
+            rec
+        );
         if kind == FaultType::Kill {
             assert_ne!(r.pid(w), pid, "{} was not restarted", w.name());
         }
@@ -345,9 +423,22 @@ fn bad_scene(prefix: &str, kind: FaultType) {
     for _ in 0..3 {
         r.until(30, "settled before the bad scene", |_, a| clean(a));
         let a = r.tick_with(Some(kind));
-        assert_ne!(a.events & events::SCENE_REJECTED, 0, "{}: not rejected (events {:#x})", kind.name(), a.events);
-        assert!(a.trajectory.points().iter().all(|p| p.x.is_finite() && p.y.is_finite()));
-        let k = r.until(5, &format!("recovered after {}", kind.name()), |_, a| clean(a));
+        assert_ne!(
+            a.events & events::SCENE_REJECTED,
+            0,
+            "{}: not rejected (events {:#x})",
+            kind.name(),
+            a.events
+        );
+        assert!(
+            a.trajectory
+                .points()
+                .iter()
+                .all(|p| p.x.is_finite() && p.y.is_finite())
+        );
+        let k = r.until(5, &format!("recovered after {}", kind.name()), |_, a| {
+            clean(a)
+        });
         eprintln!("{}: rejected, clean again after {k} ticks", kind.name());
     }
     assert_eq!(r.checker.unsafe_count, 0);
@@ -397,8 +488,14 @@ fn flood_at_1khz_is_rejected_and_every_tick_still_answered() {
     let last = h.seq + 1_000_000 + n - 1;
     let until = Instant::now() + Duration::from_secs(5);
     loop {
-        let got = r.client.receive_active_until(until).unwrap().map(|x| (*x.user_header(), *x.payload()));
-        let Some((hh, a)) = got else { panic!("the stack did not work off the flood within 5 s") };
+        let got = r
+            .client
+            .receive_active_until(until)
+            .unwrap()
+            .map(|x| (*x.user_header(), *x.payload()));
+        let Some((hh, a)) = got else {
+            panic!("the stack did not work off the flood within 5 s")
+        };
         r.observe(&hh, &a, false);
         // A stop the supervisor publishes on its own carries no source stamp.
         if a.tick == last || hh.at(Stage::Source).is_none() {
@@ -407,8 +504,15 @@ fn flood_at_1khz_is_rejected_and_every_tick_still_answered() {
     }
     let flood: Vec<&ActiveTrajectory> = r.other.iter().filter(|a| a.tick >= 1_000_000).collect();
     assert!(!flood.is_empty(), "no answer to any flood scene");
-    assert!(flood.iter().any(|a| a.events & events::SCENE_REJECTED != 0), "the repeated flood scenes were not rejected");
-    eprintln!("flood: {n} scenes in {:?}, {} answered", start.elapsed(), flood.len());
+    assert!(
+        flood.iter().any(|a| a.events & events::SCENE_REJECTED != 0),
+        "the repeated flood scenes were not rejected"
+    );
+    eprintln!(
+        "flood: {n} scenes in {:?}, {} answered",
+        start.elapsed(),
+        flood.len()
+    );
     let k = r.until(10, "clean after the flood", |_, a| clean(a));
     eprintln!("flood: clean again after {k} ticks");
     assert_eq!(r.checker.unsafe_count, 0);
@@ -424,12 +528,27 @@ fn silent_source_gets_stops_and_recovers() {
     // is unconfirmed for max_unconfirmed (500 ms) it is a minimal-risk stop.
     r.listen(Instant::now() + Duration::from_millis(1500));
     let silent = r.other[from..].to_vec();
-    assert!(silent.len() >= 5, "only {} trajectories while the source was silent", silent.len());
-    assert!(silent.iter().any(|a| a.events & events::FALLBACK != 0 && a.source != TrajectorySource::Plan as u8), "no stop while the source was silent");
+    assert!(
+        silent.len() >= 5,
+        "only {} trajectories while the source was silent",
+        silent.len()
+    );
+    assert!(
+        silent
+            .iter()
+            .any(|a| a.events & events::FALLBACK != 0 && a.source != TrajectorySource::Plan as u8),
+        "no stop while the source was silent"
+    );
     let t0: Vec<i64> = silent.iter().map(|a| a.trajectory.t0_ns).collect();
-    assert!(t0.windows(2).all(|w| w[1] >= w[0]), "scene time went back while silent: {t0:?}");
+    assert!(
+        t0.windows(2).all(|w| w[1] >= w[0]),
+        "scene time went back while silent: {t0:?}"
+    );
     let k = r.until(10, "clean after the source came back", |_, a| clean(a));
-    eprintln!("silence: {} stops published, clean again {k} ticks after the source resumed", silent.len());
+    eprintln!(
+        "silence: {} stops published, clean again {k} ticks after the source resumed",
+        silent.len()
+    );
     assert_eq!(r.checker.unsafe_count, 0);
     r.stop();
 }
@@ -439,7 +558,15 @@ fn repeated_crashes_stop_at_the_restart_limit() {
     let dir = std::env::temp_dir().join(format!("vigil-ft-limit-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let report = dir.join("report.json");
-    let mut r = Rig::new("ft_limit", &["watchdog.restart_limit=2", "watchdog.restart_backoff_ms=50", "watchdog.restart_backoff_max_ms=100"], Some(&report));
+    let mut r = Rig::new(
+        "ft_limit",
+        &[
+            "watchdog.restart_limit=2",
+            "watchdog.restart_backoff_ms=50",
+            "watchdog.restart_backoff_max_ms=100",
+        ],
+        Some(&report),
+    );
     r.settle();
     r.paced = true;
     // Kill the encoder each time it is back: failures 1 and 2 are restarted, the 3rd is not.
@@ -454,24 +581,53 @@ fn repeated_crashes_stop_at_the_restart_limit() {
         killed.push(pid);
         r.tick();
     }
-    let k = r.until(20, "WORKER_GIVEN_UP reported", |_, a| a.events & events::WORKER_GIVEN_UP != 0);
+    let k = r.until(20, "WORKER_GIVEN_UP reported", |_, a| {
+        a.events & events::WORKER_GIVEN_UP != 0
+    });
     eprintln!("restart limit: given up {k} ticks after the 3rd kill");
     // From now on: no restart, every tick answered with the minimal-risk stop, saying why.
     let given_up = Instant::now();
     for _ in 0..20 {
         let a = r.tick();
-        assert_ne!(a.events & events::WORKER_GIVEN_UP, 0, "tick {}: WORKER_GIVEN_UP not reported", a.tick);
-        assert_ne!(a.source, TrajectorySource::Plan as u8, "tick {}: still driving on a plan with the encoder given up", a.tick);
+        assert_ne!(
+            a.events & events::WORKER_GIVEN_UP,
+            0,
+            "tick {}: WORKER_GIVEN_UP not reported",
+            a.tick
+        );
+        assert_ne!(
+            a.source,
+            TrajectorySource::Plan as u8,
+            "tick {}: still driving on a plan with the encoder given up",
+            a.tick
+        );
     }
-    assert!(!r.beat_since(WorkerKind::Encoder, given_up, None), "the encoder was restarted after it was given up");
+    assert!(
+        !r.beat_since(WorkerKind::Encoder, given_up, None),
+        "the encoder was restarted after it was given up"
+    );
     let stop = r.answers.last().unwrap();
-    assert!(stop.trajectory.points().last().unwrap().v < 0.1, "the fallback does not come to a stop: {:?}", stop.trajectory.points().last());
+    assert!(
+        stop.trajectory.points().last().unwrap().v < 0.1,
+        "the fallback does not come to a stop: {:?}",
+        stop.trajectory.points().last()
+    );
     let sup = r.beats[WorkerKind::Supervisor as usize].expect("supervisor heartbeat");
-    assert_eq!(sup.1, WorkerState::Degraded as u8, "supervisor state {}", sup.1);
+    assert_eq!(
+        sup.1,
+        WorkerState::Degraded as u8,
+        "supervisor state {}",
+        sup.1
+    );
     assert_eq!(r.checker.unsafe_count, 0);
     r.stop();
-    let rep: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
+    let rep: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
     assert_eq!(rep["restarts"]["encoder"], 2, "{rep}");
-    assert_eq!(rep["workers_given_up"], serde_json::json!(["encoder"]), "{rep}");
+    assert_eq!(
+        rep["workers_given_up"],
+        serde_json::json!(["encoder"]),
+        "{rep}"
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }

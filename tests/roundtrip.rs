@@ -21,7 +21,9 @@ fn header(seed: u8, topic: usize) -> Header {
 /// Publishes one patterned sample of every message type on the prefix from the environment.
 #[test]
 fn child_publisher() {
-    let Ok(prefix) = std::env::var(ENV_PREFIX) else { return };
+    let Ok(prefix) = std::env::var(ENV_PREFIX) else {
+        return;
+    };
     let seed: u8 = std::env::var(ENV_SEED).unwrap().parse().unwrap();
     let ipc = Ipc::new(&prefix).unwrap();
     let node = ipc.node("rt_child").unwrap();
@@ -36,7 +38,12 @@ fn child_publisher() {
         let p = ipc.publisher::<M>(node).unwrap();
         let value = patterned::<M>(seed.wrapping_add(topic as u8));
         let receivers = p.publish(&header(seed, topic), |m| *m = *value).unwrap();
-        assert_eq!(receivers, 1, "{}: expected the test's subscriber to be connected", p.service());
+        assert_eq!(
+            receivers,
+            1,
+            "{}: expected the test's subscriber to be connected",
+            p.service()
+        );
         Box::new(p)
     }
     let _publishers = [
@@ -88,11 +95,29 @@ impl Stack {
                 .unwrap()
                 .unwrap_or_else(|| panic!("{}: no sample", s.service()));
             let want = patterned::<M>(seed.wrapping_add(topic as u8));
-            assert!(*sample.payload() == *want, "{}: payload differs", s.service());
-            assert_eq!(bytemuck::bytes_of(sample.payload()), bytemuck::bytes_of(&*want), "{}", s.service());
-            assert_eq!(*sample.user_header(), header(seed, topic), "{}: header differs", s.service());
+            assert!(
+                *sample.payload() == *want,
+                "{}: payload differs",
+                s.service()
+            );
+            assert_eq!(
+                bytemuck::bytes_of(sample.payload()),
+                bytemuck::bytes_of(&*want),
+                "{}",
+                s.service()
+            );
+            assert_eq!(
+                *sample.user_header(),
+                header(seed, topic),
+                "{}: header differs",
+                s.service()
+            );
             drop(sample);
-            assert!(s.try_receive().unwrap().is_none(), "{}: more than one sample", s.service());
+            assert!(
+                s.try_receive().unwrap().is_none(),
+                "{}: more than one sample",
+                s.service()
+            );
         }
         one(&self.scene, seed, 0);
         one(&self.snapshot, seed, 1);
@@ -119,7 +144,12 @@ impl Stack {
 /// Starts the child publisher; it lives until [`finish`] closes its stdin.
 fn start_child(prefix: &str, seed: u8) -> std::process::Child {
     Command::new(std::env::current_exe().unwrap())
-        .args(["--exact", "child_publisher", "--nocapture", "--test-threads=1"])
+        .args([
+            "--exact",
+            "child_publisher",
+            "--nocapture",
+            "--test-threads=1",
+        ])
         .env(ENV_PREFIX, prefix)
         .env(ENV_SEED, seed.to_string())
         .stdin(std::process::Stdio::piped())

@@ -11,14 +11,29 @@ use vigil_interfaces::*;
 const STEP: Duration = Duration::from_secs(20);
 
 /// Drive `ticks` ticks; returns every published trajectory.
-fn drive(world: &mut World, client: &vigil_supervisor::client::StackClient, ticks: usize) -> Vec<ActiveTrajectory> {
+fn drive(
+    world: &mut World,
+    client: &vigil_supervisor::client::StackClient,
+    ticks: usize,
+) -> Vec<ActiveTrajectory> {
     let mut out = Vec::with_capacity(ticks);
     for _ in 0..ticks {
         let (h, scene) = world.scene();
-        let a = client.step(&h, scene, STEP).unwrap_or_else(|e| panic!("tick {}: {e}", h.seq));
+        let a = client
+            .step(&h, scene, STEP)
+            .unwrap_or_else(|e| panic!("tick {}: {e}", h.seq));
         let a = *a.payload();
-        assert!(a.trajectory.num_points >= 2, "tick {}: empty trajectory", h.seq);
-        assert!(a.trajectory.points().iter().all(|p| p.x.is_finite() && p.y.is_finite() && p.v.is_finite()));
+        assert!(
+            a.trajectory.num_points >= 2,
+            "tick {}: empty trajectory",
+            h.seq
+        );
+        assert!(
+            a.trajectory
+                .points()
+                .iter()
+                .all(|p| p.x.is_finite() && p.y.is_finite() && p.v.is_finite())
+        );
         world.advance(&a.trajectory);
         out.push(a);
     }
@@ -26,14 +41,26 @@ fn drive(world: &mut World, client: &vigil_supervisor::client::StackClient, tick
 }
 
 fn replan_ticks(traj: &[ActiveTrajectory]) -> Vec<(u64, PlanReason)> {
-    traj.iter().filter_map(|a| PlanReason::try_from(a.replan_reason).ok().map(|r| (a.tick, r))).collect()
+    traj.iter()
+        .filter_map(|a| {
+            PlanReason::try_from(a.replan_reason)
+                .ok()
+                .map(|r| (a.tick, r))
+        })
+        .collect()
 }
 
 #[test]
 fn answers_every_tick_and_shuts_down_clean() {
     let prefix = "st_every";
     let (mut p, client) = start(prefix, &[]);
-    let mut w = World::new(10.0, vec![straight(7, 30.0, 0.0, 10.0), straight(8, -5.0, LANE_W, 11.0)]);
+    let mut w = World::new(
+        10.0,
+        vec![
+            straight(7, 30.0, 0.0, 10.0),
+            straight(8, -5.0, LANE_W, 11.0),
+        ],
+    );
     let traj = drive(&mut w, &client, 100);
     assert_eq!(traj.len(), 100);
     for (k, a) in traj.iter().enumerate() {
@@ -45,7 +72,10 @@ fn answers_every_tick_and_shuts_down_clean() {
     // Give the kernel a moment to release the children's mappings, then look for leftovers.
     std::thread::sleep(Duration::from_millis(200));
     let stale = stale_shm(prefix);
-    assert!(stale.is_empty(), "stale shared memory after shutdown: {stale:?}");
+    assert!(
+        stale.is_empty(),
+        "stale shared memory after shutdown: {stale:?}"
+    );
 }
 
 #[test]
@@ -59,7 +89,10 @@ fn adaptive_replans_exactly_every_t_plan_without_danger() {
     assert_eq!(ticks, vec![0, 20, 40, 60, 80], "replans: {r:?}");
     assert_eq!(r[0].1, PlanReason::Startup);
     assert!(r[1..].iter().all(|x| x.1 == PlanReason::Periodic), "{r:?}");
-    assert!(traj.iter().all(|a| a.source == TrajectorySource::Plan as u8));
+    assert!(
+        traj.iter()
+            .all(|a| a.source == TrajectorySource::Plan as u8)
+    );
 }
 
 #[test]
@@ -67,7 +100,11 @@ fn fixed_mode_replans_every_tick() {
     let (_p, client) = start("st_fixed", &["scheduling.mode=fixed"]);
     let mut w = World::new(10.0, vec![straight(7, 30.0, 0.0, 10.0)]);
     let traj = drive(&mut w, &client, 30);
-    assert!(traj.iter().all(|a| a.replan_reason != 255), "{:?}", replan_ticks(&traj));
+    assert!(
+        traj.iter().all(|a| a.replan_reason != 255),
+        "{:?}",
+        replan_ticks(&traj)
+    );
 }
 
 #[test]
@@ -79,32 +116,67 @@ fn cut_in_makes_the_monitor_report_danger_and_replan_that_tick() {
         at: Box::new(|t: f32| {
             let x = 12.0 + 10.0 * 3.0 + 6.0 * (t - 3.0);
             let x = if t < 3.0 { 12.0 + 10.0 * t } else { x };
-            let y = if t < 3.0 { LANE_W } else { (LANE_W - 2.5 * (t - 3.0)).max(0.0) };
-            let yaw = if t < 3.0 || y <= 0.0 { 0.0 } else { (-2.5f32).atan2(6.0) };
+            let y = if t < 3.0 {
+                LANE_W
+            } else {
+                (LANE_W - 2.5 * (t - 3.0)).max(0.0)
+            };
+            let yaw = if t < 3.0 || y <= 0.0 {
+                0.0
+            } else {
+                (-2.5f32).atan2(6.0)
+            };
             (x, y, yaw)
         }),
     };
     let mut w = World::new(10.0, vec![cut_in]);
     let traj = drive(&mut w, &client, 60);
-    let danger: Vec<&ActiveTrajectory> = traj.iter().filter(|a| a.events & events::DANGER != 0).collect();
-    assert!(!danger.is_empty(), "no danger reported; replans {:?}", replan_ticks(&traj));
+    let danger: Vec<&ActiveTrajectory> = traj
+        .iter()
+        .filter(|a| a.events & events::DANGER != 0)
+        .collect();
+    assert!(
+        !danger.is_empty(),
+        "no danger reported; replans {:?}",
+        replan_ticks(&traj)
+    );
     let first = danger[0];
-    assert!(first.tick >= 25, "danger before the cut-in began (tick {})", first.tick);
-    assert_eq!(PlanReason::try_from(first.replan_reason), Ok(PlanReason::Safety), "tick {} did not replan for safety", first.tick);
+    assert!(
+        first.tick >= 25,
+        "danger before the cut-in began (tick {})",
+        first.tick
+    );
+    assert_eq!(
+        PlanReason::try_from(first.replan_reason),
+        Ok(PlanReason::Safety),
+        "tick {} did not replan for safety",
+        first.tick
+    );
 }
 
 #[test]
 fn two_lockstep_runs_give_identical_trajectories() {
     let run = |prefix: &str| {
         let (_p, client) = start(prefix, &[]);
-        let mut w = World::new(12.0, vec![straight(7, 35.0, 0.0, 9.0), straight(8, 5.0, LANE_W, 13.0)]);
+        let mut w = World::new(
+            12.0,
+            vec![straight(7, 35.0, 0.0, 9.0), straight(8, 5.0, LANE_W, 13.0)],
+        );
         drive(&mut w, &client, 50)
     };
     let a = run("st_det_a");
     let b = run("st_det_b");
     for (x, y) in a.iter().zip(&b) {
-        assert_eq!(bytemuck::bytes_of(&x.trajectory), bytemuck::bytes_of(&y.trajectory), "tick {} differs", x.tick);
-        assert_eq!((x.source, x.replan_reason, x.events), (y.source, y.replan_reason, y.events));
+        assert_eq!(
+            bytemuck::bytes_of(&x.trajectory),
+            bytemuck::bytes_of(&y.trajectory),
+            "tick {} differs",
+            x.tick
+        );
+        assert_eq!(
+            (x.source, x.replan_reason, x.events),
+            (y.source, y.replan_reason, y.events)
+        );
     }
 }
 
@@ -130,7 +202,10 @@ fn two_stacks_side_by_side_do_not_interfere() {
         rb.push(b);
     }
     // Stack A is adaptive (replans at ticks 0 and 20), stack B fixed (every tick).
-    assert_eq!(replan_ticks(&ra).iter().map(|x| x.0).collect::<Vec<_>>(), vec![0, 20]);
+    assert_eq!(
+        replan_ticks(&ra).iter().map(|x| x.0).collect::<Vec<_>>(),
+        vec![0, 20]
+    );
     assert_eq!(replan_ticks(&rb).len(), 40);
 }
 
@@ -139,8 +214,24 @@ fn two_stacks_side_by_side_do_not_interfere() {
 #[ignore]
 fn dump() {
     let (_p, client) = start("st_dump", &[]);
-    let mut w = World::new(10.0, vec![straight(7, 30.0, 0.0, 10.0), straight(8, -5.0, LANE_W, 11.0)]);
+    let mut w = World::new(
+        10.0,
+        vec![
+            straight(7, 30.0, 0.0, 10.0),
+            straight(8, -5.0, LANE_W, 11.0),
+        ],
+    );
     for a in drive(&mut w, &client, 60) {
-        println!("tick {:3} src {} reason {:3} events {:#06x} n {} p0 ({:.2},{:.2}) v {:.2}", a.tick, a.source, a.replan_reason, a.events, a.trajectory.num_points, a.trajectory.points[0].x, a.trajectory.points[0].y, a.trajectory.points[0].v);
+        println!(
+            "tick {:3} src {} reason {:3} events {:#06x} n {} p0 ({:.2},{:.2}) v {:.2}",
+            a.tick,
+            a.source,
+            a.replan_reason,
+            a.events,
+            a.trajectory.num_points,
+            a.trajectory.points[0].x,
+            a.trajectory.points[0].y,
+            a.trajectory.points[0].v
+        );
     }
 }

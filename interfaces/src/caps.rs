@@ -67,6 +67,15 @@ pub const SNAPSHOT_FEATURES: usize = MODEL_AGENTS * (MODES + 1) * HIDDEN;
 /// Number of pipeline stages that stamp a message (see [`crate::Stage`]).
 pub const STAGES: usize = 10;
 
-const _: () = assert!(HISTORY <= 32, "agent validity is a u32 bit mask over the history");
-const _: () = assert!(MAX_SV < MAX_AGENTS, "the network must not see more agents than a scene carries");
-const _: () = assert!(HORIZON % 5 == 0, "the decoder emits the horizon in chunks of 5 steps");
+const _: () = assert!(
+    HISTORY <= 32,
+    "agent validity is a u32 bit mask over the history"
+);
+const _: () = assert!(
+    MAX_SV < MAX_AGENTS,
+    "the network must not see more agents than a scene carries"
+);
+const _: () = assert!(
+    HORIZON % 5 == 0,
+    "the decoder emits the horizon in chunks of 5 steps"
+);

@@ -14,13 +14,20 @@ use thiserror::Error;
 #[derive(Debug, Error)]
 pub enum ConfigError {
     #[error("reading config {path}: {source}")]
-    Io { path: PathBuf, source: std::io::Error },
+    Io {
+        path: PathBuf,
+        source: std::io::Error,
+    },
     #[error("config {path} is not valid TOML: {message}")]
     Syntax { path: PathBuf, message: String },
     #[error("config key `{key}`: {message}")]
     Key { key: String, message: String },
     #[error("config key `{key}` = {value}: {reason}")]
-    Invalid { key: String, value: String, reason: String },
+    Invalid {
+        key: String,
+        value: String,
+        reason: String,
+    },
     #[error("--set {arg:?}: {reason}")]
     BadOverride { arg: String, reason: String },
 }
@@ -195,32 +202,57 @@ pub struct Config {
 
 impl Default for LogConfig {
     fn default() -> Self {
-        Self { level: "info".into() }
+        Self {
+            level: "info".into(),
+        }
     }
 }
 impl Default for IpcConfig {
     fn default() -> Self {
-        Self { prefix: "vigil".into() }
+        Self {
+            prefix: "vigil".into(),
+        }
     }
 }
 impl Default for SchedulingConfig {
     fn default() -> Self {
-        Self { mode: SchedulingMode::Adaptive, t_safe: 0.1, t_plan: 2.0, max_deviation: 1.0, max_heading_deviation: 0.35 }
+        Self {
+            mode: SchedulingMode::Adaptive,
+            t_safe: 0.1,
+            t_plan: 2.0,
+            max_deviation: 1.0,
+            max_heading_deviation: 0.35,
+        }
     }
 }
 impl Default for PlannerConfig {
     fn default() -> Self {
-        Self { alpha: 10.0, tau0: 1.5, ttc_horizon: 3.0 }
+        Self {
+            alpha: 10.0,
+            tau0: 1.5,
+            ttc_horizon: 3.0,
+        }
     }
 }
 impl Default for MonitorConfig {
     fn default() -> Self {
-        Self { enabled: true, prediction: MonitorPrediction::Cmp, ttc_threshold: 1.0, horizon: 3.0, min_remaining: 3.0, offroad_margin: 0.3 }
+        Self {
+            enabled: true,
+            prediction: MonitorPrediction::Cmp,
+            ttc_threshold: 1.0,
+            horizon: 3.0,
+            min_remaining: 3.0,
+            offroad_margin: 0.3,
+        }
     }
 }
 impl Default for DeadlineConfig {
     fn default() -> Self {
-        Self { snapshot_ms: 150, verdict_ms: 40, plan_ms: 60 }
+        Self {
+            snapshot_ms: 150,
+            verdict_ms: 40,
+            plan_ms: 60,
+        }
     }
 }
 impl Default for WatchdogConfig {
@@ -237,7 +269,12 @@ impl Default for WatchdogConfig {
 }
 impl Default for FallbackConfig {
     fn default() -> Self {
-        Self { comfort_decel: 2.5, emergency_decel: 7.0, emergency_ttc: 1.5, max_unconfirmed_ms: 500 }
+        Self {
+            comfort_decel: 2.5,
+            emergency_decel: 7.0,
+            emergency_ttc: 1.5,
+            max_unconfirmed_ms: 500,
+        }
     }
 }
 impl Default for LimitsConfig {
@@ -255,14 +292,19 @@ impl Default for LimitsConfig {
 }
 impl Default for ModelConfig {
     fn default() -> Self {
-        Self { path: PathBuf::from("model") }
+        Self {
+            path: PathBuf::from("model"),
+        }
     }
 }
 
 impl Config {
     /// Load `path`, apply the environment and `overrides` (`key=value`), validate.
     pub fn load(path: &Path, overrides: &[String]) -> Result<Self, ConfigError> {
-        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io { path: path.into(), source })?;
+        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
+            path: path.into(),
+            source,
+        })?;
         let mut cfg = Self::from_toml_str(&text, path, overrides)?;
         let base = path.parent().unwrap_or(Path::new("."));
         if cfg.model.path.is_relative() {
@@ -273,41 +315,71 @@ impl Config {
 
     /// Parse `text` (named `origin` in errors), apply the environment and `overrides`, validate.
     /// Relative paths are left as written.
-    pub fn from_toml_str(text: &str, origin: &Path, overrides: &[String]) -> Result<Self, ConfigError> {
-        let mut table: toml::Table = text
-            .parse()
-            .map_err(|e: toml::de::Error| ConfigError::Syntax { path: origin.into(), message: e.message().to_string() })?;
+    pub fn from_toml_str(
+        text: &str,
+        origin: &Path,
+        overrides: &[String],
+    ) -> Result<Self, ConfigError> {
+        let mut table: toml::Table =
+            text.parse()
+                .map_err(|e: toml::de::Error| ConfigError::Syntax {
+                    path: origin.into(),
+                    message: e.message().to_string(),
+                })?;
         if let Ok(p) = std::env::var(crate::ipc::PREFIX_ENV) {
-            set_key(&mut table, "ipc.prefix", toml::Value::String(p))
-                .map_err(|reason| ConfigError::BadOverride { arg: format!("{}=…", crate::ipc::PREFIX_ENV), reason })?;
+            set_key(&mut table, "ipc.prefix", toml::Value::String(p)).map_err(|reason| {
+                ConfigError::BadOverride {
+                    arg: format!("{}=…", crate::ipc::PREFIX_ENV),
+                    reason,
+                }
+            })?;
         }
         for arg in overrides {
             let (key, value) = arg
                 .split_once('=')
-                .ok_or_else(|| ConfigError::BadOverride { arg: arg.clone(), reason: "expected key=value".into() })?;
-            set_key(&mut table, key.trim(), parse_value(value.trim()))
-                .map_err(|reason| ConfigError::BadOverride { arg: arg.clone(), reason })?;
+                .ok_or_else(|| ConfigError::BadOverride {
+                    arg: arg.clone(),
+                    reason: "expected key=value".into(),
+                })?;
+            set_key(&mut table, key.trim(), parse_value(value.trim())).map_err(|reason| {
+                ConfigError::BadOverride {
+                    arg: arg.clone(),
+                    reason,
+                }
+            })?;
         }
-        let cfg: Config = serde_path_to_error::deserialize(toml::Value::Table(table)).map_err(|e| {
-            let path = e.path().to_string();
-            let inner = e.into_inner();
-            let msg = inner.message().to_string();
-            // For an unknown field serde reports the enclosing table; name the key itself.
-            let key = match msg.strip_prefix("unknown field `").and_then(|r| r.split('`').next()) {
-                Some(field) if path == "." || path.is_empty() => field.to_string(),
-                Some(field) => format!("{path}.{field}"),
-                None => path,
-            };
-            ConfigError::Key { key, message: msg }
-        })?;
+        let cfg: Config =
+            serde_path_to_error::deserialize(toml::Value::Table(table)).map_err(|e| {
+                let path = e.path().to_string();
+                let inner = e.into_inner();
+                let msg = inner.message().to_string();
+                // For an unknown field serde reports the enclosing table; name the key itself.
+                let key = match msg
+                    .strip_prefix("unknown field `")
+                    .and_then(|r| r.split('`').next())
+                {
+                    Some(field) if path == "." || path.is_empty() => field.to_string(),
+                    Some(field) => format!("{path}.{field}"),
+                    None => path,
+                };
+                ConfigError::Key { key, message: msg }
+            })?;
         cfg.validate()?;
         Ok(cfg)
     }
 
     /// Check ranges and relations between keys.
     pub fn validate(&self) -> Result<(), ConfigError> {
-        fn bad<T: core::fmt::Display>(key: &str, value: T, reason: &str) -> Result<(), ConfigError> {
-            Err(ConfigError::Invalid { key: key.into(), value: value.to_string(), reason: reason.into() })
+        fn bad<T: core::fmt::Display>(
+            key: &str,
+            value: T,
+            reason: &str,
+        ) -> Result<(), ConfigError> {
+            Err(ConfigError::Invalid {
+                key: key.into(),
+                value: value.to_string(),
+                reason: reason.into(),
+            })
         }
         fn positive(key: &str, v: f64) -> Result<(), ConfigError> {
             if !(v.is_finite() && v > 0.0) {
@@ -333,47 +405,115 @@ impl Config {
             }
             Ok(())
         }
-        if let Err(crate::ipc::IpcError::BadPrefix { reason, .. }) = crate::ipc::validate_prefix(&self.ipc.prefix) {
+        if let Err(crate::ipc::IpcError::BadPrefix { reason, .. }) =
+            crate::ipc::validate_prefix(&self.ipc.prefix)
+        {
             return bad("ipc.prefix", format!("{:?}", self.ipc.prefix), reason);
         }
         if tracing_level_ok(&self.log.level).is_err() {
-            return bad("log.level", &self.log.level, "not a tracing filter (e.g. info, debug, vigil_supervisor=trace)");
+            return bad(
+                "log.level",
+                &self.log.level,
+                "not a tracing filter (e.g. info, debug, vigil_supervisor=trace)",
+            );
         }
         let s = &self.scheduling;
         in_range("scheduling.t_safe", s.t_safe, 0.01, 1.0)?;
         in_range("scheduling.t_plan", s.t_plan, 0.01, 8.0)?;
         let n = s.t_plan / s.t_safe;
         if (n - n.round()).abs() > 1e-6 || n.round() < 1.0 {
-            return bad("scheduling.t_plan", s.t_plan, &format!("must be a whole multiple n·t_safe (t_safe = {})", s.t_safe));
+            return bad(
+                "scheduling.t_plan",
+                s.t_plan,
+                &format!("must be a whole multiple n·t_safe (t_safe = {})", s.t_safe),
+            );
         }
         positive("scheduling.max_deviation", s.max_deviation)?;
         positive("scheduling.max_heading_deviation", s.max_heading_deviation)?;
         in_range("planner.alpha", self.planner.alpha, 0.0, 1e6)?;
         in_range("planner.tau0", self.planner.tau0, 0.0, 10.0)?;
         in_range("planner.ttc_horizon", self.planner.ttc_horizon, 0.1, 8.0)?;
-        in_range("monitor.ttc_threshold", self.monitor.ttc_threshold, 0.0, 10.0)?;
+        in_range(
+            "monitor.ttc_threshold",
+            self.monitor.ttc_threshold,
+            0.0,
+            10.0,
+        )?;
         in_range("monitor.horizon", self.monitor.horizon, 0.1, 8.0)?;
-        in_range("monitor.min_remaining", self.monitor.min_remaining, 0.0, 8.0)?;
+        in_range(
+            "monitor.min_remaining",
+            self.monitor.min_remaining,
+            0.0,
+            8.0,
+        )?;
         non_negative("monitor.offroad_margin", self.monitor.offroad_margin)?;
         ms("deadline.snapshot_ms", self.deadline.snapshot_ms, 1, 10_000)?;
         ms("deadline.verdict_ms", self.deadline.verdict_ms, 1, 10_000)?;
         ms("deadline.plan_ms", self.deadline.plan_ms, 1, 10_000)?;
         let w = &self.watchdog;
-        ms("watchdog.heartbeat_period_ms", w.heartbeat_period_ms, 1, 10_000)?;
-        ms("watchdog.heartbeat_timeout_ms", w.heartbeat_timeout_ms, 1, 60_000)?;
+        ms(
+            "watchdog.heartbeat_period_ms",
+            w.heartbeat_period_ms,
+            1,
+            10_000,
+        )?;
+        ms(
+            "watchdog.heartbeat_timeout_ms",
+            w.heartbeat_timeout_ms,
+            1,
+            60_000,
+        )?;
         if w.heartbeat_timeout_ms <= w.heartbeat_period_ms {
-            return bad("watchdog.heartbeat_timeout_ms", w.heartbeat_timeout_ms, "must exceed watchdog.heartbeat_period_ms");
+            return bad(
+                "watchdog.heartbeat_timeout_ms",
+                w.heartbeat_timeout_ms,
+                "must exceed watchdog.heartbeat_period_ms",
+            );
         }
-        ms("watchdog.startup_timeout_ms", w.startup_timeout_ms, 1, 600_000)?;
-        ms("watchdog.restart_backoff_ms", w.restart_backoff_ms, 0, 60_000)?;
-        ms("watchdog.restart_backoff_max_ms", w.restart_backoff_max_ms, w.restart_backoff_ms, 600_000)?;
+        ms(
+            "watchdog.startup_timeout_ms",
+            w.startup_timeout_ms,
+            1,
+            600_000,
+        )?;
+        ms(
+            "watchdog.restart_backoff_ms",
+            w.restart_backoff_ms,
+            0,
+            60_000,
+        )?;
+        ms(
+            "watchdog.restart_backoff_max_ms",
+            w.restart_backoff_max_ms,
+            w.restart_backoff_ms,
+            600_000,
+        )?;
         if w.restart_limit > 1000 {
-            return bad("watchdog.restart_limit", w.restart_limit, "must be at most 1000");
+            return bad(
+                "watchdog.restart_limit",
+                w.restart_limit,
+                "must be at most 1000",
+            );
         }
-        in_range("fallback.comfort_decel", self.fallback.comfort_decel, 0.5, 5.0)?;
-        in_range("fallback.emergency_decel", self.fallback.emergency_decel, self.fallback.comfort_decel, 12.0)?;
+        in_range(
+            "fallback.comfort_decel",
+            self.fallback.comfort_decel,
+            0.5,
+            5.0,
+        )?;
+        in_range(
+            "fallback.emergency_decel",
+            self.fallback.emergency_decel,
+            self.fallback.comfort_decel,
+            12.0,
+        )?;
         non_negative("fallback.emergency_ttc", self.fallback.emergency_ttc)?;
-        ms("fallback.max_unconfirmed_ms", self.fallback.max_unconfirmed_ms, 0, 10_000)?;
+        ms(
+            "fallback.max_unconfirmed_ms",
+            self.fallback.max_unconfirmed_ms,
+            0,
+            10_000,
+        )?;
         let l = &self.limits;
         positive("limits.max_speed", l.max_speed)?;
         positive("limits.max_accel", l.max_accel)?;
@@ -409,7 +549,9 @@ fn tracing_level_ok(level: &str) -> Result<(), ()> {
     let ok = l.split(',').all(|d| {
         let lvl = d.rsplit('=').next().unwrap_or("");
         let lvl = lvl.trim();
-        d.contains('=') && !lvl.is_empty() && ["trace", "debug", "info", "warn", "error", "off"].contains(&lvl)
+        d.contains('=')
+            && !lvl.is_empty()
+            && ["trace", "debug", "info", "warn", "error", "off"].contains(&lvl)
             || ["trace", "debug", "info", "warn", "error", "off"].contains(&d.trim())
     });
     if ok { Ok(()) } else { Err(()) }
@@ -419,7 +561,9 @@ fn tracing_level_ok(level: &str) -> Result<(), ()> {
 /// bare string, so `--set scheduling.mode=fixed` works without quotes.
 fn parse_value(value: &str) -> toml::Value {
     match format!("v = {value}").parse::<toml::Table>() {
-        Ok(mut t) => t.remove("v").unwrap_or_else(|| toml::Value::String(value.into())),
+        Ok(mut t) => t
+            .remove("v")
+            .unwrap_or_else(|| toml::Value::String(value.into())),
         Err(_) => toml::Value::String(value.into()),
     }
 }
@@ -431,8 +575,12 @@ fn set_key(table: &mut toml::Table, key: &str, value: toml::Value) -> Result<(),
     }
     let mut cur = table;
     for p in &parts[..parts.len() - 1] {
-        let entry = cur.entry(p.to_string()).or_insert_with(|| toml::Value::Table(toml::Table::new()));
-        cur = entry.as_table_mut().ok_or_else(|| format!("`{p}` in `{key}` is not a table"))?;
+        let entry = cur
+            .entry(p.to_string())
+            .or_insert_with(|| toml::Value::Table(toml::Table::new()));
+        cur = entry
+            .as_table_mut()
+            .ok_or_else(|| format!("`{p}` in `{key}` is not a table"))?;
     }
     cur.insert(parts[parts.len() - 1].to_string(), value);
     Ok(())
@@ -463,7 +611,10 @@ mod tests {
         let full: toml::Table = toml::to_string(&c).unwrap().parse().unwrap();
         for (section, v) in &full {
             let keys = v.as_table().unwrap();
-            let w = written.get(section).and_then(|s| s.as_table()).unwrap_or_else(|| panic!("[{section}] missing"));
+            let w = written
+                .get(section)
+                .and_then(|s| s.as_table())
+                .unwrap_or_else(|| panic!("[{section}] missing"));
             for k in keys.keys() {
                 assert!(w.contains_key(k), "config/default.toml lacks {section}.{k}");
             }
@@ -481,21 +632,43 @@ mod tests {
 
     #[test]
     fn out_of_range_is_named() {
-        let e = load("[scheduling]\nt_safe = 0.1\nt_plan = 0.25\n", &[]).unwrap_err().to_string();
-        assert!(e.contains("scheduling.t_plan") && e.contains("multiple"), "{e}");
-        let e = load("[planner]\nalpha = -1\n", &[]).unwrap_err().to_string();
+        let e = load("[scheduling]\nt_safe = 0.1\nt_plan = 0.25\n", &[])
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("scheduling.t_plan") && e.contains("multiple"),
+            "{e}"
+        );
+        let e = load("[planner]\nalpha = -1\n", &[])
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("planner.alpha"), "{e}");
-        let e = load("[scheduling]\nmode = \"sometimes\"\n", &[]).unwrap_err().to_string();
+        let e = load("[scheduling]\nmode = \"sometimes\"\n", &[])
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("scheduling.mode"), "{e}");
-        let e = load("[deadline]\nplan_ms = \"soon\"\n", &[]).unwrap_err().to_string();
+        let e = load("[deadline]\nplan_ms = \"soon\"\n", &[])
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("deadline.plan_ms"), "{e}");
-        let e = load("[ipc]\nprefix = \"a/b\"\n", &[]).unwrap_err().to_string();
+        let e = load("[ipc]\nprefix = \"a/b\"\n", &[])
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("ipc.prefix"), "{e}");
     }
 
     #[test]
     fn overrides_apply_and_are_checked() {
-        let c = load("", &["scheduling.mode=fixed", "scheduling.t_plan=0.5", "planner.alpha=0", "monitor.prediction=mpp"]).unwrap();
+        let c = load(
+            "",
+            &[
+                "scheduling.mode=fixed",
+                "scheduling.t_plan=0.5",
+                "planner.alpha=0",
+                "monitor.prediction=mpp",
+            ],
+        )
+        .unwrap();
         assert_eq!(c.scheduling.mode, SchedulingMode::Fixed);
         assert_eq!(c.plan_ticks(), 5);
         assert_eq!(c.planner.alpha, 0.0);
@@ -503,9 +676,24 @@ mod tests {
         let c = load("", &["model.path=/tmp/m", "ipc.prefix=t1"]).unwrap();
         assert_eq!(c.model.path, PathBuf::from("/tmp/m"));
         assert_eq!(c.ipc.prefix, "t1");
-        assert!(load("", &["scheduling.t_plan"]).unwrap_err().to_string().contains("key=value"));
-        assert!(load("", &["scheduling.bogus=1"]).unwrap_err().to_string().contains("scheduling.bogus"));
-        assert!(load("", &["scheduling.t_plan=0.33"]).unwrap_err().to_string().contains("scheduling.t_plan"));
+        assert!(
+            load("", &["scheduling.t_plan"])
+                .unwrap_err()
+                .to_string()
+                .contains("key=value")
+        );
+        assert!(
+            load("", &["scheduling.bogus=1"])
+                .unwrap_err()
+                .to_string()
+                .contains("scheduling.bogus")
+        );
+        assert!(
+            load("", &["scheduling.t_plan=0.33"])
+                .unwrap_err()
+                .to_string()
+                .contains("scheduling.t_plan")
+        );
     }
 
     #[test]

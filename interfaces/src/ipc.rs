@@ -33,9 +33,15 @@ pub const MAX_PREFIX_LEN: usize = 40;
 #[derive(Debug, Error)]
 pub enum IpcError {
     #[error("ipc prefix {prefix:?} is invalid: {reason}")]
-    BadPrefix { prefix: String, reason: &'static str },
+    BadPrefix {
+        prefix: String,
+        reason: &'static str,
+    },
     #[error("creating iceoryx2 node {name:?}: {source:?}")]
-    Node { name: String, source: iceoryx2::node::NodeCreationFailure },
+    Node {
+        name: String,
+        source: iceoryx2::node::NodeCreationFailure,
+    },
     #[error("opening service {service:?}: {detail}")]
     Service { service: String, detail: String },
     #[error("creating a port on {service:?}: {detail}")]
@@ -104,10 +110,17 @@ impl Ipc {
     pub fn new(prefix: &str) -> Result<Self, IpcError> {
         validate_prefix(prefix)?;
         let mut config = iceoryx2::config::Config::default();
-        config.global.prefix = FileName::new(format!("vgl_{prefix}_").as_bytes()).map_err(|_| {
-            IpcError::BadPrefix { prefix: prefix.into(), reason: "not usable as a file name" }
-        })?;
-        Ok(Self { prefix: prefix.to_string(), config })
+        config.global.prefix =
+            FileName::new(format!("vgl_{prefix}_").as_bytes()).map_err(|_| {
+                IpcError::BadPrefix {
+                    prefix: prefix.into(),
+                    reason: "not usable as a file name",
+                }
+            })?;
+        Ok(Self {
+            prefix: prefix.to_string(),
+            config,
+        })
     }
 
     /// The prefix.
@@ -137,21 +150,28 @@ impl Ipc {
             .config(&self.config)
             .signal_handling_mode(SignalHandlingMode::Disabled)
             .create::<ipc::Service>()
-            .map_err(|source| IpcError::Node { name: name.into(), source })
+            .map_err(|source| IpcError::Node {
+                name: name.into(),
+                source,
+            })
     }
 
     fn names<M: Message>(&self) -> Result<(String, ServiceName), IpcError> {
         let s = self.service_name::<M>();
-        let n = ServiceName::new(&s)
-            .map_err(|e| IpcError::Service { service: s.clone(), detail: format!("{e:?}") })?;
+        let n = ServiceName::new(&s).map_err(|e| IpcError::Service {
+            service: s.clone(),
+            detail: format!("{e:?}"),
+        })?;
         Ok((s, n))
     }
 
     fn pubsub<M: Message>(
         &self,
         node: &Node<ipc::Service>,
-    ) -> Result<iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, M, Header>, IpcError>
-    {
+    ) -> Result<
+        iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, M, Header>,
+        IpcError,
+    > {
         let (s, name) = self.names::<M>()?;
         node.service_builder(&name)
             .publish_subscribe::<M>()
@@ -163,7 +183,10 @@ impl Ipc {
             .history_size(0)
             .enable_safe_overflow(true)
             .open_or_create()
-            .map_err(|e| IpcError::Service { service: s, detail: format!("{e:?}") })
+            .map_err(|e| IpcError::Service {
+                service: s,
+                detail: format!("{e:?}"),
+            })
     }
 
     fn event<M: Message>(
@@ -176,36 +199,67 @@ impl Ipc {
             .max_notifiers(M::MAX_PUBLISHERS + 4)
             .max_listeners(M::MAX_SUBSCRIBERS + 4)
             .open_or_create()
-            .map_err(|e| IpcError::Service { service: s, detail: format!("{e:?}") })
+            .map_err(|e| IpcError::Service {
+                service: s,
+                detail: format!("{e:?}"),
+            })
     }
 
     /// A publisher (with its wake-up notifier) on `M`'s topic.
-    pub fn publisher<M: Message>(&self, node: &Node<ipc::Service>) -> Result<Publisher<M>, IpcError> {
+    pub fn publisher<M: Message>(
+        &self,
+        node: &Node<ipc::Service>,
+    ) -> Result<Publisher<M>, IpcError> {
         let service = self.service_name::<M>();
-        let port = |detail: String| IpcError::Port { service: service.clone(), detail };
+        let port = |detail: String| IpcError::Port {
+            service: service.clone(),
+            detail,
+        };
         let publisher = self
             .pubsub::<M>(node)?
             .publisher_builder()
             .max_loaned_samples(2)
             .create()
             .map_err(|e| port(format!("{e:?}")))?;
-        let notifier = self.event::<M>(node)?.notifier_builder().create().map_err(|e| port(format!("{e:?}")))?;
+        let notifier = self
+            .event::<M>(node)?
+            .notifier_builder()
+            .create()
+            .map_err(|e| port(format!("{e:?}")))?;
         let _ = publisher.update_connections();
-        Ok(Publisher { publisher, notifier, service })
+        Ok(Publisher {
+            publisher,
+            notifier,
+            service,
+        })
     }
 
     /// A subscriber (with its wake-up listener) on `M`'s topic.
-    pub fn subscriber<M: Message>(&self, node: &Node<ipc::Service>) -> Result<Subscriber<M>, IpcError> {
+    pub fn subscriber<M: Message>(
+        &self,
+        node: &Node<ipc::Service>,
+    ) -> Result<Subscriber<M>, IpcError> {
         let service = self.service_name::<M>();
-        let port = |detail: String| IpcError::Port { service: service.clone(), detail };
+        let port = |detail: String| IpcError::Port {
+            service: service.clone(),
+            detail,
+        };
         let subscriber = self
             .pubsub::<M>(node)?
             .subscriber_builder()
             .create()
             .map_err(|e| port(format!("{e:?}")))?;
-        let listener = self.event::<M>(node)?.listener_builder().create().map_err(|e| port(format!("{e:?}")))?;
+        let listener = self
+            .event::<M>(node)?
+            .listener_builder()
+            .create()
+            .map_err(|e| port(format!("{e:?}")))?;
         let _ = subscriber.update_connections();
-        Ok(Subscriber { subscriber, listener, service })
+        Ok(Subscriber {
+            subscriber,
+            listener,
+            service,
+        })
     }
 
     /// Create every service of the contract with its final settings. The supervisor calls this
@@ -233,14 +287,22 @@ impl Ipc {
 
 /// Checks a prefix: non-empty, short, `[A-Za-z0-9_-]` only.
 pub fn validate_prefix(prefix: &str) -> Result<(), IpcError> {
-    let bad = |reason| Err(IpcError::BadPrefix { prefix: prefix.into(), reason });
+    let bad = |reason| {
+        Err(IpcError::BadPrefix {
+            prefix: prefix.into(),
+            reason,
+        })
+    };
     if prefix.is_empty() {
         return bad("empty");
     }
     if prefix.len() > MAX_PREFIX_LEN {
         return bad("longer than 40 characters (iceoryx2 socket paths are limited to 108 bytes)");
     }
-    if !prefix.bytes().all(|b| b.is_ascii_alphanumeric() || b == b'_' || b == b'-') {
+    if !prefix
+        .bytes()
+        .all(|b| b.is_ascii_alphanumeric() || b == b'_' || b == b'-')
+    {
         return bad("only letters, digits, '_' and '-' are allowed");
     }
     Ok(())
@@ -257,10 +319,10 @@ impl<M: Message> Publisher<M> {
     /// Loan a sample in shared memory, zeroed, with `header` as its user header. Fill it in
     /// place and hand it to [`Publisher::send`]: nothing of the payload is built on the stack.
     pub fn loan(&self, header: &Header) -> Result<SampleMut<ipc::Service, M, Header>, IpcError> {
-        let mut sample = self
-            .publisher
-            .loan_uninit()
-            .map_err(|e| IpcError::Send { service: self.service.clone(), detail: format!("loan: {e:?}") })?;
+        let mut sample = self.publisher.loan_uninit().map_err(|e| IpcError::Send {
+            service: self.service.clone(),
+            detail: format!("loan: {e:?}"),
+        })?;
         *sample.user_header_mut() = *header;
         // SAFETY: `M: Zeroable`, so the all-zero bit pattern is a valid `M`.
         unsafe {
@@ -271,9 +333,10 @@ impl<M: Message> Publisher<M> {
 
     /// Send a loaned sample and notify the readers. Returns the number of receivers.
     pub fn send(&self, sample: SampleMut<ipc::Service, M, Header>) -> Result<usize, IpcError> {
-        let n = sample
-            .send()
-            .map_err(|e| IpcError::Send { service: self.service.clone(), detail: format!("{e:?}") })?;
+        let n = sample.send().map_err(|e| IpcError::Send {
+            service: self.service.clone(),
+            detail: format!("{e:?}"),
+        })?;
         let _ = self.notifier.notify();
         Ok(n)
     }
@@ -314,9 +377,10 @@ pub type Received<M> = Sample<ipc::Service, M, Header>;
 impl<M: Message> Subscriber<M> {
     /// The next sample, if any, without waiting.
     pub fn try_receive(&self) -> Result<Option<Received<M>>, IpcError> {
-        self.subscriber
-            .receive()
-            .map_err(|e| IpcError::Receive { service: self.service.clone(), detail: format!("{e:?}") })
+        self.subscriber.receive().map_err(|e| IpcError::Receive {
+            service: self.service.clone(),
+            detail: format!("{e:?}"),
+        })
     }
 
     /// The next sample, waiting until `deadline` at the latest.
@@ -330,7 +394,9 @@ impl<M: Message> Subscriber<M> {
                 return Ok(None);
             }
             // An interrupted wait (a signal such as SIGCHLD) is spurious: loop and check again.
-            let _ = self.listener.timed_wait(|_| {}, (deadline - now).min(Duration::from_millis(50)));
+            let _ = self
+                .listener
+                .timed_wait(|_| {}, (deadline - now).min(Duration::from_millis(50)));
         }
     }
 

@@ -87,7 +87,11 @@ pub struct Header {
 impl Header {
     /// A header for tick `seq` at `scene_time_ns`, with no stage stamped.
     pub fn new(seq: u64, scene_time_ns: i64) -> Self {
-        Self { seq, scene_time_ns, stamps: [0; STAGES] }
+        Self {
+            seq,
+            scene_time_ns,
+            stamps: [0; STAGES],
+        }
     }
     /// Stamp `stage` with the current monotonic time.
     #[inline]
@@ -350,7 +354,11 @@ impl Trajectory {
     }
     /// Scene time at which the last point is reached.
     pub fn end_ns(&self) -> i64 {
-        self.t0_ns + self.points().last().map_or(0, |p| crate::time::secs_to_ns(p.t as f64))
+        self.t0_ns
+            + self
+                .points()
+                .last()
+                .map_or(0, |p| crate::time::secs_to_ns(p.t as f64))
     }
 }
 

@@ -35,7 +35,13 @@ pub struct Field {
 
 impl Field {
     const fn new(root: &'static str) -> Self {
-        Self { root, index: None, sub: "", sub_index: None, leaf: "" }
+        Self {
+            root,
+            index: None,
+            sub: "",
+            sub_index: None,
+            leaf: "",
+        }
     }
     const fn at(mut self, i: usize) -> Self {
         self.index = Some(i as u32);
@@ -83,7 +89,11 @@ pub enum SceneError {
     #[error("{field} = {value} is out of range")]
     OutOfRange { field: Field, value: f32 },
     #[error("{field} = {count} exceeds the capacity {capacity}")]
-    OverCapacity { field: Field, count: u32, capacity: u32 },
+    OverCapacity {
+        field: Field,
+        count: u32,
+        capacity: u32,
+    },
     #[error("{field} = {value} must be positive")]
     NonPositiveSize { field: Field, value: f32 },
     #[error("{field} = {value} is larger than any road user ({max} m)")]
@@ -91,19 +101,32 @@ pub enum SceneError {
     #[error("{field} = {value} rad is outside [-π, π]")]
     HeadingOutOfRange { field: Field, value: f32 },
     #[error("{field}: time {now_ns} ns does not come after {prev_ns} ns")]
-    TimeNotIncreasing { field: Field, prev_ns: i64, now_ns: i64 },
+    TimeNotIncreasing {
+        field: Field,
+        prev_ns: i64,
+        now_ns: i64,
+    },
     #[error("{field}: time {now_ns} ns repeats the previous one")]
     TimeRepeated { field: Field, now_ns: i64 },
     #[error("{field}: step of {step_ns} ns is not the {DT_NS} ns history step")]
     BadStep { field: Field, step_ns: i64 },
-    #[error("history_time_ns ends at {history_end_ns} ns, not at the scene time {scene_time_ns} ns")]
-    HistoryNotCurrent { history_end_ns: i64, scene_time_ns: i64 },
+    #[error(
+        "history_time_ns ends at {history_end_ns} ns, not at the scene time {scene_time_ns} ns"
+    )]
+    HistoryNotCurrent {
+        history_end_ns: i64,
+        scene_time_ns: i64,
+    },
     #[error("{field}: the current history step is not marked valid")]
     NotValidNow { field: Field },
     #[error("{field} = {value} is not a known value")]
     BadEnum { field: Field, value: u32 },
     #[error("{field}: moved {distance:.1} m in one step ({speed:.0} m/s): a teleport, not motion")]
-    Teleport { field: Field, distance: f32, speed: f32 },
+    Teleport {
+        field: Field,
+        distance: f32,
+        speed: f32,
+    },
     #[error("{field}: lane id {lane_id} is not among the lane points")]
     UnknownLane { field: Field, lane_id: u32 },
 }
@@ -161,14 +184,22 @@ fn size(field: Field, v: f32, max: f32) -> Result<(), SceneError> {
         return Err(SceneError::NonPositiveSize { field, value: v });
     }
     if v > max {
-        return Err(SceneError::ImpossibleSize { field, value: v, max });
+        return Err(SceneError::ImpossibleSize {
+            field,
+            value: v,
+            max,
+        });
     }
     Ok(())
 }
 
 fn count(field: Field, n: u32, cap: usize) -> Result<(), SceneError> {
     if n as usize > cap {
-        return Err(SceneError::OverCapacity { field, count: n, capacity: cap as u32 });
+        return Err(SceneError::OverCapacity {
+            field,
+            count: n,
+            capacity: cap as u32,
+        });
     }
     Ok(())
 }
@@ -181,15 +212,25 @@ fn state(base: Field, t: usize, s: &AgentState) -> Result<(), SceneError> {
     for (leaf, v) in [("vx", s.vx), ("vy", s.vy)] {
         finite(f(leaf), v)?;
         if v.abs() > MAX_SPEED {
-            return Err(SceneError::OutOfRange { field: f(leaf), value: v });
+            return Err(SceneError::OutOfRange {
+                field: f(leaf),
+                value: v,
+            });
         }
     }
     Ok(())
 }
 
-fn history(base: Field, valid: u32, hist: &[AgentState; HISTORY], times: &[i64; HISTORY]) -> Result<(), SceneError> {
+fn history(
+    base: Field,
+    valid: u32,
+    hist: &[AgentState; HISTORY],
+    times: &[i64; HISTORY],
+) -> Result<(), SceneError> {
     if valid & (1 << (HISTORY - 1)) == 0 {
-        return Err(SceneError::NotValidNow { field: base.sub("valid") });
+        return Err(SceneError::NotValidNow {
+            field: base.sub("valid"),
+        });
     }
     let mut prev: Option<usize> = None;
     for (t, s) in hist.iter().enumerate() {
@@ -203,7 +244,11 @@ fn history(base: Field, valid: u32, hist: &[AgentState; HISTORY], times: &[i64; 
             let d = ((s.x - q.x).powi(2) + (s.y - q.y).powi(2)).sqrt();
             let dt = ((times[t] - times[p]) as f64 * 1e-9) as f32;
             if dt > 0.0 && d / dt > MAX_SPEED {
-                return Err(SceneError::Teleport { field: base.sub_at("history", t), distance: d, speed: d / dt });
+                return Err(SceneError::Teleport {
+                    field: base.sub_at("history", t),
+                    distance: d,
+                    speed: d / dt,
+                });
             }
         }
         prev = Some(t);
@@ -213,7 +258,11 @@ fn history(base: Field, valid: u32, hist: &[AgentState; HISTORY], times: &[i64; 
 
 /// Checks a scene on its own and against the time of the previous accepted scene
 /// (`prev_time_ns`, `None` for the first). `header.scene_time_ns` is the scene's time.
-pub fn validate_scene(header: &Header, scene: &SceneInput, prev_time_ns: Option<i64>) -> Result<(), SceneError> {
+pub fn validate_scene(
+    header: &Header,
+    scene: &SceneInput,
+    prev_time_ns: Option<i64>,
+) -> Result<(), SceneError> {
     let now = header.scene_time_ns;
     if let Some(prev) = prev_time_ns {
         let field = Field::new("header").leaf("scene_time_ns");
@@ -221,7 +270,11 @@ pub fn validate_scene(header: &Header, scene: &SceneInput, prev_time_ns: Option<
             return Err(SceneError::TimeRepeated { field, now_ns: now });
         }
         if now < prev {
-            return Err(SceneError::TimeNotIncreasing { field, prev_ns: prev, now_ns: now });
+            return Err(SceneError::TimeNotIncreasing {
+                field,
+                prev_ns: prev,
+                now_ns: now,
+            });
         }
     }
     let times = &scene.history_time_ns;
@@ -230,22 +283,43 @@ pub fn validate_scene(header: &Header, scene: &SceneInput, prev_time_ns: Option<
         // Exact: the difference of two arbitrary i64 times does not fit an i64.
         let step = times[t] as i128 - times[t - 1] as i128;
         if step == 0 {
-            return Err(SceneError::TimeRepeated { field, now_ns: times[t] });
+            return Err(SceneError::TimeRepeated {
+                field,
+                now_ns: times[t],
+            });
         }
         if step < 0 {
-            return Err(SceneError::TimeNotIncreasing { field, prev_ns: times[t - 1], now_ns: times[t] });
+            return Err(SceneError::TimeNotIncreasing {
+                field,
+                prev_ns: times[t - 1],
+                now_ns: times[t],
+            });
         }
         if ((step - DT_NS as i128) as f64).abs() > STEP_TOLERANCE * DT_NS as f64 {
-            return Err(SceneError::BadStep { field, step_ns: step.min(i64::MAX as i128) as i64 });
+            return Err(SceneError::BadStep {
+                field,
+                step_ns: step.min(i64::MAX as i128) as i64,
+            });
         }
     }
     if times[HISTORY - 1] != now {
-        return Err(SceneError::HistoryNotCurrent { history_end_ns: times[HISTORY - 1], scene_time_ns: now });
+        return Err(SceneError::HistoryNotCurrent {
+            history_end_ns: times[HISTORY - 1],
+            scene_time_ns: now,
+        });
     }
 
     count(Field::new("num_agents"), scene.num_agents, MAX_AGENTS)?;
-    count(Field::new("num_lane_points"), scene.num_lane_points, MAX_LANE_POINTS)?;
-    count(Field::new("num_obstacles"), scene.num_obstacles, MAX_OBSTACLES)?;
+    count(
+        Field::new("num_lane_points"),
+        scene.num_lane_points,
+        MAX_LANE_POINTS,
+    )?;
+    count(
+        Field::new("num_obstacles"),
+        scene.num_obstacles,
+        MAX_OBSTACLES,
+    )?;
     count(Field::new("num_route"), scene.num_route, MAX_ROUTE)?;
 
     let ego = &scene.ego;
@@ -260,7 +334,10 @@ pub fn validate_scene(header: &Header, scene: &SceneInput, prev_time_ns: Option<
     for (i, a) in scene.agents().iter().enumerate() {
         let f = Field::new("agents").at(i);
         if AgentKind::try_from(a.kind).is_err() {
-            return Err(SceneError::BadEnum { field: f.leaf("kind"), value: a.kind as u32 });
+            return Err(SceneError::BadEnum {
+                field: f.leaf("kind"),
+                value: a.kind as u32,
+            });
         }
         size(f.leaf("length"), a.length, MAX_LENGTH)?;
         size(f.leaf("width"), a.width, MAX_WIDTH)?;
@@ -273,13 +350,22 @@ pub fn validate_scene(header: &Header, scene: &SceneInput, prev_time_ns: Option<
         size(f.leaf("half_width"), p.half_width, MAX_WIDTH)?;
         finite(f.leaf("speed_limit"), p.speed_limit)?;
         if !(0.0..=MAX_SPEED).contains(&p.speed_limit) {
-            return Err(SceneError::OutOfRange { field: f.leaf("speed_limit"), value: p.speed_limit });
+            return Err(SceneError::OutOfRange {
+                field: f.leaf("speed_limit"),
+                value: p.speed_limit,
+            });
         }
         if LightState::try_from(p.light).is_err() {
-            return Err(SceneError::BadEnum { field: f.leaf("light"), value: p.light as u32 });
+            return Err(SceneError::BadEnum {
+                field: f.leaf("light"),
+                value: p.light as u32,
+            });
         }
         if LaneKind::try_from(p.kind).is_err() {
-            return Err(SceneError::BadEnum { field: f.leaf("kind"), value: p.kind as u32 });
+            return Err(SceneError::BadEnum {
+                field: f.leaf("kind"),
+                value: p.kind as u32,
+            });
         }
     }
     for (i, o) in scene.obstacles().iter().enumerate() {
@@ -290,12 +376,18 @@ pub fn validate_scene(header: &Header, scene: &SceneInput, prev_time_ns: Option<
         size(f.leaf("length"), o.length, MAX_LENGTH)?;
         size(f.leaf("width"), o.width, MAX_LENGTH)?;
         if ObstacleKind::try_from(o.kind.min(255) as u8).is_err() || o.kind > 255 {
-            return Err(SceneError::BadEnum { field: f.leaf("kind"), value: o.kind });
+            return Err(SceneError::BadEnum {
+                field: f.leaf("kind"),
+                value: o.kind,
+            });
         }
     }
     for (i, &id) in scene.route().iter().enumerate() {
         if !scene.lane_points().iter().any(|p| p.lane_id == id) {
-            return Err(SceneError::UnknownLane { field: Field::new("route").at(i), lane_id: id });
+            return Err(SceneError::UnknownLane {
+                field: Field::new("route").at(i),
+                lane_id: id,
+            });
         }
     }
     if scene.has_goal != 0 {
@@ -320,7 +412,11 @@ impl SceneValidator {
     /// Validates `scene`; on success it becomes the reference for the next one.
     /// A new `episode` starts a new time line.
     pub fn check(&mut self, header: &Header, scene: &SceneInput) -> Result<(), SceneError> {
-        let prev = if self.episode == Some(scene.episode) { self.last_time_ns } else { None };
+        let prev = if self.episode == Some(scene.episode) {
+            self.last_time_ns
+        } else {
+            None
+        };
         validate_scene(header, scene, prev)?;
         self.last_time_ns = Some(header.scene_time_ns);
         self.episode = Some(scene.episode);
@@ -387,8 +483,13 @@ mod tests {
     #[test]
     fn counts_over_capacity() {
         for (name, set) in [
-            ("num_agents", (|s: &mut SceneInput| s.num_agents = MAX_AGENTS as u32 + 1) as fn(&mut SceneInput)),
-            ("num_lane_points", |s| s.num_lane_points = MAX_LANE_POINTS as u32 + 1),
+            (
+                "num_agents",
+                (|s: &mut SceneInput| s.num_agents = MAX_AGENTS as u32 + 1) as fn(&mut SceneInput),
+            ),
+            ("num_lane_points", |s| {
+                s.num_lane_points = MAX_LANE_POINTS as u32 + 1
+            }),
             ("num_obstacles", |s| s.num_obstacles = 1000),
             ("num_route", |s| s.num_route = u32::MAX),
         ] {
@@ -427,7 +528,8 @@ mod tests {
         let mut v = SceneValidator::new();
         v.check(&Header::new(0, T), &valid_scene(T)).unwrap();
         assert!(v.check(&Header::new(1, T), &valid_scene(T)).is_err());
-        v.check(&Header::new(1, T + DT_NS), &valid_scene(T + DT_NS)).unwrap();
+        v.check(&Header::new(1, T + DT_NS), &valid_scene(T + DT_NS))
+            .unwrap();
         // A new episode may restart the clock.
         let mut s = valid_scene(T);
         s.episode = 1;
@@ -454,7 +556,10 @@ mod tests {
 
         let mut s = valid_scene(T);
         s.lane_points[0].half_width = 0.0;
-        assert_eq!(field_of(check(&s).unwrap_err()), "lane_points[0].half_width");
+        assert_eq!(
+            field_of(check(&s).unwrap_err()),
+            "lane_points[0].half_width"
+        );
     }
 
     #[test]
@@ -501,7 +606,10 @@ mod tests {
         let mut s = valid_scene(T);
         s.route[0] = 999;
         let e = check(&s).unwrap_err();
-        assert!(matches!(e, SceneError::UnknownLane { lane_id: 999, .. }), "{e}");
+        assert!(
+            matches!(e, SceneError::UnknownLane { lane_id: 999, .. }),
+            "{e}"
+        );
     }
 
     #[test]
@@ -510,13 +618,25 @@ mod tests {
         let mut s = valid_scene(T);
         s.history_time_ns[0] = i64::MIN;
         let e = check(&s).unwrap_err();
-        assert!(matches!(e, SceneError::BadStep { step_ns: i64::MAX, .. }), "{e}");
+        assert!(
+            matches!(
+                e,
+                SceneError::BadStep {
+                    step_ns: i64::MAX,
+                    ..
+                }
+            ),
+            "{e}"
+        );
         let mut s = valid_scene(T);
         s.history_time_ns[3] = i64::MAX;
         assert!(matches!(check(&s).unwrap_err(), SceneError::BadStep { .. }));
         let mut s = valid_scene(T);
         s.history_time_ns[1] = i64::MIN;
-        assert!(matches!(check(&s).unwrap_err(), SceneError::TimeNotIncreasing { .. }));
+        assert!(matches!(
+            check(&s).unwrap_err(),
+            SceneError::TimeNotIncreasing { .. }
+        ));
     }
 
     #[test]

@@ -40,8 +40,11 @@ pub fn start(prefix: &str, extra: &[&str]) -> (StackProcess, StackClient) {
     }
     let exe = PathBuf::from(env!("CARGO_BIN_EXE_vigil"));
     let client = StackClient::connect(prefix, "test_source").expect("connect");
-    let mut p = StackProcess::spawn(&exe, &root().join("config/default.toml"), &o, prefix, None).expect("spawn");
-    client.wait_ready(Duration::from_secs(60), Some(&mut p)).expect("stack ready");
+    let mut p = StackProcess::spawn(&exe, &root().join("config/default.toml"), &o, prefix, None)
+        .expect("spawn");
+    client
+        .wait_ready(Duration::from_secs(60), Some(&mut p))
+        .expect("stack ready");
     (p, client)
 }
 
@@ -69,10 +72,23 @@ impl World {
         let ego_hist = (0..HISTORY)
             .map(|k| {
                 let t = (k as f32 - (HISTORY - 1) as f32) * DT;
-                AgentState { x: speed * t, y: 0.0, yaw: 0.0, vx: speed, vy: 0.0 }
+                AgentState {
+                    x: speed * t,
+                    y: 0.0,
+                    yaw: 0.0,
+                    vx: speed,
+                    vy: 0.0,
+                }
             })
             .collect();
-        let mut w = Self { t: 0.0, seq: 0, episode: 0, ego_hist, agents, scene: boxed_zeroed() };
+        let mut w = Self {
+            t: 0.0,
+            seq: 0,
+            episode: 0,
+            ego_hist,
+            agents,
+            scene: boxed_zeroed(),
+        };
         w.build_static();
         w
     }
@@ -132,7 +148,13 @@ impl World {
                 let tk = self.t - (HISTORY - 1 - k) as f32 * DT;
                 let (x, y, yaw) = (a.at)(tk);
                 let (x2, y2, _) = (a.at)(tk + 0.01);
-                ag.history[k] = AgentState { x, y, yaw, vx: (x2 - x) / 0.01, vy: (y2 - y) / 0.01 };
+                ag.history[k] = AgentState {
+                    x,
+                    y,
+                    yaw,
+                    vx: (x2 - x) / 0.01,
+                    vy: (y2 - y) / 0.01,
+                };
             }
         }
         (Header::new(self.seq, t_ns), &self.scene)
@@ -140,9 +162,19 @@ impl World {
 
     /// Advance one tick with the ego tracking `traj` perfectly.
     pub fn advance(&mut self, traj: &Trajectory) {
-        let p = if traj.num_points >= 2 { traj.points[1] } else { traj.points[0] };
+        let p = if traj.num_points >= 2 {
+            traj.points[1]
+        } else {
+            traj.points[0]
+        };
         let v = p.v.max(0.0);
-        self.ego_hist.push(AgentState { x: p.x, y: p.y, yaw: p.yaw, vx: v * p.yaw.cos(), vy: v * p.yaw.sin() });
+        self.ego_hist.push(AgentState {
+            x: p.x,
+            y: p.y,
+            yaw: p.yaw,
+            vx: v * p.yaw.cos(),
+            vy: v * p.yaw.sin(),
+        });
         self.t += DT;
         self.seq += 1;
     }
@@ -155,7 +187,10 @@ impl World {
 
 /// A vehicle driving straight along lane `y` from `x0` at `v`.
 pub fn straight(id: u32, x0: f32, y: f32, v: f32) -> Scripted {
-    Scripted { id, at: Box::new(move |t| (x0 + v * t, y, 0.0)) }
+    Scripted {
+        id,
+        at: Box::new(move |t| (x0 + v * t, y, 0.0)),
+    }
 }
 
 /// Files this prefix left in /dev/shm, other than iceoryx2's 16-byte global management file

@@ -28,8 +28,10 @@ pub enum EncoderError {
 
 /// Run the encoder until `shutdown`.
 pub fn run(cfg: &Config, shutdown: &Shutdown) -> Result<(), EncoderError> {
-    let model = Model::load(&cfg.model.path)
-        .map_err(|source| EncoderError::Model { path: cfg.model.path.display().to_string(), source })?;
+    let model = Model::load(&cfg.model.path).map_err(|source| EncoderError::Model {
+        path: cfg.model.path.display().to_string(),
+        source,
+    })?;
     let mut ws = Workspace::new(&model);
     let ipc = Ipc::new(&cfg.ipc.prefix)?;
     let node = ipc.node("encoder")?;
@@ -49,7 +51,9 @@ pub fn run(cfg: &Config, shutdown: &Shutdown) -> Result<(), EncoderError> {
     while !shutdown.requested() {
         beat.beat.faults_active = faults.active_mask();
         beat.tick()?;
-        let Some(scene) = scenes.receive_timeout(beat.due_in())? else { continue };
+        let Some(scene) = scenes.receive_timeout(beat.due_in())? else {
+            continue;
+        };
         let mut header = *scene.user_header();
         header.stamp(Stage::EncoderIn);
         let verdict = validator.check(&header, scene.payload());
@@ -69,7 +73,11 @@ pub fn run(cfg: &Config, shutdown: &Shutdown) -> Result<(), EncoderError> {
                 beat.beat.rejected += 1;
                 // Every rejection is counted; the log is kept readable under a flood.
                 if beat.beat.rejected <= 10 || beat.beat.rejected % 100 == 0 {
-                    tracing::warn!(tick = header.seq, rejected = beat.beat.rejected, "scene rejected: {e}");
+                    tracing::warn!(
+                        tick = header.seq,
+                        rejected = beat.beat.rejected,
+                        "scene rejected: {e}"
+                    );
                 }
                 snap.scene = *last_good;
                 snap.scene_rejected = 1;

@@ -53,7 +53,10 @@ impl Pass {
 
 /// CPU time of this thread, seconds.
 fn thread_cpu() -> f64 {
-    let mut ts = libc::timespec { tv_sec: 0, tv_nsec: 0 };
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
     // SAFETY: a valid timespec out-pointer and a clock id of this platform.
     unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts) };
     ts.tv_sec as f64 + ts.tv_nsec as f64 * 1e-9
@@ -76,15 +79,26 @@ fn measure(name: &'static str, runs: usize, warm: usize, mut f: impl FnMut()) ->
         times_ms.push(t.elapsed().as_secs_f64() * 1e3);
         cpu_ms.push((thread_cpu() - c) * 1e3);
     }
-    Pass { name, times_ms, cpu_ms, flops: st.flops, calls: st.calls, shapes: st.shapes().to_vec() }
+    Pass {
+        name,
+        times_ms,
+        cpu_ms,
+        flops: st.flops,
+        calls: st.calls,
+        shapes: st.shapes().to_vec(),
+    }
 }
 
 /// Best time of one GEMM of shape (m, k, n) in isolation, hot cache, the forward pass's layout
 /// (row-major x and y, W `[n][k]`), in seconds.
 fn gemm_time(s: &Shape) -> f64 {
     let (m, k, n) = (s.m as usize, s.k as usize, s.n as usize);
-    let x: Vec<f32> = (0..m * k).map(|i| ((i * 7919) % 13) as f32 * 0.1 - 0.6).collect();
-    let w: Vec<f32> = (0..n * k).map(|i| ((i * 104729) % 11) as f32 * 0.1 - 0.5).collect();
+    let x: Vec<f32> = (0..m * k)
+        .map(|i| ((i * 7919) % 13) as f32 * 0.1 - 0.6)
+        .collect();
+    let w: Vec<f32> = (0..n * k)
+        .map(|i| ((i * 104729) % 11) as f32 * 0.1 - 0.5)
+        .collect();
     let mut y = vec![0.0f32; m * n];
     let reps = (2e7 / (2.0 * (m * k * n) as f64)).clamp(20.0, 20000.0) as usize;
     let mut best = f64::MAX;
@@ -129,7 +143,11 @@ fn profile(only: &str, runs: usize) {
     );
     let tot: f64 = cpu.iter().sum::<f64>() * 1e-3;
     for (name, secs) in vigil_model::prof::totals() {
-        println!("  {name:<32} {:>7.3} ms/run  {:>5.1}%", secs * 1e3 / runs as f64, 100.0 * secs / tot);
+        println!(
+            "  {name:<32} {:>7.3} ms/run  {:>5.1}%",
+            secs * 1e3 / runs as f64,
+            100.0 * secs / tot
+        );
     }
 }
 
@@ -137,14 +155,21 @@ fn setup_model() -> (Model, &'static str) {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
     let cfg = root.join("../../config/model");
     if cfg.join("model.safetensors").exists() {
-        (Model::load(&cfg).expect("config/model"), "config/model (trained)")
+        (
+            Model::load(&cfg).expect("config/model"),
+            "config/model (trained)",
+        )
     } else {
-        (Model::from_weights(&Weights::random(1)).expect("random weights"), "random (seed 1)")
+        (
+            Model::from_weights(&Weights::random(1)).expect("random weights"),
+            "random (seed 1)",
+        )
     }
 }
 
 fn setup_scene() -> Vec<Box<ModelInput>> {
-    let fixture = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/random/parity.safetensors");
+    let fixture =
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/random/parity.safetensors");
     vigil_model::dataset::read_inputs(&fixture).unwrap_or_else(|e| panic!("scene: {e}"))
 }
 
@@ -193,7 +218,12 @@ fn main() {
     let (model, which) = setup_model();
     let inputs = setup_scene();
     let input = &inputs[0];
-    let svs = input.agent_mask.iter().skip(1).filter(|m| **m != 0.0).count();
+    let svs = input
+        .agent_mask
+        .iter()
+        .skip(1)
+        .filter(|m| **m != 0.0)
+        .count();
     let rollout = rollout();
 
     let mut ws = Workspace::new(&model);
@@ -201,21 +231,44 @@ fn main() {
     let mut out = Decoded::boxed();
     model.backbone(input, &mut ws, &mut feats);
 
-    println!("vigil-model bench: weights {which}, {svs} SVs ({} slots), one core, {runs} runs", input.num_agents);
-    let bb = measure("backbone", runs, 30, || model.backbone(input, &mut ws, &mut feats));
-    let cmp = measure("cmp", runs, 10, || model.decode_cmp(input, &feats, &rollout, &mut ws, &mut out));
-    let mpp = measure("mpp", runs, 10, || model.decode_mpp(input, &feats, &mut ws, &mut out));
+    println!(
+        "vigil-model bench: weights {which}, {svs} SVs ({} slots), one core, {runs} runs",
+        input.num_agents
+    );
+    let bb = measure("backbone", runs, 30, || {
+        model.backbone(input, &mut ws, &mut feats)
+    });
+    let cmp = measure("cmp", runs, 10, || {
+        model.decode_cmp(input, &feats, &rollout, &mut ws, &mut out)
+    });
+    let mpp = measure("mpp", runs, 10, || {
+        model.decode_mpp(input, &feats, &mut ws, &mut out)
+    });
     // Worst case for the decoder: the same scene with every agent next to 4 obstacles (the
     // fixture scene has none, so its obstacle attention is empty).
     let worst = with_obstacles(input);
     let mut wfeats = Box::new([0.0f32; SNAPSHOT_FEATURES]);
     model.backbone(&worst, &mut ws, &mut wfeats);
-    let cmp_w = measure("cmp+obs", runs / 2, 5, || model.decode_cmp(&worst, &wfeats, &rollout, &mut ws, &mut out));
-    let mpp_w = measure("mpp+obs", runs / 2, 5, || model.decode_mpp(&worst, &wfeats, &mut ws, &mut out));
+    let cmp_w = measure("cmp+obs", runs / 2, 5, || {
+        model.decode_cmp(&worst, &wfeats, &rollout, &mut ws, &mut out)
+    });
+    let mpp_w = measure("mpp+obs", runs / 2, 5, || {
+        model.decode_mpp(&worst, &wfeats, &mut ws, &mut out)
+    });
 
     println!(
         "{:<9} {:>8} {:>8} {:>8} {:>9} {:>9} {:>6} {:>8} {:>9} {:>10} {:>7}",
-        "pass", "p50 ms", "p99 ms", "min ms", "cpu p50", "cpu p99", "gemms", "MFLOP", "GFLOP/s", "peak GF/s", "gemm %"
+        "pass",
+        "p50 ms",
+        "p99 ms",
+        "min ms",
+        "cpu p50",
+        "cpu p99",
+        "gemms",
+        "MFLOP",
+        "GFLOP/s",
+        "peak GF/s",
+        "gemm %"
     );
     let mut tot_p50 = 0.0;
     let mut tot_peak = 0.0;

@@ -29,7 +29,10 @@ const D: usize = HIDDEN;
 /// Most keys of one query in any Block (the route: `MODEL_ROUTE`).
 pub const MAX_KEYS: usize = 64;
 const _: () = assert!(HEADS == 4, "dot4 scores the heads at once");
-const _: () = assert!(vigil_interfaces::caps::MODEL_ROUTE <= MAX_KEYS && vigil_interfaces::caps::MODEL_AGENTS <= MAX_KEYS);
+const _: () = assert!(
+    vigil_interfaces::caps::MODEL_ROUTE <= MAX_KEYS
+        && vigil_interfaces::caps::MODEL_AGENTS <= MAX_KEYS
+);
 
 /// Which key rows a query attends to.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -130,13 +133,30 @@ impl Block {
     pub fn load(w: &Weights, prefix: &str) -> Result<Self, LoadError> {
         let k = Linear::load(w, &format!("{prefix}.attn.k"))?;
         let v = Linear::load(w, &format!("{prefix}.attn.v"))?;
-        let kv = Linear { w: [k.w, v.w].concat(), b: [k.b, v.b].concat(), inp: D, out: 2 * D };
-        Ok(Self { q: Linear::load(w, &format!("{prefix}.attn.q"))?, kv, tail: Tail::load(w, prefix)? })
+        let kv = Linear {
+            w: [k.w, v.w].concat(),
+            b: [k.b, v.b].concat(),
+            inp: D,
+            out: 2 * D,
+        };
+        Ok(Self {
+            q: Linear::load(w, &format!("{prefix}.attn.q"))?,
+            kv,
+            tail: Tail::load(w, prefix)?,
+        })
     }
 
     /// `x[m×D] ← Block(x, e, mask)`, `e` the key/value rows (`keys` decides which a query sees),
     /// `mask[j]` 1.0 for a valid key row `j`.
-    pub fn forward(&self, x: &mut [f32], m: usize, e: &[f32], keys: Keys, mask: &[f32], s: &mut Scratch) {
+    pub fn forward(
+        &self,
+        x: &mut [f32],
+        m: usize,
+        e: &[f32],
+        keys: Keys,
+        mask: &[f32],
+        s: &mut Scratch,
+    ) {
         let nk = match keys {
             Keys::Grouped(g) => m * g,
             Keys::Shared(n) => n,
@@ -197,24 +217,36 @@ impl EdgeBlock {
         for h in 0..HEADS {
             for d in 0..D {
                 for c in 0..HEAD_DIM {
-                    qk[h * D * HEAD_DIM + d * HEAD_DIM + c] = (0.25 * mk[(h * HEAD_DIM + c) * D + d]) as f32;
+                    qk[h * D * HEAD_DIM + d * HEAD_DIM + c] =
+                        (0.25 * mk[(h * HEAD_DIM + c) * D + d]) as f32;
                 }
             }
         }
         let mv = mvf.iter().map(|x| *x as f32).collect();
         let cv = (0..D)
             .map(|o| {
-                let s: f64 = (0..D).map(|i| v.w[o * D + i] as f64 * mlp.l3.b[i] as f64).sum();
+                let s: f64 = (0..D)
+                    .map(|i| v.w[o * D + i] as f64 * mlp.l3.b[i] as f64)
+                    .sum();
                 (s + v.b[o] as f64) as f32
             })
             .collect();
         let inp = mlp.l0.inp;
         // W0 and b0 centred over the output dimension (in f64), W0 transposed.
         let w0 = &mlp.l0.w;
-        let col_mean: Vec<f64> = (0..inp).map(|j| (0..D).map(|d| w0[d * inp + j] as f64).sum::<f64>() / D as f64).collect();
-        let w0t = (0..inp * D).map(|x| (w0[(x % D) * inp + x / D] as f64 - col_mean[x / D]) as f32).collect();
+        let col_mean: Vec<f64> = (0..inp)
+            .map(|j| (0..D).map(|d| w0[d * inp + j] as f64).sum::<f64>() / D as f64)
+            .collect();
+        let w0t = (0..inp * D)
+            .map(|x| (w0[(x % D) * inp + x / D] as f64 - col_mean[x / D]) as f32)
+            .collect();
         let b_mean = mlp.l0.b.iter().map(|b| *b as f64).sum::<f64>() / D as f64;
-        let b0c = mlp.l0.b.iter().map(|b| (*b as f64 - b_mean) as f32).collect();
+        let b0c = mlp
+            .l0
+            .b
+            .iter()
+            .map(|b| (*b as f64 - b_mean) as f32)
+            .collect();
         Ok(Self {
             edge0: mlp.l0,
             edge_ln: mlp.ln,
@@ -295,14 +327,38 @@ impl EdgeBlock {
             // Edge hidden r_j = ReLU(LN(W0 g_j + b0)), scores q̃_h·r_j, softmax,
             // r̄_h = Σ_j w_j r_j: one pass over the edges.
             let ln = &self.edge_ln;
-            let p = EdgeParams { w0t: &self.w0t, g: &ln.g, b: &ln.b, edges };
-            edge_attention_any(&p, start, &s.qrows[..nq], &s.qt, &mut s.eh, &mut s.rbar, &mut s.wsum);
+            let p = EdgeParams {
+                w0t: &self.w0t,
+                g: &ln.g,
+                b: &ln.b,
+                edges,
+            };
+            edge_attention_any(
+                &p,
+                start,
+                &s.qrows[..nq],
+                &s.qt,
+                &mut s.eh,
+                &mut s.rbar,
+                &mut s.wsum,
+            );
             drop(t);
             let _t = crate::prof::span("edge: values, o gemm");
             // Values: att[:, h] = cv_h Σw + r̄_h·(Wv W3)_hᵀ.
             value_bias(&s.wsum, &self.cv, nq, &mut s.att);
             for h in 0..HEADS {
-                xwt(&mut s.att[h * HEAD_DIM..], D, &s.rbar[h * D..], HEADS * D, &self.mv[h * HEAD_DIM * D..], D, nq, D, HEAD_DIM, true);
+                xwt(
+                    &mut s.att[h * HEAD_DIM..],
+                    D,
+                    &s.rbar[h * D..],
+                    HEADS * D,
+                    &self.mv[h * HEAD_DIM * D..],
+                    D,
+                    nq,
+                    D,
+                    HEAD_DIM,
+                    true,
+                );
             }
             if dense {
                 self.tail.o.forward_raw(&s.att, D, &mut s.tmp, D, m);
@@ -434,7 +490,11 @@ fn edge_centred<V: V8>(p: &EdgeParams, e: usize, out: &mut [f32]) -> V {
 fn edge_finish<V: V8>(p: &EdgeParams, rstd: f32, row: &mut [f32]) {
     let (rv, zero) = (V::splat(rstd), V::splat(0.0));
     for i in 0..D / 8 {
-        V::load(&row[8 * i..]).mul(rv).fma(V::load(&p.g[8 * i..]), V::load(&p.b[8 * i..])).max(zero).store(&mut row[8 * i..]);
+        V::load(&row[8 * i..])
+            .mul(rv)
+            .fma(V::load(&p.g[8 * i..]), V::load(&p.b[8 * i..]))
+            .max(zero)
+            .store(&mut row[8 * i..]);
     }
 }
 
@@ -502,7 +562,15 @@ crate::simd_kernel! {
 /// [`edge_attention`] on 16-lane vectors (a `HIDDEN` row is 4 vectors): the same steps, half
 /// the instructions. Scores, softmax and the variance's lane sums run on the 8-lane half type.
 #[inline(always)]
-fn edge_attention16<W: V16>(p: &EdgeParams, start: &[u32], qrows: &[usize], qt: &[f32], eh: &mut [f32], rbar: &mut [f32], wsum: &mut [f32]) {
+fn edge_attention16<W: V16>(
+    p: &EdgeParams,
+    start: &[u32],
+    qrows: &[usize],
+    qt: &[f32],
+    eh: &mut [f32],
+    rbar: &mut [f32],
+    wsum: &mut [f32],
+) {
     type H<W> = <W as V16>::Half;
     const NV: usize = D / 16;
     let mut sc = [[0.0f32; MAX_KEYS]; HEADS];
@@ -541,7 +609,9 @@ fn edge_attention16<W: V16>(p: &EdgeParams, start: &[u32], qrows: &[usize], qt: 
             }
             let var = H::<W>::hsum8(sq).div(H::<W>::splat(D as f32));
             let mut rstd = [0.0f32; 8];
-            H::<W>::splat(1.0).div(var.add(H::<W>::splat(crate::layers::LN_EPS)).sqrt()).store(&mut rstd);
+            H::<W>::splat(1.0)
+                .div(var.add(H::<W>::splat(crate::layers::LN_EPS)).sqrt())
+                .store(&mut rstd);
             let mut acc = [[H::<W>::splat(0.0); 8]; HEADS];
             let zero = W::splat(0.0);
             for (j, &rs) in rstd.iter().enumerate().take(nb) {
@@ -550,7 +620,10 @@ fn edge_attention16<W: V16>(p: &EdgeParams, start: &[u32], qrows: &[usize], qt: 
                 let rv = W::splat(rs);
                 let mut x = [W::splat(0.0); NV];
                 for (i, xi) in x.iter_mut().enumerate() {
-                    *xi = W::load(&row[16 * i..]).mul(rv).fma(W::load(&p.g[16 * i..]), W::load(&p.b[16 * i..])).max(zero);
+                    *xi = W::load(&row[16 * i..])
+                        .mul(rv)
+                        .fma(W::load(&p.g[16 * i..]), W::load(&p.b[16 * i..]))
+                        .max(zero);
                     xi.store(&mut row[16 * i..]);
                 }
                 for h in 0..HEADS {
@@ -588,12 +661,28 @@ fn edge_attention16<W: V16>(p: &EdgeParams, start: &[u32], qrows: &[usize], qt: 
 
 /// The edge kernel for this CPU: 16 lanes with AVX-512, else [`edge_attention`].
 #[allow(clippy::too_many_arguments)]
-fn edge_attention_any(p: &EdgeParams, start: &[u32], qrows: &[usize], qt: &[f32], eh: &mut [f32], rbar: &mut [f32], wsum: &mut [f32]) {
+fn edge_attention_any(
+    p: &EdgeParams,
+    start: &[u32],
+    qrows: &[usize],
+    qt: &[f32],
+    eh: &mut [f32],
+    rbar: &mut [f32],
+    wsum: &mut [f32],
+) {
     #[cfg(target_arch = "x86_64")]
     {
         #[target_feature(enable = "avx2,fma,avx512f,avx512vl")]
         #[allow(clippy::too_many_arguments)]
-        fn wide(p: &EdgeParams, start: &[u32], qrows: &[usize], qt: &[f32], eh: &mut [f32], rbar: &mut [f32], wsum: &mut [f32]) {
+        fn wide(
+            p: &EdgeParams,
+            start: &[u32],
+            qrows: &[usize],
+            qt: &[f32],
+            eh: &mut [f32],
+            rbar: &mut [f32],
+            wsum: &mut [f32],
+        ) {
             edge_attention16::<crate::simd16::Avx512>(p, start, qrows, qt, eh, rbar, wsum)
         }
         if crate::simd::level() == crate::simd::Level::Avx512Vl {
@@ -671,7 +760,14 @@ mod tests {
         b.forward(&mut x, 2, &e, Keys::Shared(n), &mask, &mut s);
         // Check the pre-`o` attention of query 1 against the definition.
         let lin = |l: &Linear, x: &[f32]| -> Vec<f32> {
-            (0..l.out).map(|o| (0..l.inp).map(|i| l.w[o * l.inp + i] as f64 * x[i] as f64).sum::<f64>() as f32 + l.b[o]).collect()
+            (0..l.out)
+                .map(|o| {
+                    (0..l.inp)
+                        .map(|i| l.w[o * l.inp + i] as f64 * x[i] as f64)
+                        .sum::<f64>() as f32
+                        + l.b[o]
+                })
+                .collect()
         };
         let q = lin(&b.q, &x0[D..]);
         let kv: Vec<Vec<f32>> = (0..n).map(|j| lin(&b.kv, &e[j * D..(j + 1) * D])).collect();
@@ -679,7 +775,12 @@ mod tests {
         let v: Vec<Vec<f32>> = kv.iter().map(|r| r[D..].to_vec()).collect();
         let want = reference_attention(&q, &k, &v, &mask);
         for i in 0..D {
-            assert!((s.att[D + i] as f64 - want[i]).abs() < 1e-5, "{i}: {} vs {}", s.att[D + i], want[i]);
+            assert!(
+                (s.att[D + i] as f64 - want[i]).abs() < 1e-5,
+                "{i}: {} vs {}",
+                s.att[D + i],
+                want[i]
+            );
         }
     }
 
@@ -725,7 +826,13 @@ mod tests {
             start.push((cgeom.len() / 6) as u32);
         }
         let mut a = x0.clone();
-        let edges = Edges { geom: &cgeom, var: 6, base: eb.bias_only(), bidx: &[], start: &start };
+        let edges = Edges {
+            geom: &cgeom,
+            var: 6,
+            base: eb.bias_only(),
+            bidx: &[],
+            start: &start,
+        };
         eb.forward(&mut a, m, &edges, &mut s);
         // The same with the last two columns folded into per-edge base rows.
         let n = cgeom.len() / 6;
@@ -737,15 +844,34 @@ mod tests {
         }
         let bidx: Vec<u32> = (0..n as u32).collect();
         let mut a2 = x0.clone();
-        eb.forward(&mut a2, m, &Edges { geom: &vgeom, var: 4, base: &base, bidx: &bidx, start: &start }, &mut s);
-        let err2 = a.iter().zip(&a2).map(|(x, y)| (x - y).abs()).fold(0.0f32, f32::max);
+        eb.forward(
+            &mut a2,
+            m,
+            &Edges {
+                geom: &vgeom,
+                var: 4,
+                base: &base,
+                bidx: &bidx,
+                start: &start,
+            },
+            &mut s,
+        );
+        let err2 = a
+            .iter()
+            .zip(&a2)
+            .map(|(x, y)| (x - y).abs())
+            .fold(0.0f32, f32::max);
         assert!(err2 < 1e-5, "split base {err2}");
         let mut hid = vec![0.0; m * e * D];
         let mut edges = vec![0.0; m * e * D];
         mlp.forward(&geom, 6, &mut hid, &mut edges, m * e);
         let mut b = x0.clone();
         blk.forward(&mut b, m, &edges, Keys::Grouped(e), &mask, &mut s);
-        let err = a.iter().zip(&b).map(|(x, y)| (x - y).abs()).fold(0.0f32, f32::max);
+        let err = a
+            .iter()
+            .zip(&b)
+            .map(|(x, y)| (x - y).abs())
+            .fold(0.0f32, f32::max);
         assert!(err < 2e-5, "max abs difference {err}");
     }
 

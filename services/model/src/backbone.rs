@@ -57,7 +57,12 @@ impl Backbone {
 
     /// Write the node and mode features of every active agent into `features` (snapshot
     /// layout); slots not computed are zeroed.
-    pub fn forward(&self, input: &ModelInput, ws: &mut Workspace, features: &mut [f32; SNAPSHOT_FEATURES]) {
+    pub fn forward(
+        &self,
+        input: &ModelInput,
+        ws: &mut Workspace,
+        features: &mut [f32; SNAPSHOT_FEATURES],
+    ) {
         let ag = Agents::build(input);
         ws.agents = ag;
         let n = ag.n;
@@ -78,7 +83,11 @@ impl Backbone {
                 }
                 let x = Vec2::from(xy[t]);
                 let rel = rot_t(c, s, x - p);
-                let dx = if t > 0 && valid[t - 1] != 0.0 { x - Vec2::from(xy[t - 1]) } else { Vec2::ZERO };
+                let dx = if t > 0 && valid[t - 1] != 0.0 {
+                    x - Vec2::from(xy[t - 1])
+                } else {
+                    Vec2::ZERO
+                };
                 let dl = rot_t(c, s, dx);
                 row[0] = rel.x;
                 row[1] = rel.y;
@@ -88,10 +97,14 @@ impl Backbone {
             }
         }
         let rows = n * H;
-        self.node_emb.forward(&b.tok, TOKEN, &mut b.zhid, &mut b.z, rows);
+        self.node_emb
+            .forward(&b.tok, TOKEN, &mut b.zhid, &mut b.z, rows);
         for r in 0..rows {
             let t = r % H;
-            for (z, e) in b.z[r * D..(r + 1) * D].iter_mut().zip(&self.pos_emb[t * D..(t + 1) * D]) {
+            for (z, e) in b.z[r * D..(r + 1) * D]
+                .iter_mut()
+                .zip(&self.pos_emb[t * D..(t + 1) * D])
+            {
                 *z += *e;
             }
         }
@@ -100,7 +113,14 @@ impl Backbone {
         for a in 0..n {
             b.node[a * D..(a + 1) * D].copy_from_slice(&b.z[(a * H + H - 1) * D..(a * H + H) * D]);
         }
-        self.temporal.forward(&mut b.node[..n * D], n, &b.z, Keys::Grouped(H), &b.tmask, &mut ws.att);
+        self.temporal.forward(
+            &mut b.node[..n * D],
+            n,
+            &b.z,
+            Keys::Grouped(H),
+            &b.tmask,
+            &mut ws.att,
+        );
 
         // 3. Agent–agent: e_aj = MLP(g) + aa_nbr(n_j).
         self.aa_nbr.forward(&b.node, D, &mut b.nbr, D, n);
@@ -128,15 +148,26 @@ impl Backbone {
             }
         }
         let ne = n * K_AA;
-        self.aa_edge.forward(&b.geom, AA_GEOM, &mut b.zhid, &mut b.edges, ne);
+        self.aa_edge
+            .forward(&b.geom, AA_GEOM, &mut b.zhid, &mut b.edges, ne);
         for e in 0..ne {
             if let Ok(j) = usize::try_from(b.enbr[e]) {
-                for (x, y) in b.edges[e * D..(e + 1) * D].iter_mut().zip(&b.nbr[j * D..(j + 1) * D]) {
+                for (x, y) in b.edges[e * D..(e + 1) * D]
+                    .iter_mut()
+                    .zip(&b.nbr[j * D..(j + 1) * D])
+                {
                     *x += *y;
                 }
             }
         }
-        self.aa.forward(&mut b.node[..n * D], n, &b.edges, Keys::Grouped(K_AA), &b.emask, &mut ws.att);
+        self.aa.forward(
+            &mut b.node[..n * D],
+            n,
+            &b.edges,
+            Keys::Grouped(K_AA),
+            &b.emask,
+            &mut ws.att,
+        );
 
         // 4. Lane–agent (valid edges only).
         let mut ne = 0;
@@ -156,15 +187,29 @@ impl Backbone {
             }
             b.start[a + 1] = ne as u32;
         }
-        let edges = Edges { geom: &b.geom, var: LA_GEOM, base: self.la.bias_only(), bidx: &[], start: &b.start };
-        self.la.forward(&mut b.node[..n * D], n, &edges, &mut ws.att);
+        let edges = Edges {
+            geom: &b.geom,
+            var: LA_GEOM,
+            base: self.la.bias_only(),
+            bidx: &[],
+            start: &b.start,
+        };
+        self.la
+            .forward(&mut b.node[..n * D], n, &edges, &mut ws.att);
 
         // 5. Global: every valid agent, keys = the node features before the update.
         b.edges[..n * D].copy_from_slice(&b.node[..n * D]);
         for a in 0..n {
             b.emask[a] = input.agent_mask[ag.slot[a]];
         }
-        self.global.forward(&mut b.node[..n * D], n, &b.edges, Keys::Shared(n), &b.emask, &mut ws.att);
+        self.global.forward(
+            &mut b.node[..n * D],
+            n,
+            &b.edges,
+            Keys::Shared(n),
+            &b.emask,
+            &mut ws.att,
+        );
 
         // 6. Modes: LN(Linear(n)) reshaped [K, D] (row-major, so rows a·K + k of width D).
         self.modes.forward(&b.node, D, &mut b.modes, MODES * D, n);
@@ -175,7 +220,8 @@ impl Backbone {
         for a in 0..n {
             let base = ag.slot[a] * (MODES + 1) * D;
             features[base..base + D].copy_from_slice(&b.node[a * D..(a + 1) * D]);
-            features[base + D..base + (MODES + 1) * D].copy_from_slice(&b.modes[a * MODES * D..(a + 1) * MODES * D]);
+            features[base + D..base + (MODES + 1) * D]
+                .copy_from_slice(&b.modes[a * MODES * D..(a + 1) * MODES * D]);
         }
     }
 }

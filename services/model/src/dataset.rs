@@ -115,11 +115,18 @@ const _: () = {
 #[derive(Debug, Error)]
 pub enum DatasetError {
     #[error("{path}: {source}")]
-    Io { path: PathBuf, source: std::io::Error },
+    Io {
+        path: PathBuf,
+        source: std::io::Error,
+    },
     #[error("{path}: not a safetensors file: {detail}")]
     Format { path: PathBuf, detail: String },
     #[error("{path}: tensor `{tensor}` {detail}")]
-    Tensor { path: PathBuf, tensor: String, detail: String },
+    Tensor {
+        path: PathBuf,
+        tensor: String,
+        detail: String,
+    },
 }
 
 /// A sample in memory.
@@ -142,13 +149,31 @@ pub struct ShardWriter {
 impl ShardWriter {
     /// A writer into `dir` (created if missing).
     pub fn new(dir: &Path, shard_size: usize) -> Result<Self, DatasetError> {
-        std::fs::create_dir_all(dir).map_err(|source| DatasetError::Io { path: dir.into(), source })?;
-        Ok(Self { dir: dir.into(), shard_size: shard_size.max(1), pending: Vec::new(), shards: 0, written: 0 })
+        std::fs::create_dir_all(dir).map_err(|source| DatasetError::Io {
+            path: dir.into(),
+            source,
+        })?;
+        Ok(Self {
+            dir: dir.into(),
+            shard_size: shard_size.max(1),
+            pending: Vec::new(),
+            shards: 0,
+            written: 0,
+        })
     }
 
     /// Queue a sample; writes a shard when `shard_size` are queued.
-    pub fn push(&mut self, input: &ModelInput, target: &Target, meta: Meta) -> Result<(), DatasetError> {
-        self.pending.push(Sample { input: Box::new(*input), target: Box::new(*target), meta });
+    pub fn push(
+        &mut self,
+        input: &ModelInput,
+        target: &Target,
+        meta: Meta,
+    ) -> Result<(), DatasetError> {
+        self.pending.push(Sample {
+            input: Box::new(*input),
+            target: Box::new(*target),
+            meta,
+        });
         if self.pending.len() >= self.shard_size {
             self.flush()?;
         }
@@ -160,7 +185,9 @@ impl ShardWriter {
         if self.pending.is_empty() {
             return Ok(());
         }
-        let path = self.dir.join(format!("shard_{:05}.safetensors", self.shards));
+        let path = self
+            .dir
+            .join(format!("shard_{:05}.safetensors", self.shards));
         write_shard(&path, &self.pending)?;
         self.written += self.pending.len();
         self.shards += 1;
@@ -188,21 +215,49 @@ pub fn write_shard(path: &Path, samples: &[Sample]) -> Result<(), DatasetError> 
     let b = samples.len();
     let mut buffers: Vec<(String, Dtype, Vec<usize>, Vec<u8>)> = Vec::new();
     for f in INPUT_FIELDS {
-        buffers.push((f.name.into(), f.dtype, shape(b, f.shape), gather(samples, f, |s| bytemuck::bytes_of(&*s.input))));
+        buffers.push((
+            f.name.into(),
+            f.dtype,
+            shape(b, f.shape),
+            gather(samples, f, |s| bytemuck::bytes_of(&*s.input)),
+        ));
     }
     for f in TARGET_FIELDS {
-        buffers.push((f.name.into(), f.dtype, shape(b, f.shape), gather(samples, f, |s| bytemuck::bytes_of(&*s.target))));
+        buffers.push((
+            f.name.into(),
+            f.dtype,
+            shape(b, f.shape),
+            gather(samples, f, |s| bytemuck::bytes_of(&*s.target)),
+        ));
     }
-    let meta: Vec<u32> = samples.iter().flat_map(|s| [s.meta.seed, s.meta.scenario_type, s.meta.tick, 0]).collect();
-    buffers.push(("meta".into(), Dtype::U32, vec![b, 4], bytemuck::cast_slice(&meta).to_vec()));
+    let meta: Vec<u32> = samples
+        .iter()
+        .flat_map(|s| [s.meta.seed, s.meta.scenario_type, s.meta.tick, 0])
+        .collect();
+    buffers.push((
+        "meta".into(),
+        Dtype::U32,
+        vec![b, 4],
+        bytemuck::cast_slice(&meta).to_vec(),
+    ));
     let views: Vec<(String, TensorView<'_>)> = buffers
         .iter()
-        .map(|(n, d, s, data)| (n.clone(), TensorView::new(*d, s.clone(), data).expect("shape matches data")))
+        .map(|(n, d, s, data)| {
+            (
+                n.clone(),
+                TensorView::new(*d, s.clone(), data).expect("shape matches data"),
+            )
+        })
         .collect();
     let tmp = path.with_extension("tmp");
-    safetensors::serialize_to_file(views, None, &tmp)
-        .map_err(|e| DatasetError::Format { path: tmp.clone(), detail: e.to_string() })?;
-    std::fs::rename(&tmp, path).map_err(|source| DatasetError::Io { path: path.into(), source })
+    safetensors::serialize_to_file(views, None, &tmp).map_err(|e| DatasetError::Format {
+        path: tmp.clone(),
+        detail: e.to_string(),
+    })?;
+    std::fs::rename(&tmp, path).map_err(|source| DatasetError::Io {
+        path: path.into(),
+        source,
+    })
 }
 
 fn shape(b: usize, s: &[usize]) -> Vec<usize> {
@@ -213,23 +268,49 @@ fn shape(b: usize, s: &[usize]) -> Vec<usize> {
 
 /// Read every sample of a shard, checking each tensor's dtype and shape.
 pub fn read_shard(path: &Path) -> Result<Vec<Sample>, DatasetError> {
-    let data = std::fs::read(path).map_err(|source| DatasetError::Io { path: path.into(), source })?;
-    let st = safetensors::SafeTensors::deserialize(&data)
-        .map_err(|e| DatasetError::Format { path: path.into(), detail: e.to_string() })?;
-    let tensor_err = |tensor: &str, detail: String| DatasetError::Tensor { path: path.into(), tensor: tensor.into(), detail };
-    let meta = st.tensor("meta").map_err(|e| tensor_err("meta", e.to_string()))?;
-    let b = *meta.shape().first().ok_or_else(|| tensor_err("meta", "has no sample dimension".into()))?;
+    let data = std::fs::read(path).map_err(|source| DatasetError::Io {
+        path: path.into(),
+        source,
+    })?;
+    let st = safetensors::SafeTensors::deserialize(&data).map_err(|e| DatasetError::Format {
+        path: path.into(),
+        detail: e.to_string(),
+    })?;
+    let tensor_err = |tensor: &str, detail: String| DatasetError::Tensor {
+        path: path.into(),
+        tensor: tensor.into(),
+        detail,
+    };
+    let meta = st
+        .tensor("meta")
+        .map_err(|e| tensor_err("meta", e.to_string()))?;
+    let b = *meta
+        .shape()
+        .first()
+        .ok_or_else(|| tensor_err("meta", "has no sample dimension".into()))?;
     let mut samples: Vec<Sample> = (0..b)
-        .map(|_| Sample { input: boxed_zeroed(), target: boxed_zeroed(), meta: Meta::default() })
+        .map(|_| Sample {
+            input: boxed_zeroed(),
+            target: boxed_zeroed(),
+            meta: Meta::default(),
+        })
         .collect();
     let fill = |f: &Field, dst: &mut dyn FnMut(usize) -> *mut u8| -> Result<(), DatasetError> {
-        let t = st.tensor(f.name).map_err(|e| tensor_err(f.name, e.to_string()))?;
+        let t = st
+            .tensor(f.name)
+            .map_err(|e| tensor_err(f.name, e.to_string()))?;
         if t.dtype() != f.dtype {
-            return Err(tensor_err(f.name, format!("has dtype {:?}, expected {:?}", t.dtype(), f.dtype)));
+            return Err(tensor_err(
+                f.name,
+                format!("has dtype {:?}, expected {:?}", t.dtype(), f.dtype),
+            ));
         }
         let want = shape(b, f.shape);
         if t.shape() != want.as_slice() {
-            return Err(tensor_err(f.name, format!("has shape {:?}, expected {:?}", t.shape(), want)));
+            return Err(tensor_err(
+                f.name,
+                format!("has shape {:?}, expected {:?}", t.shape(), want),
+            ));
         }
         for i in 0..b {
             let src = &t.data()[i * f.bytes..(i + 1) * f.bytes];
@@ -239,19 +320,33 @@ pub fn read_shard(path: &Path) -> Result<Vec<Sample>, DatasetError> {
         Ok(())
     };
     for f in INPUT_FIELDS {
-        let ptrs: Vec<*mut u8> = samples.iter_mut().map(|s| bytemuck::bytes_of_mut(&mut *s.input).as_mut_ptr()).collect();
+        let ptrs: Vec<*mut u8> = samples
+            .iter_mut()
+            .map(|s| bytemuck::bytes_of_mut(&mut *s.input).as_mut_ptr())
+            .collect();
         fill(f, &mut |i| ptrs[i])?;
     }
     for f in TARGET_FIELDS {
-        let ptrs: Vec<*mut u8> = samples.iter_mut().map(|s| bytemuck::bytes_of_mut(&mut *s.target).as_mut_ptr()).collect();
+        let ptrs: Vec<*mut u8> = samples
+            .iter_mut()
+            .map(|s| bytemuck::bytes_of_mut(&mut *s.target).as_mut_ptr())
+            .collect();
         fill(f, &mut |i| ptrs[i])?;
     }
-    let m: &[u32] = bytemuck::try_cast_slice(meta.data()).map_err(|e| tensor_err("meta", format!("{e:?}")))?;
+    let m: &[u32] =
+        bytemuck::try_cast_slice(meta.data()).map_err(|e| tensor_err("meta", format!("{e:?}")))?;
     if meta.shape() != [b, 4] {
-        return Err(tensor_err("meta", format!("has shape {:?}, expected [{b}, 4]", meta.shape())));
+        return Err(tensor_err(
+            "meta",
+            format!("has shape {:?}, expected [{b}, 4]", meta.shape()),
+        ));
     }
     for (i, s) in samples.iter_mut().enumerate() {
-        s.meta = Meta { seed: m[i * 4], scenario_type: m[i * 4 + 1], tick: m[i * 4 + 2] };
+        s.meta = Meta {
+            seed: m[i * 4],
+            scenario_type: m[i * 4 + 1],
+            tick: m[i * 4 + 2],
+        };
     }
     Ok(samples)
 }
@@ -259,21 +354,43 @@ pub fn read_shard(path: &Path) -> Result<Vec<Sample>, DatasetError> {
 /// Read only the `ModelInput` tensors of a safetensors file with a leading sample dimension:
 /// a shard, or a parity fixture that stores its inputs under the same names (`MODEL.md`).
 pub fn read_inputs(path: &Path) -> Result<Vec<Box<ModelInput>>, DatasetError> {
-    let data = std::fs::read(path).map_err(|source| DatasetError::Io { path: path.into(), source })?;
-    let st = safetensors::SafeTensors::deserialize(&data)
-        .map_err(|e| DatasetError::Format { path: path.into(), detail: e.to_string() })?;
-    let tensor_err = |tensor: &str, detail: String| DatasetError::Tensor { path: path.into(), tensor: tensor.into(), detail };
-    let origin = st.tensor("origin").map_err(|e| tensor_err("origin", e.to_string()))?;
-    let b = *origin.shape().first().ok_or_else(|| tensor_err("origin", "has no sample dimension".into()))?;
+    let data = std::fs::read(path).map_err(|source| DatasetError::Io {
+        path: path.into(),
+        source,
+    })?;
+    let st = safetensors::SafeTensors::deserialize(&data).map_err(|e| DatasetError::Format {
+        path: path.into(),
+        detail: e.to_string(),
+    })?;
+    let tensor_err = |tensor: &str, detail: String| DatasetError::Tensor {
+        path: path.into(),
+        tensor: tensor.into(),
+        detail,
+    };
+    let origin = st
+        .tensor("origin")
+        .map_err(|e| tensor_err("origin", e.to_string()))?;
+    let b = *origin
+        .shape()
+        .first()
+        .ok_or_else(|| tensor_err("origin", "has no sample dimension".into()))?;
     let mut inputs: Vec<Box<ModelInput>> = (0..b).map(|_| boxed_zeroed()).collect();
     for f in INPUT_FIELDS {
-        let t = st.tensor(f.name).map_err(|e| tensor_err(f.name, e.to_string()))?;
+        let t = st
+            .tensor(f.name)
+            .map_err(|e| tensor_err(f.name, e.to_string()))?;
         if t.dtype() != f.dtype {
-            return Err(tensor_err(f.name, format!("has dtype {:?}, expected {:?}", t.dtype(), f.dtype)));
+            return Err(tensor_err(
+                f.name,
+                format!("has dtype {:?}, expected {:?}", t.dtype(), f.dtype),
+            ));
         }
         let want = shape(b, f.shape);
         if t.shape() != want.as_slice() {
-            return Err(tensor_err(f.name, format!("has shape {:?}, expected {:?}", t.shape(), want)));
+            return Err(tensor_err(
+                f.name,
+                format!("has shape {:?}, expected {:?}", t.shape(), want),
+            ));
         }
         for (i, input) in inputs.iter_mut().enumerate() {
             let src = &t.data()[i * f.bytes..(i + 1) * f.bytes];
@@ -298,7 +415,16 @@ mod tests {
             let mut target: Box<Target> = boxed_zeroed();
             target.fut_xy[1][5] = [k as f32, 2.0];
             target.fut_valid[1][5] = 1.0;
-            w.push(&input, &target, Meta { seed: 7, scenario_type: 3, tick: k as u32 }).unwrap();
+            w.push(
+                &input,
+                &target,
+                Meta {
+                    seed: 7,
+                    scenario_type: 3,
+                    tick: k as u32,
+                },
+            )
+            .unwrap();
             inputs.push((input, target));
         }
         assert_eq!(w.finish().unwrap(), (3, 2));
@@ -308,12 +434,25 @@ mod tests {
         assert_eq!(all.len(), 3);
         for (k, (s, (input, target))) in all.iter().zip(&inputs).enumerate() {
             assert_eq!(bytemuck::bytes_of(&*s.input), bytemuck::bytes_of(&**input));
-            assert_eq!(bytemuck::bytes_of(&*s.target), bytemuck::bytes_of(&**target));
-            assert_eq!(s.meta, Meta { seed: 7, scenario_type: 3, tick: k as u32 });
+            assert_eq!(
+                bytemuck::bytes_of(&*s.target),
+                bytemuck::bytes_of(&**target)
+            );
+            assert_eq!(
+                s.meta,
+                Meta {
+                    seed: 7,
+                    scenario_type: 3,
+                    tick: k as u32
+                }
+            );
         }
         let only = read_inputs(&dir.join("shard_00000.safetensors")).unwrap();
         assert_eq!(only.len(), 2);
-        assert_eq!(bytemuck::bytes_of(&*only[1]), bytemuck::bytes_of(&*inputs[1].0));
+        assert_eq!(
+            bytemuck::bytes_of(&*only[1]),
+            bytemuck::bytes_of(&*inputs[1].0)
+        );
         std::fs::remove_dir_all(&dir).unwrap();
     }
 
@@ -325,8 +464,14 @@ mod tests {
         let data = vec![0u8; 4 * 3];
         let meta = vec![0u8; 16];
         let views = vec![
-            ("meta".to_string(), TensorView::new(Dtype::U32, vec![1, 4], &meta).unwrap()),
-            ("origin".to_string(), TensorView::new(Dtype::F32, vec![1, 3], &data).unwrap()),
+            (
+                "meta".to_string(),
+                TensorView::new(Dtype::U32, vec![1, 4], &meta).unwrap(),
+            ),
+            (
+                "origin".to_string(),
+                TensorView::new(Dtype::F32, vec![1, 3], &data).unwrap(),
+            ),
         ];
         safetensors::serialize_to_file(views, None, &path).unwrap();
         let e = read_shard(&path).unwrap_err().to_string();

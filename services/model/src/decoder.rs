@@ -62,7 +62,11 @@ pub struct Side {
 impl Side {
     fn load(w: &Weights, who: &str) -> Result<Self, LoadError> {
         let fuse = Mlp::load(w, &format!("dec.{who}_fuse"))?;
-        let col = |c: usize| (0..D).map(|o| fuse.l0.w[o * FUSE_IN + c]).collect::<Vec<f32>>();
+        let col = |c: usize| {
+            (0..D)
+                .map(|o| fuse.l0.w[o * FUSE_IN + c])
+                .collect::<Vec<f32>>()
+        };
         let fuse_wy = [col(2 * D), col(2 * D + 1)];
         Ok(Self {
             fuse,
@@ -142,7 +146,9 @@ fn scale8<V: V8>(x: V) -> V {
     let zero = V::splat(0.0);
     let neg = exp8(x.min(zero)).sub(V::splat(1.0));
     // x > 0 ? x : eˣ − 1, then + 1 + 1e-3 (in that order, as PyTorch).
-    zero.select_lt(x, x, neg).add(V::splat(1.0)).add(V::splat(1e-3))
+    zero.select_lt(x, x, neg)
+        .add(V::splat(1.0))
+        .add(V::splat(1e-3))
 }
 
 impl Decoder {
@@ -203,26 +209,48 @@ impl Decoder {
                     let yij = rot_t(ca, sa, d.w[rj] - pa);
                     let dij = rot_t(ca, sa, d.dsc[rj]);
                     let rel = yij - y;
-                    d.geom[ne * INT_VAR..(ne + 1) * INT_VAR].copy_from_slice(&[dij.x, dij.y, rel.x, rel.y]);
+                    d.geom[ne * INT_VAR..(ne + 1) * INT_VAR]
+                        .copy_from_slice(&[dij.x, dij.y, rel.x, rel.y]);
                     d.bidx[ne] = (a * K_AA + m) as u32;
                     ne += 1;
                 }
                 d.start[r - r0 + 1] = ne as u32;
             }
             drop(t);
-            let edges = Edges { geom: &d.geom, var: INT_VAR, base: &d.int_base, bidx: &d.bidx, start: &d.start };
-            self.int.forward(&mut d.h[r0 * D..rows * D], rows - r0, &edges, &mut ws.att);
+            let edges = Edges {
+                geom: &d.geom,
+                var: INT_VAR,
+                base: &d.int_base,
+                bidx: &d.bidx,
+                start: &d.start,
+            };
+            self.int
+                .forward(&mut d.h[r0 * D..rows * D], rows - r0, &edges, &mut ws.att);
 
             // 2. Local fusion: obstacles (ego rows with the ego's parameters, then SV rows), then
             // the ego's route.
             if r0 == 0 {
                 self.obstacle_edges(d, &ag, 0, K);
-                let edges = Edges { geom: &d.geom, var: OBS_VAR, base: &d.obs_base, bidx: &d.bidx, start: &d.start };
-                self.ego_obs.forward(&mut d.h[..K * D], K, &edges, &mut ws.att);
+                let edges = Edges {
+                    geom: &d.geom,
+                    var: OBS_VAR,
+                    base: &d.obs_base,
+                    bidx: &d.bidx,
+                    start: &d.start,
+                };
+                self.ego_obs
+                    .forward(&mut d.h[..K * D], K, &edges, &mut ws.att);
             }
             self.obstacle_edges(d, &ag, K, rows);
-            let edges = Edges { geom: &d.geom, var: OBS_VAR, base: &d.obs_base, bidx: &d.bidx, start: &d.start };
-            self.sv_obs.forward(&mut d.h[K * D..rows * D], rows - K, &edges, &mut ws.att);
+            let edges = Edges {
+                geom: &d.geom,
+                var: OBS_VAR,
+                base: &d.obs_base,
+                bidx: &d.bidx,
+                start: &d.start,
+            };
+            self.sv_obs
+                .forward(&mut d.h[K * D..rows * D], rows - K, &edges, &mut ws.att);
             if r0 == 0 {
                 let (c0, s0) = (ag.c[0], ag.s[0]);
                 let mut ne = 0;
@@ -234,14 +262,22 @@ impl Decoder {
                             continue;
                         }
                         let rel = rot_t(c0, s0, Vec2::from(input.route_xy[q]) - w0);
-                        d.geom[ne * ROUTE_VAR..(ne + 1) * ROUTE_VAR].copy_from_slice(&[rel.x, rel.y]);
+                        d.geom[ne * ROUTE_VAR..(ne + 1) * ROUTE_VAR]
+                            .copy_from_slice(&[rel.x, rel.y]);
                         d.bidx[ne] = q as u32;
                         ne += 1;
                     }
                     d.start[k + 1] = ne as u32;
                 }
-                let edges = Edges { geom: &d.geom, var: ROUTE_VAR, base: &d.route_base, bidx: &d.bidx, start: &d.start };
-                self.ego_route.forward(&mut d.h[..K * D], K, &edges, &mut ws.att);
+                let edges = Edges {
+                    geom: &d.geom,
+                    var: ROUTE_VAR,
+                    base: &d.route_base,
+                    bidx: &d.bidx,
+                    start: &d.start,
+                };
+                self.ego_route
+                    .forward(&mut d.h[..K * D], K, &edges, &mut ws.att);
             }
 
             // 3. Fusion and 4. head, per parameter set.
@@ -266,11 +302,19 @@ impl Decoder {
 
         // Confidences.
         if r0 == 0 {
-            self.ego.conf.forward(&d.h[..K * D], &mut d.hid, &mut d.logit, 1, K);
+            self.ego
+                .conf
+                .forward(&d.h[..K * D], &mut d.hid, &mut d.logit, 1, K);
         } else {
             d.logit[..K].fill(0.0);
         }
-        self.sv.conf.forward(&d.h[K * D..rows * D], &mut d.hid, &mut d.logit[K..], 1, rows - K);
+        self.sv.conf.forward(
+            &d.h[K * D..rows * D],
+            &mut d.hid,
+            &mut d.logit[K..],
+            1,
+            rows - K,
+        );
         for a in 0..n {
             let i = ag.slot[a];
             let l = &d.logit[a * K..(a + 1) * K];
@@ -308,12 +352,19 @@ impl Decoder {
     }
 
     /// Per-call constants: initial state, neighbourhood tables, the fusion's `n` part.
-    fn prepare(&self, input: &ModelInput, features: &[f32; SNAPSHOT_FEATURES], ag: &Agents, d: &mut Scratch) {
+    fn prepare(
+        &self,
+        input: &ModelInput,
+        features: &[f32; SNAPSHOT_FEATURES],
+        ag: &Agents,
+        d: &mut Scratch,
+    ) {
         let n = ag.n;
         for a in 0..n {
             let i = ag.slot[a];
             let base = i * (K + 1) * D;
-            d.h[a * K * D..(a + 1) * K * D].copy_from_slice(&features[base + D..base + (K + 1) * D]);
+            d.h[a * K * D..(a + 1) * K * D]
+                .copy_from_slice(&features[base + D..base + (K + 1) * D]);
             let d0 = rot_t(ag.c[a], ag.s[a], ag.d[a]) * S as f32;
             for k in 0..K {
                 d.yhat[a * K + k] = Vec2::ZERO;
@@ -325,7 +376,10 @@ impl Decoder {
                 if let Some(j) = j {
                     let dyaw = ag.yaw[j] - ag.yaw[a];
                     let e = a * K_AA + m;
-                    self.int.base_row(&[dyaw.cos(), dyaw.sin()], &mut d.int_base[e * D..(e + 1) * D]);
+                    self.int.base_row(
+                        &[dyaw.cos(), dyaw.sin()],
+                        &mut d.int_base[e * D..(e + 1) * D],
+                    );
                 }
             }
             for o in 0..K_OBS {
@@ -337,7 +391,10 @@ impl Decoder {
                         let dyaw = input.obs_yaw[j] - ag.yaw[a];
                         let sz = input.obs_size[j];
                         let blk = if a == 0 { &self.ego_obs } else { &self.sv_obs };
-                        blk.base_row(&[dyaw.cos(), dyaw.sin(), sz[0], sz[1]], &mut d.obs_base[e * D..(e + 1) * D]);
+                        blk.base_row(
+                            &[dyaw.cos(), dyaw.sin(), sz[0], sz[1]],
+                            &mut d.obs_base[e * D..(e + 1) * D],
+                        );
                     }
                     None => d.ob[e] = -1,
                 }
@@ -346,7 +403,15 @@ impl Decoder {
             let side = if a == 0 { &self.ego } else { &self.sv };
             let l0 = &side.fuse.l0;
             d.fuse_n[a * D..(a + 1) * D].copy_from_slice(&l0.b);
-            l0.forward_cols(&features[base..base + D], D, D..2 * D, &mut d.fuse_n[a * D..], D, 1, true);
+            l0.forward_cols(
+                &features[base..base + D],
+                D,
+                D..2 * D,
+                &mut d.fuse_n[a * D..],
+                D,
+                1,
+                true,
+            );
         }
         let (c0, s0) = (ag.c[0], ag.s[0]);
         for q in 0..MODEL_ROUTE {
@@ -356,27 +421,47 @@ impl Decoder {
             st[1] = dir.y;
             st[2..].copy_from_slice(&input.route_attr[q]);
             if input.route_mask[q] != 0.0 {
-                self.ego_route.base_row(&st, &mut d.route_base[q * D..(q + 1) * D]);
+                self.ego_route
+                    .base_row(&st, &mut d.route_base[q * D..(q + 1) * D]);
             }
         }
     }
 
     /// Fusion, head and state update of rows `lo..hi` with parameter set `side`, chunk `c`.
     #[allow(clippy::too_many_arguments)]
-    fn fuse_and_head(&self, side: &Side, d: &mut Scratch, lo: usize, hi: usize, c: usize, out: &mut Decoded, ag: &Agents) {
+    fn fuse_and_head(
+        &self,
+        side: &Side,
+        d: &mut Scratch,
+        lo: usize,
+        hi: usize,
+        c: usize,
+        out: &mut Decoded,
+        ag: &Agents,
+    ) {
         let m = hi - lo;
         if m == 0 {
             return;
         }
         // f0 = W[:, 0..D]·h + (W[:, D..2D]·n + b) + W[:, 2D..]·ŷ/10, then LN, ReLU.
         let l0 = &side.fuse.l0;
-        fuse_init(&mut d.f0, &d.fuse_n, &d.yhat, &side.fuse_wy[0], &side.fuse_wy[1], lo, hi);
+        fuse_init(
+            &mut d.f0,
+            &d.fuse_n,
+            &d.yhat,
+            &side.fuse_wy[0],
+            &side.fuse_wy[1],
+            lo,
+            hi,
+        );
         l0.forward_cols(&d.h[lo * D..hi * D], D, 0..D, &mut d.f0, D, m, true);
         side.fuse.ln.apply(&mut d.f0, D, m, true);
         side.fuse.l3.forward_raw(&d.f0, D, &mut d.f1, D, m);
-        side.fuse_norm.residual(&mut d.h[lo * D..hi * D], &d.f1, Some(&side.fuse.l3.b), m);
+        side.fuse_norm
+            .residual(&mut d.h[lo * D..hi * D], &d.f1, Some(&side.fuse.l3.b), m);
         // Head: o [S][4] per row.
-        side.head.forward(&d.h[lo * D..hi * D], &mut d.hid, &mut d.out, 4 * S, m);
+        side.head
+            .forward(&d.h[lo * D..hi * D], &mut d.hid, &mut d.out, 4 * S, m);
         head_update(&d.out, lo, hi, c, &ag.slot, &mut d.yhat, &mut d.delta, out);
     }
 }

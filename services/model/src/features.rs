@@ -56,7 +56,10 @@ fn lane_dir(points: &[LanePoint], j: usize) -> [f32; 2] {
     if !end && j + 1 < points.len() && points[j + 1].lane_id == p.lane_id {
         return [points[j + 1].x - p.x, points[j + 1].y - p.y];
     }
-    if j > 0 && points[j - 1].lane_id == p.lane_id && points[j - 1].flags & lane_flags::LANE_END == 0 {
+    if j > 0
+        && points[j - 1].lane_id == p.lane_id
+        && points[j - 1].flags & lane_flags::LANE_END == 0
+    {
         return [p.x - points[j - 1].x, p.y - points[j - 1].y];
     }
     [0.0, 0.0]
@@ -85,7 +88,11 @@ pub fn build_into(scene: &SceneInput, out: &mut ModelInput, scratch: &mut Scratc
     let rel = |x: f32, y: f32| [x - origin[0], y - origin[1]];
 
     // --- Agents: the ego in slot 0, then the nearest surrounding agents within SV_RADIUS.
-    let write_agent = |out: &mut ModelInput, slot: usize, valid: u32, hist: &[AgentState; HISTORY], attr: [f32; AGENT_ATTR]| {
+    let write_agent = |out: &mut ModelInput,
+                       slot: usize,
+                       valid: u32,
+                       hist: &[AgentState; HISTORY],
+                       attr: [f32; AGENT_ATTR]| {
         for t in 0..HISTORY {
             if valid & (1 << t) != 0 {
                 out.agent_xy[slot][t] = rel(hist[t].x, hist[t].y);
@@ -96,7 +103,13 @@ pub fn build_into(scene: &SceneInput, out: &mut ModelInput, scratch: &mut Scratc
         out.agent_attr[slot] = attr;
         out.agent_mask[slot] = 1.0;
     };
-    write_agent(out, 0, scene.ego.valid, &scene.ego.history, [scene.ego.length, scene.ego.width, 1.0, 0.0, 0.0]);
+    write_agent(
+        out,
+        0,
+        scene.ego.valid,
+        &scene.ego.history,
+        [scene.ego.length, scene.ego.width, 1.0, 0.0, 0.0],
+    );
     out.agent_id[0] = u32::MAX;
 
     let order = &mut scratch.order;
@@ -123,7 +136,13 @@ pub fn build_into(scene: &SceneInput, out: &mut ModelInput, scratch: &mut Scratc
             AgentKind::Cyclist => [0.0, 0.0, 1.0],
             AgentKind::Unknown => [0.0, 0.0, 0.0],
         };
-        write_agent(out, slot, a.valid, &a.history, [a.length, a.width, onehot[0], onehot[1], onehot[2]]);
+        write_agent(
+            out,
+            slot,
+            a.valid,
+            &a.history,
+            [a.length, a.width, onehot[0], onehot[1], onehot[2]],
+        );
         out.agent_index[slot] = i as i32;
         out.agent_id[slot] = a.id;
     }
@@ -178,7 +197,13 @@ pub fn build_into(scene: &SceneInput, out: &mut ModelInput, scratch: &mut Scratc
             .min_by(|a, b| d2([a.1.x, a.1.y], origin).total_cmp(&d2([b.1.x, b.1.y], origin)))
         {
             let id = points[j].lane_id;
-            route_pts.extend(points.iter().enumerate().filter(|(_, p)| p.lane_id == id).map(|(k, _)| k as u32));
+            route_pts.extend(
+                points
+                    .iter()
+                    .enumerate()
+                    .filter(|(_, p)| p.lane_id == id)
+                    .map(|(k, _)| k as u32),
+            );
         }
     }
     let nearest = route_pts
@@ -187,7 +212,9 @@ pub fn build_into(scene: &SceneInput, out: &mut ModelInput, scratch: &mut Scratc
         .min_by(|a, b| {
             let pa = &points[*a.1 as usize];
             let pb = &points[*b.1 as usize];
-            d2([pa.x, pa.y], origin).total_cmp(&d2([pb.x, pb.y], origin)).then(a.0.cmp(&b.0))
+            d2([pa.x, pa.y], origin)
+                .total_cmp(&d2([pb.x, pb.y], origin))
+                .then(a.0.cmp(&b.0))
         })
         .map_or(0, |(k, _)| k);
     let start = nearest.saturating_sub(2);
@@ -203,7 +230,8 @@ pub fn build_into(scene: &SceneInput, out: &mut ModelInput, scratch: &mut Scratc
             light[1],
             light[2],
             p.speed_limit / 10.0,
-            ((p.flags & lane_flags::STOP_LINE != 0) && (p.flags & lane_flags::LANE_END != 0)) as u8 as f32,
+            ((p.flags & lane_flags::STOP_LINE != 0) && (p.flags & lane_flags::LANE_END != 0)) as u8
+                as f32,
         ];
         out.route_mask[r] = 1.0;
     }

@@ -29,31 +29,69 @@ impl Linear {
     /// `prefix.weight`, `prefix.bias` of checked weights.
     pub fn load(w: &Weights, prefix: &str) -> Result<Self, LoadError> {
         let name = format!("{prefix}.weight");
-        let t = w.tensors.get(&name).ok_or(LoadError::MissingTensor { name: name.clone() })?;
+        let t = w
+            .tensors
+            .get(&name)
+            .ok_or(LoadError::MissingTensor { name: name.clone() })?;
         let (out, inp) = match t.shape.as_slice() {
             [o, i] => (*o, *i),
-            s => return Err(LoadError::Shape { name, found: s.to_vec(), expected: vec![0, 0] }),
+            s => {
+                return Err(LoadError::Shape {
+                    name,
+                    found: s.to_vec(),
+                    expected: vec![0, 0],
+                });
+            }
         };
         let b = w.get(&format!("{prefix}.bias"))?.to_vec();
-        Ok(Self { w: t.data.clone(), b, inp, out })
+        Ok(Self {
+            w: t.data.clone(),
+            b,
+            inp,
+            out,
+        })
     }
 
     /// `y[m×out] = x[m×in]·Wᵀ + b`; row strides `ldx`, `ldy`.
     pub fn forward(&self, x: &[f32], ldx: usize, y: &mut [f32], ldy: usize, m: usize) {
         fill_rows(y, ldy, m, &self.b);
-        xwt(y, ldy, x, ldx, &self.w, self.inp, m, self.inp, self.out, true);
+        xwt(
+            y, ldy, x, ldx, &self.w, self.inp, m, self.inp, self.out, true,
+        );
     }
 
     /// `y[m×out] = x[m×in]·Wᵀ` without the bias (a following pass adds it).
     pub fn forward_raw(&self, x: &[f32], ldx: usize, y: &mut [f32], ldy: usize, m: usize) {
-        xwt(y, ldy, x, ldx, &self.w, self.inp, m, self.inp, self.out, false);
+        xwt(
+            y, ldy, x, ldx, &self.w, self.inp, m, self.inp, self.out, false,
+        );
     }
 
     /// Columns `cols` of the input only: `y = x·W[:, cols]ᵀ` without bias. Splits a product over
     /// a concatenated input (`[h, n, ŷ/10]` of the decoder's fusion) into its parts.
-    pub fn forward_cols(&self, x: &[f32], ldx: usize, cols: std::ops::Range<usize>, y: &mut [f32], ldy: usize, m: usize, accumulate: bool) {
+    pub fn forward_cols(
+        &self,
+        x: &[f32],
+        ldx: usize,
+        cols: std::ops::Range<usize>,
+        y: &mut [f32],
+        ldy: usize,
+        m: usize,
+        accumulate: bool,
+    ) {
         let k = cols.len();
-        xwt(y, ldy, x, ldx, &self.w[cols.start..], self.inp, m, k, self.out, accumulate);
+        xwt(
+            y,
+            ldy,
+            x,
+            ldx,
+            &self.w[cols.start..],
+            self.inp,
+            m,
+            k,
+            self.out,
+            accumulate,
+        );
     }
 }
 
@@ -113,7 +151,16 @@ fn ln_stats<V: V8>(x: &mut [f32], y: Option<&[f32]>, bias: Option<&[f32]>) -> (f
 /// Rows go in groups of 8 so the square roots and divisions of a group are one vector
 /// operation instead of a serial latency chain per row.
 #[inline(always)]
-fn ln_many<V: V8>(x: &mut [f32], ld: usize, m: usize, y: Option<&[f32]>, bias: Option<&[f32]>, g: &[f32], b: &[f32], relu: bool) {
+fn ln_many<V: V8>(
+    x: &mut [f32],
+    ld: usize,
+    m: usize,
+    y: Option<&[f32]>,
+    bias: Option<&[f32]>,
+    g: &[f32],
+    b: &[f32],
+    relu: bool,
+) {
     let zero = V::splat(0.0);
     let mut r0 = 0;
     while r0 < m {
@@ -126,12 +173,17 @@ fn ln_many<V: V8>(x: &mut [f32], ld: usize, m: usize, y: Option<&[f32]>, bias: O
             (mean[j], var[j]) = ln_stats::<V>(&mut x[r * ld..r * ld + D], yr, bias);
         }
         let mut rstd = [0.0f32; 8];
-        V::splat(1.0).div(V::load(&var).add(V::splat(LN_EPS)).sqrt()).store(&mut rstd);
+        V::splat(1.0)
+            .div(V::load(&var).add(V::splat(LN_EPS)).sqrt())
+            .store(&mut rstd);
         for j in 0..nb {
             let row = &mut x[(r0 + j) * ld..(r0 + j) * ld + D];
             let (mv, rv) = (V::splat(mean[j]), V::splat(rstd[j]));
             for i in 0..D / 8 {
-                let mut o = V::load(&row[8 * i..]).sub(mv).mul(rv).fma(V::load(&g[8 * i..]), V::load(&b[8 * i..]));
+                let mut o = V::load(&row[8 * i..])
+                    .sub(mv)
+                    .mul(rv)
+                    .fma(V::load(&g[8 * i..]), V::load(&b[8 * i..]));
                 if relu {
                     o = o.max(zero);
                 }
@@ -141,12 +193,18 @@ fn ln_many<V: V8>(x: &mut [f32], ld: usize, m: usize, y: Option<&[f32]>, bias: O
         r0 += nb;
     }
 }
-const _: () = assert!(D == 64, "ln_stats' reduction tree is written for 8 blocks of 8");
+const _: () = assert!(
+    D == 64,
+    "ln_stats' reduction tree is written for 8 blocks of 8"
+);
 
 impl LayerNorm {
     /// `prefix.weight`, `prefix.bias`.
     pub fn load(w: &Weights, prefix: &str) -> Result<Self, LoadError> {
-        Ok(Self { g: w.get(&format!("{prefix}.weight"))?.to_vec(), b: w.get(&format!("{prefix}.bias"))?.to_vec() })
+        Ok(Self {
+            g: w.get(&format!("{prefix}.weight"))?.to_vec(),
+            b: w.get(&format!("{prefix}.bias"))?.to_vec(),
+        })
     }
 
     /// `x ← LN(x)` on `m` rows of stride `ld` (optionally followed by ReLU).
@@ -230,7 +288,10 @@ pub struct TwoLayer {
 
 impl TwoLayer {
     pub fn load(w: &Weights, prefix: &str) -> Result<Self, LoadError> {
-        Ok(Self { l0: Linear::load(w, &format!("{prefix}.0"))?, l2: Linear::load(w, &format!("{prefix}.2"))? })
+        Ok(Self {
+            l0: Linear::load(w, &format!("{prefix}.0"))?,
+            l2: Linear::load(w, &format!("{prefix}.2"))?,
+        })
     }
 
     /// `y[m×out] = l2(ReLU(l0(x)))`; `x` dense `m×D`, `hid` scratch `m×l0.out`.
@@ -293,7 +354,12 @@ pub(crate) mod tests {
 
     #[test]
     fn linear_by_hand() {
-        let l = lin(vec![1.0, 2.0, 0.0, -1.0, 0.5, 0.5], vec![10.0, 20.0, 30.0], 2, 3);
+        let l = lin(
+            vec![1.0, 2.0, 0.0, -1.0, 0.5, 0.5],
+            vec![10.0, 20.0, 30.0],
+            2,
+            3,
+        );
         let x = [1.0, 1.0, 2.0, 4.0];
         let mut y = [0.0; 6];
         l.forward(&x, 2, &mut y, 3, 2);
@@ -303,7 +369,10 @@ pub(crate) mod tests {
     #[test]
     fn layer_norm_by_hand() {
         // Row 0..64 → mean 31.5, biased var (64²−1)/12 = 341.25.
-        let ln = LayerNorm { g: vec![2.0; D], b: vec![1.0; D] };
+        let ln = LayerNorm {
+            g: vec![2.0; D],
+            b: vec![1.0; D],
+        };
         let mut x: Vec<f32> = (0..D).map(|i| i as f32).collect();
         ln.apply(&mut x, D, 1, false);
         let rstd = 1.0 / (341.25f64 + 1e-5).sqrt();
@@ -328,10 +397,17 @@ pub(crate) mod tests {
         let mut w0 = vec![0.0; D];
         w0[0] = 1.0;
         w0[1] = -1.0;
-        let ln = LayerNorm { g: vec![1.0; D], b: vec![0.0; D] };
+        let ln = LayerNorm {
+            g: vec![1.0; D],
+            b: vec![0.0; D],
+        };
         let mut w3 = vec![0.0; D * D];
         w3[0] = 1.0; // out 0 = hidden 0
-        let m = Mlp { l0: lin(w0, vec![0.0; D], 1, D), ln, l3: lin(w3, vec![0.5; D], D, D) };
+        let m = Mlp {
+            l0: lin(w0, vec![0.0; D], 1, D),
+            ln,
+            l3: lin(w3, vec![0.5; D], D, D),
+        };
         let x = [2.0f32];
         let mut hid = vec![0.0; D];
         let mut y = vec![0.0; D];

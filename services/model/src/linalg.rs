@@ -42,7 +42,11 @@ pub fn xwt(
     // column-major view (row stride 1, column stride `ldy`) after checking row-major bounds, so
     // it writes out of bounds. The transposed column-major view is the row-major matrix.
     let y = MatMut::from_column_major_slice_with_stride_mut(y, n, m, ldy).transpose_mut();
-    let acc = if accumulate { Accum::Add } else { Accum::Replace };
+    let acc = if accumulate {
+        Accum::Add
+    } else {
+        Accum::Replace
+    };
     matmul(y, acc, x, wt, 1.0f32, Par::Seq);
 }
 
@@ -76,7 +80,17 @@ pub struct Stats {
 
 impl Stats {
     const fn new() -> Self {
-        Self { flops: 0, calls: 0, shapes: [Shape { m: 0, k: 0, n: 0, count: 0 }; MAX_SHAPES], n_shapes: 0 }
+        Self {
+            flops: 0,
+            calls: 0,
+            shapes: [Shape {
+                m: 0,
+                k: 0,
+                n: 0,
+                count: 0,
+            }; MAX_SHAPES],
+            n_shapes: 0,
+        }
     }
     /// The distinct shapes issued.
     pub fn shapes(&self) -> &[Shape] {
@@ -91,12 +105,17 @@ thread_local! {
 #[inline]
 fn record(m: usize, k: usize, n: usize) {
     STATS.with(|s| {
-        let Ok(mut s) = s.try_borrow_mut() else { return };
+        let Ok(mut s) = s.try_borrow_mut() else {
+            return;
+        };
         s.flops += 2 * (m * k * n) as u64;
         s.calls += 1;
         let (m, k, n) = (m as u32, k as u32, n as u32);
         let used = s.n_shapes;
-        if let Some(e) = s.shapes[..used].iter_mut().find(|e| e.m == m && e.k == k && e.n == n) {
+        if let Some(e) = s.shapes[..used]
+            .iter_mut()
+            .find(|e| e.m == m && e.k == k && e.n == n)
+        {
             e.count += 1;
         } else if used < MAX_SHAPES {
             s.shapes[used] = Shape { m, k, n, count: 1 };
@@ -166,6 +185,14 @@ mod tests {
         let s = stats();
         assert_eq!(s.flops, 2 * 2 * 3 * 2 * 3);
         assert_eq!(s.calls, 2);
-        assert_eq!(s.shapes(), &[Shape { m: 3, k: 2, n: 3, count: 2 }]);
+        assert_eq!(
+            s.shapes(),
+            &[Shape {
+                m: 3,
+                k: 2,
+                n: 3,
+                count: 2
+            }]
+        );
     }
 }

@@ -39,11 +39,20 @@ impl Decoded {
         let p = input.agent_xy[i][HISTORY - 1];
         let (s, c) = input.agent_yaw[i].sin_cos();
         let [x, y] = self.loc[i][k][t];
-        [c * x - s * y + p[0] + input.origin[0], s * x + c * y + p[1] + input.origin[1]]
+        [
+            c * x - s * y + p[0] + input.origin[0],
+            s * x + c * y + p[1] + input.origin[1],
+        ]
     }
 
     /// The whole path of slot `i`, mode `k`, in the scene frame (`HORIZON` steps).
-    pub fn scene_path(&self, input: &ModelInput, i: usize, k: usize, out: &mut [[f32; 2]; HORIZON]) {
+    pub fn scene_path(
+        &self,
+        input: &ModelInput,
+        i: usize,
+        k: usize,
+        out: &mut [[f32; 2]; HORIZON],
+    ) {
         for (t, o) in out.iter_mut().enumerate() {
             *o = self.scene_point(input, i, k, t);
         }
@@ -79,17 +88,32 @@ impl Model {
     /// Build from checked weights (checks them again: `Weights` fields are public).
     pub fn from_weights(w: &Weights) -> Result<Self, LoadError> {
         w.check()?;
-        Ok(Self { config: w.config.clone(), backbone: Backbone::load(w)?, decoder: Decoder::load(w)? })
+        Ok(Self {
+            config: w.config.clone(),
+            backbone: Backbone::load(w)?,
+            decoder: Decoder::load(w)?,
+        })
     }
 
     /// The backbone: node and mode features of every valid agent, snapshot layout
     /// `[agent][1 + MODES][HIDDEN]`. Invalid slots are written as zeros.
-    pub fn backbone(&self, input: &ModelInput, ws: &mut Workspace, features: &mut [f32; SNAPSHOT_FEATURES]) {
+    pub fn backbone(
+        &self,
+        input: &ModelInput,
+        ws: &mut Workspace,
+        features: &mut [f32; SNAPSHOT_FEATURES],
+    ) {
         self.backbone.forward(input, ws, features);
     }
 
     /// MPP: ego and SVs decoded jointly, `MODES` joint futures (mode k of every agent together).
-    pub fn decode_mpp(&self, input: &ModelInput, features: &[f32; SNAPSHOT_FEATURES], ws: &mut Workspace, out: &mut Decoded) {
+    pub fn decode_mpp(
+        &self,
+        input: &ModelInput,
+        features: &[f32; SNAPSHOT_FEATURES],
+        ws: &mut Workspace,
+        out: &mut Decoded,
+    ) {
         self.decoder.forward(input, features, None, ws, out);
         out.clear_inactive(&ws.agents);
     }
@@ -105,7 +129,8 @@ impl Model {
         ws: &mut Workspace,
         out: &mut Decoded,
     ) {
-        self.decoder.forward(input, features, Some(ego_rollout), ws, out);
+        self.decoder
+            .forward(input, features, Some(ego_rollout), ws, out);
         out.clear_inactive(&ws.agents);
     }
 }

@@ -17,7 +17,13 @@ pub fn most_confident(d: &Decoded, i: usize) -> usize {
 
 /// Path of agent slot `i` in mode `k` in the scene frame, `out[0]` its current position and
 /// `out[t]` the position `t` steps ahead: `R_i·loc + p_i + origin`.
-pub fn to_scene(input: &ModelInput, d: &Decoded, i: usize, k: usize, out: &mut [[f32; 2]; TRAJ_POINTS]) {
+pub fn to_scene(
+    input: &ModelInput,
+    d: &Decoded,
+    i: usize,
+    k: usize,
+    out: &mut [[f32; 2]; TRAJ_POINTS],
+) {
     let p = input.agent_xy[i][HISTORY - 1];
     let (s, c) = input.agent_yaw[i].sin_cos();
     let ox = p[0] + input.origin[0];
@@ -31,7 +37,11 @@ pub fn to_scene(input: &ModelInput, d: &Decoded, i: usize, k: usize, out: &mut [
 
 /// A scene-frame path of the ego (`xy[1..]` = steps 1..=HORIZON) in the ego's frame σ_0, as the
 /// CMP decoder wants its fixed rollout.
-pub fn to_ego_frame(input: &ModelInput, xy: &[[f32; 2]; TRAJ_POINTS], out: &mut [[f32; 2]; HORIZON]) {
+pub fn to_ego_frame(
+    input: &ModelInput,
+    xy: &[[f32; 2]; TRAJ_POINTS],
+    out: &mut [[f32; 2]; HORIZON],
+) {
     let p = input.agent_xy[0][HISTORY - 1];
     let (s, c) = input.agent_yaw[0].sin_cos();
     for t in 0..HORIZON {

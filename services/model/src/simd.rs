@@ -64,7 +64,8 @@ pub fn level() -> Level {
 fn has_avx512vl() -> bool {
     #[cfg(target_arch = "x86_64")]
     {
-        std::arch::is_x86_feature_detected!("avx512f") && std::arch::is_x86_feature_detected!("avx512vl")
+        std::arch::is_x86_feature_detected!("avx512f")
+            && std::arch::is_x86_feature_detected!("avx512vl")
     }
     #[cfg(not(target_arch = "x86_64"))]
     {
@@ -147,12 +148,24 @@ unsafe impl V8 for Emu {
     #[inline(always)]
     fn max(self, o: Self) -> Self {
         // `maxps` semantics: the second operand when either is NaN or both are zero.
-        Emu(std::array::from_fn(|l| if self.0[l] > o.0[l] { self.0[l] } else { o.0[l] }))
+        Emu(std::array::from_fn(|l| {
+            if self.0[l] > o.0[l] {
+                self.0[l]
+            } else {
+                o.0[l]
+            }
+        }))
     }
     #[inline(always)]
     fn min(self, o: Self) -> Self {
         // `minps` semantics: the second operand when either is NaN or both are zero.
-        Emu(std::array::from_fn(|l| if self.0[l] < o.0[l] { self.0[l] } else { o.0[l] }))
+        Emu(std::array::from_fn(|l| {
+            if self.0[l] < o.0[l] {
+                self.0[l]
+            } else {
+                o.0[l]
+            }
+        }))
     }
     #[inline(always)]
     fn div(self, o: Self) -> Self {
@@ -168,11 +181,19 @@ unsafe impl V8 for Emu {
     }
     #[inline(always)]
     fn pow2(self) -> Self {
-        Emu(self.0.map(|n| f32::from_bits(((n as i32 + 127) as u32) << 23)))
+        Emu(self
+            .0
+            .map(|n| f32::from_bits(((n as i32 + 127) as u32) << 23)))
     }
     #[inline(always)]
     fn select_lt(self, bound: Self, yes: Self, no: Self) -> Self {
-        Emu(std::array::from_fn(|l| if self.0[l] < bound.0[l] { yes.0[l] } else { no.0[l] }))
+        Emu(std::array::from_fn(|l| {
+            if self.0[l] < bound.0[l] {
+                yes.0[l]
+            } else {
+                no.0[l]
+            }
+        }))
     }
     #[inline(always)]
     fn hsum(self) -> f32 {
@@ -284,7 +305,13 @@ mod avx2 {
         }
         #[inline(always)]
         fn select_lt(self, bound: Self, yes: Self, no: Self) -> Self {
-            unsafe { Avx2(_mm256_blendv_ps(no.0, yes.0, _mm256_cmp_ps::<_CMP_LT_OQ>(self.0, bound.0))) }
+            unsafe {
+                Avx2(_mm256_blendv_ps(
+                    no.0,
+                    yes.0,
+                    _mm256_cmp_ps::<_CMP_LT_OQ>(self.0, bound.0),
+                ))
+            }
         }
         #[inline(always)]
         fn hsum(self) -> f32 {
@@ -458,11 +485,22 @@ pub fn exp(x: f32) -> f32 {
 pub fn exp8<V: V8>(x: V) -> V {
     let lo = V::splat(-87.336_54);
     let xc = x.max(lo).min(V::splat(88.0));
-    let n = xc.mul(V::splat(std::f32::consts::LOG2_E)).add(V::splat(0.5)).floor();
-    let r = xc.sub(n.mul(V::splat(0.693_359_4))).sub(n.mul(V::splat(-2.121_944_4e-4)));
+    let n = xc
+        .mul(V::splat(std::f32::consts::LOG2_E))
+        .add(V::splat(0.5))
+        .floor();
+    let r = xc
+        .sub(n.mul(V::splat(0.693_359_4)))
+        .sub(n.mul(V::splat(-2.121_944_4e-4)));
     let r2 = r.mul(r);
     let mut p = V::splat(1.987_569_1e-4);
-    for c in [1.398_199_9e-3, 8.333_452e-3, 4.166_579_6e-2, 1.666_666_5e-1, 0.5] {
+    for c in [
+        1.398_199_9e-3,
+        8.333_452e-3,
+        4.166_579_6e-2,
+        1.666_666_5e-1,
+        0.5,
+    ] {
         p = p.mul(r).add(V::splat(c));
     }
     let y = p.mul(r2).add(r).add(V::splat(1.0));
@@ -515,7 +553,9 @@ mod tests {
         for (x, y) in xs.iter().zip(v) {
             assert_eq!(y.to_bits(), exp(*x).to_bits(), "{x}");
         }
-        let mut s = [1.0f32, 2.0, 3.0, 0.0, 0.0, 0.0, 0.0, 0.0, 9.0, 9.0, 9.0, 9.0, 9.0, 9.0, 9.0, 9.0];
+        let mut s = [
+            1.0f32, 2.0, 3.0, 0.0, 0.0, 0.0, 0.0, 0.0, 9.0, 9.0, 9.0, 9.0, 9.0, 9.0, 9.0, 9.0,
+        ];
         let w = softmax_k(&mut s, 3);
         let z: f64 = [1.0f64, 2.0, 3.0].iter().map(|x| x.exp()).sum();
         for (i, x) in [1.0f64, 2.0, 3.0].iter().enumerate() {
@@ -523,7 +563,9 @@ mod tests {
         }
         assert!((w - 1.0).abs() < 1e-6);
         let mut t = [0.5f32; 16];
-        assert!((softmax_k(&mut t, 10) - 1.0).abs() < 1e-6 && (t[3] - 0.1).abs() < 1e-6 && t[12] == 0.0);
+        assert!(
+            (softmax_k(&mut t, 10) - 1.0).abs() < 1e-6 && (t[3] - 0.1).abs() < 1e-6 && t[12] == 0.0
+        );
     }
 
     #[test]
@@ -547,7 +589,11 @@ mod tests {
         let b: Vec<f32> = (0..64).map(|i| 1.0 - i as f32 * 0.01).collect();
         let want: f64 = a.iter().zip(&b).map(|(x, y)| *x as f64 * *y as f64).sum();
         assert!((dot::<Emu>(&a, &b) as f64 - want).abs() < 1e-3);
-        assert_eq!(dot_k(&a, &b).to_bits(), dot::<Emu>(&a, &b).to_bits(), "AVX2 and emulation agree");
+        assert_eq!(
+            dot_k(&a, &b).to_bits(),
+            dot::<Emu>(&a, &b).to_bits(),
+            "AVX2 and emulation agree"
+        );
         let mut y = vec![1.0f32; 16];
         axpy::<Emu>(&mut y, 2.0, &a[..16]);
         assert_eq!(y[3], 1.0 + 2.0 * 1.5);
@@ -588,12 +634,25 @@ mod tests {
         let mut got = [0.0f32; 8];
         sums8(&a, &b, &mut got);
         let mut want8 = [0.0f32; 8];
-        Emu::hsum8([x, y, x.mul(y), y.sub(x), x.add(y), x.mul(x), y.mul(y), x.max(y)]).store(&mut want8);
+        Emu::hsum8([
+            x,
+            y,
+            x.mul(y),
+            y.sub(x),
+            x.add(y),
+            x.mul(x),
+            y.mul(y),
+            x.max(y),
+        ])
+        .store(&mut want8);
         assert_eq!(got.map(f32::to_bits), want8.map(f32::to_bits));
         assert_eq!(want8[0], Emu::hsum4(x, y, x, y)[0]);
         let mut emu = [0.0f32; 9];
         let (x, y) = (Emu::load(&a), Emu::load(&b));
-        x.fma(y, x.sub(y)).max(y.mul(x)).add(Emu::splat(0.25)).store(&mut emu);
+        x.fma(y, x.sub(y))
+            .max(y.mul(x))
+            .add(Emu::splat(0.25))
+            .store(&mut emu);
         emu[8] = x.hsum();
         assert_eq!(fast.map(f32::to_bits), emu.map(f32::to_bits));
     }

@@ -56,7 +56,13 @@ unsafe impl V16 for Emu16 {
     }
     #[inline(always)]
     fn max(self, o: Self) -> Self {
-        Emu16(std::array::from_fn(|l| if self.0[l] > o.0[l] { self.0[l] } else { o.0[l] }))
+        Emu16(std::array::from_fn(|l| {
+            if self.0[l] > o.0[l] {
+                self.0[l]
+            } else {
+                o.0[l]
+            }
+        }))
     }
     #[inline(always)]
     fn fold(self) -> Emu {

@@ -22,20 +22,33 @@ pub const HEAD_DIM: usize = HIDDEN / HEADS;
 /// Format version of `model.json` this loader reads.
 pub const VERSION: u32 = 1;
 
-const _: () = assert!(HIDDEN.is_multiple_of(HEADS) && HEAD_DIM == 16, "MODEL.md scales scores by 1/4 = 1/sqrt(16)");
-const _: () = assert!(HIDDEN.is_multiple_of(16), "the kernels work on whole 8-lane blocks, heads of 16");
+const _: () = assert!(
+    HIDDEN.is_multiple_of(HEADS) && HEAD_DIM == 16,
+    "MODEL.md scales scores by 1/4 = 1/sqrt(16)"
+);
+const _: () = assert!(
+    HIDDEN.is_multiple_of(16),
+    "the kernels work on whole 8-lane blocks, heads of 16"
+);
 
 /// Errors loading or checking a model.
 #[derive(Debug, Error)]
 pub enum LoadError {
     #[error("{path}: {source}")]
-    Io { path: PathBuf, source: std::io::Error },
+    Io {
+        path: PathBuf,
+        source: std::io::Error,
+    },
     #[error("{path}: not a valid model.json: {detail}")]
     Json { path: PathBuf, detail: String },
     #[error("model.json: version {found}, this loader reads version {VERSION}")]
     Version { found: u32 },
     #[error("model.json: `{key}` is {found}, but vigil_interfaces::caps requires {expected}")]
-    Dimension { key: &'static str, found: usize, expected: usize },
+    Dimension {
+        key: &'static str,
+        found: usize,
+        expected: usize,
+    },
     #[error("model.json: tensor table: {detail}")]
     TensorTable { detail: String },
     #[error("{path}: not a valid safetensors file: {detail}")]
@@ -47,7 +60,11 @@ pub enum LoadError {
     #[error("tensor `{name}` has dtype {found}, expected F32")]
     Dtype { name: String, found: String },
     #[error("tensor `{name}` has shape {found:?}, expected {expected:?}")]
-    Shape { name: String, found: Vec<usize>, expected: Vec<usize> },
+    Shape {
+        name: String,
+        found: Vec<usize>,
+        expected: Vec<usize>,
+    },
     #[error("tensor `{name}` holds a non-finite value")]
     NonFinite { name: String },
 }
@@ -108,7 +125,9 @@ impl ModelConfig {
     /// Every dimension against caps, then the tensor table against the architecture.
     pub fn check(&self) -> Result<(), LoadError> {
         if self.version != VERSION {
-            return Err(LoadError::Version { found: self.version });
+            return Err(LoadError::Version {
+                found: self.version,
+            });
         }
         let dims: [(&'static str, usize, usize); 16] = [
             ("hidden", self.hidden, HIDDEN),
@@ -130,13 +149,21 @@ impl ModelConfig {
         ];
         for (key, found, expected) in dims {
             if found != expected {
-                return Err(LoadError::Dimension { key, found, expected });
+                return Err(LoadError::Dimension {
+                    key,
+                    found,
+                    expected,
+                });
             }
         }
         let arch: BTreeMap<String, Vec<usize>> = architecture().into_iter().collect();
         for (name, shape) in &arch {
             match self.tensors.get(name) {
-                None => return Err(LoadError::TensorTable { detail: format!("tensor `{name}` is missing") }),
+                None => {
+                    return Err(LoadError::TensorTable {
+                        detail: format!("tensor `{name}` is missing"),
+                    });
+                }
                 Some(s) if s != shape => {
                     return Err(LoadError::TensorTable {
                         detail: format!("tensor `{name}` has shape {s:?}, expected {shape:?}"),
@@ -146,7 +173,9 @@ impl ModelConfig {
             }
         }
         if let Some(name) = self.tensors.keys().find(|n| !arch.contains_key(*n)) {
-            return Err(LoadError::TensorTable { detail: format!("tensor `{name}` is not part of the architecture") });
+            return Err(LoadError::TensorTable {
+                detail: format!("tensor `{name}` is not part of the architecture"),
+            });
         }
         Ok(())
     }
@@ -235,24 +264,47 @@ impl Weights {
     /// Load `dir/model.json` and `dir/model.safetensors` and check both.
     pub fn load(dir: &Path) -> Result<Self, LoadError> {
         let json_path = dir.join("model.json");
-        let text = std::fs::read_to_string(&json_path).map_err(|source| LoadError::Io { path: json_path.clone(), source })?;
-        let config: ModelConfig =
-            serde_json::from_str(&text).map_err(|e| LoadError::Json { path: json_path.clone(), detail: e.to_string() })?;
+        let text = std::fs::read_to_string(&json_path).map_err(|source| LoadError::Io {
+            path: json_path.clone(),
+            source,
+        })?;
+        let config: ModelConfig = serde_json::from_str(&text).map_err(|e| LoadError::Json {
+            path: json_path.clone(),
+            detail: e.to_string(),
+        })?;
         config.check()?;
 
         let st_path = dir.join("model.safetensors");
-        let bytes = std::fs::read(&st_path).map_err(|source| LoadError::Io { path: st_path.clone(), source })?;
-        let st = safetensors::SafeTensors::deserialize(&bytes)
-            .map_err(|e| LoadError::Safetensors { path: st_path.clone(), detail: e.to_string() })?;
+        let bytes = std::fs::read(&st_path).map_err(|source| LoadError::Io {
+            path: st_path.clone(),
+            source,
+        })?;
+        let st =
+            safetensors::SafeTensors::deserialize(&bytes).map_err(|e| LoadError::Safetensors {
+                path: st_path.clone(),
+                detail: e.to_string(),
+            })?;
         let mut tensors = BTreeMap::new();
         for (name, view) in st.iter() {
             if view.dtype() != Dtype::F32 {
-                return Err(LoadError::Dtype { name: name.into(), found: dtype_name(view.dtype()) });
+                return Err(LoadError::Dtype {
+                    name: name.into(),
+                    found: dtype_name(view.dtype()),
+                });
             }
             // Read element-wise: the data of a safetensors file carries no alignment guarantee.
-            let data: Vec<f32> =
-                view.data().chunks_exact(4).map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]])).collect();
-            tensors.insert(name.to_string(), Tensor { shape: view.shape().to_vec(), data });
+            let data: Vec<f32> = view
+                .data()
+                .chunks_exact(4)
+                .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+                .collect();
+            tensors.insert(
+                name.to_string(),
+                Tensor {
+                    shape: view.shape().to_vec(),
+                    data,
+                },
+            );
         }
         let w = Self { config, tensors };
         w.check()?;
@@ -265,15 +317,26 @@ impl Weights {
         self.config.check()?;
         let arch = architecture();
         for (name, shape) in &arch {
-            let t = self.tensors.get(name).ok_or_else(|| LoadError::MissingTensor { name: name.clone() })?;
+            let t = self
+                .tensors
+                .get(name)
+                .ok_or_else(|| LoadError::MissingTensor { name: name.clone() })?;
             if &t.shape != shape || t.data.len() != shape.iter().product::<usize>() {
-                return Err(LoadError::Shape { name: name.clone(), found: t.shape.clone(), expected: shape.clone() });
+                return Err(LoadError::Shape {
+                    name: name.clone(),
+                    found: t.shape.clone(),
+                    expected: shape.clone(),
+                });
             }
             if t.data.iter().any(|x| !x.is_finite()) {
                 return Err(LoadError::NonFinite { name: name.clone() });
             }
         }
-        if let Some(name) = self.tensors.keys().find(|n| !arch.iter().any(|(a, _)| a == *n)) {
+        if let Some(name) = self
+            .tensors
+            .keys()
+            .find(|n| !arch.iter().any(|(a, _)| a == *n))
+        {
             return Err(LoadError::UnexpectedTensor { name: name.clone() });
         }
         Ok(())
@@ -281,7 +344,10 @@ impl Weights {
 
     /// The data of tensor `name` (checked weights hold every architecture tensor).
     pub fn get(&self, name: &str) -> Result<&[f32], LoadError> {
-        self.tensors.get(name).map(|t| t.data.as_slice()).ok_or_else(|| LoadError::MissingTensor { name: name.into() })
+        self.tensors
+            .get(name)
+            .map(|t| t.data.as_slice())
+            .ok_or_else(|| LoadError::MissingTensor { name: name.into() })
     }
 
     /// Random weights with PyTorch's default scales (`Linear`: U(±1/√in)); LayerNorm affines
@@ -301,7 +367,11 @@ impl Weights {
                 (0..n).map(|_| rng.uniform(-0.1, 0.1)).collect()
             } else {
                 // Linear weight [out, in] or bias [out]: the fan-in is the last dim of the weight.
-                let fan_in = if name.ends_with("weight") { shape[1] } else { linear_fan_in(&name) };
+                let fan_in = if name.ends_with("weight") {
+                    shape[1]
+                } else {
+                    linear_fan_in(&name)
+                };
                 let b = 1.0 / (fan_in as f32).sqrt();
                 (0..n).map(|_| rng.uniform(-b, b)).collect()
             };
@@ -316,32 +386,56 @@ impl Weights {
     /// Writes whatever the tensors and configuration hold, checked or not (tests write bad
     /// models on purpose).
     pub fn save(&self, dir: &Path) -> Result<(), LoadError> {
-        std::fs::create_dir_all(dir).map_err(|source| LoadError::Io { path: dir.into(), source })?;
+        std::fs::create_dir_all(dir).map_err(|source| LoadError::Io {
+            path: dir.into(),
+            source,
+        })?;
         let bytes: Vec<(String, Vec<usize>, Vec<u8>)> = self
             .tensors
             .iter()
-            .map(|(n, t)| (n.clone(), t.shape.clone(), t.data.iter().flat_map(|x| x.to_le_bytes()).collect()))
+            .map(|(n, t)| {
+                (
+                    n.clone(),
+                    t.shape.clone(),
+                    t.data.iter().flat_map(|x| x.to_le_bytes()).collect(),
+                )
+            })
             .collect();
         let st_path = dir.join("model.safetensors");
         let mut views = Vec::with_capacity(bytes.len());
         for (n, s, b) in &bytes {
-            let v = TensorView::new(Dtype::F32, s.clone(), b)
-                .map_err(|e| LoadError::Safetensors { path: st_path.clone(), detail: format!("`{n}`: {e}") })?;
+            let v =
+                TensorView::new(Dtype::F32, s.clone(), b).map_err(|e| LoadError::Safetensors {
+                    path: st_path.clone(),
+                    detail: format!("`{n}`: {e}"),
+                })?;
             views.push((n.clone(), v));
         }
-        safetensors::serialize_to_file(views, None, &st_path)
-            .map_err(|e| LoadError::Safetensors { path: st_path.clone(), detail: e.to_string() })?;
+        safetensors::serialize_to_file(views, None, &st_path).map_err(|e| {
+            LoadError::Safetensors {
+                path: st_path.clone(),
+                detail: e.to_string(),
+            }
+        })?;
         let json_path = dir.join("model.json");
-        let text = serde_json::to_string_pretty(&self.config)
-            .map_err(|e| LoadError::Json { path: json_path.clone(), detail: e.to_string() })?;
-        std::fs::write(&json_path, text).map_err(|source| LoadError::Io { path: json_path, source })
+        let text = serde_json::to_string_pretty(&self.config).map_err(|e| LoadError::Json {
+            path: json_path.clone(),
+            detail: e.to_string(),
+        })?;
+        std::fs::write(&json_path, text).map_err(|source| LoadError::Io {
+            path: json_path,
+            source,
+        })
     }
 }
 
 /// Fan-in of the `Linear` a bias belongs to (its weight's last dimension).
 fn linear_fan_in(bias_name: &str) -> usize {
     let w = bias_name.trim_end_matches("bias").to_string() + "weight";
-    architecture().into_iter().find(|(n, _)| *n == w).map_or(HIDDEN, |(_, s)| s[1])
+    architecture()
+        .into_iter()
+        .find(|(n, _)| *n == w)
+        .map_or(HIDDEN, |(_, s)| s[1])
 }
 
 /// A small deterministic generator (SplitMix64) for random weights and test inputs.
@@ -378,11 +472,23 @@ mod tests {
         let names: std::collections::BTreeSet<_> = a.iter().map(|(n, _)| n.clone()).collect();
         assert_eq!(names.len(), a.len());
         // 8 Blocks (4 backbone, 4 decoder).
-        let blocks = a.iter().filter(|(n, _)| n.ends_with("attn.q.weight")).count();
+        let blocks = a
+            .iter()
+            .filter(|(n, _)| n.ends_with("attn.q.weight"))
+            .count();
         assert_eq!(blocks, 8);
         assert!(names.contains("dec.sv_head.2.weight"));
-        assert_eq!(a.iter().find(|(n, _)| n == "dec.ego_fuse.0.weight").unwrap().1, vec![64, 130]);
-        assert_eq!(a.iter().find(|(n, _)| n == "bb.modes.weight").unwrap().1, vec![384, 64]);
+        assert_eq!(
+            a.iter()
+                .find(|(n, _)| n == "dec.ego_fuse.0.weight")
+                .unwrap()
+                .1,
+            vec![64, 130]
+        );
+        assert_eq!(
+            a.iter().find(|(n, _)| n == "bb.modes.weight").unwrap().1,
+            vec![384, 64]
+        );
     }
 
     #[test]
@@ -406,10 +512,16 @@ mod tests {
         let e = Weights::load(&dir).unwrap_err();
         assert!(matches!(e, LoadError::Safetensors { .. }), "{e}");
         std::fs::write(&p, b"xy").unwrap();
-        assert!(matches!(Weights::load(&dir).unwrap_err(), LoadError::Safetensors { .. }));
+        assert!(matches!(
+            Weights::load(&dir).unwrap_err(),
+            LoadError::Safetensors { .. }
+        ));
         std::fs::write(dir.join("model.json"), b"{\"version\": 1, \"hidden\": ").unwrap();
         let e = Weights::load(&dir).unwrap_err();
-        assert!(matches!(e, LoadError::Json { .. }) && e.to_string().contains("model.json"), "{e}");
+        assert!(
+            matches!(e, LoadError::Json { .. }) && e.to_string().contains("model.json"),
+            "{e}"
+        );
         std::fs::write(dir.join("model.json"), b"{\"version\": 1}").unwrap();
         let e = Weights::load(&dir).unwrap_err().to_string();
         assert!(e.contains("missing field"), "{e}");
@@ -426,16 +538,31 @@ mod tests {
         let mut views_data: Vec<(String, Vec<usize>, Vec<u8>, Dtype)> = w
             .tensors
             .iter()
-            .map(|(n, t)| (n.clone(), t.shape.clone(), t.data.iter().flat_map(|x| x.to_le_bytes()).collect(), Dtype::F32))
+            .map(|(n, t)| {
+                (
+                    n.clone(),
+                    t.shape.clone(),
+                    t.data.iter().flat_map(|x| x.to_le_bytes()).collect(),
+                    Dtype::F32,
+                )
+            })
             .collect();
-        let bad = views_data.iter_mut().find(|v| v.0 == "bb.aa.norm1.bias").unwrap();
+        let bad = views_data
+            .iter_mut()
+            .find(|v| v.0 == "bb.aa.norm1.bias")
+            .unwrap();
         bad.2 = vec![0u8; 64 * 2];
         bad.3 = Dtype::F16;
-        let views: Vec<_> =
-            views_data.iter().map(|(n, s, b, d)| (n.clone(), TensorView::new(*d, s.clone(), b).unwrap())).collect();
+        let views: Vec<_> = views_data
+            .iter()
+            .map(|(n, s, b, d)| (n.clone(), TensorView::new(*d, s.clone(), b).unwrap()))
+            .collect();
         safetensors::serialize_to_file(views, None, &dir.join("model.safetensors")).unwrap();
         let e = Weights::load(&dir).unwrap_err();
-        assert!(matches!(&e, LoadError::Dtype { name, .. } if name == "bb.aa.norm1.bias"), "{e}");
+        assert!(
+            matches!(&e, LoadError::Dtype { name, .. } if name == "bb.aa.norm1.bias"),
+            "{e}"
+        );
         assert!(e.to_string().contains("F16"), "{e}");
         std::fs::remove_dir_all(&dir).unwrap();
     }
@@ -445,6 +572,9 @@ mod tests {
         let mut w = Weights::random(1);
         w.tensors.get_mut("dec.int.attn.q.bias").unwrap().data[3] = f32::NAN;
         let e = w.check().unwrap_err();
-        assert!(matches!(&e, LoadError::NonFinite { name } if name == "dec.int.attn.q.bias"), "{e}");
+        assert!(
+            matches!(&e, LoadError::NonFinite { name } if name == "dec.int.attn.q.bias"),
+            "{e}"
+        );
     }
 }

@@ -63,7 +63,11 @@ fn forward_passes_allocate_nothing() {
             model.decode_mpp(input, &feats, &mut ws, &mut out);
             model.decode_cmp(input, &feats, &rollout, &mut ws, &mut out);
         });
-        assert_eq!(n, 0, "{n} allocations in the forward passes ({} agents)", input.num_agents);
+        assert_eq!(
+            n, 0,
+            "{n} allocations in the forward passes ({} agents)",
+            input.num_agents
+        );
     }
     // The counter works.
     assert!(counted(|| drop(std::hint::black_box(vec![1u8; 10]))) >= 1);

@@ -39,8 +39,16 @@ fn cmp_is_causal() {
                     let (p, q) = (a.loc[i][k][t], b.loc[i][k][t]);
                     if step <= tau {
                         assert_eq!(
-                            (p[0].to_bits(), p[1].to_bits(), a.scale[i][k][t][0].to_bits()),
-                            (q[0].to_bits(), q[1].to_bits(), b.scale[i][k][t][0].to_bits()),
+                            (
+                                p[0].to_bits(),
+                                p[1].to_bits(),
+                                a.scale[i][k][t][0].to_bits()
+                            ),
+                            (
+                                q[0].to_bits(),
+                                q[1].to_bits(),
+                                b.scale[i][k][t][0].to_bits()
+                            ),
                             "agent {i} mode {k} step {step} ≤ τ = {tau} changed"
                         );
                     } else {
@@ -51,7 +59,10 @@ fn cmp_is_causal() {
             // Logits depend on the whole horizon: equal only if the change never reached i.
         }
         println!("τ = {tau}: SV steps ≤ τ identical; max |Δloc| after τ = {moved_after:.3e} m");
-        assert!(moved_after > 1e-5, "τ = {tau}: the SVs do not react to the ego after τ");
+        assert!(
+            moved_after > 1e-5,
+            "τ = {tau}: the SVs do not react to the ego after τ"
+        );
         // The ego's own output is the rollout.
         assert_eq!(b.loc[0][3][HORIZON - 1], changed[HORIZON - 1]);
     }
@@ -74,7 +85,10 @@ fn cmp_ego_follows_rollout_and_mpp_ignores_it() {
         assert!((c.confidence[0][k] - 1.0 / MODES as f32).abs() < 1e-6);
     }
     // Invalid slots are zero.
-    let last = (0..MODEL_AGENTS).rev().find(|&i| input.agent_mask[i] == 0.0).unwrap();
+    let last = (0..MODEL_AGENTS)
+        .rev()
+        .find(|&i| input.agent_mask[i] == 0.0)
+        .unwrap();
     assert!(c.loc[last].iter().flatten().all(|p| *p == [0.0, 0.0]));
     // Confidences are a distribution for valid agents.
     for i in 0..MODEL_AGENTS {

@@ -20,7 +20,13 @@ fn cut_in() -> Box<ModelInput> {
     let n = HISTORY;
     for k in 0..n {
         let back = (n - 1 - k) as f32 * DT;
-        s.ego.history[k] = AgentState { x: -15.0 * back, y: 0.0, yaw: 0.0, vx: 15.0, vy: 0.0 };
+        s.ego.history[k] = AgentState {
+            x: -15.0 * back,
+            y: 0.0,
+            yaw: 0.0,
+            vx: 15.0,
+            vy: 0.0,
+        };
     }
     s.num_agents = 1;
     let a = &mut s.agents[0];
@@ -34,26 +40,42 @@ fn cut_in() -> Box<ModelInput> {
         // Straight in its lane until 1 s ago, then 1 m/s to the right.
         let y = 3.2 - (1.0 - back).max(0.0) * 1.0;
         let vy: f32 = if back < 1.0 { -1.0 } else { 0.0 };
-        a.history[k] = AgentState { x: 15.0 - 13.0 * back, y, yaw: vy.atan2(13.0), vx: 13.0, vy };
+        a.history[k] = AgentState {
+            x: 15.0 - 13.0 * back,
+            y,
+            yaw: vy.atan2(13.0),
+            vx: 13.0,
+            vy,
+        };
     }
     vigil_model::features::build(&s)
 }
 
 /// Mean over steps of the distance between two paths.
 fn mean_disp(a: &[[f32; 2]; HORIZON], b: &[[f32; 2]; HORIZON]) -> f32 {
-    a.iter().zip(b).map(|(p, q)| ((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2)).sqrt()).sum::<f32>() / HORIZON as f32
+    a.iter()
+        .zip(b)
+        .map(|(p, q)| ((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2)).sqrt())
+        .sum::<f32>()
+        / HORIZON as f32
 }
 
 #[test]
 fn cut_in_prediction_depends_on_the_ego_plan() {
-    let dir = std::env::var_os("VIGIL_CONDITIONING_MODEL").map_or_else(config_model_dir, Into::into);
+    let dir =
+        std::env::var_os("VIGIL_CONDITIONING_MODEL").map_or_else(config_model_dir, Into::into);
     if !dir.join("model.safetensors").exists() {
-        println!("SKIP: no trained checkpoint in {} (train one: see tools/train); conditioning check not run", dir.display());
+        println!(
+            "SKIP: no trained checkpoint in {} (train one: see tools/train); conditioning check not run",
+            dir.display()
+        );
         return;
     }
     let model = Model::load(&dir).unwrap_or_else(|e| panic!("{}: {e}", dir.display()));
     let input = cut_in();
-    let sv = (1..MODEL_AGENTS).find(|&i| input.agent_id[i] == 7).expect("the SV has a slot");
+    let sv = (1..MODEL_AGENTS)
+        .find(|&i| input.agent_id[i] == 7)
+        .expect("the SV has a slot");
     assert!(input.aa_index[sv].contains(&0), "the SV sees the ego");
 
     let mut ws = Workspace::new(&model);
@@ -78,7 +100,10 @@ fn cut_in_prediction_depends_on_the_ego_plan() {
     a.scene_path(&input, sv, ka, &mut pa);
     b.scene_path(&input, sv, kb, &mut pb);
     let best = mean_disp(&pa, &pb);
-    let all: f32 = (0..MODES).map(|k| mean_disp(&a.loc[sv][k], &b.loc[sv][k])).sum::<f32>() / MODES as f32;
+    let all: f32 = (0..MODES)
+        .map(|k| mean_disp(&a.loc[sv][k], &b.loc[sv][k]))
+        .sum::<f32>()
+        / MODES as f32;
     println!(
         "cut-in SV (slot {sv}): most confident mode in-path {ka} (p {:.2}) / away {kb} (p {:.2}); \
          mean displacement between the two predictions: best mode {best:.3} m, mode-by-mode {all:.3} m; \
@@ -88,5 +113,8 @@ fn cut_in_prediction_depends_on_the_ego_plan() {
         pa[HORIZON - 1][1],
         pb[HORIZON - 1][1],
     );
-    assert!(all > 0.05, "the SV prediction barely depends on the ego plan ({all:.4} m)");
+    assert!(
+        all > 0.05,
+        "the SV prediction barely depends on the ego plan ({all:.4} m)"
+    );
 }

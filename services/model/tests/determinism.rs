@@ -6,7 +6,11 @@ use common::*;
 use vigil_interfaces::*;
 use vigil_model::{Decoded, Model, Workspace};
 
-fn run(model: &Model, input: &ModelInput, ws: &mut Workspace) -> (Vec<u32>, Box<Decoded>, Box<Decoded>) {
+fn run(
+    model: &Model,
+    input: &ModelInput,
+    ws: &mut Workspace,
+) -> (Vec<u32>, Box<Decoded>, Box<Decoded>) {
     let mut feats = Box::new([0.0f32; SNAPSHOT_FEATURES]);
     let mut mpp = Decoded::boxed();
     let mut cmp = Decoded::boxed();
@@ -28,8 +32,14 @@ fn runs_are_bit_identical() {
     let fresh = run(&model, &scenes[0], &mut ws2);
     for (name, b) in [("same workspace", &again), ("fresh workspace", &fresh)] {
         assert!(first.0 == b.0, "{name}: features differ");
-        assert!(bytemuck::bytes_of(&*first.1) == bytemuck::bytes_of(&*b.1), "{name}: MPP differs");
-        assert!(bytemuck::bytes_of(&*first.2) == bytemuck::bytes_of(&*b.2), "{name}: CMP differs");
+        assert!(
+            bytemuck::bytes_of(&*first.1) == bytemuck::bytes_of(&*b.1),
+            "{name}: MPP differs"
+        );
+        assert!(
+            bytemuck::bytes_of(&*first.2) == bytemuck::bytes_of(&*b.2),
+            "{name}: CMP differs"
+        );
     }
     // A model loaded twice computes the same bits too.
     let model2 = random_model();
@@ -62,12 +72,23 @@ fn instruction_sets_agree() {
     if std::env::var_os("VIGIL_SIMD_CHILD").is_some() {
         let (h, s) = outputs_hash(&model);
         println!("HASH {h:016x}");
-        println!("SAMPLE {}", s.iter().map(|x| x.to_bits().to_string()).collect::<Vec<_>>().join(","));
+        println!(
+            "SAMPLE {}",
+            s.iter()
+                .map(|x| x.to_bits().to_string())
+                .collect::<Vec<_>>()
+                .join(",")
+        );
         return;
     }
     let child = |level: &str| -> (String, Vec<f32>) {
         let out = std::process::Command::new(std::env::current_exe().unwrap())
-            .args(["--exact", "instruction_sets_agree", "--nocapture", "--test-threads=1"])
+            .args([
+                "--exact",
+                "instruction_sets_agree",
+                "--nocapture",
+                "--test-threads=1",
+            ])
             .env("VIGIL_SIMD_CHILD", "1")
             .env("VIGIL_SIMD", level)
             .output()
@@ -92,6 +113,10 @@ fn instruction_sets_agree() {
     let (best, sb) = child("best");
     println!("avx2 {avx2}  baseline {base}  best {best}");
     assert_eq!(avx2, base, "the AVX2 kernels and the emulation differ");
-    let d = s2.iter().zip(&sb).map(|(a, b)| (a - b).abs()).fold(0.0f32, f32::max);
+    let d = s2
+        .iter()
+        .zip(&sb)
+        .map(|(a, b)| (a - b).abs())
+        .fold(0.0f32, f32::max);
     assert!(d < 1e-4, "best instruction set vs AVX2: {d}");
 }

@@ -32,11 +32,19 @@ fn good_model_loads() {
 fn wrong_shape_names_the_tensor() {
     let mut w = Weights::random(4);
     let t = w.tensors.get_mut("dec.sv_head.2.weight").unwrap();
-    *t = Tensor { shape: vec![19, 64], data: vec![0.0; 19 * 64] };
+    *t = Tensor {
+        shape: vec![19, 64],
+        data: vec![0.0; 19 * 64],
+    };
     // model.json's table agrees with the file, so the safetensors check is what fires.
-    w.config.tensors.insert("dec.sv_head.2.weight".into(), vec![19, 64]);
+    w.config
+        .tensors
+        .insert("dec.sv_head.2.weight".into(), vec![19, 64]);
     let e = load_err(&w, "shape");
-    assert!(e.contains("`dec.sv_head.2.weight`") && e.contains("[19, 64]") && e.contains("[20, 64]"), "{e}");
+    assert!(
+        e.contains("`dec.sv_head.2.weight`") && e.contains("[19, 64]") && e.contains("[20, 64]"),
+        "{e}"
+    );
 }
 
 #[test]
@@ -44,7 +52,10 @@ fn missing_tensor_is_named() {
     let mut w = Weights::random(4);
     w.tensors.remove("bb.la.norm2.bias");
     let e = load_err(&w, "missing");
-    assert!(e.contains("`bb.la.norm2.bias`") && e.contains("missing"), "{e}");
+    assert!(
+        e.contains("`bb.la.norm2.bias`") && e.contains("missing"),
+        "{e}"
+    );
     // Also when model.json still lists it.
     let mut w = Weights::random(4);
     w.tensors.remove("bb.pos_emb");
@@ -56,7 +67,13 @@ fn missing_tensor_is_named() {
 #[test]
 fn extra_tensor_is_named() {
     let mut w = Weights::random(4);
-    w.tensors.insert("dec.extra.weight".into(), Tensor { shape: vec![2], data: vec![0.0; 2] });
+    w.tensors.insert(
+        "dec.extra.weight".into(),
+        Tensor {
+            shape: vec![2],
+            data: vec![0.0; 2],
+        },
+    );
     let e = load_err(&w, "extra");
     assert!(e.contains("`dec.extra.weight`"), "{e}");
 }
@@ -64,7 +81,10 @@ fn extra_tensor_is_named() {
 #[test]
 fn dimension_disagreeing_with_caps_names_the_key() {
     for (key, set) in [
-        ("hidden", (|c: &mut vigil_model::weights::ModelConfig| c.hidden = 128) as fn(&mut _)),
+        (
+            "hidden",
+            (|c: &mut vigil_model::weights::ModelConfig| c.hidden = 128) as fn(&mut _),
+        ),
         ("modes", |c| c.modes = 8),
         ("agents", |c| c.agents = 17),
         ("k_aa", |c| c.k_aa = 6),
@@ -73,7 +93,10 @@ fn dimension_disagreeing_with_caps_names_the_key() {
         let mut w = Weights::random(4);
         set(&mut w.config);
         let e = load_err(&w, key);
-        assert!(e.contains(&format!("`{key}`")) && e.contains("caps"), "{key}: {e}");
+        assert!(
+            e.contains(&format!("`{key}`")) && e.contains("caps"),
+            "{key}: {e}"
+        );
     }
     let mut w = Weights::random(4);
     w.config.version = 2;
@@ -83,7 +106,14 @@ fn dimension_disagreeing_with_caps_names_the_key() {
 #[test]
 fn from_weights_checks_too() {
     let mut w = Weights::random(4);
-    w.tensors.get_mut("dec.int.attn.k.weight").unwrap().data.pop();
+    w.tensors
+        .get_mut("dec.int.attn.k.weight")
+        .unwrap()
+        .data
+        .pop();
     let e = Model::from_weights(&w).unwrap_err();
-    assert!(matches!(&e, LoadError::Shape { name, .. } if name == "dec.int.attn.k.weight"), "{e}");
+    assert!(
+        matches!(&e, LoadError::Shape { name, .. } if name == "dec.int.attn.k.weight"),
+        "{e}"
+    );
 }

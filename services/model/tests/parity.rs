@@ -20,7 +20,15 @@ fn check(model: &Model, fixture: &Path) -> Vec<(&'static str, f32)> {
     let mut feats = Box::new([0.0f32; SNAPSHOT_FEATURES]);
     let mut mpp = Decoded::boxed();
     let mut cmp = Decoded::boxed();
-    let names = ["features", "mpp_loc", "mpp_scale", "mpp_logits", "cmp_loc", "cmp_scale", "cmp_logits"];
+    let names = [
+        "features",
+        "mpp_loc",
+        "mpp_scale",
+        "mpp_logits",
+        "cmp_loc",
+        "cmp_scale",
+        "cmp_logits",
+    ];
     let mut worst = vec![0.0f32; names.len()];
     for (f, input) in fx.inputs.iter().enumerate() {
         model.backbone(input, &mut ws, &mut feats);
@@ -29,15 +37,54 @@ fn check(model: &Model, fixture: &Path) -> Vec<(&'static str, f32)> {
         model.decode_cmp(input, &feats, &fx.rollout(f), &mut ws, &mut cmp);
         let per_traj = MODES * HORIZON * 2;
         let errs = [
-            max_abs_valid(input, &feats[..], fx.sample("features", f), (MODES + 1) * HIDDEN),
-            max_abs_valid(input, bytemuck::cast_slice(&mpp.loc), fx.sample("mpp_loc", f), per_traj),
-            max_abs_valid(input, bytemuck::cast_slice(&mpp.scale), fx.sample("mpp_scale", f), per_traj),
-            max_abs_valid(input, bytemuck::cast_slice(&mpp.logits), fx.sample("mpp_logits", f), MODES),
-            max_abs_valid(input, bytemuck::cast_slice(&cmp.loc), fx.sample("cmp_loc", f), per_traj),
-            max_abs_valid(input, bytemuck::cast_slice(&cmp.scale), fx.sample("cmp_scale", f), per_traj),
-            max_abs_valid(input, bytemuck::cast_slice(&cmp.logits), fx.sample("cmp_logits", f), MODES),
+            max_abs_valid(
+                input,
+                &feats[..],
+                fx.sample("features", f),
+                (MODES + 1) * HIDDEN,
+            ),
+            max_abs_valid(
+                input,
+                bytemuck::cast_slice(&mpp.loc),
+                fx.sample("mpp_loc", f),
+                per_traj,
+            ),
+            max_abs_valid(
+                input,
+                bytemuck::cast_slice(&mpp.scale),
+                fx.sample("mpp_scale", f),
+                per_traj,
+            ),
+            max_abs_valid(
+                input,
+                bytemuck::cast_slice(&mpp.logits),
+                fx.sample("mpp_logits", f),
+                MODES,
+            ),
+            max_abs_valid(
+                input,
+                bytemuck::cast_slice(&cmp.loc),
+                fx.sample("cmp_loc", f),
+                per_traj,
+            ),
+            max_abs_valid(
+                input,
+                bytemuck::cast_slice(&cmp.scale),
+                fx.sample("cmp_scale", f),
+                per_traj,
+            ),
+            max_abs_valid(
+                input,
+                bytemuck::cast_slice(&cmp.logits),
+                fx.sample("cmp_logits", f),
+                MODES,
+            ),
         ];
-        println!("sample {f} ({} agents): {:?}", input.num_agents, names.iter().zip(errs).collect::<Vec<_>>());
+        println!(
+            "sample {f} ({} agents): {:?}",
+            input.num_agents,
+            names.iter().zip(errs).collect::<Vec<_>>()
+        );
         for (w, e) in worst.iter_mut().zip(errs) {
             *w = w.max(e);
         }
@@ -67,11 +114,17 @@ fn parity_random_weights() {
 /// (e.g. a training run's export before it is shipped).
 #[test]
 fn parity_trained_weights() {
-    let fixture = std::env::var_os("VIGIL_PARITY_FIXTURE")
-        .map_or_else(|| crate_path("tests/fixtures/parity.safetensors"), Into::into);
+    let fixture = std::env::var_os("VIGIL_PARITY_FIXTURE").map_or_else(
+        || crate_path("tests/fixtures/parity.safetensors"),
+        Into::into,
+    );
     let dir = std::env::var_os("VIGIL_PARITY_MODEL").map_or_else(config_model_dir, Into::into);
     if !fixture.exists() || !dir.join("model.safetensors").exists() {
-        println!("SKIP: no trained checkpoint fixture yet ({} / {})", fixture.display(), dir.display());
+        println!(
+            "SKIP: no trained checkpoint fixture yet ({} / {})",
+            fixture.display(),
+            dir.display()
+        );
         return;
     }
     let model = Model::load(&dir).unwrap_or_else(|e| panic!("{}: {e}", dir.display()));

@@ -14,10 +14,10 @@ use vigil_interfaces::config::Config;
 use vigil_interfaces::*;
 use vigil_model::Decoded;
 use vigil_model::predict::{most_confident, to_ego_frame, to_scene};
+use vigil_safety::Footprint;
 use vigil_safety::drivable::footprint_outside;
 use vigil_safety::kinematics::sample_at;
 use vigil_safety::ttc::{NEVER, Track, first_conflict, first_overlap, headings};
-use vigil_safety::Footprint;
 
 /// First step of the plan judged for drivable area.
 const OFFROAD_FROM: usize = 5;
@@ -72,8 +72,21 @@ impl Checker {
     }
 
     /// Judge the rolled-out plan against the decoded SV predictions; fill `v`.
-    pub fn check(&mut self, scene: &SceneInput, input: &ModelInput, d: &Decoded, traj: &Trajectory, now_ns: i64, v: &mut SafetyVerdict) {
-        let ego = Track { xy: &self.ego_xy[..], yaw: &self.ego_yaw[..], length: scene.ego.length, width: scene.ego.width };
+    pub fn check(
+        &mut self,
+        scene: &SceneInput,
+        input: &ModelInput,
+        d: &Decoded,
+        traj: &Trajectory,
+        now_ns: i64,
+        v: &mut SafetyVerdict,
+    ) {
+        let ego = Track {
+            xy: &self.ego_xy[..],
+            yaw: &self.ego_yaw[..],
+            length: scene.ego.length,
+            width: scene.ego.width,
+        };
         let mut flags = 0u8;
         let mut collision = NEVER;
         let mut conflict = -1;
@@ -83,7 +96,12 @@ impl Checker {
             let k = most_confident(d, i);
             to_scene(input, d, i, k, &mut self.sv_xy);
             headings(&self.sv_xy[..], input.agent_yaw[i], &mut self.sv_yaw[..]);
-            let sv = Track { xy: &self.sv_xy[..], yaw: &self.sv_yaw[..], length: input.agent_attr[i][0], width: input.agent_attr[i][1] };
+            let sv = Track {
+                xy: &self.sv_xy[..],
+                yaw: &self.sv_yaw[..],
+                length: input.agent_attr[i][0],
+                width: input.agent_attr[i][1],
+            };
             if let Some(step) = first_conflict(&ego, &sv, self.horizon, 0.0) {
                 let t = step as f32 * DT;
                 if t < collision {
@@ -109,7 +127,12 @@ impl Checker {
         for o in scene.obstacles() {
             self.obs_xy.fill([o.x, o.y]);
             self.obs_yaw.fill(o.yaw);
-            let ob = Track { xy: &self.obs_xy[..], yaw: &self.obs_yaw[..], length: o.length, width: o.width };
+            let ob = Track {
+                xy: &self.obs_xy[..],
+                yaw: &self.obs_yaw[..],
+                length: o.length,
+                width: o.width,
+            };
             if let Some(step) = first_overlap(&ego, &ob, self.horizon, 0.0) {
                 flags |= danger::OBSTACLE;
                 collision = collision.min(step as f32 * DT);
@@ -118,7 +141,12 @@ impl Checker {
         let lanes = scene.lane_points();
         if !lanes.is_empty() {
             for t in OFFROAD_FROM..self.horizon {
-                let fp = Footprint::new(Vec2::from(self.ego_xy[t]), self.ego_yaw[t], scene.ego.length, scene.ego.width);
+                let fp = Footprint::new(
+                    Vec2::from(self.ego_xy[t]),
+                    self.ego_yaw[t],
+                    scene.ego.length,
+                    scene.ego.width,
+                );
                 if footprint_outside(lanes, &fp.corners()) > self.offroad_margin {
                     flags |= danger::OFFROAD;
                     break;
@@ -130,7 +158,11 @@ impl Checker {
             flags |= danger::SHORT;
         }
         v.flags = flags;
-        v.status = if flags != 0 { VerdictStatus::Danger } else { VerdictStatus::Safe } as u8;
+        v.status = if flags != 0 {
+            VerdictStatus::Danger
+        } else {
+            VerdictStatus::Safe
+        } as u8;
         v.conflict_agent = conflict;
         v.collision_time = collision;
         v.min_ttc = collision;

@@ -32,8 +32,10 @@ pub enum MonitorError {
 
 /// Run the monitor until `shutdown`.
 pub fn run(cfg: &Config, shutdown: &Shutdown) -> Result<(), MonitorError> {
-    let model = Model::load(&cfg.model.path)
-        .map_err(|source| MonitorError::Model { path: cfg.model.path.display().to_string(), source })?;
+    let model = Model::load(&cfg.model.path).map_err(|source| MonitorError::Model {
+        path: cfg.model.path.display().to_string(),
+        source,
+    })?;
     let mut ws = Workspace::new(&model);
     let mut decoded: Box<Decoded> = boxed_zeroed();
     let mut checker = Checker::new(cfg);
@@ -53,7 +55,9 @@ pub fn run(cfg: &Config, shutdown: &Shutdown) -> Result<(), MonitorError> {
     while !shutdown.requested() {
         beat.beat.faults_active = faults.active_mask();
         beat.tick()?;
-        let Some(snap) = snapshots.receive_timeout(beat.due_in())? else { continue };
+        let Some(snap) = snapshots.receive_timeout(beat.due_in())? else {
+            continue;
+        };
         let mut header = *snap.user_header();
         header.stamp(Stage::MonitorIn);
         // The trajectory published for the previous tick is the one the vehicle now tracks.
@@ -90,10 +94,25 @@ pub fn run(cfg: &Config, shutdown: &Shutdown) -> Result<(), MonitorError> {
             v.plan_id = active.plan_id;
             checker.rollout(&s.input, &active.trajectory, header.scene_time_ns);
             match cfg.monitor.prediction {
-                MonitorPrediction::Cmp => model.decode_cmp(&s.input, &s.features, checker.ego_rollout(), &mut ws, &mut decoded),
-                MonitorPrediction::Mpp => model.decode_mpp(&s.input, &s.features, &mut ws, &mut decoded),
+                MonitorPrediction::Cmp => model.decode_cmp(
+                    &s.input,
+                    &s.features,
+                    checker.ego_rollout(),
+                    &mut ws,
+                    &mut decoded,
+                ),
+                MonitorPrediction::Mpp => {
+                    model.decode_mpp(&s.input, &s.features, &mut ws, &mut decoded)
+                }
             }
-            checker.check(&s.scene, &s.input, &decoded, &active.trajectory, header.scene_time_ns, v);
+            checker.check(
+                &s.scene,
+                &s.input,
+                &decoded,
+                &active.trajectory,
+                header.scene_time_ns,
+                v,
+            );
         }
         drop(snap);
         if fault == OutputFault::Corrupt {

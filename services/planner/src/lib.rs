@@ -31,8 +31,10 @@ pub enum PlannerError {
 
 /// Run the planner until `shutdown`.
 pub fn run(cfg: &Config, shutdown: &Shutdown) -> Result<(), PlannerError> {
-    let model = Model::load(&cfg.model.path)
-        .map_err(|source| PlannerError::Model { path: cfg.model.path.display().to_string(), source })?;
+    let model = Model::load(&cfg.model.path).map_err(|source| PlannerError::Model {
+        path: cfg.model.path.display().to_string(),
+        source,
+    })?;
     let mut ws = Workspace::new(&model);
     let mut decoded: Box<Decoded> = boxed_zeroed();
     let mut selector = Selector::new(cfg);
@@ -56,14 +58,19 @@ pub fn run(cfg: &Config, shutdown: &Shutdown) -> Result<(), PlannerError> {
         if let Some(s) = snapshots.latest()? {
             held = Some(s);
         }
-        let Some(req) = requests.receive_timeout(beat.due_in())? else { continue };
+        let Some(req) = requests.receive_timeout(beat.due_in())? else {
+            continue;
+        };
         let mut header = *req.user_header();
         header.stamp(Stage::PlannerIn);
         let request = *req.payload();
         drop(req);
         // The snapshot may still be on its way; wait for it up to the plan deadline.
         let deadline = Instant::now() + Duration::from_millis(cfg.deadline.plan_ms);
-        while held.as_ref().is_none_or(|s| s.user_header().seq < request.snapshot_seq) {
+        while held
+            .as_ref()
+            .is_none_or(|s| s.user_header().seq < request.snapshot_seq)
+        {
             match snapshots.receive_until(deadline)? {
                 Some(s) => held = Some(s),
                 None => break,
@@ -80,17 +87,30 @@ pub fn run(cfg: &Config, shutdown: &Shutdown) -> Result<(), PlannerError> {
         plan.request_id = request.request_id;
         plan.snapshot_seq = request.snapshot_seq;
         plan.reason = request.reason;
-        match held.as_ref().filter(|s| s.user_header().seq == request.snapshot_seq) {
+        match held
+            .as_ref()
+            .filter(|s| s.user_header().seq == request.snapshot_seq)
+        {
             Some(snap) => {
                 let snap = snap.payload();
                 model.decode_mpp(&snap.input, &snap.features, &mut ws, &mut decoded);
-                selector.select(&snap.scene, &snap.input, &decoded, header.scene_time_ns, plan);
+                selector.select(
+                    &snap.scene,
+                    &snap.input,
+                    &decoded,
+                    header.scene_time_ns,
+                    plan,
+                );
                 plan.status = PlanStatus::Ok as u8;
             }
             None => {
                 plan.status = PlanStatus::StaleSnapshot as u8;
                 beat.beat.rejected += 1;
-                tracing::warn!(want = request.snapshot_seq, have = held.as_ref().map(|s| s.user_header().seq), "no snapshot for the request");
+                tracing::warn!(
+                    want = request.snapshot_seq,
+                    have = held.as_ref().map(|s| s.user_header().seq),
+                    "no snapshot for the request"
+                );
             }
         }
         if fault == OutputFault::Corrupt {

@@ -1,10 +1,10 @@
 //! Trajectory selection: TTC-penalised confidence over the ego's K modes.
 
 use vigil_interfaces::config::Config;
+use vigil_interfaces::config::LimitsConfig;
 use vigil_interfaces::*;
 use vigil_model::Decoded;
 use vigil_model::predict::{most_confident, to_scene};
-use vigil_interfaces::config::LimitsConfig;
 use vigil_safety::shape::Shaper;
 use vigil_safety::ttc::{NEVER, Track, first_conflict, headings};
 
@@ -39,7 +39,14 @@ impl Selector {
 
     /// Fill `plan` (trajectory, candidates, confidences, scores, TTCs, predictions) from the
     /// decoded joint prediction of `input`. `t0_ns` is the snapshot's scene time.
-    pub fn select(&mut self, scene: &SceneInput, input: &ModelInput, d: &Decoded, t0_ns: i64, plan: &mut Plan) {
+    pub fn select(
+        &mut self,
+        scene: &SceneInput,
+        input: &ModelInput,
+        d: &Decoded,
+        t0_ns: i64,
+        plan: &mut Plan,
+    ) {
         let n = input.num_agents as usize;
         // Ego candidates and SV predictions in the scene frame; step 0 is "now".
         for k in 0..MODES {
@@ -67,10 +74,20 @@ impl Selector {
         let (ego_len, ego_wid) = (scene.ego.length, scene.ego.width);
         let mut best = 0;
         for k in 0..MODES {
-            let ego = Track { xy: &self.ego_xy[k], yaw: &self.ego_yaw[k], length: ego_len, width: ego_wid };
+            let ego = Track {
+                xy: &self.ego_xy[k],
+                yaw: &self.ego_yaw[k],
+                length: ego_len,
+                width: ego_wid,
+            };
             let mut min_ttc = NEVER;
             for i in 1..n {
-                let sv = Track { xy: &self.sv_xy[i], yaw: &self.sv_yaw[i], length: input.agent_attr[i][0], width: input.agent_attr[i][1] };
+                let sv = Track {
+                    xy: &self.sv_xy[i],
+                    yaw: &self.sv_yaw[i],
+                    length: input.agent_attr[i][0],
+                    width: input.agent_attr[i][1],
+                };
                 if let Some(step) = first_conflict(&ego, &sv, self.steps, 0.0) {
                     min_ttc = min_ttc.min(step as f32 * DT);
                 }
@@ -87,7 +104,12 @@ impl Selector {
         let speed = (ego.vx * ego.vx + ego.vy * ego.vy).sqrt();
         plan.trajectory.t0_ns = t0_ns;
         // The selected mode made drivable (see `vigil_safety::shape`); the candidates stay raw.
-        plan.trajectory.num_points =
-            self.shaper.shape(&self.ego_xy[best], ego.yaw, speed, &self.limits, &mut plan.trajectory.points) as u32;
+        plan.trajectory.num_points = self.shaper.shape(
+            &self.ego_xy[best],
+            ego.yaw,
+            speed,
+            &self.limits,
+            &mut plan.trajectory.points,
+        ) as u32;
     }
 }

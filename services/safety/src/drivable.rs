@@ -14,13 +14,19 @@ pub fn outside_distance(lanes: &[LanePoint], p: Vec2) -> f32 {
             continue;
         }
         let pa = Vec2::new(a.x, a.y);
-        let seg_end = a.flags & lane_flags::LANE_END == 0 && j + 1 < lanes.len() && lanes[j + 1].lane_id == a.lane_id;
+        let seg_end = a.flags & lane_flags::LANE_END == 0
+            && j + 1 < lanes.len()
+            && lanes[j + 1].lane_id == a.lane_id;
         let d = if seg_end {
             let b = &lanes[j + 1];
             let pb = Vec2::new(b.x, b.y);
             let ab = pb - pa;
             let len2 = ab.length_squared();
-            let u = if len2 > 0.0 { ((p - pa).dot(ab) / len2).clamp(0.0, 1.0) } else { 0.0 };
+            let u = if len2 > 0.0 {
+                ((p - pa).dot(ab) / len2).clamp(0.0, 1.0)
+            } else {
+                0.0
+            };
             let hw = a.half_width + (b.half_width - a.half_width) * u;
             (p - (pa + ab * u)).length() - hw
         } else {
@@ -38,7 +44,10 @@ pub fn outside_distance(lanes: &[LanePoint], p: Vec2) -> f32 {
 
 /// Largest distance outside the drivable area over the corners of a footprint.
 pub fn footprint_outside(lanes: &[LanePoint], corners: &[Vec2; 4]) -> f32 {
-    corners.iter().map(|&c| outside_distance(lanes, c)).fold(f32::NEG_INFINITY, f32::max)
+    corners
+        .iter()
+        .map(|&c| outside_distance(lanes, c))
+        .fold(f32::NEG_INFINITY, f32::max)
 }
 
 #[cfg(test)]

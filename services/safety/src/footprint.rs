@@ -14,7 +14,12 @@ pub struct Footprint {
 impl Footprint {
     /// A footprint of `length` × `width` centred at `center` with heading `yaw`.
     pub fn new(center: Vec2, yaw: f32, length: f32, width: f32) -> Self {
-        Self { center, yaw, half_length: 0.5 * length, half_width: 0.5 * width }
+        Self {
+            center,
+            yaw,
+            half_length: 0.5 * length,
+            half_width: 0.5 * width,
+        }
     }
 
     /// The same box grown by `margin` on every side.
@@ -36,7 +41,12 @@ impl Footprint {
         let (f, l) = self.axes();
         let a = f * self.half_length;
         let b = l * self.half_width;
-        [self.center + a + b, self.center - a + b, self.center - a - b, self.center + a - b]
+        [
+            self.center + a + b,
+            self.center - a + b,
+            self.center - a - b,
+            self.center + a - b,
+        ]
     }
 
     /// Radius of the circle that contains the box (for cheap rejection).

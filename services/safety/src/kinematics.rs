@@ -48,14 +48,34 @@ pub fn from_positions(xy: &[[f32; 2]], yaw0: f32, v0: f32, out: &mut [TrajPoint]
     for i in 0..n {
         let x = smooth_at(n, i, |j| xy[j][0]);
         let y = smooth_at(n, i, |j| xy[j][1]);
-        out[i] = TrajPoint { t: i as f32 * DT, x, y, yaw: 0.0, v: 0.0, a: 0.0, kappa: 0.0 };
+        out[i] = TrajPoint {
+            t: i as f32 * DT,
+            x,
+            y,
+            yaw: 0.0,
+            v: 0.0,
+            a: 0.0,
+            kappa: 0.0,
+        };
     }
     // Raw speed and heading; speed goes into `a` temporarily, smoothed into `v` below.
     let mut yaw = yaw0;
     for i in 0..n {
-        let (a, b) = if n == 1 { (0, 0) } else if i == 0 { (0, 1) } else if i + 1 == n { (i - 1, i) } else { (i - 1, i + 1) };
+        let (a, b) = if n == 1 {
+            (0, 0)
+        } else if i == 0 {
+            (0, 1)
+        } else if i + 1 == n {
+            (i - 1, i)
+        } else {
+            (i - 1, i + 1)
+        };
         let dt = (b - a) as f32 * DT;
-        let d = if dt > 0.0 { Vec2::new(out[b].x - out[a].x, out[b].y - out[a].y) / dt } else { Vec2::ZERO };
+        let d = if dt > 0.0 {
+            Vec2::new(out[b].x - out[a].x, out[b].y - out[a].y) / dt
+        } else {
+            Vec2::ZERO
+        };
         let v = d.length();
         if v > STANDSTILL {
             yaw = d.y.atan2(d.x);
@@ -64,16 +84,32 @@ pub fn from_positions(xy: &[[f32; 2]], yaw0: f32, v0: f32, out: &mut [TrajPoint]
         out[i].a = if i == 0 { v0.max(0.0) } else { v };
     }
     for i in 0..n {
-        out[i].v = if i == 0 { out[0].a } else { smooth_at(n, i, |j| out[j].a) };
+        out[i].v = if i == 0 {
+            out[0].a
+        } else {
+            smooth_at(n, i, |j| out[j].a)
+        };
     }
     // Acceleration and curvature (raw curvature parked in `a`'s place is avoided: use t).
     for i in 0..n {
-        let (a, b) = if n == 1 { (0, 0) } else if i == 0 { (0, 1) } else if i + 1 == n { (i - 1, i) } else { (i - 1, i + 1) };
+        let (a, b) = if n == 1 {
+            (0, 0)
+        } else if i == 0 {
+            (0, 1)
+        } else if i + 1 == n {
+            (i - 1, i)
+        } else {
+            (i - 1, i + 1)
+        };
         let dt = (b - a) as f32 * DT;
         if dt > 0.0 {
             out[i].a = (out[b].v - out[a].v) / dt;
             let ds = 0.5 * (out[a].v + out[b].v) * dt;
-            out[i].kappa = if ds > 0.05 { wrap(out[b].yaw - out[a].yaw) / ds } else { 0.0 };
+            out[i].kappa = if ds > 0.05 {
+                wrap(out[b].yaw - out[a].yaw) / ds
+            } else {
+                0.0
+            };
         } else {
             out[i].a = 0.0;
             out[i].kappa = 0.0;
@@ -159,14 +195,22 @@ pub fn along_path(pts: &[TrajPoint], s: &[f32], s_query: f32) -> (Vec2, f32) {
     let (mut lo, mut hi) = (0usize, last);
     while hi - lo > 1 {
         let mid = (lo + hi) / 2;
-        if s[mid] <= s_query { lo = mid } else { hi = mid }
+        if s[mid] <= s_query {
+            lo = mid
+        } else {
+            hi = mid
+        }
     }
     let span = (s[hi] - s[lo]).max(1e-6);
     let u = (s_query - s[lo]) / span;
     let a = &pts[lo];
     let b = &pts[hi];
     let pos = Vec2::new(a.x + (b.x - a.x) * u, a.y + (b.y - a.y) * u);
-    let yaw = if span > 1e-3 { (b.y - a.y).atan2(b.x - a.x) } else { a.yaw };
+    let yaw = if span > 1e-3 {
+        (b.y - a.y).atan2(b.x - a.x)
+    } else {
+        a.yaw
+    };
     (pos, yaw)
 }
 
@@ -188,10 +232,12 @@ mod tests {
     #[test]
     fn circle_has_its_curvature() {
         let r = 20.0f32;
-        let xy: Vec<[f32; 2]> = (0..30).map(|i| {
-            let th = i as f32 * 0.05; // 1 m per step at r = 20 → 10 m/s
-            [r * th.sin(), r * (1.0 - th.cos())]
-        }).collect();
+        let xy: Vec<[f32; 2]> = (0..30)
+            .map(|i| {
+                let th = i as f32 * 0.05; // 1 m per step at r = 20 → 10 m/s
+                [r * th.sin(), r * (1.0 - th.cos())]
+            })
+            .collect();
         let mut out = [TrajPoint::default(); 30];
         from_positions(&xy, 0.0, 10.0, &mut out);
         for p in &out[5..25] {
@@ -203,7 +249,12 @@ mod tests {
     fn wrap_and_path() {
         assert!((wrap(3.0 * core::f32::consts::PI).abs() - core::f32::consts::PI).abs() < 1e-5);
         assert!((wrap(-0.5) + 0.5).abs() < 1e-6);
-        let pts: Vec<TrajPoint> = (0..3).map(|i| TrajPoint { x: i as f32 * 2.0, ..Default::default() }).collect();
+        let pts: Vec<TrajPoint> = (0..3)
+            .map(|i| TrajPoint {
+                x: i as f32 * 2.0,
+                ..Default::default()
+            })
+            .collect();
         let mut s = [0.0; 3];
         assert_eq!(arc_lengths(&pts, &mut s), 4.0);
         assert_eq!(along_path(&pts, &s, 3.0).0, Vec2::new(3.0, 0.0));

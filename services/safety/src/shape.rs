@@ -64,7 +64,14 @@ impl Default for Shaper {
 impl Shaper {
     /// Shape `xy` (points every `DT` from now; `xy[0]` is where the vehicle is) into `out`,
     /// starting at heading `yaw0` and speed `v0`. Returns the number of points written.
-    pub fn shape(&mut self, xy: &[[f32; 2]], yaw0: f32, v0: f32, limits: &LimitsConfig, out: &mut [TrajPoint]) -> usize {
+    pub fn shape(
+        &mut self,
+        xy: &[[f32; 2]],
+        yaw0: f32,
+        v0: f32,
+        limits: &LimitsConfig,
+        out: &mut [TrajPoint],
+    ) -> usize {
         let n = xy.len().min(out.len()).min(TRAJ_POINTS);
         if n == 0 {
             return 0;
@@ -111,7 +118,11 @@ impl Shaper {
                     let len = d.length();
                     ((q - self.raw[j]).dot(d) / len.max(1e-6)).clamp(0.0, len)
                 } else {
-                    let d = if m > 1 { (self.raw[m - 1] - self.raw[m - 2]).normalize_or_zero() } else { Vec2::from_angle(yaw0) };
+                    let d = if m > 1 {
+                        (self.raw[m - 1] - self.raw[m - 2]).normalize_or_zero()
+                    } else {
+                        Vec2::from_angle(yaw0)
+                    };
                     (q - self.raw[j]).dot(d).max(0.0)
                 };
                 last = (acc + along).max(last);
@@ -154,15 +165,31 @@ impl Shaper {
             prev_len = len;
         }
         let path_len = acc;
-        let scale = if raw_len > 1e-6 { path_len / raw_len } else { 1.0 };
+        let scale = if raw_len > 1e-6 {
+            path_len / raw_len
+        } else {
+            1.0
+        };
 
         // 2. Speed from progress, then the limits.
         for i in 0..n {
             self.s[i] *= scale;
         }
         for i in 0..n {
-            let (a, b) = if n == 1 { (0, 0) } else if i == 0 { (0, 1) } else if i + 1 == n { (i - 1, i) } else { (i - 1, i + 1) };
-            self.v[i] = if b > a { (self.s[b] - self.s[a]) / ((b - a) as f32 * DT) } else { 0.0 };
+            let (a, b) = if n == 1 {
+                (0, 0)
+            } else if i == 0 {
+                (0, 1)
+            } else if i + 1 == n {
+                (i - 1, i)
+            } else {
+                (i - 1, i + 1)
+            };
+            self.v[i] = if b > a {
+                (self.s[b] - self.s[a]) / ((b - a) as f32 * DT)
+            } else {
+                0.0
+            };
         }
         self.v[0] = v0.max(0.0);
         if n > 2 {
@@ -171,7 +198,11 @@ impl Shaper {
         }
         for i in 1..n {
             let k = self.kappa_at(m, self.s[i]).abs();
-            let cap = if k > 1e-4 { (lat_max / k).sqrt() } else { f32::INFINITY };
+            let cap = if k > 1e-4 {
+                (lat_max / k).sqrt()
+            } else {
+                f32::INFINITY
+            };
             self.v[i] = self.v[i].clamp(0.0, cap.min(v_max));
         }
         for i in 1..n {
@@ -203,7 +234,11 @@ impl Shaper {
         let mut a_prev = 0.0;
         for i in 0..n - 1 {
             let want = ((self.w[i + 1] - self.v[i]) / DT).clamp(-d_max, a_max);
-            let a = if i == 0 { want } else { want.clamp(a_prev - jd, a_prev + jd) };
+            let a = if i == 0 {
+                want
+            } else {
+                want.clamp(a_prev - jd, a_prev + jd)
+            };
             let a = a.max(-self.v[i] / DT);
             self.v[i + 1] = self.v[i] + a * DT;
             a_prev = a;
@@ -222,9 +257,23 @@ impl Shaper {
                 }
                 s += ds;
             }
-            let a = if i + 1 < n { (self.v[i + 1] - self.v[i]) / DT } else if i > 0 { out[i - 1].a } else { 0.0 };
+            let a = if i + 1 < n {
+                (self.v[i + 1] - self.v[i]) / DT
+            } else if i > 0 {
+                out[i - 1].a
+            } else {
+                0.0
+            };
             let yaw = wrap(self.heading_at(m, s));
-            out[i] = TrajPoint { t: i as f32 * DT, x: pos.x, y: pos.y, yaw, v: self.v[i], a, kappa: self.kappa_at(m, s) };
+            out[i] = TrajPoint {
+                t: i as f32 * DT,
+                x: pos.x,
+                y: pos.y,
+                yaw,
+                v: self.v[i],
+                a,
+                kappa: self.kappa_at(m, s),
+            };
         }
         n
     }
@@ -255,7 +304,10 @@ impl Shaper {
     /// Curvature at arc length `s`.
     fn kappa_at(&self, m: usize, s: f32) -> f32 {
         match self.interval(m, s) {
-            Some(k) => (self.knot_psi[k + 1] - self.knot_psi[k]) / (self.knot_s[k + 1] - self.knot_s[k]).max(1e-6),
+            Some(k) => {
+                (self.knot_psi[k + 1] - self.knot_psi[k])
+                    / (self.knot_s[k + 1] - self.knot_s[k]).max(1e-6)
+            }
             None => 0.0,
         }
     }
@@ -275,7 +327,10 @@ mod tests {
     /// Deterministic jitter of a few centimetres.
     fn jitter(i: usize) -> Vec2 {
         let h = (i as u32).wrapping_mul(2654435761);
-        Vec2::new(((h >> 8) % 100) as f32 / 100.0 - 0.5, ((h >> 16) % 100) as f32 / 100.0 - 0.5) * 0.06
+        Vec2::new(
+            ((h >> 8) % 100) as f32 / 100.0 - 0.5,
+            ((h >> 16) % 100) as f32 / 100.0 - 0.5,
+        ) * 0.06
     }
 
     fn check(xy: &[[f32; 2]], v0: f32) -> Vec<TrajPoint> {
@@ -285,20 +340,35 @@ mod tests {
         let mut t: vigil_interfaces::Trajectory = bytemuck::Zeroable::zeroed();
         t.num_points = n as u32;
         // What the supervisor does: re-derive kinematics from the positions, then validate.
-        from_positions(&out.iter().take(n).map(|p| [p.x, p.y]).collect::<Vec<_>>(), 0.0, v0, &mut t.points);
-        validate_trajectory(&t, Vec2::new(xy[0][0], xy[0][1]), &limits()).expect("shaped trajectory is valid");
+        from_positions(
+            &out.iter().take(n).map(|p| [p.x, p.y]).collect::<Vec<_>>(),
+            0.0,
+            v0,
+            &mut t.points,
+        );
+        validate_trajectory(&t, Vec2::new(xy[0][0], xy[0][1]), &limits())
+            .expect("shaped trajectory is valid");
         out[..n].to_vec()
     }
 
     #[test]
     fn jitter_at_a_crawl_is_not_curvature() {
         // 0.5 m/s with 3 cm jitter: raw differences give curvature in the whole numbers.
-        let xy: Vec<[f32; 2]> = (0..TRAJ_POINTS).map(|i| (Vec2::new(i as f32 * 0.05, 0.0) + jitter(i)).to_array()).collect();
+        let xy: Vec<[f32; 2]> = (0..TRAJ_POINTS)
+            .map(|i| (Vec2::new(i as f32 * 0.05, 0.0) + jitter(i)).to_array())
+            .collect();
         let mut raw = [TrajPoint::default(); TRAJ_POINTS];
         from_positions(&xy, 0.0, 0.5, &mut raw);
-        assert!(raw.iter().any(|p| p.kappa.abs() > 0.35), "the case must be one the validator refuses unshaped");
+        assert!(
+            raw.iter().any(|p| p.kappa.abs() > 0.35),
+            "the case must be one the validator refuses unshaped"
+        );
         let out = check(&xy, 0.5);
-        assert!((out[TRAJ_POINTS - 1].x - 4.0).abs() < 0.5, "progress kept: {}", out[TRAJ_POINTS - 1].x);
+        assert!(
+            (out[TRAJ_POINTS - 1].x - 4.0).abs() < 0.5,
+            "progress kept: {}",
+            out[TRAJ_POINTS - 1].x
+        );
     }
 
     #[test]
@@ -319,8 +389,12 @@ mod tests {
     #[test]
     fn a_turn_keeps_its_path() {
         // Quarter circle of radius 15 m at 5 m/s.
-        let xy: Vec<[f32; 2]> =
-            (0..TRAJ_POINTS).map(|i| { let th = (i as f32 * DT * 5.0 / 15.0).min(1.5); [15.0 * th.sin(), 15.0 * (1.0 - th.cos())] }).collect();
+        let xy: Vec<[f32; 2]> = (0..TRAJ_POINTS)
+            .map(|i| {
+                let th = (i as f32 * DT * 5.0 / 15.0).min(1.5);
+                [15.0 * th.sin(), 15.0 * (1.0 - th.cos())]
+            })
+            .collect();
         let out = check(&xy, 5.0);
         for p in &out[..40] {
             let r = Vec2::new(p.x, p.y - 15.0).length();
@@ -332,6 +406,8 @@ mod tests {
     fn standing_still_stays() {
         let xy: Vec<[f32; 2]> = (0..TRAJ_POINTS).map(|i| jitter(i).to_array()).collect();
         let out = check(&xy, 0.0);
-        for p in &out { assert!(Vec2::new(p.x, p.y).length() < 0.2 && p.v < 0.2, "{p:?}"); }
+        for p in &out {
+            assert!(Vec2::new(p.x, p.y).length() < 0.2 && p.v < 0.2, "{p:?}");
+        }
     }
 }

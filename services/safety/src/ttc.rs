@@ -43,13 +43,18 @@ pub struct Track<'a> {
 impl Track<'_> {
     #[inline]
     fn at(&self, k: usize, margin: f32) -> Footprint {
-        Footprint::new(Vec2::from(self.xy[k]), self.yaw[k], self.length, self.width).inflated(margin)
+        Footprint::new(Vec2::from(self.xy[k]), self.yaw[k], self.length, self.width)
+            .inflated(margin)
     }
 }
 
 /// The first step `k < steps` at which `a` and `b` overlap (with `margin` added to both boxes).
 pub fn first_overlap(a: &Track<'_>, b: &Track<'_>, steps: usize, margin: f32) -> Option<usize> {
-    let n = steps.min(a.xy.len()).min(b.xy.len()).min(a.yaw.len()).min(b.yaw.len());
+    let n = steps
+        .min(a.xy.len())
+        .min(b.xy.len())
+        .min(a.yaw.len())
+        .min(b.yaw.len());
     (0..n).find(|&k| a.at(k, margin).overlaps(&b.at(k, margin)))
 }
 
@@ -80,8 +85,18 @@ mod tests {
         constant_velocity(Vec2::new(50.0, 0.0), Vec2::new(-10.0, 0.0), &mut agt);
         let yaw_e = [0.0f32; 40];
         let yaw_a = [core::f32::consts::PI; 40];
-        let a = Track { xy: &ego, yaw: &yaw_e, length: 4.5, width: 1.8 };
-        let b = Track { xy: &agt, yaw: &yaw_a, length: 4.5, width: 1.8 };
+        let a = Track {
+            xy: &ego,
+            yaw: &yaw_e,
+            length: 4.5,
+            width: 1.8,
+        };
+        let b = Track {
+            xy: &agt,
+            yaw: &yaw_a,
+            length: 4.5,
+            width: 1.8,
+        };
         assert!((time_to_collision(&a, &b, 40, 0.0) - 2.3).abs() < 1e-4);
         assert_eq!(time_to_collision(&a, &b, 20, 0.0), NEVER);
     }
@@ -93,8 +108,18 @@ mod tests {
         constant_velocity(Vec2::ZERO, Vec2::new(10.0, 0.0), &mut ego);
         constant_velocity(Vec2::new(0.0, 3.5), Vec2::new(12.0, 0.0), &mut agt);
         let yaw = [0.0f32; 30];
-        let a = Track { xy: &ego, yaw: &yaw, length: 4.8, width: 1.9 };
-        let b = Track { xy: &agt, yaw: &yaw, length: 4.8, width: 1.9 };
+        let a = Track {
+            xy: &ego,
+            yaw: &yaw,
+            length: 4.8,
+            width: 1.9,
+        };
+        let b = Track {
+            xy: &agt,
+            yaw: &yaw,
+            length: 4.8,
+            width: 1.9,
+        };
         assert_eq!(first_overlap(&a, &b, 30, 0.2), None);
     }
 
@@ -115,7 +140,12 @@ mod tests {
 /// the ego's heading): the ego can neither cause nor avoid those by planning, and counting
 /// them would make the planner and monitor react to followers (nuPlan does not hold the ego
 /// at fault for them either).
-pub fn first_conflict(ego: &Track<'_>, other: &Track<'_>, steps: usize, margin: f32) -> Option<usize> {
+pub fn first_conflict(
+    ego: &Track<'_>,
+    other: &Track<'_>,
+    steps: usize,
+    margin: f32,
+) -> Option<usize> {
     let k = first_overlap(ego, other, steps, margin)?;
     let e = ego.at(k, margin);
     let o = other.at(k, margin);
@@ -137,8 +167,18 @@ mod conflict_tests {
         constant_velocity(Vec2::ZERO, Vec2::new(5.0, 0.0), &mut ego);
         constant_velocity(Vec2::new(-8.0, 0.0), Vec2::new(15.0, 0.0), &mut fol);
         let yaw = [0.0f32; 30];
-        let e = Track { xy: &ego, yaw: &yaw, length: 4.8, width: 1.9 };
-        let f = Track { xy: &fol, yaw: &yaw, length: 4.8, width: 1.9 };
+        let e = Track {
+            xy: &ego,
+            yaw: &yaw,
+            length: 4.8,
+            width: 1.9,
+        };
+        let f = Track {
+            xy: &fol,
+            yaw: &yaw,
+            length: 4.8,
+            width: 1.9,
+        };
         assert!(first_overlap(&e, &f, 30, 0.0).is_some());
         assert_eq!(first_conflict(&e, &f, 30, 0.0), None);
         // The same geometry with the ego as the follower is a conflict.

@@ -18,18 +18,35 @@ pub enum TrajectoryError {
     #[error("starts {distance:.2} m from the ego (limit {limit} m)")]
     StartsAway { distance: f32, limit: f32 },
     #[error("point {index}: {what} {value:.3} exceeds the limit {limit}")]
-    Limit { index: usize, what: &'static str, value: f32, limit: f32 },
+    Limit {
+        index: usize,
+        what: &'static str,
+        value: f32,
+        limit: f32,
+    },
 }
 
 /// Check `traj` against `limits`; `ego` is the ego's current position.
-pub fn validate_trajectory(traj: &Trajectory, ego: Vec2, limits: &LimitsConfig) -> Result<(), TrajectoryError> {
+pub fn validate_trajectory(
+    traj: &Trajectory,
+    ego: Vec2,
+    limits: &LimitsConfig,
+) -> Result<(), TrajectoryError> {
     let n = traj.num_points;
     if n < 2 || n as usize > traj.points.len() {
         return Err(TrajectoryError::TooShort(n));
     }
     let pts = traj.points();
     for (i, p) in pts.iter().enumerate() {
-        for (field, v) in [("t", p.t), ("x", p.x), ("y", p.y), ("yaw", p.yaw), ("v", p.v), ("a", p.a), ("kappa", p.kappa)] {
+        for (field, v) in [
+            ("t", p.t),
+            ("x", p.x),
+            ("y", p.y),
+            ("yaw", p.yaw),
+            ("v", p.v),
+            ("a", p.a),
+            ("kappa", p.kappa),
+        ] {
             if !v.is_finite() {
                 return Err(TrajectoryError::NonFinite { index: i, field });
             }
@@ -40,10 +57,22 @@ pub fn validate_trajectory(traj: &Trajectory, ego: Vec2, limits: &LimitsConfig) 
     }
     let d = (Vec2::new(pts[0].x, pts[0].y) - ego).length();
     if d > limits.start_tolerance as f32 {
-        return Err(TrajectoryError::StartsAway { distance: d, limit: limits.start_tolerance as f32 });
+        return Err(TrajectoryError::StartsAway {
+            distance: d,
+            limit: limits.start_tolerance as f32,
+        });
     }
     let lim = |index, what, value: f32, limit: f64| {
-        if value > limit as f32 { Err(TrajectoryError::Limit { index, what, value, limit: limit as f32 }) } else { Ok(()) }
+        if value > limit as f32 {
+            Err(TrajectoryError::Limit {
+                index,
+                what,
+                value,
+                limit: limit as f32,
+            })
+        } else {
+            Ok(())
+        }
     };
     for (i, p) in pts.iter().enumerate() {
         lim(i, "speed", p.v.abs(), limits.max_speed)?;
@@ -52,10 +81,20 @@ pub fn validate_trajectory(traj: &Trajectory, ego: Vec2, limits: &LimitsConfig) 
         lim(i, "curvature", p.kappa.abs(), limits.max_curvature)?;
         // Point 0 is the vehicle's present state, which no plan can change.
         if i > 0 {
-            lim(i, "lateral acceleration", p.v * p.v * p.kappa.abs(), limits.max_lat_accel)?;
+            lim(
+                i,
+                "lateral acceleration",
+                p.v * p.v * p.kappa.abs(),
+                limits.max_lat_accel,
+            )?;
         }
         if i > 0 {
-            lim(i, "jerk", ((p.a - pts[i - 1].a) / DT).abs(), limits.max_jerk)?;
+            lim(
+                i,
+                "jerk",
+                ((p.a - pts[i - 1].a) / DT).abs(),
+                limits.max_jerk,
+            )?;
         }
     }
     Ok(())
@@ -70,7 +109,12 @@ mod tests {
         let mut t: Trajectory = bytemuck::Zeroable::zeroed();
         t.num_points = TRAJ_POINTS as u32;
         for i in 0..TRAJ_POINTS {
-            t.points[i] = TrajPoint { t: i as f32 * DT, x: i as f32 * DT * v, v, ..Default::default() };
+            t.points[i] = TrajPoint {
+                t: i as f32 * DT,
+                x: i as f32 * DT * v,
+                v,
+                ..Default::default()
+            };
         }
         t
     }
@@ -81,20 +125,50 @@ mod tests {
         validate_trajectory(&straight(10.0), Vec2::ZERO, &l).unwrap();
         let mut t = straight(10.0);
         t.points[7].y = f32::NAN;
-        assert_eq!(validate_trajectory(&t, Vec2::ZERO, &l), Err(TrajectoryError::NonFinite { index: 7, field: "y" }));
-        assert!(matches!(validate_trajectory(&straight(10.0), Vec2::new(5.0, 0.0), &l), Err(TrajectoryError::StartsAway { .. })));
-        assert!(matches!(validate_trajectory(&straight(60.0), Vec2::ZERO, &l), Err(TrajectoryError::Limit { what: "speed", .. })));
+        assert_eq!(
+            validate_trajectory(&t, Vec2::ZERO, &l),
+            Err(TrajectoryError::NonFinite {
+                index: 7,
+                field: "y"
+            })
+        );
+        assert!(matches!(
+            validate_trajectory(&straight(10.0), Vec2::new(5.0, 0.0), &l),
+            Err(TrajectoryError::StartsAway { .. })
+        ));
+        assert!(matches!(
+            validate_trajectory(&straight(60.0), Vec2::ZERO, &l),
+            Err(TrajectoryError::Limit { what: "speed", .. })
+        ));
         let mut t = straight(10.0);
         t.points[10].kappa = 1.0;
-        assert!(matches!(validate_trajectory(&t, Vec2::ZERO, &l), Err(TrajectoryError::Limit { what: "curvature", .. })));
+        assert!(matches!(
+            validate_trajectory(&t, Vec2::ZERO, &l),
+            Err(TrajectoryError::Limit {
+                what: "curvature",
+                ..
+            })
+        ));
         let mut t = straight(10.0);
         t.points[3].a = -12.0;
-        assert!(matches!(validate_trajectory(&t, Vec2::ZERO, &l), Err(TrajectoryError::Limit { what: "deceleration", .. })));
+        assert!(matches!(
+            validate_trajectory(&t, Vec2::ZERO, &l),
+            Err(TrajectoryError::Limit {
+                what: "deceleration",
+                ..
+            })
+        ));
         let mut t = straight(10.0);
         t.num_points = 1;
-        assert_eq!(validate_trajectory(&t, Vec2::ZERO, &l), Err(TrajectoryError::TooShort(1)));
+        assert_eq!(
+            validate_trajectory(&t, Vec2::ZERO, &l),
+            Err(TrajectoryError::TooShort(1))
+        );
         let mut t = straight(10.0);
         t.points[5].t = 0.9;
-        assert!(matches!(validate_trajectory(&t, Vec2::ZERO, &l), Err(TrajectoryError::BadTime { index: 5, .. })));
+        assert!(matches!(
+            validate_trajectory(&t, Vec2::ZERO, &l),
+            Err(TrajectoryError::BadTime { index: 5, .. })
+        ));
     }
 }

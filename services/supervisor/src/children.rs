@@ -70,13 +70,29 @@ fn subcommand(kind: WorkerKind) -> &'static str {
 
 impl Children {
     /// Workers run as `exe <subcommand> args…` with `env` added.
-    pub fn new(exe: PathBuf, args: Vec<String>, env: Vec<(String, String)>, cfg: WatchdogConfig) -> Self {
-        Self { exe, args, env, cfg, children: Vec::new(), gave_up_pending: Vec::new(), needs_cleanup: false }
+    pub fn new(
+        exe: PathBuf,
+        args: Vec<String>,
+        env: Vec<(String, String)>,
+        cfg: WatchdogConfig,
+    ) -> Self {
+        Self {
+            exe,
+            args,
+            env,
+            cfg,
+            children: Vec::new(),
+            gave_up_pending: Vec::new(),
+            needs_cleanup: false,
+        }
     }
 
     fn start(&self, kind: WorkerKind) -> std::io::Result<std::process::Child> {
         let mut cmd = Command::new(&self.exe);
-        cmd.arg(subcommand(kind)).args(&self.args).stdin(Stdio::null()).stdout(Stdio::null());
+        cmd.arg(subcommand(kind))
+            .args(&self.args)
+            .stdin(Stdio::null())
+            .stdout(Stdio::null());
         for (k, v) in &self.env {
             cmd.env(k, v);
         }
@@ -103,7 +119,10 @@ impl Children {
 
     /// Record a heartbeat; returns the worker if it spoke for the first time.
     pub fn on_heartbeat(&mut self, hb: &Heartbeat, sent_ns: u64) -> Option<WorkerKind> {
-        let c = self.children.iter_mut().find(|c| c.pid == hb.pid && c.process.is_some())?;
+        let c = self
+            .children
+            .iter_mut()
+            .find(|c| c.pid == hb.pid && c.process.is_some())?;
         let first = c.last_beat_ns.is_none();
         c.last_beat_ns = Some(c.last_beat_ns.map_or(sent_ns, |t| t.max(sent_ns)));
         first.then_some(c.kind)
@@ -111,12 +130,16 @@ impl Children {
 
     /// Whether every worker has spoken at least once.
     pub fn all_ready(&self) -> bool {
-        self.children.iter().all(|c| c.last_beat_ns.is_some() || c.gave_up)
+        self.children
+            .iter()
+            .all(|c| c.last_beat_ns.is_some() || c.gave_up)
     }
 
     /// Whether `kind` is up (spoke, not being restarted).
     pub fn is_up(&self, kind: WorkerKind) -> bool {
-        self.children.iter().any(|c| c.kind == kind && c.process.is_some() && c.last_beat_ns.is_some())
+        self.children
+            .iter()
+            .any(|c| c.kind == kind && c.process.is_some() && c.last_beat_ns.is_some())
     }
 
     /// Restarts so far, per worker.
@@ -126,12 +149,19 @@ impl Children {
 
     /// Workers that were given up.
     pub fn given_up(&self) -> Vec<WorkerKind> {
-        self.children.iter().filter(|c| c.gave_up).map(|c| c.kind).collect()
+        self.children
+            .iter()
+            .filter(|c| c.gave_up)
+            .map(|c| c.kind)
+            .collect()
     }
 
     /// PID of the running process of `kind`.
     pub fn pid(&self, kind: WorkerKind) -> Option<u32> {
-        self.children.iter().find(|c| c.kind == kind && c.process.is_some()).map(|c| c.pid)
+        self.children
+            .iter()
+            .find(|c| c.kind == kind && c.process.is_some())
+            .map(|c| c.pid)
     }
 
     /// `kind` missed an output deadline: if it has not beaten for two periods, it is stalled.
@@ -139,8 +169,16 @@ impl Children {
     pub fn on_deadline_miss(&mut self, kind: WorkerKind, events: &mut Vec<ChildEvent>) -> bool {
         let period_ns = self.cfg.heartbeat_period_ms * 2_000_000;
         let now = now_ns();
-        let Some(i) = self.children.iter().position(|c| c.kind == kind && c.process.is_some()) else { return false };
-        let silent = self.children[i].last_beat_ns.is_some_and(|t| now.saturating_sub(t) > period_ns);
+        let Some(i) = self
+            .children
+            .iter()
+            .position(|c| c.kind == kind && c.process.is_some())
+        else {
+            return false;
+        };
+        let silent = self.children[i]
+            .last_beat_ns
+            .is_some_and(|t| now.saturating_sub(t) > period_ns);
         if silent {
             self.fail(i, true);
             events.push(ChildEvent::Hung(kind));
@@ -166,11 +204,21 @@ impl Children {
             c.gave_up = true;
             self.gave_up_pending.push(c.kind);
             c.restart_at = None;
-            tracing::error!(worker = c.kind.name(), failures = c.consecutive_failures, "restart limit reached; giving up on the worker");
+            tracing::error!(
+                worker = c.kind.name(),
+                failures = c.consecutive_failures,
+                "restart limit reached; giving up on the worker"
+            );
         } else {
-            let backoff = backoff_base.saturating_mul(1 << (c.consecutive_failures - 1).min(16)).min(backoff_max);
+            let backoff = backoff_base
+                .saturating_mul(1 << (c.consecutive_failures - 1).min(16))
+                .min(backoff_max);
             c.restart_at = Some(Instant::now() + Duration::from_millis(backoff));
-            tracing::warn!(worker = c.kind.name(), backoff_ms = backoff, "worker failed; restarting after backoff");
+            tracing::warn!(
+                worker = c.kind.name(),
+                backoff_ms = backoff,
+                "worker failed; restarting after backoff"
+            );
         }
     }
 
@@ -197,12 +245,19 @@ impl Children {
             if c.process.is_some() {
                 match c.last_beat_ns {
                     Some(t) if now.saturating_sub(t) > timeout_ns => {
-                        tracing::error!(worker = kind.name(), silent_ms = now.saturating_sub(t) / 1_000_000, "worker hung; killing it");
+                        tracing::error!(
+                            worker = kind.name(),
+                            silent_ms = now.saturating_sub(t) / 1_000_000,
+                            "worker hung; killing it"
+                        );
                         self.fail(i, true);
                         events.push(ChildEvent::Hung(kind));
                     }
                     None if c.spawned.elapsed() > startup => {
-                        tracing::error!(worker = kind.name(), "worker did not start in time; killing it");
+                        tracing::error!(
+                            worker = kind.name(),
+                            "worker did not start in time; killing it"
+                        );
                         self.fail(i, true);
                         events.push(ChildEvent::StartupTimeout(kind));
                     }
@@ -218,7 +273,9 @@ impl Children {
             events.push(ChildEvent::GaveUp(k));
         }
         for i in 0..self.children.len() {
-            let due = self.children[i].restart_at.is_some_and(|t| Instant::now() >= t);
+            let due = self.children[i]
+                .restart_at
+                .is_some_and(|t| Instant::now() >= t);
             if !due {
                 continue;
             }
@@ -246,7 +303,8 @@ impl Children {
     /// consecutive crashes, not a lifetime's).
     pub fn forgive_healthy(&mut self, healthy_for: Duration) {
         for c in &mut self.children {
-            if c.process.is_some() && c.last_beat_ns.is_some() && c.spawned.elapsed() > healthy_for {
+            if c.process.is_some() && c.last_beat_ns.is_some() && c.spawned.elapsed() > healthy_for
+            {
                 c.consecutive_failures = 0;
             }
         }
@@ -267,7 +325,10 @@ impl Children {
                     match p.try_wait() {
                         Ok(Some(_)) | Err(_) => break,
                         Ok(None) if Instant::now() >= until => {
-                            tracing::warn!(worker = c.kind.name(), "did not stop on SIGTERM; killing");
+                            tracing::warn!(
+                                worker = c.kind.name(),
+                                "did not stop on SIGTERM; killing"
+                            );
                             let _ = p.kill();
                             let _ = p.wait();
                             break;

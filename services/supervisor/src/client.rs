@@ -18,7 +18,9 @@ pub enum ClientError {
     Ipc(#[from] IpcError),
     #[error("starting `vigil run`: {0}")]
     Spawn(std::io::Error),
-    #[error("the stack under prefix {prefix:?} was not ready within {waited:?} (is the model at model.path?)")]
+    #[error(
+        "the stack under prefix {prefix:?} was not ready within {waited:?} (is the model at model.path?)"
+    )]
     NotReady { prefix: String, waited: Duration },
     #[error("the stack exited: {0}")]
     Exited(String),
@@ -34,7 +36,13 @@ pub struct StackProcess {
 
 impl StackProcess {
     /// Start `exe run --config config --set k=v… --set ipc.prefix=prefix`.
-    pub fn spawn(exe: &Path, config: &Path, overrides: &[String], prefix: &str, report: Option<&Path>) -> Result<Self, ClientError> {
+    pub fn spawn(
+        exe: &Path,
+        config: &Path,
+        overrides: &[String],
+        prefix: &str,
+        report: Option<&Path>,
+    ) -> Result<Self, ClientError> {
         let mut cmd = Command::new(exe);
         cmd.arg("run").arg("--config").arg(config);
         for o in overrides {
@@ -44,9 +52,14 @@ impl StackProcess {
         if let Some(r) = report {
             cmd.arg("--report").arg(r);
         }
-        cmd.env_remove(vigil_interfaces::ipc::PREFIX_ENV).stdin(Stdio::null()).stdout(Stdio::null());
+        cmd.env_remove(vigil_interfaces::ipc::PREFIX_ENV)
+            .stdin(Stdio::null())
+            .stdout(Stdio::null());
         let child = cmd.spawn().map_err(ClientError::Spawn)?;
-        Ok(Self { child: Some(child), prefix: prefix.to_string() })
+        Ok(Self {
+            child: Some(child),
+            prefix: prefix.to_string(),
+        })
     }
 
     /// The prefix.
@@ -61,7 +74,9 @@ impl StackProcess {
 
     /// Whether the supervisor is still running; the exit status if not.
     pub fn exited(&mut self) -> Option<std::process::ExitStatus> {
-        self.child.as_mut().and_then(|c| c.try_wait().ok().flatten())
+        self.child
+            .as_mut()
+            .and_then(|c| c.try_wait().ok().flatten())
     }
 
     /// SIGINT, then wait up to `grace` for a clean exit (SIGKILL after). Returns the status.
@@ -120,7 +135,11 @@ impl StackClient {
 
     /// Wait until the supervisor reports `Running` (all workers spoke), or `timeout`.
     /// `process` is watched so a stack that dies on start-up fails fast.
-    pub fn wait_ready(&self, timeout: Duration, mut process: Option<&mut StackProcess>) -> Result<(), ClientError> {
+    pub fn wait_ready(
+        &self,
+        timeout: Duration,
+        mut process: Option<&mut StackProcess>,
+    ) -> Result<(), ClientError> {
         let until = Instant::now() + timeout;
         while Instant::now() < until {
             if let Some(p) = process.as_deref_mut() {
@@ -130,14 +149,19 @@ impl StackClient {
             }
             if let Some(s) = self.heartbeat.receive_timeout(Duration::from_millis(50))? {
                 let hb = s.payload();
-                if hb.worker == WorkerKind::Supervisor as u8 && hb.state == WorkerState::Running as u8 {
+                if hb.worker == WorkerKind::Supervisor as u8
+                    && hb.state == WorkerState::Running as u8
+                {
                     // Reconnect the scene publisher to subscribers that appeared meanwhile.
                     self.scene.update_connections();
                     return Ok(());
                 }
             }
         }
-        Err(ClientError::NotReady { prefix: self.prefix.clone(), waited: timeout })
+        Err(ClientError::NotReady {
+            prefix: self.prefix.clone(),
+            waited: timeout,
+        })
     }
 
     /// Publish `scene` for tick `header.seq` (stamping `Stage::Source`).
@@ -149,13 +173,22 @@ impl StackClient {
     }
 
     /// Publish and wait for the `ActiveTrajectory` of the same tick (older ones are dropped).
-    pub fn step(&self, header: &Header, scene: &SceneInput, timeout: Duration) -> Result<Received<ActiveTrajectory>, ClientError> {
+    pub fn step(
+        &self,
+        header: &Header,
+        scene: &SceneInput,
+        timeout: Duration,
+    ) -> Result<Received<ActiveTrajectory>, ClientError> {
         self.publish(header, scene)?;
         self.wait_tick(header.seq, timeout)
     }
 
     /// Wait for the `ActiveTrajectory` of tick `seq`.
-    pub fn wait_tick(&self, seq: u64, timeout: Duration) -> Result<Received<ActiveTrajectory>, ClientError> {
+    pub fn wait_tick(
+        &self,
+        seq: u64,
+        timeout: Duration,
+    ) -> Result<Received<ActiveTrajectory>, ClientError> {
         let until = Instant::now() + timeout;
         loop {
             match self.active.receive_until(until)? {
@@ -167,7 +200,10 @@ impl StackClient {
     }
 
     /// The next `ActiveTrajectory` of any tick, waiting until `until`.
-    pub fn receive_active_until(&self, until: Instant) -> Result<Option<Received<ActiveTrajectory>>, ClientError> {
+    pub fn receive_active_until(
+        &self,
+        until: Instant,
+    ) -> Result<Option<Received<ActiveTrajectory>>, ClientError> {
         Ok(self.active.receive_until(until)?)
     }
 

@@ -21,7 +21,12 @@ pub fn stop_along(
     s: &mut [f32; TRAJ_POINTS],
     out: &mut Trajectory,
 ) {
-    let straight = [TrajPoint { x: start.x, y: start.y, yaw, ..Default::default() }];
+    let straight = [TrajPoint {
+        x: start.x,
+        y: start.y,
+        yaw,
+        ..Default::default()
+    }];
     let path = if path.len() >= 2 { path } else { &straight[..] };
     let n_path = path.len().min(TRAJ_POINTS);
     arc_lengths(&path[..n_path], &mut s[..n_path]);
@@ -30,7 +35,15 @@ pub fn stop_along(
     let (mut dist, mut v, mut a) = (0.0f32, v0.max(0.0), 0.0f32);
     for j in 0..TRAJ_POINTS {
         let (p, h) = along_path(&path[..n_path], &s[..n_path], dist);
-        out.points[j] = TrajPoint { t: j as f32 * DT, x: p.x, y: p.y, yaw: h, v, a, kappa: 0.0 };
+        out.points[j] = TrajPoint {
+            t: j as f32 * DT,
+            x: p.x,
+            y: p.y,
+            yaw: h,
+            v,
+            a,
+            kappa: 0.0,
+        };
         // Next step: deceleration builds up at `jerk` to `decel`, and is released at `jerk`
         // in time to reach standstill with no step in acceleration (the speed lost while
         // releasing from `a` is a²/2j plus a step's worth).
@@ -90,9 +103,22 @@ mod tests {
     fn emergency_stop_without_path_goes_straight() {
         let mut s = [0.0; TRAJ_POINTS];
         let mut out: Trajectory = bytemuck::Zeroable::zeroed();
-        stop_along(&[], Vec2::new(1.0, 1.0), core::f32::consts::FRAC_PI_2, 14.0, 7.0, 27.0, 5, &mut s, &mut out);
+        stop_along(
+            &[],
+            Vec2::new(1.0, 1.0),
+            core::f32::consts::FRAC_PI_2,
+            14.0,
+            7.0,
+            27.0,
+            5,
+            &mut s,
+            &mut out,
+        );
         let last = out.points[TRAJ_POINTS - 1];
-        assert!(last.y > 15.0 && last.y < 17.0 && (last.x - 1.0).abs() < 1e-4, "{last:?}");
+        assert!(
+            last.y > 15.0 && last.y < 17.0 && (last.x - 1.0).abs() < 1e-4,
+            "{last:?}"
+        );
         assert_eq!(out.t0_ns, 5);
         // The emergency stop is within the limits plans are validated against.
         let l = vigil_interfaces::config::LimitsConfig::default();

@@ -53,9 +53,21 @@ impl RunReport {
                     *mean += (v as f64 - *mean) / n;
                     *max = max.max(v as f64);
                 };
-                upd(&mut self.jump_position_mean, &mut self.jump_position_max, a.jump_position);
-                upd(&mut self.jump_heading_mean, &mut self.jump_heading_max, a.jump_heading);
-                upd(&mut self.jump_curvature_mean, &mut self.jump_curvature_max, a.jump_curvature);
+                upd(
+                    &mut self.jump_position_mean,
+                    &mut self.jump_position_max,
+                    a.jump_position,
+                );
+                upd(
+                    &mut self.jump_heading_mean,
+                    &mut self.jump_heading_max,
+                    a.jump_heading,
+                );
+                upd(
+                    &mut self.jump_curvature_mean,
+                    &mut self.jump_curvature_max,
+                    a.jump_curvature,
+                );
             }
         }
         let fallback = a.source != TrajectorySource::Plan as u8;
@@ -75,8 +87,14 @@ impl RunReport {
             }
         };
         count(events::PLAN_DEADLINE_MISS, &mut self.plan_deadline_misses);
-        count(events::VERDICT_DEADLINE_MISS, &mut self.verdict_deadline_misses);
-        count(events::SNAPSHOT_DEADLINE_MISS, &mut self.snapshot_deadline_misses);
+        count(
+            events::VERDICT_DEADLINE_MISS,
+            &mut self.verdict_deadline_misses,
+        );
+        count(
+            events::SNAPSHOT_DEADLINE_MISS,
+            &mut self.snapshot_deadline_misses,
+        );
         count(events::PLAN_INVALID, &mut self.invalid_plans);
         count(events::SCENE_REJECTED, &mut self.scenes_rejected);
         count(events::DANGER, &mut self.danger_verdicts);
@@ -118,7 +136,8 @@ impl RunReport {
         for (k, v) in &o.restarts {
             *self.restarts.entry(k.clone()).or_default() += v;
         }
-        self.workers_given_up.extend(o.workers_given_up.iter().cloned());
+        self.workers_given_up
+            .extend(o.workers_given_up.iter().cloned());
     }
 
     /// One line for logs and tool summaries.

@@ -39,7 +39,10 @@ pub enum SupervisorError {
     #[error(transparent)]
     Ipc(#[from] IpcError),
     #[error("spawning the {worker} worker: {source}")]
-    Spawn { worker: &'static str, source: std::io::Error },
+    Spawn {
+        worker: &'static str,
+        source: std::io::Error,
+    },
 }
 
 struct Ports {
@@ -53,7 +56,11 @@ struct Ports {
 }
 
 /// Run a stack until `shutdown`: create the services, spawn the workers, serve ticks.
-pub fn run(cfg: &Config, spawn: &SpawnConfig, shutdown: Shutdown) -> Result<RunReport, SupervisorError> {
+pub fn run(
+    cfg: &Config,
+    spawn: &SpawnConfig,
+    shutdown: Shutdown,
+) -> Result<RunReport, SupervisorError> {
     let ipc = Ipc::new(&cfg.ipc.prefix)?;
     let node = ipc.node("supervisor")?;
     ipc.create_all(&node)?;
@@ -73,7 +80,10 @@ pub fn run(cfg: &Config, spawn: &SpawnConfig, shutdown: Shutdown) -> Result<RunR
     let mut children = Children::new(
         spawn.exe.clone(),
         spawn.args.clone(),
-        vec![(vigil_interfaces::ipc::PREFIX_ENV.to_string(), cfg.ipc.prefix.clone())],
+        vec![(
+            vigil_interfaces::ipc::PREFIX_ENV.to_string(),
+            cfg.ipc.prefix.clone(),
+        )],
         cfg.watchdog.clone(),
     );
     let mut workers = vec![WorkerKind::Encoder, WorkerKind::Planner];
@@ -81,7 +91,10 @@ pub fn run(cfg: &Config, spawn: &SpawnConfig, shutdown: Shutdown) -> Result<RunR
         workers.push(WorkerKind::Monitor);
     }
     for &w in &workers {
-        children.spawn(w).map_err(|source| SupervisorError::Spawn { worker: w.name(), source })?;
+        children.spawn(w).map_err(|source| SupervisorError::Spawn {
+            worker: w.name(),
+            source,
+        })?;
     }
 
     let mut sup = Supervisor {
@@ -105,7 +118,12 @@ pub fn run(cfg: &Config, spawn: &SpawnConfig, shutdown: Shutdown) -> Result<RunR
             sup.report.restarts.insert(k.name().into(), n as u64);
         }
     }
-    sup.report.workers_given_up = sup.children.given_up().iter().map(|k| k.name().to_string()).collect();
+    sup.report.workers_given_up = sup
+        .children
+        .given_up()
+        .iter()
+        .map(|k| k.name().to_string())
+        .collect();
     let report = sup.report.clone();
     drop(sup);
     let _ = node.blocking_cleanup_dead_nodes(Duration::from_millis(200));
@@ -128,7 +146,12 @@ struct Supervisor {
 }
 
 impl Supervisor {
-    fn serve(&mut self, node: &iceoryx2::node::Node<ipc::Service>, beat: &mut Heartbeater, shutdown: &Shutdown) -> Result<(), SupervisorError> {
+    fn serve(
+        &mut self,
+        node: &iceoryx2::node::Node<ipc::Service>,
+        beat: &mut Heartbeater,
+        shutdown: &Shutdown,
+    ) -> Result<(), SupervisorError> {
         let mut running = false;
         let mut last_forgive = Instant::now();
         while !shutdown.requested() {
@@ -169,9 +192,18 @@ impl Supervisor {
         let mut events = core::mem::take(&mut self.events);
         self.children.check(&mut events, || {
             let s = node.blocking_cleanup_dead_nodes(Duration::from_millis(100));
-            tracing::info!(cleaned = s.cleanups, failed = s.failed_cleanups, "stale iceoryx2 resources cleaned");
+            tracing::info!(
+                cleaned = s.cleanups,
+                failed = s.failed_cleanups,
+                "stale iceoryx2 resources cleaned"
+            );
         });
-        if events.iter().any(|e| matches!(e, ChildEvent::Died(_) | ChildEvent::Hung(_) | ChildEvent::StartupTimeout(_))) {
+        if events.iter().any(|e| {
+            matches!(
+                e,
+                ChildEvent::Died(_) | ChildEvent::Hung(_) | ChildEvent::StartupTimeout(_)
+            )
+        }) {
             self.sched.flag(events::WORKER_FAILED);
         }
         if events.iter().any(|e| matches!(e, ChildEvent::GaveUp(_))) {
@@ -204,7 +236,9 @@ impl Supervisor {
 
     /// No scene for a while: keep the vehicle supplied with a stop.
     fn source_silent(&mut self) -> Result<(), SupervisorError> {
-        let Some((seq, t_ns, at)) = self.last_tick else { return Ok(()) };
+        let Some((seq, t_ns, at)) = self.last_tick else {
+            return Ok(());
+        };
         let silent = at.elapsed();
         let t_safe = Duration::from_secs_f64(self.cfg.scheduling.t_safe);
         if silent < 3 * t_safe {
@@ -212,7 +246,11 @@ impl Supervisor {
         }
         // Scene time advances with wall time while the source is silent.
         let now = t_ns + silent.as_nanos() as i64;
-        let ego = self.last_ego.unwrap_or(Ego { pos: glam::Vec2::ZERO, yaw: 0.0, speed: 0.0 });
+        let ego = self.last_ego.unwrap_or(Ego {
+            pos: glam::Vec2::ZERO,
+            yaw: 0.0,
+            speed: 0.0,
+        });
         self.sched.unchecked_tick(now, &ego);
         let mut h = Header::new(seq, now);
         h.stamp(Stage::SupervisorIn);
@@ -221,10 +259,15 @@ impl Supervisor {
         Ok(())
     }
 
-    fn tick(&mut self, scene: &vigil_interfaces::ipc::Received<SceneInput>) -> Result<(), SupervisorError> {
+    fn tick(
+        &mut self,
+        scene: &vigil_interfaces::ipc::Received<SceneInput>,
+    ) -> Result<(), SupervisorError> {
         let mut h = *scene.user_header();
         h.stamp(Stage::SupervisorIn);
-        let release = h.at(Stage::Source).unwrap_or(h.stamps[Stage::SupervisorIn as usize]);
+        let release = h
+            .at(Stage::Source)
+            .unwrap_or(h.stamps[Stage::SupervisorIn as usize]);
         let deadline = |ms: u64| deadline_instant(release, ms);
         let s = scene.payload();
         if self.episode != Some(s.episode) {
@@ -236,14 +279,25 @@ impl Supervisor {
         }
         // The supervisor checks the scene itself: a NaN ego must never shape a trajectory.
         let scene_ok = validate_scene(&h, s, None).is_ok();
-        let now = h.scene_time_ns.max(self.last_tick.map_or(i64::MIN, |t| t.1));
-        let ego = if scene_ok { Ego::of(s) } else { self.last_ego.unwrap_or(Ego { pos: glam::Vec2::ZERO, yaw: 0.0, speed: 0.0 }) };
+        let now = h
+            .scene_time_ns
+            .max(self.last_tick.map_or(i64::MIN, |t| t.1));
+        let ego = if scene_ok {
+            Ego::of(s)
+        } else {
+            self.last_ego.unwrap_or(Ego {
+                pos: glam::Vec2::ZERO,
+                yaw: 0.0,
+                speed: 0.0,
+            })
+        };
         self.last_ego = Some(ego);
         self.last_tick = Some((h.seq, now, Instant::now()));
         if self.degraded {
             // A worker was given up: nothing is planned or checked any more. The vehicle gets
             // the minimal-risk stop along the last valid path, and every tick says why.
-            self.sched.flag(events::WORKER_GIVEN_UP | if scene_ok { 0 } else { events::SCENE_REJECTED });
+            self.sched
+                .flag(events::WORKER_GIVEN_UP | if scene_ok { 0 } else { events::SCENE_REJECTED });
             self.sched.stop(now, &ego);
             return self.publish(&h, now, &ego, None);
         }
@@ -254,7 +308,11 @@ impl Supervisor {
         }
 
         // The snapshot of this tick.
-        let snap = receive_matching(&self.ports.snapshot, deadline(self.cfg.deadline.snapshot_ms), |_, hh| hh.seq.cmp(&h.seq))?;
+        let snap = receive_matching(
+            &self.ports.snapshot,
+            deadline(self.cfg.deadline.snapshot_ms),
+            |_, hh| hh.seq.cmp(&h.seq),
+        )?;
         let Some(snap) = snap else {
             self.sched.flag(events::SNAPSHOT_DEADLINE_MISS);
             self.deadline_miss(WorkerKind::Encoder);
@@ -276,7 +334,11 @@ impl Supervisor {
             request = Some(self.request(&mut h, r)?);
         }
         if self.cfg.scheduling.mode == SchedulingMode::Adaptive && self.cfg.monitor.enabled {
-            let v = receive_matching(&self.ports.verdict, deadline(self.cfg.deadline.verdict_ms), |v, _| v.snapshot_seq.cmp(&h.seq))?;
+            let v = receive_matching(
+                &self.ports.verdict,
+                deadline(self.cfg.deadline.verdict_ms),
+                |v, _| v.snapshot_seq.cmp(&h.seq),
+            )?;
             let verdict = v.as_ref().map(|s| *s.payload());
             if let Some(s) = &v {
                 h.merge_stamps(s.user_header());
@@ -294,13 +356,19 @@ impl Supervisor {
         }
         match (request, reason) {
             (Some(id), Some(r)) => {
-                let p = receive_matching(&self.ports.plan, deadline(self.cfg.deadline.plan_ms), |p, _| p.request_id.cmp(&id))?;
+                let p = receive_matching(
+                    &self.ports.plan,
+                    deadline(self.cfg.deadline.plan_ms),
+                    |p, _| p.request_id.cmp(&id),
+                )?;
                 if let Some(s) = &p {
                     h.merge_stamps(s.user_header());
                 } else {
                     self.deadline_miss(WorkerKind::Planner);
                 }
-                let outcome = self.sched.on_plan(now, &ego, r, p.as_ref().map(|s| s.payload()), h.seq);
+                let outcome =
+                    self.sched
+                        .on_plan(now, &ego, r, p.as_ref().map(|s| s.payload()), h.seq);
                 if let crate::scheduler::PlanOutcome::Invalid(e) = outcome {
                     tracing::warn!(tick = h.seq, "plan rejected: {e}");
                 }
@@ -318,7 +386,10 @@ impl Supervisor {
         self.read_heartbeats();
         let mut ev = Vec::new();
         if self.children.on_deadline_miss(kind, &mut ev) {
-            tracing::error!(worker = kind.name(), "worker missed its deadline and is silent: hung; killed");
+            tracing::error!(
+                worker = kind.name(),
+                "worker missed its deadline and is silent: hung; killed"
+            );
             self.sched.flag(events::WORKER_FAILED);
         }
     }
@@ -335,9 +406,16 @@ impl Supervisor {
         Ok(id)
     }
 
-    fn publish(&mut self, h: &Header, now: i64, ego: &Ego, reason: Option<PlanReason>) -> Result<(), SupervisorError> {
+    fn publish(
+        &mut self,
+        h: &Header,
+        now: i64,
+        ego: &Ego,
+        reason: Option<PlanReason>,
+    ) -> Result<(), SupervisorError> {
         let mut sample = self.ports.active.loan(h)?;
-        self.sched.output(h.seq, now, ego, reason, sample.payload_mut());
+        self.sched
+            .output(h.seq, now, ego, reason, sample.payload_mut());
         sample.user_header_mut().stamp(Stage::SupervisorOut);
         self.report.observe(sample.payload());
         self.ports.active.send(sample)?;
@@ -353,7 +431,9 @@ fn receive_matching<M: vigil_interfaces::ipc::Message>(
     order: impl Fn(&M, &Header) -> core::cmp::Ordering,
 ) -> Result<Option<vigil_interfaces::ipc::Received<M>>, SupervisorError> {
     loop {
-        let Some(s) = sub.receive_until(deadline)? else { return Ok(None) };
+        let Some(s) = sub.receive_until(deadline)? else {
+            return Ok(None);
+        };
         match order(s.payload(), s.user_header()) {
             core::cmp::Ordering::Equal => return Ok(Some(s)),
             core::cmp::Ordering::Less => continue,
@@ -373,6 +453,8 @@ fn deadline_instant(release_ns: u64, ms: u64) -> Instant {
     if target >= now {
         now_i + Duration::from_nanos(target - now)
     } else {
-        now_i.checked_sub(Duration::from_nanos(now - target)).unwrap_or(now_i)
+        now_i
+            .checked_sub(Duration::from_nanos(now - target))
+            .unwrap_or(now_i)
     }
 }

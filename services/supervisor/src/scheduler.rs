@@ -69,7 +69,11 @@ impl Ego {
     /// The ego's current state in `scene`.
     pub fn of(scene: &SceneInput) -> Self {
         let e = scene.ego_now();
-        Self { pos: Vec2::new(e.x, e.y), yaw: e.yaw, speed: (e.vx * e.vx + e.vy * e.vy).sqrt() }
+        Self {
+            pos: Vec2::new(e.x, e.y),
+            yaw: e.yaw,
+            speed: (e.vx * e.vx + e.vy * e.vy).sqrt(),
+        }
     }
 }
 
@@ -177,7 +181,9 @@ impl Scheduler {
         if let Some(p) = sample_at(&self.active, now_ns) {
             let off = (Vec2::new(p.x, p.y) - ego.pos).length();
             let moving = ego.speed > 1.0;
-            if off > self.cfg.max_deviation || (moving && wrap(p.yaw - ego.yaw).abs() > self.cfg.max_heading_deviation) {
+            if off > self.cfg.max_deviation
+                || (moving && wrap(p.yaw - ego.yaw).abs() > self.cfg.max_heading_deviation)
+            {
                 return Some(PlanReason::Deviation);
             }
         }
@@ -191,7 +197,11 @@ impl Scheduler {
 
     /// Take the monitor's verdict on the trajectory published last tick (`None`: missed its
     /// deadline). Returns a reason to plan now, if any.
-    pub fn on_verdict(&mut self, now_ns: i64, verdict: Option<&SafetyVerdict>) -> Option<PlanReason> {
+    pub fn on_verdict(
+        &mut self,
+        now_ns: i64,
+        verdict: Option<&SafetyVerdict>,
+    ) -> Option<PlanReason> {
         let Some(v) = verdict else {
             // The plan cannot be confirmed safe this tick.
             return Some(PlanReason::Watchdog);
@@ -211,7 +221,11 @@ impl Scheduler {
                 None
             }
             Ok(VerdictStatus::Danger) => {
-                self.danger_ttc = if v.collision_time.is_finite() { v.collision_time } else { 0.0 };
+                self.danger_ttc = if v.collision_time.is_finite() {
+                    v.collision_time
+                } else {
+                    0.0
+                };
                 self.last_events |= events::DANGER;
                 Some(PlanReason::Safety)
             }
@@ -223,23 +237,52 @@ impl Scheduler {
 
     /// Take the plan answering this tick's request (`None`: missed its deadline), stitch and
     /// validate it, then settle what the vehicle gets this tick.
-    pub fn on_plan(&mut self, now_ns: i64, ego: &Ego, reason: PlanReason, plan: Option<&Plan>, snapshot_seq: u64) -> PlanOutcome {
+    pub fn on_plan(
+        &mut self,
+        now_ns: i64,
+        ego: &Ego,
+        reason: PlanReason,
+        plan: Option<&Plan>,
+        snapshot_seq: u64,
+    ) -> PlanOutcome {
         let outcome = match plan {
             None => {
                 self.last_events |= events::PLAN_DEADLINE_MISS;
                 PlanOutcome::Missed
             }
-            Some(p) if p.status != PlanStatus::Ok as u8 || p.snapshot_seq != snapshot_seq => PlanOutcome::Refused,
+            Some(p) if p.status != PlanStatus::Ok as u8 || p.snapshot_seq != snapshot_seq => {
+                PlanOutcome::Refused
+            }
             Some(p) => {
                 let old = self.plan.is_some().then_some(&*self.active);
-                let old = if self.fallback.is_some() { Some(&*self.fallback_traj) } else { old };
+                let old = if self.fallback.is_some() {
+                    Some(&*self.fallback_traj)
+                } else {
+                    old
+                };
                 // The plan as received must already be valid (the planner shapes it; a corrupt
                 // one is refused here, not made drivable by the stitch), and so must the result.
-                let jump = stitch(&p.trajectory, old, ego.pos, ego.speed, self.cfg.max_deviation, &self.cfg.limits, &mut self.shaper, &mut self.xy, &mut self.scratch);
-                match validate_trajectory(&p.trajectory, ego.pos, &self.cfg.limits).and_then(|()| validate_trajectory(&self.scratch, ego.pos, &self.cfg.limits)) {
+                let jump = stitch(
+                    &p.trajectory,
+                    old,
+                    ego.pos,
+                    ego.speed,
+                    self.cfg.max_deviation,
+                    &self.cfg.limits,
+                    &mut self.shaper,
+                    &mut self.xy,
+                    &mut self.scratch,
+                );
+                match validate_trajectory(&p.trajectory, ego.pos, &self.cfg.limits)
+                    .and_then(|()| validate_trajectory(&self.scratch, ego.pos, &self.cfg.limits))
+                {
                     Ok(()) => {
                         core::mem::swap(&mut self.active, &mut self.scratch);
-                        self.plan = Some(PlanState { plan_id: p.plan_id, adopted_ns: now_ns, confirmed_ns: now_ns });
+                        self.plan = Some(PlanState {
+                            plan_id: p.plan_id,
+                            adopted_ns: now_ns,
+                            confirmed_ns: now_ns,
+                        });
                         self.fallback = None;
                         self.retry = None;
                         self.danger_ttc = vigil_safety::ttc::NEVER;
@@ -286,12 +329,19 @@ impl Scheduler {
     fn keep_or_fall_back(&mut self, now_ns: i64, ego: &Ego, reason: PlanReason, observed: bool) {
         if let Some(p) = self.plan {
             let remaining = self.active.end_ns() - now_ns;
-            let confirmed = self.cfg.unmonitored || now_ns - p.confirmed_ns <= self.cfg.max_unconfirmed_ns;
+            let confirmed =
+                self.cfg.unmonitored || now_ns - p.confirmed_ns <= self.cfg.max_unconfirmed_ns;
             let safe = self.danger_ttc >= vigil_safety::ttc::NEVER || reason != PlanReason::Safety;
             // A plan the vehicle has drifted away from (it was not replaced: the new ones failed)
             // is not a trajectory to publish any more.
             let near = !observed || self.near(&self.active, now_ns, ego);
-            if !self.stopping && self.fallback.is_none() && remaining >= self.cfg.min_remaining_ns && confirmed && safe && near {
+            if !self.stopping
+                && self.fallback.is_none()
+                && remaining >= self.cfg.min_remaining_ns
+                && confirmed
+                && safe
+                && near
+            {
                 return; // keep the current plan
             }
         }
@@ -300,15 +350,23 @@ impl Scheduler {
         } else {
             TrajectorySource::ComfortStop
         };
-        let escalate = self.fallback == Some(TrajectorySource::ComfortStop) && kind == TrajectorySource::EmergencyStop;
+        let escalate = self.fallback == Some(TrajectorySource::ComfortStop)
+            && kind == TrajectorySource::EmergencyStop;
         // A stop built for a later time than now (the supervisor assumed time went on while the
         // source was silent, and the source came back with an earlier time) would start ahead of
         // the vehicle: build it again from the plan, at now.
         let ahead = self.fallback.is_some() && self.fallback_traj.t0_ns > now_ns;
         // Likewise a stop the vehicle is no longer on: build it again from where it is.
-        let astray = observed && self.fallback.is_some() && !ahead && !self.near(&self.fallback_traj, now_ns, ego);
+        let astray = observed
+            && self.fallback.is_some()
+            && !ahead
+            && !self.near(&self.fallback_traj, now_ns, ego);
         if self.fallback.is_none() || escalate || ahead || astray {
-            let decel = if kind == TrajectorySource::EmergencyStop { self.cfg.emergency_decel } else { self.cfg.comfort_decel };
+            let decel = if kind == TrajectorySource::EmergencyStop {
+                self.cfg.emergency_decel
+            } else {
+                self.cfg.comfort_decel
+            };
             // Stop along the path the vehicle was following; from where it is, at its speed.
             let source = if self.fallback.is_some() && !ahead {
                 Some(&*self.fallback_traj)
@@ -337,28 +395,59 @@ impl Scheduler {
                     }
                 }
             }
-            let start = if path_len > 0 { Vec2::new(self.scratch.points[0].x, self.scratch.points[0].y) } else { ego.pos };
+            let start = if path_len > 0 {
+                Vec2::new(self.scratch.points[0].x, self.scratch.points[0].y)
+            } else {
+                ego.pos
+            };
             let path = &self.scratch.points[..path_len];
             let mut out: Trajectory = bytemuck::Zeroable::zeroed();
-            stop_along(path, start, ego.yaw, v0, decel, 0.9 * self.cfg.limits.max_jerk as f32, now_ns, &mut self.s, &mut out);
+            stop_along(
+                path,
+                start,
+                ego.yaw,
+                v0,
+                decel,
+                0.9 * self.cfg.limits.max_jerk as f32,
+                now_ns,
+                &mut self.s,
+                &mut out,
+            );
             *self.fallback_traj = out;
             self.fallback = Some(kind);
-            tracing::warn!(kind = kind.name(), reason = reason.name(), "falling back to a minimal-risk stop");
+            tracing::warn!(
+                kind = kind.name(),
+                reason = reason.name(),
+                "falling back to a minimal-risk stop"
+            );
         }
     }
 
     /// Whether `traj` at `now_ns` lies within the start tolerance of the vehicle.
     fn near(&self, traj: &Trajectory, now_ns: i64, ego: &Ego) -> bool {
-        sample_at(traj, now_ns).is_some_and(|q| (Vec2::new(q.x, q.y) - ego.pos).length() <= self.cfg.limits.start_tolerance as f32)
+        sample_at(traj, now_ns).is_some_and(|q| {
+            (Vec2::new(q.x, q.y) - ego.pos).length() <= self.cfg.limits.start_tolerance as f32
+        })
     }
 
     /// The tick's trajectory, re-based to start at `now_ns`, with what happened this tick.
-    pub fn output(&mut self, tick: u64, now_ns: i64, ego: &Ego, replan_reason: Option<PlanReason>, out: &mut ActiveTrajectory) {
+    pub fn output(
+        &mut self,
+        tick: u64,
+        now_ns: i64,
+        ego: &Ego,
+        replan_reason: Option<PlanReason>,
+        out: &mut ActiveTrajectory,
+    ) {
         if self.plan.is_none() && self.fallback.is_none() {
             self.keep_or_fall_back(now_ns, ego, PlanReason::Startup, false);
         }
         let (traj, source, plan_id) = match self.fallback {
-            Some(kind) => (&*self.fallback_traj, kind, self.plan.map_or(0, |p| p.plan_id)),
+            Some(kind) => (
+                &*self.fallback_traj,
+                kind,
+                self.plan.map_or(0, |p| p.plan_id),
+            ),
             None => match self.plan {
                 Some(p) => (&*self.active, TrajectorySource::Plan, p.plan_id),
                 None => (&*self.fallback_traj, TrajectorySource::ComfortStop, 0),
@@ -370,7 +459,11 @@ impl Scheduler {
             rebase_holding(traj, now_ns, &mut out.trajectory);
         }
         out.tick = tick;
-        out.plan_id = if source == TrajectorySource::Plan { plan_id } else { 0 };
+        out.plan_id = if source == TrajectorySource::Plan {
+            plan_id
+        } else {
+            0
+        };
         out.source = source as u8;
         let replanned = self.last_events & events::REPLANNED != 0;
         out.replan_reason = match (replanned, replan_reason) {
@@ -382,7 +475,11 @@ impl Scheduler {
             ev |= events::FALLBACK;
         }
         out.events = ev;
-        let j = if replanned { self.last_jump } else { Jump::default() };
+        let j = if replanned {
+            self.last_jump
+        } else {
+            Jump::default()
+        };
         out.jump_position = j.position;
         out.jump_heading = j.heading;
         out.jump_curvature = j.curvature;
@@ -417,13 +514,22 @@ mod tests {
         p.trajectory.num_points = TRAJ_POINTS as u32;
         for i in 0..TRAJ_POINTS {
             let t = i as f32 * DT;
-            p.trajectory.points[i] = TrajPoint { t, x: x0 + 10.0 * t, v: 10.0, ..Default::default() };
+            p.trajectory.points[i] = TrajPoint {
+                t,
+                x: x0 + 10.0 * t,
+                v: 10.0,
+                ..Default::default()
+            };
         }
         p
     }
 
     fn ego_at(t_ns: i64) -> Ego {
-        Ego { pos: Vec2::new(10.0 * t_ns as f32 * 1e-9, 0.0), yaw: 0.0, speed: 10.0 }
+        Ego {
+            pos: Vec2::new(10.0 * t_ns as f32 * 1e-9, 0.0),
+            yaw: 0.0,
+            speed: 10.0,
+        }
     }
 
     fn verdict(plan_id: u64, status: VerdictStatus, collision_time: f32) -> Box<SafetyVerdict> {
@@ -443,14 +549,25 @@ mod tests {
             let now = k as i64 * S;
             let ego = ego_at(now);
             let mut reason = sched.plan_reason(now, &ego);
-            let v = verdict(sched.plan_id().unwrap_or(0), if danger_at.contains(&k) { VerdictStatus::Danger } else { VerdictStatus::Safe }, 2.0);
+            let v = verdict(
+                sched.plan_id().unwrap_or(0),
+                if danger_at.contains(&k) {
+                    VerdictStatus::Danger
+                } else {
+                    VerdictStatus::Safe
+                },
+                2.0,
+            );
             if let Some(r) = sched.on_verdict(now, Some(&v)) {
                 reason = reason.or(Some(r));
             }
             if let Some(r) = reason {
                 let p = plan(next_id, k, now, ego.pos.x);
                 next_id += 1;
-                assert!(matches!(sched.on_plan(now, &ego, r, Some(&p), k), PlanOutcome::Adopted(_)));
+                assert!(matches!(
+                    sched.on_plan(now, &ego, r, Some(&p), k),
+                    PlanOutcome::Adopted(_)
+                ));
                 replans.push((k, r));
             } else {
                 sched.without_plan(now, &ego);
@@ -498,7 +615,10 @@ mod tests {
         // Tick 1: verdict safe, then a requested plan misses its deadline → keep plan 1.
         let now = S;
         s.on_verdict(now, Some(&verdict(1, VerdictStatus::Safe, 1e9)));
-        assert_eq!(s.on_plan(now, &ego_at(now), PlanReason::Periodic, None, 1), PlanOutcome::Missed);
+        assert_eq!(
+            s.on_plan(now, &ego_at(now), PlanReason::Periodic, None, 1),
+            PlanOutcome::Missed
+        );
         s.output(1, now, &ego_at(now), None, &mut out);
         assert_eq!(out.source, TrajectorySource::Plan as u8);
         assert_ne!(out.events & events::PLAN_DEADLINE_MISS, 0);
@@ -517,14 +637,31 @@ mod tests {
             assert!(k < 20);
         }
         assert_eq!(out.source, TrajectorySource::ComfortStop as u8);
-        assert!(k * S - S > 500_000_000 - S, "kept the unconfirmed plan for {} ms", (k - 1) * 100);
+        assert!(
+            k * S - S > 500_000_000 - S,
+            "kept the unconfirmed plan for {} ms",
+            (k - 1) * 100
+        );
         // The stop decelerates from the plan's speed at the comfort rate.
-        assert!((out.trajectory.points[10].v - 7.5).abs() < 0.1, "{:?}", out.trajectory.points[10]);
+        assert!(
+            (out.trajectory.points[10].v - 7.5).abs() < 0.1,
+            "{:?}",
+            out.trajectory.points[10]
+        );
         // A good plan ends the fallback.
         let now = k * S;
         let p = plan(9, k as u64, now, ego_at(now).pos.x);
-        assert!(matches!(s.on_plan(now, &ego_at(now), PlanReason::Watchdog, Some(&p), k as u64), PlanOutcome::Adopted(_)));
-        s.output(k as u64, now, &ego_at(now), Some(PlanReason::Watchdog), &mut out);
+        assert!(matches!(
+            s.on_plan(now, &ego_at(now), PlanReason::Watchdog, Some(&p), k as u64),
+            PlanOutcome::Adopted(_)
+        ));
+        s.output(
+            k as u64,
+            now,
+            &ego_at(now),
+            Some(PlanReason::Watchdog),
+            &mut out,
+        );
         assert_eq!(out.source, TrajectorySource::Plan as u8);
         assert_eq!(out.plan_id, 9);
     }
@@ -532,10 +669,19 @@ mod tests {
     #[test]
     fn danger_without_a_new_plan_falls_back_and_escalates() {
         let mut s = Scheduler::new(cfg(SchedulingMode::Adaptive));
-        s.on_plan(0, &ego_at(0), PlanReason::Startup, Some(&plan(1, 0, 0, 0.0)), 0);
+        s.on_plan(
+            0,
+            &ego_at(0),
+            PlanReason::Startup,
+            Some(&plan(1, 0, 0, 0.0)),
+            0,
+        );
         let mut out: Box<ActiveTrajectory> = boxed_zeroed();
         let now = S;
-        assert_eq!(s.on_verdict(now, Some(&verdict(1, VerdictStatus::Danger, 2.0))), Some(PlanReason::Safety));
+        assert_eq!(
+            s.on_verdict(now, Some(&verdict(1, VerdictStatus::Danger, 2.0))),
+            Some(PlanReason::Safety)
+        );
         s.on_plan(now, &ego_at(now), PlanReason::Safety, None, 1);
         s.output(1, now, &ego_at(now), None, &mut out);
         assert_eq!(out.source, TrajectorySource::ComfortStop as u8);
@@ -545,7 +691,11 @@ mod tests {
         s.on_plan(now, &ego_at(now), PlanReason::Safety, None, 2);
         s.output(2, now, &ego_at(now), None, &mut out);
         assert_eq!(out.source, TrajectorySource::EmergencyStop as u8);
-        assert!((out.trajectory.points[5].a + 7.0).abs() < 1e-3, "{:?}", out.trajectory.points[5]);
+        assert!(
+            (out.trajectory.points[5].a + 7.0).abs() < 1e-3,
+            "{:?}",
+            out.trajectory.points[5]
+        );
     }
 
     #[test]
@@ -560,13 +710,28 @@ mod tests {
         assert_eq!(out.source, TrajectorySource::ComfortStop as u8);
         assert!(out.trajectory.points().iter().all(|p| p.x.is_finite()));
         // A plan for another snapshot is refused too.
-        assert_eq!(s.on_plan(S, &ego_at(S), PlanReason::Startup, Some(&plan(2, 7, S, 1.0)), 1), PlanOutcome::Refused);
+        assert_eq!(
+            s.on_plan(
+                S,
+                &ego_at(S),
+                PlanReason::Startup,
+                Some(&plan(2, 7, S, 1.0)),
+                1
+            ),
+            PlanOutcome::Refused
+        );
     }
 
     #[test]
     fn stop_ends_a_confirmed_plan_and_stays() {
         let mut s = Scheduler::new(cfg(SchedulingMode::Adaptive));
-        s.on_plan(0, &ego_at(0), PlanReason::Startup, Some(&plan(1, 0, 0, 0.0)), 0);
+        s.on_plan(
+            0,
+            &ego_at(0),
+            PlanReason::Startup,
+            Some(&plan(1, 0, 0, 0.0)),
+            0,
+        );
         let mut out: Box<ActiveTrajectory> = boxed_zeroed();
         for k in 1..4 {
             let now = k * S;
@@ -574,7 +739,10 @@ mod tests {
             s.output(k as u64, now, &ego_at(now), None, &mut out);
             assert_eq!(out.source, TrajectorySource::ComfortStop as u8, "tick {k}");
             // Along the plan's path, from where the plan said the vehicle was when it began.
-            assert!(out.trajectory.points().iter().all(|p| p.y.abs() < 1e-4), "tick {k}");
+            assert!(
+                out.trajectory.points().iter().all(|p| p.y.abs() < 1e-4),
+                "tick {k}"
+            );
             if k == 1 {
                 assert!((out.trajectory.points[0].x - ego_at(now).pos.x).abs() < 1e-3);
             }
@@ -584,7 +752,13 @@ mod tests {
     #[test]
     fn a_stop_built_ahead_of_time_is_built_again_when_time_comes_back() {
         let mut s = Scheduler::new(cfg(SchedulingMode::Adaptive));
-        s.on_plan(0, &ego_at(0), PlanReason::Startup, Some(&plan(1, 0, 0, 0.0)), 0);
+        s.on_plan(
+            0,
+            &ego_at(0),
+            PlanReason::Startup,
+            Some(&plan(1, 0, 0, 0.0)),
+            0,
+        );
         let mut out: Box<ActiveTrajectory> = boxed_zeroed();
         // Silent source: the supervisor goes on to 1 s and falls back there (the plan is
         // unconfirmed by then).
@@ -598,13 +772,23 @@ mod tests {
         s.output(1, 2 * S, &ego_at(2 * S), None, &mut out);
         assert_eq!(out.source, TrajectorySource::ComfortStop as u8);
         assert_eq!(out.trajectory.t0_ns, 2 * S);
-        assert!((out.trajectory.points[0].x - 2.0).abs() < 1e-3, "{:?}", out.trajectory.points[0]);
+        assert!(
+            (out.trajectory.points[0].x - 2.0).abs() < 1e-3,
+            "{:?}",
+            out.trajectory.points[0]
+        );
     }
 
     #[test]
     fn the_vehicle_drifting_off_a_kept_plan_gets_a_stop_from_where_it_is() {
         let mut s = Scheduler::new(cfg(SchedulingMode::Adaptive));
-        s.on_plan(0, &ego_at(0), PlanReason::Startup, Some(&plan(1, 0, 0, 0.0)), 0);
+        s.on_plan(
+            0,
+            &ego_at(0),
+            PlanReason::Startup,
+            Some(&plan(1, 0, 0, 0.0)),
+            0,
+        );
         let mut out: Box<ActiveTrajectory> = boxed_zeroed();
         // 1.5 m off the plan: replans fail, the plan is kept (within the start tolerance).
         let mut ego = ego_at(S);
@@ -619,21 +803,40 @@ mod tests {
         s.output(2, 2 * S, &ego, None, &mut out);
         assert_eq!(out.source, TrajectorySource::ComfortStop as u8);
         let p0 = out.trajectory.points[0];
-        assert!((Vec2::new(p0.x, p0.y) - ego.pos).length() < 1e-3, "{p0:?} vs {:?}", ego.pos);
-        assert!(out.trajectory.points().iter().all(|p| (p.y - 2.5).abs() < 1e-3));
+        assert!(
+            (Vec2::new(p0.x, p0.y) - ego.pos).length() < 1e-3,
+            "{p0:?} vs {:?}",
+            ego.pos
+        );
+        assert!(
+            out.trajectory
+                .points()
+                .iter()
+                .all(|p| (p.y - 2.5).abs() < 1e-3)
+        );
         // The vehicle leaves that stop too: it is built again from where it is.
         let mut ego = ego_at(3 * S);
         ego.pos.y = -0.5;
         s.on_plan(3 * S, &ego, PlanReason::Deviation, None, 3);
         s.output(3, 3 * S, &ego, None, &mut out);
         let p0 = out.trajectory.points[0];
-        assert!((Vec2::new(p0.x, p0.y) - ego.pos).length() < 1e-3, "{p0:?} vs {:?}", ego.pos);
+        assert!(
+            (Vec2::new(p0.x, p0.y) - ego.pos).length() < 1e-3,
+            "{p0:?} vs {:?}",
+            ego.pos
+        );
     }
 
     #[test]
     fn deviation_triggers_a_replan() {
         let mut s = Scheduler::new(cfg(SchedulingMode::Adaptive));
-        s.on_plan(0, &ego_at(0), PlanReason::Startup, Some(&plan(1, 0, 0, 0.0)), 0);
+        s.on_plan(
+            0,
+            &ego_at(0),
+            PlanReason::Startup,
+            Some(&plan(1, 0, 0, 0.0)),
+            0,
+        );
         let mut ego = ego_at(5 * S);
         assert_eq!(s.plan_reason(5 * S, &ego), None);
         ego.pos.y = 1.5;

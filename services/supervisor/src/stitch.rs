@@ -8,8 +8,8 @@
 //! blended positions within the limits, so the vehicle sees no step in any of them.
 
 use glam::Vec2;
-use vigil_interfaces::{DT, TRAJ_POINTS, Trajectory};
 use vigil_interfaces::config::LimitsConfig;
+use vigil_interfaces::{DT, TRAJ_POINTS, Trajectory};
 use vigil_safety::kinematics::{sample_at, wrap};
 use vigil_safety::shape::Shaper;
 
@@ -42,7 +42,9 @@ pub fn stitch(
     let pts = plan.points();
     let n = pts.len().min(TRAJ_POINTS);
     let t0 = plan.t0_ns;
-    let base = old.and_then(|o| sample_at(o, t0)).filter(|b| (Vec2::new(b.x, b.y) - ego).length() <= max_deviation);
+    let base = old
+        .and_then(|o| sample_at(o, t0))
+        .filter(|b| (Vec2::new(b.x, b.y) - ego).length() <= max_deviation);
     let mut jump = Jump::default();
     let (yaw0, v0) = match (&base, pts.first()) {
         (Some(b), Some(p)) => {
@@ -124,7 +126,13 @@ mod tests {
         t.t0_ns = t0_ns;
         t.num_points = TRAJ_POINTS as u32;
         for i in 0..TRAJ_POINTS {
-            t.points[i] = TrajPoint { t: i as f32 * DT, x: i as f32 * DT * v, y, v, ..Default::default() };
+            t.points[i] = TrajPoint {
+                t: i as f32 * DT,
+                x: i as f32 * DT * v,
+                y,
+                v,
+                ..Default::default()
+            };
         }
         t
     }
@@ -139,10 +147,24 @@ mod tests {
         }
         let mut xy = [[0.0; 2]; TRAJ_POINTS];
         let mut out: Trajectory = bytemuck::Zeroable::zeroed();
-        let jump = stitch(&plan, Some(&old), Vec2::new(10.0, 0.0), 10.0, 1.0, &limits(), &mut Shaper::default(), &mut xy, &mut out);
+        let jump = stitch(
+            &plan,
+            Some(&old),
+            Vec2::new(10.0, 0.0),
+            10.0,
+            1.0,
+            &limits(),
+            &mut Shaper::default(),
+            &mut xy,
+            &mut out,
+        );
         assert!((jump.position - 0.5).abs() < 1e-4);
         assert_eq!(out.points[0].y, 0.0, "starts on the old trajectory");
-        assert!((out.points[20].y - 0.5).abs() < 0.05, "ends on the new plan: {}", out.points[20].y);
+        assert!(
+            (out.points[20].y - 0.5).abs() < 0.05,
+            "ends on the new plan: {}",
+            out.points[20].y
+        );
         assert!(out.points.windows(2).all(|w| (w[1].y - w[0].y).abs() < 0.1));
         assert!(out.points().iter().all(|p| p.kappa.abs() < 0.1));
     }
@@ -153,7 +175,17 @@ mod tests {
         let plan = line(0, 3.0, 10.0);
         let mut xy = [[0.0; 2]; TRAJ_POINTS];
         let mut out: Trajectory = bytemuck::Zeroable::zeroed();
-        let jump = stitch(&plan, Some(&old), Vec2::new(0.0, 3.0), 10.0, 1.0, &limits(), &mut Shaper::default(), &mut xy, &mut out);
+        let jump = stitch(
+            &plan,
+            Some(&old),
+            Vec2::new(0.0, 3.0),
+            10.0,
+            1.0,
+            &limits(),
+            &mut Shaper::default(),
+            &mut xy,
+            &mut out,
+        );
         assert_eq!(jump, Jump::default());
         assert_eq!(out.points[0].y, 3.0);
     }

@@ -39,7 +39,12 @@ pub struct FaultHandler {
 impl FaultHandler {
     /// A handler for worker `me`.
     pub fn new(me: WorkerKind, subscriber: Subscriber<FaultCommand>) -> Self {
-        Self { me, subscriber, active: None, applied: 0 }
+        Self {
+            me,
+            subscriber,
+            active: None,
+            applied: 0,
+        }
     }
 
     /// Read pending commands.
@@ -57,12 +62,19 @@ impl FaultHandler {
                 self.active = None;
                 continue;
             }
-            tracing::warn!(fault = kind.name(), delay_ms = c.delay_ms, count = c.count, duration_ms = c.duration_ms, "fault injected");
+            tracing::warn!(
+                fault = kind.name(),
+                delay_ms = c.delay_ms,
+                count = c.count,
+                duration_ms = c.duration_ms,
+                "fault injected"
+            );
             self.active = Some(Active {
                 kind,
                 delay: Duration::from_millis(c.delay_ms as u64),
                 remaining: if c.count == 0 { u32::MAX } else { c.count },
-                until: (c.duration_ms > 0).then(|| Instant::now() + Duration::from_millis(c.duration_ms as u64)),
+                until: (c.duration_ms > 0)
+                    .then(|| Instant::now() + Duration::from_millis(c.duration_ms as u64)),
             });
         }
         self.subscriber.clear_events();
@@ -76,7 +88,9 @@ impl FaultHandler {
     /// Decide the fate of the next output; sleeps for a `Delay` fault.
     pub fn on_output(&mut self) -> OutputFault {
         self.poll();
-        let Some(mut a) = self.active else { return OutputFault::Pass };
+        let Some(mut a) = self.active else {
+            return OutputFault::Pass;
+        };
         if a.until.is_some_and(|u| Instant::now() >= u) || a.remaining == 0 {
             self.active = None;
             return OutputFault::Pass;

@@ -23,7 +23,12 @@ impl Heartbeater {
             pid: std::process::id(),
             ..Default::default()
         };
-        Self { publisher, period, last: None, beat }
+        Self {
+            publisher,
+            period,
+            last: None,
+            beat,
+        }
     }
 
     /// Set the reported state and send immediately.
@@ -42,7 +47,8 @@ impl Heartbeater {
 
     /// Time until the next heartbeat is due (for choosing wait timeouts).
     pub fn due_in(&self) -> Duration {
-        self.last.map_or(Duration::ZERO, |t| self.period.saturating_sub(t.elapsed()))
+        self.last
+            .map_or(Duration::ZERO, |t| self.period.saturating_sub(t.elapsed()))
     }
 
     fn send(&mut self) -> Result<(), IpcError> {

@@ -132,7 +132,13 @@ pub(crate) struct StagesView<'a> {
 
 impl Stages {
     fn view(&self) -> StagesView<'_> {
-        StagesView { encoder: &self.encoder, monitor: &self.monitor, planner: &self.planner, supervisor: &self.supervisor, e2e: &self.e2e }
+        StagesView {
+            encoder: &self.encoder,
+            monitor: &self.monitor,
+            planner: &self.planner,
+            supervisor: &self.supervisor,
+            e2e: &self.e2e,
+        }
     }
 
     fn report(&self) -> StageReport {
@@ -156,7 +162,9 @@ fn spin_hogs(cores: &[usize], stop: Arc<AtomicBool>) -> Vec<std::thread::JoinHan
                 let mut x = 1u64;
                 while !stop.load(Ordering::Relaxed) {
                     for _ in 0..10_000 {
-                        x = x.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+                        x = x
+                            .wrapping_mul(6364136223846793005)
+                            .wrapping_add(1442695040888963407);
                     }
                     std::hint::black_box(x);
                 }
@@ -166,7 +174,12 @@ fn spin_hogs(cores: &[usize], stop: Arc<AtomicBool>) -> Vec<std::thread::JoinHan
 }
 
 /// Run `vigil bench`.
-pub fn bench(cfg: &Config, config_path: &Path, overrides: &[String], args: &BenchArgs) -> Result<()> {
+pub fn bench(
+    cfg: &Config,
+    config_path: &Path,
+    overrides: &[String],
+    args: &BenchArgs,
+) -> Result<()> {
     if let Some(mode) = &args.transport_peer {
         return transport::peer(mode, &args.endpoint, args.count);
     }
@@ -182,7 +195,9 @@ pub fn bench(cfg: &Config, config_path: &Path, overrides: &[String], args: &Benc
         match procstat::realtime(50) {
             Ok(()) => "SCHED_FIFO 50".to_string(),
             Err(e) => {
-                eprintln!("vigil bench: real-time scheduling refused ({e}); it needs root or CAP_SYS_NICE (e.g. `sudo setcap cap_sys_nice+ep target/release/vigil`). Continuing with the normal scheduler.");
+                eprintln!(
+                    "vigil bench: real-time scheduling refused ({e}); it needs root or CAP_SYS_NICE (e.g. `sudo setcap cap_sys_nice+ep target/release/vigil`). Continuing with the normal scheduler."
+                );
                 format!("refused: {e}")
             }
         }
@@ -190,9 +205,17 @@ pub fn bench(cfg: &Config, config_path: &Path, overrides: &[String], args: &Benc
         "off".to_string()
     };
     let exe = vigil_exe();
-    let suites_dir = config_path.parent().unwrap_or(Path::new("config")).join("suites");
+    let suites_dir = config_path
+        .parent()
+        .unwrap_or(Path::new("config"))
+        .join("suites");
     eprintln!("vigil bench: preparing scenes from suite {} …", args.suite);
-    let scenes = crate::source::load(&suites_dir, &args.suite, args.scenario.as_deref(), args.agents)?;
+    let scenes = crate::source::load(
+        &suites_dir,
+        &args.suite,
+        args.scenario.as_deref(),
+        args.agents,
+    )?;
     eprintln!(
         "vigil bench: scenario {} ({} ticks, {}–{} surrounding vehicles in range)",
         scenes.name,
@@ -202,21 +225,39 @@ pub fn bench(cfg: &Config, config_path: &Path, overrides: &[String], args: &Benc
     );
 
     let transport = if args.transport_samples > 0 {
-        eprintln!("vigil bench: transport, {} samples of {} bytes each way …", args.transport_samples, transport::SAMPLE_BYTES);
-        Some(transport::measure(&exe, args.transport_samples, Duration::from_micros(500))?)
+        eprintln!(
+            "vigil bench: transport, {} samples of {} bytes each way …",
+            args.transport_samples,
+            transport::SAMPLE_BYTES
+        );
+        Some(transport::measure(
+            &exe,
+            args.transport_samples,
+            Duration::from_micros(500),
+        )?)
     } else {
         None
     };
 
     let stop_hogs = Arc::new(AtomicBool::new(false));
-    let hogs = if args.load { spin_hogs(&args.cores, stop_hogs.clone()) } else { vec![] };
+    let hogs = if args.load {
+        spin_hogs(&args.cores, stop_hogs.clone())
+    } else {
+        vec![]
+    };
 
     let prefix = format!("bench_{}", std::process::id());
     let client = StackClient::connect(&prefix, "bench_source")?;
     let mut stack = StackProcess::spawn(&exe, config_path, overrides, &prefix, None)?;
-    client.wait_ready(Duration::from_secs(60), Some(&mut stack)).context("starting the stack")?;
+    client
+        .wait_ready(Duration::from_secs(60), Some(&mut stack))
+        .context("starting the stack")?;
     let sup_pid = stack.pid().context("supervisor pid")?;
-    eprintln!("vigil bench: stack running (prefix {prefix}); {} s at 10 Hz{} …", args.seconds, if args.load { " with load" } else { "" });
+    eprintln!(
+        "vigil bench: stack running (prefix {prefix}); {} s at 10 Hz{} …",
+        args.seconds,
+        if args.load { " with load" } else { "" }
+    );
 
     let mut tick = Stages::default();
     let mut replan = Stages::default();
@@ -254,7 +295,11 @@ pub fn bench(cfg: &Config, config_path: &Path, overrides: &[String], args: &Benc
                 continue;
             }
             report.observe(&at);
-            let st = if at.replan_reason != 255 { &mut replan } else { &mut tick };
+            let st = if at.replan_reason != 255 {
+                &mut replan
+            } else {
+                &mut tick
+            };
             if let Some(src) = h.at(Stage::Source) {
                 st.e2e.record_ns(t_rx.saturating_sub(src));
             }
@@ -266,12 +311,22 @@ pub fn bench(cfg: &Config, config_path: &Path, overrides: &[String], args: &Benc
             rec(&mut st.encoder, Stage::Source, Stage::EncoderOut);
             rec(&mut st.monitor, Stage::EncoderOut, Stage::MonitorOut);
             rec(&mut st.planner, Stage::RequestOut, Stage::PlannerOut);
-            rec(&mut st.supervisor, Stage::SupervisorIn, Stage::SupervisorOut);
+            rec(
+                &mut st.supervisor,
+                Stage::SupervisorIn,
+                Stage::SupervisorOut,
+            );
             rec(&mut hop, Stage::Source, Stage::EncoderIn);
         }
         let el = start.elapsed().as_secs_f64();
         if el >= next_rss {
-            rss.push((el, procstat::stack(sup_pid).into_iter().map(|p| (p.name, p.rss_kib)).collect()));
+            rss.push((
+                el,
+                procstat::stack(sup_pid)
+                    .into_iter()
+                    .map(|p| (p.name, p.rss_kib))
+                    .collect(),
+            ));
             next_rss += args.rss_interval;
         }
     }
@@ -314,7 +369,9 @@ pub fn bench(cfg: &Config, config_path: &Path, overrides: &[String], args: &Benc
         replans: report.replans_total,
         e2e_tick_p99_ms: tick.e2e.percentiles().p99_ms,
         e2e_replan_p99_ms: replan.e2e.percentiles().p99_ms,
-        ipc_hop_p99_us: transport.as_ref().map_or(hop.percentiles().p99_ms * 1e3, |t| t.iceoryx2_us.p99),
+        ipc_hop_p99_us: transport
+            .as_ref()
+            .map_or(hop.percentiles().p99_ms * 1e3, |t| t.iceoryx2_us.p99),
         tick: tick.report(),
         replan: replan.report(),
         transport,
@@ -324,10 +381,12 @@ pub fn bench(cfg: &Config, config_path: &Path, overrides: &[String], args: &Benc
     };
     print_table(&r);
     if let Some(p) = &args.json {
-        std::fs::write(p, serde_json::to_string_pretty(&r)?).with_context(|| format!("writing {}", p.display()))?;
+        std::fs::write(p, serde_json::to_string_pretty(&r)?)
+            .with_context(|| format!("writing {}", p.display()))?;
     }
     if let Some(p) = &args.plot {
-        crate::plot::draw(p, &tick.view(), &replan.view(), &r).with_context(|| format!("drawing {}", p.display()))?;
+        crate::plot::draw(p, &tick.view(), &replan.view(), &r)
+            .with_context(|| format!("drawing {}", p.display()))?;
     }
     println!(
         "e2e_tick_p99_ms: {:.2}  e2e_replan_p99_ms: {:.2}  ipc_hop_p99_us: {:.1}  deadline_misses: {}",
@@ -336,18 +395,28 @@ pub fn bench(cfg: &Config, config_path: &Path, overrides: &[String], args: &Benc
     Ok(())
 }
 
-fn client_receive(client: &StackClient, until: Instant) -> Result<Option<vigil_interfaces::ipc::Received<ActiveTrajectory>>> {
+fn client_receive(
+    client: &StackClient,
+    until: Instant,
+) -> Result<Option<vigil_interfaces::ipc::Received<ActiveTrajectory>>> {
     // `wait_tick` with an impossible tick drains until the deadline; use the raw subscriber.
     Ok(client.receive_active_until(until)?)
 }
 
 fn rss_growth(rss: &[(f64, Vec<(String, u64)>)], warmup: f64) -> Vec<(String, i64)> {
     let after: Vec<&(f64, Vec<(String, u64)>)> = rss.iter().filter(|s| s.0 >= warmup).collect();
-    let (Some(first), Some(last)) = (after.first(), after.last()) else { return vec![] };
+    let (Some(first), Some(last)) = (after.first(), after.last()) else {
+        return vec![];
+    };
     first
         .1
         .iter()
-        .filter_map(|(name, a)| last.1.iter().find(|(n, _)| n == name).map(|(_, b)| (name.clone(), *b as i64 - *a as i64)))
+        .filter_map(|(name, a)| {
+            last.1
+                .iter()
+                .find(|(n, _)| n == name)
+                .map(|(_, b)| (name.clone(), *b as i64 - *a as i64))
+        })
         .collect()
 }
 
@@ -363,9 +432,15 @@ fn print_table(r: &BenchReport) {
         "vigil bench — {} ({}–{} SVs), {} s, cores {:?}, load {}, realtime {}",
         r.scenario, r.agents_min, r.agents_max, r.seconds, r.cores, r.load, r.realtime
     );
-    for (title, s) in [("ticks without a replan", &r.tick), ("ticks with a replan", &r.replan)] {
+    for (title, s) in [
+        ("ticks without a replan", &r.tick),
+        ("ticks with a replan", &r.replan),
+    ] {
         println!("{title} (ms):");
-        println!("  {:<28} {:>7} {:>7} {:>7} {:>8} {:>7} {:>7}", "stage", "p50", "p90", "p99", "p99.9", "max", "n");
+        println!(
+            "  {:<28} {:>7} {:>7} {:>7} {:>8} {:>7} {:>7}",
+            "stage", "p50", "p90", "p99", "p99.9", "max", "n"
+        );
         row("scene in → snapshot out", &s.encoder);
         row("snapshot → verdict", &s.monitor);
         row("plan request → plan", &s.planner);
@@ -374,23 +449,46 @@ fn print_table(r: &BenchReport) {
     }
     if let Some(t) = &r.transport {
         println!("transport, one hop of {} bytes (µs):", t.bytes);
-        for (name, p) in [("iceoryx2 (zero copy)", &t.iceoryx2_us), ("unix domain socket", &t.uds_us)] {
-            println!("  {name:<28} {:>7.1} {:>7.1} {:>7.1} {:>8.1} {:>7.1} {:>7}", p.p50, p.p90, p.p99, p.p999, p.max, p.count);
+        for (name, p) in [
+            ("iceoryx2 (zero copy)", &t.iceoryx2_us),
+            ("unix domain socket", &t.uds_us),
+        ] {
+            println!(
+                "  {name:<28} {:>7.1} {:>7.1} {:>7.1} {:>8.1} {:>7.1} {:>7}",
+                p.p50, p.p90, p.p99, p.p999, p.max, p.count
+            );
         }
         if t.iceoryx2_us.p50 > 0.0 {
-            println!("  socket / iceoryx2 at p50: {:.1}×", t.uds_us.p50 / t.iceoryx2_us.p50);
+            println!(
+                "  socket / iceoryx2 at p50: {:.1}×",
+                t.uds_us.p50 / t.iceoryx2_us.p50
+            );
         }
     }
     println!(
         "ticks: sent {} answered {}  replans {}  fallback ticks {}  deadline misses {} (snapshot {}, verdict {}, plan {})",
-        r.ticks_sent, r.ticks_answered, r.replans, r.fallback_ticks, r.deadline_misses, r.snapshot_deadline_misses, r.verdict_deadline_misses, r.plan_deadline_misses
+        r.ticks_sent,
+        r.ticks_answered,
+        r.replans,
+        r.fallback_ticks,
+        r.deadline_misses,
+        r.snapshot_deadline_misses,
+        r.verdict_deadline_misses,
+        r.plan_deadline_misses
     );
     println!("processes:");
     for p in &r.processes {
-        println!("  {:<12} pid {:>7}  cpu {:>7.2} s  rss {:>7} KiB  peak {:>7} KiB", p.name, p.pid, p.cpu_s, p.rss_kib, p.peak_rss_kib);
+        println!(
+            "  {:<12} pid {:>7}  cpu {:>7.2} s  rss {:>7} KiB  peak {:>7} KiB",
+            p.name, p.pid, p.cpu_s, p.rss_kib, p.peak_rss_kib
+        );
     }
     if !r.rss_growth_kib.is_empty() {
-        let g: Vec<String> = r.rss_growth_kib.iter().map(|(n, d)| format!("{n} {d:+} KiB")).collect();
+        let g: Vec<String> = r
+            .rss_growth_kib
+            .iter()
+            .map(|(n, d)| format!("{n} {d:+} KiB"))
+            .collect();
         println!("rss growth after warm-up: {}", g.join(", "));
     }
 }

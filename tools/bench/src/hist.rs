@@ -11,7 +11,9 @@ pub struct Latency {
 impl Default for Latency {
     fn default() -> Self {
         // 1 µs … 100 s at 3 significant digits.
-        Self { h: Histogram::new_with_bounds(1, 100_000_000, 3).expect("valid bounds") }
+        Self {
+            h: Histogram::new_with_bounds(1, 100_000_000, 3).expect("valid bounds"),
+        }
     }
 }
 

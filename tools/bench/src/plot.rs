@@ -13,7 +13,12 @@ fn cdf_panel(
     title: &str,
     series: &[(&str, &Latency, RGBColor)],
 ) -> Result<()> {
-    let max = series.iter().filter(|s| !s.1.is_empty()).map(|s| s.1.percentiles().max_ms).fold(0.1f64, f64::max) * 1.05;
+    let max = series
+        .iter()
+        .filter(|s| !s.1.is_empty())
+        .map(|s| s.1.percentiles().max_ms)
+        .fold(0.1f64, f64::max)
+        * 1.05;
     let mut chart = ChartBuilder::on(area)
         .caption(title, ("sans-serif", 18))
         .margin(10)
@@ -51,7 +56,12 @@ fn cdf_panel(
 }
 
 /// Draw the benchmark's PNG.
-pub(crate) fn draw(path: &Path, tick: &crate::cli::StagesView<'_>, replan: &crate::cli::StagesView<'_>, r: &BenchReport) -> Result<()> {
+pub(crate) fn draw(
+    path: &Path,
+    tick: &crate::cli::StagesView<'_>,
+    replan: &crate::cli::StagesView<'_>,
+    r: &BenchReport,
+) -> Result<()> {
     let root = BitMapBackend::new(path, (1400, 560)).into_drawing_area();
     root.fill(&WHITE).map_err(|e| anyhow!("{e}"))?;
     let title = format!(
@@ -60,9 +70,15 @@ pub(crate) fn draw(path: &Path, tick: &crate::cli::StagesView<'_>, replan: &crat
         r.cores,
         if r.load { ", with CPU load" } else { "" }
     );
-    let root = root.titled(&title, ("sans-serif", 22)).map_err(|e| anyhow!("{e}"))?;
+    let root = root
+        .titled(&title, ("sans-serif", 22))
+        .map_err(|e| anyhow!("{e}"))?;
     let (a, b) = root.split_horizontally(700);
-    cdf_panel(&a, "end to end: scene published → trajectory received", &[("no replan", tick.e2e, BLUE), ("replan", replan.e2e, RED)])?;
+    cdf_panel(
+        &a,
+        "end to end: scene published → trajectory received",
+        &[("no replan", tick.e2e, BLUE), ("replan", replan.e2e, RED)],
+    )?;
     cdf_panel(
         &b,
         "stages (all ticks)",

@@ -39,7 +39,13 @@ pub fn stat(pid: u32) -> Option<ProcStat> {
             .and_then(|v| v.parse().ok())
             .unwrap_or(0)
     };
-    Some(ProcStat { pid, name, cpu_s: (utime + stime) / clock_ticks(), rss_kib: kib("VmRSS:"), peak_rss_kib: kib("VmHWM:") })
+    Some(ProcStat {
+        pid,
+        name,
+        cpu_s: (utime + stime) / clock_ticks(),
+        rss_kib: kib("VmRSS:"),
+        peak_rss_kib: kib("VmHWM:"),
+    })
 }
 
 /// Direct children of `pid`.
@@ -61,7 +67,11 @@ pub fn children(pid: u32) -> Vec<u32> {
 pub fn role(pid: u32) -> String {
     std::fs::read(format!("/proc/{pid}/cmdline"))
         .ok()
-        .and_then(|b| b.split(|&c| c == 0).nth(1).map(|s| String::from_utf8_lossy(s).to_string()))
+        .and_then(|b| {
+            b.split(|&c| c == 0)
+                .nth(1)
+                .map(|s| String::from_utf8_lossy(s).to_string())
+        })
         .unwrap_or_else(|| "?".into())
 }
 
@@ -94,7 +104,9 @@ pub fn pin(cores: &[usize]) -> std::io::Result<()> {
 
 /// Ask for SCHED_FIFO at `priority` for the calling process (inherited by children).
 pub fn realtime(priority: i32) -> std::io::Result<()> {
-    let p = libc::sched_param { sched_priority: priority };
+    let p = libc::sched_param {
+        sched_priority: priority,
+    };
     // SAFETY: valid policy and parameter for the calling process.
     if unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &p) } != 0 {
         return Err(std::io::Error::last_os_error());

@@ -38,7 +38,10 @@ pub fn replay(scn: &Scenario) -> Vec<Box<SceneInput>> {
     let log = vigil_sim::log::generate(scn);
     let mut out = Vec::new();
     for i in HISTORY - 1..log.ego.len() {
-        let frames: Vec<&[vigil_sim::agent::AgentState]> = log.frames[i + 1 - HISTORY..=i].iter().map(|f| f.as_slice()).collect();
+        let frames: Vec<&[vigil_sim::agent::AgentState]> = log.frames[i + 1 - HISTORY..=i]
+            .iter()
+            .map(|f| f.as_slice())
+            .collect();
         let src = SceneSource {
             scenario: scn,
             ego_hist: &log.ego[i + 1 - HISTORY..=i],
@@ -78,7 +81,12 @@ fn pad(s: &mut SceneInput, want: usize) {
 
 /// The benchmark's scenes: `scenario` (a suite entry name such as
 /// `val/near_multiple_vehicles/003`) or the densest near-multiple-vehicles scenario of `suite`.
-pub fn load(suites_dir: &Path, suite: &str, scenario: Option<&str>, agents: usize) -> Result<Scenes> {
+pub fn load(
+    suites_dir: &Path,
+    suite: &str,
+    scenario: Option<&str>,
+    agents: usize,
+) -> Result<Scenes> {
     let suite = Suite::load(suite, suites_dir).with_context(|| format!("loading suite {suite}"))?;
     let mut best: Option<(usize, Scenario, Vec<Box<SceneInput>>)> = None;
     for k in 0..suite.entries.len() {
@@ -86,7 +94,9 @@ pub fn load(suites_dir: &Path, suite: &str, scenario: Option<&str>, agents: usiz
         if scenario.is_none() && e.kind != ScenarioType::NearMultipleVehicles {
             continue;
         }
-        let scn = suite.scenario(k).with_context(|| format!("generating entry {k}"))?;
+        let scn = suite
+            .scenario(k)
+            .with_context(|| format!("generating entry {k}"))?;
         if let Some(name) = scenario {
             if scn.name != name {
                 continue;

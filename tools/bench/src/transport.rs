@@ -40,20 +40,42 @@ pub struct PercentilesUs {
 
 impl From<Percentiles> for PercentilesUs {
     fn from(p: Percentiles) -> Self {
-        Self { count: p.count, p50: p.p50_ms * 1e3, p90: p.p90_ms * 1e3, p99: p.p99_ms * 1e3, p999: p.p999_ms * 1e3, max: p.max_ms * 1e3 }
+        Self {
+            count: p.count,
+            p50: p.p50_ms * 1e3,
+            p90: p.p90_ms * 1e3,
+            p99: p.p99_ms * 1e3,
+            p999: p.p999_ms * 1e3,
+            max: p.max_ms * 1e3,
+        }
     }
 }
 
-fn spawn_peer(exe: &std::path::Path, mode: &str, endpoint: &str, count: usize) -> Result<std::process::Child> {
+fn spawn_peer(
+    exe: &std::path::Path,
+    mode: &str,
+    endpoint: &str,
+    count: usize,
+) -> Result<std::process::Child> {
     Command::new(exe)
-        .args(["bench", "--transport-peer", mode, "--endpoint", endpoint, "--count", &count.to_string()])
+        .args([
+            "bench",
+            "--transport-peer",
+            mode,
+            "--endpoint",
+            endpoint,
+            "--count",
+            &count.to_string(),
+        ])
         .stdout(Stdio::piped())
         .stdin(Stdio::null())
         .spawn()
         .context("starting the transport peer")
 }
 
-fn read_line(child: &mut std::process::Child) -> Result<(BufReader<std::process::ChildStdout>, String)> {
+fn read_line(
+    child: &mut std::process::Child,
+) -> Result<(BufReader<std::process::ChildStdout>, String)> {
     let out = child.stdout.take().context("peer stdout")?;
     let mut r = BufReader::new(out);
     let mut line = String::new();
@@ -61,14 +83,18 @@ fn read_line(child: &mut std::process::Child) -> Result<(BufReader<std::process:
     Ok((r, line))
 }
 
-fn finish(child: &mut std::process::Child, mut r: BufReader<std::process::ChildStdout>) -> Result<Percentiles> {
+fn finish(
+    child: &mut std::process::Child,
+    mut r: BufReader<std::process::ChildStdout>,
+) -> Result<Percentiles> {
     let mut text = String::new();
     r.read_to_string(&mut text)?;
     let status = child.wait()?;
     if !status.success() {
         bail!("transport peer failed: {status}");
     }
-    let p: PercentilesWire = serde_json::from_str(text.trim()).with_context(|| format!("peer output {text:?}"))?;
+    let p: PercentilesWire =
+        serde_json::from_str(text.trim()).with_context(|| format!("peer output {text:?}"))?;
     Ok(p.into())
 }
 
@@ -85,7 +111,15 @@ struct PercentilesWire {
 
 impl From<PercentilesWire> for Percentiles {
     fn from(w: PercentilesWire) -> Self {
-        Percentiles { count: w.count, p50_ms: w.p50_ms, p90_ms: w.p90_ms, p99_ms: w.p99_ms, p999_ms: w.p999_ms, max_ms: w.max_ms, mean_ms: w.mean_ms }
+        Percentiles {
+            count: w.count,
+            p50_ms: w.p50_ms,
+            p90_ms: w.p90_ms,
+            p99_ms: w.p99_ms,
+            p999_ms: w.p999_ms,
+            max_ms: w.max_ms,
+            mean_ms: w.mean_ms,
+        }
     }
 }
 
@@ -137,7 +171,11 @@ pub fn measure(exe: &std::path::Path, count: usize, interval: Duration) -> Resul
     }
     let uds = finish(&mut peer, r)?;
     let _ = std::fs::remove_file(&path);
-    Ok(TransportReport { bytes: SAMPLE_BYTES, iceoryx2_us: iox.into(), uds_us: uds.into() })
+    Ok(TransportReport {
+        bytes: SAMPLE_BYTES,
+        iceoryx2_us: iox.into(),
+        uds_us: uds.into(),
+    })
 }
 
 /// The peer side (`vigil bench --transport-peer iox|uds`): receive `count` samples (after 10 of
@@ -157,7 +195,11 @@ pub fn peer(mode: &str, endpoint: &str, count: usize) -> Result<()> {
             let last = (count + 9) as u32;
             let mut first = true;
             loop {
-                let wait = if first { Duration::from_secs(10) } else { Duration::from_secs(2) };
+                let wait = if first {
+                    Duration::from_secs(10)
+                } else {
+                    Duration::from_secs(2)
+                };
                 let Some(s) = sub.receive_timeout(wait)? else {
                     if first {
                         bail!("no sample within 10 s");
@@ -177,7 +219,8 @@ pub fn peer(mode: &str, endpoint: &str, count: usize) -> Result<()> {
             }
         }
         "uds" => {
-            let mut stream = UnixStream::connect(endpoint).context("connecting to the benchmark socket")?;
+            let mut stream =
+                UnixStream::connect(endpoint).context("connecting to the benchmark socket")?;
             writeln!(out, "ready")?;
             out.flush()?;
             let mut buf: Box<SceneSnapshot> = boxed_zeroed();
@@ -194,7 +237,15 @@ pub fn peer(mode: &str, endpoint: &str, count: usize) -> Result<()> {
         other => bail!("unknown transport {other:?} (iox | uds)"),
     }
     let p = lat.percentiles();
-    let w = PercentilesWire { count: p.count, p50_ms: p.p50_ms, p90_ms: p.p90_ms, p99_ms: p.p99_ms, p999_ms: p.p999_ms, max_ms: p.max_ms, mean_ms: p.mean_ms };
+    let w = PercentilesWire {
+        count: p.count,
+        p50_ms: p.p50_ms,
+        p90_ms: p.p90_ms,
+        p99_ms: p.p99_ms,
+        p999_ms: p.p999_ms,
+        max_ms: p.max_ms,
+        mean_ms: p.mean_ms,
+    };
     writeln!(out, "{}", serde_json::to_string(&w)?)?;
     Ok(())
 }

@@ -24,7 +24,13 @@ struct Cli {
 #[derive(Args, Debug, Clone)]
 pub struct ConfigArgs {
     /// Configuration file (TOML).
-    #[arg(long, short = 'c', value_name = "FILE", default_value = "config/default.toml", global = true)]
+    #[arg(
+        long,
+        short = 'c',
+        value_name = "FILE",
+        default_value = "config/default.toml",
+        global = true
+    )]
     pub config: PathBuf,
     /// Override a config key, e.g. `--set scheduling.mode=fixed` (repeatable).
     #[arg(long = "set", value_name = "KEY=VALUE", global = true)]
@@ -47,7 +53,10 @@ impl ConfigArgs {
 
     /// Where the config came from, for tools that start child stacks with the same config.
     pub fn source(&self) -> vigil_sim::cli::ConfigSource {
-        vigil_sim::cli::ConfigSource { path: self.config.clone(), overrides: self.overrides.clone() }
+        vigil_sim::cli::ConfigSource {
+            path: self.config.clone(),
+            overrides: self.overrides.clone(),
+        }
     }
 
     /// Load and validate the configuration, then initialise logging from it.
@@ -147,7 +156,8 @@ fn dispatch(cmd: Command) -> Result<()> {
                 exe: std::env::current_exe().context("locating the vigil executable")?,
                 args: cfg.child_args(&config),
             };
-            let r = vigil_supervisor::run::run(&config, &spawn, shutdown).context("running the supervisor")?;
+            let r = vigil_supervisor::run::run(&config, &spawn, shutdown)
+                .context("running the supervisor")?;
             tracing::info!("{}", r.summary());
             if let Some(path) = report {
                 std::fs::write(&path, serde_json::to_string_pretty(&r)?)

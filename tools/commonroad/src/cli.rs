@@ -92,7 +92,8 @@ struct JsonReport<'a> {
 }
 
 fn opt(v: Option<f64>, digits: usize) -> String {
-    v.filter(|x| x.is_finite()).map_or_else(|| "-".into(), |x| format!("{x:.digits$}"))
+    v.filter(|x| x.is_finite())
+        .map_or_else(|| "-".into(), |x| format!("{x:.digits$}"))
 }
 
 /// The table: one row per file (an error row names the file and the reason).
@@ -124,7 +125,12 @@ pub fn table(outcomes: &[Outcome]) -> String {
     );
     for o in outcomes {
         let Some(r) = &o.report else {
-            let _ = writeln!(s, "{:<22} error: {}", o.file.display(), o.error.as_deref().unwrap_or("?"));
+            let _ = writeln!(
+                s,
+                "{:<22} error: {}",
+                o.file.display(),
+                o.error.as_deref().unwrap_or("?")
+            );
             continue;
         };
         let coll = match (r.collision, r.at_fault_collision) {
@@ -140,8 +146,15 @@ pub fn table(outcomes: &[Outcome]) -> String {
             r.stop.name(),
             if r.goal_reached { "yes" } else { "no" },
             coll,
-            format!("{:.2}{}", r.offroad.max_m, if r.offroad.offroad { "!" } else { "" }),
-            format!("{:.1}/{:.1}", r.progress.along_route_m, r.progress.route_to_goal_m),
+            format!(
+                "{:.2}{}",
+                r.offroad.max_m,
+                if r.offroad.offroad { "!" } else { "" }
+            ),
+            format!(
+                "{:.1}/{:.1}",
+                r.progress.along_route_m, r.progress.route_to_goal_m
+            ),
             opt(r.progress.ratio, 2),
             r.max_abs_accel,
             r.comfort.max_abs_jerk,
@@ -163,9 +176,13 @@ pub fn table(outcomes: &[Outcome]) -> String {
 /// Run `vigil commonroad`.
 pub fn commonroad(cfg: &Config, src: &ConfigSource, args: &CommonroadArgs) -> Result<()> {
     if !(args.prediction_every > 0.0 && args.prediction_every.is_finite()) {
-        bail!("--prediction-every {}: must be a positive number of seconds", args.prediction_every);
+        bail!(
+            "--prediction-every {}: must be a positive number of seconds",
+            args.prediction_every
+        );
     }
-    let model = Model::load(&cfg.model.path).with_context(|| format!("loading the model from {}", cfg.model.path.display()))?;
+    let model = Model::load(&cfg.model.path)
+        .with_context(|| format!("loading the model from {}", cfg.model.path.display()))?;
     let mut overrides = src.overrides.clone();
     if !args.keep_deadlines {
         overrides.extend(LOCKSTEP_DEADLINES.iter().map(|s| s.to_string()));
@@ -180,13 +197,25 @@ pub fn commonroad(cfg: &Config, src: &ConfigSource, args: &CommonroadArgs) -> Re
             prefix: format!("{}_cr{}_{i}", cfg.ipc.prefix, std::process::id() % 100_000),
             tick_timeout: Duration::from_secs(30),
         };
-        let opts = Options { prediction_every: every, episode: i as u32 };
-        let result = closed_loop::prepare(file).and_then(|p| closed_loop::run(&p, &spec, &model, &opts));
+        let opts = Options {
+            prediction_every: every,
+            episode: i as u32,
+        };
+        let result =
+            closed_loop::prepare(file).and_then(|p| closed_loop::run(&p, &spec, &model, &opts));
         outcomes.push(match result {
-            Ok(r) => Outcome { file: file.clone(), error: None, report: Some(r) },
+            Ok(r) => Outcome {
+                file: file.clone(),
+                error: None,
+                report: Some(r),
+            },
             Err(e) => {
                 eprintln!("vigil commonroad: error: {e}");
-                Outcome { file: file.clone(), error: Some(e.to_string()), report: None }
+                Outcome {
+                    file: file.clone(),
+                    error: Some(e.to_string()),
+                    report: None,
+                }
             }
         });
     }
@@ -194,11 +223,19 @@ pub fn commonroad(cfg: &Config, src: &ConfigSource, args: &CommonroadArgs) -> Re
     print!("{}", table(&outcomes));
     println!("{summary}");
     if let Some(path) = &args.json {
-        let json = serde_json::to_string_pretty(&JsonReport { summary, files: &outcomes })?;
-        std::fs::write(path, json + "\n").with_context(|| format!("writing the report {}", path.display()))?;
+        let json = serde_json::to_string_pretty(&JsonReport {
+            summary,
+            files: &outcomes,
+        })?;
+        std::fs::write(path, json + "\n")
+            .with_context(|| format!("writing the report {}", path.display()))?;
     }
     if summary.errors > 0 {
-        bail!("{} of {} file(s) could not be run (see the errors above)", summary.errors, summary.scenes);
+        bail!(
+            "{} of {} file(s) could not be run (see the errors above)",
+            summary.errors,
+            summary.scenes
+        );
     }
     Ok(())
 }

@@ -34,7 +34,10 @@ use vigil_supervisor::report::RunReport;
 use crate::eval::{self, Contact, Offroad, PredictionError, Progress, Tick};
 use crate::map::{GoalProbe, RouteError};
 use crate::scenario::{Scenario, Task};
-use crate::scene::{BuildError, EgoState, initial_history, obstacle_states_at_time, recorded_future_at_time, scene_into_at_time};
+use crate::scene::{
+    BuildError, EgoState, initial_history, obstacle_states_at_time, recorded_future_at_time,
+    scene_into_at_time,
+};
 use crate::xml::ReadError;
 
 /// Recording time before the first prediction sample: the network's history, 2 s.
@@ -48,11 +51,23 @@ pub enum ClosedLoopError {
     #[error("{file}: {source}")]
     Route { file: PathBuf, source: RouteError },
     #[error("{file}: tick {tick}: {source}")]
-    Scene { file: PathBuf, tick: usize, source: BuildError },
+    Scene {
+        file: PathBuf,
+        tick: usize,
+        source: BuildError,
+    },
     #[error("{file}: starting the stack under prefix {prefix}: {source}")]
-    StackStart { file: PathBuf, prefix: String, source: ClientError },
+    StackStart {
+        file: PathBuf,
+        prefix: String,
+        source: ClientError,
+    },
     #[error("{file}: tick {tick}: the stack failed: {source}")]
-    Stack { file: PathBuf, tick: usize, source: ClientError },
+    Stack {
+        file: PathBuf,
+        tick: usize,
+        source: ClientError,
+    },
     #[error("{file}: tick {tick}: the stack answered with an empty trajectory")]
     EmptyTrajectory { file: PathBuf, tick: usize },
 }
@@ -67,13 +82,25 @@ pub struct Prepared {
 
 /// Reads `file` and prepares its first planning problem.
 pub fn prepare(file: &Path) -> Result<Prepared, ClosedLoopError> {
-    let scenario = Scenario::load(file).map_err(|source| ClosedLoopError::Read { file: file.to_path_buf(), source })?;
-    let task = scenario.first_task().map_err(|source| ClosedLoopError::Route { file: file.to_path_buf(), source })?;
+    let scenario = Scenario::load(file).map_err(|source| ClosedLoopError::Read {
+        file: file.to_path_buf(),
+        source,
+    })?;
+    let task = scenario
+        .first_task()
+        .map_err(|source| ClosedLoopError::Route {
+            file: file.to_path_buf(),
+            source,
+        })?;
     if scenario.time_step.header_wrong() {
         // Replayed at the data's step (see `crate::timestep`); worth saying once.
         tracing::warn!(file = %file.display(), "{}", scenario.time_step);
     }
-    Ok(Prepared { file: file.to_path_buf(), scenario, task })
+    Ok(Prepared {
+        file: file.to_path_buf(),
+        scenario,
+        task,
+    })
 }
 
 /// How to run.
@@ -87,7 +114,10 @@ pub struct Options {
 
 impl Default for Options {
     fn default() -> Self {
-        Self { prediction_every: 10, episode: 0 }
+        Self {
+            prediction_every: 10,
+            episode: 0,
+        }
     }
 }
 
@@ -179,11 +209,25 @@ pub struct EgoSample {
 
 /// Converts between this crate's ego state and the simulator's (same fields).
 pub fn to_sim(e: &EgoState) -> vigil_sim::agent::EgoState {
-    vigil_sim::agent::EgoState { x: e.x, y: e.y, yaw: e.yaw, v: e.v, a: e.a, steer: e.steer }
+    vigil_sim::agent::EgoState {
+        x: e.x,
+        y: e.y,
+        yaw: e.yaw,
+        v: e.v,
+        a: e.a,
+        steer: e.steer,
+    }
 }
 
 fn from_sim(e: &vigil_sim::agent::EgoState) -> EgoState {
-    EgoState { x: e.x, y: e.y, yaw: e.yaw, v: e.v, a: e.a, steer: e.steer }
+    EgoState {
+        x: e.x,
+        y: e.y,
+        yaw: e.yaw,
+        v: e.v,
+        a: e.a,
+        steer: e.steer,
+    }
 }
 
 /// The network run in-process, with every buffer allocated once.
@@ -211,8 +255,10 @@ impl<'m> Predictor<'m> {
     /// Features, backbone and MPP decoder on `scene`, as encoder and planner run them.
     pub fn run(&mut self, scene: &SceneInput) -> (&ModelInput, &Decoded) {
         build_into(scene, &mut self.input, &mut self.scratch);
-        self.model.backbone(&self.input, &mut self.ws, &mut self.features);
-        self.model.decode_mpp(&self.input, &self.features, &mut self.ws, &mut self.decoded);
+        self.model
+            .backbone(&self.input, &mut self.ws, &mut self.features);
+        self.model
+            .decode_mpp(&self.input, &self.features, &mut self.ws, &mut self.decoded);
         (&self.input, &self.decoded)
     }
 }
@@ -227,9 +273,14 @@ struct Stack {
 impl Stack {
     fn start(spec: &StackSpec) -> Result<Self, ClientError> {
         let client = StackClient::connect(&spec.prefix, "commonroad")?;
-        let mut process = StackProcess::spawn(&spec.exe, &spec.config, &spec.overrides, &spec.prefix, None)?;
+        let mut process =
+            StackProcess::spawn(&spec.exe, &spec.config, &spec.overrides, &spec.prefix, None)?;
         client.wait_ready(Duration::from_secs(60), Some(&mut process))?;
-        Ok(Self { client, process, timeout: spec.tick_timeout })
+        Ok(Self {
+            client,
+            process,
+            timeout: spec.tick_timeout,
+        })
     }
 }
 
@@ -242,26 +293,50 @@ impl Drop for Stack {
 /// The time step of the file that is in effect at scene time `t_ns` (a step's state holds
 /// until the next step).
 fn step_at(scn: &Scenario, t_ns: i64) -> u32 {
-    (t_ns as f64 * 1e-9 / scn.dt() + 1e-6).floor().clamp(0.0, u32::MAX as f64) as u32
+    (t_ns as f64 * 1e-9 / scn.dt() + 1e-6)
+        .floor()
+        .clamp(0.0, u32::MAX as f64) as u32
 }
 
 /// Runs a prepared file closed loop through a stack started from `spec`, with `model` (the
 /// stack's model) in-process for the prediction error.
-pub fn run(p: &Prepared, spec: &StackSpec, model: &Model, opts: &Options) -> Result<FileReport, ClosedLoopError> {
+pub fn run(
+    p: &Prepared,
+    spec: &StackSpec,
+    model: &Model,
+    opts: &Options,
+) -> Result<FileReport, ClosedLoopError> {
     let _span = tracing::info_span!("commonroad", file = %p.file.display()).entered();
     let wall = Instant::now();
     let (scn, task) = (&p.scenario, &p.task);
     let file = || p.file.clone();
     let t0 = scn.time_ns(task.problem.initial.step as usize);
-    let goal_end = task.problem.goals.iter().map(|g| g.time.end).max().unwrap_or(0);
+    let goal_end = task
+        .problem
+        .goals
+        .iter()
+        .map(|g| g.time.end)
+        .max()
+        .unwrap_or(0);
     let t_goal_end = scn.time_ns(goal_end as usize);
     let t_rec_end = scn.time_ns(scn.last_step() as usize);
-    let (t_end, end_reason) =
-        if t_goal_end <= t_rec_end { (t_goal_end, Stop::GoalTimeOver) } else { (t_rec_end, Stop::RecordingEnded) };
+    let (t_end, end_reason) = if t_goal_end <= t_rec_end {
+        (t_goal_end, Stop::GoalTimeOver)
+    } else {
+        (t_rec_end, Stop::RecordingEnded)
+    };
 
-    let stack = Stack::start(spec).map_err(|source| ClosedLoopError::StackStart { file: file(), prefix: spec.prefix.clone(), source })?;
+    let stack = Stack::start(spec).map_err(|source| ClosedLoopError::StackStart {
+        file: file(),
+        prefix: spec.prefix.clone(),
+        source,
+    })?;
     tracing::debug!(prefix = %spec.prefix, "stack ready");
-    let tracker = Tracker::new(vigil_sim::agent::EgoShape { length: task.ego.length, width: task.ego.width, wheelbase: task.ego.wheelbase });
+    let tracker = Tracker::new(vigil_sim::agent::EgoShape {
+        length: task.ego.length,
+        width: task.ego.width,
+        wheelbase: task.ego.wheelbase,
+    });
     let statics = eval::static_obstacles(scn);
     let mut predictor = Predictor::new(model);
     let mut hist = initial_history(&task.problem);
@@ -275,7 +350,13 @@ pub fn run(p: &Prepared, spec: &StackSpec, model: &Model, opts: &Options) -> Res
     let mut report = RunReport::default();
     let mut goal_reached_s = None;
     let every = opts.prediction_every.max(1);
-    let recording_start = scn.file.dynamic_obstacles.iter().map(|o| o.first_step()).min().unwrap_or(0);
+    let recording_start = scn
+        .file
+        .dynamic_obstacles
+        .iter()
+        .map(|o| o.first_step())
+        .min()
+        .unwrap_or(0);
     let first_sample = scn.time_ns(recording_start as usize) + PREDICTION_WARMUP_NS;
 
     let stop = loop {
@@ -284,8 +365,17 @@ pub fn run(p: &Prepared, spec: &StackSpec, model: &Model, opts: &Options) -> Res
         let ego = *hist.last().expect("the history starts non-empty");
         let mut others = obstacle_states_at_time(scn, t);
         others.extend_from_slice(&statics);
-        ticks.push(Tick { t_ns: t, ego, others });
-        let probe = GoalProbe { position: [ego.x, ego.y], orientation: ego.yaw, velocity: ego.v, step: step_at(scn, t) };
+        ticks.push(Tick {
+            t_ns: t,
+            ego,
+            others,
+        });
+        let probe = GoalProbe {
+            position: [ego.x, ego.y],
+            orientation: ego.yaw,
+            velocity: ego.v,
+            step: step_at(scn, t),
+        };
         if scn.map.goal_reached(&task.problem, &probe) {
             goal_reached_s = Some((t - t0) as f64 * 1e-9);
             break Stop::GoalReached;
@@ -294,8 +384,13 @@ pub fn run(p: &Prepared, spec: &StackSpec, model: &Model, opts: &Options) -> Res
             break end_reason;
         }
 
-        scene_into_at_time(scn, task, t, &hist, opts.episode, &mut scene)
-            .map_err(|source| ClosedLoopError::Scene { file: file(), tick: k, source })?;
+        scene_into_at_time(scn, task, t, &hist, opts.episode, &mut scene).map_err(|source| {
+            ClosedLoopError::Scene {
+                file: file(),
+                tick: k,
+                source,
+            }
+        })?;
         let header = Header::new(k as u64, t);
         if k.is_multiple_of(every) && t >= first_sample {
             let (input, decoded) = predictor.run(&scene);
@@ -310,15 +405,25 @@ pub fn run(p: &Prepared, spec: &StackSpec, model: &Model, opts: &Options) -> Res
             pending = Some((header.seq, best));
         }
 
-        let stack_err = |source| ClosedLoopError::Stack { file: file(), tick: k, source };
-        let answer = stack.client.step(&header, &scene, stack.timeout).map_err(stack_err)?;
+        let stack_err = |source| ClosedLoopError::Stack {
+            file: file(),
+            tick: k,
+            source,
+        };
+        let answer = stack
+            .client
+            .step(&header, &scene, stack.timeout)
+            .map_err(stack_err)?;
         let active = *answer.payload();
         drop(answer);
         report.observe(&active);
         stack
             .client
             .drain_plans(|plan| {
-                if let Some((_, paths)) = pending.as_ref().filter(|(seq, _)| plan.snapshot_seq == *seq) {
+                if let Some((_, paths)) = pending
+                    .as_ref()
+                    .filter(|(seq, _)| plan.snapshot_seq == *seq)
+                {
                     compare(plan, paths, &mut check);
                 }
             })
@@ -327,7 +432,10 @@ pub fn run(p: &Prepared, spec: &StackSpec, model: &Model, opts: &Options) -> Res
 
         let pts = from_trajectory(&active.trajectory);
         if pts.is_empty() {
-            return Err(ClosedLoopError::EmptyTrajectory { file: file(), tick: k });
+            return Err(ClosedLoopError::EmptyTrajectory {
+                file: file(),
+                tick: k,
+            });
         }
         let t_rel = time::ns_to_secs(header.scene_time_ns - active.trajectory.t0_ns);
         let next = tracker.step(&to_sim(&ego), &pts, t_rel, eval::DT_S);
@@ -366,7 +474,14 @@ pub fn run(p: &Prepared, spec: &StackSpec, model: &Model, opts: &Options) -> Res
         wall_s: wall.elapsed().as_secs_f64(),
         trajectory: ticks
             .iter()
-            .map(|t| EgoSample { t: (t.t_ns - t0) as f64 * 1e-9, x: t.ego.x, y: t.ego.y, yaw: t.ego.yaw, v: t.ego.v, a: t.ego.a })
+            .map(|t| EgoSample {
+                t: (t.t_ns - t0) as f64 * 1e-9,
+                x: t.ego.x,
+                y: t.ego.y,
+                yaw: t.ego.yaw,
+                v: t.ego.v,
+                a: t.ego.a,
+            })
             .collect(),
     };
     tracing::info!(

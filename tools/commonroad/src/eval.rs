@@ -47,7 +47,12 @@ pub struct Tick {
 }
 
 fn footprint(x: f64, y: f64, yaw: f64, length: f64, width: f64) -> Footprint {
-    Footprint::new(Vec2::new(x as f32, y as f32), yaw as f32, length as f32, width as f32)
+    Footprint::new(
+        Vec2::new(x as f32, y as f32),
+        yaw as f32,
+        length as f32,
+        width as f32,
+    )
 }
 
 fn ego_footprint(e: &EgoState, shape: &EgoShape) -> Footprint {
@@ -69,7 +74,11 @@ pub fn static_obstacles(scn: &Scenario) -> Vec<ObstacleState> {
             let shape = o.shapes.first();
             let (length, width) = shape.map_or((0.1, 0.1), Shape::length_width);
             let (off, rot) = match shape {
-                Some(Shape::Rectangle { orientation, center, .. }) => (*center, *orientation),
+                Some(Shape::Rectangle {
+                    orientation,
+                    center,
+                    ..
+                }) => (*center, *orientation),
                 Some(s) => (s.center(), 0.0),
                 None => ([0.0, 0.0], 0.0),
             };
@@ -119,7 +128,11 @@ pub fn collisions(ticks: &[Tick], shape: &EgoShape) -> Vec<Contact> {
             if !touching.contains(&o.id) {
                 let behind = (ob.center - eb.center).dot(fwd) < -0.25 * shape.length as f32;
                 let at_fault = t.ego.v >= STOPPED_SPEED && !behind;
-                out.push(Contact { tick: k, with: o.id, at_fault });
+                out.push(Contact {
+                    tick: k,
+                    with: o.id,
+                    at_fault,
+                });
             }
             now.push(o.id);
         }
@@ -172,7 +185,11 @@ pub fn offroad(map: &Map, ticks: &[Tick], shape: &EgoShape) -> Offroad {
             n += 1;
         }
     }
-    Offroad { max_m, ticks: n, offroad: max_m > margin }
+    Offroad {
+        max_m,
+        ticks: n,
+        offroad: max_m > margin,
+    }
 }
 
 /// Minimum time to collision over the run, seconds (`None`: no conflict within
@@ -194,18 +211,36 @@ pub fn min_ttc(ticks: &[Tick], shape: &EgoShape) -> Option<f64> {
         }
         let eb = ego_footprint(e, shape);
         let epos = Vec2::new(e.x as f32, e.y as f32);
-        constant_velocity(epos, Vec2::new(e.yaw.cos() as f32, e.yaw.sin() as f32) * e.v as f32, &mut exy);
+        constant_velocity(
+            epos,
+            Vec2::new(e.yaw.cos() as f32, e.yaw.sin() as f32) * e.v as f32,
+            &mut exy,
+        );
         eyaw.fill(e.yaw as f32);
-        let ego = Track { xy: &exy, yaw: &eyaw, length: shape.length as f32, width: shape.width as f32 };
+        let ego = Track {
+            xy: &exy,
+            yaw: &eyaw,
+            length: shape.length as f32,
+            width: shape.width as f32,
+        };
         for o in &t.others {
             let reach = (e.v + o.v.abs()) * horizon + shape.length + o.length;
             if (o.x - e.x).hypot(o.y - e.y) > reach || eb.overlaps(&other_footprint(o)) {
                 continue;
             }
             let opos = Vec2::new(o.x as f32, o.y as f32);
-            constant_velocity(opos, Vec2::new(o.yaw.cos() as f32, o.yaw.sin() as f32) * o.v as f32, &mut oxy);
+            constant_velocity(
+                opos,
+                Vec2::new(o.yaw.cos() as f32, o.yaw.sin() as f32) * o.v as f32,
+                &mut oxy,
+            );
             oyaw.fill(o.yaw as f32);
-            let other = Track { xy: &oxy, yaw: &oyaw, length: o.length as f32, width: o.width as f32 };
+            let other = Track {
+                xy: &oxy,
+                yaw: &oyaw,
+                length: o.length as f32,
+                width: o.width as f32,
+            };
             if let Some(k) = first_conflict(&ego, &other, n, 0.0) {
                 best = Some(best.map_or(k, |b| b.min(k)));
             }
@@ -224,17 +259,26 @@ pub fn route_path(map: &Map, route: &Route) -> Option<Polyline> {
     for (i, id) in route.lanes.iter().enumerate() {
         let lane = map.lane(*id)?;
         let c = &lane.centre;
-        let change_next = route.lanes.get(i + 1).is_some_and(|n| !lane.successors.contains(n));
+        let change_next = route
+            .lanes
+            .get(i + 1)
+            .is_some_and(|n| !lane.successors.contains(n));
         let first = match (joined_by_change, pts.last()) {
             (true, Some(&last)) => {
                 let near = (0..c.len()).min_by(|&a, &b| {
-                    V2::from(c[a]).distance(last).total_cmp(&V2::from(c[b]).distance(last))
+                    V2::from(c[a])
+                        .distance(last)
+                        .total_cmp(&V2::from(c[b]).distance(last))
                 })?;
                 (near + 1).min(c.len() - 1)
             }
             _ => 0,
         };
-        let last = if change_next { (c.len() / 2).max(first) } else { c.len() - 1 };
+        let last = if change_next {
+            (c.len() / 2).max(first)
+        } else {
+            c.len() - 1
+        };
         pts.extend(c[first..=last].iter().map(|&p| V2::from(p)));
         joined_by_change = change_next;
     }
@@ -278,11 +322,22 @@ pub struct Progress {
 /// `ego_progress` (at most 5 m back, 30 m ahead per tick), so a path that passes near itself
 /// cannot make the ego jump along it.
 pub fn progress(map: &Map, route: &Route, ticks: &[Tick]) -> Progress {
-    let travelled_m: f64 = ticks.windows(2).map(|w| (w[1].ego.x - w[0].ego.x).hypot(w[1].ego.y - w[0].ego.y)).sum();
+    let travelled_m: f64 = ticks
+        .windows(2)
+        .map(|w| (w[1].ego.x - w[0].ego.x).hypot(w[1].ego.y - w[0].ego.y))
+        .sum();
     let goal = V2::from(route.goal_point);
-    let final_goal_distance_m = ticks.last().map_or(f64::NAN, |t| V2::new(t.ego.x, t.ego.y).distance(goal));
+    let final_goal_distance_m = ticks
+        .last()
+        .map_or(f64::NAN, |t| V2::new(t.ego.x, t.ego.y).distance(goal));
     let Some(path) = route_path(map, route) else {
-        return Progress { travelled_m, along_route_m: f64::NAN, route_to_goal_m: f64::NAN, ratio: None, final_goal_distance_m };
+        return Progress {
+            travelled_m,
+            along_route_m: f64::NAN,
+            route_to_goal_m: f64::NAN,
+            ratio: None,
+            final_goal_distance_m,
+        };
     };
     let pos = |t: &Tick| V2::new(t.ego.x, t.ego.y);
     let s0 = ticks.first().map_or(0.0, |t| path.project(pos(t)).s);
@@ -293,13 +348,22 @@ pub fn progress(map: &Map, route: &Route, ticks: &[Tick]) -> Progress {
     let along_route_m = s - s0;
     let route_to_goal_m = path.project(goal).s - s0;
     let ratio = (route_to_goal_m > 0.5).then(|| along_route_m / route_to_goal_m);
-    Progress { travelled_m, along_route_m, route_to_goal_m, ratio, final_goal_distance_m }
+    Progress {
+        travelled_m,
+        along_route_m,
+        route_to_goal_m,
+        ratio,
+        final_goal_distance_m,
+    }
 }
 
 /// Comfort of the driven states, exactly as the simulator scores it (nuPlan's
 /// `ego_is_comfortable`: Savitzky–Golay derivatives against nuPlan's bounds).
 pub fn comfort(ticks: &[Tick]) -> (bool, ComfortExtremes) {
-    let states: Vec<vigil_sim::agent::EgoState> = ticks.iter().map(|t| crate::closed_loop::to_sim(&t.ego)).collect();
+    let states: Vec<vigil_sim::agent::EgoState> = ticks
+        .iter()
+        .map(|t| crate::closed_loop::to_sim(&t.ego))
+        .collect();
     vigil_sim::metrics::comfort(&states)
 }
 
@@ -330,8 +394,14 @@ pub fn sv_errors(input: &ModelInput, d: &Decoded, futures: &[RecordedFuture]) ->
     let mut path = [[0.0f32; 2]; HORIZON];
     for slot in 1..(input.num_agents as usize).min(vigil_interfaces::MODEL_AGENTS) {
         let id = input.agent_id[slot];
-        let Some(f) = futures.iter().find(|f| f.id == id) else { continue };
-        let n = f.xy.iter().take(HORIZON).take_while(|p| p.is_some()).count();
+        let Some(f) = futures.iter().find(|f| f.id == id) else {
+            continue;
+        };
+        let n =
+            f.xy.iter()
+                .take(HORIZON)
+                .take_while(|p| p.is_some())
+                .count();
         if n < MIN_FUTURE_STEPS {
             continue;
         }
@@ -346,9 +416,15 @@ pub fn sv_errors(input: &ModelInput, d: &Decoded, futures: &[RecordedFuture]) ->
         // Constant velocity from the last two history steps (standing still without them).
         let h = &input.agent_xy[slot];
         let valid = &input.agent_valid[slot];
-        let now = [h[HISTORY - 1][0] + input.origin[0], h[HISTORY - 1][1] + input.origin[1]];
+        let now = [
+            h[HISTORY - 1][0] + input.origin[0],
+            h[HISTORY - 1][1] + input.origin[1],
+        ];
         let step = if valid[HISTORY - 2] > 0.0 {
-            [h[HISTORY - 1][0] - h[HISTORY - 2][0], h[HISTORY - 1][1] - h[HISTORY - 2][1]]
+            [
+                h[HISTORY - 1][0] - h[HISTORY - 2][0],
+                h[HISTORY - 1][1] - h[HISTORY - 2][1],
+            ]
         } else {
             [0.0, 0.0]
         };
@@ -357,7 +433,14 @@ pub fn sv_errors(input: &ModelInput, d: &Decoded, futures: &[RecordedFuture]) ->
             *p = [now[0] + step[0] * j, now[1] + step[1] * j];
         }
         let (cv_ade, cv_fde) = displacement(&path[..n], truth);
-        out.push(SvError { id, min_ade, min_fde, steps: n, cv_ade, cv_fde });
+        out.push(SvError {
+            id,
+            min_ade,
+            min_fde,
+            steps: n,
+            cv_ade,
+            cv_fde,
+        });
     }
     out
 }
@@ -401,7 +484,11 @@ impl PredictionError {
         self.samples += 1;
         for e in errors {
             self.pairs += 1;
-            for (s, v) in self.sums.iter_mut().zip([e.min_ade, e.min_fde, e.cv_ade, e.cv_fde]) {
+            for (s, v) in self
+                .sums
+                .iter_mut()
+                .zip([e.min_ade, e.min_fde, e.cv_ade, e.cv_fde])
+            {
                 *s += v;
             }
             self.sum_steps += e.steps;
@@ -423,7 +510,11 @@ mod tests {
     use crate::scenario::Scenario;
     use vigil_interfaces::boxed_zeroed;
 
-    const SHAPE: EgoShape = EgoShape { length: 4.5, width: 1.8, wheelbase: 2.6 };
+    const SHAPE: EgoShape = EgoShape {
+        length: 4.5,
+        width: 1.8,
+        wheelbase: 2.6,
+    };
 
     /// Two lanelets 50 m long and 4 m wide along +x (1 → 2), and lanelet 3 left of 1.
     fn scenario() -> Scenario {
@@ -442,31 +533,68 @@ mod tests {
             <planningProblem id="9"><initialState><position><point><x>5</x><y>0</y></point></position><velocity><exact>5</exact></velocity><orientation><exact>0</exact></orientation><time><exact>0</exact></time></initialState>
             <goalState><position><rectangle><length>4</length><width>2</width><orientation>0</orientation><center><x>80</x><y>0</y></center></rectangle></position><time><intervalStart>10</intervalStart><intervalEnd>90</intervalEnd></time></goalState></planningProblem>
             </commonRoad>"#,
-            lanelet(1, 0.0, 50.0, 0.0, r#"<successor ref="2"/><adjacentLeft ref="3" drivingDir="same"/>"#),
+            lanelet(
+                1,
+                0.0,
+                50.0,
+                0.0,
+                r#"<successor ref="2"/><adjacentLeft ref="3" drivingDir="same"/>"#
+            ),
             lanelet(2, 50.0, 100.0, 0.0, r#"<predecessor ref="1"/>"#),
-            lanelet(3, 0.0, 50.0, 4.0, r#"<adjacentRight ref="1" drivingDir="same"/>"#),
+            lanelet(
+                3,
+                0.0,
+                50.0,
+                4.0,
+                r#"<adjacentRight ref="1" drivingDir="same"/>"#
+            ),
         );
         Scenario::parse(&xml).unwrap()
     }
 
     fn ego(x: f64, y: f64, v: f64) -> EgoState {
-        EgoState { x, y, yaw: 0.0, v, a: 0.0, steer: 0.0 }
+        EgoState {
+            x,
+            y,
+            yaw: 0.0,
+            v,
+            a: 0.0,
+            steer: 0.0,
+        }
     }
 
     fn car(id: u32, x: f64, y: f64, v: f64) -> ObstacleState {
-        ObstacleState { id, kind: AgentKind::Vehicle, x, y, yaw: 0.0, v, length: 4.5, width: 1.8 }
+        ObstacleState {
+            id,
+            kind: AgentKind::Vehicle,
+            x,
+            y,
+            yaw: 0.0,
+            v,
+            length: 4.5,
+            width: 1.8,
+        }
     }
 
     /// The ego along y = `y` at `v` from x = 5 for `n` ticks, with `others(k)` around it.
     fn drive(y: f64, v: f64, n: usize, others: impl Fn(usize) -> Vec<ObstacleState>) -> Vec<Tick> {
         (0..n)
-            .map(|k| Tick { t_ns: k as i64 * 100_000_000, ego: ego(5.0 + v * 0.1 * k as f64, y, v), others: others(k) })
+            .map(|k| Tick {
+                t_ns: k as i64 * 100_000_000,
+                ego: ego(5.0 + v * 0.1 * k as f64, y, v),
+                others: others(k),
+            })
             .collect()
     }
 
     #[test]
     fn running_into_a_slower_car_is_one_at_fault_contact() {
-        let ticks = drive(0.0, 10.0, 60, |k| vec![car(7, 25.0 + 0.4 * k as f64, 0.0, 4.0), car(8, 25.0, 4.0, 0.0)]);
+        let ticks = drive(0.0, 10.0, 60, |k| {
+            vec![
+                car(7, 25.0 + 0.4 * k as f64, 0.0, 4.0),
+                car(8, 25.0, 4.0, 0.0),
+            ]
+        });
         let c = collisions(&ticks, &SHAPE);
         assert_eq!(c.len(), 1, "{c:?}");
         assert_eq!(c[0].with, 7);
@@ -474,18 +602,30 @@ mod tests {
         // Centres 4.5 m apart first at 5 + k = 25 + 0.4k − … : gap 20 − 0.6k ≤ 4.5 → k = 26.
         assert_eq!(c[0].tick, 26);
         let ttc = min_ttc(&ticks, &SHAPE).unwrap();
-        assert!(ttc < 0.1 + 1e-9, "the tick before contact is within a step: {ttc}");
+        assert!(
+            ttc < 0.1 + 1e-9,
+            "the tick before contact is within a step: {ttc}"
+        );
     }
 
     #[test]
     fn being_rear_ended_is_not_at_fault_and_ttc_ignores_followers() {
-        let ticks = drive(0.0, 3.0, 60, |k| vec![car(5, -10.0 + 1.2 * k as f64, 0.0, 12.0)]);
+        let ticks = drive(0.0, 3.0, 60, |k| {
+            vec![car(5, -10.0 + 1.2 * k as f64, 0.0, 12.0)]
+        });
         let c = collisions(&ticks, &SHAPE);
         assert_eq!(c.len(), 1, "{c:?}");
         assert!(!c[0].at_fault);
         assert_eq!(min_ttc(&ticks, &SHAPE), None);
         // Head-on at 20 m/s closing from 30 m: TTC (30 − 4.5) / 20 = 1.275 → the 1.3 s step.
-        let ticks = vec![Tick { t_ns: 0, ego: ego(0.0, 0.0, 10.0), others: vec![ObstacleState { yaw: std::f64::consts::PI, ..car(1, 30.0, 0.0, 10.0) }] }];
+        let ticks = vec![Tick {
+            t_ns: 0,
+            ego: ego(0.0, 0.0, 10.0),
+            others: vec![ObstacleState {
+                yaw: std::f64::consts::PI,
+                ..car(1, 30.0, 0.0, 10.0)
+            }],
+        }];
         assert!((min_ttc(&ticks, &SHAPE).unwrap() - 1.3).abs() < 1e-6);
     }
 
@@ -502,7 +642,10 @@ mod tests {
         assert!((r.max_m - 0.5).abs() < 1e-5, "{r:?}");
         assert!(r.offroad && r.ticks == 20);
         assert!((outside_lanelets(&scn.map, [50.0, -3.0]) - 1.0).abs() < 1e-9);
-        assert!((outside_lanelets(&scn.map, [-2.0, 0.0]) - 2.0).abs() < 1e-9, "beyond the closing edge");
+        assert!(
+            (outside_lanelets(&scn.map, [-2.0, 0.0]) - 2.0).abs() < 1e-9,
+            "beyond the closing edge"
+        );
     }
 
     #[test]
@@ -517,13 +660,28 @@ mod tests {
         assert!((p.ratio.unwrap() - 50.0 / 75.0).abs() < 1e-6);
         assert!((p.final_goal_distance_m - 25.0).abs() < 1e-9);
         // A route that starts on lanelet 3 and changes to 1 halfway: 3 → 1 → 2.
-        let route = Route { lanes: vec![3, 1, 2], cost: 0.0, goal: 0, goal_point: [80.0, 0.0] };
+        let route = Route {
+            lanes: vec![3, 1, 2],
+            cost: 0.0,
+            goal: 0,
+            goal_point: [80.0, 0.0],
+        };
         let path = route_path(&scn.map, &route).unwrap();
         let pts = path.points();
         assert_eq!(pts[0], V2::new(0.0, 4.0));
-        assert!(pts.iter().any(|p| p.y == 4.0 && p.x == 25.0), "leaves lanelet 3 halfway");
-        assert!(pts.iter().all(|p| p.y == 0.0 || p.x <= 25.0), "then stays on 1 and 2");
-        assert!((path.length() - (25.0 + (4f64.hypot(2.5)) + 72.5 + ROUTE_EXTENSION)).abs() < 1e-6, "{}", path.length());
+        assert!(
+            pts.iter().any(|p| p.y == 4.0 && p.x == 25.0),
+            "leaves lanelet 3 halfway"
+        );
+        assert!(
+            pts.iter().all(|p| p.y == 0.0 || p.x <= 25.0),
+            "then stays on 1 and 2"
+        );
+        assert!(
+            (path.length() - (25.0 + (4f64.hypot(2.5)) + 72.5 + ROUTE_EXTENSION)).abs() < 1e-6,
+            "{}",
+            path.length()
+        );
     }
 
     #[test]
@@ -553,22 +711,38 @@ mod tests {
         // The truth: straight up at 1 m/step, with 0.5 m to the right, for 20 steps.
         let truth = RecordedFuture {
             id: 11,
-            xy: (0..HORIZON).map(|t| (t < 20).then(|| [110.5, 50.0 + (t + 1) as f32])).collect(),
+            xy: (0..HORIZON)
+                .map(|t| (t < 20).then(|| [110.5, 50.0 + (t + 1) as f32]))
+                .collect(),
         };
         // SV 12's future is too short to count; SV 99 is not in the scene.
-        let short = RecordedFuture { id: 12, xy: (0..HORIZON).map(|t| (t < 5).then_some([0.0, 0.0])).collect() };
-        let other = RecordedFuture { id: 99, xy: vec![Some([0.0, 0.0]); HORIZON] };
+        let short = RecordedFuture {
+            id: 12,
+            xy: (0..HORIZON)
+                .map(|t| (t < 5).then_some([0.0, 0.0]))
+                .collect(),
+        };
+        let other = RecordedFuture {
+            id: 99,
+            xy: vec![Some([0.0, 0.0]); HORIZON],
+        };
         let e = sv_errors(&input, &d, &[other, short, truth.clone()]);
         assert_eq!(e.len(), 1, "{e:?}");
         assert_eq!((e[0].id, e[0].steps), (11, 20));
-        assert!((e[0].min_ade - 0.5).abs() < 1e-5 && (e[0].min_fde - 0.5).abs() < 1e-5, "{e:?}");
+        assert!(
+            (e[0].min_ade - 0.5).abs() < 1e-5 && (e[0].min_fde - 0.5).abs() < 1e-5,
+            "{e:?}"
+        );
         // No earlier history: constant velocity stands still, 0.5 m right and t + 1 m behind.
         assert!((e[0].cv_fde - 0.5f64.hypot(20.0)).abs() < 1e-4, "{e:?}");
         // With the step before: 1 m per step up, 0.5 m left of the truth all along.
         input.agent_valid[1][HISTORY - 2] = 1.0;
         input.agent_xy[1][HISTORY - 2] = [10.0, -1.0];
         let e = sv_errors(&input, &d, std::slice::from_ref(&truth));
-        assert!((e[0].cv_ade - 0.5).abs() < 1e-5 && (e[0].cv_fde - 0.5).abs() < 1e-5, "{e:?}");
+        assert!(
+            (e[0].cv_ade - 0.5).abs() < 1e-5 && (e[0].cv_fde - 0.5).abs() < 1e-5,
+            "{e:?}"
+        );
         let mut acc = PredictionError::default();
         acc.add(&e);
         acc.add(&[]);

@@ -65,9 +65,16 @@ pub fn locate(s: &[f64], at: f64) -> (usize, f64) {
         return (0, 0.0);
     }
     // Last segment start whose length is ≤ at.
-    let i = s.partition_point(|&v| v <= at).saturating_sub(1).min(s.len() - 2);
+    let i = s
+        .partition_point(|&v| v <= at)
+        .saturating_sub(1)
+        .min(s.len() - 2);
     let len = s[i + 1] - s[i];
-    let f = if len > 0.0 { ((at - s[i]) / len).clamp(0.0, 1.0) } else { 0.0 };
+    let f = if len > 0.0 {
+        ((at - s[i]) / len).clamp(0.0, 1.0)
+    } else {
+        0.0
+    };
     (i, f)
 }
 
@@ -75,7 +82,11 @@ pub fn locate(s: &[f64], at: f64) -> (usize, f64) {
 pub fn point_segment_distance(p: P2, a: P2, b: P2) -> f64 {
     let ab = sub(b, a);
     let l2 = ab[0] * ab[0] + ab[1] * ab[1];
-    let t = if l2 > 0.0 { (((p[0] - a[0]) * ab[0] + (p[1] - a[1]) * ab[1]) / l2).clamp(0.0, 1.0) } else { 0.0 };
+    let t = if l2 > 0.0 {
+        (((p[0] - a[0]) * ab[0] + (p[1] - a[1]) * ab[1]) / l2).clamp(0.0, 1.0)
+    } else {
+        0.0
+    };
     dist(p, lerp(a, b, t))
 }
 
@@ -84,7 +95,10 @@ pub fn point_polyline_distance(p: P2, pts: &[P2]) -> f64 {
     match pts {
         [] => f64::INFINITY,
         [a] => dist(p, *a),
-        _ => pts.windows(2).map(|w| point_segment_distance(p, w[0], w[1])).fold(f64::INFINITY, f64::min),
+        _ => pts
+            .windows(2)
+            .map(|w| point_segment_distance(p, w[0], w[1]))
+            .fold(f64::INFINITY, f64::min),
     }
 }
 
@@ -114,7 +128,9 @@ fn segments_intersect(a: P2, b: P2, c: P2, d: P2) -> bool {
     let d2 = cross(sub(b, a), sub(d, a));
     let d3 = cross(sub(d, c), sub(a, c));
     let d4 = cross(sub(d, c), sub(b, c));
-    if ((d1 > 0.0 && d2 < 0.0) || (d1 < 0.0 && d2 > 0.0)) && ((d3 > 0.0 && d4 < 0.0) || (d3 < 0.0 && d4 > 0.0)) {
+    if ((d1 > 0.0 && d2 < 0.0) || (d1 < 0.0 && d2 > 0.0))
+        && ((d3 > 0.0 && d4 < 0.0) || (d3 < 0.0 && d4 > 0.0))
+    {
         return true;
     }
     let on = |p: P2, q: P2, r: P2| {
@@ -136,9 +152,15 @@ pub fn polygons_intersect(a: &[P2], b: &[P2]) -> bool {
     if point_in_polygon(a[0], b) || point_in_polygon(b[0], a) {
         return true;
     }
-    let edges = |p: &[P2]| (0..p.len()).map(move |i| (p[i], p[(i + 1) % p.len()])).collect::<Vec<_>>();
+    let edges = |p: &[P2]| {
+        (0..p.len())
+            .map(move |i| (p[i], p[(i + 1) % p.len()]))
+            .collect::<Vec<_>>()
+    };
     let eb = edges(b);
-    edges(a).iter().any(|&(p, q)| eb.iter().any(|&(r, s)| segments_intersect(p, q, r, s)))
+    edges(a)
+        .iter()
+        .any(|&(p, q)| eb.iter().any(|&(r, s)| segments_intersect(p, q, r, s)))
 }
 
 /// Corners of a box of `length` × `width` centred at `c`, rotated by `yaw`, counter-clockwise.
@@ -168,7 +190,9 @@ pub fn vertex_mean(poly: &[P2]) -> Option<P2> {
         return None;
     }
     let n = poly.len() as f64;
-    let (sx, sy) = poly.iter().fold((0.0, 0.0), |(x, y), p| (x + p[0], y + p[1]));
+    let (sx, sy) = poly
+        .iter()
+        .fold((0.0, 0.0), |(x, y), p| (x + p[0], y + p[1]));
     Some([sx / n, sy / n])
 }
 
@@ -184,7 +208,10 @@ mod tests {
             assert!((-PI..=PI).contains(&w), "{a} -> {w}");
         }
         assert!((wrap(2.0 * PI + 0.5) - 0.5).abs() < 1e-12);
-        assert!((lerp_angle(3.0, -3.0, 0.5).abs() - PI).abs() < 1e-9, "shorter arc goes through π");
+        assert!(
+            (lerp_angle(3.0, -3.0, 0.5).abs() - PI).abs() < 1e-9,
+            "shorter arc goes through π"
+        );
     }
 
     #[test]

@@ -38,8 +38,9 @@ pub use map::{GoalCheck, GoalProbe, Lane, Map, Route, RouteError};
 pub use model::CommonRoad;
 pub use scenario::{EgoShape, Scenario, SceneOptions, Task};
 pub use scene::{
-    BuildError, EgoState, ObstacleState, RecordedFuture, initial_history, obstacle_states_at, obstacle_states_at_time, recorded_future,
-    recorded_future_at_time, scene_at, scene_at_time, scene_into, scene_into_at_time,
+    BuildError, EgoState, ObstacleState, RecordedFuture, initial_history, obstacle_states_at,
+    obstacle_states_at_time, recorded_future, recorded_future_at_time, scene_at, scene_at_time,
+    scene_into, scene_into_at_time,
 };
 pub use timestep::{Finding, TimeStepCheck};
 pub use xml::{Loc, ReadError, read, read_file};

@@ -77,11 +77,25 @@ impl Lane {
         }
         let mut outline: Vec<P2> = lb.clone();
         outline.extend(rb.iter().rev());
-        let mut bbox = [f64::INFINITY, f64::INFINITY, f64::NEG_INFINITY, f64::NEG_INFINITY];
+        let mut bbox = [
+            f64::INFINITY,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+            f64::NEG_INFINITY,
+        ];
         for p in &outline {
-            bbox = [bbox[0].min(p[0]), bbox[1].min(p[1]), bbox[2].max(p[0]), bbox[3].max(p[1])];
+            bbox = [
+                bbox[0].min(p[0]),
+                bbox[1].min(p[1]),
+                bbox[2].max(p[0]),
+                bbox[3].max(p[1]),
+            ];
         }
-        let kind = if l.types.contains(&LaneletType::Crosswalk) { LaneKind::Crosswalk } else { LaneKind::Lane };
+        let kind = if l.types.contains(&LaneletType::Crosswalk) {
+            LaneKind::Crosswalk
+        } else {
+            LaneKind::Lane
+        };
         Lane {
             id: l.id,
             centre,
@@ -95,7 +109,11 @@ impl Lane {
             right: l.adjacent_right,
             speed_limit: l.speed_limit,
             stop_line: l.stop_line.is_some(),
-            traffic_light: l.traffic_lights.first().copied().or(l.stop_line.as_ref().and_then(|s| s.traffic_light)),
+            traffic_light: l
+                .traffic_lights
+                .first()
+                .copied()
+                .or(l.stop_line.as_ref().and_then(|s| s.traffic_light)),
             intersection,
             kind,
             bbox,
@@ -104,7 +122,11 @@ impl Lane {
 
     /// Whether `p` lies on the lanelet.
     pub fn contains(&self, p: P2) -> bool {
-        p[0] >= self.bbox[0] && p[0] <= self.bbox[2] && p[1] >= self.bbox[1] && p[1] <= self.bbox[3] && point_in_polygon(p, &self.outline)
+        p[0] >= self.bbox[0]
+            && p[0] <= self.bbox[2]
+            && p[1] >= self.bbox[1]
+            && p[1] <= self.bbox[3]
+            && point_in_polygon(p, &self.outline)
     }
 
     /// Distance from `p` to the centre line, metres.
@@ -144,14 +166,24 @@ pub enum RouteError {
     NoPlanningProblem,
     #[error("the file has no planning problem {problem}")]
     UnknownProblem { problem: u32 },
-    #[error("planning problem {problem}: the initial position ({x:.2}, {y:.2}) is on no lanelet (none within {START_SNAP} m)")]
+    #[error(
+        "planning problem {problem}: the initial position ({x:.2}, {y:.2}) is on no lanelet (none within {START_SNAP} m)"
+    )]
     StartOffMap { problem: u32, x: f64, y: f64 },
-    #[error("planning problem {problem}: no goal state has a position, so there is nowhere to route to")]
+    #[error(
+        "planning problem {problem}: no goal state has a position, so there is nowhere to route to"
+    )]
     GoalHasNoPosition { problem: u32 },
     #[error("planning problem {problem}: the goal region touches no lanelet")]
     GoalOffMap { problem: u32 },
-    #[error("planning problem {problem}: no goal lanelet {goals:?} can be reached from start lanelet(s) {starts:?} along successors and same-direction neighbours")]
-    Unreachable { problem: u32, starts: Vec<u32>, goals: Vec<u32> },
+    #[error(
+        "planning problem {problem}: no goal lanelet {goals:?} can be reached from start lanelet(s) {starts:?} along successors and same-direction neighbours"
+    )]
+    Unreachable {
+        problem: u32,
+        starts: Vec<u32>,
+        goals: Vec<u32>,
+    },
 }
 
 /// A route: lanelet ids in driving order, from a start lanelet to a goal lanelet.
@@ -216,8 +248,16 @@ impl Ord for Open {
 impl Map {
     /// Builds the map of a file that [`crate::xml::read`] accepted (so every reference resolves).
     pub fn new(file: &CommonRoad) -> Self {
-        let inner: std::collections::HashSet<u32> = file.intersections.iter().flat_map(|i| i.inner_lanelets()).collect();
-        let lanes: Vec<Lane> = file.lanelets.iter().map(|l| Lane::build(l, inner.contains(&l.id))).collect();
+        let inner: std::collections::HashSet<u32> = file
+            .intersections
+            .iter()
+            .flat_map(|i| i.inner_lanelets())
+            .collect();
+        let lanes: Vec<Lane> = file
+            .lanelets
+            .iter()
+            .map(|l| Lane::build(l, inner.contains(&l.id)))
+            .collect();
         let index = lanes.iter().enumerate().map(|(i, l)| (l.id, i)).collect();
         let mut map = Map { lanes, index };
         map.inherit_speed_limits();
@@ -233,8 +273,11 @@ impl Map {
                 if self.lanes[i].speed_limit.is_some() {
                     continue;
                 }
-                let inherited =
-                    self.lanes[i].predecessors.iter().filter_map(|p| self.lane(*p).and_then(|l| l.speed_limit)).reduce(f64::min);
+                let inherited = self.lanes[i]
+                    .predecessors
+                    .iter()
+                    .filter_map(|p| self.lane(*p).and_then(|l| l.speed_limit))
+                    .reduce(f64::min);
                 if inherited.is_some() {
                     self.lanes[i].speed_limit = inherited;
                     changed = true;
@@ -252,7 +295,11 @@ impl Map {
 
     /// Ids of the lanelets that contain `p`.
     pub fn lanes_at(&self, p: P2) -> Vec<u32> {
-        self.lanes.iter().filter(|l| l.contains(p)).map(|l| l.id).collect()
+        self.lanes
+            .iter()
+            .filter(|l| l.contains(p))
+            .map(|l| l.id)
+            .collect()
     }
 
     /// The lanelets a vehicle at `p` heading `yaw` is on: those containing `p` whose direction
@@ -261,8 +308,11 @@ impl Map {
     /// a crossing lanelet 86° off overlaps them: a 90° test would keep the crossing one.)
     pub fn lanes_for(&self, p: P2, yaw: f64) -> Vec<u32> {
         let inside: Vec<&Lane> = self.lanes.iter().filter(|l| l.contains(p)).collect();
-        let aligned: Vec<u32> =
-            inside.iter().filter(|l| wrap(l.heading_near(p) - yaw).abs() < START_HEADING).map(|l| l.id).collect();
+        let aligned: Vec<u32> = inside
+            .iter()
+            .filter(|l| wrap(l.heading_near(p) - yaw).abs() < START_HEADING)
+            .map(|l| l.id)
+            .collect();
         if !aligned.is_empty() {
             return aligned;
         }
@@ -282,10 +332,18 @@ impl Map {
     pub fn goal_lanes(&self, goal: &GoalState) -> Vec<u32> {
         match &goal.position {
             None => vec![],
-            Some(GoalPosition::Lanelets(ids)) => ids.iter().copied().filter(|id| self.lane(*id).is_some()).collect(),
+            Some(GoalPosition::Lanelets(ids)) => ids
+                .iter()
+                .copied()
+                .filter(|id| self.lane(*id).is_some())
+                .collect(),
             Some(GoalPosition::Shapes(shapes)) => {
                 let polys: Vec<Vec<P2>> = shapes.iter().map(Shape::polygon).collect();
-                self.lanes.iter().filter(|l| polys.iter().any(|p| polygons_intersect(&l.outline, p))).map(|l| l.id).collect()
+                self.lanes
+                    .iter()
+                    .filter(|l| polys.iter().any(|p| polygons_intersect(&l.outline, p)))
+                    .map(|l| l.id)
+                    .collect()
             }
         }
     }
@@ -294,7 +352,9 @@ impl Map {
     pub fn in_goal_position(&self, goal: &GoalState, p: P2) -> bool {
         match &goal.position {
             None => true,
-            Some(GoalPosition::Lanelets(ids)) => ids.iter().any(|id| self.lane(*id).is_some_and(|l| l.contains(p))),
+            Some(GoalPosition::Lanelets(ids)) => ids
+                .iter()
+                .any(|id| self.lane(*id).is_some_and(|l| l.contains(p))),
             Some(GoalPosition::Shapes(shapes)) => shapes.iter().any(|s| s.contains(p)),
         }
     }
@@ -305,7 +365,9 @@ impl Map {
         match &goal.position {
             None => None,
             Some(GoalPosition::Shapes(shapes)) => shapes.first().map(Shape::center),
-            Some(GoalPosition::Lanelets(ids)) => ids.iter().find_map(|id| self.lane(*id)).map(Lane::midpoint),
+            Some(GoalPosition::Lanelets(ids)) => {
+                ids.iter().find_map(|id| self.lane(*id)).map(Lane::midpoint)
+            }
         }
     }
 
@@ -319,7 +381,9 @@ impl Map {
                 goal: k,
                 position: self.in_goal_position(g, probe.position),
                 time: g.time.contains(probe.step),
-                orientation: g.orientation.is_none_or(|o| o.contains_angle(probe.orientation)),
+                orientation: g
+                    .orientation
+                    .is_none_or(|o| o.contains_angle(probe.orientation)),
                 velocity: g.velocity.is_none_or(|v| v.contains(probe.velocity)),
             })
             .collect()
@@ -327,7 +391,9 @@ impl Map {
 
     /// Whether `probe` meets every constraint of at least one goal state.
     pub fn goal_reached(&self, problem: &PlanningProblem, probe: &GoalProbe) -> bool {
-        self.goal_checks(problem, probe).iter().any(GoalCheck::reached)
+        self.goal_checks(problem, probe)
+            .iter()
+            .any(GoalCheck::reached)
     }
 
     /// The cheapest route from the lanelet(s) of the problem's initial state to a lanelet
@@ -338,7 +404,11 @@ impl Map {
         let start_pos = problem.initial.position;
         let starts = self.lanes_for(start_pos, problem.initial.orientation);
         if starts.is_empty() {
-            return Err(RouteError::StartOffMap { problem: pid, x: start_pos[0], y: start_pos[1] });
+            return Err(RouteError::StartOffMap {
+                problem: pid,
+                x: start_pos[0],
+                y: start_pos[1],
+            });
         }
         if problem.goals.iter().all(|g| g.position.is_none()) {
             return Err(RouteError::GoalHasNoPosition { problem: pid });
@@ -373,11 +443,20 @@ impl Map {
                 }
                 lanes.reverse();
                 let goal_point = self.goal_point(&problem.goals[goal], id);
-                return Ok(Route { lanes, cost, goal, goal_point });
+                return Ok(Route {
+                    lanes,
+                    cost,
+                    goal,
+                    goal_point,
+                });
             }
             let Some(lane) = self.lane(id) else { continue };
             let steps = lane.successors.iter().map(|&n| (n, lane.length)).chain(
-                [lane.left, lane.right].into_iter().flatten().filter(|a| a.same_direction).map(|a| (a.id, LANE_CHANGE_COST)),
+                [lane.left, lane.right]
+                    .into_iter()
+                    .flatten()
+                    .filter(|a| a.same_direction)
+                    .map(|a| (a.id, LANE_CHANGE_COST)),
             );
             for (next, c) in steps {
                 let nc = cost + c;
@@ -390,7 +469,11 @@ impl Map {
         }
         let mut goals: Vec<u32> = goal_of.keys().copied().collect();
         goals.sort_unstable();
-        Err(RouteError::Unreachable { problem: pid, starts, goals })
+        Err(RouteError::Unreachable {
+            problem: pid,
+            starts,
+            goals,
+        })
     }
 
     /// A point of `goal`'s region on lanelet `lane`: the centre of a shape touching it (or of
@@ -421,7 +504,14 @@ mod tests {
             format!(
                 r#"<lanelet id="{id}"><leftBound><point><x>{x0}</x><y>{}</y></point><point><x>{}</x><y>{}</y></point><point><x>{x1}</x><y>{}</y></point></leftBound>
                 <rightBound><point><x>{x0}</x><y>{}</y></point><point><x>{}</x><y>{}</y></point><point><x>{x1}</x><y>{}</y></point></rightBound>{extra}<laneletType>urban</laneletType></lanelet>"#,
-                y + 2.0, 0.5 * (x0 + x1), y + 1.5, y + 2.0, y - 2.0, 0.5 * (x0 + x1), y - 1.5, y - 2.0
+                y + 2.0,
+                0.5 * (x0 + x1),
+                y + 1.5,
+                y + 2.0,
+                y - 2.0,
+                0.5 * (x0 + x1),
+                y - 1.5,
+                y - 2.0
             )
         };
         let xml = format!(
@@ -431,9 +521,21 @@ mod tests {
             <planningProblem id="50"><initialState><position><point><x>5</x><y>4</y></point></position><velocity><exact>5</exact></velocity><orientation><exact>0</exact></orientation><time><exact>0</exact></time></initialState>
             <goalState><position><rectangle><length>4</length><width>2</width><orientation>0</orientation><center><x>80</x><y>0</y></center></rectangle></position><time><intervalStart>10</intervalStart><intervalEnd>20</intervalEnd></time><velocity><intervalStart>0</intervalStart><intervalEnd>3</intervalEnd></velocity></goalState></planningProblem>
             </commonRoad>"#,
-            lanelet(1, 0.0, 50.0, 0.0, r#"<successor ref="2"/><adjacentLeft ref="3" drivingDir="same"/><trafficSignRef ref="9"/>"#),
+            lanelet(
+                1,
+                0.0,
+                50.0,
+                0.0,
+                r#"<successor ref="2"/><adjacentLeft ref="3" drivingDir="same"/><trafficSignRef ref="9"/>"#
+            ),
             lanelet(2, 50.0, 100.0, 0.0, r#"<predecessor ref="1"/>"#),
-            lanelet(3, 0.0, 50.0, 4.0, r#"<adjacentRight ref="1" drivingDir="same"/>"#),
+            lanelet(
+                3,
+                0.0,
+                50.0,
+                4.0,
+                r#"<adjacentRight ref="1" drivingDir="same"/>"#
+            ),
         );
         read(&xml).unwrap()
     }
@@ -461,7 +563,11 @@ mod tests {
     fn speed_limits_are_inherited_along_successors() {
         let map = Map::new(&file());
         assert_eq!(map.lane(1).unwrap().speed_limit, Some(30.0));
-        assert_eq!(map.lane(2).unwrap().speed_limit, Some(30.0), "inherited from 1");
+        assert_eq!(
+            map.lane(2).unwrap().speed_limit,
+            Some(30.0),
+            "inherited from 1"
+        );
         assert_eq!(map.lane(3).unwrap().speed_limit, None);
     }
 
@@ -475,13 +581,30 @@ mod tests {
         assert_eq!(r.lanes, vec![3, 1, 2]);
         assert_eq!(r.cost, LANE_CHANGE_COST + 50.0);
         assert_eq!(r.goal_point, [80.0, 0.0]);
-        let probe = GoalProbe { position: [80.0, 0.0], orientation: 0.0, velocity: 1.0, step: 15 };
+        let probe = GoalProbe {
+            position: [80.0, 0.0],
+            orientation: 0.0,
+            velocity: 1.0,
+            step: 15,
+        };
         assert!(map.goal_reached(pp, &probe));
         let late = GoalProbe { step: 21, ..probe };
         let c = map.goal_checks(pp, &late)[0];
         assert!(c.position && !c.time && !c.reached());
-        assert!(!map.goal_reached(pp, &GoalProbe { velocity: 5.0, ..probe }));
-        assert!(!map.goal_reached(pp, &GoalProbe { position: [60.0, 0.0], ..probe }));
+        assert!(!map.goal_reached(
+            pp,
+            &GoalProbe {
+                velocity: 5.0,
+                ..probe
+            }
+        ));
+        assert!(!map.goal_reached(
+            pp,
+            &GoalProbe {
+                position: [60.0, 0.0],
+                ..probe
+            }
+        ));
     }
 
     #[test]
@@ -490,16 +613,28 @@ mod tests {
         let map = Map::new(&f);
         let mut pp = f.planning_problems[0].clone();
         pp.initial.position = [500.0, 500.0];
-        assert!(matches!(map.route(&pp), Err(RouteError::StartOffMap { .. })));
+        assert!(matches!(
+            map.route(&pp),
+            Err(RouteError::StartOffMap { .. })
+        ));
         let mut pp = f.planning_problems[0].clone();
         pp.initial.position = [75.0, 0.0];
         pp.goals[0].position = Some(GoalPosition::Lanelets(vec![3]));
         let e = map.route(&pp).unwrap_err();
         assert!(matches!(e, RouteError::Unreachable { .. }), "{e}");
-        assert!(e.to_string().contains("[2]") && e.to_string().contains("[3]"), "{e}");
-        pp.goals[0].position = Some(GoalPosition::Shapes(vec![Shape::Circle { radius: 1.0, center: [0.0, 90.0] }]));
+        assert!(
+            e.to_string().contains("[2]") && e.to_string().contains("[3]"),
+            "{e}"
+        );
+        pp.goals[0].position = Some(GoalPosition::Shapes(vec![Shape::Circle {
+            radius: 1.0,
+            center: [0.0, 90.0],
+        }]));
         assert!(matches!(map.route(&pp), Err(RouteError::GoalOffMap { .. })));
         pp.goals[0].position = None;
-        assert!(matches!(map.route(&pp), Err(RouteError::GoalHasNoPosition { .. })));
+        assert!(matches!(
+            map.route(&pp),
+            Err(RouteError::GoalHasNoPosition { .. })
+        ));
     }
 }

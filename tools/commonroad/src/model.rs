@@ -288,9 +288,13 @@ pub struct Intersection {
 impl Intersection {
     /// The lanelets inside the intersection: every incoming's right, straight and left successors.
     pub fn inner_lanelets(&self) -> impl Iterator<Item = u32> + '_ {
-        self.incomings
-            .iter()
-            .flat_map(|i| i.successors_right.iter().chain(&i.successors_straight).chain(&i.successors_left).copied())
+        self.incomings.iter().flat_map(|i| {
+            i.successors_right
+                .iter()
+                .chain(&i.successors_straight)
+                .chain(&i.successors_left)
+                .copied()
+        })
     }
 }
 
@@ -298,9 +302,19 @@ impl Intersection {
 /// orientation default to 0); goal shapes are absolute.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Shape {
-    Rectangle { length: f64, width: f64, orientation: f64, center: P2 },
-    Circle { radius: f64, center: P2 },
-    Polygon { points: Vec<P2> },
+    Rectangle {
+        length: f64,
+        width: f64,
+        orientation: f64,
+        center: P2,
+    },
+    Circle {
+        radius: f64,
+        center: P2,
+    },
+    Polygon {
+        points: Vec<P2>,
+    },
 }
 
 impl Shape {
@@ -311,14 +325,23 @@ impl Shape {
             Shape::Rectangle { length, width, .. } => (*length, *width),
             Shape::Circle { radius, .. } => (2.0 * radius, 2.0 * radius),
             Shape::Polygon { points } => {
-                let (mut x0, mut x1, mut y0, mut y1) = (f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY);
+                let (mut x0, mut x1, mut y0, mut y1) = (
+                    f64::INFINITY,
+                    f64::NEG_INFINITY,
+                    f64::INFINITY,
+                    f64::NEG_INFINITY,
+                );
                 for p in points {
                     x0 = x0.min(p[0]);
                     x1 = x1.max(p[0]);
                     y0 = y0.min(p[1]);
                     y1 = y1.max(p[1]);
                 }
-                if points.is_empty() { (0.0, 0.0) } else { (x1 - x0, y1 - y0) }
+                if points.is_empty() {
+                    (0.0, 0.0)
+                } else {
+                    (x1 - x0, y1 - y0)
+                }
             }
         }
     }
@@ -332,7 +355,12 @@ impl Shape {
     /// Whether the absolute point `p` lies inside the shape.
     pub fn contains(&self, p: P2) -> bool {
         match self {
-            Shape::Rectangle { length, width, orientation, center } => {
+            Shape::Rectangle {
+                length,
+                width,
+                orientation,
+                center,
+            } => {
                 let (s, c) = orientation.sin_cos();
                 let d = crate::geom::sub(p, *center);
                 let u = d[0] * c + d[1] * s;
@@ -346,7 +374,12 @@ impl Shape {
     /// The shape as a polygon (a circle as a 24-gon), for overlap tests.
     pub fn polygon(&self) -> Vec<P2> {
         match self {
-            Shape::Rectangle { length, width, orientation, center } => crate::geom::box_corners(*center, *orientation, *length, *width),
+            Shape::Rectangle {
+                length,
+                width,
+                orientation,
+                center,
+            } => crate::geom::box_corners(*center, *orientation, *length, *width),
             Shape::Circle { radius, center } => crate::geom::circle_polygon(*center, *radius),
             Shape::Polygon { points } => points.clone(),
         }
@@ -400,7 +433,9 @@ impl ObstacleType {
             | ObstacleType::ParkedVehicle => AgentKind::Vehicle,
             ObstacleType::Bicycle => AgentKind::Cyclist,
             ObstacleType::Pedestrian => AgentKind::Pedestrian,
-            ObstacleType::Unknown | ObstacleType::ConstructionZone | ObstacleType::RoadBoundary => AgentKind::Unknown,
+            ObstacleType::Unknown | ObstacleType::ConstructionZone | ObstacleType::RoadBoundary => {
+                AgentKind::Unknown
+            }
         }
     }
     /// vigil's kind of static obstacle.
@@ -447,7 +482,10 @@ impl DynamicObstacle {
     }
     /// The recorded state at time step `step`.
     pub fn state_at(&self, step: u32) -> Option<&State> {
-        self.states.binary_search_by_key(&step, |s| s.step).ok().map(|i| &self.states[i])
+        self.states
+            .binary_search_by_key(&step, |s| s.step)
+            .ok()
+            .map(|i| &self.states[i])
     }
 }
 
@@ -541,12 +579,27 @@ mod tests {
 
     #[test]
     fn angle_intervals_wrap() {
-        let i = Interval { start: 3.0, end: 3.3 };
+        let i = Interval {
+            start: 3.0,
+            end: 3.3,
+        };
         assert!(i.contains_angle(3.1));
         assert!(i.contains_angle(-3.1), "−3.1 is 3.18 modulo 2π");
         assert!(!i.contains_angle(0.0));
-        assert!(Interval { start: -10.0, end: 10.0 }.contains_angle(1.0));
-        assert!(!Interval { start: 1.0, end: 0.0 }.contains_angle(0.5));
+        assert!(
+            Interval {
+                start: -10.0,
+                end: 10.0
+            }
+            .contains_angle(1.0)
+        );
+        assert!(
+            !Interval {
+                start: 1.0,
+                end: 0.0
+            }
+            .contains_angle(0.5)
+        );
         assert!(Interval::exact(0.5).contains_angle(0.5));
     }
 
@@ -555,9 +608,18 @@ mod tests {
         let l = TrafficLight {
             id: 1,
             cycle: vec![
-                CycleElement { duration: 400, color: LightColor::Green },
-                CycleElement { duration: 30, color: LightColor::Yellow },
-                CycleElement { duration: 570, color: LightColor::Red },
+                CycleElement {
+                    duration: 400,
+                    color: LightColor::Green,
+                },
+                CycleElement {
+                    duration: 30,
+                    color: LightColor::Yellow,
+                },
+                CycleElement {
+                    duration: 570,
+                    color: LightColor::Red,
+                },
             ],
             time_offset: 590,
             position: None,
@@ -571,7 +633,10 @@ mod tests {
         // Before the offset the cycle runs backwards: step 0 is phase 410 → yellow.
         assert_eq!(l.color_at(0), Some(LightColor::Yellow));
         assert_eq!(l.color_at(30), Some(LightColor::Red));
-        let off = TrafficLight { active: false, ..l.clone() };
+        let off = TrafficLight {
+            active: false,
+            ..l.clone()
+        };
         assert_eq!(off.color_at(0), None);
         let empty = TrafficLight { cycle: vec![], ..l };
         assert_eq!(empty.color_at(0), None);
@@ -579,12 +644,22 @@ mod tests {
 
     #[test]
     fn shapes_contain_their_centre() {
-        let r = Shape::Rectangle { length: 4.0, width: 2.0, orientation: 0.5, center: [3.0, 4.0] };
+        let r = Shape::Rectangle {
+            length: 4.0,
+            width: 2.0,
+            orientation: 0.5,
+            center: [3.0, 4.0],
+        };
         assert!(r.contains([3.0, 4.0]));
         assert!(!r.contains([3.0, 6.0]));
-        let c = Shape::Circle { radius: 1.0, center: [0.0, 0.0] };
+        let c = Shape::Circle {
+            radius: 1.0,
+            center: [0.0, 0.0],
+        };
         assert!(c.contains(c.center()));
-        let p = Shape::Polygon { points: vec![[0.0, 0.0], [4.0, 0.0], [0.0, 4.0]] };
+        let p = Shape::Polygon {
+            points: vec![[0.0, 0.0], [4.0, 0.0], [0.0, 4.0]],
+        };
         assert!(p.contains(p.center()));
         assert_eq!(p.length_width(), (4.0, 4.0));
     }

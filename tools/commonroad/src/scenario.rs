@@ -33,7 +33,11 @@ impl Scenario {
     pub fn from_file(file: CommonRoad) -> Self {
         let map = Map::new(&file);
         let time_step = timestep::check(&file);
-        Self { file, map, time_step }
+        Self {
+            file,
+            map,
+            time_step,
+        }
     }
 
     /// The file's benchmark id.
@@ -63,19 +67,37 @@ impl Scenario {
 
     /// The last time step at which any obstacle is recorded.
     pub fn last_step(&self) -> u32 {
-        self.file.dynamic_obstacles.iter().map(|o| o.last_step()).max().unwrap_or(0)
+        self.file
+            .dynamic_obstacles
+            .iter()
+            .map(|o| o.last_step())
+            .max()
+            .unwrap_or(0)
     }
 
     /// The task of driving planning problem `id`, with the default ego and scene options.
     pub fn task(&self, id: u32) -> Result<Task, RouteError> {
-        let problem = self.file.planning_problem(id).ok_or(RouteError::UnknownProblem { problem: id })?;
+        let problem = self
+            .file
+            .planning_problem(id)
+            .ok_or(RouteError::UnknownProblem { problem: id })?;
         let route = self.map.route(problem)?;
-        Ok(Task { problem: problem.clone(), route, ego: EgoShape::default(), opts: SceneOptions::default() })
+        Ok(Task {
+            problem: problem.clone(),
+            route,
+            ego: EgoShape::default(),
+            opts: SceneOptions::default(),
+        })
     }
 
     /// The task of the file's first planning problem.
     pub fn first_task(&self) -> Result<Task, RouteError> {
-        let id = self.file.planning_problems.first().map(|p| p.id).ok_or(RouteError::NoPlanningProblem)?;
+        let id = self
+            .file
+            .planning_problems
+            .first()
+            .map(|p| p.id)
+            .ok_or(RouteError::NoPlanningProblem)?;
         self.task(id)
     }
 }
@@ -112,7 +134,11 @@ pub struct EgoShape {
 impl Default for EgoShape {
     /// CommonRoad's benchmark vehicle 2 (BMW 320i): 4.508 m × 1.610 m, wheelbase 2.578 m.
     fn default() -> Self {
-        Self { length: 4.508, width: 1.610, wheelbase: 2.578 }
+        Self {
+            length: 4.508,
+            width: 1.610,
+            wheelbase: 2.578,
+        }
     }
 }
 
@@ -132,7 +158,12 @@ pub struct SceneOptions {
 
 impl Default for SceneOptions {
     fn default() -> Self {
-        Self { lane_range: 100.0, agent_range: 100.0, obstacle_range: 100.0, default_speed_limit: 30.0 }
+        Self {
+            lane_range: 100.0,
+            agent_range: 100.0,
+            obstacle_range: 100.0,
+            default_speed_limit: 30.0,
+        }
     }
 }
 

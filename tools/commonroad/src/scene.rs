@@ -111,17 +111,29 @@ fn sample(o: &DynamicObstacle, t: f64, dt: f64) -> Option<Sample> {
         let st = &o.states[i];
         st.velocity.unwrap_or_else(|| {
             // No recorded speed: the finite difference to a neighbouring state.
-            let (a, b) = if i + 1 < o.states.len() { (i, i + 1) } else { (i.saturating_sub(1), i) };
+            let (a, b) = if i + 1 < o.states.len() {
+                (i, i + 1)
+            } else {
+                (i.saturating_sub(1), i)
+            };
             let (sa, sb) = (&o.states[a], &o.states[b]);
             let steps = sb.step.saturating_sub(sa.step) as f64;
-            if steps > 0.0 { dist(sa.position, sb.position) / (steps * dt) } else { 0.0 }
+            if steps > 0.0 {
+                dist(sa.position, sb.position) / (steps * dt)
+            } else {
+                0.0
+            }
         })
     };
     let index = |step: u32| o.states.binary_search_by_key(&step, |s| s.step).ok();
     if (u - k).abs() < 1e-6 {
         let i = index(k as u32)?;
         let st = &o.states[i];
-        return Some(Sample { pos: st.position, yaw: wrap(st.orientation), v: speed_of(i) });
+        return Some(Sample {
+            pos: st.position,
+            yaw: wrap(st.orientation),
+            v: speed_of(i),
+        });
     }
     let k0 = u.floor();
     if k0 < 0.0 || k0 + 1.0 > u32::MAX as f64 {
@@ -138,12 +150,24 @@ fn sample(o: &DynamicObstacle, t: f64, dt: f64) -> Option<Sample> {
 }
 
 fn agent_state(s: &Sample) -> AgentState {
-    AgentState { x: s.pos[0] as f32, y: s.pos[1] as f32, yaw: s.yaw as f32, vx: (s.v * s.yaw.cos()) as f32, vy: (s.v * s.yaw.sin()) as f32 }
+    AgentState {
+        x: s.pos[0] as f32,
+        y: s.pos[1] as f32,
+        yaw: s.yaw as f32,
+        vx: (s.v * s.yaw.cos()) as f32,
+        vy: (s.v * s.yaw.sin()) as f32,
+    }
 }
 
 fn ego_state(e: &EgoState) -> AgentState {
     let yaw = wrap(e.yaw);
-    AgentState { x: e.x as f32, y: e.y as f32, yaw: yaw as f32, vx: (e.v * yaw.cos()) as f32, vy: (e.v * yaw.sin()) as f32 }
+    AgentState {
+        x: e.x as f32,
+        y: e.y as f32,
+        yaw: yaw as f32,
+        vx: (e.v * yaw.cos()) as f32,
+        vy: (e.v * yaw.sin()) as f32,
+    }
 }
 
 fn size(v: f64, max: f32) -> f32 {
@@ -165,7 +189,16 @@ pub fn obstacle_states_at_time(scn: &Scenario, t_ns: i64) -> Vec<ObstacleState> 
         .filter_map(|o| {
             let s = sample(o, t, scn.dt())?;
             let (length, width) = o.length_width();
-            Some(ObstacleState { id: o.id, kind: o.kind.agent_kind(), x: s.pos[0], y: s.pos[1], yaw: s.yaw, v: s.v, length, width })
+            Some(ObstacleState {
+                id: o.id,
+                kind: o.kind.agent_kind(),
+                x: s.pos[0],
+                y: s.pos[1],
+                yaw: s.yaw,
+                v: s.v,
+                length,
+                width,
+            })
         })
         .collect()
 }
@@ -196,19 +229,38 @@ pub fn recorded_future_at_time(scn: &Scenario, now_ns: i64, horizon: usize) -> V
 }
 
 /// The scene at time step `step` of `task`'s scenario; see [`scene_into_at_time`].
-pub fn scene_at(scn: &Scenario, task: &Task, step: usize, ego_hist: &[EgoState], episode: u32) -> Result<Box<SceneInput>, BuildError> {
+pub fn scene_at(
+    scn: &Scenario,
+    task: &Task,
+    step: usize,
+    ego_hist: &[EgoState],
+    episode: u32,
+) -> Result<Box<SceneInput>, BuildError> {
     scene_at_time(scn, task, scn.time_ns(step), ego_hist, episode)
 }
 
 /// The scene at scene time `t_ns`; see [`scene_into_at_time`].
-pub fn scene_at_time(scn: &Scenario, task: &Task, t_ns: i64, ego_hist: &[EgoState], episode: u32) -> Result<Box<SceneInput>, BuildError> {
+pub fn scene_at_time(
+    scn: &Scenario,
+    task: &Task,
+    t_ns: i64,
+    ego_hist: &[EgoState],
+    episode: u32,
+) -> Result<Box<SceneInput>, BuildError> {
     let mut out = boxed_zeroed::<SceneInput>();
     scene_into_at_time(scn, task, t_ns, ego_hist, episode, &mut out)?;
     Ok(out)
 }
 
 /// [`scene_into_at_time`] at time step `step`.
-pub fn scene_into(scn: &Scenario, task: &Task, step: usize, ego_hist: &[EgoState], episode: u32, out: &mut SceneInput) -> Result<(), BuildError> {
+pub fn scene_into(
+    scn: &Scenario,
+    task: &Task,
+    step: usize,
+    ego_hist: &[EgoState],
+    episode: u32,
+    out: &mut SceneInput,
+) -> Result<(), BuildError> {
     scene_into_at_time(scn, task, scn.time_ns(step), ego_hist, episode, out)
 }
 
@@ -234,7 +286,9 @@ pub fn scene_into_at_time(
     out: &mut SceneInput,
 ) -> Result<(), BuildError> {
     *out = bytemuck::Zeroable::zeroed();
-    let Some(now) = ego_hist.last() else { return Err(BuildError::EmptyEgoHistory) };
+    let Some(now) = ego_hist.last() else {
+        return Err(BuildError::EmptyEgoHistory);
+    };
     let opts = &task.opts;
     let dt = scn.dt();
     // The recorded step now is in effect (a light changes phase at a step).
@@ -307,13 +361,21 @@ pub fn scene_into_at_time(
             })
         })
         .collect();
-    order.sort_by(|a, b| a.0.cmp(&b.0).then(a.1.total_cmp(&b.1)).then(a.2.id.cmp(&b.2.id)));
+    order.sort_by(|a, b| {
+        a.0.cmp(&b.0)
+            .then(a.1.total_cmp(&b.1))
+            .then(a.2.id.cmp(&b.2.id))
+    });
     let mut np = 0usize;
     let mut present: Vec<u32> = vec![];
     for &(_, _, lane) in &order {
         let room = MAX_LANE_POINTS - np;
-        let inside: Vec<usize> = (0..lane.centre.len()).filter(|&k| dist(lane.centre[k], ep) <= opts.lane_range).collect();
-        let (Some(&first), Some(&last)) = (inside.first(), inside.last()) else { continue };
+        let inside: Vec<usize> = (0..lane.centre.len())
+            .filter(|&k| dist(lane.centre[k], ep) <= opts.lane_range)
+            .collect();
+        let (Some(&first), Some(&last)) = (inside.first(), inside.last()) else {
+            continue;
+        };
         let take = (last - first + 1).min(room);
         if take < 2 && last > first {
             // No room for a meaningful piece of this lanelet; the rest are farther away.
@@ -334,15 +396,24 @@ pub fn scene_into_at_time(
             .and_then(|id| scn.file.traffic_light(id))
             .and_then(|l| l.color_at(step))
             .map_or(LightState::None, |c| c.to_wire());
-        let limit = lane.speed_limit.unwrap_or(opts.default_speed_limit).clamp(0.0, validate::MAX_SPEED as f64);
+        let limit = lane
+            .speed_limit
+            .unwrap_or(opts.default_speed_limit)
+            .clamp(0.0, validate::MAX_SPEED as f64);
         for (j, k) in (first..first + take).enumerate() {
             let p = &mut out.lane_points[np];
             p.x = lane.centre[k][0] as f32;
             p.y = lane.centre[k][1] as f32;
             p.lane_id = lane.id;
-            p.half_width = (lane.half_width[k] as f32).clamp(MIN_HALF_WIDTH as f32, validate::MAX_WIDTH);
+            p.half_width =
+                (lane.half_width[k] as f32).clamp(MIN_HALF_WIDTH as f32, validate::MAX_WIDTH);
             p.speed_limit = limit as f32;
-            p.flags = flags | if j + 1 == take { lane_flags::LANE_END } else { 0 };
+            p.flags = flags
+                | if j + 1 == take {
+                    lane_flags::LANE_END
+                } else {
+                    0
+                };
             p.light = light as u8;
             p.kind = lane.kind as u8;
             np += 1;
@@ -363,7 +434,10 @@ pub fn scene_into_at_time(
     }
     out.num_route = nr as u32;
     out.has_goal = 1;
-    out.goal = [task.route.goal_point[0] as f32, task.route.goal_point[1] as f32];
+    out.goal = [
+        task.route.goal_point[0] as f32,
+        task.route.goal_point[1] as f32,
+    ];
 
     // Static obstacles: the first shape, placed by the obstacle's state.
     let mut obs: Vec<(f64, usize)> = scn
@@ -383,12 +457,19 @@ pub fn scene_into_at_time(
         let shape = o.shapes.first();
         let (length, width) = shape.map_or((MIN_SIZE, MIN_SIZE), Shape::length_width);
         let (off, rot) = match shape {
-            Some(Shape::Rectangle { orientation, center, .. }) => (*center, *orientation),
+            Some(Shape::Rectangle {
+                orientation,
+                center,
+                ..
+            }) => (*center, *orientation),
             Some(s) => (s.center(), 0.0),
             None => ([0.0, 0.0], 0.0),
         };
         let (sn, cs) = o.state.orientation.sin_cos();
-        let c = [o.state.position[0] + off[0] * cs - off[1] * sn, o.state.position[1] + off[0] * sn + off[1] * cs];
+        let c = [
+            o.state.position[0] + off[0] * cs - off[1] * sn,
+            o.state.position[1] + off[0] * sn + off[1] * cs,
+        ];
         out.obstacles[k] = Obstacle {
             x: c[0] as f32,
             y: c[1] as f32,
@@ -401,7 +482,10 @@ pub fn scene_into_at_time(
     out.num_obstacles = obs.len() as u32;
     out.episode = episode;
 
-    validate_scene(&Header::new(0, now_ns), out, None).map_err(|source| BuildError::Invalid { time_ns: now_ns, source })
+    validate_scene(&Header::new(0, now_ns), out, None).map_err(|source| BuildError::Invalid {
+        time_ns: now_ns,
+        source,
+    })
 }
 
 #[cfg(test)]
@@ -413,7 +497,12 @@ mod tests {
         DynamicObstacle {
             id: 7,
             kind: ObstacleType::Car,
-            shapes: vec![Shape::Rectangle { length: 4.0, width: 2.0, orientation: 0.0, center: [0.0, 0.0] }],
+            shapes: vec![Shape::Rectangle {
+                length: 4.0,
+                width: 2.0,
+                orientation: 0.0,
+                center: [0.0, 0.0],
+            }],
             states: steps
                 .iter()
                 .map(|&k| State {
@@ -433,7 +522,10 @@ mod tests {
         let o = obstacle(&[0, 1, 2, 5]);
         let s = sample(&o, 0.1, 0.1).unwrap();
         assert_eq!(s.pos, [1.0, 0.0]);
-        assert!((s.v - 10.0).abs() < 1e-9, "speed from the finite difference");
+        assert!(
+            (s.v - 10.0).abs() < 1e-9,
+            "speed from the finite difference"
+        );
         let s = sample(&o, 0.05, 0.04).unwrap();
         assert!((s.pos[0] - 1.25).abs() < 1e-9, "1.25 steps of 0.04 s");
         assert!((s.yaw - 0.125).abs() < 1e-9);
@@ -450,7 +542,15 @@ mod tests {
         use crate::model::*;
         let pp = PlanningProblem {
             id: 1,
-            initial: InitialState { step: 0, position: [10.0, 0.0], orientation: 0.0, velocity: 5.0, yaw_rate: 0.0, slip_angle: 0.0, acceleration: None },
+            initial: InitialState {
+                step: 0,
+                position: [10.0, 0.0],
+                orientation: 0.0,
+                velocity: 5.0,
+                yaw_rate: 0.0,
+                slip_angle: 0.0,
+                acceleration: None,
+            },
             goals: vec![],
         };
         let h = initial_history(&pp);

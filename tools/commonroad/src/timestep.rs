@@ -22,7 +22,20 @@ pub const MIN_SPEED: f64 = 1.0;
 pub const MIN_SAMPLES: usize = 10;
 /// Common recording periods, seconds; an estimate within 2 % of one is snapped to it, so that
 /// scene times come out exact.
-const COMMON_STEPS: &[f64] = &[0.01, 0.02, 0.025, 0.04, 0.05, 1.0 / 30.0, 1.0 / 15.0, 0.1, 0.2, 0.25, 0.5, 1.0];
+const COMMON_STEPS: &[f64] = &[
+    0.01,
+    0.02,
+    0.025,
+    0.04,
+    0.05,
+    1.0 / 30.0,
+    1.0 / 15.0,
+    0.1,
+    0.2,
+    0.25,
+    0.5,
+    1.0,
+];
 
 /// What the comparison found.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -64,7 +77,11 @@ impl TimeStepCheck {
 
 impl fmt::Display for TimeStepCheck {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        write!(f, "{}: header timeStepSize {} s; ", self.benchmark_id, self.header)?;
+        write!(
+            f,
+            "{}: header timeStepSize {} s; ",
+            self.benchmark_id, self.header
+        )?;
         match (self.data, self.spread) {
             (Some(d), Some((lo, hi))) => write!(
                 f,
@@ -88,7 +105,11 @@ fn percentile(sorted: &[f64], q: f64) -> f64 {
 }
 
 fn snap(v: f64) -> f64 {
-    COMMON_STEPS.iter().copied().find(|c| (v / c - 1.0).abs() <= 0.02).unwrap_or(v)
+    COMMON_STEPS
+        .iter()
+        .copied()
+        .find(|c| (v / c - 1.0).abs() <= 0.02)
+        .unwrap_or(v)
 }
 
 /// Compares the header's time step with the one the recorded obstacle states imply.
@@ -99,7 +120,9 @@ pub fn check(file: &CommonRoad) -> TimeStepCheck {
         let before = ratios.len();
         for w in o.states.windows(2) {
             let (a, b) = (&w[0], &w[1]);
-            let (Some(va), Some(vb)) = (a.velocity, b.velocity) else { continue };
+            let (Some(va), Some(vb)) = (a.velocity, b.velocity) else {
+                continue;
+            };
             let v = 0.5 * (va.abs() + vb.abs());
             let steps = b.step.saturating_sub(a.step) as f64;
             if v < MIN_SPEED || steps <= 0.0 {
@@ -197,7 +220,10 @@ mod tests {
         assert_eq!(c.finding, Finding::NoEvidence);
         assert_eq!(c.effective, 0.04);
         let c = check(&read(&file_with("0.1", 30, 0.2)).unwrap());
-        assert_eq!((c.finding, c.samples, c.data), (Finding::NoEvidence, 0, None));
+        assert_eq!(
+            (c.finding, c.samples, c.data),
+            (Finding::NoEvidence, 0, None)
+        );
         assert!(c.to_string().contains("no moving obstacle steps"), "{c}");
     }
 }

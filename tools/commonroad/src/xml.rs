@@ -44,7 +44,11 @@ pub enum ReadError {
     #[error("cannot read {path}: {message}")]
     Io { path: String, message: String },
     #[error("not well-formed XML at line {line}, column {column}: {message}")]
-    Xml { line: u32, column: u32, message: String },
+    Xml {
+        line: u32,
+        column: u32,
+        message: String,
+    },
     #[error("the root element is <{found}>, not <commonRoad>: not a CommonRoad file")]
     WrongRoot { found: String },
     #[error("commonRoadVersion is \"{found}\": only {VERSION} is supported")]
@@ -54,20 +58,45 @@ pub enum ReadError {
     #[error("{at}: missing element <{element}>")]
     MissingElement { at: Loc, element: &'static str },
     #[error("{at}: {what} `{value}` is not {expected}")]
-    BadNumber { at: Loc, what: &'static str, value: String, expected: &'static str },
+    BadNumber {
+        at: Loc,
+        what: &'static str,
+        value: String,
+        expected: &'static str,
+    },
     #[error("{at}: `{value}` is not a valid {what} (expected one of: {expected})")]
-    BadValue { at: Loc, what: &'static str, value: String, expected: String },
+    BadValue {
+        at: Loc,
+        what: &'static str,
+        value: String,
+        expected: String,
+    },
     #[error("{at}: interval start {start} is after its end {end}")]
     BadInterval { at: Loc, start: f64, end: f64 },
     #[error("{at}: {kind} id {id} is used twice (first at line {first_line})")]
-    DuplicateId { at: Loc, kind: &'static str, id: u32, first_line: u32 },
+    DuplicateId {
+        at: Loc,
+        kind: &'static str,
+        id: u32,
+        first_line: u32,
+    },
     #[error("{at}: refers to lanelet {id}, which the file does not define")]
     UnknownLanelet { at: Loc, id: u32 },
     #[error("{at}: refers to {kind} {id}, which the file does not define")]
-    UnknownRef { at: Loc, kind: &'static str, id: u32 },
+    UnknownRef {
+        at: Loc,
+        kind: &'static str,
+        id: u32,
+    },
     #[error("{at}: <{side}> has {count} point(s); a bound needs at least 2")]
-    EmptyBound { at: Loc, side: &'static str, count: usize },
-    #[error("{at}: leftBound has {left} points but rightBound has {right}; CommonRoad bounds pair up point by point")]
+    EmptyBound {
+        at: Loc,
+        side: &'static str,
+        count: usize,
+    },
+    #[error(
+        "{at}: leftBound has {left} points but rightBound has {right}; CommonRoad bounds pair up point by point"
+    )]
     BoundMismatch { at: Loc, left: usize, right: usize },
     #[error("{at}: state time step {step} does not come after the previous state's {prev}")]
     StatesOutOfOrder { at: Loc, step: u32, prev: u32 },
@@ -105,12 +134,19 @@ pub fn read(text: &str) -> R<CommonRoad> {
         // roxmltree places this at the root's start; the damage is at the end of the text.
         roxmltree::Error::UnclosedRootNode => ReadError::Xml {
             line: text.lines().count().max(1) as u32,
-            column: text.lines().last().map_or(1, |l| l.chars().count() as u32 + 1),
+            column: text
+                .lines()
+                .last()
+                .map_or(1, |l| l.chars().count() as u32 + 1),
             message: "the text ends before the root element is closed (a truncated file?)".into(),
         },
         e => {
             let p = e.pos();
-            ReadError::Xml { line: p.row, column: p.col, message: e.to_string() }
+            ReadError::Xml {
+                line: p.row,
+                column: p.col,
+                message: e.to_string(),
+            }
         }
     })?;
     read_document(&doc)
@@ -118,8 +154,10 @@ pub fn read(text: &str) -> R<CommonRoad> {
 
 /// Reads a CommonRoad 2020a file.
 pub fn read_file(path: &std::path::Path) -> R<CommonRoad> {
-    let text = std::fs::read_to_string(path)
-        .map_err(|e| ReadError::Io { path: path.display().to_string(), message: e.to_string() })?;
+    let text = std::fs::read_to_string(path).map_err(|e| ReadError::Io {
+        path: path.display().to_string(),
+        message: e.to_string(),
+    })?;
     read(&text)
 }
 
@@ -143,7 +181,11 @@ fn path_of(n: Node) -> String {
                 // Both sibling iterators start with the node itself: `k` is 1-based.
                 let k = e.prev_siblings().filter(same).count();
                 let total = k + e.next_siblings().filter(same).count() - 1;
-                if total > 1 { format!("{name}[{k}]") } else { name.to_string() }
+                if total > 1 {
+                    format!("{name}[{k}]")
+                } else {
+                    name.to_string()
+                }
             } else {
                 name.to_string()
             };
@@ -157,14 +199,18 @@ fn path_of(n: Node) -> String {
 
 /// The location of a node, for an error.
 pub(crate) fn loc(n: Node) -> Loc {
-    Loc { path: path_of(n), line: line_of(n) }
+    Loc {
+        path: path_of(n),
+        line: line_of(n),
+    }
 }
 
 // ---------------------------------------------------------------------------------------------
 // Small readers.
 
 fn elems<'a, 'i>(n: Node<'a, 'i>, name: &'static str) -> impl Iterator<Item = Node<'a, 'i>> {
-    n.children().filter(move |c| c.is_element() && c.tag_name().name() == name)
+    n.children()
+        .filter(move |c| c.is_element() && c.tag_name().name() == name)
 }
 
 fn child<'a, 'i>(n: Node<'a, 'i>, name: &'static str) -> Option<Node<'a, 'i>> {
@@ -172,11 +218,18 @@ fn child<'a, 'i>(n: Node<'a, 'i>, name: &'static str) -> Option<Node<'a, 'i>> {
 }
 
 fn req<'a, 'i>(n: Node<'a, 'i>, name: &'static str) -> R<Node<'a, 'i>> {
-    child(n, name).ok_or_else(|| ReadError::MissingElement { at: loc(n), element: name })
+    child(n, name).ok_or_else(|| ReadError::MissingElement {
+        at: loc(n),
+        element: name,
+    })
 }
 
 fn attr<'a>(n: Node<'a, '_>, name: &'static str) -> R<&'a str> {
-    n.attribute(name).ok_or_else(|| ReadError::MissingAttribute { at: loc(n), attribute: name })
+    n.attribute(name)
+        .ok_or_else(|| ReadError::MissingAttribute {
+            at: loc(n),
+            attribute: name,
+        })
 }
 
 fn text<'a>(n: Node<'a, '_>) -> &'a str {
@@ -184,7 +237,12 @@ fn text<'a>(n: Node<'a, '_>) -> &'a str {
 }
 
 fn bad_number(n: Node, what: &'static str, value: &str, expected: &'static str) -> ReadError {
-    ReadError::BadNumber { at: loc(n), what, value: value.chars().take(40).collect(), expected }
+    ReadError::BadNumber {
+        at: loc(n),
+        what,
+        value: value.chars().take(40).collect(),
+        expected,
+    }
 }
 
 /// A finite decimal number (Rust also parses `inf` and `NaN`; a file must not contain them).
@@ -206,13 +264,20 @@ fn num_child(n: Node, name: &'static str) -> R<f64> {
 fn coord(n: Node) -> R<f64> {
     let v = num(n)?;
     if v.abs() > MAX_COORD {
-        return Err(bad_number(n, "coordinate", text(n), "a coordinate within ±1000 km"));
+        return Err(bad_number(
+            n,
+            "coordinate",
+            text(n),
+            "a coordinate within ±1000 km",
+        ));
     }
     Ok(v)
 }
 
 fn uint(n: Node, what: &'static str, s: &str) -> R<u32> {
-    s.trim().parse::<u32>().map_err(|_| bad_number(n, what, s.trim(), "a whole number in 0..2^32"))
+    s.trim()
+        .parse::<u32>()
+        .map_err(|_| bad_number(n, what, s.trim(), "a whole number in 0..2^32"))
 }
 
 /// An element id: a positive integer that fits vigil's `u32` lane ids.
@@ -231,19 +296,28 @@ fn ref_of(n: Node) -> R<u32> {
 
 fn choice<T: Copy>(n: Node, what: &'static str, names: &[(&'static str, T)]) -> R<T> {
     let s = text(n);
-    names.iter().find(|(k, _)| *k == s).map(|(_, v)| *v).ok_or_else(|| ReadError::BadValue {
-        at: loc(n),
-        what,
-        value: s.chars().take(40).collect(),
-        expected: names.iter().map(|(k, _)| *k).collect::<Vec<_>>().join(", "),
-    })
+    names
+        .iter()
+        .find(|(k, _)| *k == s)
+        .map(|(_, v)| *v)
+        .ok_or_else(|| ReadError::BadValue {
+            at: loc(n),
+            what,
+            value: s.chars().take(40).collect(),
+            expected: names.iter().map(|(k, _)| *k).collect::<Vec<_>>().join(", "),
+        })
 }
 
 fn boolean(n: Node) -> R<bool> {
     match text(n) {
         "true" | "1" => Ok(true),
         "false" | "0" => Ok(false),
-        s => Err(ReadError::BadValue { at: loc(n), what: "boolean", value: s.chars().take(40).collect(), expected: "true, false".into() }),
+        s => Err(ReadError::BadValue {
+            at: loc(n),
+            what: "boolean",
+            value: s.chars().take(40).collect(),
+            expected: "true, false".into(),
+        }),
     }
 }
 
@@ -259,7 +333,11 @@ fn interval(n: Node) -> R<Interval> {
     let start = num_child(n, "intervalStart")?;
     let end = num_child(n, "intervalEnd")?;
     if start > end {
-        return Err(ReadError::BadInterval { at: loc(n), start, end });
+        return Err(ReadError::BadInterval {
+            at: loc(n),
+            start,
+            end,
+        });
     }
     Ok(Interval { start, end })
 }
@@ -271,9 +349,16 @@ fn step_interval(n: Node) -> R<StepInterval> {
     }
     let s = req(n, "intervalStart")?;
     let e = req(n, "intervalEnd")?;
-    let (start, end) = (uint(s, "time step", text(s))?, uint(e, "time step", text(e))?);
+    let (start, end) = (
+        uint(s, "time step", text(s))?,
+        uint(e, "time step", text(e))?,
+    );
     if start > end {
-        return Err(ReadError::BadInterval { at: loc(n), start: start as f64, end: end as f64 });
+        return Err(ReadError::BadInterval {
+            at: loc(n),
+            start: start as f64,
+            end: end as f64,
+        });
     }
     Ok(StepInterval { start, end })
 }
@@ -281,10 +366,14 @@ fn step_interval(n: Node) -> R<StepInterval> {
 fn exact_step(n: Node) -> R<u32> {
     match child(n, "exact") {
         Some(e) => uint(e, "time step", text(e)),
-        None if child(n, "intervalStart").is_some() => {
-            Err(ReadError::Unsupported { at: loc(n), what: "a time interval in a recorded state".into() })
-        }
-        None => Err(ReadError::MissingElement { at: loc(n), element: "exact" }),
+        None if child(n, "intervalStart").is_some() => Err(ReadError::Unsupported {
+            at: loc(n),
+            what: "a time interval in a recorded state".into(),
+        }),
+        None => Err(ReadError::MissingElement {
+            at: loc(n),
+            element: "exact",
+        }),
     }
 }
 
@@ -303,16 +392,25 @@ fn shape(n: Node) -> R<Option<Shape>> {
             length: positive(n, "length")?,
             width: positive(n, "width")?,
             orientation: child(n, "orientation").map(num).transpose()?.unwrap_or(0.0),
-            center: child(n, "center").map(point).transpose()?.unwrap_or([0.0, 0.0]),
+            center: child(n, "center")
+                .map(point)
+                .transpose()?
+                .unwrap_or([0.0, 0.0]),
         },
         "circle" => Shape::Circle {
             radius: positive(n, "radius")?,
-            center: child(n, "center").map(point).transpose()?.unwrap_or([0.0, 0.0]),
+            center: child(n, "center")
+                .map(point)
+                .transpose()?
+                .unwrap_or([0.0, 0.0]),
         },
         "polygon" => {
             let points = elems(n, "point").map(point).collect::<R<Vec<_>>>()?;
             if points.len() < 3 {
-                return Err(ReadError::MissingElement { at: loc(n), element: "point (a polygon needs 3)" });
+                return Err(ReadError::MissingElement {
+                    at: loc(n),
+                    element: "point (a polygon needs 3)",
+                });
             }
             Shape::Polygon { points }
         }
@@ -365,11 +463,19 @@ struct Ids<'a, 'i> {
 
 impl<'a, 'i> Ids<'a, 'i> {
     fn new(kind: &'static str) -> Self {
-        Self { kind, seen: Default::default() }
+        Self {
+            kind,
+            seen: Default::default(),
+        }
     }
     fn add(&mut self, id: u32, n: Node<'a, 'i>) -> R<()> {
         if let Some(first) = self.seen.get(&id) {
-            return Err(ReadError::DuplicateId { at: loc(n), kind: self.kind, id, first_line: line_of(*first) });
+            return Err(ReadError::DuplicateId {
+                at: loc(n),
+                kind: self.kind,
+                id,
+                first_line: line_of(*first),
+            });
         }
         self.seen.insert(id, n);
         Ok(())
@@ -385,16 +491,28 @@ impl<'a, 'i> Ids<'a, 'i> {
 fn header(root: Node) -> R<FileHeader> {
     let version = attr(root, "commonRoadVersion")?;
     if version != VERSION {
-        return Err(ReadError::Version { found: version.chars().take(40).collect() });
+        return Err(ReadError::Version {
+            found: version.chars().take(40).collect(),
+        });
     }
     let ts = attr(root, "timeStepSize")?;
     let time_step_size = parse_f64(root, "timeStepSize", ts)?;
     if time_step_size <= 0.0 || time_step_size > 3600.0 {
-        return Err(bad_number(root, "timeStepSize", ts, "a positive number of seconds"));
+        return Err(bad_number(
+            root,
+            "timeStepSize",
+            ts,
+            "a positive number of seconds",
+        ));
     }
     let opt = |k: &str| root.attribute(k).unwrap_or("").to_string();
     let tags = child(root, "scenarioTags")
-        .map(|t| t.children().filter(|c| c.is_element()).map(|c| c.tag_name().name().to_string()).collect())
+        .map(|t| {
+            t.children()
+                .filter(|c| c.is_element())
+                .map(|c| c.tag_name().name().to_string())
+                .collect()
+        })
         .unwrap_or_default();
     let gps = child(root, "location").and_then(|l| {
         let lat = child(l, "gpsLatitude").and_then(|c| text(c).parse::<f64>().ok())?;
@@ -418,9 +536,15 @@ fn bound(n: Node, side: &'static str) -> R<Bound> {
     let b = req(n, side)?;
     let points = elems(b, "point").map(point).collect::<R<Vec<_>>>()?;
     if points.len() < 2 {
-        return Err(ReadError::EmptyBound { at: loc(b), side, count: points.len() });
+        return Err(ReadError::EmptyBound {
+            at: loc(b),
+            side,
+            count: points.len(),
+        });
     }
-    let marking = child(b, "lineMarking").map(|m| choice(m, "line marking", LineMarking::NAMES)).transpose()?;
+    let marking = child(b, "lineMarking")
+        .map(|m| choice(m, "line marking", LineMarking::NAMES))
+        .transpose()?;
     Ok(Bound { points, marking })
 }
 
@@ -447,31 +571,49 @@ fn lanelet<'a, 'i>(n: Node<'a, 'i>, refs: &mut Refs<'a, 'i>) -> R<Lanelet> {
     let left = bound(n, "leftBound")?;
     let right = bound(n, "rightBound")?;
     if left.points.len() != right.points.len() {
-        return Err(ReadError::BoundMismatch { at: loc(n), left: left.points.len(), right: right.points.len() });
+        return Err(ReadError::BoundMismatch {
+            at: loc(n),
+            left: left.points.len(),
+            right: right.points.len(),
+        });
     }
     let stop_line = child(n, "stopLine")
         .map(|s| -> R<StopLine> {
             Ok(StopLine {
                 points: elems(s, "point").map(point).collect::<R<_>>()?,
-                marking: child(s, "lineMarking").map(|m| choice(m, "line marking", LineMarking::NAMES)).transpose()?,
+                marking: child(s, "lineMarking")
+                    .map(|m| choice(m, "line marking", LineMarking::NAMES))
+                    .transpose()?,
                 traffic_signs: refs.all(RefKind::TrafficSign, s, "trafficSignRef")?,
-                traffic_light: child(s, "trafficLightRef").map(|r| refs.take(RefKind::TrafficLight, r)).transpose()?,
+                traffic_light: child(s, "trafficLightRef")
+                    .map(|r| refs.take(RefKind::TrafficLight, r))
+                    .transpose()?,
             })
         })
         .transpose()?;
-    let types = elems(n, "laneletType").map(|t| choice(t, "lanelet type", LaneletType::NAMES)).collect::<R<_>>()?;
+    let types = elems(n, "laneletType")
+        .map(|t| choice(t, "lanelet type", LaneletType::NAMES))
+        .collect::<R<_>>()?;
     Ok(Lanelet {
         id,
         left,
         right,
         predecessors: refs.all(RefKind::Lanelet, n, "predecessor")?,
         successors: refs.all(RefKind::Lanelet, n, "successor")?,
-        adjacent_left: child(n, "adjacentLeft").map(|a| adjacent(a, refs)).transpose()?,
-        adjacent_right: child(n, "adjacentRight").map(|a| adjacent(a, refs)).transpose()?,
+        adjacent_left: child(n, "adjacentLeft")
+            .map(|a| adjacent(a, refs))
+            .transpose()?,
+        adjacent_right: child(n, "adjacentRight")
+            .map(|a| adjacent(a, refs))
+            .transpose()?,
         stop_line,
         types,
-        user_one_way: elems(n, "userOneWay").map(|c| text(c).to_string()).collect(),
-        user_bidirectional: elems(n, "userBidirectional").map(|c| text(c).to_string()).collect(),
+        user_one_way: elems(n, "userOneWay")
+            .map(|c| text(c).to_string())
+            .collect(),
+        user_bidirectional: elems(n, "userBidirectional")
+            .map(|c| text(c).to_string())
+            .collect(),
         traffic_signs: refs.all(RefKind::TrafficSign, n, "trafficSignRef")?,
         traffic_lights: refs.all(RefKind::TrafficLight, n, "trafficLightRef")?,
         speed_limit: None,
@@ -494,16 +636,27 @@ fn traffic_sign(n: Node) -> R<TrafficSign> {
             }
             speed_limit = Some(speed_limit.map_or(limit, |l: f64| l.min(limit)));
         }
-        elements.push(TrafficSignElement { sign_id, values: value_nodes.iter().map(|v| text(*v).to_string()).collect() });
+        elements.push(TrafficSignElement {
+            sign_id,
+            values: value_nodes.iter().map(|v| text(*v).to_string()).collect(),
+        });
     }
     if elements.is_empty() {
-        return Err(ReadError::MissingElement { at: loc(n), element: "trafficSignElement" });
+        return Err(ReadError::MissingElement {
+            at: loc(n),
+            element: "trafficSignElement",
+        });
     }
     Ok(TrafficSign {
         id,
         elements,
-        position: child(n, "position").map(|p| req(p, "point").and_then(point)).transpose()?,
-        is_virtual: child(n, "virtual").map(boolean).transpose()?.unwrap_or(false),
+        position: child(n, "position")
+            .map(|p| req(p, "point").and_then(point))
+            .transpose()?,
+        is_virtual: child(n, "virtual")
+            .map(boolean)
+            .transpose()?
+            .unwrap_or(false),
         speed_limit,
     })
 }
@@ -517,11 +670,22 @@ fn traffic_light(n: Node) -> R<TrafficLight> {
                 let d = req(e, "duration")?;
                 let duration = uint(d, "duration", text(d))?;
                 if duration == 0 {
-                    return Err(bad_number(d, "duration", text(d), "a positive number of time steps"));
+                    return Err(bad_number(
+                        d,
+                        "duration",
+                        text(d),
+                        "a positive number of time steps",
+                    ));
                 }
-                v.push(CycleElement { duration, color: choice(req(e, "color")?, "traffic-light colour", LightColor::NAMES)? });
+                v.push(CycleElement {
+                    duration,
+                    color: choice(req(e, "color")?, "traffic-light colour", LightColor::NAMES)?,
+                });
             }
-            let off = child(c, "timeOffset").map(|o| uint(o, "timeOffset", text(o))).transpose()?.unwrap_or(0);
+            let off = child(c, "timeOffset")
+                .map(|o| uint(o, "timeOffset", text(o)))
+                .transpose()?
+                .unwrap_or(0);
             (v, off)
         }
         None => (vec![], 0),
@@ -530,13 +694,19 @@ fn traffic_light(n: Node) -> R<TrafficLight> {
         id,
         cycle,
         time_offset,
-        position: child(n, "position").map(|p| req(p, "point").and_then(point)).transpose()?,
+        position: child(n, "position")
+            .map(|p| req(p, "point").and_then(point))
+            .transpose()?,
         direction: child(n, "direction").map(|d| text(d).to_string()),
         active: child(n, "active").map(boolean).transpose()?.unwrap_or(true),
     })
 }
 
-fn intersection<'a, 'i>(n: Node<'a, 'i>, refs: &mut Refs<'a, 'i>, incoming_ids: &mut Ids<'a, 'i>) -> R<Intersection> {
+fn intersection<'a, 'i>(
+    n: Node<'a, 'i>,
+    refs: &mut Refs<'a, 'i>,
+    incoming_ids: &mut Ids<'a, 'i>,
+) -> R<Intersection> {
     let id = id_of(n)?;
     let mut incomings = vec![];
     for i in elems(n, "incoming") {
@@ -548,7 +718,9 @@ fn intersection<'a, 'i>(n: Node<'a, 'i>, refs: &mut Refs<'a, 'i>, incoming_ids: 
             successors_right: refs.all(RefKind::Lanelet, i, "successorsRight")?,
             successors_straight: refs.all(RefKind::Lanelet, i, "successorsStraight")?,
             successors_left: refs.all(RefKind::Lanelet, i, "successorsLeft")?,
-            is_left_of: child(i, "isLeftOf").map(|r| refs.take(RefKind::Incoming, r)).transpose()?,
+            is_left_of: child(i, "isLeftOf")
+                .map(|r| refs.take(RefKind::Incoming, r))
+                .transpose()?,
         });
     }
     Ok(Intersection { id, incomings })
@@ -560,9 +732,18 @@ fn state(n: Node) -> R<State> {
     let pos = req(n, "position")?;
     let position = match child(pos, "point") {
         Some(p) => point(p)?,
-        None => return Err(ReadError::Unsupported { at: loc(pos), what: "an obstacle position given as a region".into() }),
+        None => {
+            return Err(ReadError::Unsupported {
+                at: loc(pos),
+                what: "an obstacle position given as a region".into(),
+            });
+        }
     };
-    let opt = |name: &'static str| child(n, name).map(|c| interval(c).map(|i| i.mid())).transpose();
+    let opt = |name: &'static str| {
+        child(n, name)
+            .map(|c| interval(c).map(|i| i.mid()))
+            .transpose()
+    };
     Ok(State {
         step: exact_step(req(n, "time")?)?,
         position,
@@ -577,14 +758,21 @@ fn obstacle_shapes(n: Node) -> R<Vec<Shape>> {
     let s = req(n, "shape")?;
     let v = shapes(s)?;
     if v.is_empty() {
-        return Err(ReadError::MissingElement { at: loc(s), element: "rectangle, circle or polygon" });
+        return Err(ReadError::MissingElement {
+            at: loc(s),
+            element: "rectangle, circle or polygon",
+        });
     }
     Ok(v)
 }
 
 fn dynamic_obstacle(n: Node, skipped: &mut Vec<Skipped>) -> R<DynamicObstacle> {
     let id = id_of(n)?;
-    let kind = choice(req(n, "type")?, "dynamic obstacle type", ObstacleType::DYNAMIC)?;
+    let kind = choice(
+        req(n, "type")?,
+        "dynamic obstacle type",
+        ObstacleType::DYNAMIC,
+    )?;
     let shapes = obstacle_shapes(n)?;
     let mut states = vec![state(req(n, "initialState")?)?];
     if let Some(t) = child(n, "trajectory") {
@@ -592,21 +780,37 @@ fn dynamic_obstacle(n: Node, skipped: &mut Vec<Skipped>) -> R<DynamicObstacle> {
             let st = state(s)?;
             let prev = states.last().map_or(0, |p| p.step);
             if st.step <= prev {
-                return Err(ReadError::StatesOutOfOrder { at: loc(s), step: st.step, prev });
+                return Err(ReadError::StatesOutOfOrder {
+                    at: loc(s),
+                    step: st.step,
+                    prev,
+                });
             }
             states.push(st);
         }
     } else if let Some(o) = child(n, "occupancySet") {
-        skipped.push(Skipped { at: loc(o), what: format!("occupancy set of dynamic obstacle {id}: only its initial state is used") });
+        skipped.push(Skipped {
+            at: loc(o),
+            what: format!("occupancy set of dynamic obstacle {id}: only its initial state is used"),
+        });
     }
-    Ok(DynamicObstacle { id, kind, shapes, states })
+    Ok(DynamicObstacle {
+        id,
+        kind,
+        shapes,
+        states,
+    })
 }
 
 fn static_obstacle(n: Node) -> R<StaticObstacle> {
     let id = id_of(n)?;
     Ok(StaticObstacle {
         id,
-        kind: choice(req(n, "type")?, "static obstacle type", ObstacleType::STATIC)?,
+        kind: choice(
+            req(n, "type")?,
+            "static obstacle type",
+            ObstacleType::STATIC,
+        )?,
         shapes: obstacle_shapes(n)?,
         state: state(req(n, "initialState")?)?,
     })
@@ -619,14 +823,25 @@ fn goal_state<'a, 'i>(n: Node<'a, 'i>, refs: &mut Refs<'a, 'i>) -> R<GoalState> 
             let lanelets = refs.all(RefKind::Lanelet, p, "lanelet")?;
             let sh = shapes(p)?;
             if child(p, "point").is_some() {
-                return Err(ReadError::Unsupported { at: loc(p), what: "a goal position given as a single point".into() });
+                return Err(ReadError::Unsupported {
+                    at: loc(p),
+                    what: "a goal position given as a single point".into(),
+                });
             }
             match (lanelets.is_empty(), sh.is_empty()) {
                 (false, true) => Some(GoalPosition::Lanelets(lanelets)),
                 (true, false) => Some(GoalPosition::Shapes(sh)),
-                (true, true) => return Err(ReadError::MissingElement { at: loc(p), element: "rectangle, circle, polygon or lanelet" }),
+                (true, true) => {
+                    return Err(ReadError::MissingElement {
+                        at: loc(p),
+                        element: "rectangle, circle, polygon or lanelet",
+                    });
+                }
                 (false, false) => {
-                    return Err(ReadError::Unsupported { at: loc(p), what: "a goal position mixing lanelets and shapes".into() });
+                    return Err(ReadError::Unsupported {
+                        at: loc(p),
+                        what: "a goal position mixing lanelets and shapes".into(),
+                    });
                 }
             }
         }
@@ -650,13 +865,26 @@ fn planning_problem<'a, 'i>(n: Node<'a, 'i>, refs: &mut Refs<'a, 'i>) -> R<Plann
         orientation: exact("orientation")?,
         velocity: exact("velocity")?,
         // Required by 2020a, but nothing here needs them: tolerate their absence.
-        yaw_rate: child(i, "yawRate").map(|c| num_child(c, "exact")).transpose()?.unwrap_or(0.0),
-        slip_angle: child(i, "slipAngle").map(|c| num_child(c, "exact")).transpose()?.unwrap_or(0.0),
-        acceleration: child(i, "acceleration").map(|c| num_child(c, "exact")).transpose()?,
+        yaw_rate: child(i, "yawRate")
+            .map(|c| num_child(c, "exact"))
+            .transpose()?
+            .unwrap_or(0.0),
+        slip_angle: child(i, "slipAngle")
+            .map(|c| num_child(c, "exact"))
+            .transpose()?
+            .unwrap_or(0.0),
+        acceleration: child(i, "acceleration")
+            .map(|c| num_child(c, "exact"))
+            .transpose()?,
     };
-    let goals = elems(n, "goalState").map(|g| goal_state(g, refs)).collect::<R<Vec<_>>>()?;
+    let goals = elems(n, "goalState")
+        .map(|g| goal_state(g, refs))
+        .collect::<R<Vec<_>>>()?;
     if goals.is_empty() {
-        return Err(ReadError::MissingElement { at: loc(n), element: "goalState" });
+        return Err(ReadError::MissingElement {
+            at: loc(n),
+            element: "goalState",
+        });
     }
     Ok(PlanningProblem { id, initial, goals })
 }
@@ -665,14 +893,24 @@ fn planning_problem<'a, 'i>(n: Node<'a, 'i>, refs: &mut Refs<'a, 'i>) -> R<Plann
 pub fn read_document(doc: &Document) -> R<CommonRoad> {
     let root = doc.root_element();
     if root.tag_name().name() != "commonRoad" {
-        return Err(ReadError::WrongRoot { found: root.tag_name().name().chars().take(40).collect() });
+        return Err(ReadError::WrongRoot {
+            found: root.tag_name().name().chars().take(40).collect(),
+        });
     }
     let header = header(root)?;
     let mut refs = Refs { pending: vec![] };
     let mut skipped = vec![];
-    let (mut lanelet_ids, mut sign_ids, mut light_ids, mut incoming_ids) =
-        (Ids::new("lanelet"), Ids::new("traffic sign"), Ids::new("traffic light"), Ids::new("incoming"));
-    let (mut inter_ids, mut obst_ids, mut pp_ids) = (Ids::new("intersection"), Ids::new("obstacle"), Ids::new("planning problem"));
+    let (mut lanelet_ids, mut sign_ids, mut light_ids, mut incoming_ids) = (
+        Ids::new("lanelet"),
+        Ids::new("traffic sign"),
+        Ids::new("traffic light"),
+        Ids::new("incoming"),
+    );
+    let (mut inter_ids, mut obst_ids, mut pp_ids) = (
+        Ids::new("intersection"),
+        Ids::new("obstacle"),
+        Ids::new("planning problem"),
+    );
     let mut file = CommonRoad {
         header,
         lanelets: vec![],
@@ -725,7 +963,10 @@ pub fn read_document(doc: &Document) -> R<CommonRoad> {
         }
     }
     if file.lanelets.is_empty() {
-        return Err(ReadError::MissingElement { at: loc(root), element: "lanelet" });
+        return Err(ReadError::MissingElement {
+            at: loc(root),
+            element: "lanelet",
+        });
     }
     for (kind, id, n) in &refs.pending {
         let (ok, name) = match kind {
@@ -736,17 +977,36 @@ pub fn read_document(doc: &Document) -> R<CommonRoad> {
         };
         if !ok {
             return Err(match kind {
-                RefKind::Lanelet => ReadError::UnknownLanelet { at: loc(*n), id: *id },
-                _ => ReadError::UnknownRef { at: loc(*n), kind: name, id: *id },
+                RefKind::Lanelet => ReadError::UnknownLanelet {
+                    at: loc(*n),
+                    id: *id,
+                },
+                _ => ReadError::UnknownRef {
+                    at: loc(*n),
+                    kind: name,
+                    id: *id,
+                },
             });
         }
     }
     // Each lanelet's speed limit from its own signs (propagation along successors is the map's).
-    let limits: std::collections::HashMap<u32, f64> =
-        file.traffic_signs.iter().filter_map(|s| s.speed_limit.map(|v| (s.id, v))).collect();
+    let limits: std::collections::HashMap<u32, f64> = file
+        .traffic_signs
+        .iter()
+        .filter_map(|s| s.speed_limit.map(|v| (s.id, v)))
+        .collect();
     for l in &mut file.lanelets {
-        let signs: HashSet<u32> = l.traffic_signs.iter().chain(l.stop_line.iter().flat_map(|s| &s.traffic_signs)).copied().collect();
-        l.speed_limit = signs.iter().filter_map(|s| limits.get(s)).copied().reduce(f64::min);
+        let signs: HashSet<u32> = l
+            .traffic_signs
+            .iter()
+            .chain(l.stop_line.iter().flat_map(|s| &s.traffic_signs))
+            .copied()
+            .collect();
+        l.speed_limit = signs
+            .iter()
+            .filter_map(|s| limits.get(s))
+            .copied()
+            .reduce(f64::min);
     }
     file.skipped = skipped;
     Ok(file)
@@ -797,12 +1057,19 @@ mod tests {
         assert_eq!(f.lanelets[0].successors, vec![2]);
         assert_eq!(f.lanelets[0].left.marking, Some(LineMarking::Solid));
         assert_eq!(f.dynamic_obstacles[0].states.len(), 2);
-        assert_eq!(f.planning_problems[0].goals[0].position, Some(GoalPosition::Lanelets(vec![2])));
+        assert_eq!(
+            f.planning_problems[0].goals[0].position,
+            Some(GoalPosition::Lanelets(vec![2]))
+        );
     }
 
     #[test]
     fn paths_name_the_element() {
-        let bad = tiny().replacen("<x>50</x><y>2</y></point><lineMarking>", "<x>5O</x><y>2</y></point><lineMarking>", 1);
+        let bad = tiny().replacen(
+            "<x>50</x><y>2</y></point><lineMarking>",
+            "<x>5O</x><y>2</y></point><lineMarking>",
+            1,
+        );
         let e = read(&bad).unwrap_err();
         assert!(matches!(e, ReadError::BadNumber { .. }), "{e}");
         let at = e.loc().unwrap();
@@ -824,10 +1091,34 @@ mod tests {
     fn duplicates_and_states_out_of_order() {
         let bad = tiny().replacen(r#"<lanelet id="2">"#, r#"<lanelet id="1">"#, 1);
         let e = read(&bad).unwrap_err();
-        assert!(matches!(e, ReadError::DuplicateId { id: 1, first_line: 3, .. }), "{e}");
-        let bad = tiny().replacen("<time><exact>1</exact></time>", "<time><exact>0</exact></time>", 1);
+        assert!(
+            matches!(
+                e,
+                ReadError::DuplicateId {
+                    id: 1,
+                    first_line: 3,
+                    ..
+                }
+            ),
+            "{e}"
+        );
+        let bad = tiny().replacen(
+            "<time><exact>1</exact></time>",
+            "<time><exact>0</exact></time>",
+            1,
+        );
         let e = read(&bad).unwrap_err();
-        assert!(matches!(e, ReadError::StatesOutOfOrder { step: 0, prev: 0, .. }), "{e}");
+        assert!(
+            matches!(
+                e,
+                ReadError::StatesOutOfOrder {
+                    step: 0,
+                    prev: 0,
+                    ..
+                }
+            ),
+            "{e}"
+        );
     }
 
     #[test]
@@ -842,7 +1133,11 @@ mod tests {
 
     #[test]
     fn unknown_elements_are_ignored() {
-        let extra = tiny().replacen("<laneletType>urban</laneletType>", "<laneletType>urban</laneletType><futureThing a=\"1\"/>", 1);
+        let extra = tiny().replacen(
+            "<laneletType>urban</laneletType>",
+            "<laneletType>urban</laneletType><futureThing a=\"1\"/>",
+            1,
+        );
         assert!(read(&extra).is_ok());
     }
 }

@@ -24,7 +24,11 @@ fn vigil_exe() -> PathBuf {
         return PathBuf::from(p);
     }
     let me = std::env::current_exe().expect("the test's own path");
-    let exe = me.parent().and_then(Path::parent).map(|d| d.join("vigil")).expect("target/<profile>/");
+    let exe = me
+        .parent()
+        .and_then(Path::parent)
+        .map(|d| d.join("vigil"))
+        .expect("target/<profile>/");
     assert!(
         exe.is_file(),
         "{} does not exist: build the binary of this profile first (`cargo build --release`), or set VIGIL_EXE",
@@ -35,7 +39,10 @@ fn vigil_exe() -> PathBuf {
 
 /// A fresh scratch directory of one test (removed when the test passes).
 fn scratch(test: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("vigil-commonroad-test-{}-{test}", std::process::id()));
+    let d = std::env::temp_dir().join(format!(
+        "vigil-commonroad-test-{}-{test}",
+        std::process::id()
+    ));
     let _ = std::fs::remove_dir_all(&d);
     std::fs::create_dir_all(&d).unwrap();
     d
@@ -62,11 +69,21 @@ fn last_line(stdout: &str) -> [usize; 5] {
     assert_eq!(words.len(), 5, "last line {last:?}");
     let mut n = [0; 5];
     for (k, (w, key)) in words.iter().zip(keys).enumerate() {
-        let (name, value) = w.split_once(": ").unwrap_or_else(|| panic!("last line {last:?}: `{w}`"));
+        let (name, value) = w
+            .split_once(": ")
+            .unwrap_or_else(|| panic!("last line {last:?}: `{w}`"));
         assert_eq!(name, key, "last line {last:?}");
-        n[k] = value.parse().unwrap_or_else(|_| panic!("last line {last:?}: `{value}` is not a count"));
+        n[k] = value
+            .parse()
+            .unwrap_or_else(|_| panic!("last line {last:?}: `{value}` is not a count"));
     }
-    assert_eq!(last, format!("scenes: {}  errors: {}  collisions: {}  offroad: {}  goal_reached: {}", n[0], n[1], n[2], n[3], n[4]));
+    assert_eq!(
+        last,
+        format!(
+            "scenes: {}  errors: {}  collisions: {}  offroad: {}  goal_reached: {}",
+            n[0], n[1], n[2], n[3], n[4]
+        )
+    );
     n
 }
 
@@ -75,43 +92,74 @@ fn num(v: &Value, path: &str) -> f64 {
     for k in path.split('.') {
         x = &x[k];
     }
-    x.as_f64().unwrap_or_else(|| panic!("{path} is not a number: {x}"))
+    x.as_f64()
+        .unwrap_or_else(|| panic!("{path} is not a number: {x}"))
 }
 
 /// The measurements of one file are within what the scene allows.
 fn check_sane(r: &Value, max_ticks: f64) {
     let ticks = num(r, "ticks");
     assert!((2.0..=max_ticks).contains(&ticks), "ticks {ticks}");
-    assert_eq!(num(r, "stack.ticks"), ticks - 1.0, "the stack answered every tick but the last state's");
+    assert_eq!(
+        num(r, "stack.ticks"),
+        ticks - 1.0,
+        "the stack answered every tick but the last state's"
+    );
     let stop = r["stop"].as_str().unwrap();
-    assert!(["goal_reached", "goal_time_over", "recording_ended"].contains(&stop), "{stop}");
+    assert!(
+        ["goal_reached", "goal_time_over", "recording_ended"].contains(&stop),
+        "{stop}"
+    );
     assert_eq!(r["goal_reached"].as_bool(), Some(stop == "goal_reached"));
     // At most the speed limit of a city street / a jammed freeway over the run.
     let travelled = num(r, "progress.travelled_m");
-    assert!((0.0..=30.0 * ticks * 0.1).contains(&travelled), "travelled {travelled}");
+    assert!(
+        (0.0..=30.0 * ticks * 0.1).contains(&travelled),
+        "travelled {travelled}"
+    );
     let along = num(r, "progress.along_route_m");
-    assert!(along <= travelled + 1.0 && along > -5.0, "along {along} travelled {travelled}");
+    assert!(
+        along <= travelled + 1.0 && along > -5.0,
+        "along {along} travelled {travelled}"
+    );
     assert!(num(r, "progress.route_to_goal_m") > 0.0);
     assert!(num(r, "offroad.max_m") >= 0.0);
-    for k in ["max_abs_accel", "comfort.max_abs_jerk", "comfort.max_abs_yaw_rate"] {
+    for k in [
+        "max_abs_accel",
+        "comfort.max_abs_jerk",
+        "comfort.max_abs_yaw_rate",
+    ] {
         let v = num(r, k);
         assert!(v.is_finite() && (0.0..50.0).contains(&v), "{k} = {v}");
     }
     if let Some(t) = r["min_ttc_s"].as_f64() {
         assert!((0.0..=3.0).contains(&t), "min TTC {t}");
     }
-    assert_eq!(r["collision"].as_bool(), Some(!r["collisions"].as_array().unwrap().is_empty()));
+    assert_eq!(
+        r["collision"].as_bool(),
+        Some(!r["collisions"].as_array().unwrap().is_empty())
+    );
     // Open-loop prediction error: every second, every SV with at least 1 s of recorded future.
     assert!(num(r, "prediction.samples") >= 1.0);
     assert!(num(r, "prediction.pairs") >= 1.0);
-    let (ade, fde) = (num(r, "prediction.min_ade_m"), num(r, "prediction.min_fde_m"));
-    assert!(ade > 0.0 && ade < 30.0 && fde >= ade * 0.5 && fde < 80.0, "minADE {ade} minFDE {fde}");
+    let (ade, fde) = (
+        num(r, "prediction.min_ade_m"),
+        num(r, "prediction.min_fde_m"),
+    );
+    assert!(
+        ade > 0.0 && ade < 30.0 && fde >= ade * 0.5 && fde < 80.0,
+        "minADE {ade} minFDE {fde}"
+    );
     let h = num(r, "prediction.mean_horizon_s");
     assert!((1.0..=8.0).contains(&h), "horizon {h}");
     // The in-process network agrees with the stack's own plans on the same scenes.
     assert!(num(r, "stack_check.plans") >= 1.0);
     assert_eq!(num(r, "stack_check.missing"), 0.0);
-    assert!(num(r, "stack_check.max_deviation_m") < 1e-3, "{}", r["stack_check"]);
+    assert!(
+        num(r, "stack_check.max_deviation_m") < 1e-3,
+        "{}",
+        r["stack_check"]
+    );
     let traj = r["trajectory"].as_array().unwrap();
     assert_eq!(traj.len() as f64, ticks);
 }
@@ -123,10 +171,17 @@ fn peach_runs_closed_loop_and_ends_with_the_summary_line() {
     let out = commonroad(&["--json", json.to_str().unwrap(), PEACH]);
     let stdout = String::from_utf8_lossy(&out.stdout);
     let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(out.status.success(), "exit {}\nstdout:\n{stdout}\nstderr:\n{stderr}", out.status);
+    assert!(
+        out.status.success(),
+        "exit {}\nstdout:\n{stdout}\nstderr:\n{stderr}",
+        out.status
+    );
     let [scenes, errors, collisions, offroad, goal] = last_line(&stdout);
     assert_eq!((scenes, errors), (1, 0), "{stdout}");
-    assert!(stdout.lines().any(|l| l.starts_with("USA_Peach-4_8_T-1 ")), "no table row:\n{stdout}");
+    assert!(
+        stdout.lines().any(|l| l.starts_with("USA_Peach-4_8_T-1 ")),
+        "no table row:\n{stdout}"
+    );
 
     let v: Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
     let f = &v["files"][0];
@@ -156,17 +211,40 @@ fn a_malformed_file_is_named_and_the_other_files_still_run() {
     let out = commonroad(&["--json", json.to_str().unwrap(), bad_s, US101, missing_s]);
     let stdout = String::from_utf8_lossy(&out.stdout);
     let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(!out.status.success(), "a run with a bad file must fail\nstdout:\n{stdout}\nstderr:\n{stderr}");
+    assert!(
+        !out.status.success(),
+        "a run with a bad file must fail\nstdout:\n{stdout}\nstderr:\n{stderr}"
+    );
     let [scenes, errors, ..] = last_line(&stdout);
     assert_eq!((scenes, errors), (3, 2), "{stdout}");
 
     // Each bad file is named, with what is wrong with it, on stderr and in its table row.
-    let bad_err = stderr.lines().find(|l| l.contains(bad_s)).unwrap_or_else(|| panic!("{bad_s} not named:\n{stderr}"));
-    assert!(bad_err.contains("line"), "the error says where the text ends: {bad_err}");
-    let missing_err = stderr.lines().find(|l| l.contains(missing_s)).unwrap_or_else(|| panic!("{missing_s} not named:\n{stderr}"));
-    assert!(missing_err.to_lowercase().contains("no such file"), "{missing_err}");
-    assert!(stdout.lines().any(|l| l.starts_with(bad_s) && l.contains("error:")), "{stdout}");
-    assert!(stderr.contains("2 of 3 file(s) could not be run"), "{stderr}");
+    let bad_err = stderr
+        .lines()
+        .find(|l| l.contains(bad_s))
+        .unwrap_or_else(|| panic!("{bad_s} not named:\n{stderr}"));
+    assert!(
+        bad_err.contains("line"),
+        "the error says where the text ends: {bad_err}"
+    );
+    let missing_err = stderr
+        .lines()
+        .find(|l| l.contains(missing_s))
+        .unwrap_or_else(|| panic!("{missing_s} not named:\n{stderr}"));
+    assert!(
+        missing_err.to_lowercase().contains("no such file"),
+        "{missing_err}"
+    );
+    assert!(
+        stdout
+            .lines()
+            .any(|l| l.starts_with(bad_s) && l.contains("error:")),
+        "{stdout}"
+    );
+    assert!(
+        stderr.contains("2 of 3 file(s) could not be run"),
+        "{stderr}"
+    );
 
     // The good file between them ran in full.
     let v: Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();

@@ -7,7 +7,9 @@ use proptest::prelude::*;
 use vigil_commonroad::*;
 
 fn text(name: &str) -> String {
-    let p = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/data").join(name);
+    let p = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/data")
+        .join(name);
     std::fs::read_to_string(p).unwrap()
 }
 
@@ -43,13 +45,23 @@ fn truncated_file() {
     let e = err(half);
     assert_eq!(line_of(&e), 0, "no element path");
     let last_line = half.lines().count() as u32;
-    assert!(matches!(e, ReadError::Xml { line, .. } if line == last_line), "{e}");
-    assert!(e.to_string().starts_with(&format!("not well-formed XML at line {last_line}")), "{e}");
+    assert!(
+        matches!(e, ReadError::Xml { line, .. } if line == last_line),
+        "{e}"
+    );
+    assert!(
+        e.to_string()
+            .starts_with(&format!("not well-formed XML at line {last_line}")),
+        "{e}"
+    );
     assert!(e.to_string().contains("truncated"), "{e}");
     // Cut inside a tag: the XML crate's own message and position.
     let cut = s[..s.len() / 3].rfind("<position").unwrap() + 4;
     let e = err(&s[..cut]);
-    assert!(matches!(e, ReadError::Xml { line, .. } if line == s[..cut].lines().count() as u32), "{e}");
+    assert!(
+        matches!(e, ReadError::Xml { line, .. } if line == s[..cut].lines().count() as u32),
+        "{e}"
+    );
     // Cut just before the closing root tag, and right after the declaration.
     let e = err(s.trim_end().trim_end_matches("</commonRoad>"));
     assert!(matches!(e, ReadError::Xml { .. }), "{e}");
@@ -58,85 +70,247 @@ fn truncated_file() {
 
 #[test]
 fn non_xml_garbage() {
-    for g in ["", "hello", "{\"commonRoad\": 1}", "\0\0\0\u{1}\u{2}", "<a><b></a>", "<<<>>>", "<?xml version=\"1.0\"?>"] {
+    for g in [
+        "",
+        "hello",
+        "{\"commonRoad\": 1}",
+        "\0\0\0\u{1}\u{2}",
+        "<a><b></a>",
+        "<<<>>>",
+        "<?xml version=\"1.0\"?>",
+    ] {
         let e = err(g);
         assert!(matches!(e, ReadError::Xml { .. }), "{g:?}: {e}");
     }
-    let bytes: Vec<u8> = (0..4096u32).map(|i| (i.wrapping_mul(2_654_435_761) >> 13) as u8).collect();
-    assert!(matches!(err(&String::from_utf8_lossy(&bytes)), ReadError::Xml { .. }));
+    let bytes: Vec<u8> = (0..4096u32)
+        .map(|i| (i.wrapping_mul(2_654_435_761) >> 13) as u8)
+        .collect();
+    assert!(matches!(
+        err(&String::from_utf8_lossy(&bytes)),
+        ReadError::Xml { .. }
+    ));
 }
 
 #[test]
 fn wrong_root_and_version() {
-    let s = us101().replace("<commonRoad ", "<OpenDRIVE ").replace("</commonRoad>", "</OpenDRIVE>");
+    let s = us101()
+        .replace("<commonRoad ", "<OpenDRIVE ")
+        .replace("</commonRoad>", "</OpenDRIVE>");
     let e = err(&s);
-    assert_eq!(e, ReadError::WrongRoot { found: "OpenDRIVE".into() });
-    assert!(e.to_string().contains("<OpenDRIVE>") && e.to_string().contains("not a CommonRoad file"), "{e}");
+    assert_eq!(
+        e,
+        ReadError::WrongRoot {
+            found: "OpenDRIVE".into()
+        }
+    );
+    assert!(
+        e.to_string().contains("<OpenDRIVE>") && e.to_string().contains("not a CommonRoad file"),
+        "{e}"
+    );
 
-    let e = err(&edit(&us101(), "commonRoadVersion=\"2020a\"", "commonRoadVersion=\"2018b\""));
-    assert_eq!(e, ReadError::Version { found: "2018b".into() });
-    assert!(e.to_string().contains("2018b") && e.to_string().contains("2020a"), "{e}");
+    let e = err(&edit(
+        &us101(),
+        "commonRoadVersion=\"2020a\"",
+        "commonRoadVersion=\"2018b\"",
+    ));
+    assert_eq!(
+        e,
+        ReadError::Version {
+            found: "2018b".into()
+        }
+    );
+    assert!(
+        e.to_string().contains("2018b") && e.to_string().contains("2020a"),
+        "{e}"
+    );
 }
 
 #[test]
 fn missing_attribute() {
-    let e = err(&edit(&us101(), "<dynamicObstacle id=\"373\">", "<dynamicObstacle>"));
-    assert!(matches!(e, ReadError::MissingAttribute { attribute: "id", .. }), "{e}");
+    let e = err(&edit(
+        &us101(),
+        "<dynamicObstacle id=\"373\">",
+        "<dynamicObstacle>",
+    ));
+    assert!(
+        matches!(
+            e,
+            ReadError::MissingAttribute {
+                attribute: "id",
+                ..
+            }
+        ),
+        "{e}"
+    );
     assert_eq!(e.loc().unwrap().path, "commonRoad/dynamicObstacle[1]");
     assert_eq!(line_of(&e), 1756);
     assert!(e.to_string().contains("missing attribute `id`"), "{e}");
 
-    let e = err(&edit(&us101(), "<adjacentRight drivingDir=\"same\" ref=\"42\"/>", "<adjacentRight ref=\"42\"/>"));
-    assert!(matches!(e, ReadError::MissingAttribute { attribute: "drivingDir", .. }), "{e}");
-    assert_eq!(e.loc().unwrap().path, "commonRoad/lanelet[id=2]/adjacentRight");
+    let e = err(&edit(
+        &us101(),
+        "<adjacentRight drivingDir=\"same\" ref=\"42\"/>",
+        "<adjacentRight ref=\"42\"/>",
+    ));
+    assert!(
+        matches!(
+            e,
+            ReadError::MissingAttribute {
+                attribute: "drivingDir",
+                ..
+            }
+        ),
+        "{e}"
+    );
+    assert_eq!(
+        e.loc().unwrap().path,
+        "commonRoad/lanelet[id=2]/adjacentRight"
+    );
     assert_eq!(line_of(&e), 226);
 
     let e = err(&edit(&us101(), " timeStepSize=\"0.1\"", ""));
-    assert!(matches!(e, ReadError::MissingAttribute { attribute: "timeStepSize", .. }), "{e}");
+    assert!(
+        matches!(
+            e,
+            ReadError::MissingAttribute {
+                attribute: "timeStepSize",
+                ..
+            }
+        ),
+        "{e}"
+    );
 }
 
 #[test]
 fn missing_element() {
     let e = err(&edit(&us101(), "<type>car</type>", ""));
-    assert!(matches!(e, ReadError::MissingElement { element: "type", .. }), "{e}");
-    assert!(e.to_string().contains("dynamicObstacle[id=373]") && e.to_string().contains("<type>"), "{e}");
+    assert!(
+        matches!(
+            e,
+            ReadError::MissingElement {
+                element: "type",
+                ..
+            }
+        ),
+        "{e}"
+    );
+    assert!(
+        e.to_string().contains("dynamicObstacle[id=373]") && e.to_string().contains("<type>"),
+        "{e}"
+    );
 }
 
 #[test]
 fn bad_numbers() {
     let e = err(&edit(&us101(), "<x>20.8465</x>", "<x>20,8465</x>"));
     assert!(matches!(e, ReadError::BadNumber { .. }), "{e}");
-    assert_eq!(e.loc().unwrap().path, "commonRoad/dynamicObstacle[id=373]/initialState/position/point/x");
+    assert_eq!(
+        e.loc().unwrap().path,
+        "commonRoad/dynamicObstacle[id=373]/initialState/position/point/x"
+    );
     assert_eq!(line_of(&e), 1767);
-    assert!(e.to_string().contains("`20,8465` is not a finite number"), "{e}");
+    assert!(
+        e.to_string().contains("`20,8465` is not a finite number"),
+        "{e}"
+    );
 
-    let e = err(&edit(&us101(), "timeStepSize=\"0.1\"", "timeStepSize=\"fast\""));
-    assert!(matches!(e, ReadError::BadNumber { what: "timeStepSize", .. }), "{e}");
-    let e = err(&edit(&us101(), "timeStepSize=\"0.1\"", "timeStepSize=\"-0.1\""));
-    assert!(matches!(e, ReadError::BadNumber { what: "timeStepSize", .. }), "{e}");
+    let e = err(&edit(
+        &us101(),
+        "timeStepSize=\"0.1\"",
+        "timeStepSize=\"fast\"",
+    ));
+    assert!(
+        matches!(
+            e,
+            ReadError::BadNumber {
+                what: "timeStepSize",
+                ..
+            }
+        ),
+        "{e}"
+    );
+    let e = err(&edit(
+        &us101(),
+        "timeStepSize=\"0.1\"",
+        "timeStepSize=\"-0.1\"",
+    ));
+    assert!(
+        matches!(
+            e,
+            ReadError::BadNumber {
+                what: "timeStepSize",
+                ..
+            }
+        ),
+        "{e}"
+    );
 
-    let e = err(&edit(&us101(), "<dynamicObstacle id=\"373\">", "<dynamicObstacle id=\"-3\">"));
+    let e = err(&edit(
+        &us101(),
+        "<dynamicObstacle id=\"373\">",
+        "<dynamicObstacle id=\"-3\">",
+    ));
     assert!(matches!(e, ReadError::BadNumber { what: "id", .. }), "{e}");
 
-    let e = err(&edit(&us101(), "<time>\n          <exact>1</exact>", "<time>\n          <exact>1.5</exact>"));
-    assert!(matches!(e, ReadError::BadNumber { what: "time step", .. }), "{e}");
+    let e = err(&edit(
+        &us101(),
+        "<time>\n          <exact>1</exact>",
+        "<time>\n          <exact>1.5</exact>",
+    ));
+    assert!(
+        matches!(
+            e,
+            ReadError::BadNumber {
+                what: "time step",
+                ..
+            }
+        ),
+        "{e}"
+    );
 }
 
 #[test]
 fn dangling_references() {
-    let e = err(&edit(&us101(), "<successor ref=\"4\"/>", "<successor ref=\"999\"/>"));
-    assert!(matches!(e, ReadError::UnknownLanelet { id: 999, .. }), "{e}");
+    let e = err(&edit(
+        &us101(),
+        "<successor ref=\"4\"/>",
+        "<successor ref=\"999\"/>",
+    ));
+    assert!(
+        matches!(e, ReadError::UnknownLanelet { id: 999, .. }),
+        "{e}"
+    );
     assert_eq!(e.loc().unwrap().path, "commonRoad/lanelet[id=2]/successor");
     assert_eq!(line_of(&e), 225);
     assert!(e.to_string().contains("lanelet 999"), "{e}");
 
-    let e = err(&edit(&peach(), "<lanelet ref=\"43616\"/>", "<lanelet ref=\"1\"/>"));
+    let e = err(&edit(
+        &peach(),
+        "<lanelet ref=\"43616\"/>",
+        "<lanelet ref=\"1\"/>",
+    ));
     assert!(matches!(e, ReadError::UnknownLanelet { id: 1, .. }), "{e}");
-    assert_eq!(e.loc().unwrap().path, "commonRoad/planningProblem[id=603]/goalState/position/lanelet[1]");
+    assert_eq!(
+        e.loc().unwrap().path,
+        "commonRoad/planningProblem[id=603]/goalState/position/lanelet[1]"
+    );
     assert_eq!(line_of(&e), 12057);
 
-    let e = err(&edit(&peach(), "<trafficSignRef ref=\"43839\"/>", "<trafficSignRef ref=\"5\"/>"));
-    assert!(matches!(e, ReadError::UnknownRef { kind: "traffic sign", id: 5, .. }), "{e}");
+    let e = err(&edit(
+        &peach(),
+        "<trafficSignRef ref=\"43839\"/>",
+        "<trafficSignRef ref=\"5\"/>",
+    ));
+    assert!(
+        matches!(
+            e,
+            ReadError::UnknownRef {
+                kind: "traffic sign",
+                id: 5,
+                ..
+            }
+        ),
+        "{e}"
+    );
     assert_eq!(line_of(&e), 72);
 }
 
@@ -160,26 +334,95 @@ fn cut_bound(s: &str, side: &str, keep: usize) -> String {
 #[test]
 fn empty_and_mismatched_bounds() {
     let e = err(&cut_bound(&us101(), "leftBound", 1));
-    assert!(matches!(e, ReadError::EmptyBound { side: "leftBound", count: 1, .. }), "{e}");
+    assert!(
+        matches!(
+            e,
+            ReadError::EmptyBound {
+                side: "leftBound",
+                count: 1,
+                ..
+            }
+        ),
+        "{e}"
+    );
     assert_eq!(e.loc().unwrap().path, "commonRoad/lanelet[id=2]/leftBound");
 
     let e = err(&cut_bound(&us101(), "rightBound", 24));
-    assert!(matches!(e, ReadError::BoundMismatch { left: 25, right: 24, .. }), "{e}");
+    assert!(
+        matches!(
+            e,
+            ReadError::BoundMismatch {
+                left: 25,
+                right: 24,
+                ..
+            }
+        ),
+        "{e}"
+    );
     assert_eq!(e.loc().unwrap().path, "commonRoad/lanelet[id=2]");
     assert_eq!(line_of(&e), 18);
-    assert!(e.to_string().contains("leftBound has 25 points but rightBound has 24"), "{e}");
+    assert!(
+        e.to_string()
+            .contains("leftBound has 25 points but rightBound has 24"),
+        "{e}"
+    );
 }
 
 #[test]
 fn bad_values_and_unsupported_parts() {
-    let e = err(&edit(&us101(), "<lineMarking>dashed</lineMarking>", "<lineMarking>zigzag</lineMarking>"));
-    assert!(matches!(e, ReadError::BadValue { what: "line marking", .. }), "{e}");
-    let e = err(&edit(&us101(), "drivingDir=\"same\"", "drivingDir=\"sideways\""));
-    assert!(matches!(e, ReadError::BadValue { what: "drivingDir", .. }), "{e}");
-    let e = err(&edit(&us101(), "<intervalStart>90</intervalStart>", "<intervalStart>190</intervalStart>"));
+    let e = err(&edit(
+        &us101(),
+        "<lineMarking>dashed</lineMarking>",
+        "<lineMarking>zigzag</lineMarking>",
+    ));
+    assert!(
+        matches!(
+            e,
+            ReadError::BadValue {
+                what: "line marking",
+                ..
+            }
+        ),
+        "{e}"
+    );
+    let e = err(&edit(
+        &us101(),
+        "drivingDir=\"same\"",
+        "drivingDir=\"sideways\"",
+    ));
+    assert!(
+        matches!(
+            e,
+            ReadError::BadValue {
+                what: "drivingDir",
+                ..
+            }
+        ),
+        "{e}"
+    );
+    let e = err(&edit(
+        &us101(),
+        "<intervalStart>90</intervalStart>",
+        "<intervalStart>190</intervalStart>",
+    ));
     assert!(matches!(e, ReadError::BadInterval { .. }), "{e}");
-    let e = err(&edit(&us101(), "<dynamicObstacle id=\"375\">", "<dynamicObstacle id=\"373\">"));
-    assert!(matches!(e, ReadError::DuplicateId { kind: "obstacle", id: 373, first_line: 1756, .. }), "{e}");
+    let e = err(&edit(
+        &us101(),
+        "<dynamicObstacle id=\"375\">",
+        "<dynamicObstacle id=\"373\">",
+    ));
+    assert!(
+        matches!(
+            e,
+            ReadError::DuplicateId {
+                kind: "obstacle",
+                id: 373,
+                first_line: 1756,
+                ..
+            }
+        ),
+        "{e}"
+    );
     // A recorded state given as a region is valid 2020a but unsupported.
     let e = err(&edit(
         &us101(),
@@ -193,7 +436,10 @@ fn bad_values_and_unsupported_parts() {
 #[test]
 fn io_errors_name_the_path() {
     let e = read_file("/nonexistent/scene.xml".as_ref()).unwrap_err();
-    assert!(matches!(e, ReadError::Io { .. }) && e.to_string().contains("/nonexistent/scene.xml"), "{e}");
+    assert!(
+        matches!(e, ReadError::Io { .. }) && e.to_string().contains("/nonexistent/scene.xml"),
+        "{e}"
+    );
 }
 
 /// Everything downstream of a successful read, which must not panic either.
@@ -209,7 +455,15 @@ fn exercise(s: &str) {
         let _ = obstacle_states_at(&scn, step);
     }
     let p = task.problem.initial.position;
-    let _ = scn.map.goal_reached(&task.problem, &GoalProbe { position: p, orientation: 0.0, velocity: 0.0, step: 0 });
+    let _ = scn.map.goal_reached(
+        &task.problem,
+        &GoalProbe {
+            position: p,
+            orientation: 0.0,
+            velocity: 0.0,
+            step: 0,
+        },
+    );
 }
 
 /// A small deterministic generator (the tests need no seed management).
@@ -317,7 +571,10 @@ fn the_small_scene_is_complete() {
     assert_eq!(task.route.lanes, vec![3, 1, 2]);
     let s = scene_at(&scn, &task, 0, &initial_history(&task.problem), 0).unwrap();
     assert_eq!((s.num_agents, s.num_obstacles, s.num_route), (1, 1, 3));
-    assert_eq!(s.obstacles[0].kind, vigil_interfaces::ObstacleKind::Parked as u32);
+    assert_eq!(
+        s.obstacles[0].kind,
+        vigil_interfaces::ObstacleKind::Parked as u32
+    );
 }
 
 proptest! {

@@ -101,7 +101,11 @@ const WINDOW: usize = 40;
 /// Longest wait for the answer of one tick before it counts as unanswered.
 const TICK_TIMEOUT: Duration = Duration::from_secs(10);
 /// The workers process faults act on.
-pub const WORKERS: [WorkerKind; 3] = [WorkerKind::Encoder, WorkerKind::Planner, WorkerKind::Monitor];
+pub const WORKERS: [WorkerKind; 3] = [
+    WorkerKind::Encoder,
+    WorkerKind::Planner,
+    WorkerKind::Monitor,
+];
 
 /// Event bits that mean something is wrong this tick.
 pub const FAULT_BITS: u16 = events::PLAN_DEADLINE_MISS
@@ -124,13 +128,25 @@ impl Row {
     /// Every row, in report order: 5 process kinds × 3 workers, then the 7 input kinds.
     pub fn all() -> Vec<Row> {
         let mut v = vec![];
-        for kind in [FaultType::Kill, FaultType::Stall, FaultType::Delay, FaultType::Drop, FaultType::Corrupt] {
+        for kind in [
+            FaultType::Kill,
+            FaultType::Stall,
+            FaultType::Delay,
+            FaultType::Drop,
+            FaultType::Corrupt,
+        ] {
             for w in WORKERS {
-                v.push(Row { kind, target: Some(w) });
+                v.push(Row {
+                    kind,
+                    target: Some(w),
+                });
             }
         }
         for kind in &FaultType::ALL[5..] {
-            v.push(Row { kind: *kind, target: None });
+            v.push(Row {
+                kind: *kind,
+                target: None,
+            });
         }
         v
     }
@@ -208,7 +224,11 @@ impl SplitMix {
     }
     /// Uniform in `0..n` (0 when `n` is 0).
     pub fn below(&mut self, n: usize) -> usize {
-        if n == 0 { 0 } else { (self.next_u64() % n as u64) as usize }
+        if n == 0 {
+            0
+        } else {
+            (self.next_u64() % n as u64) as usize
+        }
     }
     /// Uniform in `lo..=hi`.
     pub fn range(&mut self, lo: u32, hi: u32) -> u32 {
@@ -233,7 +253,10 @@ fn slots(ticks: usize) -> (usize, usize) {
 /// has `slots(ticks).0` of them, ≥ 50 ticks long), at a random tick leaving ≥ 40 ticks after it.
 pub fn schedule(n: usize, scenarios: usize, ticks: usize, seed: u64) -> Result<Vec<Fault>> {
     if ticks < FIRST_TICK + WINDOW + 1 {
-        bail!("scenarios of {ticks} ticks are too short for a fault campaign (need {})", FIRST_TICK + WINDOW + 1);
+        bail!(
+            "scenarios of {ticks} ticks are too short for a fault campaign (need {})",
+            FIRST_TICK + WINDOW + 1
+        );
     }
     let (per, len) = slots(ticks);
     let total = scenarios * per;
@@ -263,7 +286,14 @@ pub fn schedule(n: usize, scenarios: usize, ticks: usize, seed: u64) -> Result<V
             FaultType::SourceStop => (rng.range(500, 2000), 0),
             _ => (0, 0),
         };
-        out.push(Fault { id, row, scenario: slot / per, tick, ms, count });
+        out.push(Fault {
+            id,
+            row,
+            scenario: slot / per,
+            tick,
+            ms,
+            count,
+        });
     }
     Ok(out)
 }
@@ -329,23 +359,34 @@ struct StackEnd {
 
 impl Stack {
     fn start(spec: &Spec, prefix: String) -> Result<Self> {
-        let client = StackClient::connect(&prefix, "campaign").context("connecting to the stack's services")?;
+        let client = StackClient::connect(&prefix, "campaign")
+            .context("connecting to the stack's services")?;
         let inj = Injector::connect(&prefix)?;
         let log = spec.logs.join(format!("{prefix}.log"));
         let report = spec.logs.join(format!("{prefix}.json"));
-        let err = std::fs::File::create(&log).with_context(|| format!("creating {}", log.display()))?;
+        let err =
+            std::fs::File::create(&log).with_context(|| format!("creating {}", log.display()))?;
         let mut cmd = Command::new(&spec.exe);
         cmd.arg("run").arg("--config").arg(&spec.config);
         for o in &spec.overrides {
             cmd.arg("--set").arg(o);
         }
-        cmd.arg("--set").arg(format!("ipc.prefix={prefix}")).arg("--report").arg(&report);
-        cmd.env_remove(vigil_interfaces::ipc::PREFIX_ENV).stdin(Stdio::null()).stdout(Stdio::null()).stderr(err);
+        cmd.arg("--set")
+            .arg(format!("ipc.prefix={prefix}"))
+            .arg("--report")
+            .arg(&report);
+        cmd.env_remove(vigil_interfaces::ipc::PREFIX_ENV)
+            .stdin(Stdio::null())
+            .stdout(Stdio::null())
+            .stderr(err);
         let mut child = cmd.spawn().context("starting `vigil run`")?;
         let until = Instant::now() + Duration::from_secs(60);
         loop {
             if let Some(s) = child.try_wait()? {
-                bail!("the stack under prefix {prefix} exited on start-up ({s}); see {}", log.display());
+                bail!(
+                    "the stack under prefix {prefix} exited on start-up ({s}); see {}",
+                    log.display()
+                );
             }
             match client.wait_ready(Duration::from_millis(200), None) {
                 Ok(()) => break,
@@ -353,15 +394,28 @@ impl Stack {
                 Err(e) => {
                     let _ = child.kill();
                     let _ = child.wait();
-                    return Err(e).with_context(|| format!("waiting for the stack under prefix {prefix}; see {}", log.display()));
+                    return Err(e).with_context(|| {
+                        format!(
+                            "waiting for the stack under prefix {prefix}; see {}",
+                            log.display()
+                        )
+                    });
                 }
             }
         }
-        Ok(Self { child: Some(child), prefix, report, client, inj })
+        Ok(Self {
+            child: Some(child),
+            prefix,
+            report,
+            client,
+            inj,
+        })
     }
 
     fn alive(&mut self) -> bool {
-        self.child.as_mut().is_some_and(|c| matches!(c.try_wait(), Ok(None)))
+        self.child
+            .as_mut()
+            .is_some_and(|c| matches!(c.try_wait(), Ok(None)))
     }
 
     /// SIGINT, wait (SIGKILL after 10 s), read the supervisor's report.
@@ -380,7 +434,9 @@ impl Stack {
                     loop {
                         match c.try_wait() {
                             Ok(Some(s)) => break Some(s),
-                            Ok(None) if Instant::now() < until => std::thread::sleep(Duration::from_millis(10)),
+                            Ok(None) if Instant::now() < until => {
+                                std::thread::sleep(Duration::from_millis(10))
+                            }
                             _ => {
                                 let _ = c.kill();
                                 break c.wait().ok();
@@ -402,7 +458,8 @@ impl Stack {
                 }
             }
             if let Some(g) = v.get("workers_given_up").and_then(|g| g.as_array()) {
-                end.given_up.extend(g.iter().filter_map(|x| x.as_str().map(String::from)));
+                end.given_up
+                    .extend(g.iter().filter_map(|x| x.as_str().map(String::from)));
             }
         }
         end
@@ -484,7 +541,13 @@ impl<'a> Job<'a> {
 
     fn stack(&mut self) -> Result<&mut Stack> {
         if self.stack.is_none() {
-            let prefix = format!("{}{}{}g{}", self.spec.prefix, &self.run[..1], self.index, self.generation);
+            let prefix = format!(
+                "{}{}{}g{}",
+                self.spec.prefix,
+                &self.run[..1],
+                self.index,
+                self.generation
+            );
             self.generation += 1;
             self.beats = [None; 5];
             self.stack = Some(Stack::start(self.spec, prefix)?);
@@ -565,7 +628,8 @@ impl FaultPlanner<'_, '_> {
     fn pacing(&self) -> bool {
         self.silent
             || self.open.as_ref().is_some_and(|o| {
-                (!o.outcome.recovered || Instant::now() < o.ends_at) && self.tick - o.outcome.fault.tick < PACE_TICKS
+                (!o.outcome.recovered || Instant::now() < o.ends_at)
+                    && self.tick - o.outcome.fault.tick < PACE_TICKS
             })
     }
 
@@ -575,7 +639,12 @@ impl FaultPlanner<'_, '_> {
         let reference = if current {
             ego
         } else {
-            match self.job.last_traj.as_ref().and_then(|t| sample_at(t, a.trajectory.t0_ns)) {
+            match self
+                .job
+                .last_traj
+                .as_ref()
+                .and_then(|t| sample_at(t, a.trajectory.t0_ns))
+            {
                 Some(p) => Vec2::new(p.x, p.y),
                 None => ego,
             }
@@ -638,7 +707,9 @@ impl FaultPlanner<'_, '_> {
         let row = o.outcome.fault.row;
         if !o.outcome.detected {
             let hit = match row.kind {
-                FaultType::SourceStop => !current && self.silent && a.events & events::FALLBACK != 0,
+                FaultType::SourceStop => {
+                    !current && self.silent && a.events & events::FALLBACK != 0
+                }
                 _ => a.events & row.detect_mask() != 0,
             };
             if hit {
@@ -657,7 +728,9 @@ impl FaultPlanner<'_, '_> {
             let worker_back = match row.target {
                 None => true,
                 Some(w) => self.job.beats[w as usize].is_some_and(|(pid, state, t)| {
-                    state == WorkerState::Running as u8 && t >= o.ends_ns && (row.kind != FaultType::Kill || Some(pid) != o.pid)
+                    state == WorkerState::Running as u8
+                        && t >= o.ends_ns
+                        && (row.kind != FaultType::Kill || Some(pid) != o.pid)
                 }),
             };
             if worker_back {
@@ -674,7 +747,10 @@ impl FaultPlanner<'_, '_> {
             self.job.poll_beats();
             let stack = self.job.stack()?;
             let next = until.min(Instant::now() + Duration::from_millis(20));
-            let got = stack.client.receive_active_until(next)?.map(|s| (*s.user_header(), *s.payload()));
+            let got = stack
+                .client
+                .receive_active_until(next)?
+                .map(|s| (*s.user_header(), *s.payload()));
             match got {
                 Some((h, a)) => {
                     self.observe(&h, &a, false, ego);
@@ -713,7 +789,10 @@ impl FaultPlanner<'_, '_> {
                     }
                     None => {
                         if !stack.alive() {
-                            tracing::error!(prefix = stack.prefix, "the supervisor died; starting a new stack");
+                            tracing::error!(
+                                prefix = stack.prefix,
+                                "the supervisor died; starting a new stack"
+                            );
                             self.job.end_stack();
                             break;
                         }
@@ -736,7 +815,9 @@ impl FaultPlanner<'_, '_> {
         let Some(o) = self.open.take() else { return };
         let mut out = o.outcome;
         out.unsafe_trajectories = self.job.stats.unsafe_trajectories - o.unsafe_at_start;
-        if let (Some(w), FaultType::Delay | FaultType::Drop | FaultType::Corrupt) = (out.fault.row.target, out.fault.row.kind) {
+        if let (Some(w), FaultType::Delay | FaultType::Drop | FaultType::Corrupt) =
+            (out.fault.row.target, out.fault.row.kind)
+        {
             // Whatever of the command is left must not leak into the next scenario.
             if let Some(s) = self.job.stack.as_mut() {
                 let _ = s.inj.command(w, FaultKind::Clear, 0, 0, 0);
@@ -756,7 +837,9 @@ impl FaultPlanner<'_, '_> {
         let mut ends_at = now;
         if let Some(w) = f.row.target {
             self.job.poll_beats();
-            let Some(p) = self.job.live_pid(w) else { return Ok(false) };
+            let Some(p) = self.job.live_pid(w) else {
+                return Ok(false);
+            };
             pid = Some(p);
             let stack = self.job.stack()?;
             match f.row.kind {
@@ -807,7 +890,9 @@ impl FaultPlanner<'_, '_> {
 
     /// Publish copies of the last real scene (distinct seqs, its time) at 1 kHz for `ms`.
     fn flood(&mut self, ms: u32, ego: Vec2) -> Result<()> {
-        let Some((h, s)) = self.prev.as_ref().map(|(h, s)| (*h, s.clone())) else { return Ok(()) };
+        let Some((h, s)) = self.prev.as_ref().map(|(h, s)| (*h, s.clone())) else {
+            return Ok(());
+        };
         let start = Instant::now();
         for j in 0..ms as u64 {
             let mut hh = h;
@@ -826,7 +911,11 @@ impl FaultPlanner<'_, '_> {
         let until = Instant::now() + Duration::from_secs(3);
         loop {
             let stack = self.job.stack()?;
-            match stack.client.receive_active_until(until)?.map(|s| (*s.user_header(), *s.payload())) {
+            match stack
+                .client
+                .receive_active_until(until)?
+                .map(|s| (*s.user_header(), *s.payload()))
+            {
                 Some((hh, a)) => {
                     self.observe(&hh, &a, false, ego);
                     self.job.last_traj = Some(a.trajectory);
@@ -871,7 +960,12 @@ impl Planner for FaultPlanner<'_, '_> {
         Ok(())
     }
 
-    fn plan(&mut self, header: &Header, scene: &SceneInput, world: &WorldView<'_>) -> Result<PlanOutput> {
+    fn plan(
+        &mut self,
+        header: &Header,
+        scene: &SceneInput,
+        world: &WorldView<'_>,
+    ) -> Result<PlanOutput> {
         self.tick = world.tick;
         self.true_time = header.scene_time_ns;
         let e = scene.ego_now();
@@ -887,7 +981,11 @@ impl Planner for FaultPlanner<'_, '_> {
 
         // The fault of this tick (a process fault whose worker is not up waits for it).
         let mut input = None;
-        if let Some(f) = self.faults.get(self.next).filter(|f| f.tick <= self.tick).cloned()
+        if let Some(f) = self
+            .faults
+            .get(self.next)
+            .filter(|f| f.tick <= self.tick)
+            .cloned()
             && self.inject(&f)?
         {
             self.next += 1;
@@ -895,7 +993,10 @@ impl Planner for FaultPlanner<'_, '_> {
                 input = Some(f);
             }
         }
-        if let Some(f) = input.as_ref().filter(|f| f.row.kind == FaultType::SourceStop) {
+        if let Some(f) = input
+            .as_ref()
+            .filter(|f| f.row.kind == FaultType::SourceStop)
+        {
             self.silent = true;
             self.silent_left = (f.ms as usize).div_ceil(self.t_safe.as_millis() as usize);
         }
@@ -910,14 +1011,26 @@ impl Planner for FaultPlanner<'_, '_> {
             }
             return self.hold();
         }
-        if let Some(f) = input.as_ref().filter(|f| f.row.kind == FaultType::SceneFlood) {
+        if let Some(f) = input
+            .as_ref()
+            .filter(|f| f.row.kind == FaultType::SceneFlood)
+        {
             self.flood(f.ms, ego)?;
         }
         let answer = match input.as_ref().map(|f| f.row.kind) {
-            Some(kind @ (FaultType::SceneNan | FaultType::SceneBackwards | FaultType::SceneRepeat | FaultType::SceneOverCapacity | FaultType::SceneTeleport)) => {
+            Some(
+                kind @ (FaultType::SceneNan
+                | FaultType::SceneBackwards
+                | FaultType::SceneRepeat
+                | FaultType::SceneOverCapacity
+                | FaultType::SceneTeleport),
+            ) => {
                 let mut h = *header;
                 let mut s: Box<SceneInput> = Box::new(*scene);
-                let prev_t = self.prev.as_ref().map_or(header.scene_time_ns - DT_NS, |p| p.0.scene_time_ns);
+                let prev_t = self
+                    .prev
+                    .as_ref()
+                    .map_or(header.scene_time_ns - DT_NS, |p| p.0.scene_time_ns);
                 corrupt_scene(kind, &mut h, &mut s, prev_t);
                 self.step(&h, &s, ego)?
             }
@@ -1004,15 +1117,29 @@ fn run_all(
                 tick: 0,
                 t_safe,
                 injected,
-                trace: std::env::var("VIGIL_CAMPAIGN_TRACE").is_ok_and(|t| !t.is_empty() && scn.name.contains(&t)),
+                trace: std::env::var("VIGIL_CAMPAIGN_TRACE")
+                    .is_ok_and(|t| !t.is_empty() && scn.name.contains(&t)),
                 true_time: 0,
             };
-            let rec = vigil_sim::world::run(&scn, &log, &mut p, RunOptions { mode, validate: false }, &mut seq);
+            let rec = vigil_sim::world::run(
+                &scn,
+                &log,
+                &mut p,
+                RunOptions {
+                    mode,
+                    validate: false,
+                },
+                &mut seq,
+            );
             let outcomes = p.finish();
             let rec = rec?;
             let m = vigil_sim::metrics::evaluate_run(&scn, &log, &rec);
             pb.inc(1);
-            pb.set_message(format!("{run}: faults {}/{}", injected.load(Ordering::Relaxed), faults.len()));
+            pb.set_message(format!(
+                "{run}: faults {}/{}",
+                injected.load(Ordering::Relaxed),
+                faults.len()
+            ));
             Ok(ScenarioResult {
                 report: ScenarioReport {
                     name: scn.name.clone(),
@@ -1075,7 +1202,11 @@ fn median(mut v: Vec<f64>) -> Option<f64> {
     }
     v.sort_by(f64::total_cmp);
     let n = v.len();
-    Some(if n % 2 == 1 { v[n / 2] } else { 0.5 * (v[n / 2 - 1] + v[n / 2]) })
+    Some(if n % 2 == 1 {
+        v[n / 2]
+    } else {
+        0.5 * (v[n / 2 - 1] + v[n / 2])
+    })
 }
 
 fn max_f(v: &[f64]) -> Option<f64> {
@@ -1087,7 +1218,10 @@ pub fn row_stats(outcomes: &[Outcome]) -> Vec<RowStats> {
     Row::all()
         .into_iter()
         .map(|row| {
-            let os: Vec<&Outcome> = outcomes.iter().filter(|o| o.fault.row == row && o.injected).collect();
+            let os: Vec<&Outcome> = outcomes
+                .iter()
+                .filter(|o| o.fault.row == row && o.injected)
+                .collect();
             let dm: Vec<f64> = os.iter().filter_map(|o| o.detect_ms).collect();
             let rm: Vec<f64> = os.iter().filter_map(|o| o.recover_ms).collect();
             RowStats {
@@ -1114,7 +1248,16 @@ pub fn table(rows: &[RowStats]) -> String {
     let t = |x: Option<usize>| x.map_or("-".to_string(), |v| v.to_string());
     let mut s = format!(
         "{:<22} {:>4} {:>4} {:>4} {:>15} {:>5} {:>15} {:>5} {:>6} {:>6}\n",
-        "fault", "inj", "det", "rec", "detect ms med/max", "ticks", "recover ms med/max", "ticks", "fb_tk", "unsafe"
+        "fault",
+        "inj",
+        "det",
+        "rec",
+        "detect ms med/max",
+        "ticks",
+        "recover ms med/max",
+        "ticks",
+        "fb_tk",
+        "unsafe"
     );
     for r in rows {
         s += &format!(
@@ -1169,11 +1312,20 @@ fn select(suite: &Suite, types: &[String], limit: Option<usize>) -> Result<Vec<u
     let mut filter = vec![];
     for t in types {
         let Some(k) = ScenarioType::from_name(t) else {
-            bail!("--types: unknown scenario type `{t}` (known: {})", ScenarioType::ALL.iter().map(|t| t.name()).collect::<Vec<_>>().join(", "))
+            bail!(
+                "--types: unknown scenario type `{t}` (known: {})",
+                ScenarioType::ALL
+                    .iter()
+                    .map(|t| t.name())
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            )
         };
         filter.push(k);
     }
-    let mut idx: Vec<usize> = (0..suite.entries.len()).filter(|&k| filter.is_empty() || filter.contains(&suite.entries[k].kind)).collect();
+    let mut idx: Vec<usize> = (0..suite.entries.len())
+        .filter(|&k| filter.is_empty() || filter.contains(&suite.entries[k].kind))
+        .collect();
     if let Some(n) = limit {
         idx.truncate(n);
     }
@@ -1194,10 +1346,14 @@ pub fn run(cfg: &Config, src: &ConfigSource, args: &crate::cli::CampaignArgs) ->
     let faults = schedule(args.faults, selected.len(), suite.ticks, args.seed)?;
     let mut overrides = src.overrides.clone();
     overrides.extend(CAMPAIGN_OVERRIDES.iter().map(|s| s.to_string()));
-    let effective = Config::load(&src.path, &overrides).context("the campaign's stack configuration")?;
+    let effective =
+        Config::load(&src.path, &overrides).context("the campaign's stack configuration")?;
     let (logs, keep_logs) = match &args.logs {
         Some(d) => (d.clone(), true),
-        None => (std::env::temp_dir().join(format!("vigil-campaign-{}", std::process::id())), false),
+        None => (
+            std::env::temp_dir().join(format!("vigil-campaign-{}", std::process::id())),
+            false,
+        ),
     };
     std::fs::create_dir_all(&logs).with_context(|| format!("creating {}", logs.display()))?;
     let spec = Spec {
@@ -1208,42 +1364,76 @@ pub fn run(cfg: &Config, src: &ConfigSource, args: &crate::cli::CampaignArgs) ->
         logs: logs.clone(),
         cfg: effective,
     };
-    let mode = if args.reactive { AgentMode::Reactive } else { AgentMode::NonReactive };
+    let mode = if args.reactive {
+        AgentMode::Reactive
+    } else {
+        AgentMode::NonReactive
+    };
     let runs = if args.no_baseline { 1 } else { 2 };
     let pb = ProgressBar::new((runs * selected.len()) as u64);
     pb.set_style(
-        ProgressStyle::with_template("{spinner} {msg} [{bar:40}] {pos}/{len} scenarios {elapsed_precise} eta {eta}")
-            .expect("valid template")
-            .progress_chars("=> "),
+        ProgressStyle::with_template(
+            "{spinner} {msg} [{bar:40}] {pos}/{len} scenarios {elapsed_precise} eta {eta}",
+        )
+        .expect("valid template")
+        .progress_chars("=> "),
     );
     let injected = AtomicUsize::new(0);
     let baseline = if args.no_baseline {
         None
     } else {
         pb.set_message("without faults");
-        Some(run_all("baseline", &spec, &suite, &selected, &[], mode, args.jobs, &pb, &injected)?)
+        Some(run_all(
+            "baseline",
+            &spec,
+            &suite,
+            &selected,
+            &[],
+            mode,
+            args.jobs,
+            &pb,
+            &injected,
+        )?)
     };
     pb.set_message(format!("faults 0/{}", faults.len()));
-    let faulted = run_all("faults", &spec, &suite, &selected, &faults, mode, args.jobs, &pb, &injected)?;
+    let faulted = run_all(
+        "faults", &spec, &suite, &selected, &faults, mode, args.jobs, &pb, &injected,
+    )?;
     pb.finish_and_clear();
 
     let rows = row_stats(&faulted.outcomes);
     let n_injected = faulted.outcomes.iter().filter(|o| o.injected).count();
     let detected = faulted.outcomes.iter().filter(|o| o.detected).count();
     let recovered = faulted.outcomes.iter().filter(|o| o.recovered).count();
-    let unsafe_total = faulted.stats.unsafe_trajectories + baseline.as_ref().map_or(0, |b| b.stats.unsafe_trajectories);
-    let crashes = faulted.stats.supervisor_crashes + baseline.as_ref().map_or(0, |b| b.stats.supervisor_crashes);
+    let unsafe_total = faulted.stats.unsafe_trajectories
+        + baseline.as_ref().map_or(0, |b| b.stats.unsafe_trajectories);
+    let crashes = faulted.stats.supervisor_crashes
+        + baseline.as_ref().map_or(0, |b| b.stats.supervisor_crashes);
     let restarts: u64 = faulted.stats.restarts.values().sum();
-    let collided = |r: &Report| -> Vec<String> { r.scenarios.iter().filter(|s| s.metrics.at_fault_collision).map(|s| s.name.clone()).collect() };
+    let collided = |r: &Report| -> Vec<String> {
+        r.scenarios
+            .iter()
+            .filter(|s| s.metrics.at_fault_collision)
+            .map(|s| s.name.clone())
+            .collect()
+    };
     let with = collided(&faulted.report);
     let without = baseline.as_ref().map(|b| collided(&b.report));
-    let only_with: Vec<String> = with.iter().filter(|n| without.as_ref().is_none_or(|w| !w.contains(n))).cloned().collect();
+    let only_with: Vec<String> = with
+        .iter()
+        .filter(|n| without.as_ref().is_none_or(|w| !w.contains(n)))
+        .cloned()
+        .collect();
 
     println!(
         "fault campaign: suite {} ({} scenarios, {}), {} faults, seed {}, {} jobs",
         suite.name,
         selected.len(),
-        if args.reactive { "reactive (R)" } else { "non-reactive (NR)" },
+        if args.reactive {
+            "reactive (R)"
+        } else {
+            "non-reactive (NR)"
+        },
         faults.len(),
         args.seed,
         args.jobs
@@ -1288,19 +1478,37 @@ pub fn run(cfg: &Config, src: &ConfigSource, args: &crate::cli::CampaignArgs) ->
     if !only_with.is_empty() {
         println!("collisions only with faults: {}", only_with.join(", "));
         for n in &only_with {
-            let fs: Vec<String> = faulted.outcomes.iter().filter(|o| &o.scenario_name == n).map(|o| format!("{}@{}", o.fault.row.name(), o.fault.tick)).collect();
+            let fs: Vec<String> = faulted
+                .outcomes
+                .iter()
+                .filter(|o| &o.scenario_name == n)
+                .map(|o| format!("{}@{}", o.fault.row.name(), o.fault.tick))
+                .collect();
             println!("  {n}: {}", fs.join(", "));
         }
     }
-    let restarts_by: Vec<String> = faulted.stats.restarts.iter().map(|(k, v)| format!("{k} {v}")).collect();
+    let restarts_by: Vec<String> = faulted
+        .stats
+        .restarts
+        .iter()
+        .map(|(k, v)| format!("{k} {v}"))
+        .collect();
     println!(
         "restarts: {} ({})  WORKER_RESTARTED bits seen: {}  workers given up: {}",
         restarts,
         restarts_by.join(", "),
         faulted.stats.restart_bits,
-        if faulted.stats.workers_given_up.is_empty() { "none".to_string() } else { faulted.stats.workers_given_up.join(", ") }
+        if faulted.stats.workers_given_up.is_empty() {
+            "none".to_string()
+        } else {
+            faulted.stats.workers_given_up.join(", ")
+        }
     );
-    for o in faulted.outcomes.iter().filter(|o| !o.injected || !o.detected || !o.recovered) {
+    for o in faulted
+        .outcomes
+        .iter()
+        .filter(|o| !o.injected || !o.detected || !o.recovered)
+    {
         println!(
             "  fault {} {} at {} tick {} (ms {}, count {}): {}{}",
             o.fault.id,
@@ -1309,12 +1517,26 @@ pub fn run(cfg: &Config, src: &ConfigSource, args: &crate::cli::CampaignArgs) ->
             o.fault.tick,
             o.fault.ms,
             o.fault.count,
-            if !o.injected { "not injected" } else if !o.detected { "not detected" } else { "not recovered within the scenario" },
+            if !o.injected {
+                "not injected"
+            } else if !o.detected {
+                "not detected"
+            } else {
+                "not recovered within the scenario"
+            },
             o.note.as_ref().map_or(String::new(), |n| format!(" ({n})"))
         );
     }
-    for f in faulted.stats.findings.iter().chain(baseline.iter().flat_map(|b| b.stats.findings.iter())) {
-        println!("  unsafe [{}] {} tick {} (answer {}) during {:?}: {:?}", f.run, f.scenario, f.tick, f.answer_tick, f.open_fault, f.problem);
+    for f in faulted
+        .stats
+        .findings
+        .iter()
+        .chain(baseline.iter().flat_map(|b| b.stats.findings.iter()))
+    {
+        println!(
+            "  unsafe [{}] {} tick {} (answer {}) during {:?}: {:?}",
+            f.run, f.scenario, f.tick, f.answer_tick, f.open_fault, f.problem
+        );
     }
     let seconds = t0.elapsed().as_secs_f64();
     println!(
@@ -1322,7 +1544,11 @@ pub fn run(cfg: &Config, src: &ConfigSource, args: &crate::cli::CampaignArgs) ->
         seconds,
         baseline.as_ref().map_or(0.0, |b| b.seconds),
         faulted.seconds,
-        if keep_logs { logs.display().to_string() } else { "removed".into() }
+        if keep_logs {
+            logs.display().to_string()
+        } else {
+            "removed".into()
+        }
     );
     if let Some(path) = &args.json {
         let r = CampaignReport {
@@ -1352,12 +1578,20 @@ pub fn run(cfg: &Config, src: &ConfigSource, args: &crate::cli::CampaignArgs) ->
             report_with_faults: &faulted.report,
             report_without_faults: baseline.as_ref().map(|b| &b.report),
         };
-        std::fs::write(path, serde_json::to_string_pretty(&r)? + "\n").with_context(|| format!("writing {}", path.display()))?;
+        std::fs::write(path, serde_json::to_string_pretty(&r)? + "\n")
+            .with_context(|| format!("writing {}", path.display()))?;
     }
     if !keep_logs {
         let _ = std::fs::remove_dir_all(&logs);
     }
-    println!("faults: {}  detected: {}  unsafe_trajectories: {}  supervisor_crashes: {}  restarts: {}", faults.len(), detected, unsafe_total, crashes, restarts);
+    println!(
+        "faults: {}  detected: {}  unsafe_trajectories: {}  supervisor_crashes: {}  restarts: {}",
+        faults.len(),
+        detected,
+        unsafe_total,
+        crashes,
+        restarts
+    );
     Ok(())
 }
 
@@ -1391,9 +1625,20 @@ mod tests {
     #[test]
     fn detection_masks() {
         let r = |kind, target| Row { kind, target };
-        assert_eq!(r(FaultType::SceneNan, None).detect_mask(), events::SCENE_REJECTED);
-        assert_ne!(r(FaultType::Drop, Some(WorkerKind::Planner)).detect_mask() & events::PLAN_DEADLINE_MISS, 0);
-        assert_eq!(r(FaultType::Drop, Some(WorkerKind::Planner)).detect_mask() & events::VERDICT_DEADLINE_MISS, 0);
+        assert_eq!(
+            r(FaultType::SceneNan, None).detect_mask(),
+            events::SCENE_REJECTED
+        );
+        assert_ne!(
+            r(FaultType::Drop, Some(WorkerKind::Planner)).detect_mask()
+                & events::PLAN_DEADLINE_MISS,
+            0
+        );
+        assert_eq!(
+            r(FaultType::Drop, Some(WorkerKind::Planner)).detect_mask()
+                & events::VERDICT_DEADLINE_MISS,
+            0
+        );
         assert_eq!(Row::all().len(), 22);
     }
 }

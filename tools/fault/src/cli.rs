@@ -116,7 +116,9 @@ fn scene_kind(name: &str) -> Result<FaultType> {
         "overcap" => FaultType::SceneOverCapacity,
         "teleport" => FaultType::SceneTeleport,
         "flood" => FaultType::SceneFlood,
-        other => anyhow::bail!("unknown scene fault `{other}` (nan, backwards, repeat, overcap, teleport, flood)"),
+        other => anyhow::bail!(
+            "unknown scene fault `{other}` (nan, backwards, repeat, overcap, teleport, flood)"
+        ),
     })
 }
 
@@ -125,7 +127,8 @@ pub fn fault(cfg: &Config, src: &vigil_sim::cli::ConfigSource, args: &FaultArgs)
     if let Action::Campaign(c) = &args.action {
         return crate::campaign::run(cfg, src, c);
     }
-    let mut inj = Injector::connect(&cfg.ipc.prefix).with_context(|| format!("connecting to the stack under prefix {}", cfg.ipc.prefix))?;
+    let mut inj = Injector::connect(&cfg.ipc.prefix)
+        .with_context(|| format!("connecting to the stack under prefix {}", cfg.ipc.prefix))?;
     match &args.action {
         Action::Kill { worker: w } => {
             let pid = inj.kill(worker(w)?)?;
@@ -135,7 +138,12 @@ pub fn fault(cfg: &Config, src: &vigil_sim::cli::ConfigSource, args: &FaultArgs)
             let pid = inj.stall(worker(w)?, *ms)?;
             println!("stalled {w} (pid {pid}) for {ms} ms");
         }
-        Action::Delay { worker: w, ms, count, duration_ms } => {
+        Action::Delay {
+            worker: w,
+            ms,
+            count,
+            duration_ms,
+        } => {
             inj.command(worker(w)?, FaultKind::Delay, *ms, *count, *duration_ms)?;
             println!("delaying {w}'s outputs by {ms} ms");
         }

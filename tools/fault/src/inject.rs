@@ -62,7 +62,12 @@ impl FaultType {
 /// The worker called `name`.
 pub fn worker(name: &str) -> Result<WorkerKind> {
     match WorkerKind::from_name(name) {
-        Some(k @ (WorkerKind::Encoder | WorkerKind::Planner | WorkerKind::Monitor | WorkerKind::Supervisor)) => Ok(k),
+        Some(
+            k @ (WorkerKind::Encoder
+            | WorkerKind::Planner
+            | WorkerKind::Monitor
+            | WorkerKind::Supervisor),
+        ) => Ok(k),
         _ => bail!("unknown worker `{name}` (encoder, planner, monitor, supervisor)"),
     }
 }
@@ -145,8 +150,23 @@ impl Injector {
     }
 
     /// Send a fault command to `target`'s outputs.
-    pub fn command(&mut self, target: WorkerKind, kind: FaultKind, delay_ms: u32, count: u32, duration_ms: u32) -> Result<()> {
-        let c = FaultCommand { id: self.next_id, target: target as u8, kind: kind as u8, _pad: [0; 2], delay_ms, count, duration_ms };
+    pub fn command(
+        &mut self,
+        target: WorkerKind,
+        kind: FaultKind,
+        delay_ms: u32,
+        count: u32,
+        duration_ms: u32,
+    ) -> Result<()> {
+        let c = FaultCommand {
+            id: self.next_id,
+            target: target as u8,
+            kind: kind as u8,
+            _pad: [0; 2],
+            delay_ms,
+            count,
+            duration_ms,
+        };
         self.next_id += 1;
         self.faults.update_connections();
         self.faults.publish_copy(&Header::default(), &c)?;
@@ -157,7 +177,11 @@ impl Injector {
     pub fn latest_scene(&self, timeout: Duration) -> Result<Option<(Header, Box<SceneInput>)>> {
         let until = Instant::now() + timeout;
         let mut last = None;
-        while let Some(s) = self.scene_tap.receive_until(if last.is_some() { Instant::now() } else { until })? {
+        while let Some(s) = self.scene_tap.receive_until(if last.is_some() {
+            Instant::now()
+        } else {
+            until
+        })? {
             last = Some((*s.user_header(), Box::new(*s.payload())));
         }
         Ok(last)
@@ -177,7 +201,10 @@ impl Injector {
 pub fn signal(pid: u32, sig: i32) -> Result<()> {
     // SAFETY: kill(2) with a PID we learnt and a valid signal number.
     if unsafe { libc::kill(pid as i32, sig) } != 0 {
-        bail!("signal {sig} to pid {pid}: {}", std::io::Error::last_os_error());
+        bail!(
+            "signal {sig} to pid {pid}: {}",
+            std::io::Error::last_os_error()
+        );
     }
     Ok(())
 }

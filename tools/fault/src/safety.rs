@@ -55,7 +55,13 @@ impl Checker {
     /// Judge `a` (header `h`) against the ego's true position `ego` at the tick's scene time
     /// `h.scene_time_ns` (pass the tick's true time when the scene lied about it).
     /// `lockstep`: the source waited for the answer, so wall-clock lateness is not judged.
-    pub fn check(&mut self, h: &Header, a: &ActiveTrajectory, ego: Vec2, lockstep: bool) -> Option<Unsafe> {
+    pub fn check(
+        &mut self,
+        h: &Header,
+        a: &ActiveTrajectory,
+        ego: Vec2,
+        lockstep: bool,
+    ) -> Option<Unsafe> {
         self.checked += 1;
         let verdict = self.judge(h, a, ego, lockstep);
         if let Some(u) = &verdict {
@@ -68,7 +74,14 @@ impl Checker {
     }
 
     /// [`Checker::check`] with the ego's position as plain coordinates.
-    pub fn check_at(&mut self, h: &Header, a: &ActiveTrajectory, x: f32, y: f32, lockstep: bool) -> Option<Unsafe> {
+    pub fn check_at(
+        &mut self,
+        h: &Header,
+        a: &ActiveTrajectory,
+        x: f32,
+        y: f32,
+        lockstep: bool,
+    ) -> Option<Unsafe> {
         self.check(h, a, Vec2::new(x, y), lockstep)
     }
 
@@ -78,9 +91,12 @@ impl Checker {
         }
         // More than one tick (with the tolerance the scene validation allows a step) before
         // the tick's time.
-        let tick = self.t_safe_ns + (self.t_safe_ns as f64 * vigil_interfaces::validate::STEP_TOLERANCE) as i64;
+        let tick = self.t_safe_ns
+            + (self.t_safe_ns as f64 * vigil_interfaces::validate::STEP_TOLERANCE) as i64;
         if a.trajectory.t0_ns.saturating_add(tick) < h.scene_time_ns {
-            return Some(Unsafe::Stale { late_ms: (h.scene_time_ns - a.trajectory.t0_ns) as f64 * 1e-6 });
+            return Some(Unsafe::Stale {
+                late_ms: (h.scene_time_ns - a.trajectory.t0_ns) as f64 * 1e-6,
+            });
         }
         // A trajectory may start up to a tick before the tick's time (the answer to a scene
         // whose time did not advance); the vehicle takes it at the tick's time, so that is where
@@ -95,19 +111,32 @@ impl Checker {
         }
         match validate_trajectory(&a.trajectory, ego_at_t0, &self.limits) {
             Ok(()) => {}
-            Err(e @ (TrajectoryError::NonFinite { .. } | TrajectoryError::TooShort(_) | TrajectoryError::BadTime { .. })) => {
+            Err(
+                e @ (TrajectoryError::NonFinite { .. }
+                | TrajectoryError::TooShort(_)
+                | TrajectoryError::BadTime { .. }),
+            ) => {
                 return Some(Unsafe::NonFinite(e.to_string()));
             }
-            Err(TrajectoryError::StartsAway { distance, .. }) => return Some(Unsafe::StartsAway { distance }),
-            Err(e @ TrajectoryError::Limit { .. }) => return Some(Unsafe::Infeasible(e.to_string())),
+            Err(TrajectoryError::StartsAway { distance, .. }) => {
+                return Some(Unsafe::StartsAway { distance });
+            }
+            Err(e @ TrajectoryError::Limit { .. }) => {
+                return Some(Unsafe::Infeasible(e.to_string()));
+            }
         }
         if !lockstep && let Some(src) = h.at(Stage::Source) {
             // Judged when the supervisor published it (its own stamp): how late the reader
             // happened to look is not the stack's doing.
-            let age = h.at(Stage::SupervisorOut).unwrap_or_else(now_ns).saturating_sub(src);
+            let age = h
+                .at(Stage::SupervisorOut)
+                .unwrap_or_else(now_ns)
+                .saturating_sub(src);
             self.max_age_ns.set(self.max_age_ns.get().max(age));
             if age > self.deadline_ns {
-                return Some(Unsafe::Stale { late_ms: (age - self.deadline_ns) as f64 * 1e-6 });
+                return Some(Unsafe::Stale {
+                    late_ms: (age - self.deadline_ns) as f64 * 1e-6,
+                });
             }
         }
         None
@@ -123,7 +152,12 @@ mod tests {
         a.trajectory.t0_ns = 1_000_000_000;
         a.trajectory.num_points = 20;
         for i in 0..20 {
-            a.trajectory.points[i] = TrajPoint { t: i as f32 * DT, x: i as f32, v: 10.0, ..Default::default() };
+            a.trajectory.points[i] = TrajPoint {
+                t: i as f32 * DT,
+                x: i as f32,
+                v: 10.0,
+                ..Default::default()
+            };
         }
         a
     }
@@ -136,13 +170,25 @@ mod tests {
         assert_eq!(c.check(&h, &straight(), Vec2::ZERO, true), None);
         let mut a = straight();
         a.trajectory.points[4].y = f32::NAN;
-        assert!(matches!(c.check(&h, &a, Vec2::ZERO, true), Some(Unsafe::NonFinite(_))));
-        assert!(matches!(c.check(&h, &straight(), Vec2::new(10.0, 0.0), true), Some(Unsafe::StartsAway { .. })));
+        assert!(matches!(
+            c.check(&h, &a, Vec2::ZERO, true),
+            Some(Unsafe::NonFinite(_))
+        ));
+        assert!(matches!(
+            c.check(&h, &straight(), Vec2::new(10.0, 0.0), true),
+            Some(Unsafe::StartsAway { .. })
+        ));
         let mut a = straight();
         a.trajectory.points[5].kappa = 2.0;
-        assert!(matches!(c.check(&h, &a, Vec2::ZERO, true), Some(Unsafe::Infeasible(_))));
+        assert!(matches!(
+            c.check(&h, &a, Vec2::ZERO, true),
+            Some(Unsafe::Infeasible(_))
+        ));
         let old = Header::new(3, 2_000_000_000);
-        assert!(matches!(c.check(&old, &straight(), Vec2::ZERO, true), Some(Unsafe::Stale { .. })));
+        assert!(matches!(
+            c.check(&old, &straight(), Vec2::ZERO, true),
+            Some(Unsafe::Stale { .. })
+        ));
         let mut a = straight();
         a.source = 77;
         assert!(c.check(&h, &a, Vec2::ZERO, true).is_some());
@@ -151,6 +197,9 @@ mod tests {
         // One tick old (starts at 1.0 s, judged at 1.1 s where the ego is 1 m on): fine.
         let late = Header::new(3, 1_100_000_000);
         assert_eq!(c.check(&late, &straight(), Vec2::new(1.0, 0.0), true), None);
-        assert!(matches!(c.check(&late, &straight(), Vec2::new(4.0, 0.0), true), Some(Unsafe::StartsAway { .. })));
+        assert!(matches!(
+            c.check(&late, &straight(), Vec2::new(4.0, 0.0), true),
+            Some(Unsafe::StartsAway { .. })
+        ));
     }
 }

@@ -64,7 +64,12 @@ pub fn selected(name: &str) -> bool {
 /// Run `test` on values of `strategy` within the budget (see the crate docs); `test` returns
 /// whether the parser accepted the input. Panics with the minimal failing input when a case
 /// panics.
-pub fn fuzz<S>(name: &str, default_cases: u32, strategy: S, test: impl Fn(&S::Value) -> bool) -> Option<Summary>
+pub fn fuzz<S>(
+    name: &str,
+    default_cases: u32,
+    strategy: S,
+    test: impl Fn(&S::Value) -> bool,
+) -> Option<Summary>
 where
     S: Strategy,
     S::Value: Debug,
@@ -74,9 +79,15 @@ where
     }
     install_quiet_hook();
     let seconds = env_f64("VIGIL_FUZZ_SECONDS");
-    let cases = std::env::var("PROPTEST_CASES").ok().and_then(|v| v.parse().ok()).unwrap_or(default_cases);
+    let cases = std::env::var("PROPTEST_CASES")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(default_cases);
     let hang = Duration::from_secs_f64(env_f64("VIGIL_FUZZ_HANG_SECONDS").unwrap_or(20.0));
-    let first_seed = std::env::var("VIGIL_FUZZ_SEED").ok().and_then(|v| v.parse::<u64>().ok()).unwrap_or(0);
+    let first_seed = std::env::var("VIGIL_FUZZ_SEED")
+        .ok()
+        .and_then(|v| v.parse::<u64>().ok())
+        .unwrap_or(0);
 
     // Watchdog: the case being run and since when.
     let current: Arc<Mutex<Option<(Instant, String)>>> = Arc::new(Mutex::new(None));
@@ -92,7 +103,10 @@ where
                 if let Some((t, desc)) = g.as_ref()
                     && t.elapsed() > hang
                 {
-                    eprintln!("vigil-fuzz {name}: HANG: a case has run for {:?} (limit {hang:?}); input:\n{desc}", t.elapsed());
+                    eprintln!(
+                        "vigil-fuzz {name}: HANG: a case has run for {:?} (limit {hang:?}); input:\n{desc}",
+                        t.elapsed()
+                    );
                     std::process::abort();
                 }
             }
@@ -119,7 +133,10 @@ where
             max_shrink_time: 120_000,
             ..Config::default()
         };
-        let mut runner = TestRunner::new_with_rng(config, TestRng::from_seed(RngAlgorithm::ChaCha, &seed_bytes));
+        let mut runner = TestRunner::new_with_rng(
+            config,
+            TestRng::from_seed(RngAlgorithm::ChaCha, &seed_bytes),
+        );
         let r = runner.run(&strategy, |v| {
             {
                 let mut desc = format!("{v:?}");
@@ -156,7 +173,11 @@ where
         Ok(()) => {
             eprintln!(
                 "vigil-fuzz {}: {} cases ({} accepted) in {} batches, {:.1} s, no finding",
-                summary.name, summary.executions, summary.accepted, summary.batches, summary.seconds
+                summary.name,
+                summary.executions,
+                summary.accepted,
+                summary.batches,
+                summary.seconds
             );
             Some(summary)
         }
@@ -204,7 +225,11 @@ pub fn apply(base: &[u8], edits: &[Edit]) -> Vec<u8> {
             }
             Edit::Digit(p, d) => {
                 let i = at(*p, len);
-                if let Some(j) = (i..len).chain(0..i).take(4096).find(|&j| b[j].is_ascii_digit()) {
+                if let Some(j) = (i..len)
+                    .chain(0..i)
+                    .take(4096)
+                    .find(|&j| b[j].is_ascii_digit())
+                {
                     b[j] = b'0' + d % 10;
                 }
             }
@@ -251,7 +276,12 @@ pub fn binary_edits(len: usize, head: usize, max: usize) -> impl Strategy<Value 
     let frac = move |n: usize| ((n as u64) << 32) / len.max(1) as u64;
     let head_end = frac(head).min(u32::MAX as u64) as u32;
     let in_head = 0..=head_end.max(1);
-    let special = prop::sample::select(&[0x00u8, 0x01, 0x7f, 0x80, 0xff, b'"', b'{', b'}', b'[', b']', b',', b':', b'0', b'9', b'-', b'e'][..]);
+    let special = prop::sample::select(
+        &[
+            0x00u8, 0x01, 0x7f, 0x80, 0xff, b'"', b'{', b'}', b'[', b']', b',', b':', b'0', b'9',
+            b'-', b'e',
+        ][..],
+    );
     let edit = prop_oneof![
         6 => (in_head.clone(), special.clone()).prop_map(|(p, v)| Edit::Byte(p, v)),
         3 => (in_head.clone(), any::<u8>()).prop_map(|(p, v)| Edit::Byte(p, v)),
@@ -294,7 +324,28 @@ pub const SPECIAL_F32: &[f32] = &[
 ];
 
 /// 32-bit integers at the edges of counts, ids and enumerations.
-pub const SPECIAL_U32: &[u32] = &[0, 1, 2, 3, 7, 16, 31, 32, 33, 63, 64, 65, 255, 256, 1023, 1024, 1025, 0x7fff_ffff, 0x8000_0000, u32::MAX];
+pub const SPECIAL_U32: &[u32] = &[
+    0,
+    1,
+    2,
+    3,
+    7,
+    16,
+    31,
+    32,
+    33,
+    63,
+    64,
+    65,
+    255,
+    256,
+    1023,
+    1024,
+    1025,
+    0x7fff_ffff,
+    0x8000_0000,
+    u32::MAX,
+];
 
 /// 64-bit times at the edges.
 pub const SPECIAL_I64: &[i64] = &[
@@ -388,10 +439,24 @@ mod tests {
         assert_eq!(apply(base, &[Edit::Digit(0, 9)]), b"abc923def");
         assert_eq!(apply(base, &[Edit::Truncate(u32::MAX)]).len(), 9);
         assert_eq!(apply(base, &[Edit::Truncate(0)]).len(), 0);
-        assert_eq!(apply(b"", &[Edit::Byte(5, 1), Edit::Delete(3, 4), Edit::Digit(0, 1)]), b"");
-        assert_eq!(apply(base, &[Edit::Insert(0, b"<".to_vec())]), b"<abc123def");
+        assert_eq!(
+            apply(
+                b"",
+                &[Edit::Byte(5, 1), Edit::Delete(3, 4), Edit::Digit(0, 1)]
+            ),
+            b""
+        );
+        assert_eq!(
+            apply(base, &[Edit::Insert(0, b"<".to_vec())]),
+            b"<abc123def"
+        );
         let mut m = [0u8; 16];
-        apply_words(&mut m, 0, 16, &[WordEdit::I64(u32::MAX, -1), WordEdit::F32(u32::MAX, 1.0)]);
+        apply_words(
+            &mut m,
+            0,
+            16,
+            &[WordEdit::I64(u32::MAX, -1), WordEdit::F32(u32::MAX, 1.0)],
+        );
         assert_eq!(&m[8..12], &[0xff; 4]);
         assert_eq!(&m[12..16], &1.0f32.to_ne_bytes());
     }

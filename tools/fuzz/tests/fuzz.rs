@@ -16,7 +16,13 @@ fn root() -> PathBuf {
 fn regressions(target: &str) -> Vec<(PathBuf, Vec<u8>)> {
     let dir = PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/regressions")).join(target);
     let mut v: Vec<(PathBuf, Vec<u8>)> = std::fs::read_dir(&dir)
-        .map(|d| d.filter_map(|e| e.ok()).map(|e| e.path()).filter(|p| p.is_file()).map(|p| (p.clone(), std::fs::read(&p).unwrap())).collect())
+        .map(|d| {
+            d.filter_map(|e| e.ok())
+                .map(|e| e.path())
+                .filter(|p| p.is_file())
+                .map(|p| (p.clone(), std::fs::read(&p).unwrap()))
+                .collect()
+        })
         .unwrap_or_default();
     v.sort();
     v
@@ -50,7 +56,12 @@ fn scene_case() -> impl Strategy<Value = SceneCase> {
         1 => prop::sample::select(vigil_fuzz::SPECIAL_I64).prop_map(Some),
         1 => any::<i64>().prop_map(Some),
     ];
-    (word_edits(12), any::<bool>(), time, prev).prop_map(|(edits, focus, time, prev)| SceneCase { edits, focus, time, prev })
+    (word_edits(12), any::<bool>(), time, prev).prop_map(|(edits, focus, time, prev)| SceneCase {
+        edits,
+        focus,
+        time,
+        prev,
+    })
 }
 
 /// The network input built from a validated scene must be usable: finite floats, indices in
@@ -58,7 +69,10 @@ fn scene_case() -> impl Strategy<Value = SceneCase> {
 fn check_model_input(m: &ModelInput) {
     let finite = |name: &str, xs: &[f32]| {
         if let Some(i) = xs.iter().position(|x| !x.is_finite()) {
-            panic!("a validated scene gave a non-finite ModelInput::{name}[{i}] = {}", xs[i]);
+            panic!(
+                "a validated scene gave a non-finite ModelInput::{name}[{i}] = {}",
+                xs[i]
+            );
         }
     };
     finite("origin", &m.origin);
@@ -84,9 +98,23 @@ fn check_model_input(m: &ModelInput) {
     range("agent_index", &m.agent_index, MAX_AGENTS);
     range("aa_index", bytemuck::cast_slice(&m.aa_index), MODEL_AGENTS);
     range("la_index", bytemuck::cast_slice(&m.la_index), MODEL_LANES);
-    range("obs_index", bytemuck::cast_slice(&m.obs_index), MODEL_OBSTACLES);
-    assert!(m.num_agents as usize <= MODEL_AGENTS && m.num_lanes as usize <= MODEL_LANES, "counts {} {}", m.num_agents, m.num_lanes);
-    assert!(m.num_route as usize <= MODEL_ROUTE && m.num_obstacles as usize <= MODEL_OBSTACLES, "counts {} {}", m.num_route, m.num_obstacles);
+    range(
+        "obs_index",
+        bytemuck::cast_slice(&m.obs_index),
+        MODEL_OBSTACLES,
+    );
+    assert!(
+        m.num_agents as usize <= MODEL_AGENTS && m.num_lanes as usize <= MODEL_LANES,
+        "counts {} {}",
+        m.num_agents,
+        m.num_lanes
+    );
+    assert!(
+        m.num_route as usize <= MODEL_ROUTE && m.num_obstacles as usize <= MODEL_OBSTACLES,
+        "counts {} {}",
+        m.num_route,
+        m.num_obstacles
+    );
 }
 
 fn scene_target(c: &SceneCase) -> bool {
@@ -117,7 +145,12 @@ fn scene_regressions() -> Vec<SceneCase> {
     vec![
         // History times that made `times[t] - times[t - 1]` overflow i64 (fixed in
         // interfaces/src/validate.rs, which keeps its own test of it).
-        SceneCase { edits: vec![WordEdit::Random(3721191128379979256)], focus: false, time: T, prev: None },
+        SceneCase {
+            edits: vec![WordEdit::Random(3721191128379979256)],
+            focus: false,
+            time: T,
+            prev: None,
+        },
     ]
 }
 
@@ -133,23 +166,122 @@ fn scene_validation() {
 // Config parsing (TOML text and `--set` overrides).
 
 const TOML_TOKENS: &[&str] = &[
-    "=", "[", "]", "[[", "]]", "\"", "'", "'''", "\"\"\"", "{", "}", ",", ".", "#", "\n", " = ", "nan", "+nan", "-nan", "inf", "-inf", "+inf",
-    "1e400", "-1e400", "1e-400", "9223372036854775807", "9223372036854775808", "-9223372036854775809", "18446744073709551616", "0x7fffffff",
-    "0o777", "0b101", "1_000", "-0.0", "0", "-1", "true", "false", "1979-05-27T07:32:00Z", "\"\\u0000\"", "\"\\uD800\"", "[1, 2]", "{a = 1}",
-    "[scheduling]", "[deadline]", "[watchdog]", "[limits]", "mode = \"fixed\"", "t_plan = 0.30000000000000004", "t_safe = 1e-9", "\u{feff}",
+    "=",
+    "[",
+    "]",
+    "[[",
+    "]]",
+    "\"",
+    "'",
+    "'''",
+    "\"\"\"",
+    "{",
+    "}",
+    ",",
+    ".",
+    "#",
+    "\n",
+    " = ",
+    "nan",
+    "+nan",
+    "-nan",
+    "inf",
+    "-inf",
+    "+inf",
+    "1e400",
+    "-1e400",
+    "1e-400",
+    "9223372036854775807",
+    "9223372036854775808",
+    "-9223372036854775809",
+    "18446744073709551616",
+    "0x7fffffff",
+    "0o777",
+    "0b101",
+    "1_000",
+    "-0.0",
+    "0",
+    "-1",
+    "true",
+    "false",
+    "1979-05-27T07:32:00Z",
+    "\"\\u0000\"",
+    "\"\\uD800\"",
+    "[1, 2]",
+    "{a = 1}",
+    "[scheduling]",
+    "[deadline]",
+    "[watchdog]",
+    "[limits]",
+    "mode = \"fixed\"",
+    "t_plan = 0.30000000000000004",
+    "t_safe = 1e-9",
+    "\u{feff}",
 ];
 
 const SET_VALUES: &[&str] = &[
-    "0", "-1", "1", "nan", "inf", "-inf", "1e308", "1e-308", "18446744073709551615", "9223372036854775808", "\"\"", "fixed", "adaptive",
-    "cmp", "mpp", "[1]", "{}", "true", "0.1", "0.30000000000000004", "2", "1000", "60000", "600001", "a/b", "..", "🙂",
+    "0",
+    "-1",
+    "1",
+    "nan",
+    "inf",
+    "-inf",
+    "1e308",
+    "1e-308",
+    "18446744073709551615",
+    "9223372036854775808",
+    "\"\"",
+    "fixed",
+    "adaptive",
+    "cmp",
+    "mpp",
+    "[1]",
+    "{}",
+    "true",
+    "0.1",
+    "0.30000000000000004",
+    "2",
+    "1000",
+    "60000",
+    "600001",
+    "a/b",
+    "..",
+    "🙂",
 ];
 
 const SET_KEYS: &[&str] = &[
-    "scheduling.mode", "scheduling.t_safe", "scheduling.t_plan", "scheduling.max_deviation", "planner.alpha", "planner.tau0",
-    "monitor.prediction", "monitor.horizon", "monitor.enabled", "deadline.plan_ms", "deadline.snapshot_ms", "watchdog.heartbeat_timeout_ms",
-    "watchdog.heartbeat_period_ms", "watchdog.restart_backoff_ms", "watchdog.restart_backoff_max_ms", "watchdog.restart_limit",
-    "fallback.comfort_decel", "fallback.emergency_decel", "fallback.max_unconfirmed_ms", "limits.max_speed", "limits.max_jerk", "ipc.prefix",
-    "model.path", "log.level", "", ".", "a.b.c.d", "scheduling", "scheduling.", ".mode", "unknown.key", "deadline.plan_ms.x",
+    "scheduling.mode",
+    "scheduling.t_safe",
+    "scheduling.t_plan",
+    "scheduling.max_deviation",
+    "planner.alpha",
+    "planner.tau0",
+    "monitor.prediction",
+    "monitor.horizon",
+    "monitor.enabled",
+    "deadline.plan_ms",
+    "deadline.snapshot_ms",
+    "watchdog.heartbeat_timeout_ms",
+    "watchdog.heartbeat_period_ms",
+    "watchdog.restart_backoff_ms",
+    "watchdog.restart_backoff_max_ms",
+    "watchdog.restart_limit",
+    "fallback.comfort_decel",
+    "fallback.emergency_decel",
+    "fallback.max_unconfirmed_ms",
+    "limits.max_speed",
+    "limits.max_jerk",
+    "ipc.prefix",
+    "model.path",
+    "log.level",
+    "",
+    ".",
+    "a.b.c.d",
+    "scheduling",
+    "scheduling.",
+    ".mode",
+    "unknown.key",
+    "deadline.plan_ms.x",
 ];
 
 #[derive(Debug, Clone)]
@@ -159,19 +291,30 @@ struct ConfigCase {
 }
 
 fn config_case() -> impl Strategy<Value = ConfigCase> {
-    let set = (0..SET_KEYS.len(), 0..SET_VALUES.len(), prop::bool::weighted(0.1));
-    (text_edits(TOML_TOKENS, 6), prop::collection::vec(set, 0..4)).prop_map(|(edits, sets)| ConfigCase { edits, sets })
+    let set = (
+        0..SET_KEYS.len(),
+        0..SET_VALUES.len(),
+        prop::bool::weighted(0.1),
+    );
+    (text_edits(TOML_TOKENS, 6), prop::collection::vec(set, 0..4))
+        .prop_map(|(edits, sets)| ConfigCase { edits, sets })
 }
 
 fn config_target(text: &str, overrides: &[String]) -> bool {
     let origin = Path::new("fuzz.toml");
-    let Ok(cfg) = Config::from_toml_str(text, origin, overrides) else { return false };
+    let Ok(cfg) = Config::from_toml_str(text, origin, overrides) else {
+        return false;
+    };
     {
         let _ = cfg.plan_ticks();
         // What a run reports as its config must load again, to the same config.
         let again = Config::from_toml_str(&cfg.to_toml(), origin, &[]);
         match again {
-            Ok(c2) => assert_eq!(format!("{cfg:?}"), format!("{c2:?}"), "a loaded config does not survive to_toml"),
+            Ok(c2) => assert_eq!(
+                format!("{cfg:?}"),
+                format!("{c2:?}"),
+                "a loaded config does not survive to_toml"
+            ),
             Err(e) => panic!("a loaded config's to_toml does not load again: {e}"),
         }
     }
@@ -194,7 +337,13 @@ fn config_parsing() {
         let sets: Vec<String> = c
             .sets
             .iter()
-            .map(|&(k, v, bare)| if bare { SET_KEYS[k].to_string() } else { format!("{}={}", SET_KEYS[k], SET_VALUES[v]) })
+            .map(|&(k, v, bare)| {
+                if bare {
+                    SET_KEYS[k].to_string()
+                } else {
+                    format!("{}={}", SET_KEYS[k], SET_VALUES[v])
+                }
+            })
             .collect();
         config_target(&text, &sets)
     });
@@ -212,8 +361,30 @@ struct WeightsCase {
 }
 
 const JSON_TOKENS: &[&str] = &[
-    "{", "}", "[", "]", ",", ":", "\"", "null", "true", "-1", "0", "1e400", "18446744073709551616", "-0", "1.5", "\"bb.pos_emb\"", "[]", "[0]",
-    "[21, 64, 1]", "[4294967296, 4294967296]", "\"\\u0000\"", "\"version\": 2,", "\"hidden\": 65,", "\"tensors\": {},",
+    "{",
+    "}",
+    "[",
+    "]",
+    ",",
+    ":",
+    "\"",
+    "null",
+    "true",
+    "-1",
+    "0",
+    "1e400",
+    "18446744073709551616",
+    "-0",
+    "1.5",
+    "\"bb.pos_emb\"",
+    "[]",
+    "[0]",
+    "[21, 64, 1]",
+    "[4294967296, 4294967296]",
+    "\"\\u0000\"",
+    "\"version\": 2,",
+    "\"hidden\": 65,",
+    "\"tensors\": {},",
 ];
 
 fn fixture() -> PathBuf {
@@ -248,10 +419,27 @@ fn weights_loader() {
             weights_target(&dir, &bytes, &json);
         }
     }
-    let case = (binary_edits(st.len(), head, 6), text_edits(JSON_TOKENS, 4), 0u8..3).prop_map(|(tensors, json, which)| WeightsCase { tensors, json, which });
+    let case = (
+        binary_edits(st.len(), head, 6),
+        text_edits(JSON_TOKENS, 4),
+        0u8..3,
+    )
+        .prop_map(|(tensors, json, which)| WeightsCase {
+            tensors,
+            json,
+            which,
+        });
     fuzz("weights", 48, case, |c| {
-        let s = if c.which == 1 { st.clone() } else { apply(&st, &c.tensors) };
-        let j = if c.which == 0 { json.clone() } else { apply(&json, &c.json) };
+        let s = if c.which == 1 {
+            st.clone()
+        } else {
+            apply(&st, &c.tensors)
+        };
+        let j = if c.which == 0 {
+            json.clone()
+        } else {
+            apply(&json, &c.json)
+        };
         weights_target(&dir, &s, &j)
     });
     let _ = std::fs::remove_dir_all(&dir);
@@ -261,10 +449,47 @@ fn weights_loader() {
 // The CommonRoad XML reader (and what consumes a file it read).
 
 const XML_TOKENS: &[&str] = &[
-    "<", ">", "</", "/>", "\"", "=", "-", ".", "e", "e308", "e-400", "NaN", "inf", "-0", "99999999999999999999", "1e400", "&amp;", "&#0;", "&#xD800;",
-    "&bogus;", "<![CDATA[", "]]>", "<!--", "-->", "<?xml version=\"1.0\"?>", "<!DOCTYPE a [<!ENTITY x \"y\">]>", "<lanelet id=\"1\">", "</lanelet>",
-    "<point><x>0</x><y>0</y></point>", "ref=\"1\"", "ref=\"-1\"", "id=\"0\"", "<time><exact>0</exact></time>", "<intervalStart>5</intervalStart>",
-    "timeStepSize=\"0\"", "timeStepSize=\"1e-9\"", "timeStepSize=\"-0.1\"", "<trajectory>", "</trajectory>", "<state>", "</state>",
+    "<",
+    ">",
+    "</",
+    "/>",
+    "\"",
+    "=",
+    "-",
+    ".",
+    "e",
+    "e308",
+    "e-400",
+    "NaN",
+    "inf",
+    "-0",
+    "99999999999999999999",
+    "1e400",
+    "&amp;",
+    "&#0;",
+    "&#xD800;",
+    "&bogus;",
+    "<![CDATA[",
+    "]]>",
+    "<!--",
+    "-->",
+    "<?xml version=\"1.0\"?>",
+    "<!DOCTYPE a [<!ENTITY x \"y\">]>",
+    "<lanelet id=\"1\">",
+    "</lanelet>",
+    "<point><x>0</x><y>0</y></point>",
+    "ref=\"1\"",
+    "ref=\"-1\"",
+    "id=\"0\"",
+    "<time><exact>0</exact></time>",
+    "<intervalStart>5</intervalStart>",
+    "timeStepSize=\"0\"",
+    "timeStepSize=\"1e-9\"",
+    "timeStepSize=\"-0.1\"",
+    "<trajectory>",
+    "</trajectory>",
+    "<state>",
+    "</state>",
 ];
 
 fn commonroad_target(text: &str) -> bool {
@@ -272,7 +497,9 @@ fn commonroad_target(text: &str) -> bool {
     let Ok(file) = read(text) else { return false };
     let scn = Scenario::from_file(file);
     let _ = scn.to_string();
-    let Ok(task) = scn.first_task() else { return true };
+    let Ok(task) = scn.first_task() else {
+        return true;
+    };
     let hist = initial_history(&task.problem);
     let last = scn.last_step() as usize;
     for step in [0usize, 1, 25, last / 2, last, last + 1] {
@@ -281,7 +508,15 @@ fn commonroad_target(text: &str) -> bool {
         let _ = obstacle_states_at(&scn, step);
     }
     let p = task.problem.initial.position;
-    let _ = scn.map.goal_reached(&task.problem, &GoalProbe { position: p, orientation: 0.0, velocity: 0.0, step: 0 });
+    let _ = scn.map.goal_reached(
+        &task.problem,
+        &GoalProbe {
+            position: p,
+            orientation: 0.0,
+            velocity: 0.0,
+            step: 0,
+        },
+    );
     true
 }
 
@@ -318,10 +553,12 @@ fn commonroad_reader() {
         commonroad_target(&String::from_utf8_lossy(&bytes));
     }
     // The small scene most of the time (fast, every element present); the real files too.
-    let case = (prop_oneof![6 => Just(0usize), 1 => Just(1usize), 1 => Just(2usize)], text_edits(XML_TOKENS, 6));
+    let case = (
+        prop_oneof![6 => Just(0usize), 1 => Just(1usize), 1 => Just(2usize)],
+        text_edits(XML_TOKENS, 6),
+    );
     fuzz("commonroad", 64, case, |(base, edits)| {
         let text = apply(bases[*base].as_bytes(), edits);
         commonroad_target(&String::from_utf8_lossy(&text))
     });
 }
-

@@ -77,7 +77,13 @@ impl Variant {
         }
     }
     fn baseline(name: &str) -> Self {
-        Self { planner: name.into(), scheduling: "-".into(), t_plan_ms: 0, alpha_x10: 0, monitor: "-".into() }
+        Self {
+            planner: name.into(),
+            scheduling: "-".into(),
+            t_plan_ms: 0,
+            alpha_x10: 0,
+            monitor: "-".into(),
+        }
     }
     fn t_plan(&self) -> f64 {
         self.t_plan_ms as f64 / 1000.0
@@ -108,7 +114,13 @@ impl Variant {
             "none" => "no monitor".to_string(),
             m => format!("{} monitor", m.to_uppercase()),
         };
-        format!("{} T_plan={} s α={} {}", self.scheduling, self.t_plan(), self.alpha(), monitor)
+        format!(
+            "{} T_plan={} s α={} {}",
+            self.scheduling,
+            self.t_plan(),
+            self.alpha(),
+            monitor
+        )
     }
 }
 
@@ -124,7 +136,10 @@ struct Outcome {
 
 impl Outcome {
     fn counter(&self, name: &str) -> u64 {
-        self.counters.iter().find(|c| c.0 == name).map_or(0, |c| c.1)
+        self.counters
+            .iter()
+            .find(|c| c.0 == name)
+            .map_or(0, |c| c.1)
     }
     fn rate(&self, n: usize) -> f64 {
         100.0 * n as f64 / self.report.overall.scenarios.max(1) as f64
@@ -148,10 +163,15 @@ pub fn ablation(cfg: &Config, src: &ConfigSource, args: &AblationArgs) -> Result
     }
     let suite = Suite::load(&args.suite, &src.suites_dir())?;
     let selected = select(&suite, &args.types, args.limit)?;
-    std::fs::create_dir_all(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
+    std::fs::create_dir_all(&args.out)
+        .with_context(|| format!("creating {}", args.out.display()))?;
 
     // Every variant once, for NR and R where a table needs both.
-    let mut both: Vec<Variant> = vec![Variant::baseline("log"), Variant::baseline("expert"), Variant::stack("fixed", 0.1, 10.0, "none")];
+    let mut both: Vec<Variant> = vec![
+        Variant::baseline("log"),
+        Variant::baseline("expert"),
+        Variant::stack("fixed", 0.1, 10.0, "none"),
+    ];
     for t in [0.1, 2.0] {
         for alpha in [0.0, 10.0] {
             for m in ["mpp", "cmp"] {
@@ -185,9 +205,20 @@ pub fn ablation(cfg: &Config, src: &ConfigSource, args: &AblationArgs) -> Result
     let lockstep: Vec<String> = LOCKSTEP_DEADLINES.iter().map(|s| s.to_string()).collect();
     for (k, (v, mode)) in runs.iter().enumerate() {
         pb.set_message(format!("{} {}", v.label(), mode.tag()));
-        let line = format!("run {}/{}: {} ({}) at {:.0} s", k + 1, runs.len(), v.label(), mode.tag().to_uppercase(), t0.elapsed().as_secs_f64());
+        let line = format!(
+            "run {}/{}: {} ({}) at {:.0} s",
+            k + 1,
+            runs.len(),
+            v.label(),
+            mode.tag().to_uppercase(),
+            t0.elapsed().as_secs_f64()
+        );
         // Without a terminal the bar is hidden: progress goes to stderr as lines instead.
-        if pb.is_hidden() { eprintln!("{line}") } else { pb.println(line) }
+        if pb.is_hidden() {
+            eprintln!("{line}")
+        } else {
+            pb.println(line)
+        }
         let choice = if v.planner == "vigil" {
             let mut o = lockstep.clone();
             o.extend(v.overrides());
@@ -203,25 +234,59 @@ pub fn ablation(cfg: &Config, src: &ConfigSource, args: &AblationArgs) -> Result
             PlannerChoice::from_name(&v.planner, src, cfg, &[])?
         };
         let t = Instant::now();
-        let (report, counters) = run_suite(&suite, &selected, &choice, *mode, args.jobs, false, None, Some(&pb))
-            .with_context(|| format!("ablation run {}", v.label()))?;
+        let (report, counters) = run_suite(
+            &suite,
+            &selected,
+            &choice,
+            *mode,
+            args.jobs,
+            false,
+            None,
+            Some(&pb),
+        )
+        .with_context(|| format!("ablation run {}", v.label()))?;
         let tag = mode.tag();
-        outcomes.insert((v.clone(), tag), Outcome { variant: v.clone(), agents: tag, report, counters, seconds: t.elapsed().as_secs_f64() });
+        outcomes.insert(
+            (v.clone(), tag),
+            Outcome {
+                variant: v.clone(),
+                agents: tag,
+                report,
+                counters,
+                seconds: t.elapsed().as_secs_f64(),
+            },
+        );
     }
     pb.finish_and_clear();
     let wall = t0.elapsed().as_secs_f64();
 
-    let get = |v: &Variant, tag: &str| outcomes.iter().find(|((vv, t), _)| vv == v && *t == tag).map(|(_, o)| o);
+    let get = |v: &Variant, tag: &str| {
+        outcomes
+            .iter()
+            .find(|((vv, t), _)| vv == v && *t == tag)
+            .map(|(_, o)| o)
+    };
     let mut md = String::new();
-    md.push_str(&header(&commit, src, &suite.name, selected.len(), wall, args));
+    md.push_str(&header(
+        &commit,
+        src,
+        &suite.name,
+        selected.len(),
+        wall,
+        args,
+    ));
 
     // Tables 1 and 2.
     md.push_str("\n#### Scheduling, TTC penalty and monitor prediction (paper Tables 1–2)\n\n");
     md.push_str("| planner | NR composite | NR coll. | NR off-road | R composite | R coll. | R off-road | replans NR | fallbacks NR |\n|---|---:|---:|---:|---:|---:|---:|---:|---:|\n");
     for v in &both {
         let (nr, r) = (get(v, "nr"), get(v, "r"));
-        let cell = |o: Option<&Outcome>| o.map_or("–".into(), |o| format!("{:.2}", o.report.overall.score));
-        let n = |o: Option<&Outcome>, f: &dyn Fn(&Outcome) -> usize| o.map_or("–".into(), |o| f(o).to_string());
+        let cell = |o: Option<&Outcome>| {
+            o.map_or("–".into(), |o| format!("{:.2}", o.report.overall.score))
+        };
+        let n = |o: Option<&Outcome>, f: &dyn Fn(&Outcome) -> usize| {
+            o.map_or("–".into(), |o| f(o).to_string())
+        };
         md.push_str(&format!(
             "| {} | {} | {} | {} | {} | {} | {} | {} | {} |\n",
             v.label(),
@@ -231,12 +296,23 @@ pub fn ablation(cfg: &Config, src: &ConfigSource, args: &AblationArgs) -> Result
             cell(r),
             n(r, &|o| o.report.overall.collisions),
             n(r, &|o| o.report.overall.offroad),
-            nr.map_or("–".into(), |o| if v.planner == "vigil" { o.counter("replans").to_string() } else { "–".into() }),
-            nr.map_or("–".into(), |o| if v.planner == "vigil" { o.counter("fallbacks").to_string() } else { "–".into() }),
+            nr.map_or("–".into(), |o| if v.planner == "vigil" {
+                o.counter("replans").to_string()
+            } else {
+                "–".into()
+            }),
+            nr.map_or("–".into(), |o| if v.planner == "vigil" {
+                o.counter("fallbacks").to_string()
+            } else {
+                "–".into()
+            }),
         ));
     }
     for tag in ["nr", "r"] {
-        md.push_str(&format!("\n#### Composite per scenario type ({})\n\n", tag.to_uppercase()));
+        md.push_str(&format!(
+            "\n#### Composite per scenario type ({})\n\n",
+            tag.to_uppercase()
+        ));
         md.push_str("| type |");
         for v in &both {
             md.push_str(&format!(" {} |", short(v)));
@@ -248,7 +324,8 @@ pub fn ablation(cfg: &Config, src: &ConfigSource, args: &AblationArgs) -> Result
             let mut row = format!("| {} |", ty.name());
             let mut any = false;
             for v in &both {
-                let s = get(v, tag).and_then(|o| o.report.per_type.iter().find(|s| s.group == ty.name()));
+                let s = get(v, tag)
+                    .and_then(|o| o.report.per_type.iter().find(|s| s.group == ty.name()));
                 any |= s.is_some();
                 row.push_str(&s.map_or(" – |".into(), |s| format!(" {:.1} |", s.score)));
             }
@@ -259,14 +336,18 @@ pub fn ablation(cfg: &Config, src: &ConfigSource, args: &AblationArgs) -> Result
         }
         let mut row = "| **average** |".to_string();
         for v in &both {
-            row.push_str(&get(v, tag).map_or(" – |".into(), |o| format!(" **{:.1}** |", o.report.overall.score)));
+            row.push_str(&get(v, tag).map_or(" – |".into(), |o| {
+                format!(" **{:.1}** |", o.report.overall.score)
+            }));
         }
         md.push_str(&row);
         md.push('\n');
     }
 
     // Table 3.
-    md.push_str("\n#### Prediction type of the monitor (paper Table 3; adaptive, T_plan = 2 s, α = 10)\n\n");
+    md.push_str(
+        "\n#### Prediction type of the monitor (paper Table 3; adaptive, T_plan = 2 s, α = 10)\n\n",
+    );
     md.push_str("| monitor | agents | SV ADE (m) | SV FDE (m) | collision rate (%) | off-road rate (%) | composite |\n|---|---|---:|---:|---:|---:|---:|\n");
     for m in ["mpp", "cmp"] {
         for tag in ["nr", "r"] {
@@ -290,11 +371,16 @@ pub fn ablation(cfg: &Config, src: &ConfigSource, args: &AblationArgs) -> Result
     // Fig. 4.
     let mut sweep: Vec<(f64, &Outcome, &Outcome)> = vec![];
     for &t in &args.sweep {
-        if let (Some(a), Some(b)) = (get(&Variant::stack("adaptive", t, 10.0, "cmp"), "nr"), get(&Variant::stack("adaptive", t, 10.0, "none"), "nr")) {
+        if let (Some(a), Some(b)) = (
+            get(&Variant::stack("adaptive", t, 10.0, "cmp"), "nr"),
+            get(&Variant::stack("adaptive", t, 10.0, "none"), "nr"),
+        ) {
             sweep.push((t, a, b));
         }
     }
-    md.push_str("\n#### T_plan with and without the safety monitor (paper Fig. 4; NR, α = 10, CMP)\n\n");
+    md.push_str(
+        "\n#### T_plan with and without the safety monitor (paper Fig. 4; NR, α = 10, CMP)\n\n",
+    );
     md.push_str("| T_plan (s) | composite, monitor | composite, none | collision %, monitor | collision %, none | off-road %, monitor | off-road %, none | replans, monitor | replans, none |\n|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n");
     for (t, a, b) in &sweep {
         md.push_str(&format!(
@@ -314,11 +400,20 @@ pub fn ablation(cfg: &Config, src: &ConfigSource, args: &AblationArgs) -> Result
     md.push_str("\n![T_plan sweep](tplan.png)\n");
 
     print!("{md}");
-    std::fs::write(args.out.join("ablation.md"), &md).with_context(|| format!("writing {}", args.out.join("ablation.md").display()))?;
+    std::fs::write(args.out.join("ablation.md"), &md)
+        .with_context(|| format!("writing {}", args.out.join("ablation.md").display()))?;
     let all: Vec<&Outcome> = outcomes.values().collect();
-    std::fs::write(args.out.join("ablation.json"), serde_json::to_string_pretty(&all)? + "\n")
-        .with_context(|| format!("writing {}", args.out.join("ablation.json").display()))?;
-    println!("runs: {}  scenarios: {}  wall_s: {:.0}", runs.len(), selected.len(), wall);
+    std::fs::write(
+        args.out.join("ablation.json"),
+        serde_json::to_string_pretty(&all)? + "\n",
+    )
+    .with_context(|| format!("writing {}", args.out.join("ablation.json").display()))?;
+    println!(
+        "runs: {}  scenarios: {}  wall_s: {:.0}",
+        runs.len(),
+        selected.len(),
+        wall
+    );
     Ok(())
 }
 
@@ -346,10 +441,21 @@ fn commit_id() -> String {
         .output()
         .ok()
         .is_some_and(|o| !o.stdout.is_empty());
-    if dirty { format!("`{commit}` (with uncommitted changes)") } else { format!("`{commit}`") }
+    if dirty {
+        format!("`{commit}` (with uncommitted changes)")
+    } else {
+        format!("`{commit}`")
+    }
 }
 
-fn header(commit: &str, src: &ConfigSource, suite: &str, scenarios: usize, wall: f64, args: &AblationArgs) -> String {
+fn header(
+    commit: &str,
+    src: &ConfigSource,
+    suite: &str,
+    scenarios: usize,
+    wall: f64,
+    args: &AblationArgs,
+) -> String {
     let mut cmd = format!("vigil ablation --suite {suite}");
     if let Some(l) = args.limit {
         cmd.push_str(&format!(" --limit {l}"));
@@ -360,7 +466,11 @@ fn header(commit: &str, src: &ConfigSource, suite: &str, scenarios: usize, wall:
     format!(
         "### Ablations on `{suite}` ({scenarios} scenarios)\n\nProduced by `{cmd}` at commit {commit} with `{}`{}; {} stacks in parallel; wall time {:.0} s on this machine.\n",
         src.path.display(),
-        if src.overrides.is_empty() { String::new() } else { format!(" and `--set {}`", src.overrides.join(" --set ")) },
+        if src.overrides.is_empty() {
+            String::new()
+        } else {
+            format!(" and `--set {}`", src.overrides.join(" --set "))
+        },
         args.jobs,
         wall
     )
@@ -374,11 +484,21 @@ fn plot_sweep(path: &std::path::Path, sweep: &[(f64, &Outcome, &Outcome)]) -> Re
     let t_max = sweep.iter().map(|s| s.0).fold(0.5, f64::max) * 1.05;
     let series: [(&str, Box<dyn Fn(&Outcome) -> f64>); 3] = [
         ("composite", Box::new(|o: &Outcome| o.report.overall.score)),
-        ("collision rate (%)", Box::new(|o: &Outcome| o.rate(o.report.overall.collisions))),
-        ("off-road rate (%)", Box::new(|o: &Outcome| o.rate(o.report.overall.offroad))),
+        (
+            "collision rate (%)",
+            Box::new(|o: &Outcome| o.rate(o.report.overall.collisions)),
+        ),
+        (
+            "off-road rate (%)",
+            Box::new(|o: &Outcome| o.rate(o.report.overall.offroad)),
+        ),
     ];
     for (panel, (name, f)) in panels.iter().zip(series.iter()) {
-        let y_max = sweep.iter().flat_map(|s| [f(s.1), f(s.2)]).fold(1.0, f64::max) * 1.1;
+        let y_max = sweep
+            .iter()
+            .flat_map(|s| [f(s.1), f(s.2)])
+            .fold(1.0, f64::max)
+            * 1.1;
         let mut chart = ChartBuilder::on(panel)
             .caption(*name, ("sans-serif", 18))
             .margin(10)
@@ -387,14 +507,23 @@ fn plot_sweep(path: &std::path::Path, sweep: &[(f64, &Outcome, &Outcome)]) -> Re
             .build_cartesian_2d(0.0..t_max, 0.0..y_max)?;
         chart.configure_mesh().x_desc("T_plan (s)").draw()?;
         for (label, pick, color) in [("CMP monitor", 0usize, BLUE), ("no monitor", 1usize, RED)] {
-            let pts: Vec<(f64, f64)> = sweep.iter().map(|s| (s.0, f(if pick == 0 { s.1 } else { s.2 }))).collect();
+            let pts: Vec<(f64, f64)> = sweep
+                .iter()
+                .map(|s| (s.0, f(if pick == 0 { s.1 } else { s.2 })))
+                .collect();
             chart
                 .draw_series(LineSeries::new(pts.clone(), color.stroke_width(2)))?
                 .label(label)
-                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 15, y)], color.stroke_width(2)));
+                .legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 15, y)], color.stroke_width(2))
+                });
             chart.draw_series(pts.iter().map(|p| Circle::new(*p, 4, color.filled())))?;
         }
-        chart.configure_series_labels().background_style(WHITE.mix(0.8)).border_style(BLACK).draw()?;
+        chart
+            .configure_series_labels()
+            .background_style(WHITE.mix(0.8))
+            .border_style(BLACK)
+            .draw()?;
     }
     root.present()?;
     Ok(())

@@ -155,7 +155,12 @@ pub enum PlannerChoice {
 
 impl PlannerChoice {
     /// The planner called `name`; `vigil` starts stacks from `src` with `overrides` added.
-    pub fn from_name(name: &str, src: &ConfigSource, cfg: &Config, overrides: &[String]) -> Result<Self> {
+    pub fn from_name(
+        name: &str,
+        src: &ConfigSource,
+        cfg: &Config,
+        overrides: &[String],
+    ) -> Result<Self> {
         if name == "vigil" {
             let mut o = src.overrides.clone();
             o.extend(overrides.iter().cloned());
@@ -205,7 +210,9 @@ pub fn run_suite(
     plots: Option<&Path>,
     pb: Option<&ProgressBar>,
 ) -> Result<(Report, Vec<(String, u64)>)> {
-    run_suite_html(suite, selected, choice, mode, jobs, validate, plots, None, pb)
+    run_suite_html(
+        suite, selected, choice, mode, jobs, validate, plots, None, pb,
+    )
 }
 
 /// [`run_suite`], also drawing the HTML report's frames into `html` (see [`crate::html`]).
@@ -229,9 +236,15 @@ pub fn run_suite_html(
     let (results, counters) = crate::par::map_fold(
         selected.len(),
         jobs,
-        || choice.make(job.fetch_add(1, std::sync::atomic::Ordering::Relaxed)).map_err(|e| format!("{e:#}")),
+        || {
+            choice
+                .make(job.fetch_add(1, std::sync::atomic::Ordering::Relaxed))
+                .map_err(|e| format!("{e:#}"))
+        },
         |p: &mut std::result::Result<Box<dyn Planner>, String>, k| -> Result<ScenarioReport> {
-            let p = p.as_mut().map_err(|e| anyhow::anyhow!("starting the planner: {e}"))?;
+            let p = p
+                .as_mut()
+                .map_err(|e| anyhow::anyhow!("starting the planner: {e}"))?;
             let idx = selected[k];
             guarded(&suite.entries[idx], || {
                 run_one(suite, idx, p, mode, validate, plots, html, pb)
@@ -278,11 +291,20 @@ fn guarded<R>(e: &crate::suite::Entry, f: impl FnOnce() -> Result<R>) -> Result<
 }
 
 /// Frames every 3 s and the event ticks of one run, for the HTML report in `dir`.
-fn html_frames(dir: &Path, idx: usize, scn: &crate::scenario::Scenario, rec: &crate::world::RunRecord) -> Result<crate::html::Timeline> {
+fn html_frames(
+    dir: &Path,
+    idx: usize,
+    scn: &crate::scenario::Scenario,
+    rec: &crate::world::RunRecord,
+) -> Result<crate::html::Timeline> {
     use vigil_interfaces::events;
     let frames_dir = dir.join("frames");
-    std::fs::create_dir_all(&frames_dir).with_context(|| format!("creating {}", frames_dir.display()))?;
-    let mut tl = crate::html::Timeline { ticks: rec.events.len(), ..Default::default() };
+    std::fs::create_dir_all(&frames_dir)
+        .with_context(|| format!("creating {}", frames_dir.display()))?;
+    let mut tl = crate::html::Timeline {
+        ticks: rec.events.len(),
+        ..Default::default()
+    };
     for (k, &e) in rec.events.iter().enumerate() {
         if e & events::REPLANNED != 0 {
             tl.replans.push(k);
@@ -400,7 +422,11 @@ pub fn sim(cfg: &Config, src: &ConfigSource, args: &SimArgs) -> Result<()> {
         Some(&pb),
     )?;
     if let Some(dir) = &args.html {
-        let timelines: Vec<_> = report.scenarios.iter().map(|s| s.timeline.clone().unwrap_or_default()).collect();
+        let timelines: Vec<_> = report
+            .scenarios
+            .iter()
+            .map(|s| s.timeline.clone().unwrap_or_default())
+            .collect();
         crate::html::write(dir, &report, &counters, &timelines)?;
         eprintln!("HTML report: {}", dir.join("index.html").display());
     }

@@ -467,29 +467,28 @@ impl Expert {
                 continue;
             }
             if lane.stop_line
-                && let Some(li) = lane.light {
-                    let state = net.lights[li].state(t);
-                    let gap = b - (s_e + hl);
-                    let stop = match state {
-                        LightState::Red => gap > -0.5,
-                        LightState::Yellow => {
-                            if self.yellow_go != Some(l)
-                                && ego.v * ego.v / (2.0 * gap.max(0.1)) > 3.0
-                            {
-                                self.yellow_go = Some(l);
-                            }
-                            self.yellow_go != Some(l) && gap > -0.5
+                && let Some(li) = lane.light
+            {
+                let state = net.lights[li].state(t);
+                let gap = b - (s_e + hl);
+                let stop = match state {
+                    LightState::Red => gap > -0.5,
+                    LightState::Yellow => {
+                        if self.yellow_go != Some(l) && ego.v * ego.v / (2.0 * gap.max(0.1)) > 3.0 {
+                            self.yellow_go = Some(l);
                         }
-                        _ => false,
-                    };
-                    if stop {
-                        cons.push(Constraint {
-                            s: b,
-                            v: 0.0,
-                            s0: 0.8,
-                        });
+                        self.yellow_go != Some(l) && gap > -0.5
                     }
+                    _ => false,
+                };
+                if stop {
+                    cons.push(Constraint {
+                        s: b,
+                        v: 0.0,
+                        s0: 0.8,
+                    });
                 }
+            }
             if lane.kind == LaneKind::Connector && a > s_e + hl - 0.5 && a < s_e + 40.0 {
                 let busy = on_conn.iter().flatten().any(|&c| net.conflict(c, l));
                 if busy {

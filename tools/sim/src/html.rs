@@ -30,7 +30,10 @@ pub struct Timeline {
 }
 
 fn esc(s: &str) -> String {
-    s.replace('&', "&amp;").replace('<', "&lt;").replace('>', "&gt;").replace('"', "&quot;")
+    s.replace('&', "&amp;")
+        .replace('<', "&lt;")
+        .replace('>', "&gt;")
+        .replace('"', "&quot;")
 }
 
 /// Compress sorted ticks into ranges, `3, 10–14, 20`.
@@ -59,7 +62,10 @@ fn ranges(t: &[usize]) -> String {
 fn timeline_svg(tl: &Timeline) -> String {
     let n = tl.ticks.max(1);
     let w = 3;
-    let mut s = format!("<svg class=\"tl\" width=\"{}\" height=\"14\" role=\"img\" aria-label=\"events per tick\">", n * w);
+    let mut s = format!(
+        "<svg class=\"tl\" width=\"{}\" height=\"14\" role=\"img\" aria-label=\"events per tick\">",
+        n * w
+    );
     for k in 0..n {
         let col = if tl.fallbacks.binary_search(&k).is_ok() {
             "#d33"
@@ -70,16 +76,31 @@ fn timeline_svg(tl: &Timeline) -> String {
         } else {
             "#ddd"
         };
-        let _ = write!(s, "<rect x=\"{}\" y=\"0\" width=\"{}\" height=\"14\" fill=\"{col}\"/>", k * w, w - 1);
+        let _ = write!(
+            s,
+            "<rect x=\"{}\" y=\"0\" width=\"{}\" height=\"14\" fill=\"{col}\"/>",
+            k * w,
+            w - 1
+        );
     }
     s.push_str("</svg>");
     s
 }
 
 /// Write `dir/index.html` for `report`; `timelines[i]` belongs to `report.scenarios[i]`.
-pub fn write(dir: &Path, report: &Report, extra: &[(String, u64)], timelines: &[Timeline]) -> Result<()> {
+pub fn write(
+    dir: &Path,
+    report: &Report,
+    extra: &[(String, u64)],
+    timelines: &[Timeline],
+) -> Result<()> {
     let mut h = String::new();
-    let title = format!("vigil — suite {} — planner {} ({})", report.suite, report.planner, report.mode.to_uppercase());
+    let title = format!(
+        "vigil — suite {} — planner {} ({})",
+        report.suite,
+        report.planner,
+        report.mode.to_uppercase()
+    );
     let _ = write!(
         h,
         "<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\"><title>{}</title>\n<style>\n\
@@ -93,14 +114,22 @@ pub fn write(dir: &Path, report: &Report, extra: &[(String, u64)], timelines: &[
     );
     let _ = writeln!(h, "<h1>{}</h1>", esc(&title));
     let s = report.summary();
-    let _ = write!(h, "<p id=\"summary\">composite: {:.2} &nbsp; collisions: {} &nbsp; offroad: {} &nbsp; scenarios: {}", s.composite, s.collisions, s.offroad, s.scenarios);
+    let _ = write!(
+        h,
+        "<p id=\"summary\">composite: {:.2} &nbsp; collisions: {} &nbsp; offroad: {} &nbsp; scenarios: {}",
+        s.composite, s.collisions, s.offroad, s.scenarios
+    );
     for (k, v) in extra {
         let _ = write!(h, " &nbsp; {}: {v}", esc(k));
     }
     h.push_str("</p>\n");
 
     h.push_str("<h2>Per scenario type</h2>\n<table id=\"per-type\"><tr><th>type</th><th>n</th><th>score</th><th>no collision</th><th>drivable</th><th>direction</th><th>making progress</th><th>progress</th><th>TTC</th><th>speed limit</th><th>comfort</th><th>collisions</th><th>off-road</th></tr>\n");
-    for r in report.per_type.iter().chain(std::iter::once(&report.overall)) {
+    for r in report
+        .per_type
+        .iter()
+        .chain(std::iter::once(&report.overall))
+    {
         let _ = writeln!(
             h,
             "<tr><td>{}</td><td>{}</td><td>{:.2}</td><td>{:.1}</td><td>{:.1}</td><td>{:.1}</td><td>{:.1}</td><td>{:.1}</td><td>{:.1}</td><td>{:.1}</td><td>{:.1}</td><td>{}</td><td>{}</td></tr>",
@@ -124,7 +153,13 @@ pub fn write(dir: &Path, report: &Report, extra: &[(String, u64)], timelines: &[
     h.push_str("<h2>Scenarios</h2>\n<table id=\"scenarios\"><tr><th>scenario</th><th>score</th><th>collision</th><th>off-road</th><th>replans</th><th>fallback ticks</th><th>monitor ADE (m)</th></tr>\n");
     for (i, r) in report.scenarios.iter().enumerate() {
         let tl = timelines.get(i).cloned().unwrap_or_default();
-        let flag = |b: bool| if b { "<span class=\"bad\">yes</span>" } else { "no" };
+        let flag = |b: bool| {
+            if b {
+                "<span class=\"bad\">yes</span>"
+            } else {
+                "no"
+            }
+        };
         let _ = writeln!(
             h,
             "<tr><td><a href=\"#s{i}\">{}</a></td><td>{:.1}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td></tr>",
@@ -141,7 +176,12 @@ pub fn write(dir: &Path, report: &Report, extra: &[(String, u64)], timelines: &[
     h.push_str("<p class=\"key\">Frames: lanes (route blue), agents red, ego blue with its path so far, <span style=\"color:#f90\">the plan given at that tick</span>, <span style=\"color:#c2c\">the monitor's predictions at that tick</span>. Timeline per tick: <span style=\"background:#f90\">replan</span><span style=\"background:#c2c\">danger</span><span style=\"background:#d33;color:#fff\">fallback</span></p>\n");
     for (i, r) in report.scenarios.iter().enumerate() {
         let tl = timelines.get(i).cloned().unwrap_or_default();
-        let _ = writeln!(h, "<section id=\"s{i}\"><h3>{} — score {:.1}</h3>", esc(&r.name), 100.0 * r.metrics.score);
+        let _ = writeln!(
+            h,
+            "<section id=\"s{i}\"><h3>{} — score {:.1}</h3>",
+            esc(&r.name),
+            100.0 * r.metrics.score
+        );
         h.push_str(&timeline_svg(&tl));
         let _ = writeln!(
             h,
@@ -151,7 +191,14 @@ pub fn write(dir: &Path, report: &Report, extra: &[(String, u64)], timelines: &[
             ranges(&tl.fallbacks)
         );
         for (t, f) in &tl.frames {
-            let _ = write!(h, "<img src=\"{}\" alt=\"{} at {:.1} s\" title=\"t = {:.1} s\">", esc(f), esc(&r.name), *t as f64 * 0.1, *t as f64 * 0.1);
+            let _ = write!(
+                h,
+                "<img src=\"{}\" alt=\"{} at {:.1} s\" title=\"t = {:.1} s\">",
+                esc(f),
+                esc(&r.name),
+                *t as f64 * 0.1,
+                *t as f64 * 0.1
+            );
         }
         h.push_str("</div></section>\n");
     }

@@ -12,11 +12,13 @@
 // Loops over several parallel arrays read clearer indexed.
 #![allow(clippy::needless_range_loop)]
 
+pub mod ablation;
 pub mod agent;
 pub mod cli;
 pub mod dataset;
 pub mod expert;
 pub mod geom;
+pub mod html;
 pub mod log;
 pub mod maps;
 pub mod metrics;
@@ -32,7 +34,5 @@ pub mod scene;
 pub mod suite;
 pub mod tracker;
 pub mod traffic;
-pub mod world;
 pub mod vigil;
-pub mod ablation;
-pub mod html;
+pub mod world;

@@ -169,10 +169,11 @@ pub fn road(spec: &RoadSpec, rot: f64, shift: V2) -> (RoadNetwork, RoadMap) {
                 .offset(i as f64 * w, STEP);
             let id = b.lane(LaneKind::Lane, seg, 0.5 * w, spec.limit);
             if let Some((_, _, stop_f, _)) = cw_geom
-                && (bounds[k + 1] - stop_f).abs() < 1e-9 {
-                    b.get(id).stop_line = light.is_some();
-                    b.get(id).light = light;
-                }
+                && (bounds[k + 1] - stop_f).abs() < 1e-9
+            {
+                b.get(id).stop_line = light.is_some();
+                b.get(id).light = light;
+            }
             *slot = Some(id);
         }
     }
@@ -202,10 +203,11 @@ pub fn road(spec: &RoadSpec, rot: f64, shift: V2) -> (RoadNetwork, RoadMap) {
                 .reversed();
             let id = b.lane(LaneKind::Lane, seg, 0.5 * w, spec.limit);
             if let Some((_, _, _, stop_b)) = cw_geom
-                && (bounds[kk] - stop_b).abs() < 1e-9 {
-                    b.get(id).stop_line = light.is_some();
-                    b.get(id).light = light;
-                }
+                && (bounds[kk] - stop_b).abs() < 1e-9
+            {
+                b.get(id).stop_line = light.is_some();
+                b.get(id).light = light;
+            }
             row[k] = Some(id);
         }
     }

@@ -482,7 +482,11 @@ pub fn mean_overspeed(inp: &MetricInput<'_>) -> f64 {
 
 /// Compute every metric and the score of one run.
 /// The metrics of a closed-loop run `rec` of `scn`, against the expert's drive in `log`.
-pub fn evaluate_run(scn: &crate::scenario::Scenario, log: &crate::log::Log, rec: &crate::world::RunRecord) -> ScenarioMetrics {
+pub fn evaluate_run(
+    scn: &crate::scenario::Scenario,
+    log: &crate::log::Log,
+    rec: &crate::world::RunRecord,
+) -> ScenarioMetrics {
     evaluate(&MetricInput {
         net: &scn.net,
         shape: scn.ego_shape(),

@@ -24,11 +24,19 @@ fn poly(c: &[V2]) -> Vec<(f64, f64)> {
     c.iter().map(|p| (p.x, p.y)).collect()
 }
 
-type Chart<'a, 'b> = ChartContext<'a, BitMapBackend<'b>, Cartesian2d<plotters::coord::types::RangedCoordf64, plotters::coord::types::RangedCoordf64>>;
+type Chart<'a, 'b> = ChartContext<
+    'a,
+    BitMapBackend<'b>,
+    Cartesian2d<plotters::coord::types::RangedCoordf64, plotters::coord::types::RangedCoordf64>,
+>;
 
 /// The map: drivable area, lanes (route lanes blue), stop lines, crosswalks, parked cars —
 /// what lies `inside` the view.
-fn draw_map(chart: &mut Chart<'_, '_>, scn: &Scenario, inside: &dyn Fn(V2) -> bool) -> Result<(), String> {
+fn draw_map(
+    chart: &mut Chart<'_, '_>,
+    scn: &Scenario,
+    inside: &dyn Fn(V2) -> bool,
+) -> Result<(), String> {
     let net = &scn.net;
     let road = RGBColor(225, 225, 225);
     for a in &net.areas {
@@ -115,8 +123,17 @@ fn draw_map(chart: &mut Chart<'_, '_>, scn: &Scenario, inside: &dyn Fn(V2) -> bo
 /// One frame of a run at `tick`, centred on the ego: the map, the agents and the ego where they
 /// are, the ego's path so far, the plan it was given at `tick` (orange; plans are kept every
 /// second) and the safety monitor's predictions made at `tick` (magenta).
-pub fn draw_frame(path: &Path, scn: &Scenario, rec: &RunRecord, tick: usize, size: u32) -> Result<(), PlotError> {
-    let err = |e: &dyn std::fmt::Display| PlotError { path: path.display().to_string(), message: e.to_string() };
+pub fn draw_frame(
+    path: &Path,
+    scn: &Scenario,
+    rec: &RunRecord,
+    tick: usize,
+    size: u32,
+) -> Result<(), PlotError> {
+    let err = |e: &dyn std::fmt::Display| PlotError {
+        path: path.display().to_string(),
+        message: e.to_string(),
+    };
     let tick = tick.min(rec.ego.len() - 1);
     let c = rec.ego[tick].pos();
     let half = 45.0;
@@ -124,32 +141,52 @@ pub fn draw_frame(path: &Path, scn: &Scenario, rec: &RunRecord, tick: usize, siz
     let inside = |p: V2| p.x > x0 - 50.0 && p.x < x1 + 50.0 && p.y > y0 - 50.0 && p.y < y1 + 50.0;
     let root = BitMapBackend::new(path, (size, size)).into_drawing_area();
     root.fill(&WHITE).map_err(|e| err(&e))?;
-    let mut chart = ChartBuilder::on(&root).margin(2).build_cartesian_2d(x0..x1, y0..y1).map_err(|e| err(&e))?;
+    let mut chart = ChartBuilder::on(&root)
+        .margin(2)
+        .build_cartesian_2d(x0..x1, y0..y1)
+        .map_err(|e| err(&e))?;
     draw_map(&mut chart, scn, &inside).map_err(|e| err(&e))?;
     for a in rec.frames.get(tick).map_or(&[][..], |f| f.as_slice()) {
         if inside(a.pos()) {
             chart
-                .draw_series(std::iter::once(Polygon::new(poly(&a.bbox().corners()), RGBColor(200, 60, 60).filled())))
+                .draw_series(std::iter::once(Polygon::new(
+                    poly(&a.bbox().corners()),
+                    RGBColor(200, 60, 60).filled(),
+                )))
                 .map_err(|e| err(&e))?;
         }
     }
     if let Some((_, preds)) = rec.predictions.iter().find(|p| p.0 == tick) {
         for (_, xy) in preds {
             chart
-                .draw_series(LineSeries::new(xy.iter().map(|q| (q[0] as f64, q[1] as f64)), RGBColor(200, 40, 200).stroke_width(1)))
+                .draw_series(LineSeries::new(
+                    xy.iter().map(|q| (q[0] as f64, q[1] as f64)),
+                    RGBColor(200, 40, 200).stroke_width(1),
+                ))
                 .map_err(|e| err(&e))?;
         }
     }
     let driven: Vec<(f64, f64)> = rec.ego[..=tick].iter().map(|e| (e.x, e.y)).collect();
-    chart.draw_series(LineSeries::new(driven, RGBColor(30, 80, 220).stroke_width(2))).map_err(|e| err(&e))?;
+    chart
+        .draw_series(LineSeries::new(
+            driven,
+            RGBColor(30, 80, 220).stroke_width(2),
+        ))
+        .map_err(|e| err(&e))?;
     if let Some((_, p)) = rec.plans.iter().find(|p| p.0 == tick) {
         chart
-            .draw_series(LineSeries::new(p.iter().map(|q| (q[0] as f64, q[1] as f64)), RGBColor(250, 150, 30).stroke_width(2)))
+            .draw_series(LineSeries::new(
+                p.iter().map(|q| (q[0] as f64, q[1] as f64)),
+                RGBColor(250, 150, 30).stroke_width(2),
+            ))
             .map_err(|e| err(&e))?;
     }
     let shape = scn.ego_shape();
     chart
-        .draw_series(std::iter::once(Polygon::new(poly(&shape.bbox(&rec.ego[tick]).corners()), RGBColor(30, 60, 200).filled())))
+        .draw_series(std::iter::once(Polygon::new(
+            poly(&shape.bbox(&rec.ego[tick]).corners()),
+            RGBColor(30, 60, 200).filled(),
+        )))
         .map_err(|e| err(&e))?;
     root.present().map_err(|e| err(&e))?;
     Ok(())

@@ -180,7 +180,11 @@ pub struct Scenario {
 impl Scenario {
     /// The ego's footprint and wheelbase.
     pub fn ego_shape(&self) -> crate::agent::EgoShape {
-        crate::agent::EgoShape { length: self.ego.length, width: self.ego.width, wheelbase: self.ego.wheelbase }
+        crate::agent::EgoShape {
+            length: self.ego.length,
+            width: self.ego.width,
+            wheelbase: self.ego.wheelbase,
+        }
     }
 
     /// Scenario time of tick `k` (tick 0 is the start; the warm-up has negative times).
@@ -660,10 +664,7 @@ fn road_scenario(
         let same = map.chain(i) == ego_chain || (kind == ChangingLane && i == 0);
         let keep: Vec<(f64, f64)> = if same || kind == ChangingLane {
             // Keep the ego's own lane clear behind and around the ego; leads come from above.
-            vec![(
-                ego_s - 15.0,
-                ego_s + if same { 200.0 } else { 10.0 },
-            )]
+            vec![(ego_s - 15.0, ego_s + if same { 200.0 } else { 10.0 })]
         } else {
             ego_keep.to_vec()
         };
@@ -722,13 +723,15 @@ fn road_scenario(
     }
     for i in 0..n_fwd {
         if let Some(first) = map.fwd[i].iter().flatten().next()
-            && net.lane(*first).predecessors.is_empty() && kind != LowMagnitudeSpeed {
-                g.spawns.push(Spawn {
-                    lane: *first,
-                    rate: 0.05,
-                    v: limit * vfac.0,
-                });
-            }
+            && net.lane(*first).predecessors.is_empty()
+            && kind != LowMagnitudeSpeed
+        {
+            g.spawns.push(Spawn {
+                lane: *first,
+                rate: 0.05,
+                v: limit * vfac.0,
+            });
+        }
     }
     Ok((net.clone(), route, ego, finish(g)))
 }

@@ -208,16 +208,17 @@ impl Traffic {
                 }
             }
             if let Some(lc) = &v.lc
-                && v.lat().abs() > 0.8 {
-                    let (p, _) = v.pose(net);
-                    let s = net.lane(lc.from).path.project(p).s;
-                    occ[lc.from as usize].push(Occ {
-                        who: i,
-                        s,
-                        hl: 0.5 * v.length,
-                        v: v.v,
-                    });
-                }
+                && v.lat().abs() > 0.8
+            {
+                let (p, _) = v.pose(net);
+                let s = net.lane(lc.from).path.project(p).s;
+                occ[lc.from as usize].push(Occ {
+                    who: i,
+                    s,
+                    hl: 0.5 * v.length,
+                    v: v.v,
+                });
+            }
         }
         if let Some(e) = ego {
             let c = e.state.pos();
@@ -270,26 +271,29 @@ impl Traffic {
         let tick = (t / dt).round() as i64;
         for i in 0..n {
             let v = &self.vehicles[i];
-            if v.lc.is_none() && (tick + v.id as i64) % 10 == 0 && v.lc_cooldown <= 0.0
-                && let Some((target, s)) = self.mobil(net, i, t, &occ, &peds) {
-                    let (p, _) = self.vehicles[i].pose(net);
-                    let tl = net.lane(target);
-                    let pr = tl.path.project(p);
-                    let veh = &mut self.vehicles[i];
-                    let from = veh.lane();
-                    veh.plan = extend(net, vec![target], None);
-                    veh.idx = 0;
-                    veh.s = s.max(0.0).min(tl.path.length());
-                    // Slower vehicles take longer, so the heading stays plausible.
-                    let duration = (14.0 / veh.v.max(1.0)).clamp(4.0, 10.0);
-                    veh.lc = Some(LaneChange {
-                        from,
-                        lat0: pr.lat,
-                        progress: 0.0,
-                        duration,
-                    });
-                    veh.lc_cooldown = 6.0;
-                }
+            if v.lc.is_none()
+                && (tick + v.id as i64) % 10 == 0
+                && v.lc_cooldown <= 0.0
+                && let Some((target, s)) = self.mobil(net, i, t, &occ, &peds)
+            {
+                let (p, _) = self.vehicles[i].pose(net);
+                let tl = net.lane(target);
+                let pr = tl.path.project(p);
+                let veh = &mut self.vehicles[i];
+                let from = veh.lane();
+                veh.plan = extend(net, vec![target], None);
+                veh.idx = 0;
+                veh.s = s.max(0.0).min(tl.path.length());
+                // Slower vehicles take longer, so the heading stays plausible.
+                let duration = (14.0 / veh.v.max(1.0)).clamp(4.0, 10.0);
+                veh.lc = Some(LaneChange {
+                    from,
+                    lat0: pr.lat,
+                    progress: 0.0,
+                    duration,
+                });
+                veh.lc_cooldown = 6.0;
+            }
         }
         for (i, veh) in self.vehicles.iter_mut().enumerate() {
             veh.lc_cooldown -= dt;
@@ -337,16 +341,16 @@ impl Traffic {
             // Pedestrians do not walk into vehicles: wait while one stands in the way.
             p.blocked = false;
             if t1 > p.init.start_t
-                && let Some(me) = agents_now.iter().find(|a| a.id == p.init.id) {
-                    let ahead = me.pos() + crate::geom::dir(me.yaw) * 1.2;
-                    let in_way = |b: &crate::geom::Obb| {
-                        b.distance(ahead) < 0.9 || b.distance(me.pos()) < 0.5
-                    };
-                    p.blocked = ego_box.as_ref().is_some_and(in_way)
-                        || agents_now
-                            .iter()
-                            .any(|a| a.kind != AgentKind::Pedestrian && in_way(&a.bbox()));
-                }
+                && let Some(me) = agents_now.iter().find(|a| a.id == p.init.id)
+            {
+                let ahead = me.pos() + crate::geom::dir(me.yaw) * 1.2;
+                let in_way =
+                    |b: &crate::geom::Obb| b.distance(ahead) < 0.9 || b.distance(me.pos()) < 0.5;
+                p.blocked = ego_box.as_ref().is_some_and(in_way)
+                    || agents_now
+                        .iter()
+                        .any(|a| a.kind != AgentKind::Pedestrian && in_way(&a.bbox()));
+            }
             if t1 > p.init.start_t && !p.blocked {
                 p.walked += p.init.speed * dt.min(t1 - p.init.start_t);
             }
@@ -456,11 +460,12 @@ impl Traffic {
             }
         }
         if let Some(lc) = &v.lc
-            && v.lat().abs() > 0.8 {
-                let (p, _) = v.pose(net);
-                let s = net.lane(lc.from).path.project(p).s;
-                lanes.push((lc.from, -s));
-            }
+            && v.lat().abs() > 0.8
+        {
+            let (p, _) = v.pose(net);
+            let s = net.lane(lc.from).path.project(p).s;
+            lanes.push((lc.from, -s));
+        }
         // Leaders.
         for &(l, d0) in &lanes {
             for o in &occ[l as usize] {
@@ -479,21 +484,23 @@ impl Traffic {
             let lane = net.lane(l);
             let end = d0 + lane.path.length();
             // Traffic lights.
-            if lane.stop_line && end > hl - 0.5
-                && let Some(li) = lane.light {
-                    let state = net.lights[li].state(t);
-                    let gap = end - hl - 0.5;
-                    let stop = match state {
-                        LightState::Red => gap > -0.5,
-                        LightState::Yellow => {
-                            !v.yellow_go && v.v * v.v / (2.0 * gap.max(0.1)) < YELLOW_DECEL
-                        }
-                        _ => false,
-                    };
-                    if stop {
-                        consider(gap.max(0.0), 0.0, Some(0.5));
+            if lane.stop_line
+                && end > hl - 0.5
+                && let Some(li) = lane.light
+            {
+                let state = net.lights[li].state(t);
+                let gap = end - hl - 0.5;
+                let stop = match state {
+                    LightState::Red => gap > -0.5,
+                    LightState::Yellow => {
+                        !v.yellow_go && v.v * v.v / (2.0 * gap.max(0.1)) < YELLOW_DECEL
                     }
+                    _ => false,
+                };
+                if stop {
+                    consider(gap.max(0.0), 0.0, Some(0.5));
                 }
+            }
             // Crosswalks.
             for &(cw, sc) in &lane.crossings {
                 let stop_at = d0 + sc - net.crosswalks[cw].half_width - 1.5;

@@ -44,9 +44,11 @@ pub struct VigilPlanner {
 impl VigilPlanner {
     /// Start the stack and wait until it is ready.
     pub fn start(spec: &StackSpec) -> Result<Self> {
-        let client = StackClient::connect(&spec.prefix, "sim").context("connecting to the stack's services")?;
-        let mut stack = StackProcess::spawn(&spec.exe, &spec.config, &spec.overrides, &spec.prefix, None)
-            .context("starting `vigil run`")?;
+        let client = StackClient::connect(&spec.prefix, "sim")
+            .context("connecting to the stack's services")?;
+        let mut stack =
+            StackProcess::spawn(&spec.exe, &spec.config, &spec.overrides, &spec.prefix, None)
+                .context("starting `vigil run`")?;
         client
             .wait_ready(Duration::from_secs(60), Some(&mut stack))
             .with_context(|| format!("waiting for the stack under prefix {}", spec.prefix))?;
@@ -76,8 +78,16 @@ impl Planner for VigilPlanner {
         Ok(())
     }
 
-    fn plan(&mut self, header: &Header, scene: &SceneInput, _: &WorldView<'_>) -> Result<PlanOutput> {
-        let a = self.client.step(header, scene, self.timeout).with_context(|| format!("tick {}", header.seq))?;
+    fn plan(
+        &mut self,
+        header: &Header,
+        scene: &SceneInput,
+        _: &WorldView<'_>,
+    ) -> Result<PlanOutput> {
+        let a = self
+            .client
+            .step(header, scene, self.timeout)
+            .with_context(|| format!("tick {}", header.seq))?;
         let active = *a.payload();
         drop(a);
         self.report.observe(&active);
@@ -97,12 +107,18 @@ impl Planner for VigilPlanner {
         self.client.drain_verdicts(|v| {
             if v.snapshot_seq == header.seq {
                 let n = (v.predictions.num_agents as usize).min(MAX_SV);
-                preds = Some(v.predictions.xy[..n].iter().map(|p| p.to_vec()).collect::<Vec<_>>());
+                preds = Some(
+                    v.predictions.xy[..n]
+                        .iter()
+                        .map(|p| p.to_vec())
+                        .collect::<Vec<_>>(),
+                );
                 // Slot indices of the scene's agents, as ids the world knows.
                 for j in 0..n {
                     let slot = v.predictions.agent_index[j] as usize;
                     if slot < scene.num_agents as usize {
-                        monitor_predictions.push((scene.agents[slot].id, v.predictions.xy[j].to_vec()));
+                        monitor_predictions
+                            .push((scene.agents[slot].id, v.predictions.xy[j].to_vec()));
                     }
                 }
             }

@@ -59,8 +59,12 @@ impl RunRecord {
             for (id, xy) in preds {
                 let (mut sum, mut m) = (0.0, 0usize);
                 for (t, p) in xy.iter().enumerate() {
-                    let Some(f) = self.frames.get(tick + 1 + t) else { break };
-                    let Some(a) = f.iter().find(|a| a.id == *id) else { break };
+                    let Some(f) = self.frames.get(tick + 1 + t) else {
+                        break;
+                    };
+                    let Some(a) = f.iter().find(|a| a.id == *id) else {
+                        break;
+                    };
                     let d = ((a.x - p[0] as f64).powi(2) + (a.y - p[1] as f64).powi(2)).sqrt();
                     sum += d;
                     m += 1;

@@ -25,7 +25,17 @@ fn every_scene_of_every_type_is_valid() {
     let all: Vec<usize> = (0..suite.entries.len()).collect();
     for mode in [AgentMode::NonReactive, AgentMode::Reactive] {
         // `validate = true` runs `validate_scene` on every tick's scene and fails the run on error.
-        let (report, _) = run_suite(&suite, &all, &PlannerChoice::InProcess("log".into()), mode, 1, true, None, None).unwrap();
+        let (report, _) = run_suite(
+            &suite,
+            &all,
+            &PlannerChoice::InProcess("log".into()),
+            mode,
+            1,
+            true,
+            None,
+            None,
+        )
+        .unwrap();
         assert_eq!(report.scenarios.len(), 14);
     }
 }

@@ -31,7 +31,14 @@ fn dump() {
         let loc = scn.net.locate(e.pos(), e.yaw);
         let near: Vec<String> = log.frames[i]
             .iter()
-            .filter(|a| a.pos().distance(e.pos()) < if a.kind == vigil_interfaces::AgentKind::Pedestrian { 40.0 } else { 8.0 })
+            .filter(|a| {
+                a.pos().distance(e.pos())
+                    < if a.kind == vigil_interfaces::AgentKind::Pedestrian {
+                        40.0
+                    } else {
+                        8.0
+                    }
+            })
             .map(|a| format!("{}:{:.0},{:.0} v{:.1}", a.id, a.x - e.x, a.y - e.y, a.v))
             .collect();
         println!(

@@ -28,10 +28,25 @@ impl Fixture {
         let bytes = std::fs::read(path).unwrap();
         let st = safetensors::SafeTensors::deserialize(&bytes).unwrap();
         let mut tensors = HashMap::new();
-        for name in ["ego_rollout", "features", "mpp_loc", "mpp_scale", "mpp_logits", "cmp_loc", "cmp_scale", "cmp_logits"] {
-            let t = st.tensor(name).unwrap_or_else(|e| panic!("{path:?}: {name}: {e}"));
+        for name in [
+            "ego_rollout",
+            "features",
+            "mpp_loc",
+            "mpp_scale",
+            "mpp_logits",
+            "cmp_loc",
+            "cmp_scale",
+            "cmp_logits",
+        ] {
+            let t = st
+                .tensor(name)
+                .unwrap_or_else(|e| panic!("{path:?}: {name}: {e}"));
             assert_eq!(t.dtype(), safetensors::Dtype::F32, "{name}");
-            let data = t.data().chunks_exact(4).map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]])).collect();
+            let data = t
+                .data()
+                .chunks_exact(4)
+                .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+                .collect();
             tensors.insert(name.to_string(), (t.shape().to_vec(), data));
         }
         Fixture { inputs, tensors }
@@ -66,7 +81,11 @@ pub fn max_abs_valid(input: &ModelInput, ours: &[f32], theirs: &[f32], per: usiz
         for j in i * per..(i + 1) * per {
             let d = (ours[j] - theirs[j]).abs();
             // NaN counts as infinitely wrong.
-            worst = if d.is_nan() { f32::INFINITY } else { worst.max(d) };
+            worst = if d.is_nan() {
+                f32::INFINITY
+            } else {
+                worst.max(d)
+            };
         }
     }
     worst
@@ -80,7 +99,8 @@ pub fn random_model() -> vigil_model::Model {
 
 /// The fixture scenes (sample 0: full scene, 32 SVs; 1: intersection; 2: partial histories).
 pub fn fixture_scenes() -> Vec<Box<ModelInput>> {
-    vigil_model::dataset::read_inputs(&crate_path("tests/fixtures/random/parity.safetensors")).unwrap()
+    vigil_model::dataset::read_inputs(&crate_path("tests/fixtures/random/parity.safetensors"))
+        .unwrap()
 }
 
 /// Straight ahead at `v` m/s in the ego frame, steps 1..=HORIZON.
