@@ -17,13 +17,13 @@ use std::path::Path;
 use std::time::{Duration, Instant};
 
 use support::*;
+use vigil_client::{StackClient, StackProcess};
 use vigil_fault::campaign::{FAULT_BITS, Row};
 use vigil_fault::inject::{FaultType, Injector, corrupt_scene, signal};
 use vigil_fault::safety::Checker;
 use vigil_interfaces::config::Config;
 use vigil_interfaces::*;
 use vigil_safety::kinematics::sample_at;
-use vigil_supervisor::client::{StackClient, StackProcess};
 
 /// Deadlines and watchdog of these tests: tight enough that a fault shows within a tick or
 /// two, loose enough that a loaded CI machine misses nothing on its own. The planner waits up
@@ -83,12 +83,15 @@ impl Rig {
         let mut judged = cfg.clone();
         judged.deadline.plan_ms += CI_SLACK_MS;
         let exe = std::path::PathBuf::from(env!("CARGO_BIN_EXE_vigil"));
-        let client = StackClient::connect(prefix, "test_source").expect("connect");
         let inj = Injector::connect(prefix).expect("injector");
-        let mut p = StackProcess::spawn(&exe, &config, &o, prefix, report).expect("spawn");
-        client
-            .wait_ready(Duration::from_secs(60), Some(&mut p))
-            .expect("stack ready");
+        let mut b = StackProcess::builder(exe)
+            .config(&config)
+            .overrides(&o)
+            .prefix(prefix);
+        if let Some(r) = report {
+            b = b.report(r);
+        }
+        let (p, client) = b.spawn_ready("test_source").expect("stack ready");
         let world = World::new(
             10.0,
             vec![

@@ -13,7 +13,7 @@ const STEP: Duration = Duration::from_secs(20);
 /// Drive `ticks` ticks; returns every published trajectory.
 fn drive(
     world: &mut World,
-    client: &vigil_supervisor::client::StackClient,
+    client: &vigil_client::StackClient,
     ticks: usize,
 ) -> Vec<ActiveTrajectory> {
     let mut out = Vec::with_capacity(ticks);

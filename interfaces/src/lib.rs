@@ -10,6 +10,7 @@ pub mod config;
 pub mod enums;
 pub mod ipc;
 pub mod messages;
+pub mod report;
 pub mod testing;
 pub mod time;
 pub mod validate;

@@ -5,10 +5,9 @@
 #![allow(dead_code)]
 
 use std::path::PathBuf;
-use std::time::Duration;
 
+use vigil_client::{StackClient, StackProcess};
 use vigil_interfaces::*;
-use vigil_supervisor::client::{StackClient, StackProcess};
 
 /// Root of the repository.
 pub fn root() -> PathBuf {
@@ -39,13 +38,12 @@ pub fn start(prefix: &str, extra: &[&str]) -> (StackProcess, StackClient) {
         o.push(format!("model.path={m}"));
     }
     let exe = PathBuf::from(env!("CARGO_BIN_EXE_vigil"));
-    let client = StackClient::connect(prefix, "test_source").expect("connect");
-    let mut p = StackProcess::spawn(&exe, &root().join("config/default.toml"), &o, prefix, None)
-        .expect("spawn");
-    client
-        .wait_ready(Duration::from_secs(60), Some(&mut p))
-        .expect("stack ready");
-    (p, client)
+    StackProcess::builder(exe)
+        .config(root().join("config/default.toml"))
+        .overrides(&o)
+        .prefix(prefix)
+        .spawn_ready("test_source")
+        .expect("stack ready")
 }
 
 /// A scripted surrounding vehicle: position and heading as a function of time (s).

@@ -10,9 +10,8 @@
 //! processes; [`run`] is the IPC shell around it, [`children`] the process management.
 
 pub mod children;
-pub mod client;
+
 pub mod fallback;
-pub mod report;
 pub mod run;
 pub mod scheduler;
 pub mod stitch;

@@ -21,8 +21,8 @@ use vigil_interfaces::*;
 use vigil_worker::{Heartbeater, Shutdown};
 
 use crate::children::{ChildEvent, Children, beat_time};
-use crate::report::RunReport;
 use crate::scheduler::{Ego, Scheduler, SchedulerConfig};
+use vigil_interfaces::report::RunReport;
 
 /// How the supervisor starts its workers.
 #[derive(Debug, Clone)]

@@ -8,10 +8,10 @@ use std::time::{Duration, Instant};
 use anyhow::{Context, Result, bail};
 use clap::Args;
 use serde::Serialize;
+use vigil_client::{StackClient, StackProcess, vigil_exe};
 use vigil_interfaces::config::Config;
 use vigil_interfaces::time::now_ns;
 use vigil_interfaces::*;
-use vigil_supervisor::client::{StackClient, StackProcess, vigil_exe};
 
 use crate::hist::{Latency, Percentiles};
 use crate::procstat::{self, ProcStat};
@@ -247,10 +247,11 @@ pub fn bench(
     };
 
     let prefix = format!("bench_{}", std::process::id());
-    let client = StackClient::connect(&prefix, "bench_source")?;
-    let mut stack = StackProcess::spawn(&exe, config_path, overrides, &prefix, None)?;
-    client
-        .wait_ready(Duration::from_secs(60), Some(&mut stack))
+    let (mut stack, client) = StackProcess::builder(&exe)
+        .config(config_path)
+        .overrides(overrides)
+        .prefix(&prefix)
+        .spawn_ready("bench_source")
         .context("starting the stack")?;
     let sup_pid = stack.pid().context("supervisor pid")?;
     eprintln!(
@@ -263,7 +264,7 @@ pub fn bench(
     let mut replan = Stages::default();
     let mut hop = Latency::default();
     let (mut sent, mut answered) = (0u64, 0u64);
-    let mut report = vigil_supervisor::report::RunReport::default();
+    let mut report = vigil_client::RunReport::default();
     let mut rss: Vec<(f64, Vec<(String, u64)>)> = Vec::new();
     let t_safe = Duration::from_secs_f64(cfg.scheduling.t_safe);
     let start = Instant::now();

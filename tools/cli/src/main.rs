@@ -52,8 +52,8 @@ impl ConfigArgs {
     }
 
     /// Where the config came from, for tools that start child stacks with the same config.
-    pub fn source(&self) -> vigil_sim::cli::ConfigSource {
-        vigil_sim::cli::ConfigSource {
+    pub fn source(&self) -> vigil_client::ConfigSource {
+        vigil_client::ConfigSource {
             path: self.config.clone(),
             overrides: self.overrides.clone(),
         }
@@ -91,14 +91,14 @@ enum Command {
         #[command(flatten)]
         cfg: ConfigArgs,
         #[command(flatten)]
-        args: vigil_sim::cli::SimArgs,
+        args: vigil_experiments::cli::SimArgs,
     },
     /// Export training samples from simulated logs as safetensors shards.
     Dataset {
         #[command(flatten)]
         cfg: ConfigArgs,
         #[command(flatten)]
-        args: vigil_sim::cli::DatasetArgs,
+        args: vigil_experiments::cli::DatasetArgs,
     },
     /// Train the network (PyTorch, tools/train).
     Train(ConfigArgs),
@@ -121,7 +121,7 @@ enum Command {
         #[command(flatten)]
         cfg: ConfigArgs,
         #[command(flatten)]
-        args: vigil_sim::ablation::AblationArgs,
+        args: vigil_experiments::ablation::AblationArgs,
     },
     /// Run CommonRoad 2020a scenes closed loop through the stack.
     Commonroad {
@@ -182,11 +182,11 @@ fn dispatch(cmd: Command) -> Result<()> {
         }
         Command::Sim { cfg, args } => {
             let config = cfg.load("sim")?;
-            vigil_sim::cli::sim(&config, &cfg.source(), &args)
+            vigil_experiments::cli::sim(&config, &cfg.source(), &args)
         }
         Command::Dataset { cfg, args } => {
             let config = cfg.load("dataset")?;
-            vigil_sim::cli::dataset(&config, &cfg.source(), &args)
+            vigil_experiments::cli::dataset(&config, &cfg.source(), &args)
         }
         Command::Train(c) => {
             let _cfg = c.load("train")?;
@@ -202,7 +202,7 @@ fn dispatch(cmd: Command) -> Result<()> {
         }
         Command::Ablation { cfg, args } => {
             let config = cfg.load("ablation")?;
-            vigil_sim::ablation::ablation(&config, &cfg.source(), &args)
+            vigil_experiments::ablation::ablation(&config, &cfg.source(), &args)
         }
         Command::Commonroad { cfg, args } => {
             let config = cfg.load("commonroad")?;

@@ -13,10 +13,10 @@ use std::time::Duration;
 use anyhow::{Context, Result, bail};
 use clap::Args;
 use serde::Serialize;
+use vigil_client::{ConfigSource, LOCKSTEP_DEADLINES};
+use vigil_experiments::stack::StackSpec;
 use vigil_interfaces::config::Config;
 use vigil_model::Model;
-use vigil_sim::cli::{ConfigSource, LOCKSTEP_DEADLINES};
-use vigil_sim::vigil::StackSpec;
 
 use crate::closed_loop::{self, FileReport, Options};
 
@@ -191,7 +191,7 @@ pub fn commonroad(cfg: &Config, src: &ConfigSource, args: &CommonroadArgs) -> Re
     let mut outcomes = Vec::with_capacity(args.files.len());
     for (i, file) in args.files.iter().enumerate() {
         let spec = StackSpec {
-            exe: vigil_supervisor::client::vigil_exe(),
+            exe: vigil_client::vigil_exe(),
             config: src.path.clone(),
             overrides: overrides.clone(),
             prefix: format!("{}_cr{}_{i}", cfg.ipc.prefix, std::process::id() % 100_000),

@@ -22,14 +22,14 @@ use std::time::{Duration, Instant};
 
 use serde::Serialize;
 use thiserror::Error;
+use vigil_client::RunReport;
+use vigil_client::{ClientError, StackClient, StackProcess};
+use vigil_experiments::stack::StackSpec;
 use vigil_interfaces::*;
+use vigil_metric::ComfortExtremes;
 use vigil_model::features::{Scratch, build_into};
 use vigil_model::{Decoded, Model, Workspace};
-use vigil_sim::metrics::ComfortExtremes;
 use vigil_sim::tracker::{Tracker, from_trajectory};
-use vigil_sim::vigil::StackSpec;
-use vigil_supervisor::client::{ClientError, StackClient, StackProcess};
-use vigil_supervisor::report::RunReport;
 
 use crate::eval::{self, Contact, Offroad, PredictionError, Progress, Tick};
 use crate::map::{GoalProbe, RouteError};
@@ -184,7 +184,7 @@ pub struct FileReport {
     /// Largest |longitudinal acceleration|, m/s².
     pub max_abs_accel: f64,
     pub min_ttc_s: Option<f64>,
-    /// `min_ttc_s` at least nuPlan's bound (`vigil_sim::metrics::TTC_BOUND`).
+    /// `min_ttc_s` at least nuPlan's bound (`vigil_metric::TTC_BOUND`).
     pub ttc_within_bound: bool,
     pub prediction: PredictionError,
     pub stack_check: StackCheck,
@@ -272,10 +272,11 @@ struct Stack {
 
 impl Stack {
     fn start(spec: &StackSpec) -> Result<Self, ClientError> {
-        let client = StackClient::connect(&spec.prefix, "commonroad")?;
-        let mut process =
-            StackProcess::spawn(&spec.exe, &spec.config, &spec.overrides, &spec.prefix, None)?;
-        client.wait_ready(Duration::from_secs(60), Some(&mut process))?;
+        let (process, client) = StackProcess::builder(&spec.exe)
+            .config(&spec.config)
+            .overrides(&spec.overrides)
+            .prefix(&spec.prefix)
+            .spawn_ready("commonroad")?;
         Ok(Self {
             client,
             process,
@@ -467,7 +468,7 @@ pub fn run(
         max_abs_accel: comfort.max_lon_accel.abs().max(comfort.min_lon_accel.abs()),
         comfort,
         min_ttc_s,
-        ttc_within_bound: min_ttc_s.is_none_or(|t| t >= vigil_sim::metrics::TTC_BOUND),
+        ttc_within_bound: min_ttc_s.is_none_or(|t| t >= vigil_metric::TTC_BOUND),
         prediction,
         stack_check: check,
         stack: report,

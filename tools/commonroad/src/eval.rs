@@ -11,11 +11,11 @@
 use glam::Vec2;
 use serde::Serialize;
 use vigil_interfaces::{AgentKind, HISTORY, HORIZON, MODES, ModelInput};
+use vigil_metric::{ComfortExtremes, STOPPED_SPEED};
 use vigil_model::Decoded;
 use vigil_safety::Footprint;
 use vigil_safety::ttc::{Track, constant_velocity, first_conflict};
 use vigil_sim::geom::{Polyline, V2};
-use vigil_sim::metrics::{ComfortExtremes, STOPPED_SPEED};
 
 use crate::geom::point_polyline_distance;
 use crate::map::{Map, Route};
@@ -25,7 +25,7 @@ use crate::scene::{EgoState, ObstacleState, RecordedFuture};
 /// The tick, seconds, in `f64` (the wire's `DT` is `f32`, and 0.1f32 is not 0.1).
 pub const DT_S: f64 = vigil_interfaces::DT_NS as f64 / 1e9;
 /// Steps of the constant-velocity projection of [`min_ttc`] (3 s at 0.1 s). nuPlan scores
-/// TTC within 1 s only (pass if ≥ `vigil_sim::metrics::TTC_BOUND`); a longer window also
+/// TTC within 1 s only (pass if ≥ `vigil_metric::TTC_BOUND`); a longer window also
 /// shows the near misses that never come within 1 s, and the pass/fail bound reads the same
 /// off the minimum either way.
 pub const TTC_STEPS: usize = 30;
@@ -165,13 +165,13 @@ pub struct Offroad {
     pub max_m: f64,
     /// Ticks with a corner more than the margin outside.
     pub ticks: usize,
-    /// `max_m` above the simulator's tolerance `vigil_sim::metrics::DRIVABLE_MARGIN`.
+    /// `max_m` above the simulator's tolerance `vigil_metric::DRIVABLE_MARGIN`.
     pub offroad: bool,
 }
 
 /// The ego's footprint corners against the lanelet union, every tick.
 pub fn offroad(map: &Map, ticks: &[Tick], shape: &EgoShape) -> Offroad {
-    let margin = vigil_sim::metrics::DRIVABLE_MARGIN;
+    let margin = vigil_metric::DRIVABLE_MARGIN;
     let mut max_m: f64 = 0.0;
     let mut n = 0;
     for t in ticks {
@@ -364,7 +364,7 @@ pub fn comfort(ticks: &[Tick]) -> (bool, ComfortExtremes) {
         .iter()
         .map(|t| crate::closed_loop::to_sim(&t.ego))
         .collect();
-    vigil_sim::metrics::comfort(&states)
+    vigil_metric::comfort(&states)
 }
 
 /// Error of one SV's predicted modes against its recorded future.

@@ -51,7 +51,6 @@
 
 use std::collections::BTreeMap;
 use std::path::PathBuf;
-use std::process::{Child, Command, Stdio};
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::{Duration, Instant};
 
@@ -59,18 +58,18 @@ use anyhow::{Context, Result, bail};
 use glam::Vec2;
 use indicatif::{ProgressBar, ProgressStyle};
 use serde::Serialize;
+use vigil_client::ConfigSource;
+use vigil_client::RunReport;
+use vigil_client::{StackClient, StackProcess};
+use vigil_experiments::report::{Report, ScenarioReport};
 use vigil_interfaces::config::Config;
 use vigil_interfaces::time::now_ns;
 use vigil_interfaces::*;
 use vigil_safety::kinematics::sample_at;
-use vigil_sim::cli::ConfigSource;
 use vigil_sim::planner::{PlanOutput, Planner, WorldView};
-use vigil_sim::report::{Report, ScenarioReport};
 use vigil_sim::scenario::ScenarioType;
 use vigil_sim::suite::Suite;
 use vigil_sim::world::{AgentMode, RunOptions};
-use vigil_supervisor::client::{ClientError, StackClient};
-use vigil_supervisor::report::RunReport;
 
 use crate::inject::{FaultType, Injector, corrupt_scene, signal};
 use crate::safety::{Checker, Unsafe};
@@ -342,9 +341,7 @@ struct Spec {
 
 /// A `vigil run` of the campaign, with the campaign's connections to it.
 struct Stack {
-    child: Option<Child>,
-    prefix: String,
-    report: PathBuf,
+    process: StackProcess,
     client: StackClient,
     inj: Injector,
 }
@@ -359,108 +356,44 @@ struct StackEnd {
 
 impl Stack {
     fn start(spec: &Spec, prefix: String) -> Result<Self> {
-        let client = StackClient::connect(&prefix, "campaign")
-            .context("connecting to the stack's services")?;
         let inj = Injector::connect(&prefix)?;
         let log = spec.logs.join(format!("{prefix}.log"));
-        let report = spec.logs.join(format!("{prefix}.json"));
         let err =
             std::fs::File::create(&log).with_context(|| format!("creating {}", log.display()))?;
-        let mut cmd = Command::new(&spec.exe);
-        cmd.arg("run").arg("--config").arg(&spec.config);
-        for o in &spec.overrides {
-            cmd.arg("--set").arg(o);
-        }
-        cmd.arg("--set")
-            .arg(format!("ipc.prefix={prefix}"))
-            .arg("--report")
-            .arg(&report);
-        cmd.env_remove(vigil_interfaces::ipc::PREFIX_ENV)
-            .stdin(Stdio::null())
-            .stdout(Stdio::null())
-            .stderr(err);
-        let mut child = cmd.spawn().context("starting `vigil run`")?;
-        let until = Instant::now() + Duration::from_secs(60);
-        loop {
-            if let Some(s) = child.try_wait()? {
-                bail!(
-                    "the stack under prefix {prefix} exited on start-up ({s}); see {}",
+        let (process, client) = StackProcess::builder(&spec.exe)
+            .config(&spec.config)
+            .overrides(&spec.overrides)
+            .prefix(&prefix)
+            .report(spec.logs.join(format!("{prefix}.json")))
+            .stderr(err)
+            .spawn_ready("campaign")
+            .with_context(|| {
+                format!(
+                    "starting the stack under prefix {prefix}; see {}",
                     log.display()
-                );
-            }
-            match client.wait_ready(Duration::from_millis(200), None) {
-                Ok(()) => break,
-                Err(ClientError::NotReady { .. }) if Instant::now() < until => {}
-                Err(e) => {
-                    let _ = child.kill();
-                    let _ = child.wait();
-                    return Err(e).with_context(|| {
-                        format!(
-                            "waiting for the stack under prefix {prefix}; see {}",
-                            log.display()
-                        )
-                    });
-                }
-            }
-        }
+                )
+            })?;
         Ok(Self {
-            child: Some(child),
-            prefix,
-            report,
+            process,
             client,
             inj,
         })
     }
 
     fn alive(&mut self) -> bool {
-        self.child
-            .as_mut()
-            .is_some_and(|c| matches!(c.try_wait(), Ok(None)))
+        self.process.exited().is_none()
     }
 
     /// SIGINT, wait (SIGKILL after 10 s), read the supervisor's report.
     fn stop(mut self) -> StackEnd {
         let mut end = StackEnd::default();
-        if let Some(mut c) = self.child.take() {
-            let status = match c.try_wait() {
-                Ok(Some(s)) => {
-                    end.crashed = true;
-                    Some(s)
-                }
-                _ => {
-                    // SAFETY: signalling our own child.
-                    unsafe { libc::kill(c.id() as i32, libc::SIGINT) };
-                    let until = Instant::now() + Duration::from_secs(10);
-                    loop {
-                        match c.try_wait() {
-                            Ok(Some(s)) => break Some(s),
-                            Ok(None) if Instant::now() < until => {
-                                std::thread::sleep(Duration::from_millis(10))
-                            }
-                            _ => {
-                                let _ = c.kill();
-                                break c.wait().ok();
-                            }
-                        }
-                    }
-                }
-            };
-            if !status.is_some_and(|s| s.success()) {
-                end.crashed = true;
-            }
-        }
-        if let Ok(text) = std::fs::read_to_string(&self.report)
-            && let Ok(v) = serde_json::from_str::<serde_json::Value>(&text)
-        {
-            if let Some(m) = v.get("restarts").and_then(|m| m.as_object()) {
-                for (k, n) in m {
-                    *end.restarts.entry(k.clone()).or_default() += n.as_u64().unwrap_or(0);
-                }
-            }
-            if let Some(g) = v.get("workers_given_up").and_then(|g| g.as_array()) {
-                end.given_up
-                    .extend(g.iter().filter_map(|x| x.as_str().map(String::from)));
-            }
+        // A stack that already exited on its own crashed; one that does not exit cleanly too.
+        let crashed_before = self.process.exited().is_some();
+        let status = self.process.stop(Duration::from_secs(10));
+        end.crashed = crashed_before || !status.is_some_and(|s| s.success());
+        if let Some(r) = self.process.read_report() {
+            end.restarts = r.restarts;
+            end.given_up = r.workers_given_up;
         }
         end
     }
@@ -790,7 +723,7 @@ impl FaultPlanner<'_, '_> {
                     None => {
                         if !stack.alive() {
                             tracing::error!(
-                                prefix = stack.prefix,
+                                prefix = stack.process.prefix(),
                                 "the supervisor died; starting a new stack"
                             );
                             self.job.end_stack();
@@ -1133,7 +1066,7 @@ fn run_all(
             );
             let outcomes = p.finish();
             let rec = rec?;
-            let m = vigil_sim::metrics::evaluate_run(&scn, &log, &rec);
+            let m = vigil_sim::world::evaluate_run(&scn, &log, &rec);
             pb.inc(1);
             pb.set_message(format!(
                 "{run}: faults {}/{}",
@@ -1357,7 +1290,7 @@ pub fn run(cfg: &Config, src: &ConfigSource, args: &crate::cli::CampaignArgs) ->
     };
     std::fs::create_dir_all(&logs).with_context(|| format!("creating {}", logs.display()))?;
     let spec = Spec {
-        exe: vigil_supervisor::client::vigil_exe(),
+        exe: vigil_client::vigil_exe(),
         config: src.path.clone(),
         overrides: overrides.clone(),
         prefix: format!("{}_fc{}", cfg.ipc.prefix, std::process::id() % 100_000),

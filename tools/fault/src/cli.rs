@@ -123,7 +123,7 @@ fn scene_kind(name: &str) -> Result<FaultType> {
 }
 
 /// Run `vigil fault`.
-pub fn fault(cfg: &Config, src: &vigil_sim::cli::ConfigSource, args: &FaultArgs) -> Result<()> {
+pub fn fault(cfg: &Config, src: &vigil_client::ConfigSource, args: &FaultArgs) -> Result<()> {
     if let Action::Campaign(c) = &args.action {
         return crate::campaign::run(cfg, src, c);
     }

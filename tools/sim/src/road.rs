@@ -216,6 +216,23 @@ impl RoadNetwork {
     }
 }
 
+/// What the metrics need of the map: the drivable area and the lane under the ego.
+impl vigil_metric::Road for RoadNetwork {
+    fn offroad_distance(&self, p: V2) -> f64 {
+        RoadNetwork::offroad_distance(self, p)
+    }
+    fn lane_at(&self, p: V2, yaw: f64) -> Option<vigil_metric::LaneAt> {
+        let loc = self.locate(p, yaw)?;
+        let l = self.lane(loc.lane);
+        Some(vigil_metric::LaneAt {
+            lat: loc.lat,
+            half_width: l.half_width,
+            heading: l.path.heading_at(loc.s),
+            speed_limit: (l.kind != LaneKind::Crosswalk).then_some(l.speed_limit),
+        })
+    }
+}
+
 /// Builds a [`RoadNetwork`] lane by lane; `finish` derives samples, crossings and conflicts.
 #[derive(Debug, Default)]
 pub struct NetBuilder {

@@ -19,7 +19,7 @@ use crate::road::{RoadNetwork, TrafficLight};
 /// history with real motion.
 pub const WARMUP_TICKS: usize = 20;
 /// The simulation step, seconds.
-pub const DT: f64 = 0.1;
+pub const DT: f64 = vigil_metric::DT;
 
 macro_rules! scenario_types {
     ($($var:ident => $name:expr),+ $(,)?) => {

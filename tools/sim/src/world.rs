@@ -223,3 +223,16 @@ pub fn run(
     }
     Ok(rec)
 }
+
+/// The metrics of a closed-loop run `rec` of `scn`, against the expert's drive in `log`.
+pub fn evaluate_run(scn: &Scenario, log: &Log, rec: &RunRecord) -> vigil_metric::ScenarioMetrics {
+    let obstacles: Vec<crate::geom::Obb> = scn.obstacles.iter().map(|o| o.bbox).collect();
+    vigil_metric::evaluate(&vigil_metric::MetricInput {
+        road: &scn.net,
+        shape: scn.ego_shape(),
+        ego: &rec.ego,
+        frames: &rec.frames,
+        obstacles: &obstacles,
+        expert: &log.ego[crate::scenario::WARMUP_TICKS..],
+    })
+}

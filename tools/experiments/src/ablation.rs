@@ -24,9 +24,9 @@ use vigil_interfaces::config::Config;
 
 use crate::cli::{ConfigSource, LOCKSTEP_DEADLINES, PlannerChoice, progress, run_suite, select};
 use crate::report::Report;
-use crate::scenario::ScenarioType;
-use crate::suite::Suite;
-use crate::world::AgentMode;
+use vigil_sim::scenario::ScenarioType;
+use vigil_sim::suite::Suite;
+use vigil_sim::world::AgentMode;
 
 /// Arguments of `vigil ablation`.
 #[derive(Debug, Args)]

@@ -6,11 +6,11 @@ use std::path::Path;
 
 use plotters::prelude::*;
 
-use crate::geom::{V2, left};
-use crate::log::Log;
-use crate::metrics::ScenarioMetrics;
-use crate::scenario::{Scenario, WARMUP_TICKS};
-use crate::world::RunRecord;
+use vigil_metric::ScenarioMetrics;
+use vigil_sim::geom::{V2, left};
+use vigil_sim::log::Log;
+use vigil_sim::scenario::{Scenario, WARMUP_TICKS};
+use vigil_sim::world::RunRecord;
 
 /// A plot could not be drawn or written.
 #[derive(Debug, thiserror::Error)]
@@ -235,7 +235,7 @@ pub fn draw(
         let traj: Vec<(f64, f64)> = rec
             .frames
             .iter()
-            .filter_map(|f| crate::log::find(f, id))
+            .filter_map(|f| vigil_sim::log::find(f, id))
             .map(|a| (a.x, a.y))
             .collect();
         if traj.len() > 1 {

@@ -7,13 +7,11 @@ use std::path::PathBuf;
 use std::time::Duration;
 
 use anyhow::{Context, Result};
+use vigil_client::{RunReport, StackClient, StackProcess};
 use vigil_interfaces::{Header, MAX_SV, PlanReason, SceneInput, events};
-use vigil_supervisor::client::{StackClient, StackProcess};
-use vigil_supervisor::report::RunReport;
-
-use crate::log::Log;
-use crate::planner::{PlanOutput, Planner, WorldView};
-use crate::scenario::Scenario;
+use vigil_sim::log::Log;
+use vigil_sim::planner::{PlanOutput, Planner, WorldView};
+use vigil_sim::scenario::Scenario;
 
 /// How to start the stack.
 #[derive(Debug, Clone)]
@@ -44,14 +42,12 @@ pub struct VigilPlanner {
 impl VigilPlanner {
     /// Start the stack and wait until it is ready.
     pub fn start(spec: &StackSpec) -> Result<Self> {
-        let client = StackClient::connect(&spec.prefix, "sim")
-            .context("connecting to the stack's services")?;
-        let mut stack =
-            StackProcess::spawn(&spec.exe, &spec.config, &spec.overrides, &spec.prefix, None)
-                .context("starting `vigil run`")?;
-        client
-            .wait_ready(Duration::from_secs(60), Some(&mut stack))
-            .with_context(|| format!("waiting for the stack under prefix {}", spec.prefix))?;
+        let (stack, client) = StackProcess::builder(&spec.exe)
+            .config(&spec.config)
+            .overrides(&spec.overrides)
+            .prefix(&spec.prefix)
+            .spawn_ready("sim")
+            .with_context(|| format!("starting the stack under prefix {}", spec.prefix))?;
         Ok(Self {
             client,
             stack,

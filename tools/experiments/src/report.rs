@@ -5,8 +5,8 @@ use std::fmt;
 
 use serde::Serialize;
 
-use crate::metrics::ScenarioMetrics;
-use crate::scenario::ScenarioType;
+use vigil_metric::ScenarioMetrics;
+use vigil_sim::scenario::ScenarioType;
 
 /// One scenario's entry in the report.
 #[derive(Debug, Clone, Serialize)]

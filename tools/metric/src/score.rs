@@ -11,12 +11,11 @@
 //! departs.
 
 use serde::Serialize;
-use vigil_interfaces::{AgentKind, LaneKind};
+use vigil_interfaces::AgentKind;
 
 use crate::agent::{AgentState, EgoShape, EgoState};
 use crate::geom::{Obb, Polyline, V2, dir, wrap};
-use crate::road::RoadNetwork;
-use crate::scenario::{DT, ObstacleInit};
+use crate::{DT, Road};
 
 /// Speed below which the ego (or another agent) counts as stopped, m/s (nuPlan's 5e-2).
 pub const STOPPED_SPEED: f64 = 0.05;
@@ -113,13 +112,14 @@ pub struct ScenarioMetrics {
 
 /// Inputs of the metrics of one run.
 pub struct MetricInput<'a> {
-    pub net: &'a RoadNetwork,
+    pub road: &'a dyn Road,
     pub shape: EgoShape,
     /// Driven ego states, ticks `0..=T`.
     pub ego: &'a [EgoState],
     /// Agents at each tick.
     pub frames: &'a [Vec<AgentState>],
-    pub obstacles: &'a [ObstacleInit],
+    /// Footprints of the static obstacles.
+    pub obstacles: &'a [Obb],
     /// The expert's logged ego states over the same ticks.
     pub expert: &'a [EgoState],
 }
@@ -250,10 +250,10 @@ pub fn comfort(ego: &[EgoState]) -> (bool, ComfortExtremes) {
 }
 
 /// Whether the ego straddles lanes or is off the lanes: a lateral collision is then its fault.
-fn ego_in_multiple_lanes_or_offroad(net: &RoadNetwork, ego: &EgoState, shape: &EgoShape) -> bool {
-    match net.locate(ego.pos(), ego.yaw) {
+fn ego_in_multiple_lanes_or_offroad(road: &dyn Road, ego: &EgoState, shape: &EgoShape) -> bool {
+    match road.lane_at(ego.pos(), ego.yaw) {
         None => true,
-        Some(loc) => loc.lat.abs() + 0.5 * shape.width > net.lane(loc.lane).half_width + 0.1,
+        Some(l) => l.lat.abs() + 0.5 * shape.width > l.half_width + 0.1,
     }
 }
 
@@ -264,7 +264,7 @@ fn classify(
     other: &Obb,
     other_v: f64,
     is_static: bool,
-    net: &RoadNetwork,
+    road: &dyn Road,
 ) -> (CollisionType, bool) {
     let eb = shape.bbox(ego);
     if ego.v < STOPPED_SPEED {
@@ -283,7 +283,7 @@ fn classify(
     }
     (
         CollisionType::ActiveLateral,
-        ego_in_multiple_lanes_or_offroad(net, ego, shape),
+        ego_in_multiple_lanes_or_offroad(road, ego, shape),
     )
 }
 
@@ -301,7 +301,7 @@ pub fn collisions(inp: &MetricInput<'_>) -> Vec<Collision> {
             }
             let key = a.id.to_string();
             if !touching.contains(&key) {
-                let (ct, fault) = classify(ego, &inp.shape, &ab, a.v, false, inp.net);
+                let (ct, fault) = classify(ego, &inp.shape, &ab, a.v, false, inp.road);
                 out.push(Collision {
                     tick: k,
                     with: key.clone(),
@@ -313,12 +313,12 @@ pub fn collisions(inp: &MetricInput<'_>) -> Vec<Collision> {
             now.push(key);
         }
         for (j, o) in inp.obstacles.iter().enumerate() {
-            if !eb.overlaps(&o.bbox) {
+            if !eb.overlaps(o) {
                 continue;
             }
             let key = format!("obstacle:{j}");
             if !touching.contains(&key) {
-                let (ct, fault) = classify(ego, &inp.shape, &o.bbox, 0.0, true, inp.net);
+                let (ct, fault) = classify(ego, &inp.shape, o, 0.0, true, inp.road);
                 out.push(Collision {
                     tick: k,
                     with: key.clone(),
@@ -358,7 +358,7 @@ pub fn max_offroad(inp: &MetricInput<'_>) -> f64 {
                 .bbox(e)
                 .corners()
                 .iter()
-                .map(|c| inp.net.offroad_distance(*c))
+                .map(|c| inp.road.offroad_distance(*c))
                 .fold(0.0, f64::max)
         })
         .fold(0.0, f64::max)
@@ -369,9 +369,8 @@ pub fn max_wrong_way(inp: &MetricInput<'_>) -> f64 {
     let mut deltas = vec![0.0; inp.ego.len()];
     for k in 1..inp.ego.len() {
         let (a, b) = (inp.ego[k - 1].pos(), inp.ego[k].pos());
-        if let Some(loc) = inp.net.locate(b, inp.ego[k].yaw) {
-            let h = inp.net.lane(loc.lane).path.heading_at(loc.s);
-            deltas[k] = (b - a).dot(dir(h));
+        if let Some(l) = inp.road.lane_at(b, inp.ego[k].yaw) {
+            deltas[k] = (b - a).dot(dir(l.heading));
         }
     }
     let win = (1.0 / DT).round() as usize;
@@ -430,7 +429,7 @@ pub fn min_ttc(inp: &MetricInput<'_>) -> Option<f64> {
         let ev = dir(ego.yaw) * ego.v;
         let reach = ego.v * TTC_HORIZON + 10.0;
         let mut objs: Vec<(Obb, V2)> = inp.frames[k].iter().map(|a| (a.bbox(), a.vel())).collect();
-        objs.extend(inp.obstacles.iter().map(|o| (o.bbox, V2::ZERO)));
+        objs.extend(inp.obstacles.iter().map(|o| (*o, V2::ZERO)));
         for (ob, ov) in objs {
             let rel = ob.c - eb.c;
             if rel.length() > reach + ov.length() * TTC_HORIZON + 10.0 {
@@ -470,33 +469,14 @@ pub fn min_ttc(inp: &MetricInput<'_>) -> Option<f64> {
 pub fn mean_overspeed(inp: &MetricInput<'_>) -> f64 {
     let mut sum = 0.0;
     for e in inp.ego {
-        if let Some(loc) = inp.net.locate(e.pos(), e.yaw) {
-            let l = inp.net.lane(loc.lane);
-            if l.kind != LaneKind::Crosswalk {
-                sum += (e.v - l.speed_limit).max(0.0);
-            }
+        if let Some(limit) = inp.road.lane_at(e.pos(), e.yaw).and_then(|l| l.speed_limit) {
+            sum += (e.v - limit).max(0.0);
         }
     }
     sum / inp.ego.len().max(1) as f64
 }
 
 /// Compute every metric and the score of one run.
-/// The metrics of a closed-loop run `rec` of `scn`, against the expert's drive in `log`.
-pub fn evaluate_run(
-    scn: &crate::scenario::Scenario,
-    log: &crate::log::Log,
-    rec: &crate::world::RunRecord,
-) -> ScenarioMetrics {
-    evaluate(&MetricInput {
-        net: &scn.net,
-        shape: scn.ego_shape(),
-        ego: &rec.ego,
-        frames: &rec.frames,
-        obstacles: &scn.obstacles,
-        expert: &log.ego[crate::scenario::WARMUP_TICKS..],
-    })
-}
-
 pub fn evaluate(inp: &MetricInput<'_>) -> ScenarioMetrics {
     let coll = collisions(inp);
     let no_collision = collision_score(&coll);
@@ -566,7 +546,7 @@ pub fn is_vru(k: AgentKind) -> bool {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::road::NetBuilder;
+    use crate::LaneAt;
 
     const SHAPE: EgoShape = EgoShape {
         length: 4.8,
@@ -574,22 +554,34 @@ mod tests {
         wheelbase: 2.9,
     };
 
-    /// A straight 300 m lane along +x (limit 15 m/s) and an oncoming one at y = 3.5.
-    fn net() -> RoadNetwork {
-        let mut b = NetBuilder::new();
-        b.lane(
-            LaneKind::Lane,
-            Polyline::new(vec![V2::new(-50.0, 0.0), V2::new(250.0, 0.0)]),
-            1.75,
-            15.0,
-        );
-        b.lane(
-            LaneKind::Lane,
-            Polyline::new(vec![V2::new(250.0, 3.5), V2::new(-50.0, 3.5)]),
-            1.75,
-            15.0,
-        );
-        b.finish()
+    /// A straight 300 m lane along +x (x in −50…250, |y| ≤ 1.75, limit 15 m/s) and an oncoming
+    /// one at y = 3.5: the road of the tests, written out here independently of any simulator.
+    struct TwoLanes;
+
+    impl Road for TwoLanes {
+        fn offroad_distance(&self, p: V2) -> f64 {
+            let dx = (-50.0 - p.x).max(p.x - 250.0).max(0.0);
+            let dy = (-1.75 - p.y).max(p.y - 5.25).max(0.0);
+            dx.hypot(dy)
+        }
+        fn lane_at(&self, p: V2, yaw: f64) -> Option<LaneAt> {
+            if !(-50.0..=250.0).contains(&p.x) {
+                return None;
+            }
+            // Lanes containing p (0.1 m tolerance), the one whose direction is closest to yaw.
+            let lanes = [(0.0, 0.0), (3.5, std::f64::consts::PI)];
+            lanes
+                .iter()
+                .filter(|(c, _)| (p.y - c).abs() <= 1.85)
+                .map(|&(c, h)| (wrap(h - yaw).abs() + 0.05 * (p.y - c).abs(), c, h))
+                .min_by(|a, b| a.0.total_cmp(&b.0))
+                .map(|(_, c, h)| LaneAt {
+                    lat: if h == 0.0 { p.y - c } else { c - p.y },
+                    half_width: 1.75,
+                    heading: h,
+                    speed_limit: Some(15.0),
+                })
+        }
     }
 
     /// Constant-acceleration drive along +x at lateral offset `y`.
@@ -626,9 +618,8 @@ mod tests {
     }
 
     fn eval(ego: &[EgoState], frames: &[Vec<AgentState>], expert: &[EgoState]) -> ScenarioMetrics {
-        let n = net();
         evaluate(&MetricInput {
-            net: &n,
+            road: &TwoLanes,
             shape: SHAPE,
             ego,
             frames,
@@ -677,15 +668,11 @@ mod tests {
 
     #[test]
     fn static_object_collision_halves() {
-        let n = net();
         let ego = drive(0.0, 0.0, 8.0, |_| 0.0, 151);
-        let obstacles = [ObstacleInit {
-            bbox: Obb::new(V2::new(60.0, 0.0), 0.0, 4.5, 1.8),
-            kind: vigil_interfaces::ObstacleKind::Parked,
-        }];
+        let obstacles = [Obb::new(V2::new(60.0, 0.0), 0.0, 4.5, 1.8)];
         let frames = vec![vec![]; 151];
         let m = evaluate(&MetricInput {
-            net: &n,
+            road: &TwoLanes,
             shape: SHAPE,
             ego: &ego,
             frames: &frames,

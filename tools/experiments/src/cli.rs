@@ -6,31 +6,14 @@ use std::time::Instant;
 use anyhow::{Context, Result, bail};
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
+pub use vigil_client::{ConfigSource, LOCKSTEP_DEADLINES};
 use vigil_interfaces::config::Config;
+use vigil_sim::planner::{self, Planner};
+use vigil_sim::scenario::ScenarioType;
+use vigil_sim::suite::Suite;
+use vigil_sim::world::{AgentMode, RunOptions};
 
-use crate::planner::{self, Planner};
 use crate::report::{Report, ScenarioReport};
-use crate::scenario::ScenarioType;
-use crate::suite::Suite;
-use crate::world::{AgentMode, RunOptions};
-
-/// Where a run's configuration came from, so a tool can hand the same config to child
-/// processes (`vigil run` under `--planner vigil`).
-#[derive(Debug, Clone)]
-pub struct ConfigSource {
-    pub path: PathBuf,
-    pub overrides: Vec<String>,
-}
-
-impl ConfigSource {
-    /// `config/suites` beside the config file.
-    pub fn suites_dir(&self) -> PathBuf {
-        self.path
-            .parent()
-            .map_or_else(|| PathBuf::from("."), Path::to_path_buf)
-            .join("suites")
-    }
-}
 
 /// `vigil sim` options.
 #[derive(Args, Debug, Clone)]
@@ -150,7 +133,7 @@ pub enum PlannerChoice {
     /// An in-process baseline by name (`log`, `expert`, `cv`).
     InProcess(String),
     /// The real stack; job `j` runs its own stack under `prefix` + `j`.
-    Vigil(crate::vigil::StackSpec),
+    Vigil(crate::stack::StackSpec),
 }
 
 impl PlannerChoice {
@@ -164,8 +147,8 @@ impl PlannerChoice {
         if name == "vigil" {
             let mut o = src.overrides.clone();
             o.extend(overrides.iter().cloned());
-            return Ok(PlannerChoice::Vigil(crate::vigil::StackSpec {
-                exe: vigil_supervisor::client::vigil_exe(),
+            return Ok(PlannerChoice::Vigil(crate::stack::StackSpec {
+                exe: vigil_client::vigil_exe(),
                 config: src.path.clone(),
                 overrides: o,
                 prefix: format!("{}_sim{}", cfg.ipc.prefix, std::process::id() % 100_000),
@@ -191,7 +174,7 @@ impl PlannerChoice {
             PlannerChoice::Vigil(spec) => {
                 let mut spec = spec.clone();
                 spec.prefix = format!("{}_{job}", spec.prefix);
-                Ok(Box::new(crate::vigil::VigilPlanner::start(&spec)?))
+                Ok(Box::new(crate::stack::VigilPlanner::start(&spec)?))
             }
         }
     }
@@ -233,7 +216,7 @@ pub fn run_suite_html(
             .with_context(|| format!("creating the plot directory {}", dir.display()))?;
     }
     let job = std::sync::atomic::AtomicUsize::new(0);
-    let (results, counters) = crate::par::map_fold(
+    let (results, counters) = vigil_sim::par::map_fold(
         selected.len(),
         jobs,
         || {
@@ -271,7 +254,7 @@ pub fn run_suite_html(
 
 /// Run `f`, turning a panic into an error that names the scenario (a bug in one scenario must
 /// not take a whole suite or export down without saying which).
-fn guarded<R>(e: &crate::suite::Entry, f: impl FnOnce() -> Result<R>) -> Result<R> {
+fn guarded<R>(e: &vigil_sim::suite::Entry, f: impl FnOnce() -> Result<R>) -> Result<R> {
     match std::panic::catch_unwind(std::panic::AssertUnwindSafe(f)) {
         Ok(r) => r,
         Err(p) => {
@@ -294,8 +277,8 @@ fn guarded<R>(e: &crate::suite::Entry, f: impl FnOnce() -> Result<R>) -> Result<
 fn html_frames(
     dir: &Path,
     idx: usize,
-    scn: &crate::scenario::Scenario,
-    rec: &crate::world::RunRecord,
+    scn: &vigil_sim::scenario::Scenario,
+    rec: &vigil_sim::world::RunRecord,
 ) -> Result<crate::html::Timeline> {
     use vigil_interfaces::events;
     let frames_dir = dir.join("frames");
@@ -341,16 +324,16 @@ fn run_one(
     pb: Option<&ProgressBar>,
 ) -> Result<ScenarioReport> {
     let scn = suite.scenario(idx)?;
-    let log = crate::log::generate(&scn);
+    let log = vigil_sim::log::generate(&scn);
     let mut seq = (idx * suite.ticks) as u64;
-    let rec = crate::world::run(
+    let rec = vigil_sim::world::run(
         &scn,
         &log,
         p.as_mut(),
         RunOptions { mode, validate },
         &mut seq,
     )?;
-    let m = crate::metrics::evaluate_run(&scn, &log, &rec);
+    let m = vigil_sim::world::evaluate_run(&scn, &log, &rec);
     if let Some(dir) = plots {
         let file = dir.join(format!(
             "{:04}_{}_{:03}.png",
@@ -381,14 +364,6 @@ fn run_one(
         timeline,
     })
 }
-
-/// Deadlines of a lockstep run under `--planner vigil` (see `SimArgs::keep_deadlines`).
-pub const LOCKSTEP_DEADLINES: &[&str] = &[
-    "deadline.snapshot_ms=2000",
-    "deadline.verdict_ms=2000",
-    "deadline.plan_ms=2000",
-    "watchdog.heartbeat_timeout_ms=5000",
-];
 
 /// Run `vigil sim`.
 pub fn sim(cfg: &Config, src: &ConfigSource, args: &SimArgs) -> Result<()> {
@@ -502,7 +477,7 @@ pub fn export(suite: &Suite, args: &DatasetArgs) -> Result<(usize, usize, usize)
         .map(|k| (k % types.len()) * per_type + k / types.len())
         .collect();
     let target = args.samples.unwrap_or(usize::MAX);
-    let windows_per = crate::dataset::windows_count(suite.ticks, args.stride);
+    let windows_per = vigil_sim::dataset::windows_count(suite.ticks, args.stride);
     let pb = progress((order.len() * windows_per).min(target) as u64, "samples");
     let mut writer = vigil_model::dataset::ShardWriter::new(&args.out, args.shard_size)
         .with_context(|| format!("creating {}", args.out.display()))?;
@@ -511,15 +486,15 @@ pub fn export(suite: &Suite, args: &DatasetArgs) -> Result<(usize, usize, usize)
     let mut skipped = 0usize;
     let batch = args.jobs * 4;
     'outer: for chunk in order.chunks(batch) {
-        let results = crate::par::map(
+        let results = vigil_sim::par::map(
             chunk.len(),
             args.jobs,
             || (),
-            |_, k| -> Result<Vec<crate::dataset::Sample>> {
+            |_, k| -> Result<Vec<vigil_sim::dataset::Sample>> {
                 guarded(&suite.entries[chunk[k]], || {
                     let scn = suite.scenario(chunk[k])?;
-                    let log = crate::log::generate(&scn);
-                    Ok(crate::dataset::samples(&scn, &log, args.stride))
+                    let log = vigil_sim::log::generate(&scn);
+                    Ok(vigil_sim::dataset::samples(&scn, &log, args.stride))
                 })
             },
         );
@@ -550,7 +525,10 @@ pub fn export(suite: &Suite, args: &DatasetArgs) -> Result<(usize, usize, usize)
     if skipped > 0 {
         tracing::warn!("{skipped} scenarios skipped (see the warnings above)");
     }
-    std::fs::write(args.out.join("README.md"), crate::dataset::FORMAT_README)
-        .with_context(|| format!("writing {}/README.md", args.out.display()))?;
+    std::fs::write(
+        args.out.join("README.md"),
+        vigil_sim::dataset::FORMAT_README,
+    )
+    .with_context(|| format!("writing {}/README.md", args.out.display()))?;
     Ok((n, shards, used))
 }

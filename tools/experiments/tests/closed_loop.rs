@@ -4,8 +4,8 @@
 
 use std::path::{Path, PathBuf};
 
+use vigil_experiments::cli::{DatasetArgs, PlannerChoice, run_suite};
 use vigil_interfaces::*;
-use vigil_sim::cli::{DatasetArgs, PlannerChoice, run_suite};
 use vigil_sim::suite::Suite;
 use vigil_sim::world::AgentMode;
 
@@ -224,7 +224,7 @@ fn dataset_shards_read_back_consistent_with_the_logs() {
         shard_size: 20,
         jobs: 2,
     };
-    let (n, shards, used) = vigil_sim::cli::export(&suite, &args).unwrap();
+    let (n, shards, used) = vigil_experiments::cli::export(&suite, &args).unwrap();
     assert_eq!(n, 50);
     assert_eq!(shards, 3);
     assert!(used <= 3);

@@ -1,10 +1,7 @@
-//! The scene-source side of a stack: start `vigil run` as a child process under its own
-//! prefix, wait until it is ready, drive it in lockstep (publish a `SceneInput`, receive the
-//! `ActiveTrajectory` of the same tick), stop it with SIGINT. Used by `vigil sim --planner
-//! vigil`, the benchmark, the fault tools and the multi-process tests.
+//! The scene-source side of a running stack: connect to its services under its prefix, wait
+//! until it is ready, and drive it in lockstep (publish a `SceneInput`, receive the
+//! `ActiveTrajectory` of the same tick).
 
-use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
 use thiserror::Error;
@@ -24,84 +21,10 @@ pub enum ClientError {
     NotReady { prefix: String, waited: Duration },
     #[error("the stack exited: {0}")]
     Exited(String),
+    #[error("a stack needs an IPC prefix (StackBuilder::prefix)")]
+    NoPrefix,
     #[error("no ActiveTrajectory for tick {tick} within {timeout:?}")]
     NoAnswer { tick: u64, timeout: Duration },
-}
-
-/// A `vigil run` child process.
-pub struct StackProcess {
-    child: Option<Child>,
-    prefix: String,
-}
-
-impl StackProcess {
-    /// Start `exe run --config config --set k=v… --set ipc.prefix=prefix`.
-    pub fn spawn(
-        exe: &Path,
-        config: &Path,
-        overrides: &[String],
-        prefix: &str,
-        report: Option<&Path>,
-    ) -> Result<Self, ClientError> {
-        let mut cmd = Command::new(exe);
-        cmd.arg("run").arg("--config").arg(config);
-        for o in overrides {
-            cmd.arg("--set").arg(o);
-        }
-        cmd.arg("--set").arg(format!("ipc.prefix={prefix}"));
-        if let Some(r) = report {
-            cmd.arg("--report").arg(r);
-        }
-        cmd.env_remove(vigil_interfaces::ipc::PREFIX_ENV)
-            .stdin(Stdio::null())
-            .stdout(Stdio::null());
-        let child = cmd.spawn().map_err(ClientError::Spawn)?;
-        Ok(Self {
-            child: Some(child),
-            prefix: prefix.to_string(),
-        })
-    }
-
-    /// The prefix.
-    pub fn prefix(&self) -> &str {
-        &self.prefix
-    }
-
-    /// PID of the supervisor.
-    pub fn pid(&self) -> Option<u32> {
-        self.child.as_ref().map(|c| c.id())
-    }
-
-    /// Whether the supervisor is still running; the exit status if not.
-    pub fn exited(&mut self) -> Option<std::process::ExitStatus> {
-        self.child
-            .as_mut()
-            .and_then(|c| c.try_wait().ok().flatten())
-    }
-
-    /// SIGINT, then wait up to `grace` for a clean exit (SIGKILL after). Returns the status.
-    pub fn stop(&mut self, grace: Duration) -> Option<std::process::ExitStatus> {
-        let mut c = self.child.take()?;
-        // SAFETY: signalling our own child.
-        unsafe { libc::kill(c.id() as i32, libc::SIGINT) };
-        let until = Instant::now() + grace;
-        loop {
-            match c.try_wait() {
-                Ok(Some(s)) => return Some(s),
-                Ok(None) if Instant::now() < until => std::thread::sleep(Duration::from_millis(10)),
-                _ => {
-                    let _ = c.kill();
-                    return c.wait().ok();
-                }
-            }
-        }
-    }
-}
-
-impl Drop for StackProcess {
-    fn drop(&mut self) {
-        self.stop(Duration::from_secs(3));
-    }
 }
 
 /// A lockstep connection to a stack.
@@ -138,7 +61,7 @@ impl StackClient {
     pub fn wait_ready(
         &self,
         timeout: Duration,
-        mut process: Option<&mut StackProcess>,
+        mut process: Option<&mut crate::StackProcess>,
     ) -> Result<(), ClientError> {
         let until = Instant::now() + timeout;
         while Instant::now() < until {
@@ -230,9 +153,4 @@ impl StackClient {
         }
         Ok(())
     }
-}
-
-/// The `vigil` executable next to the current one (for tools run from the CLI).
-pub fn vigil_exe() -> PathBuf {
-    std::env::current_exe().unwrap_or_else(|_| PathBuf::from("vigil"))
 }

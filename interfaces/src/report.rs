@@ -2,11 +2,11 @@
 //! `ActiveTrajectory` stream (so the supervisor's report and a simulator's agree) plus the
 //! watchdog's own events.
 
-use serde::Serialize;
-use vigil_interfaces::{ActiveTrajectory, PlanReason, TrajectorySource, events};
+use crate::{ActiveTrajectory, PlanReason, TrajectorySource, events};
+use serde::{Deserialize, Serialize};
 
 /// Counters of one run.
-#[derive(Debug, Clone, Default, Serialize, PartialEq)]
+#[derive(Debug, Clone, Default, Serialize, Deserialize, PartialEq)]
 pub struct RunReport {
     pub ticks: u64,
     /// Replans by reason name.
