@@ -6,97 +6,97 @@
 //! sample** in shared memory (`loan` → fill in place → `send`), so planner and monitor read the
 //! context without any copy.
 
-use std::time::Instant;
+use std::time::{Duration, Instant};
 
-use thiserror::Error;
-use vigil_interfaces::config::Config;
-use vigil_interfaces::ipc::{Ipc, IpcError};
+use vigil_interfaces::ipc::Publisher;
+use vigil_interfaces::ipc::Subscriber;
 use vigil_interfaces::*;
 use vigil_model::features::{Scratch, build_into};
-use vigil_model::{LoadError, Model, Workspace};
+use vigil_model::{Model, Workspace};
 use vigil_worker::faults::corrupt;
-use vigil_worker::{FaultHandler, Heartbeater, OutputFault, Shutdown};
+use vigil_worker::{Context, OutputFault, Shutdown, Worker, WorkerError};
 
-/// Errors that stop the encoder.
-#[derive(Debug, Error)]
-pub enum EncoderError {
-    #[error(transparent)]
-    Ipc(#[from] IpcError),
-    #[error("loading the model from {path}: {source}")]
-    Model { path: String, source: LoadError },
+/// The encoder's state: the model, its ports and the last good scene.
+pub struct Encoder {
+    model: Model,
+    ws: Workspace,
+    scenes: Subscriber<SceneInput>,
+    snapshots: Publisher<SceneSnapshot>,
+    validator: SceneValidator,
+    last_good: Box<SceneInput>,
+    has_good: bool,
+    scratch: Scratch,
 }
 
-/// Run the encoder until `shutdown`.
-pub fn run(cfg: &Config, shutdown: &Shutdown) -> Result<(), EncoderError> {
-    let model = Model::load(&cfg.model.path).map_err(|source| EncoderError::Model {
-        path: cfg.model.path.display().to_string(),
-        source,
-    })?;
-    let mut ws = Workspace::new(&model);
-    let ipc = Ipc::new(&cfg.ipc.prefix)?;
-    let node = ipc.node("encoder")?;
-    let scenes = ipc.subscriber::<SceneInput>(&node)?;
-    let snapshots = ipc.publisher::<SceneSnapshot>(&node)?;
-    let period = std::time::Duration::from_millis(cfg.watchdog.heartbeat_period_ms);
-    let mut beat = Heartbeater::new(ipc.publisher(&node)?, WorkerKind::Encoder, period);
-    let mut faults = FaultHandler::new(WorkerKind::Encoder, ipc.subscriber(&node)?);
+impl Worker for Encoder {
+    const KIND: WorkerKind = WorkerKind::Encoder;
 
-    let mut validator = SceneValidator::new();
-    let mut last_good: Box<SceneInput> = boxed_zeroed();
-    let mut has_good = false;
-    let mut scratch = Scratch::default();
-    beat.set_state(WorkerState::Running)?;
-    tracing::info!("encoder running");
+    fn start(cx: &mut Context<'_>, model: Model) -> Result<Self, WorkerError> {
+        Ok(Self {
+            ws: Workspace::new(&model),
+            model,
+            scenes: cx.ipc.subscriber(&cx.node)?,
+            snapshots: cx.ipc.publisher(&cx.node)?,
+            validator: SceneValidator::new(),
+            last_good: boxed_zeroed(),
+            has_good: false,
+            scratch: Scratch::default(),
+        })
+    }
 
-    while !shutdown.requested() {
-        beat.beat.faults_active = faults.active_mask();
-        beat.tick()?;
-        let Some(scene) = scenes.receive_timeout(beat.due_in())? else {
-            continue;
+    fn process(&mut self, cx: &mut Context<'_>, timeout: Duration) -> Result<(), WorkerError> {
+        let Some(scene) = self.scenes.receive_timeout(timeout)? else {
+            return Ok(());
         };
         let mut header = *scene.user_header();
         header.stamp(Stage::EncoderIn);
-        let verdict = validator.check(&header, scene.payload());
-        let fault = faults.on_output();
+        let verdict = self.validator.check(&header, scene.payload());
+        let fault = cx.faults.on_output();
         if fault == OutputFault::Drop {
-            continue;
+            return Ok(());
         }
-        let mut sample = snapshots.loan(&header)?;
+        let mut sample = self.snapshots.loan(&header)?;
         let snap = sample.payload_mut();
         match verdict {
             Ok(()) => {
                 snap.scene = *scene.payload();
-                *last_good = *scene.payload();
-                has_good = true;
+                *self.last_good = *scene.payload();
+                self.has_good = true;
             }
             Err(e) => {
-                beat.beat.rejected += 1;
+                let rejected = &mut cx.beat.beat.rejected;
+                *rejected += 1;
                 // Every rejection is counted; the log is kept readable under a flood.
-                if beat.beat.rejected <= 10 || beat.beat.rejected % 100 == 0 {
+                if *rejected <= 10 || *rejected % 100 == 0 {
                     tracing::warn!(
                         tick = header.seq,
-                        rejected = beat.beat.rejected,
+                        rejected = *rejected,
                         "scene rejected: {e}"
                     );
                 }
-                snap.scene = *last_good;
+                snap.scene = *self.last_good;
                 snap.scene_rejected = 1;
             }
         }
         drop(scene);
-        if has_good {
-            build_into(&snap.scene, &mut snap.input, &mut scratch);
+        if self.has_good {
+            build_into(&snap.scene, &mut snap.input, &mut self.scratch);
             let t = Instant::now();
-            model.backbone(&snap.input, &mut ws, &mut snap.features);
+            self.model
+                .backbone(&snap.input, &mut self.ws, &mut snap.features);
             snap.backbone_us = t.elapsed().as_micros().min(u32::MAX as u128) as u32;
         }
         if fault == OutputFault::Corrupt {
             corrupt(snap);
         }
         sample.user_header_mut().stamp(Stage::EncoderOut);
-        snapshots.send(sample)?;
-        beat.beat.processed += 1;
+        self.snapshots.send(sample)?;
+        cx.beat.beat.processed += 1;
+        Ok(())
     }
-    let _ = beat.set_state(WorkerState::Stopping);
-    Ok(())
+}
+
+/// Run the encoder until `shutdown`.
+pub fn run(cfg: &vigil_interfaces::config::Config, shutdown: &Shutdown) -> Result<(), WorkerError> {
+    vigil_worker::run::<Encoder>(cfg, shutdown)
 }

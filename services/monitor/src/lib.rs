@@ -11,80 +11,80 @@ pub mod check;
 
 use std::time::Duration;
 
-use thiserror::Error;
-use vigil_interfaces::config::{Config, MonitorPrediction};
-use vigil_interfaces::ipc::{Ipc, IpcError};
+use vigil_interfaces::config::MonitorPrediction;
+use vigil_interfaces::ipc::{Publisher, Subscriber};
 use vigil_interfaces::*;
-use vigil_model::{Decoded, LoadError, Model, Workspace};
+use vigil_model::{Decoded, Model, Workspace};
 use vigil_worker::faults::corrupt;
-use vigil_worker::{FaultHandler, Heartbeater, OutputFault, Shutdown};
+use vigil_worker::{Context, OutputFault, Shutdown, Worker, WorkerError};
 
 use crate::check::Checker;
 
-/// Errors that stop the monitor.
-#[derive(Debug, Error)]
-pub enum MonitorError {
-    #[error(transparent)]
-    Ipc(#[from] IpcError),
-    #[error("loading the model from {path}: {source}")]
-    Model { path: String, source: LoadError },
+/// The monitor's state: the model, its ports and the trajectory the vehicle tracks.
+pub struct Monitor {
+    model: Model,
+    ws: Workspace,
+    decoded: Box<Decoded>,
+    checker: Checker,
+    prediction: MonitorPrediction,
+    snapshots: Subscriber<SceneSnapshot>,
+    actives: Subscriber<ActiveTrajectory>,
+    verdicts: Publisher<SafetyVerdict>,
+    active: Box<ActiveTrajectory>,
+    has_active: bool,
 }
 
-/// Run the monitor until `shutdown`.
-pub fn run(cfg: &Config, shutdown: &Shutdown) -> Result<(), MonitorError> {
-    let model = Model::load(&cfg.model.path).map_err(|source| MonitorError::Model {
-        path: cfg.model.path.display().to_string(),
-        source,
-    })?;
-    let mut ws = Workspace::new(&model);
-    let mut decoded: Box<Decoded> = boxed_zeroed();
-    let mut checker = Checker::new(cfg);
-    let ipc = Ipc::new(&cfg.ipc.prefix)?;
-    let node = ipc.node("monitor")?;
-    let snapshots = ipc.subscriber::<SceneSnapshot>(&node)?;
-    let actives = ipc.subscriber::<ActiveTrajectory>(&node)?;
-    let verdicts = ipc.publisher::<SafetyVerdict>(&node)?;
-    let period = Duration::from_millis(cfg.watchdog.heartbeat_period_ms);
-    let mut beat = Heartbeater::new(ipc.publisher(&node)?, WorkerKind::Monitor, period);
-    let mut faults = FaultHandler::new(WorkerKind::Monitor, ipc.subscriber(&node)?);
-    let mut active: Box<ActiveTrajectory> = boxed_zeroed();
-    let mut has_active = false;
-    beat.set_state(WorkerState::Running)?;
-    tracing::info!(prediction = ?cfg.monitor.prediction, "monitor running");
+impl Worker for Monitor {
+    const KIND: WorkerKind = WorkerKind::Monitor;
 
-    while !shutdown.requested() {
-        beat.beat.faults_active = faults.active_mask();
-        beat.tick()?;
-        let Some(snap) = snapshots.receive_timeout(beat.due_in())? else {
-            continue;
+    fn start(cx: &mut Context<'_>, model: Model) -> Result<Self, WorkerError> {
+        tracing::info!(prediction = ?cx.cfg.monitor.prediction, "monitor prediction");
+        Ok(Self {
+            ws: Workspace::new(&model),
+            model,
+            decoded: boxed_zeroed(),
+            checker: Checker::new(cx.cfg),
+            prediction: cx.cfg.monitor.prediction,
+            snapshots: cx.ipc.subscriber(&cx.node)?,
+            actives: cx.ipc.subscriber(&cx.node)?,
+            verdicts: cx.ipc.publisher(&cx.node)?,
+            active: boxed_zeroed(),
+            has_active: false,
+        })
+    }
+
+    fn process(&mut self, cx: &mut Context<'_>, timeout: Duration) -> Result<(), WorkerError> {
+        let Some(snap) = self.snapshots.receive_timeout(timeout)? else {
+            return Ok(());
         };
         let mut header = *snap.user_header();
         header.stamp(Stage::MonitorIn);
         // The trajectory published for the previous tick is the one the vehicle now tracks.
-        if let Some(a) = actives.latest()? {
-            *active = *a.payload();
-            has_active = true;
+        if let Some(a) = self.actives.latest()? {
+            *self.active = *a.payload();
+            self.has_active = true;
         }
         let s = snap.payload();
         if s.scene_rejected != 0 {
-            continue; // nothing to judge; the supervisor handles the tick without us
+            return Ok(()); // nothing to judge; the supervisor handles the tick without us
         }
-        if has_active && active.tick >= header.seq {
+        if self.has_active && self.active.tick >= header.seq {
             // A trajectory from a later tick than this snapshot (we fell behind): skip it.
-            continue;
+            return Ok(());
         }
-        let fault = faults.on_output();
+        let fault = cx.faults.on_output();
         if fault == OutputFault::Drop {
-            continue;
+            return Ok(());
         }
-        let mut sample = verdicts.loan(&header)?;
+        let mut sample = self.verdicts.loan(&header)?;
         let v = sample.payload_mut();
         v.snapshot_seq = header.seq;
-        v.prediction = match cfg.monitor.prediction {
+        v.prediction = match self.prediction {
             MonitorPrediction::Cmp => PredictionKind::Cmp,
             MonitorPrediction::Mpp => PredictionKind::Mpp,
         } as u8;
-        if !has_active || active.trajectory.num_points < 2 {
+        let active = &self.active;
+        if !self.has_active || active.trajectory.num_points < 2 {
             v.status = VerdictStatus::NoTrajectory as u8;
             v.conflict_agent = -1;
             v.min_ttc = vigil_safety::ttc::NEVER;
@@ -92,23 +92,25 @@ pub fn run(cfg: &Config, shutdown: &Shutdown) -> Result<(), MonitorError> {
         } else {
             v.active_tick = active.tick;
             v.plan_id = active.plan_id;
-            checker.rollout(&s.input, &active.trajectory, header.scene_time_ns);
-            match cfg.monitor.prediction {
-                MonitorPrediction::Cmp => model.decode_cmp(
+            self.checker
+                .rollout(&s.input, &active.trajectory, header.scene_time_ns);
+            match self.prediction {
+                MonitorPrediction::Cmp => self.model.decode_cmp(
                     &s.input,
                     &s.features,
-                    checker.ego_rollout(),
-                    &mut ws,
-                    &mut decoded,
+                    self.checker.ego_rollout(),
+                    &mut self.ws,
+                    &mut self.decoded,
                 ),
                 MonitorPrediction::Mpp => {
-                    model.decode_mpp(&s.input, &s.features, &mut ws, &mut decoded)
+                    self.model
+                        .decode_mpp(&s.input, &s.features, &mut self.ws, &mut self.decoded)
                 }
             }
-            checker.check(
+            self.checker.check(
                 &s.scene,
                 &s.input,
-                &decoded,
+                &self.decoded,
                 &active.trajectory,
                 header.scene_time_ns,
                 v,
@@ -119,9 +121,13 @@ pub fn run(cfg: &Config, shutdown: &Shutdown) -> Result<(), MonitorError> {
             corrupt(v);
         }
         sample.user_header_mut().stamp(Stage::MonitorOut);
-        verdicts.send(sample)?;
-        beat.beat.processed += 1;
+        self.verdicts.send(sample)?;
+        cx.beat.beat.processed += 1;
+        Ok(())
     }
-    let _ = beat.set_state(WorkerState::Stopping);
-    Ok(())
+}
+
+/// Run the monitor until `shutdown`.
+pub fn run(cfg: &vigil_interfaces::config::Config, shutdown: &Shutdown) -> Result<(), WorkerError> {
+    vigil_worker::run::<Monitor>(cfg, shutdown)
 }

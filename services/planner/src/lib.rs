@@ -10,94 +10,94 @@ pub mod select;
 
 use std::time::{Duration, Instant};
 
-use thiserror::Error;
-use vigil_interfaces::config::Config;
-use vigil_interfaces::ipc::{Ipc, IpcError, Received};
+use vigil_interfaces::ipc::{Publisher, Received, Subscriber};
 use vigil_interfaces::*;
-use vigil_model::{Decoded, LoadError, Model, Workspace};
+use vigil_model::{Decoded, Model, Workspace};
 use vigil_worker::faults::corrupt;
-use vigil_worker::{FaultHandler, Heartbeater, OutputFault, Shutdown};
+use vigil_worker::{Context, OutputFault, Shutdown, Worker, WorkerError};
 
 use crate::select::Selector;
 
-/// Errors that stop the planner.
-#[derive(Debug, Error)]
-pub enum PlannerError {
-    #[error(transparent)]
-    Ipc(#[from] IpcError),
-    #[error("loading the model from {path}: {source}")]
-    Model { path: String, source: LoadError },
+/// The planner's state: the model, its ports and the newest snapshot it holds.
+pub struct Planner {
+    model: Model,
+    ws: Workspace,
+    decoded: Box<Decoded>,
+    selector: Selector,
+    requests: Subscriber<PlanRequest>,
+    snapshots: Subscriber<SceneSnapshot>,
+    plans: Publisher<Plan>,
+    held: Option<Received<SceneSnapshot>>,
+    next_plan_id: u64,
+    plan_wait: Duration,
 }
 
-/// Run the planner until `shutdown`.
-pub fn run(cfg: &Config, shutdown: &Shutdown) -> Result<(), PlannerError> {
-    let model = Model::load(&cfg.model.path).map_err(|source| PlannerError::Model {
-        path: cfg.model.path.display().to_string(),
-        source,
-    })?;
-    let mut ws = Workspace::new(&model);
-    let mut decoded: Box<Decoded> = boxed_zeroed();
-    let mut selector = Selector::new(cfg);
-    let ipc = Ipc::new(&cfg.ipc.prefix)?;
-    let node = ipc.node("planner")?;
-    let requests = ipc.subscriber::<PlanRequest>(&node)?;
-    let snapshots = ipc.subscriber::<SceneSnapshot>(&node)?;
-    let plans = ipc.publisher::<Plan>(&node)?;
-    let period = Duration::from_millis(cfg.watchdog.heartbeat_period_ms);
-    let mut beat = Heartbeater::new(ipc.publisher(&node)?, WorkerKind::Planner, period);
-    let mut faults = FaultHandler::new(WorkerKind::Planner, ipc.subscriber(&node)?);
-    let mut held: Option<Received<SceneSnapshot>> = None;
-    let mut next_plan_id: u64 = 1;
-    beat.set_state(WorkerState::Running)?;
-    tracing::info!("planner running");
+impl Worker for Planner {
+    const KIND: WorkerKind = WorkerKind::Planner;
 
-    while !shutdown.requested() {
-        beat.beat.faults_active = faults.active_mask();
-        beat.tick()?;
+    fn start(cx: &mut Context<'_>, model: Model) -> Result<Self, WorkerError> {
+        Ok(Self {
+            ws: Workspace::new(&model),
+            model,
+            decoded: boxed_zeroed(),
+            selector: Selector::new(cx.cfg),
+            requests: cx.ipc.subscriber(&cx.node)?,
+            snapshots: cx.ipc.subscriber(&cx.node)?,
+            plans: cx.ipc.publisher(&cx.node)?,
+            held: None,
+            next_plan_id: 1,
+            plan_wait: Duration::from_millis(cx.cfg.deadline.plan_ms),
+        })
+    }
+
+    fn process(&mut self, cx: &mut Context<'_>, timeout: Duration) -> Result<(), WorkerError> {
         // Keep only the newest snapshot borrowed.
-        if let Some(s) = snapshots.latest()? {
-            held = Some(s);
+        if let Some(s) = self.snapshots.latest()? {
+            self.held = Some(s);
         }
-        let Some(req) = requests.receive_timeout(beat.due_in())? else {
-            continue;
+        let Some(req) = self.requests.receive_timeout(timeout)? else {
+            return Ok(());
         };
         let mut header = *req.user_header();
         header.stamp(Stage::PlannerIn);
         let request = *req.payload();
         drop(req);
         // The snapshot may still be on its way; wait for it up to the plan deadline.
-        let deadline = Instant::now() + Duration::from_millis(cfg.deadline.plan_ms);
-        while held
+        let deadline = Instant::now() + self.plan_wait;
+        while self
+            .held
             .as_ref()
             .is_none_or(|s| s.user_header().seq < request.snapshot_seq)
         {
-            match snapshots.receive_until(deadline)? {
-                Some(s) => held = Some(s),
+            match self.snapshots.receive_until(deadline)? {
+                Some(s) => self.held = Some(s),
                 None => break,
             }
         }
-        let fault = faults.on_output();
+        let fault = cx.faults.on_output();
         if fault == OutputFault::Drop {
-            continue;
+            return Ok(());
         }
-        let mut sample = plans.loan(&header)?;
+        let mut sample = self.plans.loan(&header)?;
         let plan = sample.payload_mut();
-        plan.plan_id = next_plan_id;
-        next_plan_id += 1;
+        plan.plan_id = self.next_plan_id;
+        self.next_plan_id += 1;
         plan.request_id = request.request_id;
         plan.snapshot_seq = request.snapshot_seq;
         plan.reason = request.reason;
-        match held
+        match self
+            .held
             .as_ref()
             .filter(|s| s.user_header().seq == request.snapshot_seq)
         {
             Some(snap) => {
                 let snap = snap.payload();
-                model.decode_mpp(&snap.input, &snap.features, &mut ws, &mut decoded);
-                selector.select(
+                self.model
+                    .decode_mpp(&snap.input, &snap.features, &mut self.ws, &mut self.decoded);
+                self.selector.select(
                     &snap.scene,
                     &snap.input,
-                    &decoded,
+                    &self.decoded,
                     header.scene_time_ns,
                     plan,
                 );
@@ -105,10 +105,10 @@ pub fn run(cfg: &Config, shutdown: &Shutdown) -> Result<(), PlannerError> {
             }
             None => {
                 plan.status = PlanStatus::StaleSnapshot as u8;
-                beat.beat.rejected += 1;
+                cx.beat.beat.rejected += 1;
                 tracing::warn!(
                     want = request.snapshot_seq,
-                    have = held.as_ref().map(|s| s.user_header().seq),
+                    have = self.held.as_ref().map(|s| s.user_header().seq),
                     "no snapshot for the request"
                 );
             }
@@ -117,9 +117,13 @@ pub fn run(cfg: &Config, shutdown: &Shutdown) -> Result<(), PlannerError> {
             corrupt(plan);
         }
         sample.user_header_mut().stamp(Stage::PlannerOut);
-        plans.send(sample)?;
-        beat.beat.processed += 1;
+        self.plans.send(sample)?;
+        cx.beat.beat.processed += 1;
+        Ok(())
     }
-    let _ = beat.set_state(WorkerState::Stopping);
-    Ok(())
+}
+
+/// Run the planner until `shutdown`.
+pub fn run(cfg: &vigil_interfaces::config::Config, shutdown: &Shutdown) -> Result<(), WorkerError> {
+    vigil_worker::run::<Planner>(cfg, shutdown)
 }
