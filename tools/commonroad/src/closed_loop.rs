@@ -35,7 +35,7 @@ use crate::eval::{self, Contact, Offroad, PredictionError, Progress, Tick};
 use crate::map::{GoalProbe, RouteError};
 use crate::scenario::{Scenario, Task};
 use crate::scene::{
-    BuildError, EgoState, initial_history, obstacle_states_at_time, recorded_future_at_time,
+    BuildError, initial_history, obstacle_states_at_time, recorded_future_at_time,
     scene_into_at_time,
 };
 use crate::xml::ReadError;
@@ -205,29 +205,6 @@ pub struct EgoSample {
     pub yaw: f64,
     pub v: f64,
     pub a: f64,
-}
-
-/// Converts between this crate's ego state and the simulator's (same fields).
-pub fn to_sim(e: &EgoState) -> vigil_sim::agent::EgoState {
-    vigil_sim::agent::EgoState {
-        x: e.x,
-        y: e.y,
-        yaw: e.yaw,
-        v: e.v,
-        a: e.a,
-        steer: e.steer,
-    }
-}
-
-fn from_sim(e: &vigil_sim::agent::EgoState) -> EgoState {
-    EgoState {
-        x: e.x,
-        y: e.y,
-        yaw: e.yaw,
-        v: e.v,
-        a: e.a,
-        steer: e.steer,
-    }
 }
 
 /// The network run in-process, with every buffer allocated once.
@@ -439,8 +416,8 @@ pub fn run(
             });
         }
         let t_rel = time::ns_to_secs(header.scene_time_ns - active.trajectory.t0_ns);
-        let next = tracker.step(&to_sim(&ego), &pts, t_rel, eval::DT_S);
-        hist.push(from_sim(&next));
+        let next = tracker.step(&ego, &pts, t_rel, eval::DT_S);
+        hist.push(next);
     };
     drop(stack);
 

@@ -360,10 +360,7 @@ pub fn progress(map: &Map, route: &Route, ticks: &[Tick]) -> Progress {
 /// Comfort of the driven states, exactly as the simulator scores it (nuPlan's
 /// `ego_is_comfortable`: Savitzky–Golay derivatives against nuPlan's bounds).
 pub fn comfort(ticks: &[Tick]) -> (bool, ComfortExtremes) {
-    let states: Vec<vigil_sim::agent::EgoState> = ticks
-        .iter()
-        .map(|t| crate::closed_loop::to_sim(&t.ego))
-        .collect();
+    let states: Vec<EgoState> = ticks.iter().map(|t| t.ego).collect();
     vigil_metric::comfort(&states)
 }
 

@@ -23,20 +23,9 @@ pub const MIN_HALF_WIDTH: f64 = 0.1;
 /// Footprints are kept within what validation accepts (positive, at most a road user's size).
 const MIN_SIZE: f64 = 0.1;
 
-/// The ego's state at one tick, scene frame. The closed loop supplies a history of these, one
-/// per `DT`, the last being now.
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
-pub struct EgoState {
-    pub x: f64,
-    pub y: f64,
-    pub yaw: f64,
-    /// Speed along `yaw`, m/s.
-    pub v: f64,
-    /// Longitudinal acceleration, m/s².
-    pub a: f64,
-    /// Front-wheel steering angle, rad.
-    pub steer: f64,
-}
+/// The ego's state at one tick, scene frame (the simulator's and the metric's type). The
+/// closed loop supplies a history of these, one per `DT`, the last being now.
+pub use vigil_metric::agent::EgoState;
 
 /// The ego history to start a closed loop from: the planning problem's initial state now, and
 /// before it the same state moved back along its heading at its speed (a vehicle that had been

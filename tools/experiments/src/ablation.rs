@@ -22,7 +22,7 @@ use plotters::prelude::*;
 use serde::Serialize;
 use vigil_interfaces::config::Config;
 
-use crate::cli::{ConfigSource, LOCKSTEP_DEADLINES, PlannerChoice, progress, run_suite, select};
+use crate::cli::{ConfigSource, LOCKSTEP_DEADLINES, PlannerChoice, progress, run_suite};
 use crate::report::Report;
 use vigil_sim::scenario::ScenarioType;
 use vigil_sim::suite::Suite;
@@ -162,7 +162,7 @@ pub fn ablation(cfg: &Config, src: &ConfigSource, args: &AblationArgs) -> Result
         bail!("--sweep: T_plan values must be positive seconds");
     }
     let suite = Suite::load(&args.suite, &src.suites_dir())?;
-    let selected = select(&suite, &args.types, args.limit)?;
+    let selected = suite.select(&args.types, args.limit)?;
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("creating {}", args.out.display()))?;
 

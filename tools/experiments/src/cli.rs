@@ -99,34 +99,6 @@ pub(crate) fn progress(n: u64, what: &str) -> ProgressBar {
     pb
 }
 
-/// Which suite entries a run covers.
-pub(crate) fn select(suite: &Suite, types: &[String], limit: Option<usize>) -> Result<Vec<usize>> {
-    let mut filter = vec![];
-    for t in types {
-        let Some(k) = ScenarioType::from_name(t) else {
-            bail!(
-                "--types: unknown scenario type `{t}` (known: {})",
-                ScenarioType::ALL
-                    .iter()
-                    .map(|t| t.name())
-                    .collect::<Vec<_>>()
-                    .join(", ")
-            )
-        };
-        filter.push(k);
-    }
-    let mut idx: Vec<usize> = (0..suite.entries.len())
-        .filter(|&k| filter.is_empty() || filter.contains(&suite.entries[k].kind))
-        .collect();
-    if let Some(n) = limit {
-        idx.truncate(n);
-    }
-    if idx.is_empty() {
-        bail!("suite `{}`: no scenario selected", suite.name);
-    }
-    Ok(idx)
-}
-
 /// Which planner a run uses, and how to make one per job.
 #[derive(Debug, Clone)]
 pub enum PlannerChoice {
@@ -368,7 +340,7 @@ fn run_one(
 /// Run `vigil sim`.
 pub fn sim(cfg: &Config, src: &ConfigSource, args: &SimArgs) -> Result<()> {
     let suite = Suite::load(&args.suite, &src.suites_dir())?;
-    let selected = select(&suite, &args.types, args.limit)?;
+    let selected = suite.select(&args.types, args.limit)?;
     let lockstep: Vec<String> = if args.keep_deadlines {
         vec![]
     } else {

@@ -63,11 +63,11 @@ use vigil_client::RunReport;
 use vigil_client::{StackClient, StackProcess};
 use vigil_experiments::report::{Report, ScenarioReport};
 use vigil_interfaces::config::Config;
+use vigil_interfaces::testing::SplitMix;
 use vigil_interfaces::time::now_ns;
 use vigil_interfaces::*;
 use vigil_safety::kinematics::sample_at;
 use vigil_sim::planner::{PlanOutput, Planner, WorldView};
-use vigil_sim::scenario::ScenarioType;
 use vigil_sim::suite::Suite;
 use vigil_sim::world::{AgentMode, RunOptions};
 
@@ -207,37 +207,6 @@ pub struct Fault {
     pub ms: u32,
     /// Outputs a delay, drop or corrupt command applies to.
     pub count: u32,
-}
-
-/// SplitMix64: the schedule's generator (own, so a schedule never changes with a crate).
-#[derive(Debug, Clone)]
-pub struct SplitMix(pub u64);
-
-impl SplitMix {
-    pub fn next_u64(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
-    }
-    /// Uniform in `0..n` (0 when `n` is 0).
-    pub fn below(&mut self, n: usize) -> usize {
-        if n == 0 {
-            0
-        } else {
-            (self.next_u64() % n as u64) as usize
-        }
-    }
-    /// Uniform in `lo..=hi`.
-    pub fn range(&mut self, lo: u32, hi: u32) -> u32 {
-        lo + self.below((hi - lo + 1) as usize) as u32
-    }
-    fn shuffle<T>(&mut self, v: &mut [T]) {
-        for i in (1..v.len()).rev() {
-            v.swap(i, self.below(i + 1));
-        }
-    }
 }
 
 /// Fault slots per scenario of `ticks` ticks and their length.
@@ -1240,34 +1209,6 @@ struct CampaignReport<'a> {
     report_without_faults: Option<&'a Report>,
 }
 
-/// Which suite entries a run covers (as `vigil sim` selects them).
-fn select(suite: &Suite, types: &[String], limit: Option<usize>) -> Result<Vec<usize>> {
-    let mut filter = vec![];
-    for t in types {
-        let Some(k) = ScenarioType::from_name(t) else {
-            bail!(
-                "--types: unknown scenario type `{t}` (known: {})",
-                ScenarioType::ALL
-                    .iter()
-                    .map(|t| t.name())
-                    .collect::<Vec<_>>()
-                    .join(", ")
-            )
-        };
-        filter.push(k);
-    }
-    let mut idx: Vec<usize> = (0..suite.entries.len())
-        .filter(|&k| filter.is_empty() || filter.contains(&suite.entries[k].kind))
-        .collect();
-    if let Some(n) = limit {
-        idx.truncate(n);
-    }
-    if idx.is_empty() {
-        bail!("suite `{}`: no scenario selected", suite.name);
-    }
-    Ok(idx)
-}
-
 /// Run a campaign.
 pub fn run(cfg: &Config, src: &ConfigSource, args: &crate::cli::CampaignArgs) -> Result<()> {
     let t0 = Instant::now();
@@ -1275,7 +1216,7 @@ pub fn run(cfg: &Config, src: &ConfigSource, args: &crate::cli::CampaignArgs) ->
         bail!("--jobs 0: need at least one stack");
     }
     let suite = Suite::load(&args.suite, &src.suites_dir())?;
-    let selected = select(&suite, &args.types, args.limit)?;
+    let selected = suite.select(&args.types, args.limit)?;
     let faults = schedule(args.faults, selected.len(), suite.ticks, args.seed)?;
     let mut overrides = src.overrides.clone();
     overrides.extend(CAMPAIGN_OVERRIDES.iter().map(|s| s.to_string()));

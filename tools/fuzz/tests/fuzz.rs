@@ -520,24 +520,9 @@ fn commonroad_target(text: &str) -> bool {
     true
 }
 
+/// The small hand-written CommonRoad scene that `vigil-commonroad`'s own tests damage too.
 fn small_scene() -> String {
-    r#"<?xml version="1.0"?>
-<commonRoad commonRoadVersion="2020a" benchmarkID="P-1" timeStepSize="0.1" date="2020-01-01" author="a" affiliation="b" source="c">
-  <lanelet id="1"><leftBound><point><x>0</x><y>2</y></point><point><x>50</x><y>2</y></point></leftBound><rightBound><point><x>0</x><y>-2</y></point><point><x>50</x><y>-2</y></point></rightBound><successor ref="2"/><adjacentLeft ref="3" drivingDir="same"/><stopLine><lineMarking>solid</lineMarking><trafficLightRef ref="8"/></stopLine><laneletType>urban</laneletType><trafficSignRef ref="9"/><trafficLightRef ref="8"/></lanelet>
-  <lanelet id="2"><leftBound><point><x>50</x><y>2</y></point><point><x>100</x><y>2</y></point></leftBound><rightBound><point><x>50</x><y>-2</y></point><point><x>100</x><y>-2</y></point></rightBound><predecessor ref="1"/><laneletType>urban</laneletType></lanelet>
-  <lanelet id="3"><leftBound><point><x>0</x><y>6</y></point><point><x>50</x><y>6</y></point></leftBound><rightBound><point><x>0</x><y>2</y></point><point><x>50</x><y>2</y></point></rightBound><adjacentRight ref="1" drivingDir="same"/><laneletType>urban</laneletType></lanelet>
-  <trafficSign id="9"><trafficSignElement><trafficSignID>R2-1</trafficSignID><additionalValue>15.6</additionalValue></trafficSignElement><virtual>true</virtual></trafficSign>
-  <trafficLight id="8"><cycle><cycleElement><duration>30</duration><color>green</color></cycleElement><cycleElement><duration>5</duration><color>yellow</color></cycleElement><cycleElement><duration>30</duration><color>red</color></cycleElement><timeOffset>3</timeOffset></cycle><active>true</active></trafficLight>
-  <staticObstacle id="20"><type>parkedVehicle</type><shape><rectangle><length>4</length><width>2</width></rectangle></shape><initialState><position><point><x>60</x><y>4</y></point></position><orientation><exact>0</exact></orientation><time><exact>0</exact></time></initialState></staticObstacle>
-  <dynamicObstacle id="10"><type>car</type><shape><rectangle><length>4.5</length><width>1.8</width></rectangle></shape>
-    <initialState><position><point><x>20</x><y>0</y></point></position><orientation><exact>0</exact></orientation><time><exact>0</exact></time><velocity><exact>10</exact></velocity></initialState>
-    <trajectory><state><position><point><x>21</x><y>0</y></point></position><orientation><exact>0</exact></orientation><time><exact>1</exact></time><velocity><exact>10</exact></velocity></state><state><position><point><x>22</x><y>0</y></point></position><orientation><exact>0</exact></orientation><time><exact>2</exact></time><velocity><exact>10</exact></velocity></state></trajectory>
-  </dynamicObstacle>
-  <planningProblem id="100"><initialState><position><point><x>5</x><y>4</y></point></position><velocity><exact>5</exact></velocity><orientation><exact>0</exact></orientation><yawRate><exact>0</exact></yawRate><slipAngle><exact>0</exact></slipAngle><time><exact>0</exact></time></initialState>
-    <goalState><position><circle><radius>3</radius><center><x>80</x><y>0</y></center></circle></position><time><intervalStart>10</intervalStart><intervalEnd>80</intervalEnd></time><orientation><intervalStart>-0.5</intervalStart><intervalEnd>0.5</intervalEnd></orientation></goalState></planningProblem>
-</commonRoad>
-"#
-    .to_string()
+    include_str!("../../commonroad/tests/data/small.xml").to_string()
 }
 
 #[test]

@@ -112,6 +112,34 @@ pub enum SuiteError {
 }
 
 impl Suite {
+    /// The entries a run covers: those of `types` (every type when empty), the first `limit`.
+    pub fn select(&self, types: &[String], limit: Option<usize>) -> anyhow::Result<Vec<usize>> {
+        let mut filter = vec![];
+        for t in types {
+            let Some(k) = ScenarioType::from_name(t) else {
+                anyhow::bail!(
+                    "--types: unknown scenario type `{t}` (known: {})",
+                    ScenarioType::ALL
+                        .iter()
+                        .map(|t| t.name())
+                        .collect::<Vec<_>>()
+                        .join(", ")
+                )
+            };
+            filter.push(k);
+        }
+        let mut idx: Vec<usize> = (0..self.entries.len())
+            .filter(|&k| filter.is_empty() || filter.contains(&self.entries[k].kind))
+            .collect();
+        if let Some(n) = limit {
+            idx.truncate(n);
+        }
+        if idx.is_empty() {
+            anyhow::bail!("suite `{}`: no scenario selected", self.name);
+        }
+        Ok(idx)
+    }
+
     /// Load suite `name_or_path`: an existing file, or `<suites_dir>/<name>.toml`.
     pub fn load(name_or_path: &str, suites_dir: &Path) -> Result<Suite, SuiteError> {
         let direct = PathBuf::from(name_or_path);
