@@ -11,6 +11,7 @@ pub mod enums;
 pub mod ipc;
 pub mod messages;
 pub mod report;
+pub mod scene;
 pub mod testing;
 pub mod time;
 pub mod validate;

@@ -66,32 +66,20 @@ fn other_footprint(o: &ObstacleState) -> Footprint {
 /// The scenario's static obstacles as road users standing still: the first shape's size,
 /// placed by the obstacle's state (as the scene places them).
 pub fn static_obstacles(scn: &Scenario) -> Vec<ObstacleState> {
-    use crate::model::Shape;
     scn.file
         .static_obstacles
         .iter()
         .map(|o| {
-            let shape = o.shapes.first();
-            let (length, width) = shape.map_or((0.1, 0.1), Shape::length_width);
-            let (off, rot) = match shape {
-                Some(Shape::Rectangle {
-                    orientation,
-                    center,
-                    ..
-                }) => (*center, *orientation),
-                Some(s) => (s.center(), 0.0),
-                None => ([0.0, 0.0], 0.0),
-            };
-            let (sn, cs) = o.state.orientation.sin_cos();
+            let f = crate::scene::static_footprint(o);
             ObstacleState {
                 id: o.id,
                 kind: AgentKind::Unknown,
-                x: o.state.position[0] + off[0] * cs - off[1] * sn,
-                y: o.state.position[1] + off[0] * sn + off[1] * cs,
-                yaw: crate::geom::wrap(o.state.orientation + rot),
+                x: f.centre[0],
+                y: f.centre[1],
+                yaw: f.yaw,
                 v: 0.0,
-                length,
-                width,
+                length: f.length,
+                width: f.width,
             }
         })
         .collect()

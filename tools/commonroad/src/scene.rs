@@ -10,11 +10,12 @@
 //! times, so a 25 Hz file still yields a valid 10 Hz scene.
 
 use thiserror::Error;
+use vigil_interfaces::scene::{LaneAdded, LaneDesc, Pose, SceneBuilder, nearest, order};
 use vigil_interfaces::*;
 
 use crate::geom::{P2, dist, lerp, lerp_angle, wrap};
 use crate::map::Lane;
-use crate::model::{DynamicObstacle, PlanningProblem, Shape};
+use crate::model::{DynamicObstacle, PlanningProblem, Shape, StaticObstacle};
 use crate::scenario::{Scenario, Task};
 
 /// Lane half-widths are kept within what validation accepts: a lanelet pinched to a point (a
@@ -59,20 +60,9 @@ pub enum BuildError {
     Invalid { time_ns: i64, source: SceneError },
 }
 
-/// A recorded vehicle's state at some time.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct ObstacleState {
-    pub id: u32,
-    pub kind: AgentKind,
-    pub x: f64,
-    pub y: f64,
-    /// Orientation, radians in `[-π, π]`.
-    pub yaw: f64,
-    /// Speed along `yaw`, m/s.
-    pub v: f64,
-    pub length: f64,
-    pub width: f64,
-}
+/// A recorded road user's state at some time (the metric's type: orientation in `[-π, π]`,
+/// speed along it).
+pub type ObstacleState = vigil_metric::agent::AgentState;
 
 /// Where a recorded vehicle goes after a step: `xy[j]` is its position `(j + 1)·DT` later,
 /// `None` where it is not recorded (it has left the scene).
@@ -136,27 +126,6 @@ fn sample(o: &DynamicObstacle, t: f64, dt: f64) -> Option<Sample> {
         yaw: lerp_angle(a.orientation, b.orientation, f),
         v: speed_of(i0) + (speed_of(i1) - speed_of(i0)) * f,
     })
-}
-
-fn agent_state(s: &Sample) -> AgentState {
-    AgentState {
-        x: s.pos[0] as f32,
-        y: s.pos[1] as f32,
-        yaw: s.yaw as f32,
-        vx: (s.v * s.yaw.cos()) as f32,
-        vy: (s.v * s.yaw.sin()) as f32,
-    }
-}
-
-fn ego_state(e: &EgoState) -> AgentState {
-    let yaw = wrap(e.yaw);
-    AgentState {
-        x: e.x as f32,
-        y: e.y as f32,
-        yaw: yaw as f32,
-        vx: (e.v * yaw.cos()) as f32,
-        vy: (e.v * yaw.sin()) as f32,
-    }
 }
 
 fn size(v: f64, max: f32) -> f32 {
@@ -274,7 +243,6 @@ pub fn scene_into_at_time(
     episode: u32,
     out: &mut SceneInput,
 ) -> Result<(), BuildError> {
-    *out = bytemuck::Zeroable::zeroed();
     let Some(now) = ego_hist.last() else {
         return Err(BuildError::EmptyEgoHistory);
     };
@@ -282,94 +250,79 @@ pub fn scene_into_at_time(
     let dt = scn.dt();
     // The recorded step now is in effect (a light changes phase at a step).
     let step = (now_ns as f64 * 1e-9 / dt + 1e-6).floor() as i64;
-    for k in 0..HISTORY {
-        out.history_time_ns[k] = now_ns.saturating_sub((HISTORY - 1 - k) as i64 * DT_NS);
-    }
-    let t_at = |k: usize| out.history_time_ns[k] as f64 * 1e-9;
-    let times: Vec<f64> = (0..HISTORY).map(t_at).collect();
+    let mut b = SceneBuilder::new(out, now_ns, episode);
+    let times: Vec<f64> = (0..HISTORY)
+        .map(|k| b.history_time_ns(k) as f64 * 1e-9)
+        .collect();
 
     // Ego.
-    let n = ego_hist.len().min(HISTORY);
-    let pad = HISTORY - n;
-    out.ego.length = size(task.ego.length, validate::MAX_LENGTH);
-    out.ego.width = size(task.ego.width, validate::MAX_WIDTH);
-    out.ego.wheelbase = size(task.ego.wheelbase, validate::MAX_LENGTH);
-    out.ego.accel = now.a as f32;
-    out.ego.steer = now.steer as f32;
-    for (j, e) in ego_hist[ego_hist.len() - n..].iter().enumerate() {
-        out.ego.history[pad + j] = ego_state(e);
-        out.ego.valid |= 1 << (pad + j);
-    }
+    let hist: Vec<Pose> = ego_hist
+        .iter()
+        .map(|e| Pose {
+            x: e.x,
+            y: e.y,
+            yaw: wrap(e.yaw),
+            v: e.v,
+        })
+        .collect();
+    let ego_size = [
+        size(task.ego.length, validate::MAX_LENGTH),
+        size(task.ego.width, validate::MAX_WIDTH),
+        size(task.ego.wheelbase, validate::MAX_LENGTH),
+    ];
+    b.ego(ego_size.map(f64::from), now.a, now.steer, &hist);
     let ep = [now.x, now.y];
 
     // Agents: present now, nearest first.
     let t_now = times[HISTORY - 1];
-    let mut near: Vec<(f64, usize)> = scn
-        .file
-        .dynamic_obstacles
-        .iter()
-        .enumerate()
-        .filter_map(|(i, o)| {
-            let d = dist(sample(o, t_now, dt)?.pos, ep);
-            (d <= opts.agent_range).then_some((d, i))
-        })
-        .collect();
-    near.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
-    near.truncate(MAX_AGENTS);
-    for (slot, &(_, i)) in near.iter().enumerate() {
-        let o = &scn.file.dynamic_obstacles[i];
-        let a = &mut out.agents[slot];
+    let obstacles = &scn.file.dynamic_obstacles;
+    let near = nearest(
+        ep,
+        opts.agent_range,
+        MAX_AGENTS,
+        obstacles
+            .iter()
+            .enumerate()
+            .filter_map(|(i, o)| Some((i, sample(o, t_now, dt)?.pos))),
+    );
+    for i in near {
+        let o = &obstacles[i];
         let (length, width) = o.length_width();
-        a.id = o.id;
-        a.kind = o.kind.agent_kind() as u8;
-        a.length = size(length, validate::MAX_LENGTH);
-        a.width = size(width, validate::MAX_WIDTH);
-        for (k, &t) in times.iter().enumerate() {
-            if let Some(s) = sample(o, t, dt) {
-                a.history[k] = agent_state(&s);
-                a.valid |= 1 << k;
-            }
-        }
+        let dims = [
+            size(length, validate::MAX_LENGTH) as f64,
+            size(width, validate::MAX_WIDTH) as f64,
+        ];
+        b.agent(o.id, o.kind.agent_kind(), dims, |k| {
+            sample(o, times[k], dt).map(|s| Pose {
+                x: s.pos[0],
+                y: s.pos[1],
+                yaw: s.yaw,
+                v: s.v,
+            })
+        });
     }
-    out.num_agents = near.len() as u32;
 
-    // Lane points.
+    // Lane points: route lanelets in route order, then the others by distance.
     let route = &task.route.lanes;
-    let mut order: Vec<(u8, f64, &Lane)> = scn
+    let mut lanes: Vec<(u8, f64, (u32, usize))> = scn
         .map
         .lanes
         .iter()
-        .filter_map(|l| {
+        .enumerate()
+        .filter_map(|(i, l)| {
             let d = l.distance(ep);
             if d > opts.lane_range {
                 return None;
             }
             Some(match route.iter().position(|&r| r == l.id) {
-                Some(k) => (0, k as f64, l),
-                None => (1, d, l),
+                Some(k) => (0, k as f64, (l.id, i)),
+                None => (1, d, (l.id, i)),
             })
         })
         .collect();
-    order.sort_by(|a, b| {
-        a.0.cmp(&b.0)
-            .then(a.1.total_cmp(&b.1))
-            .then(a.2.id.cmp(&b.2.id))
-    });
-    let mut np = 0usize;
-    let mut present: Vec<u32> = vec![];
-    for &(_, _, lane) in &order {
-        let room = MAX_LANE_POINTS - np;
-        let inside: Vec<usize> = (0..lane.centre.len())
-            .filter(|&k| dist(lane.centre[k], ep) <= opts.lane_range)
-            .collect();
-        let (Some(&first), Some(&last)) = (inside.first(), inside.last()) else {
-            continue;
-        };
-        let take = (last - first + 1).min(room);
-        if take < 2 && last > first {
-            // No room for a meaningful piece of this lanelet; the rest are farther away.
-            break;
-        }
+    order(&mut lanes);
+    for &(_, _, (_, i)) in &lanes {
+        let lane: &Lane = &scn.map.lanes[i];
         let mut flags = 0u8;
         if route.contains(&lane.id) {
             flags |= lane_flags::ROUTE;
@@ -389,87 +342,47 @@ pub fn scene_into_at_time(
             .speed_limit
             .unwrap_or(opts.default_speed_limit)
             .clamp(0.0, validate::MAX_SPEED as f64);
-        for (j, k) in (first..first + take).enumerate() {
-            let p = &mut out.lane_points[np];
-            p.x = lane.centre[k][0] as f32;
-            p.y = lane.centre[k][1] as f32;
-            p.lane_id = lane.id;
-            p.half_width =
-                (lane.half_width[k] as f32).clamp(MIN_HALF_WIDTH as f32, validate::MAX_WIDTH);
-            p.speed_limit = limit as f32;
-            p.flags = flags
-                | if j + 1 == take {
-                    lane_flags::LANE_END
-                } else {
-                    0
-                };
-            p.light = light as u8;
-            p.kind = lane.kind as u8;
-            np += 1;
-        }
-        present.push(lane.id);
-        if np >= MAX_LANE_POINTS {
+        let desc = LaneDesc {
+            id: lane.id,
+            speed_limit: limit as f32,
+            flags,
+            light,
+            kind: lane.kind,
+        };
+        let hw = |k: usize| {
+            (lane.half_width[k] as f32).clamp(MIN_HALF_WIDTH as f32, validate::MAX_WIDTH)
+        };
+        // Full: no room for a meaningful piece of this lanelet; the rest are farther away.
+        if b.lane(&desc, &lane.centre, hw, opts.lane_range) == LaneAdded::Full {
             break;
         }
     }
-    out.num_lane_points = np as u32;
-
-    let mut nr = 0;
-    for &r in route {
-        if nr < MAX_ROUTE && present.contains(&r) {
-            out.route[nr] = r;
-            nr += 1;
-        }
-    }
-    out.num_route = nr as u32;
-    out.has_goal = 1;
-    out.goal = [
-        task.route.goal_point[0] as f32,
-        task.route.goal_point[1] as f32,
-    ];
+    b.route(route);
+    b.goal(task.route.goal_point);
 
     // Static obstacles: the first shape, placed by the obstacle's state.
-    let mut obs: Vec<(f64, usize)> = scn
-        .file
-        .static_obstacles
-        .iter()
-        .enumerate()
-        .filter_map(|(i, o)| {
-            let d = dist(o.state.position, ep);
-            (d <= opts.obstacle_range).then_some((d, i))
-        })
-        .collect();
-    obs.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
-    obs.truncate(MAX_OBSTACLES);
-    for (k, &(_, i)) in obs.iter().enumerate() {
-        let o = &scn.file.static_obstacles[i];
-        let shape = o.shapes.first();
-        let (length, width) = shape.map_or((MIN_SIZE, MIN_SIZE), Shape::length_width);
-        let (off, rot) = match shape {
-            Some(Shape::Rectangle {
-                orientation,
-                center,
-                ..
-            }) => (*center, *orientation),
-            Some(s) => (s.center(), 0.0),
-            None => ([0.0, 0.0], 0.0),
-        };
-        let (sn, cs) = o.state.orientation.sin_cos();
-        let c = [
-            o.state.position[0] + off[0] * cs - off[1] * sn,
-            o.state.position[1] + off[0] * sn + off[1] * cs,
-        ];
-        out.obstacles[k] = Obstacle {
-            x: c[0] as f32,
-            y: c[1] as f32,
-            yaw: wrap(o.state.orientation + rot) as f32,
-            length: size(length, validate::MAX_LENGTH),
-            width: size(width, validate::MAX_LENGTH),
+    let statics = &scn.file.static_obstacles;
+    let near = nearest(
+        ep,
+        opts.obstacle_range,
+        MAX_OBSTACLES,
+        statics
+            .iter()
+            .enumerate()
+            .map(|(i, o)| (i, o.state.position)),
+    );
+    for i in near {
+        let o = &statics[i];
+        let f = static_footprint(o);
+        b.obstacle(Obstacle {
+            x: f.centre[0] as f32,
+            y: f.centre[1] as f32,
+            yaw: f.yaw as f32,
+            length: size(f.length, validate::MAX_LENGTH),
+            width: size(f.width, validate::MAX_LENGTH),
             kind: o.kind.obstacle_kind() as u32,
-        };
+        });
     }
-    out.num_obstacles = obs.len() as u32;
-    out.episode = episode;
 
     validate_scene(&Header::new(0, now_ns), out, None).map_err(|source| BuildError::Invalid {
         time_ns: now_ns,
@@ -547,5 +460,41 @@ mod tests {
         assert_eq!(h[HISTORY - 1].x, 10.0);
         assert!((h[0].x - 0.0).abs() < 1e-9, "2 s back at 5 m/s");
         assert!(h.iter().all(|e| e.v == 5.0 && e.y == 0.0));
+    }
+}
+
+/// Where a static obstacle stands: its first shape (a rectangle's own centre and orientation
+/// inside the obstacle's frame; another shape's centre), placed by the obstacle's state.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StaticFootprint {
+    pub centre: P2,
+    /// Radians in `[-π, π]`.
+    pub yaw: f64,
+    pub length: f64,
+    pub width: f64,
+}
+
+/// The footprint of a static obstacle (the scene and the evaluation place it the same way).
+pub fn static_footprint(o: &StaticObstacle) -> StaticFootprint {
+    let shape = o.shapes.first();
+    let (length, width) = shape.map_or((MIN_SIZE, MIN_SIZE), Shape::length_width);
+    let (off, rot) = match shape {
+        Some(Shape::Rectangle {
+            orientation,
+            center,
+            ..
+        }) => (*center, *orientation),
+        Some(s) => (s.center(), 0.0),
+        None => ([0.0, 0.0], 0.0),
+    };
+    let (sn, cs) = o.state.orientation.sin_cos();
+    StaticFootprint {
+        centre: [
+            o.state.position[0] + off[0] * cs - off[1] * sn,
+            o.state.position[1] + off[0] * sn + off[1] * cs,
+        ],
+        yaw: wrap(o.state.orientation + rot),
+        length,
+        width,
     }
 }

@@ -50,7 +50,6 @@
 //! and ticks.
 
 use std::collections::BTreeMap;
-use std::path::PathBuf;
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::{Duration, Instant};
 
@@ -60,10 +59,8 @@ use indicatif::{ProgressBar, ProgressStyle};
 use serde::Serialize;
 use vigil_client::ConfigSource;
 use vigil_client::RunReport;
-use vigil_client::{StackClient, StackProcess};
 use vigil_experiments::report::{Report, ScenarioReport};
 use vigil_interfaces::config::Config;
-use vigil_interfaces::testing::SplitMix;
 use vigil_interfaces::time::now_ns;
 use vigil_interfaces::*;
 use vigil_safety::kinematics::sample_at;
@@ -71,8 +68,11 @@ use vigil_sim::planner::{PlanOutput, Planner, WorldView};
 use vigil_sim::suite::Suite;
 use vigil_sim::world::{AgentMode, RunOptions};
 
-use crate::inject::{FaultType, Injector, corrupt_scene, signal};
+use crate::inject::{FaultType, corrupt_scene, signal};
 use crate::safety::{Checker, Unsafe};
+use crate::schedule::*;
+use crate::stack::{Spec, Stack};
+use crate::stats::*;
 
 /// Overrides of every campaign stack (on top of the config and its `--set`s).
 ///
@@ -93,18 +93,8 @@ pub const CAMPAIGN_OVERRIDES: &[&str] = &[
 
 /// Ticks after the injection that are released in real time at most.
 pub const PACE_TICKS: usize = 100;
-/// First tick of a scenario a fault may hit.
-const FIRST_TICK: usize = 8;
-/// Ticks left after a fault's tick, at least, to see it detected and recovered.
-const WINDOW: usize = 40;
 /// Longest wait for the answer of one tick before it counts as unanswered.
 const TICK_TIMEOUT: Duration = Duration::from_secs(10);
-/// The workers process faults act on.
-pub const WORKERS: [WorkerKind; 3] = [
-    WorkerKind::Encoder,
-    WorkerKind::Planner,
-    WorkerKind::Monitor,
-];
 
 /// Event bits that mean something is wrong this tick.
 pub const FAULT_BITS: u16 = events::PLAN_DEADLINE_MISS
@@ -115,156 +105,6 @@ pub const FAULT_BITS: u16 = events::PLAN_DEADLINE_MISS
     | events::SCENE_REJECTED
     | events::WORKER_FAILED
     | events::WORKER_GIVEN_UP;
-
-/// A row of the report: a fault kind, and for process faults the worker.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
-pub struct Row {
-    pub kind: FaultType,
-    pub target: Option<WorkerKind>,
-}
-
-impl Row {
-    /// Every row, in report order: 5 process kinds × 3 workers, then the 7 input kinds.
-    pub fn all() -> Vec<Row> {
-        let mut v = vec![];
-        for kind in [
-            FaultType::Kill,
-            FaultType::Stall,
-            FaultType::Delay,
-            FaultType::Drop,
-            FaultType::Corrupt,
-        ] {
-            for w in WORKERS {
-                v.push(Row {
-                    kind,
-                    target: Some(w),
-                });
-            }
-        }
-        for kind in &FaultType::ALL[5..] {
-            v.push(Row {
-                kind: *kind,
-                target: None,
-            });
-        }
-        v
-    }
-
-    /// `kill encoder`, `scene_nan`, …
-    pub fn name(&self) -> String {
-        match self.target {
-            Some(w) => format!("{} {}", self.kind.name(), w.name()),
-            None => self.kind.name().to_string(),
-        }
-    }
-
-    /// The event bits that count as detection (see the module docs).
-    pub fn detect_mask(&self) -> u16 {
-        let miss = match self.target {
-            Some(WorkerKind::Encoder) => events::SNAPSHOT_DEADLINE_MISS,
-            Some(WorkerKind::Planner) => events::PLAN_DEADLINE_MISS,
-            Some(WorkerKind::Monitor) => events::VERDICT_DEADLINE_MISS,
-            _ => 0,
-        };
-        match self.kind {
-            FaultType::Kill => events::WORKER_FAILED | events::WORKER_RESTARTED,
-            FaultType::Stall | FaultType::Delay | FaultType::Drop => events::WORKER_FAILED | miss,
-            FaultType::Corrupt => {
-                events::WORKER_FAILED
-                    | miss
-                    | match self.target {
-                        Some(WorkerKind::Encoder) => events::SCENE_REJECTED,
-                        Some(WorkerKind::Planner) => events::PLAN_INVALID,
-                        _ => 0,
-                    }
-            }
-            FaultType::SourceStop => events::FALLBACK,
-            _ => events::SCENE_REJECTED,
-        }
-    }
-
-    fn is_process(&self) -> bool {
-        self.target.is_some()
-    }
-}
-
-impl Serialize for Row {
-    fn serialize<S: serde::Serializer>(&self, s: S) -> std::result::Result<S::Ok, S::Error> {
-        s.serialize_str(&self.name())
-    }
-}
-
-/// One scheduled fault.
-#[derive(Debug, Clone, Serialize)]
-pub struct Fault {
-    pub id: usize,
-    pub row: Row,
-    /// Position of its scenario among the selected ones.
-    pub scenario: usize,
-    /// Scenario tick (0 = first tick after the warm-up) it is injected at.
-    pub tick: usize,
-    /// Stall length, output delay, flood length or silence, ms (0 when not used).
-    pub ms: u32,
-    /// Outputs a delay, drop or corrupt command applies to.
-    pub count: u32,
-}
-
-/// Fault slots per scenario of `ticks` ticks and their length.
-fn slots(ticks: usize) -> (usize, usize) {
-    let usable = ticks.saturating_sub(FIRST_TICK);
-    let per = (usable / (WINDOW + 10)).max(1);
-    (per, usable / per)
-}
-
-/// `n` faults over `scenarios` scenarios of `ticks` ticks: kinds balanced over [`Row::all`]
-/// (each row ⌊n/22⌋ or ⌈n/22⌉ times) in seeded random order, each in its own slot (a scenario
-/// has `slots(ticks).0` of them, ≥ 50 ticks long), at a random tick leaving ≥ 40 ticks after it.
-pub fn schedule(n: usize, scenarios: usize, ticks: usize, seed: u64) -> Result<Vec<Fault>> {
-    if ticks < FIRST_TICK + WINDOW + 1 {
-        bail!(
-            "scenarios of {ticks} ticks are too short for a fault campaign (need {})",
-            FIRST_TICK + WINDOW + 1
-        );
-    }
-    let (per, len) = slots(ticks);
-    let total = scenarios * per;
-    if n > total {
-        bail!(
-            "{n} faults need {} scenarios of {ticks} ticks ({per} fault slots each); {scenarios} selected — fewer --faults or more scenarios",
-            n.div_ceil(per)
-        );
-    }
-    let mut rng = SplitMix(seed ^ 0x5EED_FA17);
-    let mut slot_ids: Vec<usize> = (0..total).collect();
-    rng.shuffle(&mut slot_ids);
-    slot_ids.truncate(n);
-    slot_ids.sort_unstable();
-    let rows = Row::all();
-    let mut kinds: Vec<Row> = (0..n).map(|i| rows[i % rows.len()]).collect();
-    rng.shuffle(&mut kinds);
-    let mut out = Vec::with_capacity(n);
-    for (id, (&slot, row)) in slot_ids.iter().zip(kinds).enumerate() {
-        let start = FIRST_TICK + (slot % per) * len;
-        let tick = start + rng.below(len.saturating_sub(WINDOW).max(1));
-        let (ms, count) = match row.kind {
-            FaultType::Stall => (rng.range(400, 2000), 0),
-            FaultType::Delay => (rng.range(300, 800), rng.range(1, 5)),
-            FaultType::Drop | FaultType::Corrupt => (0, rng.range(1, 5)),
-            FaultType::SceneFlood => (rng.range(100, 300), 0),
-            FaultType::SourceStop => (rng.range(500, 2000), 0),
-            _ => (0, 0),
-        };
-        out.push(Fault {
-            id,
-            row,
-            scenario: slot / per,
-            tick,
-            ms,
-            count,
-        });
-    }
-    Ok(out)
-}
 
 /// What became of one fault.
 #[derive(Debug, Clone, Serialize)]
@@ -286,6 +126,26 @@ pub struct Outcome {
     pub unsafe_trajectories: u64,
 }
 
+impl Outcome {
+    /// A fault's outcome before anything was observed: injected or not (with why not).
+    fn new(fault: &Fault, scenario: &str, injected: bool, note: Option<String>) -> Self {
+        Self {
+            fault: fault.clone(),
+            scenario_name: scenario.to_string(),
+            injected,
+            note,
+            detected: false,
+            detect_ticks: None,
+            detect_ms: None,
+            recovered: false,
+            recover_ticks: None,
+            recover_ms: None,
+            fallback_ticks: 0,
+            unsafe_trajectories: 0,
+        }
+    }
+}
+
 /// An unsafe trajectory, with where it happened.
 #[derive(Debug, Clone, Serialize)]
 pub struct Finding {
@@ -295,77 +155,6 @@ pub struct Finding {
     pub answer_tick: u64,
     pub open_fault: Option<String>,
     pub problem: Unsafe,
-}
-
-/// How to start a campaign stack.
-#[derive(Debug, Clone)]
-struct Spec {
-    exe: PathBuf,
-    config: PathBuf,
-    overrides: Vec<String>,
-    prefix: String,
-    logs: PathBuf,
-    cfg: Config,
-}
-
-/// A `vigil run` of the campaign, with the campaign's connections to it.
-struct Stack {
-    process: StackProcess,
-    client: StackClient,
-    inj: Injector,
-}
-
-/// How a stack ended.
-#[derive(Debug, Default)]
-struct StackEnd {
-    crashed: bool,
-    restarts: BTreeMap<String, u64>,
-    given_up: Vec<String>,
-}
-
-impl Stack {
-    fn start(spec: &Spec, prefix: String) -> Result<Self> {
-        let inj = Injector::connect(&prefix)?;
-        let log = spec.logs.join(format!("{prefix}.log"));
-        let err =
-            std::fs::File::create(&log).with_context(|| format!("creating {}", log.display()))?;
-        let (process, client) = StackProcess::builder(&spec.exe)
-            .config(&spec.config)
-            .overrides(&spec.overrides)
-            .prefix(&prefix)
-            .report(spec.logs.join(format!("{prefix}.json")))
-            .stderr(err)
-            .spawn_ready("campaign")
-            .with_context(|| {
-                format!(
-                    "starting the stack under prefix {prefix}; see {}",
-                    log.display()
-                )
-            })?;
-        Ok(Self {
-            process,
-            client,
-            inj,
-        })
-    }
-
-    fn alive(&mut self) -> bool {
-        self.process.exited().is_none()
-    }
-
-    /// SIGINT, wait (SIGKILL after 10 s), read the supervisor's report.
-    fn stop(mut self) -> StackEnd {
-        let mut end = StackEnd::default();
-        // A stack that already exited on its own crashed; one that does not exit cleanly too.
-        let crashed_before = self.process.exited().is_some();
-        let status = self.process.stop(Duration::from_secs(10));
-        end.crashed = crashed_before || !status.is_some_and(|s| s.success());
-        if let Some(r) = self.process.read_report() {
-            end.restarts = r.restarts;
-            end.given_up = r.workers_given_up;
-        }
-        end
-    }
 }
 
 /// Counters of one run (all jobs).
@@ -767,20 +556,7 @@ impl FaultPlanner<'_, '_> {
         self.injected.fetch_add(1, Ordering::Relaxed);
         let ends_ns = now_ns() + ends_at.duration_since(now).as_nanos() as u64;
         self.open = Some(Open {
-            outcome: Outcome {
-                fault: f.clone(),
-                scenario_name: self.scenario.clone(),
-                injected: true,
-                note: None,
-                detected: false,
-                detect_ticks: None,
-                detect_ms: None,
-                recovered: false,
-                recover_ticks: None,
-                recover_ms: None,
-                fallback_ticks: 0,
-                unsafe_trajectories: 0,
-            },
+            outcome: Outcome::new(f, &self.scenario, true, None),
             at: now,
             pid,
             ends_at,
@@ -834,20 +610,9 @@ impl FaultPlanner<'_, '_> {
     fn finish(mut self) -> Vec<Outcome> {
         self.close();
         for f in &self.faults[self.next..] {
-            self.outcomes.push(Outcome {
-                fault: f.clone(),
-                scenario_name: self.scenario.clone(),
-                injected: false,
-                note: Some("not injected: its worker was not up until the scenario ended".into()),
-                detected: false,
-                detect_ticks: None,
-                detect_ms: None,
-                recovered: false,
-                recover_ticks: None,
-                recover_ms: None,
-                fallback_ticks: 0,
-                unsafe_trajectories: 0,
-            });
+            let note = "not injected: its worker was not up until the scenario ended";
+            self.outcomes
+                .push(Outcome::new(f, &self.scenario, false, Some(note.into())));
         }
         self.outcomes
     }
@@ -1079,104 +844,6 @@ fn run_all(
         stats: all,
         seconds: t0.elapsed().as_secs_f64(),
     })
-}
-
-/// Per-row figures of the report.
-#[derive(Debug, Clone, Serialize)]
-pub struct RowStats {
-    pub kind: String,
-    pub injected: usize,
-    pub detected: usize,
-    pub recovered: usize,
-    pub detect_ms_median: Option<f64>,
-    pub detect_ms_max: Option<f64>,
-    pub detect_ticks_max: Option<usize>,
-    pub recover_ms_median: Option<f64>,
-    pub recover_ms_max: Option<f64>,
-    pub recover_ticks_max: Option<usize>,
-    pub fallback_ticks: u32,
-    pub unsafe_trajectories: u64,
-}
-
-fn median(mut v: Vec<f64>) -> Option<f64> {
-    if v.is_empty() {
-        return None;
-    }
-    v.sort_by(f64::total_cmp);
-    let n = v.len();
-    Some(if n % 2 == 1 {
-        v[n / 2]
-    } else {
-        0.5 * (v[n / 2 - 1] + v[n / 2])
-    })
-}
-
-fn max_f(v: &[f64]) -> Option<f64> {
-    v.iter().copied().reduce(f64::max)
-}
-
-/// The per-row table from the outcomes.
-pub fn row_stats(outcomes: &[Outcome]) -> Vec<RowStats> {
-    Row::all()
-        .into_iter()
-        .map(|row| {
-            let os: Vec<&Outcome> = outcomes
-                .iter()
-                .filter(|o| o.fault.row == row && o.injected)
-                .collect();
-            let dm: Vec<f64> = os.iter().filter_map(|o| o.detect_ms).collect();
-            let rm: Vec<f64> = os.iter().filter_map(|o| o.recover_ms).collect();
-            RowStats {
-                kind: row.name(),
-                injected: os.len(),
-                detected: os.iter().filter(|o| o.detected).count(),
-                recovered: os.iter().filter(|o| o.recovered).count(),
-                detect_ms_median: median(dm.clone()),
-                detect_ms_max: max_f(&dm),
-                detect_ticks_max: os.iter().filter_map(|o| o.detect_ticks).max(),
-                recover_ms_median: median(rm.clone()),
-                recover_ms_max: max_f(&rm),
-                recover_ticks_max: os.iter().filter_map(|o| o.recover_ticks).max(),
-                fallback_ticks: os.iter().map(|o| o.fallback_ticks).sum(),
-                unsafe_trajectories: os.iter().map(|o| o.unsafe_trajectories).sum(),
-            }
-        })
-        .collect()
-}
-
-/// The table printed by the campaign.
-pub fn table(rows: &[RowStats]) -> String {
-    let f = |x: Option<f64>| x.map_or("-".to_string(), |v| format!("{v:.0}"));
-    let t = |x: Option<usize>| x.map_or("-".to_string(), |v| v.to_string());
-    let mut s = format!(
-        "{:<22} {:>4} {:>4} {:>4} {:>15} {:>5} {:>15} {:>5} {:>6} {:>6}\n",
-        "fault",
-        "inj",
-        "det",
-        "rec",
-        "detect ms med/max",
-        "ticks",
-        "recover ms med/max",
-        "ticks",
-        "fb_tk",
-        "unsafe"
-    );
-    for r in rows {
-        s += &format!(
-            "{:<22} {:>4} {:>4} {:>4} {:>15} {:>5} {:>15} {:>5} {:>6} {:>6}\n",
-            r.kind,
-            r.injected,
-            r.detected,
-            r.recovered,
-            format!("{}/{}", f(r.detect_ms_median), f(r.detect_ms_max)),
-            t(r.detect_ticks_max),
-            format!("{}/{}", f(r.recover_ms_median), f(r.recover_ms_max)),
-            t(r.recover_ticks_max),
-            r.fallback_ticks,
-            r.unsafe_trajectories
-        );
-    }
-    s
 }
 
 /// The JSON report.

@@ -10,3 +10,6 @@ pub mod campaign;
 pub mod cli;
 pub mod inject;
 pub mod safety;
+pub mod schedule;
+pub mod stack;
+pub mod stats;

@@ -5,9 +5,10 @@
 //! [`AGENT_RANGE`] get their full 21-step history with validity bits, parked cars are
 //! `obstacles`.
 
+use vigil_interfaces::scene::{LaneAdded, LaneDesc, Pose, SceneBuilder, nearest, order};
 use vigil_interfaces::*;
 
-use crate::agent::{AgentState, EgoShape, EgoState};
+use crate::agent::{AgentState, EgoState};
 use crate::geom::wrap;
 use crate::road::RoadNetwork;
 use crate::scenario::{ObstacleInit, Scenario};
@@ -24,14 +25,12 @@ pub fn scene_time_ns(i: usize) -> i64 {
     i as i64 * DT_NS
 }
 
-fn state(x: f64, y: f64, yaw: f64, v: f64) -> vigil_interfaces::AgentState {
-    let yaw = wrap(yaw);
-    vigil_interfaces::AgentState {
-        x: x as f32,
-        y: y as f32,
-        yaw: yaw as f32,
-        vx: (v * yaw.cos()) as f32,
-        vy: (v * yaw.sin()) as f32,
+fn pose(x: f64, y: f64, yaw: f64, v: f64) -> Pose {
+    Pose {
+        x,
+        y,
+        yaw: wrap(yaw),
+        v,
     }
 }
 
@@ -49,195 +48,132 @@ pub struct SceneSource<'a> {
 
 /// Build the scene into `out` (overwritten entirely).
 pub fn build_into(src: &SceneSource<'_>, out: &mut SceneInput) {
-    *out = bytemuck::Zeroable::zeroed();
     let scn = src.scenario;
     let net: &RoadNetwork = &scn.net;
-    let shape = EgoShape {
-        length: scn.ego.length,
-        width: scn.ego.width,
-        wheelbase: scn.ego.wheelbase,
-    };
+    let mut b = SceneBuilder::new(out, src.time_ns, scn.index);
     let n = src.ego_hist.len().min(HISTORY);
     let pad = HISTORY - n;
-    for k in 0..HISTORY {
-        out.history_time_ns[k] = src.time_ns - (HISTORY - 1 - k) as i64 * DT_NS;
-    }
     let now = *src.ego_hist.last().expect("ego history is empty");
-    out.ego.length = shape.length as f32;
-    out.ego.width = shape.width as f32;
-    out.ego.wheelbase = shape.wheelbase as f32;
-    out.ego.accel = now.a as f32;
-    out.ego.steer = now.steer as f32;
-    for (j, e) in src.ego_hist[src.ego_hist.len() - n..].iter().enumerate() {
-        out.ego.history[pad + j] = state(e.x, e.y, e.yaw, e.v);
-        out.ego.valid |= 1 << (pad + j);
-    }
+    let hist: Vec<Pose> = src.ego_hist[src.ego_hist.len() - n..]
+        .iter()
+        .map(|e| pose(e.x, e.y, e.yaw, e.v))
+        .collect();
+    b.ego(
+        [scn.ego.length, scn.ego.width, scn.ego.wheelbase],
+        now.a,
+        now.steer,
+        &hist,
+    );
     let ep = now.pos();
 
-    // Agents.
+    // Agents: the nearest, with their history where the log has them.
     let frames = &src.frames[src.frames.len() - n..];
     let current = frames[n - 1];
-    let mut near: Vec<(f64, usize)> = current
-        .iter()
-        .enumerate()
-        .filter_map(|(i, a)| {
-            let d = a.pos().distance(ep);
-            (d <= AGENT_RANGE).then_some((d, i))
-        })
-        .collect();
-    near.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
-    near.truncate(MAX_AGENTS);
-    for (slot, &(_, i)) in near.iter().enumerate() {
+    let near = nearest(
+        [ep.x, ep.y],
+        AGENT_RANGE,
+        MAX_AGENTS,
+        current.iter().enumerate().map(|(i, a)| (i, [a.x, a.y])),
+    );
+    for i in near {
         let a = &current[i];
-        let o = &mut out.agents[slot];
-        o.id = a.id;
-        o.kind = a.kind as u8;
-        o.length = a.length as f32;
-        o.width = a.width as f32;
-        for (j, f) in frames.iter().enumerate() {
-            if let Some(s) = crate::log::find(f, a.id) {
-                o.history[pad + j] = state(s.x, s.y, s.yaw, s.v);
-                o.valid |= 1 << (pad + j);
-            }
-        }
+        b.agent(a.id, a.kind, [a.length, a.width], |k| {
+            let f = frames.get(k.checked_sub(pad)?)?;
+            crate::log::find(f, a.id).map(|s| pose(s.x, s.y, s.yaw, s.v))
+        });
     }
-    out.num_agents = near.len() as u32;
 
     // Lane points: route lanes in route order, crosswalks, then other lanes by distance.
-    let mut order: Vec<(u8, f64, u32)> = vec![];
+    let mut lanes: Vec<(u8, f64, u32)> = vec![];
     for l in &net.lanes {
         let d = l.path.bounds_distance(ep);
         if d > LANE_RANGE {
             continue;
         }
-        let on_route = scn.route.iter().position(|&r| r == l.id);
-        match on_route {
-            Some(k) => order.push((0, k as f64, l.id)),
-            None => order.push((2, d, l.id)),
+        match scn.route.iter().position(|&r| r == l.id) {
+            Some(k) => lanes.push((0, k as f64, l.id)),
+            None => lanes.push((2, d, l.id)),
         }
     }
     for (ci, cw) in net.crosswalks.iter().enumerate() {
         let d = cw.path.bounds_distance(ep);
         if d <= LANE_RANGE {
-            order.push((1, d, CROSSWALK_ID_BASE + ci as u32));
+            lanes.push((1, d, CROSSWALK_ID_BASE + ci as u32));
         }
     }
-    order.sort_by(|a, b| a.0.cmp(&b.0).then(a.1.total_cmp(&b.1)).then(a.2.cmp(&b.2)));
+    order(&mut lanes);
     let t = crate::scenario::Scenario::time(0)
         + (src.time_ns - scene_time_ns(crate::scenario::WARMUP_TICKS)) as f64 * 1e-9;
-    let mut np = 0usize;
-    let mut present: Vec<u32> = vec![];
-    for &(_, _, id) in &order {
-        if np >= MAX_LANE_POINTS {
-            break;
-        }
-        let (pts, hw, limit, flags, light, kind): (Vec<_>, f64, f64, u8, LightState, LaneKind) =
-            if id >= CROSSWALK_ID_BASE {
-                let cw = &net.crosswalks[(id - CROSSWALK_ID_BASE) as usize];
-                (
-                    cw.path.sample(crate::road::SCENE_POINT_SPACING),
-                    cw.half_width,
-                    0.0,
-                    0,
-                    LightState::None,
-                    LaneKind::Crosswalk,
-                )
-            } else {
-                let l = net.lane(id);
-                let mut flags = 0;
-                if scn.route.contains(&id) {
-                    flags |= lane_flags::ROUTE;
-                }
-                if l.intersection {
-                    flags |= lane_flags::INTERSECTION;
-                }
-                if l.stop_line {
-                    flags |= lane_flags::STOP_LINE;
-                }
-                let light = l
-                    .light
-                    .map_or(LightState::None, |li| net.lights[li].state(t));
-                (
-                    l.samples.clone(),
-                    l.half_width,
-                    l.speed_limit,
-                    flags,
-                    light,
-                    l.kind,
-                )
+    for &(_, _, id) in &lanes {
+        let (pts, hw, desc) = if id >= CROSSWALK_ID_BASE {
+            let cw = &net.crosswalks[(id - CROSSWALK_ID_BASE) as usize];
+            let desc = LaneDesc {
+                id,
+                speed_limit: 0.0,
+                flags: 0,
+                light: LightState::None,
+                kind: LaneKind::Crosswalk,
             };
-        // The contiguous run of points within range.
-        let inside: Vec<usize> = (0..pts.len())
-            .filter(|&k| pts[k].distance(ep) <= LANE_RANGE)
-            .collect();
-        let (Some(&first), Some(&last)) = (inside.first(), inside.last()) else {
-            continue;
+            let pts = cw.path.sample(crate::road::SCENE_POINT_SPACING);
+            (pts, cw.half_width, desc)
+        } else {
+            let l = net.lane(id);
+            let mut flags = 0;
+            if scn.route.contains(&id) {
+                flags |= lane_flags::ROUTE;
+            }
+            if l.intersection {
+                flags |= lane_flags::INTERSECTION;
+            }
+            if l.stop_line {
+                flags |= lane_flags::STOP_LINE;
+            }
+            let light = l
+                .light
+                .map_or(LightState::None, |li| net.lights[li].state(t));
+            let desc = LaneDesc {
+                id,
+                speed_limit: l.speed_limit as f32,
+                flags,
+                light,
+                kind: l.kind,
+            };
+            (l.samples.clone(), l.half_width, desc)
         };
-        let take = (last - first + 1).min(MAX_LANE_POINTS - np);
-        if take < 2 && last > first {
+        let pts: Vec<[f64; 2]> = pts.iter().map(|p| [p.x, p.y]).collect();
+        if b.lane(&desc, &pts, |_| hw as f32, LANE_RANGE) == LaneAdded::Full {
             break;
         }
-        for (k, p) in pts[first..first + take].iter().enumerate() {
-            let lp = &mut out.lane_points[np];
-            lp.x = p.x as f32;
-            lp.y = p.y as f32;
-            lp.lane_id = id;
-            lp.half_width = hw as f32;
-            lp.speed_limit = limit as f32;
-            lp.flags = flags
-                | if k + 1 == take {
-                    lane_flags::LANE_END
-                } else {
-                    0
-                };
-            lp.light = light as u8;
-            lp.kind = kind as u8;
-            np += 1;
-        }
-        present.push(id);
     }
-    out.num_lane_points = np as u32;
 
-    // Route: the route's ids present among the lane points.
-    let mut nr = 0;
-    for &r in &scn.route {
-        if nr < MAX_ROUTE && present.contains(&r) {
-            out.route[nr] = r;
-            nr += 1;
-        }
-    }
-    out.num_route = nr as u32;
+    // Route: the route's ids present among the lane points; the goal at the route's end.
+    b.route(&scn.route);
     if let Some(&last) = scn.route.last() {
         let g = net.lane(last).path.end();
-        out.has_goal = 1;
-        out.goal = [g.x as f32, g.y as f32];
+        b.goal([g.x, g.y]);
     }
 
     // Parked vehicles are obstacles.
-    let mut obs: Vec<(f64, usize)> = src
-        .obstacles
-        .iter()
-        .enumerate()
-        .filter_map(|(i, o)| {
-            let d = o.bbox.c.distance(ep);
-            (d <= LANE_RANGE).then_some((d, i))
-        })
-        .collect();
-    obs.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
-    obs.truncate(MAX_OBSTACLES);
-    for (k, &(_, i)) in obs.iter().enumerate() {
+    let near = nearest(
+        [ep.x, ep.y],
+        LANE_RANGE,
+        MAX_OBSTACLES,
+        src.obstacles
+            .iter()
+            .enumerate()
+            .map(|(i, o)| (i, [o.bbox.c.x, o.bbox.c.y])),
+    );
+    for i in near {
         let o = &src.obstacles[i];
-        out.obstacles[k] = Obstacle {
+        b.obstacle(Obstacle {
             x: o.bbox.c.x as f32,
             y: o.bbox.c.y as f32,
             yaw: wrap(o.bbox.yaw) as f32,
             length: (2.0 * o.bbox.hl) as f32,
             width: (2.0 * o.bbox.hw) as f32,
             kind: o.kind as u32,
-        };
+        });
     }
-    out.num_obstacles = obs.len() as u32;
-    out.episode = scn.index;
 }
 
 /// Build a fresh scene (allocates).

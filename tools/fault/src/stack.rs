@@ -1,0 +1,83 @@
+//! The campaign's stacks: a `vigil run` per job, with its log and report files, the
+//! campaign's client and injector on its prefix, and how it ended.
+
+use std::collections::BTreeMap;
+use std::path::PathBuf;
+use std::time::Duration;
+
+use anyhow::{Context, Result};
+use vigil_client::{StackClient, StackProcess};
+use vigil_interfaces::config::Config;
+
+use crate::inject::Injector;
+
+/// How to start a campaign stack.
+#[derive(Debug, Clone)]
+pub(crate) struct Spec {
+    pub(crate) exe: PathBuf,
+    pub(crate) config: PathBuf,
+    pub(crate) overrides: Vec<String>,
+    pub(crate) prefix: String,
+    pub(crate) logs: PathBuf,
+    pub(crate) cfg: Config,
+}
+
+/// A `vigil run` of the campaign, with the campaign's connections to it.
+pub(crate) struct Stack {
+    pub(crate) process: StackProcess,
+    pub(crate) client: StackClient,
+    pub(crate) inj: Injector,
+}
+
+/// How a stack ended.
+#[derive(Debug, Default)]
+pub(crate) struct StackEnd {
+    pub(crate) crashed: bool,
+    pub(crate) restarts: BTreeMap<String, u64>,
+    pub(crate) given_up: Vec<String>,
+}
+
+impl Stack {
+    pub(crate) fn start(spec: &Spec, prefix: String) -> Result<Self> {
+        let inj = Injector::connect(&prefix)?;
+        let log = spec.logs.join(format!("{prefix}.log"));
+        let err =
+            std::fs::File::create(&log).with_context(|| format!("creating {}", log.display()))?;
+        let (process, client) = StackProcess::builder(&spec.exe)
+            .config(&spec.config)
+            .overrides(&spec.overrides)
+            .prefix(&prefix)
+            .report(spec.logs.join(format!("{prefix}.json")))
+            .stderr(err)
+            .spawn_ready("campaign")
+            .with_context(|| {
+                format!(
+                    "starting the stack under prefix {prefix}; see {}",
+                    log.display()
+                )
+            })?;
+        Ok(Self {
+            process,
+            client,
+            inj,
+        })
+    }
+
+    pub(crate) fn alive(&mut self) -> bool {
+        self.process.exited().is_none()
+    }
+
+    /// SIGINT, wait (SIGKILL after 10 s), read the supervisor's report.
+    pub(crate) fn stop(mut self) -> StackEnd {
+        let mut end = StackEnd::default();
+        // A stack that already exited on its own crashed; one that does not exit cleanly too.
+        let crashed_before = self.process.exited().is_some();
+        let status = self.process.stop(Duration::from_secs(10));
+        end.crashed = crashed_before || !status.is_some_and(|s| s.success());
+        if let Some(r) = self.process.read_report() {
+            end.restarts = r.restarts;
+            end.given_up = r.workers_given_up;
+        }
+        end
+    }
+}

@@ -1,0 +1,104 @@
+//! Per-kind statistics of a campaign's outcomes and the table it prints.
+
+use serde::Serialize;
+
+use crate::campaign::Outcome;
+use crate::schedule::Row;
+
+/// Per-row figures of the report.
+#[derive(Debug, Clone, Serialize)]
+pub struct RowStats {
+    pub kind: String,
+    pub injected: usize,
+    pub detected: usize,
+    pub recovered: usize,
+    pub detect_ms_median: Option<f64>,
+    pub detect_ms_max: Option<f64>,
+    pub detect_ticks_max: Option<usize>,
+    pub recover_ms_median: Option<f64>,
+    pub recover_ms_max: Option<f64>,
+    pub recover_ticks_max: Option<usize>,
+    pub fallback_ticks: u32,
+    pub unsafe_trajectories: u64,
+}
+
+fn median(mut v: Vec<f64>) -> Option<f64> {
+    if v.is_empty() {
+        return None;
+    }
+    v.sort_by(f64::total_cmp);
+    let n = v.len();
+    Some(if n % 2 == 1 {
+        v[n / 2]
+    } else {
+        0.5 * (v[n / 2 - 1] + v[n / 2])
+    })
+}
+
+fn max_f(v: &[f64]) -> Option<f64> {
+    v.iter().copied().reduce(f64::max)
+}
+
+/// The per-row table from the outcomes.
+pub fn row_stats(outcomes: &[Outcome]) -> Vec<RowStats> {
+    Row::all()
+        .into_iter()
+        .map(|row| {
+            let os: Vec<&Outcome> = outcomes
+                .iter()
+                .filter(|o| o.fault.row == row && o.injected)
+                .collect();
+            let dm: Vec<f64> = os.iter().filter_map(|o| o.detect_ms).collect();
+            let rm: Vec<f64> = os.iter().filter_map(|o| o.recover_ms).collect();
+            RowStats {
+                kind: row.name(),
+                injected: os.len(),
+                detected: os.iter().filter(|o| o.detected).count(),
+                recovered: os.iter().filter(|o| o.recovered).count(),
+                detect_ms_median: median(dm.clone()),
+                detect_ms_max: max_f(&dm),
+                detect_ticks_max: os.iter().filter_map(|o| o.detect_ticks).max(),
+                recover_ms_median: median(rm.clone()),
+                recover_ms_max: max_f(&rm),
+                recover_ticks_max: os.iter().filter_map(|o| o.recover_ticks).max(),
+                fallback_ticks: os.iter().map(|o| o.fallback_ticks).sum(),
+                unsafe_trajectories: os.iter().map(|o| o.unsafe_trajectories).sum(),
+            }
+        })
+        .collect()
+}
+
+/// The table printed by the campaign.
+pub fn table(rows: &[RowStats]) -> String {
+    let f = |x: Option<f64>| x.map_or("-".to_string(), |v| format!("{v:.0}"));
+    let t = |x: Option<usize>| x.map_or("-".to_string(), |v| v.to_string());
+    let mut s = format!(
+        "{:<22} {:>4} {:>4} {:>4} {:>15} {:>5} {:>15} {:>5} {:>6} {:>6}\n",
+        "fault",
+        "inj",
+        "det",
+        "rec",
+        "detect ms med/max",
+        "ticks",
+        "recover ms med/max",
+        "ticks",
+        "fb_tk",
+        "unsafe"
+    );
+    for r in rows {
+        s += &format!(
+            "{:<22} {:>4} {:>4} {:>4} {:>15} {:>5} {:>15} {:>5} {:>6} {:>6}\n",
+            r.kind,
+            r.injected,
+            r.detected,
+            r.recovered,
+            format!("{}/{}", f(r.detect_ms_median), f(r.detect_ms_max)),
+            t(r.detect_ticks_max),
+            format!("{}/{}", f(r.recover_ms_median), f(r.recover_ms_max)),
+            t(r.recover_ticks_max),
+            r.fallback_ticks,
+            r.unsafe_trajectories
+        );
+    }
+    s
+}
