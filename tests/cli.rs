@@ -1,7 +1,15 @@
-//! The `vigil` binary's command line: subcommands listed, config errors named, unbuilt
-//! subcommands refuse to pretend.
+//! The `vigil` binary's command line: subcommands listed, config errors named, and the
+//! documented exit codes (`vigil --help`, README "Exit codes") for each kind of failure.
 
 use std::process::Command;
+
+/// The exit codes of `tools/cli/src/exit.rs`, written out again here: the test holds the
+/// binary to the documented numbers.
+const USAGE: i32 = 2;
+const CONFIG: i32 = 3;
+const IPC: i32 = 4;
+const MODEL: i32 = 5;
+const WORKER_GIVEN_UP: i32 = 6;
 
 fn vigil() -> Command {
     let mut c = Command::new(env!("CARGO_BIN_EXE_vigil"));
@@ -57,7 +65,7 @@ fn unknown_key_exits_nonzero_naming_it() {
         .arg(&cfg)
         .output()
         .unwrap();
-    assert!(!out.status.success());
+    assert_eq!(out.status.code(), Some(CONFIG));
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("scheduling.t_plna"), "{err}");
 }
@@ -89,6 +97,83 @@ fn missing_config_file_is_named() {
         .args(["run", "--config", "/nonexistent/vigil.toml"])
         .output()
         .unwrap();
-    assert!(!out.status.success());
+    assert_eq!(out.status.code(), Some(CONFIG));
     assert!(String::from_utf8_lossy(&out.stderr).contains("/nonexistent/vigil.toml"));
+}
+
+#[test]
+fn usage_errors_exit_with_clap_status() {
+    let out = vigil().arg("--no-such-flag").output().unwrap();
+    assert_eq!(out.status.code(), Some(USAGE));
+    let out = vigil().args(["sim", "--jobs", "many"]).output().unwrap();
+    assert_eq!(out.status.code(), Some(USAGE));
+}
+
+#[test]
+fn a_missing_model_exits_with_the_model_code() {
+    for worker in ["encoder", "planner", "monitor"] {
+        let out = vigil()
+            .args([worker, "--set", "model.path=/nonexistent/model"])
+            .args(["--set", "ipc.prefix=cli_model"])
+            .output()
+            .unwrap();
+        assert_eq!(out.status.code(), Some(MODEL), "{worker}");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(err.contains("/nonexistent/model"), "{worker}: {err}");
+    }
+}
+
+#[test]
+fn a_service_of_another_kind_exits_with_the_ipc_code() {
+    use iceoryx2::prelude::*;
+    use vigil_interfaces::ipc::Ipc;
+    // Someone else's service under the snapshot's name, with another payload type: the
+    // encoder cannot open its publisher.
+    let prefix = "cli_ipc";
+    let ipc = Ipc::new(prefix).unwrap();
+    let node = NodeBuilder::new()
+        .config(ipc.config())
+        .create::<ipc::Service>()
+        .unwrap();
+    let name = ipc.service_name::<vigil_interfaces::SceneSnapshot>();
+    let _foreign = node
+        .service_builder(&name.as_str().try_into().unwrap())
+        .publish_subscribe::<u64>()
+        .open_or_create()
+        .unwrap();
+    let out = vigil()
+        .args(["encoder", "--set", &format!("ipc.prefix={prefix}")])
+        .output()
+        .unwrap();
+    assert_eq!(
+        out.status.code(),
+        Some(IPC),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(String::from_utf8_lossy(&out.stderr).contains("snapshot"));
+}
+
+#[test]
+fn a_supervisor_that_gave_up_a_worker_exits_with_its_code() {
+    // Workers without a model exit at once; with a limit of one restart the supervisor gives
+    // them up, keeps publishing stops, and reports it in its exit status when stopped.
+    let mut child = vigil()
+        .args(["run", "--set", "model.path=/nonexistent/model"])
+        .args(["--set", "ipc.prefix=cli_givenup"])
+        .args(["--set", "watchdog.restart_limit=1"])
+        .args(["--set", "watchdog.restart_backoff_ms=10"])
+        .args(["--set", "log.level=error"])
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(std::time::Duration::from_secs(4));
+    assert!(
+        child.try_wait().unwrap().is_none(),
+        "the supervisor must keep running"
+    );
+    // SAFETY: signalling our own child, not yet reaped.
+    unsafe { libc::kill(child.id() as i32, libc::SIGINT) };
+    let status = child.wait().unwrap();
+    assert_eq!(status.code(), Some(WORKER_GIVEN_UP));
 }

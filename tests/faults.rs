@@ -18,9 +18,10 @@ use std::time::{Duration, Instant};
 
 use support::*;
 use vigil_client::{StackClient, StackProcess};
-use vigil_fault::campaign::{FAULT_BITS, Row};
+use vigil_fault::campaign::FAULT_BITS;
 use vigil_fault::inject::{FaultType, Injector, corrupt_scene, signal};
 use vigil_fault::safety::Checker;
+use vigil_fault::schedule::Row;
 use vigil_interfaces::config::Config;
 use vigil_interfaces::*;
 use vigil_safety::kinematics::sample_at;

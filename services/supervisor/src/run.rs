@@ -370,7 +370,8 @@ impl Supervisor {
                     self.sched
                         .on_plan(now, &ego, r, p.as_ref().map(|s| s.payload()), h.seq);
                 if let crate::scheduler::PlanOutcome::Invalid(e) = outcome {
-                    tracing::warn!(tick = h.seq, "plan rejected: {e}");
+                    // Counted in the run report and flagged in the tick's events; per tick, so debug.
+                    tracing::debug!(tick = h.seq, "plan rejected: {e}");
                 }
             }
             _ => self.sched.without_plan(now, &ego),

@@ -9,12 +9,14 @@ use anyhow::{Context, Result};
 use clap::{Args, Parser, Subcommand};
 use vigil_interfaces::config::Config;
 
+mod exit;
 mod logging;
+mod train;
 
 /// vigil — a real-time motion planning service: one network that jointly predicts the
 /// surrounding vehicles and plans the ego, run as MPP planner and CMP safety monitor.
 #[derive(Parser, Debug)]
-#[command(name = "vigil", version, propagate_version = true)]
+#[command(name = "vigil", version, propagate_version = true, after_help = exit::HELP)]
 struct Cli {
     #[command(subcommand)]
     command: Command,
@@ -100,8 +102,15 @@ enum Command {
         #[command(flatten)]
         args: vigil_experiments::cli::DatasetArgs,
     },
-    /// Train the network (PyTorch, tools/train).
-    Train(ConfigArgs),
+    /// Train the network: runs tools/train/reproduce.sh (dataset export, PyTorch training,
+    /// export to config/model, parity fixtures, evaluation). Needs a Python with the packages
+    /// of tools/train/requirements.txt.
+    Train {
+        #[command(flatten)]
+        cfg: ConfigArgs,
+        #[command(flatten)]
+        args: train::TrainArgs,
+    },
     /// End-to-end latency benchmark of the stack on pinned cores.
     Bench {
         #[command(flatten)]
@@ -132,22 +141,16 @@ enum Command {
     },
 }
 
-fn not_built(name: &str, issue: &str) -> Result<()> {
-    anyhow::bail!("`vigil {name}` is not built yet (see the issue \"{issue}\"); nothing was run")
-}
-
 fn main() -> std::process::ExitCode {
     let cli = Cli::parse();
     match dispatch(cli.command) {
-        Ok(()) => std::process::ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("vigil: error: {e:#}");
-            std::process::ExitCode::from(2)
-        }
+        Ok(code) => std::process::ExitCode::from(code),
+        Err(e) => exit::report(&e),
     }
 }
 
-fn dispatch(cmd: Command) -> Result<()> {
+/// Run a command; `Ok` carries the exit code of a command that ran to its end.
+fn dispatch(cmd: Command) -> Result<u8> {
     match cmd {
         Command::Run { cfg, report } => {
             let config = cfg.load("supervisor")?;
@@ -163,50 +166,64 @@ fn dispatch(cmd: Command) -> Result<()> {
                 std::fs::write(&path, serde_json::to_string_pretty(&r)?)
                     .with_context(|| format!("writing the report {}", path.display()))?;
             }
-            Ok(())
+            if r.workers_given_up.is_empty() {
+                Ok(exit::OK)
+            } else {
+                tracing::error!(given_up = ?r.workers_given_up, "stopped with workers given up");
+                Ok(exit::WORKER_GIVEN_UP)
+            }
         }
         Command::Encoder(c) => {
             let config = c.load("encoder")?;
             vigil_worker::shutdown::die_with_parent();
-            vigil_encoder::run(&config, &vigil_worker::Shutdown::install()).context("encoder")
+            vigil_encoder::run(&config, &vigil_worker::Shutdown::install()).context("encoder")?;
+            Ok(exit::OK)
         }
         Command::Planner(c) => {
             let config = c.load("planner")?;
             vigil_worker::shutdown::die_with_parent();
-            vigil_planner::run(&config, &vigil_worker::Shutdown::install()).context("planner")
+            vigil_planner::run(&config, &vigil_worker::Shutdown::install()).context("planner")?;
+            Ok(exit::OK)
         }
         Command::Monitor(c) => {
             let config = c.load("monitor")?;
             vigil_worker::shutdown::die_with_parent();
-            vigil_monitor::run(&config, &vigil_worker::Shutdown::install()).context("monitor")
+            vigil_monitor::run(&config, &vigil_worker::Shutdown::install()).context("monitor")?;
+            Ok(exit::OK)
         }
         Command::Sim { cfg, args } => {
             let config = cfg.load("sim")?;
-            vigil_experiments::cli::sim(&config, &cfg.source(), &args)
+            vigil_experiments::cli::sim(&config, &cfg.source(), &args)?;
+            Ok(exit::OK)
         }
         Command::Dataset { cfg, args } => {
             let config = cfg.load("dataset")?;
-            vigil_experiments::cli::dataset(&config, &cfg.source(), &args)
+            vigil_experiments::cli::dataset(&config, &cfg.source(), &args)?;
+            Ok(exit::OK)
         }
-        Command::Train(c) => {
-            let _cfg = c.load("train")?;
-            not_built("train", "The network")
+        Command::Train { cfg, args } => {
+            let _config = cfg.load("train")?;
+            train::train(&cfg.config, &args)
         }
         Command::Bench { cfg, args } => {
             let config = cfg.load("bench")?;
-            vigil_bench::cli::bench(&config, &cfg.config, &cfg.overrides, &args)
+            vigil_bench::cli::bench(&config, &cfg.config, &cfg.overrides, &args)?;
+            Ok(exit::OK)
         }
         Command::Fault { cfg, args } => {
             let config = cfg.load("fault")?;
-            vigil_fault::cli::fault(&config, &cfg.source(), &args)
+            vigil_fault::cli::fault(&config, &cfg.source(), &args)?;
+            Ok(exit::OK)
         }
         Command::Ablation { cfg, args } => {
             let config = cfg.load("ablation")?;
-            vigil_experiments::ablation::ablation(&config, &cfg.source(), &args)
+            vigil_experiments::ablation::ablation(&config, &cfg.source(), &args)?;
+            Ok(exit::OK)
         }
         Command::Commonroad { cfg, args } => {
             let config = cfg.load("commonroad")?;
-            vigil_commonroad::cli::commonroad(&config, &cfg.source(), &args)
+            vigil_commonroad::cli::commonroad(&config, &cfg.source(), &args)?;
+            Ok(exit::OK)
         }
     }
 }

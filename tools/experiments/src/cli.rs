@@ -46,9 +46,13 @@ pub struct SimArgs {
     /// Only the first N scenarios (after the type filter).
     #[arg(long, value_name = "N")]
     pub limit: Option<usize>,
-    /// Worker threads (with `--planner vigil`: one stack per job).
-    #[arg(long, default_value_t = 1)]
+    /// Parallel jobs (with `--planner vigil`: one stack per job); default: the number of cores.
+    #[arg(long, default_value_t = default_jobs())]
     pub jobs: usize,
+    /// Show the stacks' own log (per-plan warnings, debug level) instead of only counting what
+    /// they did in the summary.
+    #[arg(long, short = 'v')]
+    pub verbose: bool,
     /// Write an HTML report (summary tables, per-scenario frame strips with the plan, the
     /// monitor's predictions and the replan events) into DIR/index.html.
     #[arg(long, value_name = "DIR")]
@@ -85,6 +89,21 @@ pub struct DatasetArgs {
     /// Worker threads.
     #[arg(long, default_value_t = 2)]
     pub jobs: usize,
+}
+
+/// The number of cores this process may run on (1 when unknown).
+pub fn default_jobs() -> usize {
+    std::thread::available_parallelism().map_or(1, |n| n.get())
+}
+
+/// The log level of the stacks a lockstep run starts: quiet unless asked (everything they would
+/// warn about per tick is counted in their run reports and printed in the summary).
+pub fn stack_log_level(verbose: bool) -> &'static str {
+    if verbose {
+        "log.level=debug"
+    } else {
+        "log.level=error"
+    }
 }
 
 pub(crate) fn progress(n: u64, what: &str) -> ProgressBar {
@@ -341,11 +360,12 @@ fn run_one(
 pub fn sim(cfg: &Config, src: &ConfigSource, args: &SimArgs) -> Result<()> {
     let suite = Suite::load(&args.suite, &src.suites_dir())?;
     let selected = suite.select(&args.types, args.limit)?;
-    let lockstep: Vec<String> = if args.keep_deadlines {
+    let mut lockstep: Vec<String> = if args.keep_deadlines {
         vec![]
     } else {
         LOCKSTEP_DEADLINES.iter().map(|s| s.to_string()).collect()
     };
+    lockstep.push(stack_log_level(args.verbose).to_string());
     let choice = PlannerChoice::from_name(&args.planner, src, cfg, &lockstep)?;
     if args.jobs == 0 {
         bail!("--jobs 0: need at least one worker");

@@ -138,6 +138,7 @@ impl Planner for VigilPlanner {
             ("replans".into(), self.report.replans_total),
             ("fallbacks".into(), self.report.fallbacks),
             ("deadline_misses".into(), self.report.deadline_misses()),
+            ("invalid_plans".into(), self.report.invalid_plans),
         ]
     }
 }

@@ -328,8 +328,8 @@ impl Expert {
         PathBuild { path, spans, s_ego }
     }
 
-    /// Plan from the ego's state.
-    #[allow(clippy::too_many_arguments)]
+    /// Plan from the ego's state: pick the lane (maybe start a lane change), build the path,
+    /// collect what the ego must stop or slow for along it, and roll IDM out over 8 s.
     pub fn plan(
         &mut self,
         net: &RoadNetwork,
@@ -338,57 +338,79 @@ impl Expert {
         agents: &[AgentState],
         obstacles: &[ObstacleInit],
     ) -> ExpertPlan {
-        let p = ego.pos();
-        self.update_lane(net, p);
-        if self.lc.is_none() {
-            let want = self.desired_lane(net);
-            if want != self.cur && self.gap_ok(net, ego, want, agents) {
-                let tl = net.lane(want);
-                let pr = tl.path.project(p);
-                let left_here =
-                    net.lane(self.cur).path.length() - net.lane(self.cur).path.project(p).s;
-                let dead_end = net.lane(self.cur).successors.is_empty();
-                let mut length = (ego.v * self.cfg.lane_change_time).clamp(20.0, 70.0);
-                if dead_end {
-                    length = length.min((left_here + 4.0).max(12.0));
-                }
-                self.lc = Some(LaneChange {
-                    target: want,
-                    s_start: pr.s,
-                    d0: pr.lat,
-                    length,
-                });
-                self.cur = want;
-            }
-        }
+        self.update_lane(net, ego.pos());
+        self.maybe_change_lane(net, ego, agents);
         let pending_change = self.lc.is_none() && self.desired_lane(net) != self.cur;
         let pb = self.build_path(net, ego);
-        let path = &pb.path;
-        let hl = 0.5 * self.shape.length;
-        let hw = 0.5 * self.shape.width;
-        let s_e = pb.s_ego;
+        let view = PathView {
+            net,
+            path: &pb.path,
+            s_e: pb.s_ego,
+            hl: 0.5 * self.shape.length,
+            hw: 0.5 * self.shape.width,
+        };
+        let on_conn = view.connectors_of(agents);
         let mut cons: Vec<Constraint> = vec![];
         // Speed caps `(path arc length, speed)`: crosswalks with someone waiting at the kerb.
         let mut caps: Vec<(f64, f64)> = vec![];
+        self.agent_constraints(&view, ego, agents, &on_conn, &mut cons);
+        view.obstacle_constraints(ego, obstacles, &mut cons);
+        self.route_constraints(
+            &view,
+            &pb.spans,
+            t,
+            ego,
+            agents,
+            &on_conn,
+            pending_change,
+            &mut cons,
+            &mut caps,
+        );
+        let vmax = self.speed_profile(&view, &pb.spans, &caps);
+        let points = self.rollout(&view, ego, &cons, &vmax);
+        ExpertPlan {
+            points,
+            path: pb.path,
+        }
+    }
 
-        // Vehicles and parked cars in the corridor.
-        let corridor = |p: V2, w: f64| {
-            let pr = path.project(p);
-            (pr.s > s_e && pr.s < path.length() && pr.lat.abs() < hw + 0.5 * w + 0.45).then_some(pr)
-        };
-        let in_box = |p: V2| net.areas.iter().any(|a| a.contains(p));
-        // The connector each moving vehicle inside an intersection is on (located once).
-        let on_conn: Vec<Option<u32>> = agents
-            .iter()
-            .map(|o| {
-                if o.kind == AgentKind::Pedestrian || o.v <= 0.2 || !in_box(o.pos()) {
-                    return None;
-                }
-                net.locate(o.pos(), o.yaw)
-                    .map(|l| l.lane)
-                    .filter(|&l| net.lane(l).kind == LaneKind::Connector)
-            })
-            .collect();
+    /// Start a lane change towards the desired lane when there is a gap.
+    fn maybe_change_lane(&mut self, net: &RoadNetwork, ego: &EgoState, agents: &[AgentState]) {
+        if self.lc.is_some() {
+            return;
+        }
+        let p = ego.pos();
+        let want = self.desired_lane(net);
+        if want != self.cur && self.gap_ok(net, ego, want, agents) {
+            let tl = net.lane(want);
+            let pr = tl.path.project(p);
+            let left_here = net.lane(self.cur).path.length() - net.lane(self.cur).path.project(p).s;
+            let dead_end = net.lane(self.cur).successors.is_empty();
+            let mut length = (ego.v * self.cfg.lane_change_time).clamp(20.0, 70.0);
+            if dead_end {
+                length = length.min((left_here + 4.0).max(12.0));
+            }
+            self.lc = Some(LaneChange {
+                target: want,
+                s_start: pr.s,
+                d0: pr.lat,
+                length,
+            });
+            self.cur = want;
+        }
+    }
+
+    /// Pedestrians near the path, vehicles in the corridor, crossing traffic in intersections.
+    fn agent_constraints(
+        &self,
+        view: &PathView<'_>,
+        ego: &EgoState,
+        agents: &[AgentState],
+        on_conn: &[Option<u32>],
+        cons: &mut Vec<Constraint>,
+    ) {
+        let (path, s_e, hl, hw) = (view.path, view.s_e, view.hl, view.hw);
+        let p = ego.pos();
         for (ai, a) in agents.iter().enumerate() {
             if a.pos().distance(p) > path.length() + 10.0 {
                 continue;
@@ -409,7 +431,7 @@ impl Expert {
                 }
                 continue;
             }
-            if let Some(pr) = corridor(a.pos(), a.width) {
+            if let Some(pr) = view.corridor(a.pos(), a.width) {
                 let dh = wrap(a.yaw - path.heading_at(pr.s));
                 let ext = 0.5 * a.length * dh.cos().abs() + 0.5 * a.width * dh.sin().abs();
                 cons.push(Constraint {
@@ -421,7 +443,7 @@ impl Expert {
             }
             // Crossing traffic inside the intersection: where its straight-line motion meets
             // the path, if the ego would get there at about the same time.
-            if a.v > 0.5 && (in_box(a.pos()) || on_conn[ai].is_some()) {
+            if a.v > 0.5 && (view.in_box(a.pos()) || on_conn[ai].is_some()) {
                 let vel = a.vel();
                 for k in 1..=6 {
                     let dt = 0.5 * k as f64;
@@ -448,20 +470,24 @@ impl Expert {
                 }
             }
         }
-        for o in obstacles {
-            if o.bbox.c.distance(p) > path.length() + 10.0 {
-                continue;
-            }
-            if let Some(pr) = corridor(o.bbox.c, 2.0 * o.bbox.hw) {
-                cons.push(Constraint {
-                    s: pr.s - o.bbox.hl,
-                    v: 0.0,
-                    s0: 2.5,
-                });
-            }
-        }
-        // Lights, connector conflicts, dead ends.
-        for (k, &(l, a, b)) in pb.spans.iter().enumerate() {
+    }
+
+    /// Lights, connector conflicts, crosswalks and dead ends along the path's lanes.
+    #[allow(clippy::too_many_arguments)]
+    fn route_constraints(
+        &mut self,
+        view: &PathView<'_>,
+        spans: &[(u32, f64, f64)],
+        t: f64,
+        ego: &EgoState,
+        agents: &[AgentState],
+        on_conn: &[Option<u32>],
+        pending_change: bool,
+        cons: &mut Vec<Constraint>,
+        caps: &mut Vec<(f64, f64)>,
+    ) {
+        let (net, path, s_e, hl, hw) = (view.net, view.path, view.s_e, view.hl, view.hw);
+        for (k, &(l, a, b)) in spans.iter().enumerate() {
             let lane = net.lane(l);
             if b < s_e - 1.0 || a > path.length() {
                 continue;
@@ -536,7 +562,7 @@ impl Expert {
                     }
                 }
             }
-            let last = k + 1 == pb.spans.len();
+            let last = k + 1 == spans.len();
             if last && lane.successors.is_empty() {
                 // A dropped lane (wait to merge) or the end of the map.
                 let margin = if pending_change { 8.0 } else { 1.0 };
@@ -547,21 +573,29 @@ impl Expert {
                 });
             }
         }
+    }
 
-        // Speed allowed along the path: limits and curvature, anticipated backwards.
+    /// Speed allowed at each metre of the path: limits and curvature, the caps, anticipated
+    /// backwards at the anticipation deceleration.
+    fn speed_profile(
+        &self,
+        view: &PathView<'_>,
+        spans: &[(u32, f64, f64)],
+        caps: &[(f64, f64)],
+    ) -> Vec<f64> {
+        let path = view.path;
         let n = path.length().ceil() as usize + 1;
         let mut vmax = vec![0.0; n];
         for (i, vm) in vmax.iter_mut().enumerate() {
             let s = i as f64;
-            let limit = pb
-                .spans
+            let limit = spans
                 .iter()
                 .find(|sp| s >= sp.1 && s <= sp.2)
-                .map_or(30.0, |sp| net.lane(sp.0).speed_limit);
+                .map_or(30.0, |sp| view.net.lane(sp.0).speed_limit);
             let k = path.curvature_at(s).abs().max(1e-4);
             *vm = limit.min((self.cfg.lat_accel / k).sqrt());
         }
-        for &(s_cap, v_cap) in &caps {
+        for &(s_cap, v_cap) in caps {
             let lo = (s_cap - 6.0).max(0.0) as usize;
             let hi = ((s_cap + 6.0).max(0.0) as usize).min(n - 1);
             for vm in &mut vmax[lo..=hi] {
@@ -572,17 +606,29 @@ impl Expert {
             let lim = (vmax[i + 1] * vmax[i + 1] + 2.0 * self.cfg.anticipate_decel).sqrt();
             vmax[i] = vmax[i].min(lim);
         }
-        let v_allow = |s: f64| vmax[(s.max(0.0) as usize).min(n - 1)];
+        vmax
+    }
 
-        // IDM roll-out.
+    /// IDM along the path under every constraint, jerk- and deceleration-limited, 81 points at
+    /// 0.1 s.
+    fn rollout(
+        &self,
+        view: &PathView<'_>,
+        ego: &EgoState,
+        cons: &[Constraint],
+        vmax: &[f64],
+    ) -> Vec<PlanPoint> {
+        let (path, hl) = (view.path, view.hl);
+        let n = vmax.len();
+        let v_allow = |s: f64| vmax[(s.max(0.0) as usize).min(n - 1)];
         let dt = 0.1;
         let mut pts = Vec::with_capacity(81);
-        let (mut s, mut v, mut a_prev) = (s_e, ego.v, ego.a);
+        let (mut s, mut v, mut a_prev) = (view.s_e, ego.v, ego.a);
         for k in 0..=80 {
             let tk = k as f64 * dt;
             let v0 = v_allow(s + hl).max(0.3);
             let mut a = self.cfg.idm.accel(v, v0, f64::INFINITY, 0.0);
-            for c in &cons {
+            for c in cons {
                 let lead_s = c.s + c.v * tk;
                 let gap = lead_s - s - hl;
                 let mut idm = self.cfg.idm;
@@ -623,9 +669,69 @@ impl Expert {
             v = (v + a * dt).max(0.0);
             a_prev = a;
         }
-        ExpertPlan {
-            points: pts,
-            path: pb.path,
+        pts
+    }
+}
+
+/// The ego's path for one plan, and the ego's place and size on it.
+struct PathView<'a> {
+    net: &'a RoadNetwork,
+    path: &'a Polyline,
+    /// The ego's arc length on the path.
+    s_e: f64,
+    /// Half the ego's length and width.
+    hl: f64,
+    hw: f64,
+}
+
+impl PathView<'_> {
+    /// The projection of `p` when a road user of width `w` there is in the ego's corridor
+    /// ahead.
+    fn corridor(&self, p: V2, w: f64) -> Option<crate::geom::Proj> {
+        let pr = self.path.project(p);
+        (pr.s > self.s_e && pr.s < self.path.length() && pr.lat.abs() < self.hw + 0.5 * w + 0.45)
+            .then_some(pr)
+    }
+
+    /// Whether `p` is inside an intersection box.
+    fn in_box(&self, p: V2) -> bool {
+        self.net.areas.iter().any(|a| a.contains(p))
+    }
+
+    /// The connector each moving vehicle inside an intersection is on (located once).
+    fn connectors_of(&self, agents: &[AgentState]) -> Vec<Option<u32>> {
+        let net = self.net;
+        agents
+            .iter()
+            .map(|o| {
+                if o.kind == AgentKind::Pedestrian || o.v <= 0.2 || !self.in_box(o.pos()) {
+                    return None;
+                }
+                net.locate(o.pos(), o.yaw)
+                    .map(|l| l.lane)
+                    .filter(|&l| net.lane(l).kind == LaneKind::Connector)
+            })
+            .collect()
+    }
+
+    /// Parked cars in the corridor.
+    fn obstacle_constraints(
+        &self,
+        ego: &EgoState,
+        obstacles: &[ObstacleInit],
+        cons: &mut Vec<Constraint>,
+    ) {
+        for o in obstacles {
+            if o.bbox.c.distance(ego.pos()) > self.path.length() + 10.0 {
+                continue;
+            }
+            if let Some(pr) = self.corridor(o.bbox.c, 2.0 * o.bbox.hw) {
+                cons.push(Constraint {
+                    s: pr.s - o.bbox.hl,
+                    v: 0.0,
+                    s0: 2.5,
+                });
+            }
         }
     }
 }
