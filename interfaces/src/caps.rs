@@ -76,6 +76,6 @@ const _: () = assert!(
     "the network must not see more agents than a scene carries"
 );
 const _: () = assert!(
-    HORIZON % 5 == 0,
+    HORIZON.is_multiple_of(5),
     "the decoder emits the horizon in chunks of 5 steps"
 );

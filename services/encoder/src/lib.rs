@@ -6,6 +6,8 @@
 //! sample** in shared memory (`loan` → fill in place → `send`), so planner and monitor read the
 //! context without any copy.
 
+#![forbid(unsafe_code)]
+
 use std::time::{Duration, Instant};
 
 use vigil_interfaces::ipc::Publisher;
@@ -67,7 +69,7 @@ impl Worker for Encoder {
                 let rejected = &mut cx.beat.beat.rejected;
                 *rejected += 1;
                 // Every rejection is counted; the log is kept readable under a flood.
-                if *rejected <= 10 || *rejected % 100 == 0 {
+                if *rejected <= 10 || (*rejected).is_multiple_of(100) {
                     tracing::warn!(
                         tick = header.seq,
                         rejected = *rejected,

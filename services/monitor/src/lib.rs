@@ -7,6 +7,8 @@
 //! predictions and the map, and publishes a `SafetyVerdict`. With `monitor.prediction = "mpp"`
 //! it runs the decoder unconditioned instead (the paper's PreType ablation).
 
+#![forbid(unsafe_code)]
+
 pub mod check;
 
 use std::time::Duration;

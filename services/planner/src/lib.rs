@@ -6,6 +6,8 @@
 //! penalised for time to collision, `p̂_k = p_k − α·𝟙(min_i τ_ik < τ0)` (paper §3.3), where
 //! τ_ik is the time to collision of ego mode k against the most confident prediction of agent i.
 
+#![forbid(unsafe_code)]
+
 pub mod select;
 
 use std::time::{Duration, Instant};

@@ -6,6 +6,10 @@
 //! to collision along predicted motion, drivable-area distance, kinematics of trajectories.
 //! Everything works on slices and fixed arrays and allocates nothing, because it runs every tick.
 
+#![forbid(unsafe_code)]
+// Loops over several parallel arrays read clearer indexed.
+#![allow(clippy::needless_range_loop)]
+
 pub mod drivable;
 pub mod footprint;
 pub mod kinematics;

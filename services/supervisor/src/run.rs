@@ -347,11 +347,11 @@ impl Supervisor {
                 self.deadline_miss(WorkerKind::Monitor);
             }
             drop(v);
-            if let Some(r) = self.sched.on_verdict(now, verdict.as_ref()) {
-                if request.is_none() {
-                    reason = Some(r);
-                    request = Some(self.request(&mut h, r)?);
-                }
+            if let Some(r) = self.sched.on_verdict(now, verdict.as_ref())
+                && request.is_none()
+            {
+                reason = Some(r);
+                request = Some(self.request(&mut h, r)?);
             }
         }
         match (request, reason) {

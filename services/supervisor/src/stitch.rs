@@ -28,6 +28,9 @@ pub struct Jump {
 /// Without `old` (startup) or when the ego is farther than `max_deviation` from `old` (the old
 /// trajectory no longer describes the vehicle), the plan is only re-derived, not blended.
 /// Returns the jump `old → plan` at the stitch time (zero without `old`).
+// Every argument is an input of the one pure computation; the buffers are the caller's so that
+// nothing is allocated per tick.
+#[allow(clippy::too_many_arguments)]
 pub fn stitch(
     plan: &Trajectory,
     old: Option<&Trajectory>,
@@ -62,11 +65,11 @@ pub fn stitch(
         let mut q = Vec2::new(p.x, p.y);
         if let (Some(o), true) = (old, base.is_some()) {
             let t = j as f32 * DT;
-            if t < BLEND_S {
-                if let Some(op) = sample_at(o, t0 + (t as f64 * 1e9) as i64) {
-                    let w = 0.5 * (1.0 + (core::f32::consts::PI * t / BLEND_S).cos());
-                    q = Vec2::new(op.x, op.y) * w + q * (1.0 - w);
-                }
+            if t < BLEND_S
+                && let Some(op) = sample_at(o, t0 + (t as f64 * 1e9) as i64)
+            {
+                let w = 0.5 * (1.0 + (core::f32::consts::PI * t / BLEND_S).cos());
+                q = Vec2::new(op.x, op.y) * w + q * (1.0 - w);
             }
         }
         xy[j] = [q.x, q.y];

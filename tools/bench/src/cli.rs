@@ -183,7 +183,8 @@ pub fn bench(
     if let Some(mode) = &args.transport_peer {
         return transport::peer(mode, &args.endpoint, args.count);
     }
-    if !(args.seconds > 0.0) || args.seconds > 24.0 * 3600.0 {
+    // NaN fails the range check too.
+    if !(args.seconds > 0.0 && args.seconds <= 24.0 * 3600.0) {
         bail!("--seconds {} must be in (0, 86400]", args.seconds);
     }
     let ncpu = std::thread::available_parallelism().map_or(1, |n| n.get());
@@ -345,10 +346,10 @@ pub fn bench(
         let _ = h.join();
     }
     let status = stack.stop(Duration::from_secs(10));
-    if let Some(s) = status {
-        if !s.success() {
-            eprintln!("vigil bench: the stack exited with {s}");
-        }
+    if let Some(s) = status
+        && !s.success()
+    {
+        eprintln!("vigil bench: the stack exited with {s}");
     }
 
     let growth = rss_growth(&rss, args.warmup);

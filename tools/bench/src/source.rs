@@ -97,10 +97,8 @@ pub fn load(
         let scn = suite
             .scenario(k)
             .with_context(|| format!("generating entry {k}"))?;
-        if let Some(name) = scenario {
-            if scn.name != name {
-                continue;
-            }
+        if scenario.is_some_and(|name| scn.name != name) {
+            continue;
         }
         let scenes = replay(&scn);
         let density = scenes.iter().map(|s| in_range(s)).sum::<usize>();

@@ -3,6 +3,8 @@
 //! The supervisor spawns the workers as `vigil encoder|planner|monitor` with the same config
 //! file and overrides, so a stack is one executable and one config.
 
+#![forbid(unsafe_code)]
+
 use std::path::PathBuf;
 
 use anyhow::{Context, Result};

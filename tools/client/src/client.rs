@@ -65,10 +65,10 @@ impl StackClient {
     ) -> Result<(), ClientError> {
         let until = Instant::now() + timeout;
         while Instant::now() < until {
-            if let Some(p) = process.as_deref_mut() {
-                if let Some(s) = p.exited() {
-                    return Err(ClientError::Exited(s.to_string()));
-                }
+            if let Some(p) = process.as_deref_mut()
+                && let Some(s) = p.exited()
+            {
+                return Err(ClientError::Exited(s.to_string()));
             }
             if let Some(s) = self.heartbeat.receive_timeout(Duration::from_millis(50))? {
                 let hb = s.payload();

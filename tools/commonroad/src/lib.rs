@@ -23,6 +23,8 @@
 //! [`eval`] measures the run (collisions, drivable area, progress, comfort, TTC, prediction
 //! error), and [`cli`] is `vigil commonroad`.
 
+#![forbid(unsafe_code)]
+
 pub mod cli;
 pub mod closed_loop;
 pub mod eval;

@@ -482,7 +482,8 @@ fn plot_sweep(path: &std::path::Path, sweep: &[(f64, &Outcome, &Outcome)]) -> Re
     root.fill(&WHITE)?;
     let panels = root.split_evenly((1, 3));
     let t_max = sweep.iter().map(|s| s.0).fold(0.5, f64::max) * 1.05;
-    let series: [(&str, Box<dyn Fn(&Outcome) -> f64>); 3] = [
+    type Metric = Box<dyn Fn(&Outcome) -> f64>;
+    let series: [(&str, Metric); 3] = [
         ("composite", Box::new(|o: &Outcome| o.report.overall.score)),
         (
             "collision rate (%)",

@@ -13,6 +13,8 @@
 //! aborts. A panic is shrunk by proptest to a minimal input, which the failure prints; keep it
 //! under `regressions/<target>/` (see `tests/fuzz.rs`).
 
+#![forbid(unsafe_code)]
+
 use std::cell::Cell;
 use std::fmt::Debug;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};

@@ -184,7 +184,7 @@ impl Polyline {
         let mut u = (p - a).dot(d) / l2;
         let first = i == 0;
         let last = i + 2 == self.pts.len();
-        if !(first && u < 0.0) && !(last && u > 1.0) {
+        if !(first && u < 0.0 || last && u > 1.0) {
             u = u.clamp(0.0, 1.0);
         }
         ((a + d * u).distance_squared(p), u)

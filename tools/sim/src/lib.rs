@@ -11,6 +11,7 @@
 //! expert) → [`world::run`] (scene → planner → tracker, agents replayed or reactive) →
 //! [`world::evaluate_run`] (`vigil_metric::evaluate`).
 
+#![forbid(unsafe_code)]
 // Loops over several parallel arrays read clearer indexed.
 #![allow(clippy::needless_range_loop)]
 

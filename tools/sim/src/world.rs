@@ -43,9 +43,12 @@ pub struct RunRecord {
     pub plans: Vec<(usize, Vec<[f32; 2]>)>,
     /// `events` bits of each tick's plan.
     pub events: Vec<u16>,
-    /// The monitor's predictions every second, `(tick, [(agent id, xy)])`.
-    pub predictions: Vec<(usize, Vec<(u32, Vec<[f32; 2]>)>)>,
+    /// The monitor's predictions every second.
+    pub predictions: Vec<(usize, TickPredictions)>,
 }
+
+/// The monitor's predictions of one tick: `(agent id, xy)` per agent.
+pub type TickPredictions = Vec<(u32, Vec<[f32; 2]>)>;
 
 impl RunRecord {
     /// Mean displacement error of the recorded monitor predictions against what the agents
