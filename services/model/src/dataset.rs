@@ -4,7 +4,8 @@
 //! (`agent_xy` is `[B, 33, 21, 2]` f32, `aa_index` `[B, 33, 8]` i32, …), plus `fut_xy`
 //! `[B, 33, 80, 2]` f32 (positions relative to `origin`, like the history), `fut_valid`
 //! `[B, 33, 80]` f32 and the provenance `meta` `[B, 4]` u32 (scenario seed, scenario type index,
-//! tick, reserved). The field table below is the single source of the format: the writer, the
+//! tick, source: 0 the expert's log, 1 a perturbed fork, 2 a state visited by a planner under
+//! test and relabelled by the expert). The field table below is the single source of the format: the writer, the
 //! reader, the Python loader (`tools/train/vigil_train/data.py` reads the same names) and
 //! `model.json` agree through it.
 
@@ -31,6 +32,18 @@ pub struct Meta {
     pub seed: u32,
     pub scenario_type: u32,
     pub tick: u32,
+    /// Where the sample's state comes from: [`Meta::EXPERT`], [`Meta::PERTURBED`],
+    /// [`Meta::DAGGER`].
+    pub source: u32,
+}
+
+impl Meta {
+    /// A window of the expert's own log.
+    pub const EXPERT: u32 = 0;
+    /// The expert's recovery from a perturbed state.
+    pub const PERTURBED: u32 = 1;
+    /// The expert's drive from a state a planner under test visited (DAgger).
+    pub const DAGGER: u32 = 2;
 }
 
 /// One field of the on-disk format.
@@ -232,7 +245,14 @@ pub fn write_shard(path: &Path, samples: &[Sample]) -> Result<(), DatasetError> 
     }
     let meta: Vec<u32> = samples
         .iter()
-        .flat_map(|s| [s.meta.seed, s.meta.scenario_type, s.meta.tick, 0])
+        .flat_map(|s| {
+            [
+                s.meta.seed,
+                s.meta.scenario_type,
+                s.meta.tick,
+                s.meta.source,
+            ]
+        })
         .collect();
     buffers.push((
         "meta".into(),
@@ -346,6 +366,7 @@ pub fn read_shard(path: &Path) -> Result<Vec<Sample>, DatasetError> {
             seed: m[i * 4],
             scenario_type: m[i * 4 + 1],
             tick: m[i * 4 + 2],
+            source: m[i * 4 + 3],
         };
     }
     Ok(samples)
@@ -422,6 +443,7 @@ mod tests {
                     seed: 7,
                     scenario_type: 3,
                     tick: k as u32,
+                    source: Meta::PERTURBED,
                 },
             )
             .unwrap();
@@ -443,7 +465,8 @@ mod tests {
                 Meta {
                     seed: 7,
                     scenario_type: 3,
-                    tick: k as u32
+                    tick: k as u32,
+                    source: Meta::PERTURBED,
                 }
             );
         }

@@ -86,9 +86,20 @@ pub struct DatasetArgs {
     /// Samples per shard.
     #[arg(long, default_value_t = 1000)]
     pub shard_size: usize,
-    /// Worker threads.
-    #[arg(long, default_value_t = 2)]
+    /// Worker threads (with `--dagger`: one stack per job); default: the number of cores.
+    #[arg(long, default_value_t = default_jobs())]
     pub jobs: usize,
+    /// Perturbed copies per window: the ego pushed off the expert's path for 2 s (lateral drift
+    /// up to 1.8 m, speed error), labelled by the expert's recovery with the traffic reacting.
+    #[arg(long, default_value_t = 0)]
+    pub perturb: usize,
+    /// One round of DAgger: drive each scenario closed loop with the service stack (the
+    /// config's model), and label the states it visited with the expert's drive from there.
+    #[arg(long)]
+    pub dagger: bool,
+    /// Leave out the windows of the expert's own log (e.g. a DAgger-only export).
+    #[arg(long)]
+    pub no_expert: bool,
 }
 
 /// The number of cores this process may run on (1 when unknown).
@@ -428,7 +439,7 @@ pub fn sim(cfg: &Config, src: &ConfigSource, args: &SimArgs) -> Result<()> {
 }
 
 /// Run `vigil dataset`.
-pub fn dataset(_cfg: &Config, src: &ConfigSource, args: &DatasetArgs) -> Result<()> {
+pub fn dataset(cfg: &Config, src: &ConfigSource, args: &DatasetArgs) -> Result<()> {
     let suite_name = args.suite.clone().unwrap_or_else(|| args.split.clone());
     let suite = Suite::load(&suite_name, &src.suites_dir())?;
     if suite.split.name() != args.split {
@@ -442,22 +453,111 @@ pub fn dataset(_cfg: &Config, src: &ConfigSource, args: &DatasetArgs) -> Result<
     if args.scenarios == 0 || args.jobs == 0 || args.stride == 0 || args.shard_size == 0 {
         bail!("--scenarios, --jobs, --stride and --shard-size must be positive");
     }
+    if args.no_expert && args.perturb == 0 && !args.dagger {
+        bail!("--no-expert without --perturb or --dagger exports nothing");
+    }
+    let stack = if args.dagger {
+        let mut o: Vec<String> = LOCKSTEP_DEADLINES.iter().map(|s| s.to_string()).collect();
+        o.push(stack_log_level(false).to_string());
+        Some(PlannerChoice::from_name("vigil", src, cfg, &o)?)
+    } else {
+        None
+    };
     let t0 = Instant::now();
-    let stats = export(&suite, args)?;
+    let stats = export(&suite, args, stack.as_ref())?;
     let secs = t0.elapsed().as_secs_f64();
+    print!("{}", stats.table());
     println!(
         "wrote {} samples in {} shards to {} from {} scenarios ({:.0} samples/s)",
-        stats.0,
-        stats.1,
+        stats.samples,
+        stats.shards,
         args.out.display(),
-        stats.2,
-        stats.0 as f64 / secs.max(1e-9)
+        stats.scenarios,
+        stats.samples as f64 / secs.max(1e-9)
     );
     Ok(())
 }
 
-/// Export samples; returns (samples, shards, scenarios used).
-pub fn export(suite: &Suite, args: &DatasetArgs) -> Result<(usize, usize, usize)> {
+/// What an export wrote.
+#[derive(Debug, Default)]
+pub struct ExportStats {
+    pub samples: usize,
+    pub shards: usize,
+    pub scenarios: usize,
+    /// Samples per scenario type and source (`Meta::EXPERT`, `PERTURBED`, `DAGGER`).
+    pub per_type: std::collections::BTreeMap<&'static str, [usize; 3]>,
+}
+
+impl ExportStats {
+    /// Samples per scenario type and source, one line per type and a total.
+    pub fn table(&self) -> String {
+        let mut t = format!(
+            "{:<40} {:>8} {:>9} {:>7} {:>8}\n",
+            "type", "expert", "perturbed", "dagger", "total"
+        );
+        let mut all = [0usize; 3];
+        for (k, c) in &self.per_type {
+            t += &format!(
+                "{k:<40} {:>8} {:>9} {:>7} {:>8}\n",
+                c[0],
+                c[1],
+                c[2],
+                c.iter().sum::<usize>()
+            );
+            for (a, b) in all.iter_mut().zip(c) {
+                *a += b;
+            }
+        }
+        t += &format!(
+            "{:<40} {:>8} {:>9} {:>7} {:>8}\n",
+            "total",
+            all[0],
+            all[1],
+            all[2],
+            all.iter().sum::<usize>()
+        );
+        t
+    }
+}
+
+/// The samples of one scenario: the expert's windows, perturbed forks, and the states `stack`
+/// visited relabelled by the expert.
+fn scenario_samples(
+    scn: &vigil_sim::scenario::Scenario,
+    args: &DatasetArgs,
+    stack: Option<&mut (dyn Planner + 'static)>,
+) -> Result<Vec<vigil_sim::dataset::Sample>> {
+    use vigil_sim::{dataset, recovery, scenario::WARMUP_TICKS};
+    let windows = dataset::windows_for(scn.log_len(), args.stride);
+    let (log, forks) = recovery::forks(scn, &windows, args.perturb);
+    let mut out = vec![];
+    if !args.no_expert {
+        out.extend(dataset::samples(scn, &log, args.stride));
+    }
+    out.extend(recovery::fork_samples(scn, &forks));
+    if let Some(planner) = stack {
+        let mut seq = 0;
+        let opts = RunOptions {
+            mode: AgentMode::NonReactive,
+            validate: false,
+        };
+        let rec = vigil_sim::world::run(scn, &log, planner, opts, &mut seq)?;
+        // Indexed by log index: the warm-up is the log's, then what the run visited.
+        let mut visited = log.ego[..WARMUP_TICKS].to_vec();
+        visited.extend(&rec.ego);
+        let mut frames = log.frames[..WARMUP_TICKS].to_vec();
+        frames.extend(rec.frames);
+        out.extend(recovery::relabel(scn, &log, &visited, &frames, &windows));
+    }
+    Ok(out)
+}
+
+/// Export samples.
+pub fn export(
+    suite: &Suite,
+    args: &DatasetArgs,
+    stack: Option<&PlannerChoice>,
+) -> Result<ExportStats> {
     // Round-robin over the suite's types: scenario k is type k mod T, its (k div T)-th.
     let types: Vec<ScenarioType> = {
         let mut t: Vec<ScenarioType> = suite.entries.iter().map(|e| e.kind).collect();
@@ -469,28 +569,41 @@ pub fn export(suite: &Suite, args: &DatasetArgs) -> Result<(usize, usize, usize)
         .map(|k| (k % types.len()) * per_type + k / types.len())
         .collect();
     let target = args.samples.unwrap_or(usize::MAX);
-    let windows_per = vigil_sim::dataset::windows_count(suite.ticks, args.stride);
+    let windows_per = vigil_sim::dataset::windows_count(suite.ticks, args.stride)
+        * (usize::from(!args.no_expert) + args.perturb + usize::from(stack.is_some()));
     let pb = progress((order.len() * windows_per).min(target) as u64, "samples");
     let mut writer = vigil_model::dataset::ShardWriter::new(&args.out, args.shard_size)
         .with_context(|| format!("creating {}", args.out.display()))?;
-    let mut written = 0usize;
-    let mut used = 0usize;
+    let mut stats = ExportStats::default();
     let mut skipped = 0usize;
-    let batch = args.jobs * 4;
+    // Stacks start once per chunk and job: larger chunks under --dagger.
+    let batch = args.jobs * if stack.is_some() { 32 } else { 4 };
+    let job_ids = std::sync::atomic::AtomicUsize::new(0);
     'outer: for chunk in order.chunks(batch) {
         let results = vigil_sim::par::map(
             chunk.len(),
             args.jobs,
-            || (),
-            |_, k| -> Result<Vec<vigil_sim::dataset::Sample>> {
+            || {
+                let id = job_ids.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                (id, None::<Box<dyn Planner>>)
+            },
+            |(id, planner), k| -> Result<Vec<vigil_sim::dataset::Sample>> {
                 guarded(&suite.entries[chunk[k]], || {
                     let scn = suite.scenario(chunk[k])?;
-                    let log = vigil_sim::log::generate(&scn);
-                    Ok(vigil_sim::dataset::samples(&scn, &log, args.stride))
+                    let p = match stack {
+                        Some(choice) => {
+                            if planner.is_none() {
+                                *planner = Some(choice.make(*id)?);
+                            }
+                            planner.as_deref_mut()
+                        }
+                        None => None,
+                    };
+                    scenario_samples(&scn, args, p)
                 })
             },
         );
-        for r in results {
+        for (k, r) in results.into_iter().enumerate() {
             let samples = match r {
                 Ok(s) => s,
                 Err(e) => {
@@ -500,12 +613,14 @@ pub fn export(suite: &Suite, args: &DatasetArgs) -> Result<(usize, usize, usize)
                     continue;
                 }
             };
-            used += 1;
+            stats.scenarios += 1;
+            let kind = suite.entries[chunk[k]].kind.name();
             for s in samples {
                 writer.push(&s.input, &s.target, s.meta)?;
-                written += 1;
+                stats.per_type.entry(kind).or_default()[(s.meta.source as usize).min(2)] += 1;
+                stats.samples += 1;
                 pb.inc(1);
-                if written >= target {
+                if stats.samples >= target {
                     break 'outer;
                 }
             }
@@ -513,7 +628,8 @@ pub fn export(suite: &Suite, args: &DatasetArgs) -> Result<(usize, usize, usize)
     }
     let (n, shards) = writer.finish()?;
     pb.finish_and_clear();
-    debug_assert_eq!(n, written);
+    debug_assert_eq!(n, stats.samples);
+    stats.shards = shards;
     if skipped > 0 {
         tracing::warn!("{skipped} scenarios skipped (see the warnings above)");
     }
@@ -522,5 +638,5 @@ pub fn export(suite: &Suite, args: &DatasetArgs) -> Result<(usize, usize, usize)
         vigil_sim::dataset::FORMAT_README,
     )
     .with_context(|| format!("writing {}/README.md", args.out.display()))?;
-    Ok((n, shards, used))
+    Ok(stats)
 }

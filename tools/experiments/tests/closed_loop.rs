@@ -223,11 +223,16 @@ fn dataset_shards_read_back_consistent_with_the_logs() {
         stride: 10,
         shard_size: 20,
         jobs: 2,
+        perturb: 0,
+        dagger: false,
+        no_expert: false,
     };
-    let (n, shards, used) = vigil_experiments::cli::export(&suite, &args).unwrap();
+    let st = vigil_experiments::cli::export(&suite, &args, None).unwrap();
+    let (n, shards, used) = (st.samples, st.shards, st.scenarios);
     assert_eq!(n, 50);
     assert_eq!(shards, 3);
     assert!(used <= 3);
+    assert_eq!(st.per_type.values().map(|c| c[0]).sum::<usize>(), 50);
     let mut samples = vec![];
     for k in 0..shards {
         samples.extend(
@@ -297,4 +302,60 @@ fn dataset_shards_read_back_consistent_with_the_logs() {
     }
     assert!(out.join("README.md").is_file());
     let _ = std::fs::remove_dir_all(&out);
+}
+
+/// Distance from `p` to the nearest of `path`'s points.
+fn nearest(path: &[vigil_sim::agent::EgoState], p: &vigil_sim::agent::EgoState) -> f64 {
+    path.iter()
+        .map(|q| (q.x - p.x).hypot(q.y - p.y))
+        .fold(f64::INFINITY, f64::min)
+}
+
+#[test]
+fn perturbed_forks_leave_the_log_untouched_drift_off_and_recover() {
+    use vigil_sim::recovery::{PERTURB_TICKS, forks};
+    let suite = Suite::load("train", &suites()).unwrap();
+    let k = suite
+        .entries
+        .iter()
+        .position(|e| e.kind.name() == "following_lane_with_lead")
+        .unwrap();
+    let scn = suite.scenario(k).unwrap();
+    let windows = vigil_sim::dataset::windows_for(scn.log_len(), 30);
+    let (log, forks) = forks(&scn, &windows, 2);
+    // The hook copies the world; the log itself is the plain log.
+    let plain = vigil_sim::log::generate(&scn);
+    assert_eq!(log.ego, plain.ego);
+    assert_eq!(forks.len(), 2 * windows.len());
+    let (mut drift, mut after) = (0.0, 0.0);
+    for f in &forks {
+        assert!(windows.contains(&f.now()));
+        assert_eq!(f.ego.len(), PERTURB_TICKS + HORIZON + 1);
+        // The fork starts where the log is.
+        assert_eq!(f.ego[0], log.ego[f.start]);
+        let lo = f.start;
+        let hi = (f.now() + HORIZON).min(log.len() - 1);
+        let path = &log.ego[lo..=hi];
+        drift += nearest(path, &f.ego[PERTURB_TICKS]);
+        after += nearest(path, &f.ego[PERTURB_TICKS + 40]);
+    }
+    let n = forks.len() as f64;
+    let (drift, after) = (drift / n, after / n);
+    eprintln!("forks: {n} mean drift {drift:.2} m, 4 s later {after:.2} m");
+    // Pushed off by about a metre on average, and 4 s later back within half of that.
+    assert!(drift > 0.5, "mean drift {drift:.2} m");
+    assert!(
+        after < 0.5 * drift,
+        "drift {drift:.2} m, 4 s later {after:.2} m"
+    );
+    // Samples: a scene built from the fork's own history, labelled by the fork's future.
+    let samples = vigil_sim::recovery::fork_samples(&scn, &forks);
+    for (s, f) in samples.iter().zip(&forks) {
+        let now = f.ego[PERTURB_TICKS];
+        assert!((s.input.origin[0] - now.x as f32).abs() < 1e-3);
+        assert_eq!(s.meta.source, vigil_model::dataset::Meta::PERTURBED);
+        let fut = f.ego[PERTURB_TICKS + HORIZON];
+        let last = s.target.fut_xy[0][HORIZON - 1];
+        assert!((last[0] + s.input.origin[0] - fut.x as f32).abs() < 1e-2);
+    }
 }

@@ -26,12 +26,35 @@ pub struct Sample {
 /// Log indices of the windows of a log: from the scenario start, every `stride` ticks, while a
 /// full future fits.
 pub fn windows(log: &Log, stride: usize) -> Vec<usize> {
-    let last = log.len().saturating_sub(1 + HORIZON);
+    windows_for(log.len(), stride)
+}
+
+/// [`windows`] of a log of `len` indices.
+pub fn windows_for(len: usize, stride: usize) -> Vec<usize> {
+    let last = len.saturating_sub(1 + HORIZON);
     (WARMUP_TICKS..=last).step_by(stride.max(1)).collect()
 }
 
 /// The future of every slot of `input`, from the log, starting after index `i`.
 pub fn target(log: &Log, input: &ModelInput, i: usize) -> Box<Target> {
+    target_with(
+        input,
+        |h| log.ego.get(i + h).map(|e| (e.x, e.y)),
+        |id, h| {
+            log.track(id)
+                .and_then(|tr| tr.at(i + h))
+                .map(|a| (a.x, a.y))
+        },
+    )
+}
+
+/// The future of every slot of `input`: `ego(h)` and `agent(id, h)` give the position `h`
+/// steps after now (1..=HORIZON), `None` where there is none.
+pub fn target_with(
+    input: &ModelInput,
+    ego: impl Fn(usize) -> Option<(f64, f64)>,
+    agent: impl Fn(u32, usize) -> Option<(f64, f64)>,
+) -> Box<Target> {
     let mut t: Box<Target> = boxed_zeroed();
     let o = input.origin;
     for slot in 0..MODEL_AGENTS {
@@ -40,12 +63,7 @@ pub fn target(log: &Log, input: &ModelInput, i: usize) -> Box<Target> {
         }
         let id = input.agent_id[slot];
         for h in 1..=HORIZON {
-            let j = i + h;
-            let pos = if slot == 0 {
-                log.ego.get(j).map(|e| (e.x, e.y))
-            } else {
-                log.track(id).and_then(|tr| tr.at(j)).map(|a| (a.x, a.y))
-            };
+            let pos = if slot == 0 { ego(h) } else { agent(id, h) };
             if let Some((x, y)) = pos {
                 t.fut_xy[slot][h - 1] = [x as f32 - o[0], y as f32 - o[1]];
                 t.fut_valid[slot][h - 1] = 1.0;
@@ -85,6 +103,7 @@ pub fn samples(scn: &Scenario, log: &Log, stride: usize) -> Vec<Sample> {
                 seed: scn.seed,
                 scenario_type: scn.kind.index() as u32,
                 tick: (i - WARMUP_TICKS) as u32,
+                source: Meta::EXPERT,
             };
             Sample {
                 input,

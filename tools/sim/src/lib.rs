@@ -24,6 +24,7 @@ pub mod maps;
 pub mod par;
 pub mod planner;
 pub mod reactive;
+pub mod recovery;
 pub mod rng;
 pub mod road;
 pub mod scenario;

@@ -88,6 +88,20 @@ pub fn ego_start(scn: &Scenario) -> EgoState {
 
 /// Drive the scenario with the traffic model and the expert and record it.
 pub fn generate(scn: &Scenario) -> Log {
+    generate_with(scn, |_| {})
+}
+
+/// The world of a log generation at one log index, before anything moves: what a fork
+/// (`crate::recovery`) copies to drive on from there differently.
+pub struct WorldAt<'a> {
+    pub i: usize,
+    pub traffic: &'a Traffic,
+    pub expert: &'a Expert,
+    pub ego: &'a EgoState,
+}
+
+/// [`generate`], calling `at` at every log index before the world steps (the log is the same).
+pub fn generate_with(scn: &Scenario, mut at: impl FnMut(&WorldAt<'_>)) -> Log {
     let net = &scn.net;
     let shape = EgoShape {
         length: scn.ego.length,
@@ -110,6 +124,12 @@ pub fn generate(scn: &Scenario) -> Log {
             frames.push(agents);
             break;
         }
+        at(&WorldAt {
+            i,
+            traffic: &traffic,
+            expert: &expert,
+            ego: &ego,
+        });
         let plan = expert.plan(net, t, &ego, &agents, &scn.obstacles);
         // Through the wire format, exactly as the `expert` planner hands it to the tracker,
         // so the closed-loop expert reproduces its own log.
