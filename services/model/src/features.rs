@@ -257,14 +257,20 @@ pub fn build_into(scene: &SceneInput, out: &mut ModelInput, scratch: &mut Scratc
     }
     out.num_obstacles = n_obs as u32;
 
-    // --- Neighbourhoods of every agent, from its current position.
+    // --- Neighbourhoods of every agent, from its current position; the ego's by what it may
+    // meet: agents by closest approach over 3 s (`ego_approach`, every agent in the model),
+    // obstacles within SV_RADIUS by distance to the route ahead (`ego_obstacle_key`).
+    let route_ahead = (nearest - start).min(n_route);
     for i in 0..n_agents {
         let p = out.agent_xy[i][HISTORY - 1];
         order.clear();
         for j in 0..n_agents {
             if j != i {
                 let d = d2(out.agent_xy[j][HISTORY - 1], p);
-                if d <= AA_RADIUS * AA_RADIUS {
+                // The ego ranks every agent in the model (all within SV_RADIUS).
+                if i == 0 {
+                    order.push((ego_approach(out, j), j as u32));
+                } else if d <= AA_RADIUS * AA_RADIUS {
                     order.push((d, j as u32));
                 }
             }
@@ -289,7 +295,12 @@ pub fn build_into(scene: &SceneInput, out: &mut ModelInput, scratch: &mut Scratc
         order.clear();
         for o in 0..n_obs {
             let d = d2(out.obs_xy[o], p);
-            if d <= OBS_RADIUS * OBS_RADIUS {
+            if i == 0 {
+                if d <= SV_RADIUS * SV_RADIUS {
+                    let key = ego_obstacle_key(out, o, route_ahead, n_route);
+                    order.push((key, o as u32));
+                }
+            } else if d <= OBS_RADIUS * OBS_RADIUS {
                 order.push((d, o as u32));
             }
         }
@@ -298,6 +309,66 @@ pub fn build_into(scene: &SceneInput, out: &mut ModelInput, scratch: &mut Scratc
             out.obs_index[i][k] = o as i32;
         }
     }
+}
+
+/// Seconds over which the ego's agent neighbours are ranked by closest approach.
+pub const APPROACH_HORIZON: f32 = 3.0;
+/// Time step of that ranking, seconds.
+pub const APPROACH_STEP: f32 = 0.5;
+
+/// Velocity of slot `i` from its last history step (0 unless both of the last two are valid).
+fn velocity(out: &ModelInput, i: usize) -> [f32; 2] {
+    let v = &out.agent_valid[i];
+    if v[HISTORY - 1] == 0.0 || v[HISTORY - 2] == 0.0 {
+        return [0.0, 0.0];
+    }
+    let (a, b) = (out.agent_xy[i][HISTORY - 1], out.agent_xy[i][HISTORY - 2]);
+    [(a[0] - b[0]) / DT, (a[1] - b[1]) / DT]
+}
+
+/// The ego's ranking key of slot `j`: the squared closest approach of the two under constant
+/// velocity, min over t ∈ {0, 0.5, …, 3 s} of ‖(p_j + v_j t) − (p_0 + v_0 t)‖², so a fast car
+/// closing from behind or an oncoming one ranks by when it gets near, not by where it is now.
+fn ego_approach(out: &ModelInput, j: usize) -> f32 {
+    let (p0, pj) = (out.agent_xy[0][HISTORY - 1], out.agent_xy[j][HISTORY - 1]);
+    let (v0, vj) = (velocity(out, 0), velocity(out, j));
+    let (rx, ry) = (pj[0] - p0[0], pj[1] - p0[1]);
+    let (ux, uy) = (vj[0] - v0[0], vj[1] - v0[1]);
+    let steps = (APPROACH_HORIZON / APPROACH_STEP).round() as usize;
+    let mut best = f32::INFINITY;
+    for k in 0..=steps {
+        let t = k as f32 * APPROACH_STEP;
+        let (x, y) = (rx + ux * t, ry + uy * t);
+        best = best.min(x * x + y * y);
+    }
+    best
+}
+
+/// Squared distance from `q` to the segment `a`–`b`.
+fn seg_d2(q: [f32; 2], a: [f32; 2], b: [f32; 2]) -> f32 {
+    let (ex, ey) = (b[0] - a[0], b[1] - a[1]);
+    let len2 = ex * ex + ey * ey;
+    let t = if len2 > 0.0 {
+        (((q[0] - a[0]) * ex + (q[1] - a[1]) * ey) / len2).clamp(0.0, 1.0)
+    } else {
+        0.0
+    };
+    d2(q, [a[0] + t * ex, a[1] + t * ey])
+}
+
+/// The ego's ranking key of model obstacle `o`: its squared distance to the ego or to the route
+/// polyline ahead (route points `ahead..n_route`, from the ego's nearest one), whichever is
+/// smaller, so a parked car on the route 40 m ahead outranks one beside the road 10 m away.
+fn ego_obstacle_key(out: &ModelInput, o: usize, ahead: usize, n_route: usize) -> f32 {
+    let q = out.obs_xy[o];
+    let mut best = d2(q, out.agent_xy[0][HISTORY - 1]);
+    if ahead < n_route {
+        best = best.min(d2(q, out.route_xy[ahead]));
+    }
+    for r in ahead..n_route.saturating_sub(1) {
+        best = best.min(seg_d2(q, out.route_xy[r], out.route_xy[r + 1]));
+    }
+    best
 }
 
 #[cfg(test)]
@@ -357,5 +428,116 @@ mod tests {
         assert_eq!(m.num_agents, 2);
         assert_eq!(m.agent_valid[1][..4], [0.0, 0.0, 0.0, 1.0]);
         assert_eq!(m.agent_xy[1][0], [0.0, 0.0]);
+    }
+
+    /// A scene with the ego at 10 m/s on lane y = 0 and `agents` (x, y, speed along x).
+    fn scene_with(agents: &[(f32, f32, f32)]) -> Box<SceneInput> {
+        let mut s = valid_scene(2_000_000_000);
+        s.num_agents = agents.len() as u32;
+        for (i, &(x, y, v)) in agents.iter().enumerate() {
+            let a = &mut s.agents[i];
+            a.id = 200 + i as u32;
+            a.kind = AgentKind::Vehicle as u8;
+            a.length = 4.5;
+            a.width = 1.8;
+            a.valid = (1u32 << HISTORY) - 1;
+            for k in 0..HISTORY {
+                let back = (HISTORY - 1 - k) as f32 * DT;
+                a.history[k] = AgentState {
+                    x: x - back * v,
+                    y,
+                    yaw: if v < 0.0 { std::f32::consts::PI } else { 0.0 },
+                    vx: v,
+                    vy: 0.0,
+                };
+            }
+        }
+        s
+    }
+
+    fn slot_of(m: &ModelInput, id: u32) -> i32 {
+        (0..MODEL_AGENTS).find(|&i| m.agent_id[i] == id).unwrap() as i32
+    }
+
+    #[test]
+    fn ego_neighbours_rank_by_closest_approach() {
+        // Eight parked cars 7 m beside the lane, 8..29 m away; a car 45 m behind at 25 m/s
+        // (closing at 15 m/s: it reaches the ego within 3 s); an oncoming car 55 m ahead in the
+        // next lane at −12 m/s (closing at 22 m/s).
+        let mut agents: Vec<(f32, f32, f32)> =
+            (0..8).map(|k| (-6.0 + 4.0 * k as f32, 7.0, 0.0)).collect();
+        agents.push((-45.0, 0.0, 25.0));
+        agents.push((55.0, 3.5, -12.0));
+        let m = build(&scene_with(&agents));
+        assert_eq!(m.num_agents, 11);
+        let (fast, oncoming) = (slot_of(&m, 208), slot_of(&m, 209));
+        // By current distance both would be left out (eight agents are nearer).
+        let now = |j: i32| d2(m.agent_xy[j as usize][HISTORY - 1], [0.0, 0.0]);
+        let nearer = (1..11)
+            .filter(|&j| now(j) < now(fast).min(now(oncoming)))
+            .count();
+        assert_eq!(nearer, 8);
+        assert_eq!(
+            m.aa_index[0][0], fast,
+            "the closing car comes first: {:?}",
+            m.aa_index[0]
+        );
+        assert!(m.aa_index[0].contains(&oncoming), "{:?}", m.aa_index[0]);
+        // Every other agent keeps the current-distance rule: the fast car's nearest is the ego
+        // only after the parked cars it is nearer to now.
+        let p = slot_of(&m, 200) as usize;
+        let mut want: Vec<(f32, u32)> = (0..11)
+            .filter(|&j| j != p)
+            .map(|j| {
+                (
+                    d2(m.agent_xy[j][HISTORY - 1], m.agent_xy[p][HISTORY - 1]),
+                    j as u32,
+                )
+            })
+            .filter(|(d, _)| *d <= AA_RADIUS * AA_RADIUS)
+            .collect();
+        sort_by_distance(&mut want);
+        let want: Vec<i32> = want.iter().take(K_AA).map(|(_, j)| *j as i32).collect();
+        assert_eq!(&m.aa_index[p][..want.len()], &want[..]);
+        // Deterministic with reused buffers.
+        let mut b = boxed_zeroed::<ModelInput>();
+        let mut scratch = Scratch::default();
+        build_into(&scene_with(&agents), &mut b, &mut scratch);
+        build_into(&scene_with(&agents), &mut b, &mut scratch);
+        assert_eq!(bytemuck::bytes_of(&*m), bytemuck::bytes_of(&*b));
+    }
+
+    #[test]
+    fn ego_obstacles_rank_by_distance_to_the_route_ahead() {
+        let mut s = valid_scene(2_000_000_000);
+        // Four obstacles beside the road, 8..12 m from the ego; a parked car on the route
+        // lane 40 m ahead (beyond OBS_RADIUS).
+        let obs = [
+            (2.0, 8.0),
+            (-3.0, 9.0),
+            (6.0, -9.0),
+            (8.0, 9.0),
+            (40.0, 0.2),
+        ];
+        for (k, &(x, y)) in obs.iter().enumerate() {
+            s.obstacles[k] = Obstacle {
+                x,
+                y,
+                yaw: 0.0,
+                length: 4.5,
+                width: 1.9,
+                kind: 0,
+            };
+        }
+        s.num_obstacles = obs.len() as u32;
+        let m = build(&s);
+        assert_eq!(m.num_obstacles, 5);
+        let parked = (0..5).find(|&o| m.obs_xy[o] == [40.0, 0.2]).unwrap() as i32;
+        assert_eq!(m.obs_index[0][0], parked, "{:?}", m.obs_index[0]);
+        assert!(m.obs_index[0].iter().all(|&o| o >= 0));
+        // SVs keep the OBS_RADIUS rule: the SV at (5, 3.5) is 35 m from the parked car.
+        let sv = slot_of(&m, 101) as usize;
+        assert!(!m.obs_index[sv].contains(&parked), "{:?}", m.obs_index[sv]);
+        assert!(m.obs_index[sv].iter().any(|&o| o >= 0));
     }
 }

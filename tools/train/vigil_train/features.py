@@ -116,6 +116,7 @@ def build(scene: dict) -> dict:
         if len(ok):
             j = ok[np.argmin(d2[ok])]
             route_pts = np.nonzero(lane == lane[j])[0].tolist()
+    nearest = start = 0
     if route_pts:
         rp = np.array(route_pts)
         nearest = int(_order(d2[rp])[0])
@@ -147,14 +148,22 @@ def build(scene: dict) -> dict:
     n_obs = len(obs)
     out["num_obstacles"][...] = n_obs
 
-    # Neighbourhoods.
+    # Neighbourhoods (the ego's by closest approach / distance to the route ahead, as
+    # features.rs: ego_approach, ego_obstacle_key).
     cur = out["agent_xy"][:n_agents, H - 1]
+    n_route = int(out["num_route"])
+    ahead = min(nearest - start, n_route)
     for i in range(n_agents):
         p = cur[i]
         d2a = ((cur - p) ** 2).sum(-1)
         d2a[i] = np.inf
-        cand = np.nonzero(d2a <= AA_RADIUS * AA_RADIUS)[0]
-        nb = cand[_order(d2a[cand])][:K_AA]
+        if i == 0:
+            key = ego_approach(out, n_agents)
+            cand = np.arange(1, n_agents)
+            nb = cand[_order(key[cand])][:K_AA]
+        else:
+            cand = np.nonzero(d2a <= AA_RADIUS * AA_RADIUS)[0]
+            nb = cand[_order(d2a[cand])][:K_AA]
         out["aa_index"][i, :len(nb)] = nb
         d2l = ((out["lane_xy"][:n_lanes] - p) ** 2).sum(-1)
         cand = np.nonzero(d2l <= LA_RADIUS * LA_RADIUS)[0]
@@ -162,10 +171,57 @@ def build(scene: dict) -> dict:
         out["la_index"][i, :len(nb)] = nb
         if n_obs:
             d2b = ((out["obs_xy"][:n_obs] - p) ** 2).sum(-1)
-            cand = np.nonzero(d2b <= OBS_RADIUS * OBS_RADIUS)[0]
-            nb = cand[_order(d2b[cand])][:K_OBS]
+            if i == 0:
+                cand = np.nonzero(d2b <= SV_RADIUS * SV_RADIUS)[0]
+                key = np.array([ego_obstacle_key(out, o, ahead, n_route) for o in range(n_obs)], F32)
+                nb = cand[_order(key[cand])][:K_OBS]
+            else:
+                cand = np.nonzero(d2b <= OBS_RADIUS * OBS_RADIUS)[0]
+                nb = cand[_order(d2b[cand])][:K_OBS]
             out["obs_index"][i, :len(nb)] = nb
     return out
+
+
+def _velocity(out, i):
+    v = out["agent_valid"][i]
+    if v[H - 1] == 0 or v[H - 2] == 0:
+        return np.zeros(2, F32)
+    return ((out["agent_xy"][i, H - 1] - out["agent_xy"][i, H - 2]) / F32(0.1)).astype(F32)
+
+
+def ego_approach(out, n_agents):
+    """Squared closest approach to the ego under constant velocity over 3 s (t = 0, 0.5, … 3)."""
+    key = np.full(n_agents, np.inf, F32)
+    p0, v0 = out["agent_xy"][0, H - 1], _velocity(out, 0)
+    for j in range(1, n_agents):
+        r = out["agent_xy"][j, H - 1] - p0
+        u = _velocity(out, j) - v0
+        best = np.inf
+        for k in range(7):
+            t = F32(k * 0.5)
+            x, y = r[0] + u[0] * t, r[1] + u[1] * t
+            best = min(best, float(F32(x * x + y * y)))
+        key[j] = best
+    return key
+
+
+def _seg_d2(q, a, b):
+    e = b - a
+    l2 = float(e @ e)
+    t = min(max(float((q - a) @ e) / l2, 0.0), 1.0) if l2 > 0 else 0.0
+    c = a + F32(t) * e
+    return float(((q - c) ** 2).sum())
+
+
+def ego_obstacle_key(out, o, ahead, n_route):
+    """Squared distance of obstacle o to the ego or the route polyline ahead (the smaller)."""
+    q = out["obs_xy"][o]
+    best = float(((q - out["agent_xy"][0, H - 1]) ** 2).sum())
+    if ahead < n_route:
+        best = min(best, float(((q - out["route_xy"][ahead]) ** 2).sum()))
+    for r in range(ahead, n_route - 1):
+        best = min(best, _seg_d2(q, out["route_xy"][r], out["route_xy"][r + 1]))
+    return best
 
 
 def build_target(scene: dict, inp: dict) -> dict:
