@@ -1,5 +1,7 @@
 """Plain unittest: cd tools/train && ~/venv/bin/python -m unittest discover -s tests -v"""
 
+import contextlib
+import io
 import os
 import sys
 import tempfile
@@ -19,6 +21,7 @@ from vigil_train.model import VigilNet, geometry  # noqa: E402
 torch.set_num_threads(2)
 REPO = os.path.abspath(os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "..", ".."))
 RANDOM_FIX = os.path.join(REPO, "services", "model", "tests", "fixtures", "random")
+RANDOM_FIX_V2 = os.path.join(REPO, "services", "model", "tests", "fixtures", "random_v2")
 
 _CACHE = {}
 
@@ -37,8 +40,11 @@ def batch_of(n, seed=11):
     return to_torch(b)
 
 
-def random_model(seed=7):
-    return export.randomize(VigilNet(), seed).eval()
+def random_model(seed=7, v2=False):
+    m = export.randomize(VigilNet(), seed).eval()
+    if v2:
+        m.sv_chunks, m.decode = 6, "ego_neighbours"
+    return m
 
 
 class Shapes(unittest.TestCase):
@@ -72,18 +78,48 @@ class Shapes(unittest.TestCase):
         self.assertTrue(all(v.dtype == torch.float32 for v in sd.values()))
 
     def test_fast_path_matches_reference(self):
-        m = random_model()
+        """The training path (only live rows, folded attention) equals MODEL.md's reference
+        path, for the v1 and the v2 settings, mixed / all-fixed / no teacher forcing."""
         b = batch_of(4)
         geo = geometry(b)
         ego = L.local_gt(b, geo)[:, 0]
-        fixed = torch.tensor([True, False, True, False])
-        with torch.no_grad():
-            ref = m(b, ego, fixed, return_features=True)
-            m.set_fast(True)
-            fast = m(b, ego, fixed, return_features=True)
         valid = b["agent_mask"] > 0
-        for r, f in zip(ref, fast):
-            self.assertLess(float((r - f)[valid].abs().max()), 1e-4)
+        for v2 in (False, True):
+            for fixed in (torch.tensor([True, False, True, False]), torch.ones(4, dtype=torch.bool), None):
+                m = random_model(v2=v2)
+                args = (b,) if fixed is None else (b, ego, fixed)
+                with torch.no_grad():
+                    ref = m(*args, return_features=True)
+                    m.set_fast(True)
+                    fast = m(*args, return_features=True)
+                for r, f in zip(ref, fast):
+                    self.assertLess(float((r - f)[valid].abs().max()), 1e-4, (v2, fixed))
+
+    def test_v2_constant_velocity_svs_and_tail(self):
+        """v2: SVs outside aa_index[0] are the CV line (scale 1, logits 0); decoded SVs continue
+        their last decoded chunk after step 30 at its scale."""
+        from vigil_train.model import decoded_svs
+        m = random_model(v2=True).set_fast(True)
+        b = batch_of(3)
+        with torch.no_grad():
+            loc, scale, logits = m(b)
+        geo = geometry(b)
+        d0 = 5.0 * rot_t_(geo)
+        dec = decoded_svs(b, "ego_neighbours")
+        valid = b["agent_mask"] > 0
+        cv = valid & ~dec
+        cv[:, 0] = False
+        self.assertGreater(int(cv.sum()), 5)
+        u = torch.arange(1, caps.T + 1, dtype=torch.float32).view(1, 1, 1, -1, 1) / 5.0
+        want = u * d0.view(*d0.shape[:2], 1, 1, 2)
+        self.assertLess(float((loc - want)[cv].abs().max()), 1e-5)
+        self.assertTrue(bool((scale[cv] == 1).all()) and bool((logits[cv] == 0).all()))
+        dv = dec & valid
+        step = (loc[:, :, :, 29] - loc[:, :, :, 24]) / 5.0
+        for t in (30, 55, 79):
+            ext = loc[:, :, :, 29] + (t - 29) * step
+            self.assertLess(float((loc[:, :, :, t] - ext)[dv].abs().max()), 1e-3)
+            self.assertTrue(torch.equal(scale[:, :, :, t][dv], scale[:, :, :, 29][dv]))
 
     def test_batch_independence(self):
         m = random_model()
@@ -94,6 +130,11 @@ class Shapes(unittest.TestCase):
             single = m(one)
         for x, y in zip(full, single):
             self.assertLess(float((x[1:2] - y).abs().max()), 1e-5)
+
+
+def rot_t_(geo):
+    from vigil_train.model import rot_t
+    return rot_t(geo["c"], geo["s"], geo["d"])
 
 
 class Causality(unittest.TestCase):
@@ -147,6 +188,40 @@ class Loss(unittest.TestCase):
                       if n.startswith("dec.sv_head") and p.grad is not None)
         self.assertEqual(ego_grad, 0.0)
         self.assertGreater(sv_grad, 0.0)
+
+    def test_v2_objective(self):
+        """v2 loss: SV steps after the SV horizon and undecoded SVs do not count; the ego's
+        terms scale with --ego-weight (0 → no gradient into the ego heads)."""
+        from vigil_train.model import decoded_svs
+        m = random_model(v2=True).train().set_fast(True)
+        b = batch_of(4)
+        geo = geometry(b)
+        dec = decoded_svs(b, m.decode)
+
+        def total(batch, w=1.0):
+            g = geometry(batch)
+            out = m(batch)
+            return L.loss(out, batch, g, None, objective="v2", sv_steps=m.sv_steps, decoded=dec, ego_weight=w)
+
+        t0, _ = total(b)
+        b2 = dict(b)
+        b2["fut_xy"] = b["fut_xy"].clone()
+        b2["fut_xy"][:, 1:, 30:] += 7.0                 # SV future after 3 s
+        undec = (~dec) & (b["agent_mask"] > 0)
+        undec[:, 0] = False
+        b2["fut_xy"][undec] += 3.0                        # every step of undecoded SVs
+        t1, _ = total(b2)
+        self.assertAlmostEqual(float(t0), float(t1), places=4)
+        b3 = dict(b)
+        b3["fut_xy"] = b["fut_xy"].clone()
+        b3["fut_xy"][:, 0, 50:] += 5.0                    # the ego is scored over 8 s
+        self.assertNotAlmostEqual(float(t0), float(total(b3)[0]), places=3)
+        for w, want_zero in ((0.0, True), (1.0, False)):
+            m.zero_grad()
+            total(b, w)[0].backward()
+            g = sum(float(p.grad.abs().sum()) for n, p in m.named_parameters()
+                    if n.startswith(("dec.ego_head", "dec.ego_conf")) and p.grad is not None)
+            self.assertEqual(g == 0.0, want_zero, (w, g))
 
     def test_teacher_mask(self):
         b = batch_of(8)
@@ -226,18 +301,54 @@ class ExportAndFixtures(unittest.TestCase):
             self.assertTrue(torch.equal(v, v2))
 
     def test_committed_random_fixtures_reproduce(self):
-        """The committed fixtures come from this code: a change to the model shows here."""
+        """The committed fixtures (v1 and v2) come from this code: a change to the model shows
+        here."""
         from safetensors.numpy import load_file
-        path = os.path.join(RANDOM_FIX, "parity.safetensors")
-        if not os.path.exists(path):
-            self.skipTest("no committed fixtures")
-        m = export.load_exported(RANDOM_FIX)
-        f = load_file(path)
-        ref = fixtures.reference(m, [{k: f[k][i] for k in caps.INPUT_FIELDS} for i in range(len(f["origin"]))],
-                                 f["ego_rollout"])
-        mask = f["agent_mask"] > 0
-        for k, v in ref.items():
-            self.assertLess(float(np.abs(v - f[k])[mask].max()), 1e-5, k)
+        for d, version in ((RANDOM_FIX, 1), (RANDOM_FIX_V2, 2)):
+            path = os.path.join(d, "parity.safetensors")
+            m = export.load_exported(d)
+            self.assertEqual(export.settings_json(m)["version"], version)
+            f = load_file(path)
+            ref = fixtures.reference(m, [{k: f[k][i] for k in caps.INPUT_FIELDS} for i in range(len(f["origin"]))],
+                                     f["ego_rollout"])
+            mask = f["agent_mask"] > 0
+            for k, v in ref.items():
+                self.assertLess(float(np.abs(v - f[k])[mask].max()), 1e-5, (d, k))
+
+    def test_export_settings_round_trip(self):
+        m = random_model(3, v2=True)
+        with tempfile.TemporaryDirectory() as d:
+            cfg = export.export(m, d, {"samples": 0})
+            self.assertEqual((cfg["version"], cfg["sv_chunks"], cfg["decode"]), (2, 6, "ego_neighbours"))
+            m2 = export.load_exported(d)
+        self.assertEqual(m2.settings(), m.settings())
+        with tempfile.TemporaryDirectory() as d:
+            cfg = export.export(random_model(3), d, {"samples": 0})
+            self.assertEqual(cfg["version"], 1)
+            self.assertNotIn("sv_chunks", cfg)
+
+
+class Training(unittest.TestCase):
+    def test_resume_continues_the_run_exactly(self):
+        """Two epochs in one go equal one epoch, a stop, and --resume (model, optimiser,
+        schedule, RNG), for the v2 trainer."""
+        from vigil_train import train
+        s = samples(12)
+        with tempfile.TemporaryDirectory() as d:
+            data = os.path.join(d, "data")
+            os.makedirs(data)
+            write_shard(os.path.join(data, "shard_00000.safetensors"), s)
+            common = ["--data", data, "--val", data, "--batch", "6", "--warmup", "2", "--no-progress",
+                      "--threads", "1", "--val-limit", "6"]
+            with contextlib.redirect_stdout(io.StringIO()):
+                train.main(common + ["--epochs", "2", "--out", os.path.join(d, "a")])
+                train.main(common + ["--epochs", "2", "--max-epochs-now", "1", "--out", os.path.join(d, "b")])
+                train.main(common + ["--epochs", "2", "--resume", "--out", os.path.join(d, "b")])
+            a = torch.load(os.path.join(d, "a", "last.pt"), weights_only=False)
+            b = torch.load(os.path.join(d, "b", "last.pt"), weights_only=False)
+            self.assertEqual((a["epoch"], a["step"]), (b["epoch"], b["step"]))
+            for k, v in a["model"].items():
+                self.assertTrue(torch.equal(v, b["model"][k]), k)
 
 
 if __name__ == "__main__":

@@ -23,7 +23,7 @@ from .model import VigilNet
 
 def config_dims() -> dict:
     return {
-        "version": 1, "hidden": caps.HIDDEN, "heads": caps.HEADS, "modes": caps.MODES,
+        "hidden": caps.HIDDEN, "heads": caps.HEADS, "modes": caps.MODES,
         "agents": caps.MODEL_AGENTS, "history": caps.HISTORY, "horizon": caps.HORIZON,
         "chunk": caps.CHUNK, "lanes": caps.MODEL_LANES, "route": caps.MODEL_ROUTE,
         "obstacles": caps.MODEL_OBSTACLES, "k_aa": caps.K_AA, "k_la": caps.K_LA,
@@ -45,7 +45,8 @@ def git_commit(path: str | None = None) -> str:
 
 def randomize(model: VigilNet, seed: int) -> VigilNet:
     """Seeded random weights for parity work: default init, then LayerNorm gains/biases and
-    pos_emb perturbed so every parameter carries information."""
+    pos_emb perturbed so every parameter carries information (the same weights for v1 and v2
+    settings)."""
     g = torch.Generator().manual_seed(seed)
     torch.manual_seed(seed)
     fresh = VigilNet()
@@ -61,11 +62,20 @@ def randomize(model: VigilNet, seed: int) -> VigilNet:
     return model
 
 
+def settings_json(model: VigilNet) -> dict:
+    """version and the version-dependent settings: v1 files carry neither key (and stay
+    readable as before), v2 files both."""
+    if model.sv_chunks == caps.CHUNKS and model.decode == "all":
+        return {"version": 1}
+    return {"version": 2, "sv_chunks": model.sv_chunks, "decode": model.decode}
+
+
 def export(model: VigilNet, out: str, train: dict) -> dict:
     os.makedirs(out, exist_ok=True)
     sd = {k: v.detach().to(torch.float32).contiguous().cpu() for k, v in model.state_dict().items()}
     save_file(sd, os.path.join(out, "model.safetensors"))
-    cfg = config_dims()
+    cfg = settings_json(model)
+    cfg.update(config_dims())
     cfg["tensors"] = {k: list(v.shape) for k, v in sd.items()}
     cfg["train"] = train
     with open(os.path.join(out, "model.json"), "w") as f:
@@ -96,8 +106,13 @@ def load_exported(d: str) -> VigilNet:
     for k, v in config_dims().items():
         if cfg.get(k) != v:
             raise ValueError(f"{d}/model.json: `{k}` is {cfg.get(k)}, expected {v}")
+    if cfg.get("version") not in (1, 2):
+        raise ValueError(f"{d}/model.json: version {cfg.get('version')}, expected 1 or 2")
+    sv_chunks, decode = cfg.get("sv_chunks", caps.CHUNKS), cfg.get("decode", "all")
+    if cfg["version"] == 1 and (sv_chunks, decode) != (caps.CHUNKS, "all"):
+        raise ValueError(f"{d}/model.json: version 1 with v2 settings")
     sd = load_file(os.path.join(d, "model.safetensors"))
-    m = VigilNet()
+    m = VigilNet(sv_chunks, decode)
     want = m.state_dict()
     for k, v in want.items():
         if k not in sd:
@@ -119,15 +134,21 @@ def main():
     ap.add_argument("--ckpt", help="a checkpoint written by train.py")
     ap.add_argument("--random", action="store_true", help="seeded random weights (parity fixtures)")
     ap.add_argument("--seed", type=int, default=7)
+    ap.add_argument("--version", choices=["v1", "v2"], default="v2",
+                    help="with --random: the settings (v1: sv_chunks 16, all; v2: 6, ego_neighbours)")
     ap.add_argument("--out", required=True)
     a = ap.parse_args()
     model = VigilNet()
     if a.random:
         randomize(model, a.seed)
+        if a.version == "v2":
+            model.sv_chunks, model.decode = 6, "ego_neighbours"
         train = {"random_init": True, "seed": a.seed, "samples": 0, "epochs": 0,
                  "commit": git_commit(), "note": "seeded random weights for the parity test, not a trained model"}
     else:
         ck = torch.load(a.ckpt, map_location="cpu", weights_only=False)
+        st = ck.get("settings", {"sv_chunks": caps.CHUNKS, "decode": "all"})
+        model = VigilNet(st["sv_chunks"], st["decode"])
         model.load_state_dict(ck["model"])
         train = dict(ck.get("train_info", {}))
         train["commit"] = train.get("commit") or git_commit()

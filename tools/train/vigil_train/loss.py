@@ -12,7 +12,7 @@ import torch
 import torch.nn.functional as F
 
 from .caps import HORIZON, K
-from .model import geometry, rot_t
+from .model import decoded_svs, geometry, rot_t
 
 ALPHA_CONF = 1.0
 ALPHA_OBS = 0.1
@@ -60,36 +60,18 @@ def teacher_mask(batch: dict, rho: float, gen: torch.Generator | None = None) ->
     return fixed
 
 
-def loss(out, batch: dict, geo: dict, fixed: torch.Tensor | None = None):
-    """Total loss and its parts (floats) for one batch. `fixed` [B]: teacher-forced samples."""
-    loc, scale, logits = out
-    b, n = logits.shape[:2]
-    y = local_gt(batch, geo)                                     # [B,N,T,2]
-    v = batch["fut_valid"]                                       # [B,N,T]
-    has = batch["agent_mask"] * (v.sum(-1) > 0)                  # [B,N]
-    w = has.clone()
-    if fixed is not None:
-        w[:, 0] = w[:, 0] * (~fixed).to(w.dtype)
-    tau = last_valid(v)
-    y_tau = y.gather(2, tau.view(b, n, 1, 1).expand(b, n, 1, 2)).squeeze(2)   # [B,N,2]
-    loc_tau = at_step(loc, tau)                                  # [B,N,K,2]
-    diff_tau = loc_tau - y_tau.unsqueeze(2)
-    k_star = diff_tau.norm(dim=-1).argmin(-1)                    # [B,N]
-    k_conf = logits.argmax(-1)
+EGO_SOFT_A = 2.0   # per metre of ADE (v2 ego confidence labels; see MODEL.md "Loss v2")
 
-    nll = (torch.log(2 * scale) + (y.unsqueeze(2) - loc).abs() / scale).sum(-1)   # [B,N,K,T]
-    vw = v * w.unsqueeze(-1)
+
+def _reg_terms(nll, k_star, k_conf, vw):
+    """Σ NLL of modes k* and k° over the weighted steps vw [B,N,T], each ÷ Σ vw."""
     cnt = vw.sum().clamp(min=1.0)
-    l_star = (pick_mode(nll, k_star) * vw).sum() / cnt
-    l_conf_mode = (pick_mode(nll, k_conf) * vw).sum() / cnt
-    l_reg = l_star + l_conf_mode
+    return (pick_mode(nll, k_star) * vw).sum() / cnt, (pick_mode(nll, k_conf) * vw).sum() / cnt
 
-    q = torch.softmax(-SOFT_A * diff_tau.abs().sum(-1), -1).detach()
-    logp = F.log_softmax(logits, -1)
-    l_cls = -((q * logp).sum(-1) * w).sum() / (K * w.sum().clamp(min=1.0))
 
-    # obstacle penalty on the ego's most confident mode (MPP samples)
-    ego_w = w[:, 0]                                             # [B]
+def _obs_term(loc, scale, k_conf, y, v, batch, geo, ego_w):
+    """The bounded obstacle penalty on the ego's most confident mode (MPP samples)."""
+    b = loc.shape[0]
     c0, s0 = geo["c"][:, 0].view(b, 1), geo["s"][:, 0].view(b, 1)
     ob = rot_t(c0, s0, batch["obs_xy"] - geo["p"][:, :1])       # [B,O,2] in σ_0
     v0 = v[:, 0]                                                # [B,T]
@@ -103,11 +85,76 @@ def loss(out, batch: dict, geo: dict, fixed: torch.Tensor | None = None):
     u = torch.where(r < OBS_FLOOR, u, (u * OBS_FLOOR / r.clamp(min=1e-6)).detach())
     logd = (-torch.log(2 * bs).unsqueeze(2) - u.abs() / bs.unsqueeze(2)).sum(-1)   # [B,T,O]
     ow = near.unsqueeze(1).to(v.dtype) * v0.unsqueeze(-1) * ego_w.view(b, 1, 1)
-    l_obs = (logd * ow).sum() / ow.sum().clamp(min=1.0)
+    return (logd * ow).sum() / ow.sum().clamp(min=1.0)
 
-    total = l_reg + ALPHA_CONF * l_cls + ALPHA_OBS * l_obs
-    parts = {"loss": total.item(), "reg_star": l_star.item(), "reg_conf": l_conf_mode.item(),
-             "conf": l_cls.item(), "obs": l_obs.item()}
+
+def loss(out, batch: dict, geo: dict, fixed: torch.Tensor | None = None, objective: str = "v1",
+         sv_steps: int = HORIZON, decoded: torch.Tensor | None = None, ego_weight: float = 1.0,
+         ego_soft_a: float = EGO_SOFT_A):
+    """Total loss and its parts (floats) for one batch. `fixed` [B]: teacher-forced samples.
+
+    `objective="v1"`: MODEL.md "Loss" (every agent-step averaged together, labels from the
+    endpoint). `"v2"` (MODEL.md "Loss v2"): SV terms over the decoded SVs (`decoded` [B,N]) and
+    steps ≤ `sv_steps` only; the ego's terms averaged over the ego samples on their own and
+    added with `ego_weight`; ego confidence labels softmax(−a·ADE_k) over the whole horizon.
+    """
+    loc, scale, logits = out
+    b, n = logits.shape[:2]
+    y = local_gt(batch, geo)                                     # [B,N,T,2]
+    v = batch["fut_valid"]                                       # [B,N,T]
+    if objective == "v2":
+        v = v.clone()
+        v[:, 1:, sv_steps:] = 0.0                                # SVs: their horizon only
+    has = batch["agent_mask"] * (v.sum(-1) > 0)                  # [B,N]
+    w = has.clone()
+    if fixed is not None:
+        w[:, 0] = w[:, 0] * (~fixed).to(w.dtype)
+    if objective == "v2" and decoded is not None:
+        w[:, 1:] = w[:, 1:] * decoded[:, 1:].to(w.dtype)
+    tau = last_valid(v)
+    y_tau = y.gather(2, tau.view(b, n, 1, 1).expand(b, n, 1, 2)).squeeze(2)   # [B,N,2]
+    loc_tau = at_step(loc, tau)                                  # [B,N,K,2]
+    diff_tau = loc_tau - y_tau.unsqueeze(2)
+    k_star = diff_tau.norm(dim=-1).argmin(-1)                    # [B,N]
+    k_conf = logits.argmax(-1)
+    nll = (torch.log(2 * scale) + (y.unsqueeze(2) - loc).abs() / scale).sum(-1)   # [B,N,K,T]
+    logp = F.log_softmax(logits, -1)
+    q = torch.softmax(-SOFT_A * diff_tau.abs().sum(-1), -1).detach()          # endpoint labels
+
+    if objective == "v1":
+        vw = v * w.unsqueeze(-1)
+        l_star, l_conf_mode = _reg_terms(nll, k_star, k_conf, vw)
+        l_reg = l_star + l_conf_mode
+        l_cls = -((q * logp).sum(-1) * w).sum() / (K * w.sum().clamp(min=1.0))
+        l_obs = _obs_term(loc, scale, k_conf, y, v, batch, geo, w[:, 0])
+        total = l_reg + ALPHA_CONF * l_cls + ALPHA_OBS * l_obs
+        parts = {"loss": total.item(), "reg_star": l_star.item(), "reg_conf": l_conf_mode.item(),
+                 "conf": l_cls.item(), "obs": l_obs.item()}
+        return total, parts
+    if objective != "v2":
+        raise ValueError(f"objective {objective!r}")
+
+    # SVs
+    ws = w.clone()
+    ws[:, 0] = 0.0
+    vws = v * ws.unsqueeze(-1)
+    sv_star, sv_confm = _reg_terms(nll, k_star, k_conf, vws)
+    sv_cls = -((q * logp).sum(-1) * ws).sum() / (K * ws.sum().clamp(min=1.0))
+    l_sv = sv_star + sv_confm + ALPHA_CONF * sv_cls
+    # ego: its own averages (MPP samples with a future)
+    we = w[:, :1]
+    vwe = v[:, :1] * we.unsqueeze(-1)
+    e_star, e_confm = _reg_terms(nll[:, :1], k_star[:, :1], k_conf[:, :1], vwe)
+    err = (loc[:, :1] - y[:, :1].unsqueeze(2)).norm(dim=-1)      # [B,1,K,T]
+    ade = (err * v[:, :1].unsqueeze(2)).sum(-1) / v[:, :1].sum(-1, keepdim=True).clamp(min=1.0)
+    qe = torch.softmax(-ego_soft_a * ade, -1).detach()          # [B,1,K]
+    e_cls = -((qe * logp[:, :1]).sum(-1) * we).sum() / (K * we.sum().clamp(min=1.0))
+    e_obs = _obs_term(loc, scale, k_conf, y, v, batch, geo, w[:, 0])
+    l_ego = e_star + e_confm + ALPHA_CONF * e_cls + ALPHA_OBS * e_obs
+    total = l_sv + ego_weight * l_ego
+    parts = {"loss": total.item(), "reg_star": sv_star.item(), "reg_conf": sv_confm.item(),
+             "conf": sv_cls.item(), "ego_reg_star": e_star.item(), "ego_reg_conf": e_confm.item(),
+             "ego_conf": e_cls.item(), "obs": e_obs.item()}
     return total, parts
 
 
@@ -133,14 +180,20 @@ class Metrics:
     def result(self) -> dict:
         return {k: (a / c if c > 0 else float("nan")) for k, (a, c) in self.s.items()}
 
-    def update(self, out, batch, geo, prefix="", cv=True, ego=True, sv=True, select=None):
+    def update(self, out, batch, geo, prefix="", cv=True, ego=True, sv=True, select=None,
+               sv_steps: int = HORIZON):
+        """Ego metrics over the whole horizon; SV metrics over steps ≤ `sv_steps` (the SV
+        horizon), for every valid SV (`sv_*`) and for the ego's neighbours aa_index[:, 0]
+        (`nb_sv_*`, the SVs a v2 model decodes); `select` [B] restricts the samples."""
         loc, scale, logits = out
         b, n = logits.shape[:2]
         y = local_gt(batch, geo)
-        v = batch["fut_valid"]
+        v = batch["fut_valid"].clone()
+        v[:, 1:, sv_steps:] = 0.0
         has = batch["agent_mask"] * (v.sum(-1) > 0)
         if select is not None:
             has = has * select.view(b, 1).to(has.dtype)
+        nb = decoded_svs(batch, "ego_neighbours").to(has.dtype)
         tau = last_valid(v)
         err = (loc - y.unsqueeze(2)).norm(dim=-1)               # [B,N,K,T]
         vt = v.sum(-1).clamp(min=1.0)
@@ -155,14 +208,14 @@ class Metrics:
             self.add(prefix + "ego_fde", (fde_top[:, 0] * he).sum(), he.sum())
             self.add(prefix + "ego_minade", (ade_k[:, 0].min(-1).values * he).sum(), he.sum())
         if sv:
-            hs = has[:, 1:]
-            cnt = hs.sum()
-            self.add(prefix + "sv_minade", (ade_k[:, 1:].min(-1).values * hs).sum(), cnt)
-            mf = fde_k[:, 1:].min(-1).values
-            self.add(prefix + "sv_minfde", (mf * hs).sum(), cnt)
-            self.add(prefix + "sv_miss2", ((mf > 2.0).to(hs.dtype) * hs).sum(), cnt)
-            self.add(prefix + "sv_ade", (ade_top[:, 1:] * hs).sum(), cnt)
-            self.add(prefix + "sv_fde", (fde_top[:, 1:] * hs).sum(), cnt)
+            for pre, hs in (("", has[:, 1:]), ("nb_", has[:, 1:] * nb[:, 1:])):
+                cnt = hs.sum()
+                self.add(prefix + pre + "sv_minade", (ade_k[:, 1:].min(-1).values * hs).sum(), cnt)
+                mf = fde_k[:, 1:].min(-1).values
+                self.add(prefix + pre + "sv_minfde", (mf * hs).sum(), cnt)
+                self.add(prefix + pre + "sv_miss2", ((mf > 2.0).to(hs.dtype) * hs).sum(), cnt)
+                self.add(prefix + pre + "sv_ade", (ade_top[:, 1:] * hs).sum(), cnt)
+                self.add(prefix + pre + "sv_fde", (fde_top[:, 1:] * hs).sum(), cnt)
         if cv:
             cvl = cv_baseline(geo)
             e = (cvl - y).norm(dim=-1)                          # [B,N,T]
@@ -173,26 +226,43 @@ class Metrics:
                 self.add("cv_ego_ade", (ade[:, 0] * he).sum(), he.sum())
                 self.add("cv_ego_fde", (fde[:, 0] * he).sum(), he.sum())
             if sv:
-                hs = has[:, 1:]
-                self.add("cv_sv_ade", (ade[:, 1:] * hs).sum(), hs.sum())
-                self.add("cv_sv_fde", (fde[:, 1:] * hs).sum(), hs.sum())
-                self.add("cv_sv_miss2", ((fde[:, 1:] > 2.0).to(hs.dtype) * hs).sum(), hs.sum())
+                for pre, hs in (("", has[:, 1:]), ("nb_", has[:, 1:] * nb[:, 1:])):
+                    self.add("cv_" + pre + "sv_ade", (ade[:, 1:] * hs).sum(), hs.sum())
+                    self.add("cv_" + pre + "sv_fde", (fde[:, 1:] * hs).sum(), hs.sum())
+                    self.add("cv_" + pre + "sv_miss2", ((fde[:, 1:] > 2.0).to(hs.dtype) * hs).sum(), hs.sum())
+
+
+SV_EVAL_STEPS = 30   # 3 s: the monitor's horizon and the v2 SV horizon
 
 
 @torch.no_grad()
-def evaluate_batches(model, batches, threads=None):
+def evaluate_batches(model, batches, sv_steps: int = SV_EVAL_STEPS, groups=None):
     """Open-loop metrics over an iterable of torch batches: MPP for everything, and CMP with
-    the ego fixed to its ground truth vs MPP on the same samples (ego future fully valid)."""
+    the ego fixed to its ground truth vs MPP on the same samples (ego future fully valid). SV
+    metrics over the first `sv_steps` steps. `groups`: a function batch -> [B] int (e.g. the
+    scenario type) to also return metrics per group value ({value: metrics})."""
     model.eval()
     m = Metrics()
+    per = {}
     for batch in batches:
         geo = geometry(batch)
         out = model(batch)
-        m.update(out, batch, geo)
         ok = (batch["fut_valid"][:, 0] > 0).all(-1)
-        if ok.any():
-            ego = local_gt(batch, geo)[:, 0]
-            cout = model(batch, ego)
-            m.update(cout, batch, geo, prefix="cmp_", cv=False, ego=False, select=ok)
-            m.update(out, batch, geo, prefix="mppc_", cv=False, ego=False, select=ok)
-    return m.result()
+        cout = model(batch, local_gt(batch, geo)[:, 0]) if ok.any() else None
+        sels = [(m, None)]
+        if groups is not None:
+            gv = groups(batch)
+            for g in torch.unique(gv).tolist():
+                sels.append((per.setdefault(int(g), Metrics()), gv == g))
+        for mm, sel in sels:
+            mm.update(out, batch, geo, select=sel, sv_steps=sv_steps)
+            if cout is not None:
+                cs = ok if sel is None else ok & sel
+                if cs.any():
+                    mm.update(cout, batch, geo, prefix="cmp_", cv=False, ego=False, select=cs, sv_steps=sv_steps)
+                    mm.update(out, batch, geo, prefix="mppc_", cv=False, ego=False, select=cs, sv_steps=sv_steps)
+    res = m.result()
+    res["sv_steps"] = sv_steps
+    if groups is not None:
+        return res, {g: dict(v.result(), sv_steps=sv_steps) for g, v in sorted(per.items())}
+    return res

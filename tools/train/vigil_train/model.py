@@ -70,39 +70,66 @@ class MHA(nn.Module):
         return self.o(out.flatten(-2))
 
 
-def fused_edge_attention(attn: MHA, edge: nn.Sequential, x, g, m):
-    """attn(x, edge(g), m) computed without materialising per-edge keys and values.
-
-    With e_j = W3 h_j + b3 (h_j the edge MLP's hidden ReLU(LN(W0 g_j + b0))), per head h:
-    k_j = (Wk_h W3) h_j + const (the constant shifts every score of a row by the same amount,
-    which softmax ignores), v_j = (Wv_h W3) h_j + (Wv_h b3 + bv_h); so the scores are
-    h_j · (W3ᵀ Wk_hᵀ q_h) and the output is (Wv_h W3) Σ_j w_j h_j + (Wv_h b3 + bv_h) Σ_j w_j,
-    followed by `o`. The per-head maps are folded into block-diagonal matrices so that each
-    step is one matrix product. Per edge only the MLP's first layer runs. Mathematically
-    identical to the reference path (a unit test holds them within float tolerance); used for
-    training speed only.
+class Folded:
+    """The per-head products of an edge-attention Block folded once per forward pass (they
+    depend only on the parameters), so each chunk's Block is three small GEMMs plus the per-edge
+    work. With e_j = W3 r_j + b3 (r_j = ReLU(LN(W0 g_j + b0)), the edge MLP's hidden), per head h:
+    k_j = (Wk_h W3) r_j + const (a per-query constant that softmax ignores), v_j = (Wv_h W3) r_j
+    + (Wv_h b3 + bv_h). So the scores are r_j · q̃_h with q̃_h = ¼ (Wk_h W3)ᵀ q_h, and
+    o(Σ_j w_j v_j) = Σ_h r̄_h (Wv_h W3)ᵀ Wo_hᵀ + Σ_h (Σ_j w_j) (Wv_h b3 + bv_h) Wo_hᵀ + bo with
+    r̄_h = Σ_j w_j r_j. Per-head products (bmm of [h, D, dh] × [h, dh, D]), no block-diagonal
+    matrices. Mathematically identical to MHA(x, edge(g)); used for training speed only.
     """
-    hh, dh = attn.heads, attn.dh
-    lin0, ln, lin3 = edge[0], edge[1], edge[3]
-    dm = lin3.weight.shape[0]
-    hid = F.relu(ln(F.linear(g, lin0.weight, lin0.bias)))                # [..., M, D]
-    wk = attn.k.weight.view(hh, dh, dm)
-    wv = attn.v.weight.view(hh, dh, dm)
-    a_blk = torch.block_diag(*torch.matmul(wk, lin3.weight).unbind(0))    # [h·dh, h·D]
-    q_map = attn.q.weight.t() @ a_blk                                     # [D, h·D]
-    q_bias = attn.q.bias @ a_blk                                          # [h·D]
-    qt = (F.linear(x, q_map.t(), q_bias)).unflatten(-1, (hh, dm))        # [..., h, D]
-    s = torch.matmul(hid, qt.transpose(-1, -2)) / 4.0                     # [..., M, h]
-    mm = m.unsqueeze(-1).to(s.dtype)
-    s = s.masked_fill(mm == 0, -1e9)
-    w = torch.softmax(s, dim=-2) * mm                                     # [..., M, h]
-    hbar = torch.matmul(w.transpose(-1, -2), hid).flatten(-2)             # [..., h·D]
-    wo_t = attn.o.weight.t()                                              # [D, D]
-    b_blk = torch.block_diag(*torch.matmul(wv, lin3.weight).transpose(1, 2).unbind(0))  # [h·D, h·dh]
-    dv = torch.matmul(wv, lin3.bias) + attn.v.bias.view(hh, dh)           # [h, dh]
-    dv_blk = torch.block_diag(*dv.unsqueeze(1).unbind(0))                 # [h, h·dh]
-    out = hbar @ (b_blk @ wo_t) + w.sum(-2) @ (dv_blk @ wo_t) + attn.o.bias
-    return out
+
+    def __init__(self, attn: "MHA", edge: nn.Sequential):
+        hh, dh = attn.heads, attn.dh
+        w3, b3 = edge[3].weight, edge[3].bias                               # [D, D], [D]
+        d = w3.shape[1]
+        wq = attn.q.weight.view(hh, dh, d)                                  # [h, dh, D]
+        a = torch.matmul(attn.k.weight.view(hh, dh, d), w3)                 # [h, dh, D]
+        # q̃ = x Mq + bq: Mq[:, h] = Wq_hᵀ A_h / 4
+        self.mq = (torch.matmul(wq.transpose(1, 2), a) * 0.25).permute(1, 0, 2).reshape(d, hh * d)
+        self.bq = (torch.matmul(attn.q.bias.view(hh, 1, dh), a) * 0.25).reshape(hh * d)
+        wo = attn.o.weight.view(d, hh, dh).permute(1, 2, 0)                 # [h, dh, D] = Wo_hᵀ
+        bv = torch.matmul(attn.v.weight.view(hh, dh, d), w3)                # [h, dh, D]
+        self.mv = torch.matmul(bv.transpose(1, 2), wo).reshape(hh * d, d)   # [h·D, D]
+        cv = torch.matmul(attn.v.weight.view(hh, dh, d), b3) + attn.v.bias.view(hh, dh)  # [h, dh]
+        self.cv = torch.matmul(cv.unsqueeze(1), wo).squeeze(1)              # [h, D]
+        self.bo = attn.o.bias
+        self.heads = hh
+        self.lin0, self.ln = edge[0], edge[1]
+
+
+def _edge_core(g, w0, b0, lnw, lnb, x, mq, bq, mv, cv, bo, mbias, m):
+    """The folded edge attention on plain tensors (so `torch.compile` can fuse it): edge hidden
+    r = ReLU(LN(W0 g + b0)), scores r·q̃_h (+ mask bias), softmax · mask, r̄_h = Σ w r, output.
+    Scores and weighted sums are broadcast products + reductions rather than batched matrix
+    products: with 4 heads and 4–64 keys per query those are thousands of tiny GEMMs."""
+    d = x.shape[-1]
+    hh = bq.shape[0] // d
+    hid = F.relu(F.layer_norm(F.linear(g, w0, b0), (d,), lnw, lnb, 1e-5))      # [..., M, D]
+    qt = (torch.matmul(x, mq) + bq).unflatten(-1, (hh, d))                    # [..., h, D]
+    s = (hid.unsqueeze(-2) * qt.unsqueeze(-3)).sum(-1) + mbias                # [..., M, h]
+    w = torch.softmax(s, dim=-2) * m
+    hbar = (w.unsqueeze(-1) * hid.unsqueeze(-2)).sum(-3)                      # [..., h, D]
+    return torch.matmul(hbar.flatten(-2), mv) + torch.matmul(w.sum(-2), cv) + bo
+
+
+_CORE = {"fn": _edge_core}
+
+
+def compile_edge_attention(on: bool = True) -> None:
+    """Use a `torch.compile`d (dynamic shapes) edge-attention core in the fast path: one
+    compilation per tensor rank (≈ 1 min each on 2 cores), then every chunk's edge pipeline is
+    a few fused loops instead of ~20 ATen calls."""
+    _CORE["fn"] = torch.compile(_edge_core, dynamic=True) if on else _edge_core
+
+
+def fused_edge_attention(f: Folded, x, g, mbias, m):
+    """attn(x, edge(g), m) in the folded form (see `Folded`); `mbias` = 0 / −1e9 (masked) and
+    `m` = 1 / 0, both [..., M, 1]."""
+    return _CORE["fn"](g, f.lin0.weight, f.lin0.bias, f.ln.weight, f.ln.bias, x, f.mq, f.bq, f.mv,
+                       f.cv, f.bo, mbias, m)
 
 
 class Block(nn.Module):
@@ -119,9 +146,15 @@ class Block(nn.Module):
         x = self.norm1(x + self.attn(x, e, m))
         return self.norm2(x + self.ffn(x))
 
-    def forward_edges(self, x, edge: nn.Sequential, g, m, fused: bool):
-        """The block with keys/values e = edge(g) (an MLP): reference or fused path."""
-        a = fused_edge_attention(self.attn, edge, x, g, m) if fused else self.attn(x, edge(g), m)
+    def forward_edges(self, x, edge: nn.Sequential, g, m):
+        """The block with keys/values e = edge(g) (an MLP), reference path."""
+        return self.tail(x, self.attn(x, edge(g), m))
+
+    def forward_folded(self, x, f: Folded, g, mbias, m):
+        """The same in the folded form (fast path): `f = Folded(self.attn, edge)`."""
+        return self.tail(x, fused_edge_attention(f, x, g, mbias, m))
+
+    def tail(self, x, a):
         x = self.norm1(x + a)
         return self.norm2(x + self.ffn(x))
 
@@ -148,22 +181,28 @@ def take(src: torch.Tensor, idx: torch.Tensor) -> torch.Tensor:
 class Rows:
     """The agent rows a forward pass computes, flattened over the batch.
 
-    Row order: the B ego rows (slot 0 of each sample) first, then the SV rows sample-major.
+    Row order: the B ego rows (slot 0 of each sample) first, then the decoded SV rows
+    sample-major (`nd` of them), then the SVs held at constant velocity (v2, `decoded`).
     `compact=False` takes every slot (the spec: invalid agents are computed like the others;
     used for fixtures), `compact=True` only slots with agent_mask = 1 (training speed; the
     outputs of valid agents are identical because no valid agent's neighbourhood lists an
     invalid one; a reference to an unselected slot would be masked).
     """
 
-    def __init__(self, inp: dict, compact: bool):
+    def __init__(self, inp: dict, compact: bool, decoded: torch.Tensor | None = None):
         mask = inp["agent_mask"]
         b, n = mask.shape
         dev = mask.device
         sel = (mask > 0) if compact else torch.ones_like(mask, dtype=torch.bool)
-        sv_b, sv_n = torch.nonzero(sel[:, 1:], as_tuple=True)
+        if decoded is None:
+            decoded = torch.ones_like(sel)
+        # SV rows: the decoded ones first, then the fixed (constant-velocity) ones.
+        d_b, d_n = torch.nonzero(sel[:, 1:] & decoded[:, 1:], as_tuple=True)
+        f_b, f_n = torch.nonzero(sel[:, 1:] & ~decoded[:, 1:], as_tuple=True)
         self.b, self.n, self.ne = b, n, b
-        self.rb = torch.cat((torch.arange(b, device=dev), sv_b))          # sample of each row
-        self.rn = torch.cat((torch.zeros(b, dtype=torch.long, device=dev), sv_n + 1))  # slot
+        self.nd = int(d_b.shape[0])                                       # decoded SV rows
+        self.rb = torch.cat((torch.arange(b, device=dev), d_b, f_b))      # sample of each row
+        self.rn = torch.cat((torch.zeros(b, dtype=torch.long, device=dev), d_n + 1, f_n + 1))  # slot
         self.a = self.rb.shape[0]
         self.row_of = torch.full((b, n), -1, dtype=torch.long, device=dev)
         self.row_of[self.rb, self.rn] = torch.arange(self.a, device=dev)
@@ -273,7 +312,11 @@ class Backbone(nn.Module):
         g = torch.cat((rot_t(ci, si, take(inp["lane_dir"].reshape(b * nl, 2), la)),
                        rot_t(ci, si, take(inp["lane_xy"].reshape(b * nl, 2), la) - p.unsqueeze(1)),
                        take(inp["lane_attr"].reshape(b * nl, -1), la)), dim=-1)
-        nd = self.la.forward_edges(nd, self.la_edge, g, m_la, self.fused)
+        if self.fused:
+            mm = m_la.unsqueeze(-1)
+            nd = self.la.forward_folded(nd, Folded(self.la.attn, self.la_edge), g, (mm - 1) * 1e9, mm)
+        else:
+            nd = self.la.forward_edges(nd, self.la_edge, g, m_la)
 
         # 5. global: every valid agent of the same sample
         keys = rows.row_of[rows.rb]                               # [A,N] rows of the sample
@@ -310,120 +353,360 @@ class Decoder(nn.Module):
         self.sv_head = head(4 * S)
         self.ego_conf = head(1)
         self.sv_conf = head(1)
-        # Fused edge attention (training speed); the reference path when False.
+        # The fast path (training speed); the reference path of MODEL.md when False.
         self.fused = False
 
     def forward(self, inp: dict, rows: Rows, geo: dict, node: torch.Tensor, modes: torch.Tensor,
-                ego_traj: torch.Tensor | None = None, fixed: torch.Tensor | None = None):
-        """Rows as in `Rows` (ego rows [:B] first). Returns loc, scale [A,K,T,2], logits [A,K]."""
-        a = node.shape[0]
-        b = rows.ne
-        fz = self.fused
-        p, c, s, yaw = geo["p"], geo["c"], geo["s"], geo["yaw"]
-        c3, s3 = c.view(a, 1), s.view(a, 1)                       # broadcast over K
-        c4, s4 = c.view(a, 1, 1), s.view(a, 1, 1)                 # over K and neighbours
-
-        # Constant context of the chunk loop.
-        aa = rows.agents(inp["aa_index"])                         # [A,Ka]
-        m_aa = (aa >= 0).to(node.dtype).unsqueeze(1)              # [A,1,Ka]
-        dyaw = take(yaw, aa) - yaw.unsqueeze(-1)                  # [A,Ka]
-        cs_aa = torch.stack((torch.cos(dyaw), torch.sin(dyaw)), -1).unsqueeze(1)  # [A,1,Ka,2]
-        ka = aa.shape[-1]
-
-        no = inp["obs_xy"].shape[1]
-        ob = rows.items(inp["obs_index"], no)                     # [A,Ko]
-        m_ob = (ob >= 0).to(node.dtype).unsqueeze(1)              # [A,1,Ko]
-        oxy = take(inp["obs_xy"].reshape(-1, 2), ob).unsqueeze(1)  # [A,1,Ko,2]
-        oyaw = take(inp["obs_yaw"].reshape(-1), ob) - yaw.unsqueeze(-1)
-        ostat = torch.cat((torch.cos(oyaw).unsqueeze(-1), torch.sin(oyaw).unsqueeze(-1),
-                           take(inp["obs_size"].reshape(-1, 2), ob)), -1).unsqueeze(1)  # [A,1,Ko,4]
-        ko = ob.shape[-1]
-
-        c0, s0 = c[:b].view(b, 1, 1), s[:b].view(b, 1, 1)
-        rxy = inp["route_xy"].unsqueeze(1)                        # [B,1,R,2]
-        rstat = torch.cat((rot_t(c[:b].view(b, 1), s[:b].view(b, 1), inp["route_dir"]),
-                           inp["route_attr"]), -1).unsqueeze(1)   # [B,1,R,7]
-        m_r = inp["route_mask"].unsqueeze(1)                      # [B,1,R]
-        nr = rxy.shape[2]
-
-        node_e = node[:b].unsqueeze(1).expand(b, K, D)
-        node_s = node[b:].unsqueeze(1).expand(a - b, K, D)
-
-        pk = p.unsqueeze(1)                                       # [A,1,2]
-        h = modes                                                 # [A,K,D]
-        yhat = torch.zeros(a, K, 2, dtype=node.dtype, device=node.device)
-        delta = (S * rot_t(c, s, geo["d"])).unsqueeze(1).expand(a, K, 2)
-
+                ego_traj: torch.Tensor | None = None, fixed: torch.Tensor | None = None,
+                sv_chunks: int = CHUNKS):
+        """Rows as in `Rows` (ego rows [:B], decoded SV rows [B:B+nd], constant-velocity SV rows
+        after). Returns loc, scale [A,K,T,2], logits [A,K]."""
         if ego_traj is not None:
+            b = rows.ne
             if fixed is None:
                 fixed = torch.ones(b, dtype=torch.bool, device=node.device)
-            fx = fixed.view(b, 1, 1, 1)
             ego_traj = ego_traj.to(node.dtype)
+        if self.fused:
+            return self._fast(inp, rows, geo, node, modes, ego_traj, fixed, sv_chunks)
+        return self._reference(inp, rows, geo, node, modes, ego_traj, fixed, sv_chunks)
 
+    # ------------------------------------------------------------------ shared pieces
+
+    def _context(self, inp: dict, rows: Rows, geo: dict, q: torch.Tensor | None):
+        """Per query row (rows `q`, all when None): neighbour rows, masks, constant geometry."""
+        yaw = geo["yaw"]
+        aa = rows.agents(inp["aa_index"])                         # [A,Ka]
+        no = inp["obs_xy"].shape[1]
+        ob = rows.items(inp["obs_index"], no)                     # [A,Ko]
+        if q is not None:
+            aa, ob = aa[q], ob[q]
+            yq = yaw[q]
+        else:
+            yq = yaw
+        dyaw = take(yaw, aa) - yq.unsqueeze(-1)
+        ctx = {
+            "aa": aa, "m_aa": (aa >= 0).to(yaw.dtype).unsqueeze(1),          # [n,1,Ka]
+            "cs_aa": torch.stack((torch.cos(dyaw), torch.sin(dyaw)), -1).unsqueeze(1),  # [n,1,Ka,2]
+            "m_ob": (ob >= 0).to(yaw.dtype).unsqueeze(1),                    # [n,1,Ko]
+            "oxy": take(inp["obs_xy"].reshape(-1, 2), ob).unsqueeze(1),      # [n,1,Ko,2]
+        }
+        oyaw = take(inp["obs_yaw"].reshape(-1), ob) - yq.unsqueeze(-1)
+        ctx["ostat"] = torch.cat((torch.cos(oyaw).unsqueeze(-1), torch.sin(oyaw).unsqueeze(-1),
+                                  take(inp["obs_size"].reshape(-1, 2), ob)), -1).unsqueeze(1)
+        return ctx
+
+    @staticmethod
+    def _int_geometry(ctx, w, dsc, yhat_q, pq, cq, sq):
+        """Interaction edge geometry [n,K,Ka,6] of the query rows."""
+        c4, s4 = cq.view(-1, 1, 1), sq.view(-1, 1, 1)
+        wj = take(w, ctx["aa"]).transpose(1, 2)                   # [n,K,Ka,2]
+        dj = take(dsc, ctx["aa"]).transpose(1, 2)
+        yij = rot_t(c4, s4, wj - pq.view(-1, 1, 1, 2))
+        dij = rot_t(c4, s4, dj)
+        n, k, ka = wj.shape[:3]
+        return torch.cat((dij, yij - yhat_q.unsqueeze(2), ctx["cs_aa"].expand(n, k, ka, 2)), -1)
+
+    @staticmethod
+    def _obs_geometry(ctx, wq, cq, sq):
+        c4, s4 = cq.view(-1, 1, 1), sq.view(-1, 1, 1)
+        rel = rot_t(c4, s4, ctx["oxy"] - wq.unsqueeze(2))         # [n,K,Ko,2]
+        n, k, ko = rel.shape[:3]
+        return torch.cat((rel, ctx["ostat"].expand(n, k, ko, 4)), -1)
+
+    @staticmethod
+    def _route_geometry(inp, wq, c0, s0, bi):
+        """Route edges [n,K,R,9] of the ego rows of samples `bi` (all when None)."""
+        rxy, rdir, rattr = inp["route_xy"], inp["route_dir"], inp["route_attr"]
+        if bi is not None:
+            rxy, rdir, rattr = rxy[bi], rdir[bi], rattr[bi]
+        n, nr = rxy.shape[:2]
+        c2, s2 = c0.view(n, 1), s0.view(n, 1)
+        rstat = torch.cat((rot_t(c2, s2, rdir), rattr), -1).unsqueeze(1)   # [n,1,R,7]
+        rrel = rot_t(c0.view(n, 1, 1), s0.view(n, 1, 1), rxy.unsqueeze(1) - wq.unsqueeze(2))
+        return torch.cat((rrel, rstat.expand(n, wq.shape[1], nr, 2 + ROUTE_ATTR)), -1)
+
+    def _fuse_head(self, side: str, h, node_k, yhat_q):
+        fuse, norm, hd = ((self.ego_fuse, self.ego_fuse_norm, self.ego_head) if side == "ego"
+                          else (self.sv_fuse, self.sv_fuse_norm, self.sv_head))
+        f = fuse(torch.cat((h, node_k, yhat_q / 10.0), -1))
+        h = norm(h + f)
+        o = hd(h).view(h.shape[0], K, S, 4)
+        loc = yhat_q.unsqueeze(2) + torch.cumsum(o[..., :2], dim=2)     # [n,K,S,2]
+        scale = F.elu(o[..., 2:]) + 1.0 + 1e-3
+        return h, loc, scale
+
+    # ------------------------------------------------------------------ reference path
+
+    def _reference(self, inp, rows, geo, node, modes, ego_traj, fixed, sv_chunks):
+        """MODEL.md literally: every row of every chunk is computed; rows that are not decoded
+        at a chunk (SVs held at constant velocity, SVs past `sv_chunks`, a fixed ego) then take
+        their prescribed values and keep their hidden state."""
+        a = node.shape[0]
+        b = rows.ne
+        p, c, s = geo["p"], geo["c"], geo["s"]
+        c3, s3 = c.view(a, 1), s.view(a, 1)
+        ctx = self._context(inp, rows, geo, None)
+        m_r = inp["route_mask"].unsqueeze(1)                      # [B,1,R]
+        node_e = node[:b].unsqueeze(1).expand(b, K, D)
+        node_s = node[b:].unsqueeze(1).expand(a - b, K, D)
+        pk = p.unsqueeze(1)
+        dev, dt = node.device, node.dtype
+        is_dec = torch.zeros(a, dtype=torch.bool, device=dev)
+        is_dec[b:b + rows.nd] = True                              # decoded SVs
+        is_cv = torch.zeros(a, dtype=torch.bool, device=dev)
+        is_cv[b + rows.nd:] = True
+        h = modes
+        yhat = torch.zeros(a, K, 2, dtype=dt, device=dev)
+        delta = (S * rot_t(c, s, geo["d"])).unsqueeze(1).expand(a, K, 2)
+        y_last, d_last = yhat, delta                              # state when decoding stopped
+        last_scale = torch.ones(a, K, 2, dtype=dt, device=dev)
+        stop = torch.where(is_cv, 0, sv_chunks).view(a, 1, 1, 1)  # chunk at which an SV stops
+        frac = torch.arange(1, S + 1, dtype=dt, device=dev)
+        stop = stop.to(dt)
+        if ego_traj is not None:
+            fx = fixed.view(b, 1, 1, 1)
         locs, scales = [], []
         for ch in range(CHUNKS):
-            # 1. interaction (shared parameters): geometry of neighbours j in frame σ_i
-            w = rot(c3, s3, yhat) + pk                            # [A,K,2] scene (rel. origin)
+            w = rot(c3, s3, yhat) + pk
             dsc = rot(c3, s3, delta)
-            wj = take(w, aa).transpose(1, 2)                      # [A,K,Ka,2]
-            dj = take(dsc, aa).transpose(1, 2)
-            yij = rot_t(c4, s4, wj - pk.unsqueeze(2))
-            dij = rot_t(c4, s4, dj)
-            g = torch.cat((dij, yij - yhat.unsqueeze(2), cs_aa.expand(a, K, ka, 2)), -1)
-            h = self.int.forward_edges(h, self.int_edge, g, m_aa, fz)
-
-            # 2. local fusion: obstacles (ego and SV parameters), route (ego)
-            rel = rot_t(c4, s4, oxy - w.unsqueeze(2))             # [A,K,Ko,2]
-            g = torch.cat((rel, ostat.expand(a, K, ko, 4)), -1)
-            he = self.ego_obs.forward_edges(h[:b], self.ego_obs_edge, g[:b], m_ob[:b], fz)
-            hs = self.sv_obs.forward_edges(h[b:], self.sv_obs_edge, g[b:], m_ob[b:], fz)
-            rrel = rot_t(c0, s0, rxy - w[:b].unsqueeze(2))        # [B,K,R,2]
-            g = torch.cat((rrel, rstat.expand(b, K, nr, 2 + ROUTE_ATTR)), -1)
-            he = self.ego_route.forward_edges(he, self.ego_route_edge, g, m_r, fz)
-
-            # 3. fusion
-            f = self.ego_fuse(torch.cat((he, node_e, yhat[:b] / 10.0), -1))
-            he = self.ego_fuse_norm(he + f)
-            f = self.sv_fuse(torch.cat((hs, node_s, yhat[b:] / 10.0), -1))
-            hs = self.sv_fuse_norm(hs + f)
-            h = torch.cat((he, hs), 0)
-
-            # 4. head
-            o = torch.cat((self.ego_head(he), self.sv_head(hs)), 0).view(a, K, S, 4)
-            loc = yhat.unsqueeze(2) + torch.cumsum(o[..., :2], dim=2)     # [A,K,S,2]
-            scale = F.elu(o[..., 2:]) + 1.0 + 1e-3
+            g = self._int_geometry(ctx, w, dsc, yhat, p, c, s)
+            hn = self.int.forward_edges(h, self.int_edge, g, ctx["m_aa"])
+            g = self._obs_geometry(ctx, w, c, s)
+            he = self.ego_obs.forward_edges(hn[:b], self.ego_obs_edge, g[:b], ctx["m_ob"][:b])
+            hs = self.sv_obs.forward_edges(hn[b:], self.sv_obs_edge, g[b:], ctx["m_ob"][b:])
+            g = self._route_geometry(inp, w[:b], c[:b], s[:b], None)
+            he = self.ego_route.forward_edges(he, self.ego_route_edge, g, m_r)
+            he, le, se = self._fuse_head("ego", he, node_e, yhat[:b])
+            hs, ls, ss = self._fuse_head("sv", hs, node_s, yhat[b:])
+            hn, loc, scale = torch.cat((he, hs), 0), torch.cat((le, ls), 0), torch.cat((se, ss), 0)
+            # SVs not decoded at this chunk: constant velocity from their last decoded state.
+            live = (is_dec & (ch < sv_chunks)).view(a, 1, 1, 1)
+            live[:b] = True
+            u = (S * (ch - stop) + frac.view(1, 1, S, 1)) / S    # steps since they stopped, / S
+            coast = y_last.unsqueeze(2) + u * d_last.unsqueeze(2)
+            loc = torch.where(live, loc, coast)
+            scale = torch.where(live, scale, last_scale.unsqueeze(2).expand(a, K, S, 2))
+            h = torch.where(live.view(a, 1, 1), hn, h)
             if ego_traj is not None:
                 y = ego_traj[:, ch * S:(ch + 1) * S].view(b, 1, S, 2).expand(b, K, S, 2)
                 loc = torch.cat((torch.where(fx, y, loc[:b]), loc[b:]), 0)
                 scale = torch.cat((torch.where(fx, torch.ones_like(y), scale[:b]), scale[b:]), 0)
-            delta = loc[:, :, S - 1] - yhat
+            lv = live.view(a, 1, 1)
+            delta = torch.where(lv, loc[:, :, S - 1] - yhat, delta)
             yhat = loc[:, :, S - 1]
+            y_last = torch.where(lv, yhat, y_last)
+            d_last = torch.where(lv, delta, d_last)
+            last_scale = torch.where(lv, scale[:, :, S - 1], last_scale)
             locs.append(loc)
             scales.append(scale)
 
         logits = torch.cat((self.ego_conf(h[:b]), self.sv_conf(h[b:])), 0).view(a, K)
+        logits = torch.where(is_cv.view(a, 1), torch.zeros_like(logits), logits)
         if ego_traj is not None:
             logits = torch.cat((torch.where(fixed.view(b, 1), torch.zeros_like(logits[:b]), logits[:b]),
                                 logits[b:]), 0)
         return torch.cat(locs, 2), torch.cat(scales, 2), logits
 
+    # ------------------------------------------------------------------ fast path
+
+    def _fast(self, inp, rows, geo, node, modes, ego_traj, fixed, sv_chunks):
+        """The same outputs computing only the rows decoded at each chunk: the live ego rows
+        (all in MPP, none of a fixed sample) for 16 chunks, the decoded SVs for `sv_chunks`;
+        SVs held at constant velocity and a fixed ego are state only (their hidden state never
+        reaches another row: interaction edges carry geometry only). Edge attention in the
+        folded form (`Folded`)."""
+        a = node.shape[0]
+        b = rows.ne
+        nd = rows.nd
+        p, c, s = geo["p"], geo["c"], geo["s"]
+        dev, dt = node.device, node.dtype
+        c3, s3 = c.view(a, 1), s.view(a, 1)
+        pk = p.unsqueeze(1)
+        if ego_traj is None:
+            e_idx = torch.arange(b, device=dev)
+        else:
+            e_idx = torch.nonzero(~fixed).flatten()
+        ne = int(e_idx.shape[0])
+        s_idx = torch.arange(b, b + nd, device=dev)
+        L = sv_chunks if nd > 0 else 0
+        q_both = torch.cat((e_idx, s_idx))
+        ctx_b = self._context(inp, rows, geo, q_both)
+        ctx_e = {k: v[:ne] for k, v in ctx_b.items()}
+        ctx_s = {k: v[ne:] for k, v in ctx_b.items()}
+        fold = {n: Folded(getattr(self, n).attn, getattr(self, n + "_edge"))
+                for n in ("int", "sv_obs", "ego_obs", "ego_route")}
+
+        def mb(m):
+            mm = m.unsqueeze(-1)
+            return (mm - 1) * 1e9, mm
+
+        int_b, int_e = mb(ctx_b["m_aa"]), mb(ctx_e["m_aa"])
+        obs_e, obs_s = mb(ctx_e["m_ob"]), mb(ctx_s["m_ob"])
+        rte = mb(inp["route_mask"][e_idx].unsqueeze(1))
+        pe, ce, se = p[e_idx], c[e_idx], s[e_idx]
+        ps, cs, ss = p[b:b + nd], c[b:b + nd], s[b:b + nd]
+        pb, cb, sb = torch.cat((pe, ps)), torch.cat((ce, cs)), torch.cat((se, ss))
+        node_e = node[e_idx].unsqueeze(1).expand(ne, K, D)
+        node_s = node[b:b + nd].unsqueeze(1).expand(nd, K, D)
+
+        he, hs = modes[e_idx], modes[b:b + nd]
+        d0 = (S * rot_t(c, s, geo["d"])).unsqueeze(1).expand(a, K, 2)
+        yhat = torch.zeros(a, K, 2, dtype=dt, device=dev)
+        delta = d0
+        d_cv = d0[b + nd:]
+        frac = torch.arange(1, S + 1, dtype=dt, device=dev).view(1, 1, S, 1) / S
+        if ego_traj is not None:
+            yfix = ego_traj.view(b, 1, CHUNKS, S, 2)
+        locs_e, scales_e, locs_s, scales_s = [], [], [], []
+        y_stop = d_stop = sc_stop = None
+        n_chunks = CHUNKS if ne > 0 else L
+        for ch in range(n_chunks):
+            sv_live = ch < L
+            w = rot(c3, s3, yhat) + pk
+            dsc = rot(c3, s3, delta)
+            # 1. interaction of the live rows
+            if sv_live:
+                g = self._int_geometry(ctx_b, w, dsc, yhat[q_both], pb, cb, sb)
+                hq = self.int.forward_folded(torch.cat((he, hs)), fold["int"], g, *int_b)
+                he, hs = hq[:ne], hq[ne:]
+            else:
+                g = self._int_geometry(ctx_e, w, dsc, yhat[e_idx], pe, ce, se)
+                he = self.int.forward_folded(he, fold["int"], g, *int_e)
+            # 2.–4. ego: obstacles, route, fusion, head
+            if ne > 0:
+                we, ye = w[e_idx], yhat[e_idx]
+                g = self._obs_geometry(ctx_e, we, ce, se)
+                he = self.ego_obs.forward_folded(he, fold["ego_obs"], g, *obs_e)
+                g = self._route_geometry(inp, we, ce, se, e_idx)
+                he = self.ego_route.forward_folded(he, fold["ego_route"], g, *rte)
+                he, le, sce = self._fuse_head("ego", he, node_e, ye)
+                locs_e.append(le)
+                scales_e.append(sce)
+            # SVs
+            if sv_live:
+                ys = yhat[b:b + nd]
+                g = self._obs_geometry(ctx_s, w[b:b + nd], cs, ss)
+                hs = self.sv_obs.forward_folded(hs, fold["sv_obs"], g, *obs_s)
+                hs, ls, scs = self._fuse_head("sv", hs, node_s, ys)
+                locs_s.append(ls)
+                scales_s.append(scs)
+            # state for the next chunk
+            if ego_traj is None:
+                ye_new = le[:, :, S - 1]
+            else:
+                ye_new = yfix[:, :, ch, S - 1].expand(b, K, 2)
+                if ne > 0:
+                    ye_new = torch.index_copy(ye_new, 0, e_idx, le[:, :, S - 1])
+            if sv_live:
+                ys_new = ls[:, :, S - 1]
+                ds_new = ys_new - yhat[b:b + nd]
+                if ch == L - 1:
+                    y_stop, d_stop, sc_stop = ys_new, ds_new, scs[:, :, S - 1]
+            else:
+                ys_new = y_stop + float(ch + 1 - L) * d_stop
+                ds_new = d_stop
+            y_cv = float(ch + 1) * d_cv
+            de_new = ye_new - yhat[:b]
+            yhat = torch.cat((ye_new, ys_new, y_cv), 0)
+            delta = torch.cat((de_new, ds_new, d_cv), 0)
+
+        # Outputs: ego
+        t_all = torch.arange(1, T + 1, dtype=dt, device=dev)
+        if ego_traj is None:
+            loc_e = torch.cat(locs_e, 2)
+            scale_e = torch.cat(scales_e, 2)
+            logit_e = self.ego_conf(he).view(b, K)
+        else:
+            loc_e = ego_traj.view(b, 1, T, 2).expand(b, K, T, 2)
+            scale_e = torch.ones_like(loc_e)
+            logit_e = torch.zeros(b, K, dtype=dt, device=dev)
+            if ne > 0:
+                loc_e = torch.index_copy(loc_e, 0, e_idx, torch.cat(locs_e, 2))
+                scale_e = torch.index_copy(scale_e, 0, e_idx, torch.cat(scales_e, 2))
+                logit_e = torch.index_copy(logit_e, 0, e_idx, self.ego_conf(he).view(ne, K))
+        parts_l, parts_s, parts_g = [loc_e], [scale_e], [logit_e]
+        # decoded SVs: decoded steps, then constant velocity from the last decoded state
+        if nd > 0:
+            tail = T - S * L
+            ls = torch.cat(locs_s, 2)
+            scs = torch.cat(scales_s, 2)
+            if tail > 0:
+                u = (t_all[:tail] / S).view(1, 1, tail, 1)
+                ls = torch.cat((ls, y_stop.unsqueeze(2) + u * d_stop.unsqueeze(2)), 2)
+                scs = torch.cat((scs, sc_stop.unsqueeze(2).expand(nd, K, tail, 2)), 2)
+            parts_l.append(ls)
+            parts_s.append(scs)
+            parts_g.append(self.sv_conf(hs).view(nd, K))
+        # SVs at constant velocity
+        ncv = a - b - nd
+        if ncv > 0:
+            u = (t_all / S).view(1, 1, T, 1)
+            parts_l.append(u * d_cv.unsqueeze(2))
+            parts_s.append(torch.ones(ncv, K, T, 2, dtype=dt, device=dev))
+            parts_g.append(torch.zeros(ncv, K, dtype=dt, device=dev))
+        return torch.cat(parts_l, 0), torch.cat(parts_s, 0), torch.cat(parts_g, 0)
+
 
 # ----------------------------------------------------------------------------- the network
 
+DECODE_MODES = ("all", "ego_neighbours")
+
+
+def decoded_svs(inp: dict, decode: str) -> torch.Tensor:
+    """[B, N] bool: the slots whose SV rows the decoder decodes. `all` (v1): every SV slot;
+    `ego_neighbours` (v2): the slots of the ego's neighbour list aa_index[:, 0] (≤ K_AA). Slot 0
+    (the ego) is never an SV."""
+    mask = inp["agent_mask"]
+    b, n = mask.shape
+    if decode == "all":
+        d = torch.ones(b, n, dtype=torch.bool, device=mask.device)
+    elif decode == "ego_neighbours":
+        idx = inp["aa_index"][:, 0].long()                               # [B, Ka]
+        cnt = torch.zeros(b, n, dtype=torch.long, device=mask.device)
+        cnt.scatter_add_(1, idx.clamp(min=0), (idx >= 0).long())
+        d = cnt > 0
+    else:
+        raise ValueError(f"decode = {decode!r}, expected one of {DECODE_MODES}")
+    d[:, 0] = False
+    return d
+
+
 class VigilNet(nn.Module):
-    def __init__(self):
+    """The network. `sv_chunks` (SV rows decoded for chunks 0..sv_chunks−1, then constant
+    velocity) and `decode` (`all` | `ego_neighbours`) are the version-dependent settings of
+    model.json (v1: 16, all; v2: 6, ego_neighbours); the parameters are the same."""
+
+    def __init__(self, sv_chunks: int = CHUNKS, decode: str = "all"):
         super().__init__()
+        if not 1 <= sv_chunks <= CHUNKS:
+            raise ValueError(f"sv_chunks = {sv_chunks}, expected 1..{CHUNKS}")
+        if decode not in DECODE_MODES:
+            raise ValueError(f"decode = {decode!r}, expected one of {DECODE_MODES}")
         self.bb = Backbone()
         self.dec = Decoder()
         self.compact = False
+        self.sv_chunks = sv_chunks
+        self.decode = decode
+
+    @property
+    def sv_steps(self) -> int:
+        """Output steps of an SV that come from its decoder (the SV horizon)."""
+        return S * self.sv_chunks
+
+    def settings(self) -> dict:
+        return {"sv_chunks": self.sv_chunks, "decode": self.decode}
 
     def set_fast(self, on: bool = True) -> "VigilNet":
-        """Training speed: fused edge attention and only valid agent rows. Off (the default)
-        is the reference path of MODEL.md, used for fixtures."""
+        """Training speed: only valid agent rows, only the rows decoded at each chunk, folded
+        edge attention. Off (the default) is the reference path of MODEL.md, used for fixtures."""
         self.bb.fused = on
         self.dec.fused = on
         self.compact = on
         return self
+
+    def decoded(self, inp: dict) -> torch.Tensor:
+        """[B, N] bool: the SV slots this model decodes (`decoded_svs`)."""
+        return decoded_svs(inp, self.decode)
 
     def features(self, inp: dict) -> torch.Tensor:
         """Backbone context in the snapshot layout [B, N, 1+K, D]."""
@@ -437,10 +720,10 @@ class VigilNet(nn.Module):
         scale 1, logits 0)."""
         if self.compact:
             inp = trim_inputs(inp)
-        rows = Rows(inp, self.compact)
+        rows = Rows(inp, self.compact, self.decoded(inp))
         geo = geometry(inp, rows)
         node, modes = self.bb(inp, rows, geo)
-        loc, scale, logits = self.dec(inp, rows, geo, node, modes, ego_traj, fixed)
+        loc, scale, logits = self.dec(inp, rows, geo, node, modes, ego_traj, fixed, self.sv_chunks)
         out = (rows.scatter(loc), rows.scatter(scale, 1.0), rows.scatter(logits))
         if return_features:
             return out + (rows.scatter(torch.cat((node.unsqueeze(1), modes), 1)),)

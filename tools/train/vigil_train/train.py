@@ -1,13 +1,21 @@
 """Train the vigil network on dataset shards.
 
     python -m vigil_train.train --data /work/data/train --val /work/data/val \\
-        --epochs 8 --batch 64 --out /work/data/run --seed 1
+        --version v2 --epochs 8 --out /work/data/run --seed 1
+    # data-parallel, 2 processes × 1 thread (gloo); the same command line under torchrun:
+    torchrun --standalone --nproc_per_node 2 -m vigil_train.train --data … --out …
 
-Per epoch: a tqdm bar over shuffled batches (loss parts, samples/s), validation (ego ADE/FDE
-at the most confident mode, SV minADE/minFDE over K and miss rate at 2 m, the same for a
-constant-velocity baseline, CMP-vs-MPP SV ADE with the ego fixed to its ground truth), a
-checkpoint `epoch_XX.pt` (+ `last.pt`, `best.pt`) and one line in `metrics.json`.
-Deterministic for a given seed and thread count.
+`--version v2` (the default) trains the v2 model of MODEL.md (SV horizon 3 s, only the ego's
+neighbours decoded, the v2 objective); `--version v1` the v1 model and objective as before.
+The individual settings (`--sv-chunks`, `--decode`, `--objective`) override the version's.
+
+Per epoch: a progress bar over shuffled batches (loss parts, samples/s), validation (ego
+ADE/FDE at the most confident mode, SV minADE/minFDE over K and miss rate at 2 m over the first
+3 s, the same for a constant-velocity baseline, CMP-vs-MPP SV ADE with the ego fixed to its
+ground truth), a checkpoint `epoch_XX.pt` (+ `last.pt`, `best.pt`) and one line in
+`metrics.json`. `--resume` continues a stopped run from its last finished epoch (model,
+optimiser, schedule position, RNG state), also on another machine. Deterministic for a given
+seed, thread count and process count.
 """
 
 from __future__ import annotations
@@ -20,17 +28,26 @@ import argparse
 import json
 import math
 import platform
+import queue
 import sys
+import threading
 import time
 
 import numpy as np
 import torch
+import torch.distributed as dist
 from tqdm import tqdm
 
 from . import loss as L
+from .caps import CHUNKS
 from .data import ShardDataset, to_torch
 from .export import git_commit
-from .model import VigilNet, geometry, param_count
+from .model import VigilNet, decoded_svs, geometry, param_count
+
+VERSIONS = {
+    "v1": {"sv_chunks": CHUNKS, "decode": "all", "objective": "v1"},
+    "v2": {"sv_chunks": 6, "decode": "ego_neighbours", "objective": "v2"},
+}
 
 
 def batches(ds: ShardDataset, order: np.ndarray, bs: int):
@@ -38,18 +55,113 @@ def batches(ds: ShardDataset, order: np.ndarray, bs: int):
         yield to_torch(ds.batch(order[i:i + bs]))
 
 
-def validate(model: VigilNet, ds: ShardDataset, bs: int, limit: int | None = None, progress=True) -> dict:
+def prefetch(it, depth: int = 2):
+    """Run the iterator `it` in a background thread, `depth` items ahead (data loading off the
+    training loop's critical path: NumPy gathers release the GIL)."""
+    q: queue.Queue = queue.Queue(maxsize=depth)
+    done = object()
+
+    def work():
+        try:
+            for x in it:
+                q.put(x)
+        except BaseException as e:  # noqa: BLE001 - handed to the consumer
+            q.put(e)
+        q.put(done)
+
+    threading.Thread(target=work, daemon=True).start()
+    while True:
+        x = q.get()
+        if x is done:
+            return
+        if isinstance(x, BaseException):
+            raise x
+        yield x
+
+
+class Dist:
+    """torch.distributed when started by torchrun (WORLD_SIZE > 1), else a single process."""
+
+    def __init__(self):
+        self.world = int(os.environ.get("WORLD_SIZE", "1"))
+        self.rank = int(os.environ.get("RANK", "0"))
+        if self.world > 1:
+            dist.init_process_group("gloo")
+
+    @property
+    def main(self) -> bool:
+        return self.rank == 0
+
+    def mean_grads(self, params) -> None:
+        """Average the gradients over the processes (one flat all-reduce)."""
+        if self.world == 1:
+            return
+        gs = [p.grad if p.grad is not None else torch.zeros_like(p) for p in params]
+        flat = torch.cat([g.reshape(-1) for g in gs])
+        dist.all_reduce(flat)
+        flat /= self.world
+        o = 0
+        for p, g in zip(params, gs):
+            n = g.numel()
+            p.grad = flat[o:o + n].view_as(p)
+            o += n
+
+    def sum_dict(self, d: dict) -> dict:
+        if self.world == 1:
+            return d
+        out = [None] * self.world
+        dist.all_gather_object(out, d)
+        tot = {}
+        for x in out:
+            for k, (a, c) in x.items():
+                ta, tc = tot.get(k, (0.0, 0.0))
+                tot[k] = (ta + a, tc + c)
+        return tot
+
+    def barrier(self):
+        if self.world > 1:
+            dist.barrier()
+
+    def close(self):
+        if self.world > 1:
+            dist.destroy_process_group()
+
+
+def validate(model: VigilNet, ds: ShardDataset, bs: int, limit: int | None = None, progress=True,
+             dd: Dist | None = None, sv_steps: int = L.SV_EVAL_STEPS) -> dict:
     n = len(ds) if limit is None else min(limit, len(ds))
     order = np.arange(n)
+    if dd is not None and dd.world > 1:
+        order = order[dd.rank::dd.world]
     it = batches(ds, order, bs)
     if progress:
-        it = tqdm(it, total=math.ceil(n / bs), desc="  val", leave=False, dynamic_ncols=True)
-    res = L.evaluate_batches(model, it)
+        it = tqdm(it, total=math.ceil(len(order) / bs), desc="  val", leave=False, dynamic_ncols=True)
+    m = L.Metrics()
+    _eval_into(model, it, m, sv_steps)
+    sums = dd.sum_dict(m.s) if dd is not None else m.s
+    m.s = sums
+    res = m.result()
     res["samples"] = n
+    res["sv_steps"] = sv_steps
     return res
 
 
+@torch.no_grad()
+def _eval_into(model, it, m: "L.Metrics", sv_steps: int):
+    model.eval()
+    for batch in it:
+        geo = geometry(batch)
+        out = model(batch)
+        m.update(out, batch, geo, sv_steps=sv_steps)
+        ok = (batch["fut_valid"][:, 0] > 0).all(-1)
+        if ok.any():
+            cout = model(batch, L.local_gt(batch, geo)[:, 0])
+            m.update(cout, batch, geo, prefix="cmp_", cv=False, ego=False, select=ok, sv_steps=sv_steps)
+            m.update(out, batch, geo, prefix="mppc_", cv=False, ego=False, select=ok, sv_steps=sv_steps)
+
+
 def lr_at(step: int, total: int, base: float, warmup: int) -> float:
+    """Linear warm-up, then cosine from `base` to 5 % of it at step `total` (the planned end)."""
     if step < warmup:
         return base * (step + 1) / warmup
     x = min(1.0, (step - warmup) / max(1, total - warmup))
@@ -65,8 +177,15 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--data", required=True, nargs="+", help="training shard directories")
     ap.add_argument("--val", required=True, nargs="+", help="validation shard directories")
-    ap.add_argument("--epochs", type=int, default=8)
-    ap.add_argument("--batch", type=int, default=64)
+    ap.add_argument("--version", choices=sorted(VERSIONS), default="v2")
+    ap.add_argument("--sv-chunks", type=int, help="SV chunks decoded (v1 16, v2 6)")
+    ap.add_argument("--decode", choices=["all", "ego_neighbours"], help="decoded SV set")
+    ap.add_argument("--objective", choices=["v1", "v2"], help="loss (MODEL.md Loss / Loss v2)")
+    ap.add_argument("--ego-weight", type=float, default=1.0, help="v2: weight of the ego's terms")
+    ap.add_argument("--ego-soft-a", type=float, default=L.EGO_SOFT_A,
+                    help="v2: ego confidence labels softmax(-a·ADE), a per metre")
+    ap.add_argument("--epochs", type=int, default=8, help="epochs planned (the cosine anneals over them)")
+    ap.add_argument("--batch", type=int, default=64, help="global batch (split over processes)")
     ap.add_argument("--out", required=True)
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--lr", type=float, default=2e-3)
@@ -74,61 +193,93 @@ def main(argv=None):
     ap.add_argument("--warmup", type=int, default=300, help="warm-up steps")
     ap.add_argument("--clip", type=float, default=5.0, help="gradient norm clip")
     ap.add_argument("--rho", type=float, default=0.5, help="teacher-forced fraction of each batch")
-    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--threads", type=int, help="threads per process (default: 2 / processes)")
     ap.add_argument("--limit", type=int, help="use only the first N training samples")
     ap.add_argument("--val-limit", type=int, help="validate on the first N samples")
     ap.add_argument("--in-ram", choices=["auto", "yes", "no"], default="auto")
     ap.add_argument("--resume", action="store_true", help="continue from OUT/last.pt")
+    ap.add_argument("--patience", type=int, help="stop after this many epochs without a better score")
+    ap.add_argument("--max-steps", type=int, help="stop each epoch after N steps (throughput runs)")
+    ap.add_argument("--max-epochs-now", type=int, help="stop after this many epochs of this invocation "
+                    "(the schedule still plans --epochs; continue with --resume)")
+    ap.add_argument("--no-val", action="store_true", help="skip validation (throughput runs)")
     ap.add_argument("--reference", action="store_true", help="train on the (slow) reference path")
     ap.add_argument("--no-progress", action="store_true")
     a = ap.parse_args(argv)
+    cfg = dict(VERSIONS[a.version])
+    for k in ("sv_chunks", "decode", "objective"):
+        if getattr(a, k) is not None:
+            cfg[k] = getattr(a, k)
 
-    torch.set_num_threads(a.threads)
+    dd = Dist()
+    threads = a.threads or max(1, 2 // dd.world)
+    torch.set_num_threads(threads)
     torch.manual_seed(a.seed)
     np.random.seed(a.seed)
     torch.use_deterministic_algorithms(True, warn_only=True)
     os.makedirs(a.out, exist_ok=True)
     in_ram = {"auto": None, "yes": True, "no": False}[a.in_ram]
+    say = print if dd.main else (lambda *x, **k: None)
+    progress = dd.main and not a.no_progress
 
     t_load = time.time()
     train = ShardDataset(a.data, in_ram=in_ram, limit=a.limit)
     val = ShardDataset(a.val, in_ram=in_ram)
     meta = train.meta()
-    print(f"train: {len(train)} samples from {len(train.paths)} shards ({train.bytes / 2**30:.2f} GiB, "
-          f"{'RAM' if train.in_ram else 'memory-mapped'}), val: {len(val)}; loaded in {time.time() - t_load:.1f} s",
-          flush=True)
+    say(f"train: {len(train)} samples from {len(train.paths)} shards ({train.bytes / 2**30:.2f} GiB, "
+        f"{'RAM' if train.in_ram else 'memory-mapped'}), val: {len(val)}; loaded in {time.time() - t_load:.1f} s",
+        flush=True)
 
-    model = VigilNet().set_fast(not a.reference)
-    opt = torch.optim.AdamW(model.parameters(), lr=a.lr, weight_decay=a.wd)
+    model = VigilNet(cfg["sv_chunks"], cfg["decode"]).set_fast(not a.reference)
+    params = list(model.parameters())
+    opt = torch.optim.AdamW(params, lr=a.lr, weight_decay=a.wd)
     steps_per_epoch = math.ceil(len(train) / a.batch)
     total_steps = steps_per_epoch * a.epochs
     info = {
+        "version": a.version, "settings": model.settings(), "objective": cfg["objective"],
         "samples": len(train), "epochs": a.epochs, "seed": a.seed, "batch": a.batch, "lr": a.lr,
-        "weight_decay": a.wd, "rho": a.rho, "threads": a.threads, "data": a.data, "val_data": a.val,
+        "weight_decay": a.wd, "rho": a.rho, "threads": threads, "processes": dd.world,
+        "data": a.data, "val_data": a.val,
         "scenario_seeds": [int(meta[:, 0].min()), int(meta[:, 0].max())] if len(meta) else [],
         "val_samples": len(val), "commit": git_commit(), "torch": torch.__version__,
         "python": platform.python_version(), "params": param_count(model),
-        "loss": {"alpha_conf": L.ALPHA_CONF, "alpha_obs": L.ALPHA_OBS, "soft_a": L.SOFT_A},
+        "loss": {"alpha_conf": L.ALPHA_CONF, "alpha_obs": L.ALPHA_OBS, "soft_a": L.SOFT_A,
+                 "ego_weight": a.ego_weight, "ego_soft_a": a.ego_soft_a},
     }
-    start_epoch, step, best, history = 0, 0, math.inf, []
+    start_epoch, step, best, history, stale = 0, 0, math.inf, [], 0
     last = os.path.join(a.out, "last.pt")
     if a.resume and os.path.exists(last):
         ck = torch.load(last, map_location="cpu", weights_only=False)
+        if ck.get("settings", {"sv_chunks": CHUNKS, "decode": "all"}) != model.settings():
+            raise SystemExit(f"{last}: model settings {ck.get('settings')} differ from {model.settings()}")
         model.load_state_dict(ck["model"])
         opt.load_state_dict(ck["opt"])
         start_epoch, step, best, history = ck["epoch"] + 1, ck["step"], ck.get("best", math.inf), ck.get("history", [])
-        print(f"resumed from {last} (epoch {ck['epoch']})", flush=True)
-    print(f"model: {param_count(model)} parameters; {steps_per_epoch} steps/epoch of {a.batch}", flush=True)
+        stale = ck.get("stale", 0)
+        if "rng" in ck:
+            torch.set_rng_state(ck["rng"]["torch"])
+            np.random.set_state(ck["rng"]["numpy"])
+        planned = ck.get("train_info", {}).get("epochs")
+        say(f"resumed from {last} (epoch {ck['epoch'] + 1} done, step {step}"
+            f"{'' if planned in (None, a.epochs) else f'; schedule re-planned from {planned} to {a.epochs} epochs'})",
+            flush=True)
+    say(f"model: {cfg} {param_count(model)} parameters; {steps_per_epoch} steps/epoch of {a.batch} "
+        f"({dd.world} process(es) × {threads} thread(s))", flush=True)
 
     t_train = time.time()
-    for epoch in range(start_epoch, a.epochs):
+    end_epoch = a.epochs if a.max_epochs_now is None else min(a.epochs, start_epoch + a.max_epochs_now)
+    for epoch in range(start_epoch, end_epoch):
         model.train()
         order = np.random.default_rng([a.seed, epoch]).permutation(len(train))
-        gen = torch.Generator().manual_seed(a.seed * 1000 + epoch)
+        n_steps = steps_per_epoch if a.max_steps is None else min(steps_per_epoch, a.max_steps)
+        # this process's share of each global batch
+        local = [order[i * a.batch:(i + 1) * a.batch][dd.rank::dd.world] for i in range(n_steps)]
+        gen = torch.Generator().manual_seed(a.seed * 1000 + epoch * 10 + dd.rank)
         sums, count, seen = {}, 0, 0
         t0 = time.time()
-        bar = tqdm(batches(train, order, a.batch), total=steps_per_epoch, desc=f"epoch {epoch + 1}/{a.epochs}",
-                   disable=a.no_progress, dynamic_ncols=True, mininterval=5.0)
+        it = prefetch(to_torch(train.batch(ix)) for ix in local)
+        bar = tqdm(it, total=n_steps, desc=f"epoch {epoch + 1}/{a.epochs}", disable=not progress,
+                   dynamic_ncols=True, mininterval=5.0)
         for batch in bar:
             for gr in opt.param_groups:
                 gr["lr"] = lr_at(step, total_steps, a.lr, a.warmup)
@@ -136,19 +287,25 @@ def main(argv=None):
             fixed = L.teacher_mask(batch, a.rho, gen)
             ego = L.local_gt(batch, geo)[:, 0]
             out = model(batch, ego, fixed)
-            total, parts = L.loss(out, batch, geo, fixed)
-            if not torch.isfinite(total):
-                print(f"non-finite loss at step {step}: {parts}; batch skipped", flush=True)
-                opt.zero_grad(set_to_none=True)
+            total, parts = L.loss(out, batch, geo, fixed, objective=cfg["objective"], sv_steps=model.sv_steps,
+                                  decoded=decoded_svs(batch, model.decode), ego_weight=a.ego_weight,
+                                  ego_soft_a=a.ego_soft_a)
+            opt.zero_grad(set_to_none=True)
+            finite = torch.isfinite(total)
+            if finite:
+                total.backward()
+            ok = torch.tensor([1.0 if finite else 0.0])
+            if dd.world > 1:
+                dist.all_reduce(ok, op=dist.ReduceOp.MIN)
+            if ok.item() < 1.0:
+                say(f"non-finite loss at step {step}: {parts}; batch skipped", flush=True)
                 step += 1
                 continue
-            opt.zero_grad(set_to_none=True)
-            total.backward()
-            gn = torch.nn.utils.clip_grad_norm_(model.parameters(), a.clip)
+            dd.mean_grads(params)
+            gn = torch.nn.utils.clip_grad_norm_(params, a.clip)
             opt.step()
             step += 1
-            n = batch["agent_mask"].shape[0]
-            seen += n
+            seen += batch["agent_mask"].shape[0] * dd.world
             count += 1
             for k, v in parts.items():
                 sums[k] = sums.get(k, 0.0) + v
@@ -157,38 +314,50 @@ def main(argv=None):
                 bar.set_postfix(loss=f"{parts['loss']:.3f}", reg=f"{parts['reg_star']:.2f}",
                                 conf=f"{parts['conf']:.3f}", obs=f"{parts['obs']:.2f}",
                                 sps=f"{seen / (time.time() - t0):.1f}")
-            if a.no_progress and count % 100 == 0:
-                print(f"epoch {epoch + 1} step {count}/{steps_per_epoch} loss {sums['loss'] / count:.4f} "
+            if dd.main and a.no_progress and count % 100 == 0:
+                print(f"epoch {epoch + 1} step {count}/{n_steps} loss {sums['loss'] / count:.4f} "
                       f"{seen / (time.time() - t0):.1f} samples/s", flush=True)
         train_time = time.time() - t0
         tr = {k: v / max(count, 1) for k, v in sums.items()}
         tv = time.time()
-        v = validate(model, val, a.batch, a.val_limit, progress=not a.no_progress)
+        v = {} if a.no_val else validate(model, val, a.batch, a.val_limit, progress=progress, dd=dd)
         val_time = time.time() - tv
         rec = {"epoch": epoch + 1, "step": step, "train": tr, "val": v, "train_time_s": train_time,
                "val_time_s": val_time, "samples_per_s": seen / max(train_time, 1e-9),
-               "lr": opt.param_groups[0]["lr"]}
+               "lr": opt.param_groups[0]["lr"], "processes": dd.world, "threads": threads}
         history.append(rec)
         sc = score(v)
         is_best = sc < best
+        stale = 0 if is_best else stale + 1
         best = min(best, sc)
         info["wall_time_s"] = sum(h["train_time_s"] + h["val_time_s"] for h in history)
         info["samples_per_s"] = rec["samples_per_s"]
-        ck = {"model": model.state_dict(), "opt": opt.state_dict(), "epoch": epoch, "step": step,
-              "val": v, "train_info": dict(info, epochs_done=epoch + 1), "best": best, "history": history}
-        torch.save(ck, os.path.join(a.out, f"epoch_{epoch + 1:02d}.pt"))
-        torch.save(ck, last)
-        if is_best:
-            torch.save(ck, os.path.join(a.out, "best.pt"))
-        with open(os.path.join(a.out, "metrics.json"), "w") as f:
-            json.dump(history, f, indent=1)
-        print(f"epoch {epoch + 1}: train loss {tr.get('loss', float('nan')):.4f} ({rec['samples_per_s']:.1f} samples/s, "
-              f"{train_time:.0f} s) | val ego ADE/FDE {v['ego_ade']:.2f}/{v['ego_fde']:.2f} (CV {v['cv_ego_ade']:.2f}/"
-              f"{v['cv_ego_fde']:.2f}) | SV minADE/minFDE {v['sv_minade']:.2f}/{v['sv_minfde']:.2f} miss@2m "
-              f"{v['sv_miss2']:.3f} (CV {v['cv_sv_ade']:.2f}/{v['cv_sv_fde']:.2f} miss {v['cv_sv_miss2']:.3f}) | "
-              f"SV ADE CMP {v.get('cmp_sv_ade', float('nan')):.2f} vs MPP {v.get('mppc_sv_ade', float('nan')):.2f}"
-              f"{' *' if is_best else ''}", flush=True)
-    print(f"done in {time.time() - t_train:.0f} s; best score {best:.3f}", flush=True)
+        info["samples_per_s_epochs"] = [round(h["samples_per_s"], 1) for h in history]
+        if dd.main:
+            ck = {"model": model.state_dict(), "opt": opt.state_dict(), "epoch": epoch, "step": step,
+                  "val": v, "train_info": dict(info, epochs_done=epoch + 1), "best": best, "history": history,
+                  "settings": model.settings(), "stale": stale,
+                  "rng": {"torch": torch.get_rng_state(), "numpy": np.random.get_state()}}
+            torch.save(ck, os.path.join(a.out, f"epoch_{epoch + 1:02d}.pt"))
+            torch.save(ck, last + ".tmp")
+            os.replace(last + ".tmp", last)
+            if is_best:
+                torch.save(ck, os.path.join(a.out, "best.pt"))
+            with open(os.path.join(a.out, "metrics.json"), "w") as f:
+                json.dump(history, f, indent=1)
+            g = lambda k: v.get(k, float("nan"))  # noqa: E731
+            print(f"epoch {epoch + 1}: train loss {tr.get('loss', float('nan')):.4f} ({rec['samples_per_s']:.1f} samples/s, "
+                  f"{train_time:.0f} s) | val ego ADE/FDE {g('ego_ade'):.2f}/{g('ego_fde'):.2f} (CV {g('cv_ego_ade'):.2f}/"
+                  f"{g('cv_ego_fde'):.2f}) | SV@3s minADE/minFDE {g('sv_minade'):.2f}/{g('sv_minfde'):.2f} miss@2m "
+                  f"{g('sv_miss2'):.3f} (CV {g('cv_sv_ade'):.2f}/{g('cv_sv_fde'):.2f}) | ego-nbr SV minADE "
+                  f"{g('nb_sv_minade'):.2f} | SV minADE CMP {g('cmp_sv_minade'):.3f} vs MPP {g('mppc_sv_minade'):.3f}"
+                  f"{' *' if is_best else ''}", flush=True)
+        dd.barrier()
+        if a.patience is not None and stale >= a.patience:
+            say(f"early stop: no better score for {stale} epochs", flush=True)
+            break
+    say(f"done in {time.time() - t_train:.0f} s; best score {best:.3f}", flush=True)
+    dd.close()
     return 0
 
 
