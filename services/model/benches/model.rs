@@ -1,6 +1,8 @@
-//! Latency of the network on one core at 32 surrounding vehicles: backbone, MPP and CMP decode
-//! (p50 / p99 over ≥ 200 runs after warm-up), the GFLOP/s of the GEMMs they issue, and faer's
-//! GEMM throughput on the same shapes measured in the same run.
+//! Latency of the network on one core at 32 surrounding vehicles, v1 and v2 side by side:
+//! backbone, MPP, CMP and CMP limited to the monitor's 3 s (p50 / p99 over ≥ 200 runs after
+//! warm-up), the MFLOP each pass performs (counted by the code: every GEMM plus the attention
+//! kernels' per-edge work), the GFLOP/s it achieves, and faer's GEMM peak on the same shapes
+//! measured in the same run.
 //!
 //! `cargo bench -p vigil-model --bench model [-- --runs N]`
 //!
@@ -8,8 +10,10 @@
 //! depend on the values). Scene: sample 0 of the committed parity fixture (a full scene, 33
 //! slots), so the numbers are for the real neighbourhood structure.
 //!
-//! `gemm_efficiency` = (time the issued GEMMs take at faer's isolated, hot-cache speed) ÷ (time
-//! of the whole pass): 1.0 would mean the pass is nothing but GEMMs at peak.
+//! Efficiency = the pass's achieved GFLOP/s (its MFLOP ÷ its p50 time) ÷ the GEMM peak on the
+//! pass's own GEMM shapes (their FLOPs ÷ their time in isolation, hot cache): 100 % would mean
+//! the pass computes at the speed of its GEMMs at peak. The machine's peak (large square GEMMs)
+//! is printed too.
 //!
 //! Latencies are wall-clock; next to them the thread's CPU time per run, which leaves out the time
 //! other processes held the core (the bench machine is shared; on a dedicated core the two agree).
@@ -21,6 +25,7 @@ use std::time::Instant;
 
 use vigil_interfaces::*;
 use vigil_model::linalg::{self, Shape};
+use vigil_model::weights::ModelConfig;
 use vigil_model::{Decoded, Model, Weights, Workspace};
 
 struct Pass {
@@ -28,7 +33,7 @@ struct Pass {
     times_ms: Vec<f64>,
     cpu_ms: Vec<f64>,
     flops: u64,
-    calls: u64,
+    kernel_flops: u64,
     shapes: Vec<Shape>,
 }
 
@@ -84,7 +89,7 @@ fn measure(name: &'static str, runs: usize, warm: usize, mut f: impl FnMut()) ->
         times_ms,
         cpu_ms,
         flops: st.flops,
-        calls: st.calls,
+        kernel_flops: st.kernel_flops,
         shapes: st.shapes().to_vec(),
     }
 }
@@ -151,20 +156,28 @@ fn profile(only: &str, runs: usize) {
     }
 }
 
-fn setup_model() -> (Model, &'static str) {
+fn setup_weights() -> (Weights, &'static str) {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
     let cfg = root.join("../../config/model");
     if cfg.join("model.safetensors").exists() {
         (
-            Model::load(&cfg).expect("config/model"),
+            Weights::load(&cfg).expect("config/model"),
             "config/model (trained)",
         )
     } else {
-        (
-            Model::from_weights(&Weights::random(1)).expect("random weights"),
-            "random (seed 1)",
-        )
+        (Weights::random(1), "random (seed 1)")
     }
+}
+
+fn setup_model() -> (Model, &'static str) {
+    let (w, which) = setup_weights();
+    (Model::from_weights(&w).expect("weights"), which)
+}
+
+fn setup_scene_v2() -> Vec<Box<ModelInput>> {
+    let fixture =
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/random_v2/parity.safetensors");
+    vigil_model::dataset::read_inputs(&fixture).unwrap_or_else(|e| panic!("scene: {e}"))
 }
 
 fn setup_scene() -> Vec<Box<ModelInput>> {
@@ -204,6 +217,67 @@ fn rollout() -> [[f32; 2]; HORIZON] {
     rollout
 }
 
+/// The machine's GEMM peak: the best of a few large square products, GFLOP/s.
+fn machine_peak() -> f64 {
+    [128usize, 256, 384]
+        .iter()
+        .map(|&n| {
+            let s = Shape {
+                m: n as u32,
+                k: n as u32,
+                n: n as u32,
+                count: 1,
+            };
+            s.flops() as f64 / gemm_time(&s) / 1e9
+        })
+        .fold(0.0, f64::max)
+}
+
+/// One model version's passes on its scene.
+struct Version {
+    label: &'static str,
+    passes: Vec<Pass>,
+}
+
+fn run_version(
+    label: &'static str,
+    model: &Model,
+    input: &ModelInput,
+    runs: usize,
+    rollout: &[[f32; 2]; HORIZON],
+) -> Version {
+    let mut ws = Workspace::new(model);
+    let mut feats = Box::new([0.0f32; SNAPSHOT_FEATURES]);
+    let mut out = Decoded::boxed();
+    model.backbone(input, &mut ws, &mut feats);
+    let bb = measure("backbone", runs, 30, || {
+        model.backbone(input, &mut ws, &mut feats)
+    });
+    let mpp = measure("mpp", runs, 10, || {
+        model.decode_mpp(input, &feats, &mut ws, &mut out)
+    });
+    let cmp = measure("cmp", runs, 10, || {
+        model.decode_cmp(input, &feats, rollout, &mut ws, &mut out)
+    });
+    let cmp3 = measure("cmp@3s", runs, 10, || {
+        model.decode_cmp_chunks(input, &feats, rollout, 6, &mut ws, &mut out)
+    });
+    // Worst case for the decoder: every agent next to 4 obstacles.
+    let worst = with_obstacles(input);
+    let mut wfeats = Box::new([0.0f32; SNAPSHOT_FEATURES]);
+    model.backbone(&worst, &mut ws, &mut wfeats);
+    let mpp_w = measure("mpp+obs", runs / 2, 5, || {
+        model.decode_mpp(&worst, &wfeats, &mut ws, &mut out)
+    });
+    let cmp_w = measure("cmp+obs", runs / 2, 5, || {
+        model.decode_cmp(&worst, &wfeats, rollout, &mut ws, &mut out)
+    });
+    Version {
+        label,
+        passes: vec![bb, mpp, cmp, cmp3, mpp_w, cmp_w],
+    }
+}
+
 fn main() {
     let mut runs = 300usize;
     let args: Vec<String> = std::env::args().collect();
@@ -215,132 +289,141 @@ fn main() {
         let only = args.get(i + 1).cloned().unwrap_or_default();
         return profile(&only, runs);
     }
-    let (model, which) = setup_model();
-    let inputs = setup_scene();
-    let input = &inputs[0];
-    let svs = input
+    let (weights, which) = setup_weights();
+    let v1 = Model::from_weights(&weights).expect("v1");
+    let mut w2 = weights.clone();
+    let mut cfg = ModelConfig::v2();
+    cfg.train = w2.config.train.clone();
+    w2.config = cfg;
+    let v2 = Model::from_weights(&w2).expect("v2");
+    let scene_v1 = &setup_scene()[0];
+    let scene_v2 = &setup_scene_v2()[0];
+    let svs = scene_v1
         .agent_mask
         .iter()
         .skip(1)
         .filter(|m| **m != 0.0)
         .count();
     let rollout = rollout();
-
-    let mut ws = Workspace::new(&model);
-    let mut feats = Box::new([0.0f32; SNAPSHOT_FEATURES]);
-    let mut out = Decoded::boxed();
-    model.backbone(input, &mut ws, &mut feats);
-
+    let load0 = loadavg();
     println!(
-        "vigil-model bench: weights {which}, {svs} SVs ({} slots), one core, {runs} runs",
-        input.num_agents
+        "vigil-model bench: weights {which}, {svs} SVs ({} slots), one core, {runs} runs; \
+         v1 = sv_chunks 16, every SV decoded; v2 = sv_chunks 6, the ego's {} neighbours decoded \
+         (same weights; v2 scene featurised with the v2 ego ranking); load average {load0:.2}",
+        scene_v1.num_agents,
+        scene_v2.aa_index[0].iter().filter(|&&j| j > 0).count()
     );
-    let bb = measure("backbone", runs, 30, || {
-        model.backbone(input, &mut ws, &mut feats)
-    });
-    let cmp = measure("cmp", runs, 10, || {
-        model.decode_cmp(input, &feats, &rollout, &mut ws, &mut out)
-    });
-    let mpp = measure("mpp", runs, 10, || {
-        model.decode_mpp(input, &feats, &mut ws, &mut out)
-    });
-    // Worst case for the decoder: the same scene with every agent next to 4 obstacles (the
-    // fixture scene has none, so its obstacle attention is empty).
-    let worst = with_obstacles(input);
-    let mut wfeats = Box::new([0.0f32; SNAPSHOT_FEATURES]);
-    model.backbone(&worst, &mut ws, &mut wfeats);
-    let cmp_w = measure("cmp+obs", runs / 2, 5, || {
-        model.decode_cmp(&worst, &wfeats, &rollout, &mut ws, &mut out)
-    });
-    let mpp_w = measure("mpp+obs", runs / 2, 5, || {
-        model.decode_mpp(&worst, &wfeats, &mut ws, &mut out)
-    });
-
+    let versions = [
+        run_version("v1", &v1, scene_v1, runs, &rollout),
+        run_version("v2", &v2, scene_v2, runs, &rollout),
+    ];
+    let peak_machine = machine_peak();
     println!(
-        "{:<9} {:>8} {:>8} {:>8} {:>9} {:>9} {:>6} {:>8} {:>9} {:>10} {:>7}",
+        "{:<3} {:<9} {:>8} {:>8} {:>9} {:>8} {:>8} {:>8} {:>9} {:>10} {:>6}",
+        "ver",
         "pass",
         "p50 ms",
         "p99 ms",
-        "min ms",
         "cpu p50",
-        "cpu p99",
-        "gemms",
         "MFLOP",
+        "gemm MF",
+        "kern MF",
         "GFLOP/s",
         "peak GF/s",
-        "gemm %"
+        "eff %"
     );
-    let mut tot_p50 = 0.0;
-    let mut tot_peak = 0.0;
-    let all = [bb, cmp, mpp];
-    let extra = [cmp_w, mpp_w];
-    for (i, p) in all.iter().chain(extra.iter()).enumerate() {
-        let in_total = i < 3;
-        let peak_s: f64 = p.shapes.iter().map(|s| gemm_time(s) * s.count as f64).sum();
-        let p50 = p.pct(0.5);
-        let achieved = p.flops as f64 / (p50 * 1e-3) / 1e9;
-        let peak = p.flops as f64 / peak_s / 1e9;
-        if in_total {
-            tot_p50 += p50;
-            tot_peak += peak_s * 1e3;
-        }
-        println!(
-            "{:<9} {:>8.3} {:>8.3} {:>8.3} {:>9.3} {:>9.3} {:>6} {:>8.1} {:>9.1} {:>10.1} {:>6.0}%",
-            p.name,
-            p50,
-            p.pct(0.99),
-            p.pct(0.0),
-            p.cpu(0.5),
-            p.cpu(0.99),
-            p.calls,
-            p.flops as f64 / 1e6,
-            achieved,
-            peak,
-            100.0 * peak_s * 1e3 / p50
-        );
-        if std::env::var_os("VIGIL_BENCH_SHAPES").is_some() {
-            let mut sh = p.shapes.clone();
-            sh.sort_by_key(|s| std::cmp::Reverse(s.flops() * s.count as u64));
-            for s in sh {
-                let t = gemm_time(&s);
-                println!(
-                    "    {:>5}x{:<4}x{:<4} ×{:<4} {:>7.2} MFLOP  {:>6.1} GF/s  {:>7.3} ms",
-                    s.m,
-                    s.k,
-                    s.n,
-                    s.count,
-                    (s.flops() * s.count as u64) as f64 / 1e6,
-                    s.flops() as f64 / t / 1e9,
-                    t * s.count as f64 * 1e3
-                );
+    let mut rows = Vec::new();
+    for v in &versions {
+        for p in &v.passes {
+            // GEMM peak on the pass's own shapes: their FLOPs / their time in isolation.
+            let peak_s: f64 = p.shapes.iter().map(|s| gemm_time(s) * s.count as f64).sum();
+            let peak = if peak_s > 0.0 {
+                p.flops as f64 / peak_s / 1e9
+            } else {
+                0.0
+            };
+            let total = p.flops + p.kernel_flops;
+            let p50 = p.pct(0.5);
+            let achieved = total as f64 / (p50 * 1e-3) / 1e9;
+            let eff = if peak > 0.0 { achieved / peak } else { 0.0 };
+            println!(
+                "{:<3} {:<9} {:>8.3} {:>8.3} {:>9.3} {:>8.2} {:>8.2} {:>8.2} {:>9.2} {:>10.1} {:>5.1}%",
+                v.label,
+                p.name,
+                p50,
+                p.pct(0.99),
+                p.cpu(0.5),
+                total as f64 / 1e6,
+                p.flops as f64 / 1e6,
+                p.kernel_flops as f64 / 1e6,
+                achieved,
+                peak,
+                100.0 * eff
+            );
+            if std::env::var_os("VIGIL_BENCH_SHAPES").is_some() {
+                let mut sh = p.shapes.clone();
+                sh.sort_by_key(|s| std::cmp::Reverse(s.flops() * s.count as u64));
+                for s in sh {
+                    let t = gemm_time(&s);
+                    println!(
+                        "    {:>5}x{:<4}x{:<4} ×{:<4} {:>7.2} MFLOP  {:>6.1} GF/s  {:>7.3} ms",
+                        s.m,
+                        s.k,
+                        s.n,
+                        s.count,
+                        (s.flops() * s.count as u64) as f64 / 1e6,
+                        s.flops() as f64 / t / 1e9,
+                        t * s.count as f64 * 1e3
+                    );
+                }
             }
+            rows.push((v.label, p.name, p50, total, eff));
         }
     }
-    let [bb, cmp, mpp] = &all;
-    let load: f64 = std::fs::read_to_string("/proc/loadavg")
+    let find = |l: &str, n: &str| rows.iter().find(|r| r.0 == l && r.1 == n).unwrap();
+    println!(
+        "machine GEMM peak (faer, one core, best of 128³/256³/384³): {peak_machine:.1} GFLOP/s"
+    );
+    for n in ["mpp", "cmp", "cmp@3s"] {
+        let (a, b) = (find("v1", n), find("v2", n));
+        println!(
+            "{n}: v2/v1 MFLOP {:.3} ({:.2} / {:.2}), p50 time {:.3} ({:.3} / {:.3} ms)",
+            b.3 as f64 / a.3 as f64,
+            b.3 as f64 / 1e6,
+            a.3 as f64 / 1e6,
+            b.2 / a.2,
+            b.2,
+            a.2
+        );
+    }
+    let (a, b) = (find("v1", "cmp"), find("v2", "cmp@3s"));
+    println!(
+        "monitor CMP: v2 cmp@3s / v1 cmp MFLOP {:.3}, time {:.3}",
+        b.3 as f64 / a.3 as f64,
+        b.2 / a.2
+    );
+    let load1 = loadavg();
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    if load0.max(load1) > cores as f64 * 0.75 {
+        println!(
+            "note: load average {load0:.2} → {load1:.2} on {cores} cores while measuring: wall-clock \
+             figures include time other processes held this core; `cpu p50` is the thread's CPU time"
+        );
+    }
+    for v in &versions {
+        let p: Vec<String> = v
+            .passes
+            .iter()
+            .take(4)
+            .map(|p| format!("{}_p50_ms: {:.3}", p.name, p.pct(0.5)))
+            .collect();
+        println!("{} {}", v.label, p.join("  "));
+    }
+}
+
+fn loadavg() -> f64 {
+    std::fs::read_to_string("/proc/loadavg")
         .ok()
         .and_then(|l| l.split_whitespace().next().and_then(|v| v.parse().ok()))
-        .unwrap_or(0.0);
-    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
-    let cpu_total = bb.cpu(0.5) + cmp.cpu(0.5) + mpp.cpu(0.5);
-    println!(
-        "cpu-time p50 (ms; the thread's CPU time, without the time it was descheduled): backbone {:.3}  cmp {:.3}  mpp {:.3}  gemm_efficiency {:.2}",
-        bb.cpu(0.5),
-        cmp.cpu(0.5),
-        mpp.cpu(0.5),
-        tot_peak / cpu_total
-    );
-    if load > cores as f64 * 0.75 {
-        println!(
-            "note: load average {load:.2} on {cores} cores while measuring: the wall-clock figures include time \
-             other processes held this core; the cpu-time line above is the undisturbed latency"
-        );
-    }
-    println!(
-        "backbone_p50_ms: {:.3}  cmp_p50_ms: {:.3}  mpp_p50_ms: {:.3}  gemm_efficiency: {:.2}",
-        bb.pct(0.5),
-        cmp.pct(0.5),
-        mpp.pct(0.5),
-        tot_peak / tot_p50
-    );
+        .unwrap_or(0.0)
 }

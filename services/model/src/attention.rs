@@ -17,6 +17,9 @@
 //! Masking follows `MODEL.md`: masked keys get weight exactly 0, a query without valid keys gets
 //! all-zero weights (its attention output is `o.bias`).
 
+// Unsafe only where allowed explicitly (`simd_kernel!` expansions, documented).
+#![deny(unsafe_code)]
+
 use vigil_interfaces::caps::HIDDEN;
 
 use crate::layers::{LayerNorm, Linear, Mlp, Tail};
@@ -164,6 +167,12 @@ impl Block {
         self.q.forward(x, D, &mut s.q, D, m);
         self.kv.forward(e, D, &mut s.kv, 2 * D, nk);
         block_attention(&s.q, &s.kv, keys, mask, m, &mut s.att);
+        // Per (query, key): one score and one weighted sum of HIDDEN.
+        let per_query = match keys {
+            Keys::Grouped(g) => g,
+            Keys::Shared(n) => n,
+        };
+        crate::linalg::record_kernel((m * per_query * 4 * D) as u64);
         self.tail.forward(x, &s.att, &mut s.tmp, &mut s.hid, m);
     }
 }
@@ -341,6 +350,12 @@ impl EdgeBlock {
                 &mut s.eh,
                 &mut s.rbar,
                 &mut s.wsum,
+            );
+            // Per edge: the first layer's `var` columns, LN (squares, scale, affine) + ReLU,
+            // 4 head scores and 4 weighted sums of a HIDDEN row.
+            let n_edges = start[m] as u64;
+            crate::linalg::record_kernel(
+                n_edges * (D as u64) * (2 * edges.var as u64 + 5 + 4 * HEADS as u64),
             );
             drop(t);
             let _t = crate::prof::span("edge: values, o gemm");
@@ -672,9 +687,11 @@ fn edge_attention_any(
 ) {
     #[cfg(target_arch = "x86_64")]
     {
+        /// # Safety
+        /// Only on a CPU with AVX2, FMA, AVX-512F and AVX-512VL.
         #[target_feature(enable = "avx2,fma,avx512f,avx512vl")]
-        #[allow(clippy::too_many_arguments)]
-        fn wide(
+        #[allow(clippy::too_many_arguments, unsafe_code)]
+        unsafe fn wide(
             p: &EdgeParams,
             start: &[u32],
             qrows: &[usize],
@@ -683,10 +700,13 @@ fn edge_attention_any(
             rbar: &mut [f32],
             wsum: &mut [f32],
         ) {
-            edge_attention16::<crate::simd16::Avx512>(p, start, qrows, qt, eh, rbar, wsum)
+            crate::__avx2_type!();
+            crate::__avx512_type!(Avx2);
+            edge_attention16::<Avx512>(p, start, qrows, qt, eh, rbar, wsum)
         }
         if crate::simd::level() == crate::simd::Level::Avx512Vl {
-            // SAFETY: the CPU has the features `wide` is compiled for.
+            // SAFETY: `level()` detected the features `wide` is compiled for.
+            #[allow(unsafe_code)]
             return unsafe { wide(p, start, qrows, qt, eh, rbar, wsum) };
         }
     }

@@ -5,6 +5,8 @@
 //! All active agents are processed together: the token MLP runs on one `agents × history` matrix,
 //! each Block on `agents` queries with their grouped neighbourhoods as key rows.
 
+#![forbid(unsafe_code)]
+
 use glam::Vec2;
 use vigil_interfaces::*;
 

@@ -8,6 +8,9 @@
 //! reader, the Python loader (`tools/train/vigil_train/data.py` reads the same names) and
 //! `model.json` agree through it.
 
+// Unsafe only where allowed explicitly (`simd_kernel!` expansions, documented).
+#![deny(unsafe_code)]
+
 use std::path::{Path, PathBuf};
 
 use bytemuck::{Pod, Zeroable};
@@ -315,7 +318,10 @@ pub fn read_shard(path: &Path) -> Result<Vec<Sample>, DatasetError> {
         for i in 0..b {
             let src = &t.data()[i * f.bytes..(i + 1) * f.bytes];
             // SAFETY: `dst(i)` points at `f.bytes` bytes of field `f` inside a Pod struct.
-            unsafe { core::ptr::copy_nonoverlapping(src.as_ptr(), dst(i).add(f.offset), f.bytes) };
+            #[allow(unsafe_code)]
+            unsafe {
+                core::ptr::copy_nonoverlapping(src.as_ptr(), dst(i).add(f.offset), f.bytes)
+            };
         }
         Ok(())
     };

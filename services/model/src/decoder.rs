@@ -10,6 +10,9 @@
 //!   (its hidden state reaches no other row — interaction edges carry geometry only), so the SVs'
 //!   chunk c sees the ego up to step 5c only: temporally causal by construction.
 
+// Unsafe only where allowed explicitly (`simd_kernel!` expansions, documented).
+#![deny(unsafe_code)]
+
 use glam::Vec2;
 use vigil_interfaces::*;
 
@@ -18,7 +21,7 @@ use crate::geometry::{Agents, index, rot, rot_t};
 use crate::layers::{LayerNorm, Mlp, TwoLayer};
 use crate::model::Decoded;
 use crate::simd::{V8, exp8};
-use crate::weights::{LoadError, Weights};
+use crate::weights::{Decode, LoadError, Weights};
 use crate::workspace::Workspace;
 
 const D: usize = HIDDEN;
@@ -46,6 +49,10 @@ pub struct Decoder {
     pub ego_route: EdgeBlock,
     pub ego: Side,
     pub sv: Side,
+    /// Chunks with decoded SV rows (`model.json` `sv_chunks`).
+    pub sv_chunks: usize,
+    /// The decoded SV set (`model.json` `decode`).
+    pub decode: Decode,
 }
 
 /// The parameters not shared between ego and SVs, after local fusion.
@@ -84,6 +91,8 @@ pub struct Scratch {
     h: Vec<f32>,
     yhat: Vec<Vec2>,
     delta: Vec<Vec2>,
+    /// ŷ of each row when its decoding stopped (0 for rows never decoded).
+    y_stop: Vec<Vec2>,
     /// Scene position R ŷ + p and scene displacement R δ of every row.
     w: Vec<Vec2>,
     dsc: Vec<Vec2>,
@@ -119,6 +128,7 @@ impl Default for Scratch {
             h: vec![0.0; MAX_ROWS * D],
             yhat: vec![Vec2::ZERO; MAX_ROWS],
             delta: vec![Vec2::ZERO; MAX_ROWS],
+            y_stop: vec![Vec2::ZERO; MAX_ROWS],
             w: vec![Vec2::ZERO; MAX_ROWS],
             dsc: vec![Vec2::ZERO; MAX_ROWS],
             geom: vec![0.0; MAX_EDGES * INT_VAR],
@@ -160,29 +170,69 @@ impl Decoder {
             ego_route: EdgeBlock::load(w, "dec.ego_route_edge", "dec.ego_route")?,
             ego: Side::load(w, "ego")?,
             sv: Side::load(w, "sv")?,
+            sv_chunks: w.config.sv_chunks,
+            decode: w.config.decode,
         })
     }
 
+    /// The SV slots this model decodes (`MODEL.md` "v2", `decode`): every slot, or the slots of
+    /// the ego's neighbour list `aa_index[0]`.
+    pub fn decoded_slots(&self, input: &ModelInput) -> [bool; MODEL_AGENTS] {
+        match self.decode {
+            Decode::All => [true; MODEL_AGENTS],
+            Decode::EgoNeighbours => {
+                let mut d = [false; MODEL_AGENTS];
+                for &j in &input.aa_index[0] {
+                    if let Some(j) = index(j, MODEL_AGENTS).filter(|&j| j != 0) {
+                        d[j] = true;
+                    }
+                }
+                d
+            }
+        }
+    }
+
     /// Decode every active agent: MPP when `rollout` is `None`, CMP with the ego fixed to it.
+    /// SV rows are decoded for chunks `0 .. min(sv_chunks, chunk_limit)` (`chunk_limit` =
+    /// `CHUNKS` for the full pass); later steps follow the SV's last decoded chunk displacement.
     pub fn forward(
         &self,
         input: &ModelInput,
         features: &[f32; SNAPSHOT_FEATURES],
         rollout: Option<&[[f32; 2]; HORIZON]>,
+        chunk_limit: usize,
         ws: &mut Workspace,
         out: &mut Decoded,
     ) {
-        let ag = Agents::build(input);
+        // Active agents: the ego, the decoded SVs, then the SVs held at constant velocity.
+        let (ag, n_dec) = Agents::build_ordered(input, &self.decoded_slots(input));
         ws.agents = ag;
         let n = ag.n;
         let rows = n * K;
+        let rows_dec = n_dec * K;
         let d = &mut ws.dec;
         // The ego is active index 0; in CMP its rows are state only.
         let r0 = if rollout.is_some() { K } else { 0 };
+        // Chunks with decoded SV rows, and chunks run (CMP stops with the SVs).
+        let l = if n_dec > 1 {
+            self.sv_chunks.min(chunk_limit)
+        } else {
+            0
+        };
+        let n_chunks = if rollout.is_some() { l } else { CHUNKS };
 
-        self.prepare(input, features, &ag, d);
+        self.prepare(input, features, &ag, n_dec, d);
+        if let Some(y) = rollout {
+            for k in 0..K {
+                out.loc[0][k] = *y;
+                out.scale[0][k] = [[1.0, 1.0]; HORIZON];
+            }
+        }
 
-        for c in 0..CHUNKS {
+        for c in 0..n_chunks {
+            let sv_live = c < l;
+            // Rows decoded at this chunk: [r0, q_end).
+            let q_end = if sv_live { rows_dec } else { K };
             // Scene position and displacement of every row (the ego's too: SVs read it).
             for a in 0..n {
                 for k in 0..K {
@@ -196,7 +246,7 @@ impl Decoder {
             let t = crate::prof::span("dec: geometry");
             let mut ne = 0;
             d.start[0] = 0;
-            for r in r0..rows {
+            for r in r0..q_end {
                 let a = r / K;
                 let k = r % K;
                 let (ca, sa, pa, y) = (ag.c[a], ag.s[a], ag.p[a], d.yhat[r]);
@@ -225,7 +275,7 @@ impl Decoder {
                 start: &d.start,
             };
             self.int
-                .forward(&mut d.h[r0 * D..rows * D], rows - r0, &edges, &mut ws.att);
+                .forward(&mut d.h[r0 * D..q_end * D], q_end - r0, &edges, &mut ws.att);
 
             // 2. Local fusion: obstacles (ego rows with the ego's parameters, then SV rows), then
             // the ego's route.
@@ -241,16 +291,22 @@ impl Decoder {
                 self.ego_obs
                     .forward(&mut d.h[..K * D], K, &edges, &mut ws.att);
             }
-            self.obstacle_edges(d, &ag, K, rows);
-            let edges = Edges {
-                geom: &d.geom,
-                var: OBS_VAR,
-                base: &d.obs_base,
-                bidx: &d.bidx,
-                start: &d.start,
-            };
-            self.sv_obs
-                .forward(&mut d.h[K * D..rows * D], rows - K, &edges, &mut ws.att);
+            if sv_live {
+                self.obstacle_edges(d, &ag, K, rows_dec);
+                let edges = Edges {
+                    geom: &d.geom,
+                    var: OBS_VAR,
+                    base: &d.obs_base,
+                    bidx: &d.bidx,
+                    start: &d.start,
+                };
+                self.sv_obs.forward(
+                    &mut d.h[K * D..rows_dec * D],
+                    rows_dec - K,
+                    &edges,
+                    &mut ws.att,
+                );
+            }
             if r0 == 0 {
                 let (c0, s0) = (ag.c[0], ag.s[0]);
                 let mut ne = 0;
@@ -285,18 +341,56 @@ impl Decoder {
             if r0 == 0 {
                 self.fuse_and_head(&self.ego, d, 0, K, c, out, &ag);
             }
-            self.fuse_and_head(&self.sv, d, K, rows, c, out, &ag);
+            if sv_live {
+                self.fuse_and_head(&self.sv, d, K, rows_dec, c, out, &ag);
+                if c + 1 == l {
+                    d.y_stop[K..rows_dec].copy_from_slice(&d.yhat[K..rows_dec]);
+                }
+            }
             if let Some(y) = rollout {
-                // The ego follows the rollout: loc = Y, scale 1; ŷ, δ as if it had been decoded.
+                // The ego follows the rollout: ŷ, δ as if it had been decoded.
+                let last = Vec2::from(y[c * S + S - 1]);
                 for k in 0..K {
-                    for s in 0..S {
-                        out.loc[0][k][c * S + s] = y[c * S + s];
-                        out.scale[0][k][c * S + s] = [1.0, 1.0];
-                    }
-                    let last = Vec2::from(y[c * S + S - 1]);
                     d.delta[k] = last - d.yhat[k];
                     d.yhat[k] = last;
                 }
+            }
+            // Rows not decoded: constant velocity from where decoding stopped,
+            // ŷ = ŷ_stop + (c + 1 − stop)·δ (δ unchanged).
+            if !sv_live {
+                let u = (c + 1 - l) as f32;
+                for r in K..rows_dec {
+                    d.yhat[r] = d.y_stop[r] + d.delta[r] * u;
+                }
+            }
+            let u = (c + 1) as f32;
+            for r in rows_dec..rows {
+                d.yhat[r] = d.delta[r] * u;
+            }
+        }
+
+        // SV steps after the decoded ones: the line of the last decoded chunk, δ/5 per step,
+        // at the last decoded scale; SVs held at constant velocity: their line from t = 0.
+        let t0 = S * l;
+        for r in K..rows_dec {
+            let (i, k) = (ag.slot[r / K], r % K);
+            let sc = if t0 > 0 {
+                out.scale[i][k][t0 - 1]
+            } else {
+                [1.0, 1.0]
+            };
+            for t in t0..HORIZON {
+                let u = (t + 1 - t0) as f32 / S as f32;
+                out.loc[i][k][t] = (d.y_stop[r] + d.delta[r] * u).into();
+                out.scale[i][k][t] = sc;
+            }
+        }
+        for r in rows_dec..rows {
+            let (i, k) = (ag.slot[r / K], r % K);
+            for t in 0..HORIZON {
+                let u = (t + 1) as f32 / S as f32;
+                out.loc[i][k][t] = (d.delta[r] * u).into();
+                out.scale[i][k][t] = [1.0, 1.0];
             }
         }
 
@@ -309,12 +403,13 @@ impl Decoder {
             d.logit[..K].fill(0.0);
         }
         self.sv.conf.forward(
-            &d.h[K * D..rows * D],
+            &d.h[K * D..rows_dec * D],
             &mut d.hid,
             &mut d.logit[K..],
             1,
-            rows - K,
+            rows_dec - K,
         );
+        d.logit[rows_dec..rows].fill(0.0);
         for a in 0..n {
             let i = ag.slot[a];
             let l = &d.logit[a * K..(a + 1) * K];
@@ -352,24 +447,28 @@ impl Decoder {
     }
 
     /// Per-call constants: initial state, neighbourhood tables, the fusion's `n` part.
+    /// Agents `n_dec..` are held at constant velocity: state only.
     fn prepare(
         &self,
         input: &ModelInput,
         features: &[f32; SNAPSHOT_FEATURES],
         ag: &Agents,
+        n_dec: usize,
         d: &mut Scratch,
     ) {
-        let n = ag.n;
-        for a in 0..n {
+        for a in 0..ag.n {
+            let d0 = rot_t(ag.c[a], ag.s[a], ag.d[a]) * S as f32;
+            for k in 0..K {
+                d.yhat[a * K + k] = Vec2::ZERO;
+                d.y_stop[a * K + k] = Vec2::ZERO;
+                d.delta[a * K + k] = d0;
+            }
+        }
+        for a in 0..n_dec {
             let i = ag.slot[a];
             let base = i * (K + 1) * D;
             d.h[a * K * D..(a + 1) * K * D]
                 .copy_from_slice(&features[base + D..base + (K + 1) * D]);
-            let d0 = rot_t(ag.c[a], ag.s[a], ag.d[a]) * S as f32;
-            for k in 0..K {
-                d.yhat[a * K + k] = Vec2::ZERO;
-                d.delta[a * K + k] = d0;
-            }
             for m in 0..K_AA {
                 let j = ag.neighbour(input.aa_index[i][m]);
                 d.nb[a * K_AA + m] = j.map_or(-1, |j| j as i32);

@@ -11,6 +11,8 @@
 //! Allocation: `build_into` writes into a caller's `ModelInput` and uses a [`Scratch`] sized
 //! once, so the per-tick path allocates nothing.
 
+#![forbid(unsafe_code)]
+
 use vigil_interfaces::*;
 
 /// Reusable buffers for [`build_into`].

@@ -4,6 +4,8 @@
 //! same operation order, so both sides round alike: Rᵀv = (c·vx + s·vy, −s·vx + c·vy),
 //! Rv = (c·vx − s·vy, s·vx + c·vy).
 
+#![forbid(unsafe_code)]
+
 use glam::Vec2;
 use vigil_interfaces::{HISTORY, MODEL_AGENTS, ModelInput};
 
@@ -105,6 +107,42 @@ impl Agents {
             a.d[k] = (Vec2::from(xy[HISTORY - 1]) - Vec2::from(xy[HISTORY - 2])) * both;
         }
         a
+    }
+
+    /// The active agents of `input` reordered: the ego, then the active agents whose slot has
+    /// `first[slot]` set, then the others (each group by ascending slot). Returns them and the
+    /// count of the ego plus the first group.
+    pub fn build_ordered(input: &ModelInput, first: &[bool; MODEL_AGENTS]) -> (Self, usize) {
+        let all = Self::build(input);
+        let mut a = Agents::EMPTY;
+        for pass in 0..2 {
+            for k in 0..all.n {
+                let i = all.slot[k];
+                let group = if i == 0 || first[i] { 0 } else { 1 };
+                if group != pass {
+                    continue;
+                }
+                let m = a.n;
+                a.n += 1;
+                a.slot[m] = i;
+                a.pos[i] = m as i32;
+                a.p[m] = all.p[k];
+                a.c[m] = all.c[k];
+                a.s[m] = all.s[k];
+                a.yaw[m] = all.yaw[k];
+                a.d[m] = all.d[k];
+            }
+            if pass == 0 {
+                let n_first = a.n;
+                if n_first == all.n {
+                    return (a, n_first);
+                }
+            }
+        }
+        let n_first = (0..a.n)
+            .take_while(|&m| a.slot[m] == 0 || first[a.slot[m]])
+            .count();
+        (a, n_first)
     }
 
     /// Active index of the agent in slot `j` of a neighbourhood array, if any.

@@ -6,6 +6,9 @@
 //! parts (bias, LayerNorm, ReLU, residual) are single passes in [`crate::simd`] style. Layers
 //! borrow their scratch from the caller, so nothing here allocates after construction.
 
+// Unsafe only where allowed explicitly (`simd_kernel!` expansions, documented).
+#![deny(unsafe_code)]
+
 use vigil_interfaces::caps::HIDDEN;
 
 use crate::linalg::xwt;

@@ -9,6 +9,8 @@
 //! The counters (FLOPs issued, distinct shapes) are thread-local plain cells: no atomics on the
 //! hot path and no allocation, so they are always on.
 
+#![forbid(unsafe_code)]
+
 use std::cell::RefCell;
 
 use faer::linalg::matmul::matmul;
@@ -73,6 +75,9 @@ impl Shape {
 #[derive(Debug, Clone, Copy)]
 pub struct Stats {
     pub flops: u64,
+    /// FLOPs of the attention kernels (not GEMMs): the decoder's fused edge attention and the
+    /// backbone's score/softmax/weighted-sum loops, counted per edge by [`record_kernel`].
+    pub kernel_flops: u64,
     pub calls: u64,
     pub shapes: [Shape; MAX_SHAPES],
     pub n_shapes: usize,
@@ -82,6 +87,7 @@ impl Stats {
     const fn new() -> Self {
         Self {
             flops: 0,
+            kernel_flops: 0,
             calls: 0,
             shapes: [Shape {
                 m: 0,
@@ -120,6 +126,16 @@ fn record(m: usize, k: usize, n: usize) {
         } else if used < MAX_SHAPES {
             s.shapes[used] = Shape { m, k, n, count: 1 };
             s.n_shapes += 1;
+        }
+    });
+}
+
+/// Count `flops` of a non-GEMM kernel (see [`Stats::kernel_flops`]).
+#[inline]
+pub fn record_kernel(flops: u64) {
+    STATS.with(|s| {
+        if let Ok(mut s) = s.try_borrow_mut() {
+            s.kernel_flops += flops;
         }
     });
 }

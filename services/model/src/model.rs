@@ -1,6 +1,8 @@
 //! The public entry points: [`Model`] (load once), [`Workspace`] (one per thread), the backbone
 //! and the two decoder modes, and their output [`Decoded`].
 
+#![forbid(unsafe_code)]
+
 use std::path::Path;
 
 use bytemuck::{Pod, Zeroable};
@@ -114,7 +116,7 @@ impl Model {
         ws: &mut Workspace,
         out: &mut Decoded,
     ) {
-        self.decoder.forward(input, features, None, ws, out);
+        self.decoder.forward(input, features, None, CHUNKS, ws, out);
         out.clear_inactive(&ws.agents);
     }
 
@@ -130,7 +132,27 @@ impl Model {
         out: &mut Decoded,
     ) {
         self.decoder
-            .forward(input, features, Some(ego_rollout), ws, out);
+            .forward(input, features, Some(ego_rollout), CHUNKS, ws, out);
+        out.clear_inactive(&ws.agents);
+    }
+
+    /// CMP limited to the first `chunks` chunks (`5·chunks` steps; the monitor needs its
+    /// horizon only): SVs are decoded for `min(sv_chunks, chunks)` chunks, so their outputs up
+    /// to that step equal [`Model::decode_cmp`]'s bit for bit (CMP is causal); later steps
+    /// follow the last decoded chunk's displacement (as after `sv_chunks`), and the logits come
+    /// from the hidden state after the last decoded chunk. With `chunks ≥ sv_chunks` the output
+    /// is `decode_cmp`'s.
+    pub fn decode_cmp_chunks(
+        &self,
+        input: &ModelInput,
+        features: &[f32; SNAPSHOT_FEATURES],
+        ego_rollout: &[[f32; 2]; HORIZON],
+        chunks: usize,
+        ws: &mut Workspace,
+        out: &mut Decoded,
+    ) {
+        self.decoder
+            .forward(input, features, Some(ego_rollout), chunks.max(1), ws, out);
         out.clear_inactive(&ws.agents);
     }
 }

@@ -1,5 +1,7 @@
 //! Reading the decoder's output in the scene frame: what planner and monitor check.
 
+#![forbid(unsafe_code)]
+
 use vigil_interfaces::{HISTORY, HORIZON, MODES, ModelInput, TRAJ_POINTS};
 
 use crate::Decoded;

@@ -4,6 +4,8 @@
 //! `name`. Without the feature the guard is empty and the calls compile to nothing, so the hot
 //! path carries no timing code in a normal build.
 
+#![forbid(unsafe_code)]
+
 #[cfg(feature = "profile")]
 mod imp {
     use std::cell::RefCell;

@@ -3,14 +3,23 @@
 //! The workspace builds for baseline x86-64, so plain loops get SSE2 at best — and LLVM
 //! scalarised the LayerNorm reductions outright (measured: 3× slower). Kernels are therefore
 //! written once, generically over [`V8`], and [`simd_kernel!`](crate::simd_kernel) compiles
-//! each for [`Avx2`] (intrinsics) inside `#[target_feature(enable = "avx2,fma")]` — once more
+//! each for `Avx2` (intrinsics) inside `#[target_feature(enable = "avx2,fma")]` — once more
 //! with AVX-512VL encodings (32 registers, same operations) — and for [`Emu`] (an `[f32; 8]`
 //! emulation) on other CPUs; [`level`] picks one per process.
 //!
-//! Determinism and parity: [`Emu`] performs exactly the operations of [`Avx2`] in the same order
+//! Soundness: `Avx2`'s methods are safe and execute AVX2 instructions, so the type must not
+//! exist on a CPU without AVX2. It is therefore declared *inside* each feature-gated function
+//! that `simd_kernel!` calls after runtime detection (`__avx2_type!`): no other code can name,
+//! construct or receive one. The unsafe code of the crate is that macro, `simd16`'s AVX-512 twin
+//! and one `copy_nonoverlapping` in `dataset`; every other module forbids or denies unsafe.
+//!
+//! Determinism and parity: [`Emu`] performs exactly the operations of `Avx2` in the same order
 //! (fused multiply-add via `f32::mul_add`, the same horizontal-sum tree), so both give the same
 //! bits (a test runs both and compares), and every reduction has a fixed order: two runs are
 //! bit-identical. The one 16-lane kernel ([`crate::simd16`]) agrees with them to rounding.
+
+// Unsafe only where allowed explicitly (`simd_kernel!` expansions, documented).
+#![deny(unsafe_code)]
 
 /// Whether this CPU runs the AVX2 + FMA versions of the kernels.
 #[inline(always)]
@@ -76,9 +85,11 @@ fn has_avx512vl() -> bool {
 /// Eight f32 lanes.
 ///
 /// # Safety
-/// An implementation may use CPU features; [`simd_kernel!`](crate::simd_kernel) instantiates
-/// [`Avx2`] only inside a function compiled for, and called only on CPUs with, AVX2 and FMA.
-/// Nothing else may.
+/// An implementation's safe methods may execute CPU instructions beyond baseline x86-64; it must
+/// then make sure no value of it exists on a CPU without them. The AVX2 implementation does so
+/// by being declared only inside the feature-gated functions of
+/// [`simd_kernel!`](crate::simd_kernel) (see `__avx2_type!`); [`Emu`] is plain Rust.
+#[allow(unsafe_code)]
 pub unsafe trait V8: Copy {
     /// Lanes `s[0..8]` (panics if `s` is shorter).
     fn load(s: &[f32]) -> Self;
@@ -114,6 +125,7 @@ pub unsafe trait V8: Copy {
 pub struct Emu([f32; 8]);
 
 // SAFETY: plain Rust, no CPU features.
+#[allow(unsafe_code)]
 unsafe impl V8 for Emu {
     #[inline(always)]
     fn load(s: &[f32]) -> Self {
@@ -222,146 +234,144 @@ unsafe impl V8 for Emu {
     }
 }
 
-#[cfg(target_arch = "x86_64")]
-pub use avx2::Avx2;
+/// Declares `Avx2`, the AVX2 + FMA implementation of [`V8`], *inside the function that expands
+/// it* (an item in a function body cannot be named outside it). [`simd_kernel!`] expands it
+/// only in its `#[target_feature(enable = "avx2,fma")]` functions, which it calls only after
+/// [`level`] detected the features: so an `Avx2` value exists only where the CPU has them, and
+/// its safe methods cannot run anywhere else. Not for other use.
+#[doc(hidden)]
+#[macro_export]
+macro_rules! __avx2_type {
+    () => {
+        #[allow(unused_imports)]
+        use core::arch::x86_64::*;
 
-#[cfg(target_arch = "x86_64")]
-mod avx2 {
-    use std::arch::x86_64::*;
+        /// AVX2 lanes, only inside this feature-gated function (see `__avx2_type!`).
+        #[derive(Clone, Copy)]
+        struct Avx2(__m256);
 
-    use super::V8;
-
-    /// AVX2 lanes (see the safety contract of [`V8`]).
-    #[derive(Clone, Copy)]
-    pub struct Avx2(__m256);
-
-    impl Avx2 {
-        /// Wrap a register (for the 16-lane kernels' folds).
-        #[inline(always)]
-        pub(crate) fn from_m256(v: __m256) -> Self {
-            Avx2(v)
-        }
-    }
-
-    // SAFETY: used only through `simd_kernel!`, inside `#[target_feature(enable = "avx2,fma")]`
-    // functions called after `has_avx2()`; every load/store is bounds-checked by slicing.
-    unsafe impl V8 for Avx2 {
-        #[inline(always)]
-        fn load(s: &[f32]) -> Self {
-            let s = &s[..8];
-            unsafe { Avx2(_mm256_loadu_ps(s.as_ptr())) }
-        }
-        #[inline(always)]
-        fn store(self, s: &mut [f32]) {
-            let s = &mut s[..8];
-            unsafe { _mm256_storeu_ps(s.as_mut_ptr(), self.0) }
-        }
-        #[inline(always)]
-        fn splat(x: f32) -> Self {
-            unsafe { Avx2(_mm256_set1_ps(x)) }
-        }
-        #[inline(always)]
-        fn add(self, o: Self) -> Self {
-            unsafe { Avx2(_mm256_add_ps(self.0, o.0)) }
-        }
-        #[inline(always)]
-        fn sub(self, o: Self) -> Self {
-            unsafe { Avx2(_mm256_sub_ps(self.0, o.0)) }
-        }
-        #[inline(always)]
-        fn mul(self, o: Self) -> Self {
-            unsafe { Avx2(_mm256_mul_ps(self.0, o.0)) }
-        }
-        #[inline(always)]
-        fn fma(self, a: Self, b: Self) -> Self {
-            unsafe { Avx2(_mm256_fmadd_ps(self.0, a.0, b.0)) }
-        }
-        #[inline(always)]
-        fn max(self, o: Self) -> Self {
-            unsafe { Avx2(_mm256_max_ps(self.0, o.0)) }
-        }
-        #[inline(always)]
-        fn min(self, o: Self) -> Self {
-            unsafe { Avx2(_mm256_min_ps(self.0, o.0)) }
-        }
-        #[inline(always)]
-        fn div(self, o: Self) -> Self {
-            unsafe { Avx2(_mm256_div_ps(self.0, o.0)) }
-        }
-        #[inline(always)]
-        fn sqrt(self) -> Self {
-            unsafe { Avx2(_mm256_sqrt_ps(self.0)) }
-        }
-        #[inline(always)]
-        fn floor(self) -> Self {
-            unsafe { Avx2(_mm256_floor_ps(self.0)) }
-        }
-        #[inline(always)]
-        fn pow2(self) -> Self {
-            unsafe {
-                let n = _mm256_add_epi32(_mm256_cvtps_epi32(self.0), _mm256_set1_epi32(127));
-                Avx2(_mm256_castsi256_ps(_mm256_slli_epi32::<23>(n)))
+        // SAFETY: this type exists only inside a function compiled for AVX2 + FMA and called
+        // after their runtime detection (`simd_kernel!`), so every intrinsic below runs on a CPU
+        // that has them; every load/store is bounds-checked by slicing.
+        #[allow(unsafe_code)]
+        unsafe impl $crate::simd::V8 for Avx2 {
+            #[inline(always)]
+            fn load(s: &[f32]) -> Self {
+                let s = &s[..8];
+                unsafe { Avx2(_mm256_loadu_ps(s.as_ptr())) }
+            }
+            #[inline(always)]
+            fn store(self, s: &mut [f32]) {
+                let s = &mut s[..8];
+                unsafe { _mm256_storeu_ps(s.as_mut_ptr(), self.0) }
+            }
+            #[inline(always)]
+            fn splat(x: f32) -> Self {
+                unsafe { Avx2(_mm256_set1_ps(x)) }
+            }
+            #[inline(always)]
+            fn add(self, o: Self) -> Self {
+                unsafe { Avx2(_mm256_add_ps(self.0, o.0)) }
+            }
+            #[inline(always)]
+            fn sub(self, o: Self) -> Self {
+                unsafe { Avx2(_mm256_sub_ps(self.0, o.0)) }
+            }
+            #[inline(always)]
+            fn mul(self, o: Self) -> Self {
+                unsafe { Avx2(_mm256_mul_ps(self.0, o.0)) }
+            }
+            #[inline(always)]
+            fn fma(self, a: Self, b: Self) -> Self {
+                unsafe { Avx2(_mm256_fmadd_ps(self.0, a.0, b.0)) }
+            }
+            #[inline(always)]
+            fn max(self, o: Self) -> Self {
+                unsafe { Avx2(_mm256_max_ps(self.0, o.0)) }
+            }
+            #[inline(always)]
+            fn min(self, o: Self) -> Self {
+                unsafe { Avx2(_mm256_min_ps(self.0, o.0)) }
+            }
+            #[inline(always)]
+            fn div(self, o: Self) -> Self {
+                unsafe { Avx2(_mm256_div_ps(self.0, o.0)) }
+            }
+            #[inline(always)]
+            fn sqrt(self) -> Self {
+                unsafe { Avx2(_mm256_sqrt_ps(self.0)) }
+            }
+            #[inline(always)]
+            fn floor(self) -> Self {
+                unsafe { Avx2(_mm256_floor_ps(self.0)) }
+            }
+            #[inline(always)]
+            fn pow2(self) -> Self {
+                unsafe {
+                    let n = _mm256_add_epi32(_mm256_cvtps_epi32(self.0), _mm256_set1_epi32(127));
+                    Avx2(_mm256_castsi256_ps(_mm256_slli_epi32::<23>(n)))
+                }
+            }
+            #[inline(always)]
+            fn select_lt(self, bound: Self, yes: Self, no: Self) -> Self {
+                unsafe {
+                    Avx2(_mm256_blendv_ps(
+                        no.0,
+                        yes.0,
+                        _mm256_cmp_ps::<_CMP_LT_OQ>(self.0, bound.0),
+                    ))
+                }
+            }
+            #[inline(always)]
+            fn hsum(self) -> f32 {
+                unsafe {
+                    let lo = _mm256_castps256_ps128(self.0);
+                    let hi = _mm256_extractf128_ps::<1>(self.0);
+                    let s4 = _mm_add_ps(lo, hi);
+                    let s2 = _mm_add_ps(s4, _mm_movehl_ps(s4, s4));
+                    let s1 = _mm_add_ss(s2, _mm_shuffle_ps::<0b01>(s2, s2));
+                    _mm_cvtss_f32(s1)
+                }
+            }
+            #[inline(always)]
+            fn hsum4(a: Self, b: Self, c: Self, d: Self) -> [f32; 4] {
+                unsafe {
+                    let h1 = _mm256_hadd_ps(a.0, b.0);
+                    let h2 = _mm256_hadd_ps(c.0, d.0);
+                    let h3 = _mm256_hadd_ps(h1, h2);
+                    let s = _mm_add_ps(_mm256_castps256_ps128(h3), _mm256_extractf128_ps::<1>(h3));
+                    let mut out = [0.0f32; 4];
+                    _mm_storeu_ps(out.as_mut_ptr(), s);
+                    out
+                }
+            }
+            #[inline(always)]
+            fn hsum8(v: [Self; 8]) -> Self {
+                unsafe {
+                    let h01 = _mm256_hadd_ps(v[0].0, v[1].0);
+                    let h23 = _mm256_hadd_ps(v[2].0, v[3].0);
+                    let h45 = _mm256_hadd_ps(v[4].0, v[5].0);
+                    let h67 = _mm256_hadd_ps(v[6].0, v[7].0);
+                    let q0 = _mm256_hadd_ps(h01, h23);
+                    let q1 = _mm256_hadd_ps(h45, h67);
+                    let lo = _mm256_permute2f128_ps::<0x20>(q0, q1);
+                    let hi = _mm256_permute2f128_ps::<0x31>(q0, q1);
+                    Avx2(_mm256_add_ps(lo, hi))
+                }
+            }
+            #[inline(always)]
+            fn hmax(self) -> f32 {
+                unsafe {
+                    let lo = _mm256_castps256_ps128(self.0);
+                    let hi = _mm256_extractf128_ps::<1>(self.0);
+                    let s4 = _mm_max_ps(lo, hi);
+                    let s2 = _mm_max_ps(s4, _mm_movehl_ps(s4, s4));
+                    let s1 = _mm_max_ss(s2, _mm_shuffle_ps::<0b01>(s2, s2));
+                    _mm_cvtss_f32(s1)
+                }
             }
         }
-        #[inline(always)]
-        fn select_lt(self, bound: Self, yes: Self, no: Self) -> Self {
-            unsafe {
-                Avx2(_mm256_blendv_ps(
-                    no.0,
-                    yes.0,
-                    _mm256_cmp_ps::<_CMP_LT_OQ>(self.0, bound.0),
-                ))
-            }
-        }
-        #[inline(always)]
-        fn hsum(self) -> f32 {
-            unsafe {
-                let lo = _mm256_castps256_ps128(self.0);
-                let hi = _mm256_extractf128_ps::<1>(self.0);
-                let s4 = _mm_add_ps(lo, hi);
-                let s2 = _mm_add_ps(s4, _mm_movehl_ps(s4, s4));
-                let s1 = _mm_add_ss(s2, _mm_shuffle_ps::<0b01>(s2, s2));
-                _mm_cvtss_f32(s1)
-            }
-        }
-        #[inline(always)]
-        fn hsum4(a: Self, b: Self, c: Self, d: Self) -> [f32; 4] {
-            unsafe {
-                let h1 = _mm256_hadd_ps(a.0, b.0);
-                let h2 = _mm256_hadd_ps(c.0, d.0);
-                let h3 = _mm256_hadd_ps(h1, h2);
-                let s = _mm_add_ps(_mm256_castps256_ps128(h3), _mm256_extractf128_ps::<1>(h3));
-                let mut out = [0.0f32; 4];
-                _mm_storeu_ps(out.as_mut_ptr(), s);
-                out
-            }
-        }
-        #[inline(always)]
-        fn hsum8(v: [Self; 8]) -> Self {
-            unsafe {
-                let h01 = _mm256_hadd_ps(v[0].0, v[1].0);
-                let h23 = _mm256_hadd_ps(v[2].0, v[3].0);
-                let h45 = _mm256_hadd_ps(v[4].0, v[5].0);
-                let h67 = _mm256_hadd_ps(v[6].0, v[7].0);
-                let q0 = _mm256_hadd_ps(h01, h23);
-                let q1 = _mm256_hadd_ps(h45, h67);
-                let lo = _mm256_permute2f128_ps::<0x20>(q0, q1);
-                let hi = _mm256_permute2f128_ps::<0x31>(q0, q1);
-                Avx2(_mm256_add_ps(lo, hi))
-            }
-        }
-        #[inline(always)]
-        fn hmax(self) -> f32 {
-            unsafe {
-                let lo = _mm256_castps256_ps128(self.0);
-                let hi = _mm256_extractf128_ps::<1>(self.0);
-                let s4 = _mm_max_ps(lo, hi);
-                let s2 = _mm_max_ps(s4, _mm_movehl_ps(s4, s4));
-                let s1 = _mm_max_ss(s2, _mm_shuffle_ps::<0b01>(s2, s2));
-                _mm_cvtss_f32(s1)
-            }
-        }
-    }
+    };
 }
 
 /// `simd_kernel! { pub fn name<V>(args) -> R { body generic over V: V8 } }`.
@@ -375,17 +385,29 @@ macro_rules! simd_kernel {
             #[allow(clippy::too_many_arguments)]
             fn imp<$V: $crate::simd::V8>($($a: $t),*) $(-> $r)? $body
             #[cfg(target_arch = "x86_64")]
+            #[allow(unsafe_code)]
             {
+                /// # Safety
+                /// Only on a CPU with AVX2 and FMA.
                 #[target_feature(enable = "avx2,fma")]
                 #[allow(clippy::too_many_arguments)]
-                unsafe fn fast($($a: $t),*) $(-> $r)? { imp::<$crate::simd::Avx2>($($a),*) }
-                // The same 256-bit code with AVX-512VL encodings: 32 vector registers (fewer
-                // spills) and memory broadcasts; the same operations, so the same bits.
+                unsafe fn fast($($a: $t),*) $(-> $r)? {
+                    $crate::__avx2_type!();
+                    imp::<Avx2>($($a),*)
+                }
+                /// The same 256-bit code with AVX-512VL encodings: 32 vector registers (fewer
+                /// spills) and memory broadcasts; the same operations, so the same bits.
+                ///
+                /// # Safety
+                /// Only on a CPU with AVX2, FMA, AVX-512F and AVX-512VL.
                 #[target_feature(enable = "avx2,fma,avx512f,avx512vl")]
                 #[allow(clippy::too_many_arguments)]
-                unsafe fn fast_vl($($a: $t),*) $(-> $r)? { imp::<$crate::simd::Avx2>($($a),*) }
+                unsafe fn fast_vl($($a: $t),*) $(-> $r)? {
+                    $crate::__avx2_type!();
+                    imp::<Avx2>($($a),*)
+                }
                 match $crate::simd::level() {
-                    // SAFETY: the CPU has the features each function is compiled for.
+                    // SAFETY: `level()` detected the features each function is compiled for.
                     $crate::simd::Level::Avx512Vl => return unsafe { fast_vl($($a),*) },
                     $crate::simd::Level::Avx2 => return unsafe { fast($($a),*) },
                     $crate::simd::Level::Baseline => {}

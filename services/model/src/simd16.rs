@@ -3,16 +3,21 @@
 //! The edge kernel is instruction-bound: a `HIDDEN` row is 8 AVX2 vectors but 4 AVX-512 ones,
 //! so on CPUs with AVX-512 it runs a 16-lane version ([`crate::attention`] picks it from
 //! [`crate::simd::level`]). [`V16`] mirrors [`V8`] with a fold to 8 lanes for
-//! the reductions; [`Emu16`] emulates [`Avx512`] bit for bit (a test checks), so the 16-lane
+//! the reductions; [`Emu16`] emulates `Avx512` bit for bit (a test checks), so the 16-lane
 //! kernel is as deterministic as the 8-lane one. Its sums group differently from the 8-lane
 //! kernel's, so the two paths agree to rounding, not to the bit.
+
+// Unsafe only where allowed explicitly (`simd_kernel!` expansions, documented).
+#![deny(unsafe_code)]
 
 use crate::simd::{Emu, V8};
 
 /// Sixteen f32 lanes; `Half` is the 8-lane type of the same instruction set.
 ///
 /// # Safety
-/// As [`V8`]: [`Avx512`] only inside functions compiled for, and called on CPUs with, AVX-512F/VL.
+/// As [`V8`]: the AVX-512 implementation exists only inside functions compiled for, and called
+/// on CPUs with, AVX-512F/VL (`__avx512_type!`).
+#[allow(unsafe_code)]
 pub unsafe trait V16: Copy {
     type Half: V8;
     fn load(s: &[f32]) -> Self;
@@ -25,11 +30,12 @@ pub unsafe trait V16: Copy {
     fn fold(self) -> Self::Half;
 }
 
-/// Portable emulation of [`Avx512`].
+/// Portable emulation of `Avx512`.
 #[derive(Clone, Copy)]
 pub struct Emu16([f32; 16]);
 
 // SAFETY: plain Rust.
+#[allow(unsafe_code)]
 unsafe impl V16 for Emu16 {
     type Half = Emu;
     #[inline(always)]
@@ -71,59 +77,60 @@ unsafe impl V16 for Emu16 {
     }
 }
 
-#[cfg(target_arch = "x86_64")]
-pub use avx512::Avx512;
+/// Declares `Avx512`, the AVX-512 implementation of [`V16`] with half type `$half` (an `Avx2`
+/// declared by [`__avx2_type!`](crate::__avx2_type) in the same scope), *inside the function
+/// that expands it*: only in functions compiled for AVX-512F/VL and called after `level()`
+/// detected them (see `crate::simd`'s soundness note). Not for other use.
+#[doc(hidden)]
+#[macro_export]
+macro_rules! __avx512_type {
+    ($half:ident) => {
+        /// AVX-512 lanes, only inside this feature-gated function.
+        #[derive(Clone, Copy)]
+        struct Avx512(__m512);
 
-#[cfg(target_arch = "x86_64")]
-mod avx512 {
-    use std::arch::x86_64::*;
-
-    use super::V16;
-    use crate::simd::Avx2;
-
-    /// AVX-512 lanes (see the safety contract of [`V16`]).
-    #[derive(Clone, Copy)]
-    pub struct Avx512(__m512);
-
-    // SAFETY: used only by `edge_attention16` under `#[target_feature(enable = "avx512f,…")]`
-    // after `level() == Avx512Vl`; loads and stores are bounds-checked by slicing.
-    unsafe impl V16 for Avx512 {
-        type Half = Avx2;
-        #[inline(always)]
-        fn load(s: &[f32]) -> Self {
-            let s = &s[..16];
-            unsafe { Avx512(_mm512_loadu_ps(s.as_ptr())) }
-        }
-        #[inline(always)]
-        fn store(self, s: &mut [f32]) {
-            let s = &mut s[..16];
-            unsafe { _mm512_storeu_ps(s.as_mut_ptr(), self.0) }
-        }
-        #[inline(always)]
-        fn splat(x: f32) -> Self {
-            unsafe { Avx512(_mm512_set1_ps(x)) }
-        }
-        #[inline(always)]
-        fn mul(self, o: Self) -> Self {
-            unsafe { Avx512(_mm512_mul_ps(self.0, o.0)) }
-        }
-        #[inline(always)]
-        fn fma(self, a: Self, b: Self) -> Self {
-            unsafe { Avx512(_mm512_fmadd_ps(self.0, a.0, b.0)) }
-        }
-        #[inline(always)]
-        fn max(self, o: Self) -> Self {
-            unsafe { Avx512(_mm512_max_ps(self.0, o.0)) }
-        }
-        #[inline(always)]
-        fn fold(self) -> Avx2 {
-            unsafe {
-                let lo = _mm512_castps512_ps256(self.0);
-                let hi = _mm256_castpd_ps(_mm512_extractf64x4_pd::<1>(_mm512_castps_pd(self.0)));
-                Avx2::from_m256(_mm256_add_ps(lo, hi))
+        // SAFETY: this type exists only inside a function compiled for AVX-512F/VL and called
+        // after their runtime detection; loads and stores are bounds-checked by slicing.
+        #[allow(unsafe_code)]
+        unsafe impl $crate::simd16::V16 for Avx512 {
+            type Half = $half;
+            #[inline(always)]
+            fn load(s: &[f32]) -> Self {
+                let s = &s[..16];
+                unsafe { Avx512(_mm512_loadu_ps(s.as_ptr())) }
+            }
+            #[inline(always)]
+            fn store(self, s: &mut [f32]) {
+                let s = &mut s[..16];
+                unsafe { _mm512_storeu_ps(s.as_mut_ptr(), self.0) }
+            }
+            #[inline(always)]
+            fn splat(x: f32) -> Self {
+                unsafe { Avx512(_mm512_set1_ps(x)) }
+            }
+            #[inline(always)]
+            fn mul(self, o: Self) -> Self {
+                unsafe { Avx512(_mm512_mul_ps(self.0, o.0)) }
+            }
+            #[inline(always)]
+            fn fma(self, a: Self, b: Self) -> Self {
+                unsafe { Avx512(_mm512_fmadd_ps(self.0, a.0, b.0)) }
+            }
+            #[inline(always)]
+            fn max(self, o: Self) -> Self {
+                unsafe { Avx512(_mm512_max_ps(self.0, o.0)) }
+            }
+            #[inline(always)]
+            fn fold(self) -> $half {
+                unsafe {
+                    let lo = _mm512_castps512_ps256(self.0);
+                    let hi =
+                        _mm256_castpd_ps(_mm512_extractf64x4_pd::<1>(_mm512_castps_pd(self.0)));
+                    $half(_mm256_add_ps(lo, hi))
+                }
             }
         }
-    }
+    };
 }
 
 #[cfg(test)]
@@ -137,7 +144,10 @@ mod tests {
             return;
         }
         #[target_feature(enable = "avx2,fma,avx512f,avx512vl")]
+        #[allow(unsafe_code)]
         fn ops(a: &[f32], b: &[f32], out: &mut [f32]) {
+            crate::__avx2_type!();
+            crate::__avx512_type!(Avx2);
             let (x, y) = (Avx512::load(a), Avx512::load(b));
             x.fma(y, x.mul(y)).max(y).store(out);
             x.fold().store(&mut out[16..]);
@@ -146,7 +156,10 @@ mod tests {
         let b: Vec<f32> = (0..16).map(|i| (i as f32 * 1.3).cos() + 0.1).collect();
         let mut fast = [0.0f32; 24];
         // SAFETY: level() said the CPU has the features.
-        unsafe { ops(&a, &b, &mut fast) };
+        #[allow(unsafe_code)]
+        unsafe {
+            ops(&a, &b, &mut fast)
+        };
         let mut emu = [0.0f32; 24];
         let (x, y) = (Emu16::load(&a), Emu16::load(&b));
         x.fma(y, x.mul(y)).max(y).store(&mut emu);

@@ -7,6 +7,8 @@
 //! and every tensor's name, dtype and shape against [`architecture`] (the table of `MODEL.md`).
 //! Every error names the file, the key or the tensor; nothing here panics on a bad file.
 
+#![forbid(unsafe_code)]
+
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
@@ -19,8 +21,9 @@ use vigil_interfaces::caps::*;
 pub const HEADS: usize = 4;
 /// Width of one head.
 pub const HEAD_DIM: usize = HIDDEN / HEADS;
-/// Format version of `model.json` this loader reads.
-pub const VERSION: u32 = 1;
+/// Newest format version of `model.json` this loader reads (1: the v1 network; 2: adds the
+/// version-dependent decoder settings `sv_chunks` and `decode`, see `MODEL.md` "v2").
+pub const VERSION: u32 = 2;
 
 const _: () = assert!(
     HIDDEN.is_multiple_of(HEADS) && HEAD_DIM == 16,
@@ -41,8 +44,14 @@ pub enum LoadError {
     },
     #[error("{path}: not a valid model.json: {detail}")]
     Json { path: PathBuf, detail: String },
-    #[error("model.json: version {found}, this loader reads version {VERSION}")]
+    #[error("model.json: version {found}, this loader reads versions 1 to {VERSION}")]
     Version { found: u32 },
+    #[error("model.json: `{key}` is {found}, expected {expected}")]
+    Setting {
+        key: &'static str,
+        found: String,
+        expected: &'static str,
+    },
     #[error("model.json: `{key}` is {found}, but vigil_interfaces::caps requires {expected}")]
     Dimension {
         key: &'static str,
@@ -69,10 +78,44 @@ pub enum LoadError {
     NonFinite { name: String },
 }
 
+/// Which surrounding vehicles the decoder decodes (`model.json` `decode`).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Decode {
+    /// Every SV (v1).
+    #[default]
+    All,
+    /// Only the ego's neighbours `aa_index[0][..]` (≤ `K_AA`); every other SV is held at
+    /// constant velocity as a fixed input (v2).
+    EgoNeighbours,
+}
+
+fn default_sv_chunks() -> usize {
+    CHUNKS
+}
+
+fn is_default_sv_chunks(c: &usize) -> bool {
+    *c == CHUNKS
+}
+
+fn is_default_decode(d: &Decode) -> bool {
+    *d == Decode::All
+}
+
 /// `model.json`: the dimensions the weights were trained with, the tensor table and provenance.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ModelConfig {
     pub version: u32,
+    /// Chunks for which SV rows are decoded (v1: `CHUNKS`, v2: 6 = 3 s); after them an SV
+    /// moves on at its last decoded chunk displacement. Absent in v1 files.
+    #[serde(
+        default = "default_sv_chunks",
+        skip_serializing_if = "is_default_sv_chunks"
+    )]
+    pub sv_chunks: usize,
+    /// The decoded SV set (v1: all, v2: the ego's neighbours). Absent in v1 files.
+    #[serde(default, skip_serializing_if = "is_default_decode")]
+    pub decode: Decode,
     pub hidden: usize,
     pub heads: usize,
     pub modes: usize,
@@ -100,7 +143,9 @@ impl ModelConfig {
     /// The configuration this build expects: caps' dimensions and [`architecture`]'s table.
     pub fn expected() -> Self {
         Self {
-            version: VERSION,
+            version: 1,
+            sv_chunks: CHUNKS,
+            decode: Decode::All,
             hidden: HIDDEN,
             heads: HEADS,
             modes: MODES,
@@ -122,11 +167,37 @@ impl ModelConfig {
         }
     }
 
-    /// Every dimension against caps, then the tensor table against the architecture.
+    /// The v2 settings (`MODEL.md` "v2"): SV horizon 6 chunks (3 s), only the ego's
+    /// neighbours decoded. Dimensions and tensors as v1.
+    pub fn v2() -> Self {
+        Self {
+            version: 2,
+            sv_chunks: 6,
+            decode: Decode::EgoNeighbours,
+            ..Self::expected()
+        }
+    }
+
+    /// Every dimension against caps, the settings against the version, then the tensor table
+    /// against the architecture.
     pub fn check(&self) -> Result<(), LoadError> {
-        if self.version != VERSION {
+        if !(1..=VERSION).contains(&self.version) {
             return Err(LoadError::Version {
                 found: self.version,
+            });
+        }
+        if !(1..=CHUNKS).contains(&self.sv_chunks) {
+            return Err(LoadError::Setting {
+                key: "sv_chunks",
+                found: self.sv_chunks.to_string(),
+                expected: "1 ..= 16 (CHUNKS)",
+            });
+        }
+        if self.version == 1 && (self.sv_chunks != CHUNKS || self.decode != Decode::All) {
+            return Err(LoadError::Setting {
+                key: "version",
+                found: "1 with v2 settings (sv_chunks / decode)".into(),
+                expected: "2 for a file that sets sv_chunks or decode",
             });
         }
         let dims: [(&'static str, usize, usize); 16] = [

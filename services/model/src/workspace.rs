@@ -6,6 +6,8 @@
 //! resolves the kernels' instruction set, so the forward calls on that thread allocate nothing (a test checks it with a counting
 //! allocator).
 
+#![forbid(unsafe_code)]
+
 use crate::attention;
 use crate::backbone;
 use crate::decoder;

@@ -50,24 +50,28 @@ fn counted(f: impl FnOnce()) -> u64 {
 
 #[test]
 fn forward_passes_allocate_nothing() {
-    let model = random_model();
-    let scenes = fixture_scenes();
-    let mut ws = Workspace::new(&model);
-    let mut feats = Box::new([0.0f32; SNAPSHOT_FEATURES]);
-    let mut out = Decoded::boxed();
-    let rollout = straight(10.0);
-    // The very first calls, right after Workspace::new, on every kind of scene.
-    for input in &scenes {
-        let n = counted(|| {
-            model.backbone(input, &mut ws, &mut feats);
-            model.decode_mpp(input, &feats, &mut ws, &mut out);
-            model.decode_cmp(input, &feats, &rollout, &mut ws, &mut out);
-        });
-        assert_eq!(
-            n, 0,
-            "{n} allocations in the forward passes ({} agents)",
-            input.num_agents
-        );
+    for (model, scenes) in [
+        (random_model(), fixture_scenes()),
+        (random_model_v2(), fixture_scenes_v2()),
+    ] {
+        let mut ws = Workspace::new(&model);
+        let mut feats = Box::new([0.0f32; SNAPSHOT_FEATURES]);
+        let mut out = Decoded::boxed();
+        let rollout = straight(10.0);
+        // The very first calls, right after Workspace::new, on every kind of scene.
+        for input in &scenes {
+            let n = counted(|| {
+                model.backbone(input, &mut ws, &mut feats);
+                model.decode_mpp(input, &feats, &mut ws, &mut out);
+                model.decode_cmp(input, &feats, &rollout, &mut ws, &mut out);
+                model.decode_cmp_chunks(input, &feats, &rollout, 6, &mut ws, &mut out);
+            });
+            assert_eq!(
+                n, 0,
+                "{n} allocations in the forward passes (v{}, {} agents)",
+                model.config.version, input.num_agents
+            );
+        }
     }
     // The counter works.
     assert!(counted(|| drop(std::hint::black_box(vec![1u8; 10]))) >= 1);

@@ -22,8 +22,11 @@ fn run(
 
 #[test]
 fn runs_are_bit_identical() {
-    let model = random_model();
-    let scenes = fixture_scenes();
+    runs_are_bit_identical_for(random_model(), fixture_scenes());
+    runs_are_bit_identical_for(random_model_v2(), fixture_scenes_v2());
+}
+
+fn runs_are_bit_identical_for(model: Model, scenes: Vec<Box<ModelInput>>) {
     let mut ws = Workspace::new(&model);
     let first = run(&model, &scenes[0], &mut ws);
     let _other = run(&model, &scenes[1], &mut ws);
@@ -42,7 +45,17 @@ fn runs_are_bit_identical() {
         );
     }
     // A model loaded twice computes the same bits too.
-    let model2 = random_model();
+    let model2 = Model::from_weights(&vigil_model::Weights {
+        config: model.config.clone(),
+        tensors: vigil_model::Weights::load(&crate_path(if model.config.version == 1 {
+            "tests/fixtures/random"
+        } else {
+            "tests/fixtures/random_v2"
+        }))
+        .unwrap()
+        .tensors,
+    })
+    .unwrap();
     let other_model = run(&model2, &scenes[0], &mut ws2);
     assert!(bytemuck::bytes_of(&*first.1) == bytemuck::bytes_of(&*other_model.1));
 }
@@ -55,6 +68,15 @@ fn outputs_hash(model: &Model) -> (u64, Vec<f32>) {
     let mut sample = Vec::new();
     for input in fixture_scenes() {
         let (f, mpp, cmp) = run(model, &input, &mut ws);
+        f.hash(&mut h);
+        bytemuck::bytes_of(&*mpp).hash(&mut h);
+        bytemuck::bytes_of(&*cmp).hash(&mut h);
+        sample.extend(mpp.loc[1][0].iter().flatten());
+    }
+    // The v2 settings too.
+    let v2 = random_model_v2();
+    for input in fixture_scenes_v2() {
+        let (f, mpp, cmp) = run(&v2, &input, &mut ws);
         f.hash(&mut h);
         bytemuck::bytes_of(&*mpp).hash(&mut h);
         bytemuck::bytes_of(&*cmp).hash(&mut h);

@@ -99,8 +99,70 @@ fn dimension_disagreeing_with_caps_names_the_key() {
         );
     }
     let mut w = Weights::random(4);
-    w.config.version = 2;
-    assert!(load_err(&w, "version").contains("version 2"));
+    w.config.version = 3;
+    assert!(load_err(&w, "version").contains("version 3"));
+}
+
+#[test]
+fn v2_settings_are_checked() {
+    use vigil_model::weights::{Decode, ModelConfig};
+    // The v2 settings load and round-trip through model.json.
+    let mut w = Weights::random(4);
+    w.config = ModelConfig {
+        train: w.config.train.clone(),
+        ..ModelConfig::v2()
+    };
+    let dir = std::env::temp_dir().join(format!("vigil_v2cfg_{}", std::process::id()));
+    w.save(&dir).unwrap();
+    let text = std::fs::read_to_string(dir.join("model.json")).unwrap();
+    assert!(
+        text.contains("\"sv_chunks\": 6") && text.contains("\"ego_neighbours\""),
+        "{text}"
+    );
+    let m = Model::load(&dir).unwrap();
+    assert_eq!(
+        (m.config.sv_chunks, m.config.decode),
+        (6, Decode::EgoNeighbours)
+    );
+    std::fs::remove_dir_all(&dir).unwrap();
+    // A v1 file has neither key.
+    let w1 = Weights::random(4);
+    let text = serde_json::to_string(&w1.config).unwrap();
+    assert!(
+        !text.contains("sv_chunks") && !text.contains("decode"),
+        "{text}"
+    );
+    // Out of range, or v2 settings under version 1.
+    for (set, want) in [
+        (
+            (|c: &mut ModelConfig| c.sv_chunks = 0) as fn(&mut _),
+            "sv_chunks",
+        ),
+        (|c| c.sv_chunks = 17, "sv_chunks"),
+        (
+            |c| {
+                c.version = 1;
+                c.decode = Decode::EgoNeighbours
+            },
+            "version",
+        ),
+    ] {
+        let mut w = w.clone();
+        set(&mut w.config);
+        let e = load_err(&w, want);
+        assert!(e.contains(want), "{e}");
+    }
+    // An unknown decode mode is a JSON error naming the file.
+    let dir = std::env::temp_dir().join(format!("vigil_v2bad_{}", std::process::id()));
+    w.save(&dir).unwrap();
+    let p = dir.join("model.json");
+    let t = std::fs::read_to_string(&p)
+        .unwrap()
+        .replace("ego_neighbours", "nearest");
+    std::fs::write(&p, t).unwrap();
+    let e = Model::load(&dir).unwrap_err().to_string();
+    assert!(e.contains("model.json") && e.contains("nearest"), "{e}");
+    std::fs::remove_dir_all(&dir).unwrap();
 }
 
 #[test]

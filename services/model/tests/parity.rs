@@ -1,6 +1,6 @@
 //! Parity of the Rust forward pass with the PyTorch reference (`tools/train`), on the committed
 //! fixtures of `tests/fixtures/` (no PyTorch needed): backbone features, MPP and CMP outputs of
-//! every valid agent within 1e-4 max abs.
+//! every valid agent within 1e-4 max abs, for the v1 and the v2 settings.
 
 mod common;
 
@@ -101,10 +101,26 @@ fn assert_within(errs: &[(&str, f32)]) {
     }
 }
 
+/// v1 settings (every SV decoded over the whole horizon).
 #[test]
 fn parity_random_weights() {
     let dir = crate_path("tests/fixtures/random");
     let model = Model::load(&dir).unwrap_or_else(|e| panic!("{}: {e}", dir.display()));
+    assert_eq!(model.config.version, 1);
+    let errs = check(&model, &dir.join("parity.safetensors"));
+    assert_within(&errs);
+}
+
+/// v2 settings (`sv_chunks` 6, only the ego's neighbours decoded), the same weights.
+#[test]
+fn parity_random_weights_v2() {
+    let dir = crate_path("tests/fixtures/random_v2");
+    let model = Model::load(&dir).unwrap_or_else(|e| panic!("{}: {e}", dir.display()));
+    assert_eq!(
+        (model.config.version, model.config.sv_chunks),
+        (2, 6),
+        "a v2 fixture"
+    );
     let errs = check(&model, &dir.join("parity.safetensors"));
     assert_within(&errs);
 }

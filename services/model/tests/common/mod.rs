@@ -107,3 +107,16 @@ pub fn fixture_scenes() -> Vec<Box<ModelInput>> {
 pub fn straight(v: f32) -> [[f32; 2]; HORIZON] {
     std::array::from_fn(|t| [(t + 1) as f32 * DT * v, 0.0])
 }
+
+/// The same random weights with the v2 settings (`tests/fixtures/random_v2`).
+pub fn random_model_v2() -> vigil_model::Model {
+    let dir = crate_path("tests/fixtures/random_v2");
+    vigil_model::Model::load(&dir).unwrap_or_else(|e| panic!("{}: {e}", dir.display()))
+}
+
+/// The v2 fixture scenes (featurised with the v2 ego-neighbour ranking; same kinds as
+/// [`fixture_scenes`]).
+pub fn fixture_scenes_v2() -> Vec<Box<ModelInput>> {
+    vigil_model::dataset::read_inputs(&crate_path("tests/fixtures/random_v2/parity.safetensors"))
+        .unwrap()
+}
