@@ -100,14 +100,14 @@ class Folded:
         self.lin0, self.ln = edge[0], edge[1]
 
 
-def _edge_core(g, w0, b0, lnw, lnb, x, mq, bq, mv, cv, bo, mbias, m):
+def _edge_core(pre, lnw, lnb, x, mq, bq, mv, cv, bo, mbias, m):
     """The folded edge attention on plain tensors (so `torch.compile` can fuse it): edge hidden
     r = ReLU(LN(W0 g + b0)), scores r·q̃_h (+ mask bias), softmax · mask, r̄_h = Σ w r, output.
     Scores and weighted sums are broadcast products + reductions rather than batched matrix
     products: with 4 heads and 4–64 keys per query those are thousands of tiny GEMMs."""
     d = x.shape[-1]
     hh = bq.shape[0] // d
-    hid = F.relu(F.layer_norm(F.linear(g, w0, b0), (d,), lnw, lnb, 1e-5))      # [..., M, D]
+    hid = F.relu(F.layer_norm(pre, (d,), lnw, lnb, 1e-5))                     # [..., M, D]
     qt = (torch.matmul(x, mq) + bq).unflatten(-1, (hh, d))                    # [..., h, D]
     s = (hid.unsqueeze(-2) * qt.unsqueeze(-3)).sum(-1) + mbias                # [..., M, h]
     w = torch.softmax(s, dim=-2) * m
@@ -115,21 +115,36 @@ def _edge_core(g, w0, b0, lnw, lnb, x, mq, bq, mv, cv, bo, mbias, m):
     return torch.matmul(hbar.flatten(-2), mv) + torch.matmul(w.sum(-2), cv) + bo
 
 
-_CORE = {"fn": _edge_core}
+def _edge_core_mm(pre, lnw, lnb, x, mq, bq, mv, cv, bo, mbias, m):
+    """`_edge_core` with batched matrix products for scores and weighted sums: faster than
+    the broadcast form in eager mode (no [.., M, h, D] temporaries), slower than it compiled."""
+    d = x.shape[-1]
+    hh = bq.shape[0] // d
+    hid = F.relu(F.layer_norm(pre, (d,), lnw, lnb, 1e-5))                     # [..., M, D]
+    qt = (torch.matmul(x, mq) + bq).unflatten(-1, (hh, d))                    # [..., h, D]
+    s = torch.matmul(hid, qt.transpose(-1, -2)) + mbias                       # [..., M, h]
+    w = torch.softmax(s, dim=-2) * m
+    hbar = torch.matmul(w.transpose(-1, -2), hid)                             # [..., h, D]
+    return torch.matmul(hbar.flatten(-2), mv) + torch.matmul(w.sum(-2), cv) + bo
+
+
+_CORE = {"fn": _edge_core_mm}
 
 
 def compile_edge_attention(on: bool = True) -> None:
-    """Use a `torch.compile`d (dynamic shapes) edge-attention core in the fast path: one
-    compilation per tensor rank (≈ 1 min each on 2 cores), then every chunk's edge pipeline is
-    a few fused loops instead of ~20 ATen calls."""
-    _CORE["fn"] = torch.compile(_edge_core, dynamic=True) if on else _edge_core
+    """Use a `torch.compile`d (dynamic shapes) edge-attention core (the broadcast form) in the
+    fast path: one compilation per tensor rank (≈ 1–3 min each on 2 cores), then every chunk's
+    edge pipeline is a few fused loops instead of ~15 ATen calls and thousands of tiny GEMMs."""
+    _CORE["fn"] = torch.compile(_edge_core, dynamic=True) if on else _edge_core_mm
 
 
-def fused_edge_attention(f: Folded, x, g, mbias, m):
+def fused_edge_attention(f: Folded, x, g, mbias, m, pre=None):
     """attn(x, edge(g), m) in the folded form (see `Folded`); `mbias` = 0 / −1e9 (masked) and
-    `m` = 1 / 0, both [..., M, 1]."""
-    return _CORE["fn"](g, f.lin0.weight, f.lin0.bias, f.ln.weight, f.ln.bias, x, f.mq, f.bq, f.mv,
-                       f.cv, f.bo, mbias, m)
+    `m` = 1 / 0, both [..., M, 1]. `pre`: the edge MLP's first layer W0 g + b0 when the caller
+    has it in a cheaper form (then `g` is unused)."""
+    if pre is None:
+        pre = F.linear(g, f.lin0.weight, f.lin0.bias)
+    return _CORE["fn"](pre, f.ln.weight, f.ln.bias, x, f.mq, f.bq, f.mv, f.cv, f.bo, mbias, m)
 
 
 class Block(nn.Module):
@@ -150,9 +165,9 @@ class Block(nn.Module):
         """The block with keys/values e = edge(g) (an MLP), reference path."""
         return self.tail(x, self.attn(x, edge(g), m))
 
-    def forward_folded(self, x, f: Folded, g, mbias, m):
+    def forward_folded(self, x, f: Folded, g, mbias, m, pre=None):
         """The same in the folded form (fast path): `f = Folded(self.attn, edge)`."""
-        return self.tail(x, fused_edge_attention(f, x, g, mbias, m))
+        return self.tail(x, fused_edge_attention(f, x, g, mbias, m, pre))
 
     def tail(self, x, a):
         x = self.norm1(x + a)
@@ -425,6 +440,11 @@ class Decoder(nn.Module):
         rrel = rot_t(c0.view(n, 1, 1), s0.view(n, 1, 1), rxy.unsqueeze(1) - wq.unsqueeze(2))
         return torch.cat((rrel, rstat.expand(n, wq.shape[1], nr, 2 + ROUTE_ATTR)), -1)
 
+    @staticmethod
+    def _u(f: "Folded", yq):
+        """W0[:, :2] ŷ of the query rows [n,K,1,D] (the position part of an obstacle/route edge)."""
+        return torch.matmul(yq, f.lin0.weight[:, :2].t()).unsqueeze(2)
+
     def _fuse_head(self, side: str, h, node_k, yhat_q):
         fuse, norm, hd = ((self.ego_fuse, self.ego_fuse_norm, self.ego_head) if side == "ego"
                           else (self.sv_fuse, self.sv_fuse_norm, self.sv_head))
@@ -549,6 +569,17 @@ class Decoder(nn.Module):
         node_e = node[e_idx].unsqueeze(1).expand(ne, K, D)
         node_s = node[b:b + nd].unsqueeze(1).expand(nd, K, D)
 
+        # Obstacle and route edges: Rᵀ_i(o − w_ik) = Rᵀ_i(o − p_i) − ŷ_ik, so the first layer is
+        # a constant per (query agent, key) minus W0[:, :2] ŷ_ik: one broadcast per chunk.
+        zero_e = torch.zeros(ne, 1, 2, dtype=dt, device=dev)
+        base_obs_e = F.linear(self._obs_geometry(ctx_e, zero_e + pe.unsqueeze(1), ce, se),
+                              fold["ego_obs"].lin0.weight, fold["ego_obs"].lin0.bias)   # [ne,1,Ko,D]
+        base_rte = F.linear(self._route_geometry(inp, zero_e + pe.unsqueeze(1), ce, se, e_idx),
+                            fold["ego_route"].lin0.weight, fold["ego_route"].lin0.bias)  # [ne,1,R,D]
+        base_obs_s = F.linear(self._obs_geometry(ctx_s, torch.zeros(nd, 1, 2, dtype=dt, device=dev)
+                                                 + ps.unsqueeze(1), cs, ss),
+                              fold["sv_obs"].lin0.weight, fold["sv_obs"].lin0.bias)     # [nd,1,Ko,D]
+
         he, hs = modes[e_idx], modes[b:b + nd]
         d0 = (S * rot_t(c, s, geo["d"])).unsqueeze(1).expand(a, K, 2)
         yhat = torch.zeros(a, K, 2, dtype=dt, device=dev)
@@ -574,19 +605,19 @@ class Decoder(nn.Module):
                 he = self.int.forward_folded(he, fold["int"], g, *int_e)
             # 2.–4. ego: obstacles, route, fusion, head
             if ne > 0:
-                we, ye = w[e_idx], yhat[e_idx]
-                g = self._obs_geometry(ctx_e, we, ce, se)
-                he = self.ego_obs.forward_folded(he, fold["ego_obs"], g, *obs_e)
-                g = self._route_geometry(inp, we, ce, se, e_idx)
-                he = self.ego_route.forward_folded(he, fold["ego_route"], g, *rte)
+                ye = yhat[e_idx]
+                he = self.ego_obs.forward_folded(he, fold["ego_obs"], None, *obs_e,
+                                                 pre=base_obs_e - self._u(fold["ego_obs"], ye))
+                he = self.ego_route.forward_folded(he, fold["ego_route"], None, *rte,
+                                                   pre=base_rte - self._u(fold["ego_route"], ye))
                 he, le, sce = self._fuse_head("ego", he, node_e, ye)
                 locs_e.append(le)
                 scales_e.append(sce)
             # SVs
             if sv_live:
                 ys = yhat[b:b + nd]
-                g = self._obs_geometry(ctx_s, w[b:b + nd], cs, ss)
-                hs = self.sv_obs.forward_folded(hs, fold["sv_obs"], g, *obs_s)
+                hs = self.sv_obs.forward_folded(hs, fold["sv_obs"], None, *obs_s,
+                                                pre=base_obs_s - self._u(fold["sv_obs"], ys))
                 hs, ls, scs = self._fuse_head("sv", hs, node_s, ys)
                 locs_s.append(ls)
                 scales_s.append(scs)

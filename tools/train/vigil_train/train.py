@@ -42,7 +42,7 @@ from . import loss as L
 from .caps import CHUNKS
 from .data import ShardDataset, to_torch
 from .export import git_commit
-from .model import VigilNet, decoded_svs, geometry, param_count
+from .model import VigilNet, compile_edge_attention, decoded_svs, geometry, param_count
 
 VERSIONS = {
     "v1": {"sv_chunks": CHUNKS, "decode": "all", "objective": "v1"},
@@ -204,6 +204,8 @@ def main(argv=None):
                     "(the schedule still plans --epochs; continue with --resume)")
     ap.add_argument("--no-val", action="store_true", help="skip validation (throughput runs)")
     ap.add_argument("--reference", action="store_true", help="train on the (slow) reference path")
+    ap.add_argument("--compile", action="store_true",
+                    help="torch.compile the edge-attention core (≈ 1–3 min of compilation per process)")
     ap.add_argument("--no-progress", action="store_true")
     a = ap.parse_args(argv)
     cfg = dict(VERSIONS[a.version])
@@ -231,6 +233,8 @@ def main(argv=None):
         flush=True)
 
     model = VigilNet(cfg["sv_chunks"], cfg["decode"]).set_fast(not a.reference)
+    if a.compile:
+        compile_edge_attention(True)
     params = list(model.parameters())
     opt = torch.optim.AdamW(params, lr=a.lr, weight_decay=a.wd)
     steps_per_epoch = math.ceil(len(train) / a.batch)
@@ -241,7 +245,7 @@ def main(argv=None):
         "weight_decay": a.wd, "rho": a.rho, "threads": threads, "processes": dd.world,
         "data": a.data, "val_data": a.val,
         "scenario_seeds": [int(meta[:, 0].min()), int(meta[:, 0].max())] if len(meta) else [],
-        "val_samples": len(val), "commit": git_commit(), "torch": torch.__version__,
+        "val_samples": len(val), "compiled": a.compile, "commit": git_commit(), "torch": torch.__version__,
         "python": platform.python_version(), "params": param_count(model),
         "loss": {"alpha_conf": L.ALPHA_CONF, "alpha_obs": L.ALPHA_OBS, "soft_a": L.SOFT_A,
                  "ego_weight": a.ego_weight, "ego_soft_a": a.ego_soft_a},
@@ -277,6 +281,7 @@ def main(argv=None):
         gen = torch.Generator().manual_seed(a.seed * 1000 + epoch * 10 + dd.rank)
         sums, count, seen = {}, 0, 0
         t0 = time.time()
+        t_warm, seen_warm = None, 0     # steady state: from the 3rd step on (after compilation)
         it = prefetch(to_torch(train.batch(ix)) for ix in local)
         bar = tqdm(it, total=n_steps, desc=f"epoch {epoch + 1}/{a.epochs}", disable=not progress,
                    dynamic_ncols=True, mininterval=5.0)
@@ -307,6 +312,8 @@ def main(argv=None):
             step += 1
             seen += batch["agent_mask"].shape[0] * dd.world
             count += 1
+            if count == 2:
+                t_warm, seen_warm = time.time(), seen
             for k, v in parts.items():
                 sums[k] = sums.get(k, 0.0) + v
             sums["grad_norm"] = sums.get("grad_norm", 0.0) + float(gn)
@@ -318,12 +325,15 @@ def main(argv=None):
                 print(f"epoch {epoch + 1} step {count}/{n_steps} loss {sums['loss'] / count:.4f} "
                       f"{seen / (time.time() - t0):.1f} samples/s", flush=True)
         train_time = time.time() - t0
+        steady = ((seen - seen_warm) / max(time.time() - t_warm, 1e-9)) if t_warm is not None and count > 2 \
+            else seen / max(train_time, 1e-9)
         tr = {k: v / max(count, 1) for k, v in sums.items()}
         tv = time.time()
         v = {} if a.no_val else validate(model, val, a.batch, a.val_limit, progress=progress, dd=dd)
         val_time = time.time() - tv
         rec = {"epoch": epoch + 1, "step": step, "train": tr, "val": v, "train_time_s": train_time,
-               "val_time_s": val_time, "samples_per_s": seen / max(train_time, 1e-9),
+               "val_time_s": val_time, "samples_per_s": steady,
+               "samples_per_s_incl_warmup": seen / max(train_time, 1e-9),
                "lr": opt.param_groups[0]["lr"], "processes": dd.world, "threads": threads}
         history.append(rec)
         sc = score(v)
@@ -346,8 +356,8 @@ def main(argv=None):
             with open(os.path.join(a.out, "metrics.json"), "w") as f:
                 json.dump(history, f, indent=1)
             g = lambda k: v.get(k, float("nan"))  # noqa: E731
-            print(f"epoch {epoch + 1}: train loss {tr.get('loss', float('nan')):.4f} ({rec['samples_per_s']:.1f} samples/s, "
-                  f"{train_time:.0f} s) | val ego ADE/FDE {g('ego_ade'):.2f}/{g('ego_fde'):.2f} (CV {g('cv_ego_ade'):.2f}/"
+            print(f"epoch {epoch + 1}: train loss {tr.get('loss', float('nan')):.4f} ({rec['samples_per_s']:.1f} samples/s "
+                  f"steady, {rec['samples_per_s_incl_warmup']:.1f} incl. warm-up, {train_time:.0f} s) | val ego ADE/FDE {g('ego_ade'):.2f}/{g('ego_fde'):.2f} (CV {g('cv_ego_ade'):.2f}/"
                   f"{g('cv_ego_fde'):.2f}) | SV@3s minADE/minFDE {g('sv_minade'):.2f}/{g('sv_minfde'):.2f} miss@2m "
                   f"{g('sv_miss2'):.3f} (CV {g('cv_sv_ade'):.2f}/{g('cv_sv_fde'):.2f}) | ego-nbr SV minADE "
                   f"{g('nb_sv_minade'):.2f} | SV minADE CMP {g('cmp_sv_minade'):.3f} vs MPP {g('mppc_sv_minade'):.3f}"
