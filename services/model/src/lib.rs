@@ -29,9 +29,11 @@
 //! ```
 //!
 //! The forward calls allocate nothing and are bit-for-bit deterministic (single-threaded faer,
-//! fixed summation orders). Cost at 32 SVs on one core (`benches/model.rs`): backbone ≈ 0.5 ms,
-//! CMP ≈ 5.4 ms, MPP ≈ 6 ms of CPU time; the decoder's GEMMs alone are ≈ 3.6 ms of that at
-//! faer's peak on this machine.
+//! fixed summation orders). `model.json` decides the version: v1 decodes every SV for 8 s, v2
+//! (`sv_chunks` 6, `decode` = ego_neighbours) only the ego's ≤ 8 neighbours for 3 s, the rest at
+//! constant velocity; see `MODEL.md` "v2". At 32 SVs v2 needs 0.094 of v1's CMP FLOPs and 0.15
+//! of its MPP FLOPs (`benches/model.rs` prints both side by side); `decode_cmp_chunks` limits
+//! CMP to the monitor's horizon.
 
 // Numeric kernels index several parallel arrays by the same loop variable, and the layer
 // entry points take (matrix, stride, rows) triples: both lints would make them harder to read.
