@@ -13,7 +13,8 @@ REPO="$(cd "$(dirname "${BASH_SOURCE[0]}")/../.." && pwd)"
 DATA="${DATA:-/work/data}"
 PY="${PY:-$HOME/venv/bin/python}"
 EPOCHS="${EPOCHS:-6}"
-BATCH="${BATCH:-64}"
+BATCH="${BATCH:-128}"
+VERSION="${VERSION:-v2}"           # v2 (MODEL.md "v2") or v1
 SEED="${SEED:-1}"
 PER_TYPE="${PER_TYPE:-160}"        # 14 types x 160 scenarios x 23 windows ~ 51 500 samples
 export OMP_WAIT_POLICY=PASSIVE
@@ -31,8 +32,9 @@ echo "== dataset (train seeds; val = the config/suites/val.toml scenarios)"
 "$PY" -m vigil_train.sim_dataset --vigil "$DATA/bin/vigil" --split val --per-type 10 --stride 5 --out "$DATA/val"
 
 echo "== train"
-"$PY" -m vigil_train.train --data "$DATA/train" --val "$DATA/val" --epochs "$EPOCHS" --batch "$BATCH" \
-    --out "$DATA/run" --seed "$SEED"
+"$PY" -m torch.distributed.run --standalone --nproc_per_node 2 -m vigil_train.train \
+    --data "$DATA/train" --val "$DATA/val" --version "$VERSION" --epochs "$EPOCHS" --batch "$BATCH" \
+    --out "$DATA/run" --seed "$SEED" --resume --no-progress
 
 echo "== export, fixtures, evaluation"
 "$PY" -m vigil_train.export --ckpt "$DATA/run/best.pt" --out "$REPO/config/model"

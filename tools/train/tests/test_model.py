@@ -211,16 +211,18 @@ class Loss(unittest.TestCase):
         undec[:, 0] = False
         b2["fut_xy"][undec] += 3.0                        # every step of undecoded SVs
         t1, _ = total(b2)
-        self.assertAlmostEqual(float(t0), float(t1), places=4)
+        self.assertAlmostEqual(float(t0.detach()), float(t1.detach()), places=4)
         b3 = dict(b)
         b3["fut_xy"] = b["fut_xy"].clone()
         b3["fut_xy"][:, 0, 50:] += 5.0                    # the ego is scored over 8 s
-        self.assertNotAlmostEqual(float(t0), float(total(b3)[0]), places=3)
+        self.assertNotAlmostEqual(float(t0.detach()), float(total(b3)[0].detach()), places=3)
+        # (the ego's head also reaches the SV terms through the interaction in MPP; its
+        # confidence head reaches nothing but the ego's own terms)
         for w, want_zero in ((0.0, True), (1.0, False)):
             m.zero_grad()
             total(b, w)[0].backward()
             g = sum(float(p.grad.abs().sum()) for n, p in m.named_parameters()
-                    if n.startswith(("dec.ego_head", "dec.ego_conf")) and p.grad is not None)
+                    if n.startswith("dec.ego_conf") and p.grad is not None)
             self.assertEqual(g == 0.0, want_zero, (w, g))
 
     def test_teacher_mask(self):
