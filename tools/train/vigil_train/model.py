@@ -512,8 +512,8 @@ class Decoder(nn.Module):
                 loc = torch.cat((torch.where(fx, y, loc[:b]), loc[b:]), 0)
                 scale = torch.cat((torch.where(fx, torch.ones_like(y), scale[:b]), scale[b:]), 0)
             lv = live.view(a, 1, 1)
-            delta = torch.where(lv, loc[:, :, S - 1] - yhat, delta)
-            yhat = loc[:, :, S - 1]
+            delta = torch.where(lv, loc[:, :, S - 1] - yhat, delta.detach())
+            yhat = torch.where(lv, loc[:, :, S - 1], loc[:, :, S - 1].detach())
             y_last = torch.where(lv, yhat, y_last)
             d_last = torch.where(lv, delta, d_last)
             last_scale = torch.where(lv, scale[:, :, S - 1], last_scale)
@@ -634,8 +634,11 @@ class Decoder(nn.Module):
                 if ch == L - 1:
                     y_stop, d_stop, sc_stop = ys_new, ds_new, scs[:, :, S - 1]
             else:
-                ys_new = y_stop + float(ch + 1 - L) * d_stop
-                ds_new = d_stop
+                # Held at its last chunk's displacement: a fixed input to the ego's later chunks
+                # (as the ego is to the SVs in CMP). No gradient through it: the ego's loss would
+                # otherwise reach the SV's last chunk amplified by up to (16 − L)×.
+                ys_new = (y_stop + float(ch + 1 - L) * d_stop).detach()
+                ds_new = d_stop.detach()
             y_cv = float(ch + 1) * d_cv
             de_new = ye_new - yhat[:b]
             yhat = torch.cat((ye_new, ys_new, y_cv), 0)
