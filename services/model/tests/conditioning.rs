@@ -148,7 +148,10 @@ fn cut_in_sv_yields_when_the_ego_enters_its_path() {
         .find(|&i| input.agent_id[i] == 7)
         .expect("the SV has a slot");
     assert!(input.aa_index[sv].contains(&0), "the SV sees the ego");
-    assert!(input.aa_index[0].contains(&(sv as i32)), "the ego sees the SV");
+    assert!(
+        input.aa_index[0].contains(&(sv as i32)),
+        "the ego sees the SV"
+    );
     let mut ws = Workspace::new(&model);
     let mut feats = Box::new([0.0f32; SNAPSHOT_FEATURES]);
     model.backbone(&input, &mut ws, &mut feats);
