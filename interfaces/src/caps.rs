@@ -23,6 +23,10 @@ pub const MAX_OBSTACLES: usize = 32;
 pub const MAX_ROUTE: usize = 64;
 /// Trajectory modes decoded per agent.
 pub const MODES: usize = 6;
+/// Rule-based candidates of the guarded selection (route centre line at several speeds).
+pub const RULE_CANDIDATES: usize = 6;
+/// Candidates a plan carries: the network's modes, then the rule-based ones.
+pub const CANDIDATES: usize = MODES + RULE_CANDIDATES;
 /// Surrounding vehicles the network decodes (the nearest within `SV_RADIUS`).
 pub const MAX_SV: usize = 32;
 /// Agents the network sees: the ego plus `MAX_SV`.

@@ -53,6 +53,19 @@ pub enum MonitorPrediction {
     Mpp,
 }
 
+/// How the planner chooses among its candidates.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum PlannerSelection {
+    /// The paper's rule: the network's most confident mode penalised by time to collision,
+    /// `p_k − α·𝟙(min_i τ_ik < τ0)`, then shaped (kept for the ablation).
+    Paper,
+    /// Every candidate (network modes and route-following rule candidates) shaped first,
+    /// gated on drivable area, obstacles and collisions with the predictions and a
+    /// constant-velocity forecast, and scored (`services/planner/src/guarded.rs`).
+    Guarded,
+}
+
 /// Log settings.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -88,12 +101,20 @@ pub struct SchedulingConfig {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct PlannerConfig {
-    /// TTC penalty α in `p̂_k = p_k − α·𝟙(min_i τ_ik < τ0)`.
+    /// `paper` or `guarded`.
+    pub selection: PlannerSelection,
+    /// TTC penalty α in `p̂_k = p_k − α·𝟙(min_i τ_ik < τ0)` (paper).
     pub alpha: f64,
-    /// TTC threshold τ0, seconds.
+    /// TTC threshold τ0, seconds (paper).
     pub tau0: f64,
-    /// Seconds of each ego mode checked for time to collision.
+    /// Seconds of each ego mode checked for time to collision (paper).
     pub ttc_horizon: f64,
+    /// Seconds of each candidate the hard gates check (guarded).
+    pub gate_horizon: f64,
+    /// Seconds of each candidate checked against the constant-velocity forecast (guarded).
+    pub cv_horizon: f64,
+    /// Predicted SV modes at least this likely are collision gates (guarded).
+    pub mode_floor: f64,
 }
 
 /// The CMP safety monitor.
@@ -228,9 +249,13 @@ impl Default for SchedulingConfig {
 impl Default for PlannerConfig {
     fn default() -> Self {
         Self {
+            selection: PlannerSelection::Guarded,
             alpha: 10.0,
             tau0: 1.5,
             ttc_horizon: 3.0,
+            gate_horizon: 4.0,
+            cv_horizon: 2.0,
+            mode_floor: 0.1,
         }
     }
 }
@@ -433,6 +458,9 @@ impl Config {
         in_range("planner.alpha", self.planner.alpha, 0.0, 1e6)?;
         in_range("planner.tau0", self.planner.tau0, 0.0, 10.0)?;
         in_range("planner.ttc_horizon", self.planner.ttc_horizon, 0.1, 8.0)?;
+        in_range("planner.gate_horizon", self.planner.gate_horizon, 0.5, 8.0)?;
+        in_range("planner.cv_horizon", self.planner.cv_horizon, 0.0, 8.0)?;
+        in_range("planner.mode_floor", self.planner.mode_floor, 0.0, 1.0)?;
         in_range(
             "monitor.ttc_threshold",
             self.monitor.ttc_threshold,

@@ -72,7 +72,7 @@ wire_enum!(
 );
 wire_enum!(
     /// Outcome of a planning request.
-    PlanStatus { Ok = 0 => "ok", ModelError = 1 => "model_error", StaleSnapshot = 2 => "stale_snapshot" }
+    PlanStatus { Ok = 0 => "ok", ModelError = 1 => "model_error", StaleSnapshot = 2 => "stale_snapshot", NoSafeCandidate = 3 => "no_safe_candidate" }
 );
 wire_enum!(
     /// The monitor's judgement of the active trajectory.
@@ -98,6 +98,27 @@ wire_enum!(
     /// What a `FaultCommand` asks a worker to do to its own outputs.
     FaultKind { Delay = 0 => "delay", Drop = 1 => "drop", Corrupt = 2 => "corrupt", Clear = 3 => "clear" }
 );
+
+wire_enum!(
+    /// How the planner chose among its candidates (`planner.selection`).
+    Selection { Paper = 0 => "paper", Guarded = 1 => "guarded" }
+);
+
+/// Why a planner candidate was gated out under guarded selection (bits of `Plan::gates`).
+pub mod candidate_gates {
+    /// Shaping could not make it a full trajectory.
+    pub const INFEASIBLE: u8 = 1 << 0;
+    /// Its footprint leaves the drivable area (beyond the margin, and worse than now).
+    pub const OFFROAD: u8 = 1 << 1;
+    /// It overlaps a static obstacle.
+    pub const OBSTACLE: u8 = 1 << 2;
+    /// It collides with a likely predicted mode of a surrounding vehicle.
+    pub const PREDICTED: u8 = 1 << 3;
+    /// It collides with an observed agent moved at constant velocity.
+    pub const OBSERVED: u8 = 1 << 4;
+    /// Names of the bits, in bit order.
+    pub const NAMES: [&str; 5] = ["infeasible", "offroad", "obstacle", "predicted", "observed"];
+}
 
 /// Bits of `SafetyVerdict::flags`: which checks found danger.
 pub mod danger {
@@ -137,6 +158,8 @@ pub mod events {
     pub const WORKER_FAILED: u16 = 1 << 9;
     /// A worker reached its restart limit and is no longer restarted.
     pub const WORKER_GIVEN_UP: u16 = 1 << 10;
+    /// The planner found no candidate that passed its gates: the vehicle stops.
+    pub const NO_SAFE_PLAN: u16 = 1 << 11;
 }
 
 /// Bits of `LanePoint::flags`.

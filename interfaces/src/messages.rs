@@ -399,19 +399,30 @@ pub struct Plan {
     pub status: u8,
     /// [`crate::PlanReason`] of the request.
     pub reason: u8,
-    /// Index of the selected ego mode.
+    /// Index of the selected candidate.
     pub selected: u8,
-    pub _pad: [u8; 5],
+    /// [`crate::Selection`] that chose it.
+    pub selection: u8,
+    /// Candidates filled: the `MODES` network modes (paper), plus the rule-based ones
+    /// (guarded), in that order.
+    pub num_candidates: u8,
+    pub _pad: [u8; 3],
     /// The selected ego trajectory.
     pub trajectory: Trajectory,
-    /// Every ego mode's positions, scene frame.
-    pub candidates: [[[f32; 2]; HORIZON]; MODES],
-    /// Softmax confidence of each ego mode.
-    pub confidence: [f32; MODES],
-    /// Confidence after the TTC penalty `p_k − α·𝟙(min_i τ_ik < τ0)`.
-    pub score: [f32; MODES],
-    /// Minimum time to collision of each ego mode against the SV predictions (s; ∞ → 1e9).
-    pub min_ttc: [f32; MODES],
+    /// Every candidate's positions, scene frame (under guarded selection: as shaped, i.e. the
+    /// path that would be driven).
+    pub candidates: [[[f32; 2]; HORIZON]; CANDIDATES],
+    /// The network's softmax confidence of each mode (0 for rule-based candidates).
+    pub confidence: [f32; CANDIDATES],
+    /// Paper: the confidence after the TTC penalty `p_k − α·𝟙(min_i τ_ik < τ0)`; guarded: the
+    /// weighted score of the soft terms.
+    pub score: [f32; CANDIDATES],
+    /// Minimum time to collision of each candidate (paper: against the SV predictions;
+    /// guarded: against the observed agents at constant velocity, capped at 3 s), s (∞ → 1e9).
+    pub min_ttc: [f32; CANDIDATES],
+    /// [`crate::candidate_gates`] bits of each candidate (guarded; 0 under paper).
+    pub gates: [u8; CANDIDATES],
+    pub _pad2: [u8; 4],
     pub predictions: Predictions,
 }
 

@@ -21,6 +21,9 @@ pub struct RunReport {
     pub verdict_deadline_misses: u64,
     pub snapshot_deadline_misses: u64,
     pub invalid_plans: u64,
+    /// Plans that said no candidate was safe (guarded selection): the vehicle stopped.
+    #[serde(default)]
+    pub no_safe_plans: u64,
     pub scenes_rejected: u64,
     pub danger_verdicts: u64,
     pub restarts: std::collections::BTreeMap<String, u64>,
@@ -96,6 +99,7 @@ impl RunReport {
             &mut self.snapshot_deadline_misses,
         );
         count(events::PLAN_INVALID, &mut self.invalid_plans);
+        count(events::NO_SAFE_PLAN, &mut self.no_safe_plans);
         count(events::SCENE_REJECTED, &mut self.scenes_rejected);
         count(events::DANGER, &mut self.danger_verdicts);
     }
@@ -131,6 +135,7 @@ impl RunReport {
         self.verdict_deadline_misses += o.verdict_deadline_misses;
         self.snapshot_deadline_misses += o.snapshot_deadline_misses;
         self.invalid_plans += o.invalid_plans;
+        self.no_safe_plans += o.no_safe_plans;
         self.scenes_rejected += o.scenes_rejected;
         self.danger_verdicts += o.danger_verdicts;
         for (k, v) in &o.restarts {

@@ -2,31 +2,51 @@
 //!
 //! The MPP planner process. On each `PlanRequest` it takes the snapshot the request names
 //! (read in place from shared memory), runs the interactive autoregressive decoder for the ego
-//! and the surrounding vehicles jointly (K modes), and selects the ego mode by confidence
-//! penalised for time to collision, `p̂_k = p_k − α·𝟙(min_i τ_ik < τ0)` (paper §3.3), where
-//! τ_ik is the time to collision of ego mode k against the most confident prediction of agent i.
+//! and the surrounding vehicles jointly (K modes), and chooses the trajectory:
+//! - `planner.selection = "guarded"` (the default, [`guarded`]): every network mode and a set of
+//!   rule-based route-following candidates shaped first, gated on the map, obstacles, the
+//!   predictions and a constant-velocity forecast, and scored; "no safe candidate" when none
+//!   passes;
+//! - `"paper"` ([`select`]): the ego mode by confidence penalised for time to collision,
+//!   `p̂_k = p_k − α·𝟙(min_i τ_ik < τ0)` (paper §3.3), where τ_ik is the time to collision of ego
+//!   mode k against the most confident prediction of agent i.
 
 #![forbid(unsafe_code)]
+// Candidates, modes and agents are parallel arrays; loops over them read clearer indexed.
+#![allow(clippy::needless_range_loop)]
 
+pub mod guarded;
 pub mod select;
 
 use std::time::{Duration, Instant};
 
+use vigil_interfaces::config::PlannerSelection;
 use vigil_interfaces::ipc::{Publisher, Received, Subscriber};
 use vigil_interfaces::*;
 use vigil_model::{Decoded, Model, Workspace};
 use vigil_worker::faults::corrupt;
 use vigil_worker::{Context, OutputFault, Shutdown, Worker, WorkerError};
 
+use crate::guarded::Guarded;
 use crate::select::Selector;
+
+/// The selection the config asks for.
+enum Choice {
+    Paper(Box<Selector>),
+    Guarded(Box<Guarded>),
+}
 
 /// The planner's state: the model, its ports and the newest snapshot it holds.
 pub struct Planner {
     model: Model,
     ws: Workspace,
     decoded: Box<Decoded>,
-    selector: Selector,
+    selector: Choice,
     requests: Subscriber<PlanRequest>,
+    /// What the vehicle follows now (guarded selection scores consistency with it).
+    actives: Subscriber<ActiveTrajectory>,
+    active: Box<ActiveTrajectory>,
+    has_active: bool,
     snapshots: Subscriber<SceneSnapshot>,
     plans: Publisher<Plan>,
     held: Option<Received<SceneSnapshot>>,
@@ -42,8 +62,14 @@ impl Worker for Planner {
             ws: Workspace::new(&model),
             model,
             decoded: boxed_zeroed(),
-            selector: Selector::new(cx.cfg),
+            selector: match cx.cfg.planner.selection {
+                PlannerSelection::Paper => Choice::Paper(Box::new(Selector::new(cx.cfg))),
+                PlannerSelection::Guarded => Choice::Guarded(Box::new(Guarded::new(cx.cfg))),
+            },
             requests: cx.ipc.subscriber(&cx.node)?,
+            actives: cx.ipc.subscriber(&cx.node)?,
+            active: boxed_zeroed(),
+            has_active: false,
             snapshots: cx.ipc.subscriber(&cx.node)?,
             plans: cx.ipc.publisher(&cx.node)?,
             held: None,
@@ -60,6 +86,10 @@ impl Worker for Planner {
         let Some(req) = self.requests.receive_timeout(timeout)? else {
             return Ok(());
         };
+        if let Some(a) = self.actives.latest()? {
+            *self.active = *a.payload();
+            self.has_active = true;
+        }
         let mut header = *req.user_header();
         header.stamp(Stage::PlannerIn);
         let request = *req.payload();
@@ -96,14 +126,30 @@ impl Worker for Planner {
                 let snap = snap.payload();
                 self.model
                     .decode_mpp(&snap.input, &snap.features, &mut self.ws, &mut self.decoded);
-                self.selector.select(
-                    &snap.scene,
-                    &snap.input,
-                    &self.decoded,
-                    header.scene_time_ns,
-                    plan,
-                );
-                plan.status = PlanStatus::Ok as u8;
+                match &mut self.selector {
+                    Choice::Paper(s) => {
+                        s.select(
+                            &snap.scene,
+                            &snap.input,
+                            &self.decoded,
+                            header.scene_time_ns,
+                            plan,
+                        );
+                        plan.status = PlanStatus::Ok as u8;
+                    }
+                    Choice::Guarded(g) => {
+                        // Sets the status: `NoSafeCandidate` when every candidate is gated.
+                        let active = self.has_active.then_some(&self.active.trajectory);
+                        g.select(
+                            &snap.scene,
+                            &snap.input,
+                            &self.decoded,
+                            active,
+                            header.scene_time_ns,
+                            plan,
+                        );
+                    }
+                }
             }
             None => {
                 plan.status = PlanStatus::StaleSnapshot as u8;

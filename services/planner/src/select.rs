@@ -1,4 +1,6 @@
-//! Trajectory selection: TTC-penalised confidence over the ego's K modes.
+//! The paper's selection (`planner.selection = "paper"`): TTC-penalised confidence over the
+//! ego's K modes, `p̂_k = p_k − α·𝟙(min_i τ_ik < τ0)` against each SV's most confident
+//! prediction; only the chosen mode is shaped.
 
 use vigil_interfaces::config::Config;
 use vigil_interfaces::config::LimitsConfig;
@@ -100,6 +102,8 @@ impl Selector {
             }
         }
         plan.selected = best as u8;
+        plan.selection = Selection::Paper as u8;
+        plan.num_candidates = MODES as u8;
         let ego = scene.ego_now();
         let speed = (ego.vx * ego.vx + ego.vy * ego.vy).sqrt();
         plan.trajectory.t0_ns = t0_ns;

@@ -93,6 +93,9 @@ pub enum PlanOutcome {
     Invalid(TrajectoryError),
     /// Arrived with a non-ok status or for another snapshot.
     Refused,
+    /// The planner found no candidate safe (`PlanStatus::NoSafeCandidate`): the minimal-risk
+    /// stop takes over at once, whatever the current plan.
+    NoSafe,
     /// Did not arrive before its deadline.
     Missed,
 }
@@ -250,6 +253,13 @@ impl Scheduler {
                 self.last_events |= events::PLAN_DEADLINE_MISS;
                 PlanOutcome::Missed
             }
+            Some(p)
+                if p.status == PlanStatus::NoSafeCandidate as u8
+                    && p.snapshot_seq == snapshot_seq =>
+            {
+                self.last_events |= events::NO_SAFE_PLAN;
+                PlanOutcome::NoSafe
+            }
             Some(p) if p.status != PlanStatus::Ok as u8 || p.snapshot_seq != snapshot_seq => {
                 PlanOutcome::Refused
             }
@@ -299,7 +309,8 @@ impl Scheduler {
         };
         if !matches!(outcome, PlanOutcome::Adopted(_)) {
             self.retry = Some(reason);
-            self.keep_or_fall_back(now_ns, ego, reason, true);
+            let force = matches!(outcome, PlanOutcome::NoSafe);
+            self.keep_or_fall_back_with(now_ns, ego, reason, true, force);
         }
         outcome
     }
@@ -327,7 +338,21 @@ impl Scheduler {
     /// `observed`: `ego` is where the vehicle is now (from this tick's scene), not the last
     /// known state of a tick whose scene was rejected or did not come.
     fn keep_or_fall_back(&mut self, now_ns: i64, ego: &Ego, reason: PlanReason, observed: bool) {
-        if let Some(p) = self.plan {
+        self.keep_or_fall_back_with(now_ns, ego, reason, observed, false);
+    }
+
+    /// `force`: fall back even when the current plan could be kept.
+    fn keep_or_fall_back_with(
+        &mut self,
+        now_ns: i64,
+        ego: &Ego,
+        reason: PlanReason,
+        observed: bool,
+        force: bool,
+    ) {
+        if let Some(p) = self.plan
+            && !force
+        {
             let remaining = self.active.end_ns() - now_ns;
             let confirmed =
                 self.cfg.unmonitored || now_ns - p.confirmed_ns <= self.cfg.max_unconfirmed_ns;

@@ -122,7 +122,9 @@ fn draw_map(
 
 /// One frame of a run at `tick`, centred on the ego: the map, the agents and the ego where they
 /// are, the ego's path so far, the plan it was given at `tick` (orange; plans are kept every
-/// second) and the safety monitor's predictions made at `tick` (magenta).
+/// second), the safety monitor's predictions made at `tick` (magenta) and the planner's
+/// candidates (green: passed its gates, red: gated; solid: the network's modes, thin: the
+/// rule-based ones; the chosen one thick).
 pub fn draw_frame(
     path: &Path,
     scn: &Scenario,
@@ -162,6 +164,27 @@ pub fn draw_frame(
                 .draw_series(LineSeries::new(
                     xy.iter().map(|q| (q[0] as f64, q[1] as f64)),
                     RGBColor(200, 40, 200).stroke_width(1),
+                ))
+                .map_err(|e| err(&e))?;
+        }
+    }
+    if let Some((_, cands)) = rec.candidates.iter().find(|p| p.0 == tick) {
+        for c in cands {
+            let colour = if c.gates == 0 {
+                RGBColor(40, 160, 60)
+            } else {
+                RGBColor(220, 60, 40)
+            };
+            let width = if c.chosen { 3 } else { 1 };
+            let style = if c.learned || c.chosen {
+                colour.stroke_width(width)
+            } else {
+                colour.mix(0.5).stroke_width(width)
+            };
+            chart
+                .draw_series(LineSeries::new(
+                    c.xy.iter().map(|q| (q[0] as f64, q[1] as f64)),
+                    style,
                 ))
                 .map_err(|e| err(&e))?;
         }

@@ -8,9 +8,11 @@ use std::time::Duration;
 
 use anyhow::{Context, Result};
 use vigil_client::{RunReport, StackClient, StackProcess};
-use vigil_interfaces::{Header, MAX_SV, PlanReason, SceneInput, events};
+use vigil_interfaces::{
+    CANDIDATES, Header, MAX_SV, MODES, PlanReason, PlanStatus, SceneInput, events,
+};
 use vigil_sim::log::Log;
-use vigil_sim::planner::{PlanOutput, Planner, WorldView};
+use vigil_sim::planner::{Candidate, PlanOutput, Planner, WorldView};
 use vigil_sim::scenario::Scenario;
 
 /// How to start the stack.
@@ -35,7 +37,10 @@ pub struct VigilPlanner {
     timeout: Duration,
     /// What the stack did, counted from its answers.
     pub report: RunReport,
-    last_candidates: Vec<Vec<[f32; 2]>>,
+    last_candidates: Vec<Candidate>,
+    /// Adopted plans whose chosen candidate was one of the network's modes / a rule one.
+    plans_learned: u64,
+    plans_rule: u64,
     last_predictions: Vec<Vec<[f32; 2]>>,
 }
 
@@ -54,6 +59,8 @@ impl VigilPlanner {
             timeout: spec.tick_timeout,
             report: RunReport::default(),
             last_candidates: vec![],
+            plans_learned: 0,
+            plans_rule: 0,
             last_predictions: vec![],
         })
     }
@@ -89,12 +96,31 @@ impl Planner for VigilPlanner {
         self.report.observe(&active);
         // Keep the latest plan's candidates and predictions for plots.
         let mut cands = None;
+        let adopted = active.plan_id;
+        let (mut learned, mut rule) = (0, 0);
         self.client.drain_plans(|p| {
+            let n = (p.num_candidates as usize).min(CANDIDATES);
+            if p.plan_id == adopted && PlanReason::try_from(active.replan_reason).is_ok() {
+                if (p.selected as usize) < MODES {
+                    learned += 1;
+                } else {
+                    rule += 1;
+                }
+            }
             if p.snapshot_seq == header.seq {
-                let c: Vec<Vec<[f32; 2]>> = p.candidates.iter().map(|m| m.to_vec()).collect();
+                let c: Vec<Candidate> = (0..n)
+                    .map(|k| Candidate {
+                        xy: p.candidates[k].to_vec(),
+                        gates: p.gates[k],
+                        learned: k < MODES,
+                        chosen: k == p.selected as usize && p.status == PlanStatus::Ok as u8,
+                    })
+                    .collect();
                 cands = Some(c);
             }
         })?;
+        self.plans_learned += learned;
+        self.plans_rule += rule;
         if let Some(c) = cands {
             self.last_candidates = c;
         }
@@ -139,6 +165,9 @@ impl Planner for VigilPlanner {
             ("fallbacks".into(), self.report.fallbacks),
             ("deadline_misses".into(), self.report.deadline_misses()),
             ("invalid_plans".into(), self.report.invalid_plans),
+            ("no_safe_plans".into(), self.report.no_safe_plans),
+            ("plans_learned".into(), self.plans_learned),
+            ("plans_rule".into(), self.plans_rule),
         ]
     }
 }

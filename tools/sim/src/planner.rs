@@ -29,13 +29,24 @@ pub struct WorldView<'a> {
     pub agents: &'a [AgentState],
 }
 
+/// One candidate plan of a tick, for plots: its path (scene frame), why it was gated
+/// (`vigil_interfaces::candidate_gates` bits, 0 when it passed), whether it is one of the
+/// network's modes (else a rule-based candidate) and whether it was the one chosen.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Candidate {
+    pub xy: Vec<[f32; 2]>,
+    pub gates: u8,
+    pub learned: bool,
+    pub chosen: bool,
+}
+
 /// What a planner returns for one tick.
 #[derive(Debug, Clone)]
 pub struct PlanOutput {
     /// The trajectory the ego tracks: scene frame, `t0_ns` = scene time, 0.1 s steps.
     pub trajectory: Trajectory,
-    /// Other candidate ego plans (xy, scene frame), for plots.
-    pub candidates: Vec<Vec<[f32; 2]>>,
+    /// The candidate plans of the latest plan, for plots.
+    pub candidates: Vec<Candidate>,
     /// Predicted agent paths (xy, scene frame), for plots.
     pub predictions: Vec<Vec<[f32; 2]>>,
     /// `vigil_interfaces::events` bits of this tick (e.g. `REPLANNED`, `FALLBACK`).

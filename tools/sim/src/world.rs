@@ -45,6 +45,8 @@ pub struct RunRecord {
     pub events: Vec<u16>,
     /// The monitor's predictions every second.
     pub predictions: Vec<(usize, TickPredictions)>,
+    /// The planner's candidates every second (the latest plan's), `(tick, candidates)`.
+    pub candidates: Vec<(usize, Vec<crate::planner::Candidate>)>,
 }
 
 /// The monitor's predictions of one tick: `(agent id, xy)` per agent.
@@ -151,6 +153,7 @@ pub fn run(
         plans: vec![],
         events: vec![],
         predictions: vec![],
+        candidates: vec![],
     };
     for k in 0..=scn.ticks {
         let i = w0 + k;
@@ -211,6 +214,9 @@ pub fn run(
         rec.events.push(out.events);
         if k % 10 == 0 && !out.monitor_predictions.is_empty() {
             rec.predictions.push((k, out.monitor_predictions));
+        }
+        if k % 10 == 0 && !out.candidates.is_empty() {
+            rec.candidates.push((k, out.candidates));
         }
         let t_rel = ns_to_secs(header.scene_time_ns - out.trajectory.t0_ns);
         let next = tracker.step(&ego, &pts, t_rel, DT);
