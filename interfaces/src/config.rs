@@ -139,12 +139,15 @@ pub struct MonitorConfig {
 /// Wall-clock deadlines, measured from the tick's release (the scene's publication).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
+/// Every deadline is an absolute wall time after the tick's release (the scene's `Source`
+/// stamp), so a late encoder eats into the monitor's and the planner's time: lateness is
+/// measured, not only execution time.
 pub struct DeadlineConfig {
-    /// Snapshot must arrive within this of the previous tick's expected release, ms.
+    /// The tick's snapshot, ms after the release.
     pub snapshot_ms: u64,
-    /// Monitor verdict after the snapshot, ms.
+    /// The monitor's verdict on it, ms after the release.
     pub verdict_ms: u64,
-    /// Plan after its request, ms.
+    /// A plan requested in the tick, ms after the release.
     pub plan_ms: u64,
 }
 
@@ -176,9 +179,20 @@ pub struct FallbackConfig {
     pub emergency_decel: f64,
     /// Escalate to the emergency stop when a collision is predicted within this, seconds.
     pub emergency_ttc: f64,
-    /// Keep a plan the monitor could not confirm (missed verdicts, rejected scenes) at most this
-    /// long after its last confirmation, ms; then stop.
+    /// Keep a plan the monitor has not confirmed (missed verdicts, rejected scenes, a new plan
+    /// not yet judged) at most this long after its adoption or its last `Safe` verdict, ms; then
+    /// stop. No plan is adopted while the monitor has been silent this long.
     pub max_unconfirmed_ms: u64,
+    /// Consecutive `Danger` verdicts on fresh plans after which the vehicle stops (and only
+    /// plans again from standstill).
+    pub max_danger_replans: u32,
+    /// The supervisor's own network-free check before adopting a plan (observed agents at
+    /// constant velocity, lanes, obstacles). Off only for reproducing the paper's tables.
+    pub precheck: bool,
+    /// Seconds of a new trajectory the pre-adoption check judges against lanes and obstacles.
+    pub precheck_horizon: f64,
+    /// Seconds of it judged against the observed agents at constant velocity.
+    pub precheck_cv: f64,
 }
 
 /// Kinematic limits a plan must respect to be accepted.
@@ -299,6 +313,10 @@ impl Default for FallbackConfig {
             emergency_decel: 7.0,
             emergency_ttc: 1.5,
             max_unconfirmed_ms: 500,
+            max_danger_replans: 3,
+            precheck: true,
+            precheck_horizon: 3.0,
+            precheck_cv: 1.5,
         }
     }
 }
@@ -542,6 +560,25 @@ impl Config {
             0,
             10_000,
         )?;
+        if self.fallback.max_danger_replans == 0 || self.fallback.max_danger_replans > 100 {
+            return bad(
+                "fallback.max_danger_replans",
+                self.fallback.max_danger_replans,
+                "must be in 1..=100",
+            );
+        }
+        in_range(
+            "fallback.precheck_horizon",
+            self.fallback.precheck_horizon,
+            0.5,
+            8.0,
+        )?;
+        in_range(
+            "fallback.precheck_cv",
+            self.fallback.precheck_cv,
+            0.0,
+            self.fallback.precheck_horizon,
+        )?;
         let l = &self.limits;
         positive("limits.max_speed", l.max_speed)?;
         positive("limits.max_accel", l.max_accel)?;
@@ -550,6 +587,25 @@ impl Config {
         positive("limits.max_curvature", l.max_curvature)?;
         positive("limits.max_jerk", l.max_jerk)?;
         positive("limits.start_tolerance", l.start_tolerance)?;
+        // Pairs: a stop the validator would call infeasible, deadlines that outlast a tick.
+        if self.fallback.emergency_decel > l.max_decel {
+            return bad(
+                "fallback.emergency_decel",
+                self.fallback.emergency_decel,
+                "must not exceed limits.max_decel",
+            );
+        }
+        for (key, v) in [
+            ("deadline.snapshot_ms", self.deadline.snapshot_ms),
+            ("deadline.verdict_ms", self.deadline.verdict_ms),
+            ("deadline.plan_ms", self.deadline.plan_ms),
+        ] {
+            // A worker silent for heartbeat_timeout is dead or hung: waiting longer for its
+            // output only delays the fallback.
+            if v >= w.heartbeat_timeout_ms {
+                return bad(key, v, "must be shorter than watchdog.heartbeat_timeout_ms");
+            }
+        }
         if self.model.path.as_os_str().is_empty() {
             return bad("model.path", "\"\"", "must name the model directory");
         }

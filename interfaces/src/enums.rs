@@ -160,6 +160,8 @@ pub mod events {
     pub const WORKER_GIVEN_UP: u16 = 1 << 10;
     /// The planner found no candidate that passed its gates: the vehicle stops.
     pub const NO_SAFE_PLAN: u16 = 1 << 11;
+    /// A valid plan failed the supervisor's own network-free check and was refused.
+    pub const PLAN_UNSAFE: u16 = 1 << 12;
 }
 
 /// Bits of `LanePoint::flags`.

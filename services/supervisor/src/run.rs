@@ -368,10 +368,19 @@ impl Supervisor {
                 }
                 let outcome =
                     self.sched
-                        .on_plan(now, &ego, r, p.as_ref().map(|s| s.payload()), h.seq);
-                if let crate::scheduler::PlanOutcome::Invalid(e) = outcome {
-                    // Counted in the run report and flagged in the tick's events; per tick, so debug.
-                    tracing::debug!(tick = h.seq, "plan rejected: {e}");
+                        .on_plan(now, &ego, s, r, p.as_ref().map(|s| s.payload()), h.seq);
+                // Counted in the run report and flagged in the tick's events; per tick, so debug.
+                match outcome {
+                    crate::scheduler::PlanOutcome::Invalid(e) => {
+                        tracing::debug!(tick = h.seq, "plan rejected: {e}");
+                    }
+                    crate::scheduler::PlanOutcome::Unsafe(e) => {
+                        tracing::debug!(
+                            tick = h.seq,
+                            "plan refused by the pre-adoption check: {e}"
+                        );
+                    }
+                    _ => {}
                 }
             }
             _ => self.sched.without_plan(now, &ego),

@@ -15,9 +15,10 @@ use glam::Vec2;
 use vigil_interfaces::config::{Config, LimitsConfig, SchedulingMode};
 use vigil_interfaces::*;
 use vigil_safety::kinematics::{sample_at, wrap};
-use vigil_safety::validate::{TrajectoryError, validate_trajectory};
+use vigil_safety::validate::{TrajectoryError, validate_continuity, validate_trajectory};
 
 use crate::fallback::stop_along;
+use crate::precheck::{Precheck, PrecheckError};
 use crate::stitch::{Jump, rebase, rebase_holding, stitch};
 
 /// The scheduler's settings, in scene-time nanoseconds where they are times.
@@ -30,6 +31,13 @@ pub struct SchedulerConfig {
     pub max_heading_deviation: f32,
     pub min_remaining_ns: i64,
     pub max_unconfirmed_ns: i64,
+    /// Consecutive dangers on fresh plans that end in a stop.
+    pub max_danger_replans: u32,
+    /// Run the network-free check before adopting a plan (`fallback.precheck`).
+    pub precheck: bool,
+    pub precheck_horizon: f64,
+    pub precheck_cv: f64,
+    pub offroad_margin: f32,
     /// Adaptive scheduling without the monitor: nothing confirms a plan, none is required.
     pub unmonitored: bool,
     pub comfort_decel: f32,
@@ -48,6 +56,11 @@ impl From<&Config> for SchedulerConfig {
             max_heading_deviation: c.scheduling.max_heading_deviation as f32,
             min_remaining_ns: time::secs_to_ns(c.monitor.min_remaining),
             max_unconfirmed_ns: c.fallback.max_unconfirmed_ms as i64 * 1_000_000,
+            max_danger_replans: c.fallback.max_danger_replans,
+            precheck: c.fallback.precheck,
+            precheck_horizon: c.fallback.precheck_horizon,
+            precheck_cv: c.fallback.precheck_cv,
+            offroad_margin: c.monitor.offroad_margin as f32,
             unmonitored: c.scheduling.mode == SchedulingMode::Adaptive && !c.monitor.enabled,
             comfort_decel: c.fallback.comfort_decel as f32,
             emergency_decel: c.fallback.emergency_decel as f32,
@@ -81,7 +94,8 @@ impl Ego {
 struct PlanState {
     plan_id: u64,
     adopted_ns: i64,
-    confirmed_ns: i64,
+    /// When the monitor last said `Safe` about this plan; `None` until it has.
+    confirmed_ns: Option<i64>,
 }
 
 /// What the last plan delivery did.
@@ -91,6 +105,8 @@ pub enum PlanOutcome {
     Adopted(Jump),
     /// Arrived but failed validation.
     Invalid(TrajectoryError),
+    /// Valid, but the supervisor's own network-free check found it unsafe.
+    Unsafe(PrecheckError),
     /// Arrived with a non-ok status or for another snapshot.
     Refused,
     /// The planner found no candidate safe (`PlanStatus::NoSafeCandidate`): the minimal-risk
@@ -106,6 +122,7 @@ pub struct Scheduler {
     plan: Option<PlanState>,
     /// The stitched current plan (valid while `plan` is `Some`).
     active: Box<Trajectory>,
+    precheck: Precheck,
     /// The minimal-risk trajectory, valid while `fallback` is `Some`.
     fallback_traj: Box<Trajectory>,
     fallback: Option<TrajectorySource>,
@@ -121,12 +138,19 @@ pub struct Scheduler {
     shaper: Box<vigil_safety::shape::Shaper>,
     /// Stop whatever the plan (see [`Scheduler::stop`]).
     stopping: bool,
+    /// Scene time of the last well-formed verdict (any status): the monitor is alive.
+    last_verdict_ns: Option<i64>,
+    /// Consecutive `Danger` verdicts on fresh plans.
+    danger_streak: u32,
+    /// The streak reached its limit: stop, and plan again only from standstill.
+    danger_stop: bool,
 }
 
 impl Scheduler {
     /// A scheduler with no plan. All buffers are allocated here.
     pub fn new(cfg: SchedulerConfig) -> Self {
         Self {
+            precheck: Precheck::new(cfg.precheck_horizon, cfg.precheck_cv, cfg.offroad_margin),
             cfg,
             plan: None,
             active: boxed_zeroed(),
@@ -141,6 +165,9 @@ impl Scheduler {
             last_jump: Jump::default(),
             shaper: Box::default(),
             stopping: false,
+            last_verdict_ns: None,
+            danger_streak: 0,
+            danger_stop: false,
         }
     }
 
@@ -155,6 +182,19 @@ impl Scheduler {
         self.fallback = None;
         self.retry = None;
         self.danger_ttc = vigil_safety::ttc::NEVER;
+        self.last_verdict_ns = None;
+        self.danger_streak = 0;
+        self.danger_stop = false;
+    }
+
+    /// Whether the monitor has spoken recently enough for a new plan to be adopted: a plan is
+    /// only driven where the monitor will judge it.
+    fn monitor_alive(&self, now_ns: i64) -> bool {
+        self.cfg.unmonitored
+            || self.cfg.mode == SchedulingMode::Fixed
+            || self
+                .last_verdict_ns
+                .is_some_and(|t| now_ns - t <= self.cfg.max_unconfirmed_ns)
     }
 
     /// Id of the current plan, if any.
@@ -200,50 +240,67 @@ impl Scheduler {
 
     /// Take the monitor's verdict on the trajectory published last tick (`None`: missed its
     /// deadline). Returns a reason to plan now, if any.
+    ///
+    /// A missed or corrupt verdict confirms nothing and is no reason to replan (a replan would
+    /// only put a fresh, never-checked plan on the vehicle); the plan ages towards
+    /// `max_unconfirmed` instead. A `Danger` is never dropped: it stays on the current plan
+    /// (which then cannot be kept) until a plan replaces it, and `max_danger_replans` of them in
+    /// a row on fresh plans end in a stop.
     pub fn on_verdict(
         &mut self,
         now_ns: i64,
         verdict: Option<&SafetyVerdict>,
     ) -> Option<PlanReason> {
-        let Some(v) = verdict else {
-            // The plan cannot be confirmed safe this tick.
-            return Some(PlanReason::Watchdog);
+        let v = verdict?;
+        let Ok(status) = VerdictStatus::try_from(v.status) else {
+            // A corrupt verdict confirms nothing.
+            return None;
         };
-        let status = VerdictStatus::try_from(v.status);
+        self.last_verdict_ns = Some(now_ns);
         let current = self.plan.map_or(0, |p| p.plan_id);
         if v.plan_id != current && self.fallback.is_none() {
             // About a trajectory we no longer publish: no information on the current one.
             return None;
         }
         match status {
-            Ok(VerdictStatus::Safe) => {
-                if let Some(p) = self.plan.as_mut() {
-                    p.confirmed_ns = now_ns;
+            VerdictStatus::Safe => {
+                if let Some(p) = self.plan.as_mut()
+                    && v.plan_id == p.plan_id
+                    && self.fallback.is_none()
+                {
+                    p.confirmed_ns = Some(now_ns);
+                    self.danger_streak = 0;
                 }
                 self.danger_ttc = vigil_safety::ttc::NEVER;
                 None
             }
-            Ok(VerdictStatus::Danger) => {
+            VerdictStatus::Danger => {
                 self.danger_ttc = if v.collision_time.is_finite() {
                     v.collision_time
                 } else {
                     0.0
                 };
                 self.last_events |= events::DANGER;
+                if v.plan_id != 0 && v.plan_id == current {
+                    self.danger_streak += 1;
+                    if self.danger_streak >= self.cfg.max_danger_replans {
+                        self.danger_stop = true;
+                    }
+                }
                 Some(PlanReason::Safety)
             }
-            Ok(VerdictStatus::NoTrajectory) => None,
-            // A corrupt verdict confirms nothing.
-            Err(_) => Some(PlanReason::Watchdog),
+            VerdictStatus::NoTrajectory => None,
         }
     }
 
     /// Take the plan answering this tick's request (`None`: missed its deadline), stitch and
     /// validate it, then settle what the vehicle gets this tick.
+    /// `scene` is this tick's (what the network-free check judges the plan against).
     pub fn on_plan(
         &mut self,
         now_ns: i64,
         ego: &Ego,
+        scene: &SceneInput,
         reason: PlanReason,
         plan: Option<&Plan>,
         snapshot_seq: u64,
@@ -261,6 +318,11 @@ impl Scheduler {
                 PlanOutcome::NoSafe
             }
             Some(p) if p.status != PlanStatus::Ok as u8 || p.snapshot_seq != snapshot_seq => {
+                PlanOutcome::Refused
+            }
+            // Nothing would judge it (the monitor is silent), or plans kept being dangerous
+            // and the vehicle has not come to a stop yet: no new plan is driven.
+            Some(_) if !self.monitor_alive(now_ns) || (self.danger_stop && ego.speed > 0.5) => {
                 PlanOutcome::Refused
             }
             Some(p) => {
@@ -283,16 +345,41 @@ impl Scheduler {
                     &mut self.xy,
                     &mut self.scratch,
                 );
-                match validate_trajectory(&p.trajectory, ego.pos, &self.cfg.limits)
+                // Continuity with what the vehicle follows now, where it still follows it.
+                let followed = old.filter(|o| {
+                    sample_at(o, now_ns).is_some_and(|q| {
+                        (Vec2::new(q.x, q.y) - ego.pos).length() <= self.cfg.max_deviation
+                    })
+                });
+                let valid = validate_trajectory(&p.trajectory, ego.pos, &self.cfg.limits)
                     .and_then(|()| validate_trajectory(&self.scratch, ego.pos, &self.cfg.limits))
-                {
-                    Ok(()) => {
+                    .and_then(|()| match followed {
+                        Some(o) => validate_continuity(&self.scratch, o, now_ns, &self.cfg.limits),
+                        None => Ok(()),
+                    });
+                let unsafe_ = match valid {
+                    Ok(()) if self.cfg.precheck => {
+                        self.precheck.check(&self.scratch, now_ns, scene).err()
+                    }
+                    _ => None,
+                };
+                match (valid, unsafe_) {
+                    (Ok(()), Some(e)) => {
+                        self.last_events |= events::PLAN_UNSAFE;
+                        PlanOutcome::Unsafe(e)
+                    }
+                    (Ok(()), None) => {
                         core::mem::swap(&mut self.active, &mut self.scratch);
                         self.plan = Some(PlanState {
                             plan_id: p.plan_id,
                             adopted_ns: now_ns,
-                            confirmed_ns: now_ns,
+                            confirmed_ns: None,
                         });
+                        if self.danger_stop {
+                            // Planning again from standstill after a danger stop.
+                            self.danger_streak = 0;
+                        }
+                        self.danger_stop = false;
                         self.fallback = None;
                         self.retry = None;
                         self.danger_ttc = vigil_safety::ttc::NEVER;
@@ -300,7 +387,7 @@ impl Scheduler {
                         self.last_jump = jump;
                         PlanOutcome::Adopted(jump)
                     }
-                    Err(e) => {
+                    (Err(e), _) => {
                         self.last_events |= events::PLAN_INVALID;
                         PlanOutcome::Invalid(e)
                     }
@@ -318,9 +405,9 @@ impl Scheduler {
     /// No plan was requested this tick; settle what the vehicle gets (a danger or missed
     /// verdict without a request still ends the plan when it cannot be kept).
     pub fn without_plan(&mut self, now_ns: i64, ego: &Ego) {
-        if self.plan.is_none() || self.fallback.is_some() {
-            self.keep_or_fall_back(now_ns, ego, PlanReason::Startup, true);
-        }
+        // Every tick: a plan the monitor has not confirmed for too long, or last judged
+        // dangerous, is not kept just because no plan was asked for.
+        self.keep_or_fall_back(now_ns, ego, PlanReason::Startup, true);
     }
 
     /// A scene was rejected or a snapshot missed: nothing can be checked this tick.
@@ -354,13 +441,17 @@ impl Scheduler {
             && !force
         {
             let remaining = self.active.end_ns() - now_ns;
-            let confirmed =
-                self.cfg.unmonitored || now_ns - p.confirmed_ns <= self.cfg.max_unconfirmed_ns;
-            let safe = self.danger_ttc >= vigil_safety::ttc::NEVER || reason != PlanReason::Safety;
+            // Unconfirmed for too long since its adoption or its last `Safe` verdict.
+            let since = p.confirmed_ns.unwrap_or(p.adopted_ns);
+            let confirmed = self.cfg.unmonitored || now_ns - since <= self.cfg.max_unconfirmed_ns;
+            // The monitor's last word on this plan was `Danger`: it is not kept, whatever the
+            // request that was out (a danger is never lost behind a pending request).
+            let safe = self.danger_ttc >= vigil_safety::ttc::NEVER;
             // A plan the vehicle has drifted away from (it was not replaced: the new ones failed)
             // is not a trajectory to publish any more.
             let near = !observed || self.near(&self.active, now_ns, ego);
             if !self.stopping
+                && !self.danger_stop
                 && self.fallback.is_none()
                 && remaining >= self.cfg.min_remaining_ns
                 && confirmed
@@ -523,6 +614,11 @@ mod tests {
 
     const S: i64 = 100_000_000;
 
+    /// A scene with nothing in it: the pre-adoption check has nothing to object to (its own
+    /// tests are in `precheck.rs`).
+    static EMPTY: std::sync::LazyLock<SceneInput> =
+        std::sync::LazyLock::new(bytemuck::Zeroable::zeroed);
+
     fn cfg(mode: SchedulingMode) -> SchedulerConfig {
         let mut c = Config::default();
         c.scheduling.mode = mode;
@@ -547,6 +643,12 @@ mod tests {
             };
         }
         p
+    }
+
+    /// The monitor speaks before the first plan (at startup it has nothing to judge yet): a
+    /// plan is only adopted where the monitor is alive.
+    fn monitor_up(s: &mut Scheduler, now: i64) {
+        s.on_verdict(now, Some(&verdict(0, VerdictStatus::NoTrajectory, 1e9)));
     }
 
     fn ego_at(t_ns: i64) -> Ego {
@@ -590,7 +692,7 @@ mod tests {
                 let p = plan(next_id, k, now, ego.pos.x);
                 next_id += 1;
                 assert!(matches!(
-                    sched.on_plan(now, &ego, r, Some(&p), k),
+                    sched.on_plan(now, &ego, &EMPTY, r, Some(&p), k),
                     PlanOutcome::Adopted(_)
                 ));
                 replans.push((k, r));
@@ -635,13 +737,14 @@ mod tests {
         let mut s = Scheduler::new(cfg(SchedulingMode::Adaptive));
         let ego = ego_at(0);
         let p = plan(1, 0, 0, 0.0);
-        s.on_plan(0, &ego, PlanReason::Startup, Some(&p), 0);
+        monitor_up(&mut s, 0);
+        s.on_plan(0, &ego, &EMPTY, PlanReason::Startup, Some(&p), 0);
         let mut out: Box<ActiveTrajectory> = boxed_zeroed();
         // Tick 1: verdict safe, then a requested plan misses its deadline → keep plan 1.
         let now = S;
         s.on_verdict(now, Some(&verdict(1, VerdictStatus::Safe, 1e9)));
         assert_eq!(
-            s.on_plan(now, &ego_at(now), PlanReason::Periodic, None, 1),
+            s.on_plan(now, &ego_at(now), &EMPTY, PlanReason::Periodic, None, 1),
             PlanOutcome::Missed
         );
         s.output(1, now, &ego_at(now), None, &mut out);
@@ -651,9 +754,17 @@ mod tests {
         let mut k = 2;
         loop {
             let now = k * S;
+            // A missed verdict is no reason to replan: the plan only ages.
             let r = s.on_verdict(now, None);
-            assert_eq!(r, Some(PlanReason::Watchdog));
-            s.on_plan(now, &ego_at(now), PlanReason::Watchdog, None, k as u64);
+            assert_eq!(r, None);
+            s.on_plan(
+                now,
+                &ego_at(now),
+                &EMPTY,
+                PlanReason::Watchdog,
+                None,
+                k as u64,
+            );
             s.output(k as u64, now, &ego_at(now), None, &mut out);
             if out.source != TrajectorySource::Plan as u8 {
                 break;
@@ -673,11 +784,31 @@ mod tests {
             "{:?}",
             out.trajectory.points[10]
         );
-        // A good plan ends the fallback.
+        // While the monitor stays silent, no plan is adopted (nothing would judge it)…
         let now = k * S;
         let p = plan(9, k as u64, now, ego_at(now).pos.x);
+        assert_eq!(
+            s.on_plan(
+                now,
+                &ego_at(now),
+                &EMPTY,
+                PlanReason::Watchdog,
+                Some(&p),
+                k as u64
+            ),
+            PlanOutcome::Refused
+        );
+        // …once it speaks again (about the stop it sees), a good plan ends the fallback.
+        s.on_verdict(now, Some(&verdict(0, VerdictStatus::Safe, 1e9)));
         assert!(matches!(
-            s.on_plan(now, &ego_at(now), PlanReason::Watchdog, Some(&p), k as u64),
+            s.on_plan(
+                now,
+                &ego_at(now),
+                &EMPTY,
+                PlanReason::Watchdog,
+                Some(&p),
+                k as u64
+            ),
             PlanOutcome::Adopted(_)
         ));
         s.output(
@@ -694,9 +825,11 @@ mod tests {
     #[test]
     fn danger_without_a_new_plan_falls_back_and_escalates() {
         let mut s = Scheduler::new(cfg(SchedulingMode::Adaptive));
+        monitor_up(&mut s, 0);
         s.on_plan(
             0,
             &ego_at(0),
+            &EMPTY,
             PlanReason::Startup,
             Some(&plan(1, 0, 0, 0.0)),
             0,
@@ -707,13 +840,13 @@ mod tests {
             s.on_verdict(now, Some(&verdict(1, VerdictStatus::Danger, 2.0))),
             Some(PlanReason::Safety)
         );
-        s.on_plan(now, &ego_at(now), PlanReason::Safety, None, 1);
+        s.on_plan(now, &ego_at(now), &EMPTY, PlanReason::Safety, None, 1);
         s.output(1, now, &ego_at(now), None, &mut out);
         assert_eq!(out.source, TrajectorySource::ComfortStop as u8);
         // The fallback itself is now predicted to collide within emergency_ttc → emergency stop.
         let now = 2 * S;
         s.on_verdict(now, Some(&verdict(0, VerdictStatus::Danger, 0.5)));
-        s.on_plan(now, &ego_at(now), PlanReason::Safety, None, 2);
+        s.on_plan(now, &ego_at(now), &EMPTY, PlanReason::Safety, None, 2);
         s.output(2, now, &ego_at(now), None, &mut out);
         assert_eq!(out.source, TrajectorySource::EmergencyStop as u8);
         assert!(
@@ -728,7 +861,8 @@ mod tests {
         let mut s = Scheduler::new(cfg(SchedulingMode::Adaptive));
         let mut p = plan(1, 0, 0, 0.0);
         p.trajectory.points[30].x = f32::NAN;
-        let o = s.on_plan(0, &ego_at(0), PlanReason::Startup, Some(&p), 0);
+        monitor_up(&mut s, 0);
+        let o = s.on_plan(0, &ego_at(0), &EMPTY, PlanReason::Startup, Some(&p), 0);
         assert!(matches!(o, PlanOutcome::Invalid(_)), "{o:?}");
         let mut out: Box<ActiveTrajectory> = boxed_zeroed();
         s.output(0, 0, &ego_at(0), None, &mut out);
@@ -739,6 +873,7 @@ mod tests {
             s.on_plan(
                 S,
                 &ego_at(S),
+                &EMPTY,
                 PlanReason::Startup,
                 Some(&plan(2, 7, S, 1.0)),
                 1
@@ -750,9 +885,11 @@ mod tests {
     #[test]
     fn stop_ends_a_confirmed_plan_and_stays() {
         let mut s = Scheduler::new(cfg(SchedulingMode::Adaptive));
+        monitor_up(&mut s, 0);
         s.on_plan(
             0,
             &ego_at(0),
+            &EMPTY,
             PlanReason::Startup,
             Some(&plan(1, 0, 0, 0.0)),
             0,
@@ -777,9 +914,11 @@ mod tests {
     #[test]
     fn a_stop_built_ahead_of_time_is_built_again_when_time_comes_back() {
         let mut s = Scheduler::new(cfg(SchedulingMode::Adaptive));
+        monitor_up(&mut s, 0);
         s.on_plan(
             0,
             &ego_at(0),
+            &EMPTY,
             PlanReason::Startup,
             Some(&plan(1, 0, 0, 0.0)),
             0,
@@ -807,9 +946,11 @@ mod tests {
     #[test]
     fn the_vehicle_drifting_off_a_kept_plan_gets_a_stop_from_where_it_is() {
         let mut s = Scheduler::new(cfg(SchedulingMode::Adaptive));
+        monitor_up(&mut s, 0);
         s.on_plan(
             0,
             &ego_at(0),
+            &EMPTY,
             PlanReason::Startup,
             Some(&plan(1, 0, 0, 0.0)),
             0,
@@ -818,13 +959,13 @@ mod tests {
         // 1.5 m off the plan: replans fail, the plan is kept (within the start tolerance).
         let mut ego = ego_at(S);
         ego.pos.y = 1.5;
-        s.on_plan(S, &ego, PlanReason::Deviation, None, 1);
+        s.on_plan(S, &ego, &EMPTY, PlanReason::Deviation, None, 1);
         s.output(1, S, &ego, None, &mut out);
         assert_eq!(out.source, TrajectorySource::Plan as u8);
         // 2.5 m off: not publishable any more; the stop starts at the vehicle, along the path.
         let mut ego = ego_at(2 * S);
         ego.pos.y = 2.5;
-        s.on_plan(2 * S, &ego, PlanReason::Deviation, None, 2);
+        s.on_plan(2 * S, &ego, &EMPTY, PlanReason::Deviation, None, 2);
         s.output(2, 2 * S, &ego, None, &mut out);
         assert_eq!(out.source, TrajectorySource::ComfortStop as u8);
         let p0 = out.trajectory.points[0];
@@ -842,7 +983,7 @@ mod tests {
         // The vehicle leaves that stop too: it is built again from where it is.
         let mut ego = ego_at(3 * S);
         ego.pos.y = -0.5;
-        s.on_plan(3 * S, &ego, PlanReason::Deviation, None, 3);
+        s.on_plan(3 * S, &ego, &EMPTY, PlanReason::Deviation, None, 3);
         s.output(3, 3 * S, &ego, None, &mut out);
         let p0 = out.trajectory.points[0];
         assert!(
@@ -855,9 +996,11 @@ mod tests {
     #[test]
     fn deviation_triggers_a_replan() {
         let mut s = Scheduler::new(cfg(SchedulingMode::Adaptive));
+        monitor_up(&mut s, 0);
         s.on_plan(
             0,
             &ego_at(0),
+            &EMPTY,
             PlanReason::Startup,
             Some(&plan(1, 0, 0, 0.0)),
             0,
@@ -866,5 +1009,162 @@ mod tests {
         assert_eq!(s.plan_reason(5 * S, &ego), None);
         ego.pos.y = 1.5;
         assert_eq!(s.plan_reason(5 * S, &ego), Some(PlanReason::Deviation));
+    }
+
+    #[test]
+    fn with_the_monitor_absent_nothing_unchecked_is_driven_beyond_max_unconfirmed() {
+        // The monitor answers once, then falls silent for good. Before: every missed verdict
+        // asked for a plan, and every adopted plan counted as confirmed, so the vehicle drove
+        // on fresh unchecked plans forever.
+        let mut s = Scheduler::new(cfg(SchedulingMode::Adaptive));
+        monitor_up(&mut s, 0);
+        let p = plan(1, 0, 0, 0.0);
+        s.on_plan(0, &ego_at(0), &EMPTY, PlanReason::Startup, Some(&p), 0);
+        let mut out: Box<ActiveTrajectory> = boxed_zeroed();
+        let mut next = 2;
+        for k in 1..40i64 {
+            let now = k * S;
+            let ego = ego_at(now);
+            let mut reason = s.plan_reason(now, &ego);
+            assert_eq!(
+                s.on_verdict(now, None),
+                None,
+                "a missed verdict asked for a plan"
+            );
+            reason = reason.or(None);
+            match reason {
+                Some(r) => {
+                    let p = plan(next, k as u64, now, ego.pos.x);
+                    next += 1;
+                    s.on_plan(now, &ego, &EMPTY, r, Some(&p), k as u64);
+                }
+                None => s.without_plan(now, &ego),
+            }
+            s.output(k as u64, now, &ego, reason, &mut out);
+            if now > 500_000_000 {
+                assert_ne!(
+                    out.source,
+                    TrajectorySource::Plan as u8,
+                    "tick {k}: an unchecked plan reached the vehicle"
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn a_danger_is_never_lost_behind_a_pending_request() {
+        let mut s = Scheduler::new(cfg(SchedulingMode::Adaptive));
+        monitor_up(&mut s, 0);
+        s.on_plan(
+            0,
+            &ego_at(0),
+            &EMPTY,
+            PlanReason::Startup,
+            Some(&plan(1, 0, 0, 0.0)),
+            0,
+        );
+        s.on_verdict(S, Some(&verdict(1, VerdictStatus::Safe, 1e9)));
+        // A periodic request is out when the monitor says Danger on plan 1; the plan then
+        // misses its deadline. Before: the plan judged dangerous was kept (the request's reason
+        // was not Safety).
+        let now = 2 * S;
+        assert_eq!(
+            s.on_verdict(now, Some(&verdict(1, VerdictStatus::Danger, 2.5))),
+            Some(PlanReason::Safety)
+        );
+        s.on_plan(now, &ego_at(now), &EMPTY, PlanReason::Periodic, None, 2);
+        let mut out: Box<ActiveTrajectory> = boxed_zeroed();
+        s.output(2, now, &ego_at(now), Some(PlanReason::Periodic), &mut out);
+        assert_eq!(out.source, TrajectorySource::ComfortStop as u8);
+        assert_ne!(out.events & events::DANGER, 0);
+    }
+
+    #[test]
+    fn consecutive_dangers_on_fresh_plans_end_in_a_stop() {
+        let mut s = Scheduler::new(cfg(SchedulingMode::Adaptive));
+        monitor_up(&mut s, 0);
+        s.on_plan(
+            0,
+            &ego_at(0),
+            &EMPTY,
+            PlanReason::Startup,
+            Some(&plan(1, 0, 0, 0.0)),
+            0,
+        );
+        let mut out: Box<ActiveTrajectory> = boxed_zeroed();
+        // Every fresh plan is judged dangerous (collision in 3 s: no emergency).
+        for k in 1..=3i64 {
+            let now = k * S;
+            let ego = ego_at(now);
+            let r = s.on_verdict(now, Some(&verdict(k as u64, VerdictStatus::Danger, 3.0)));
+            assert_eq!(r, Some(PlanReason::Safety));
+            let p = plan(k as u64 + 1, k as u64, now, ego.pos.x);
+            let o = s.on_plan(now, &ego, &EMPTY, PlanReason::Safety, Some(&p), k as u64);
+            s.output(k as u64, now, &ego, Some(PlanReason::Safety), &mut out);
+            if k < 3 {
+                assert!(matches!(o, PlanOutcome::Adopted(_)), "tick {k}: {o:?}");
+                assert_eq!(out.source, TrajectorySource::Plan as u8);
+            } else {
+                // The third danger in a row: no fresh plan any more while the vehicle moves.
+                assert_eq!(o, PlanOutcome::Refused, "tick {k}");
+                assert_eq!(out.source, TrajectorySource::ComfortStop as u8);
+            }
+        }
+        // A dangerous verdict with a short collision time escalates the stop.
+        let now = 4 * S;
+        s.on_verdict(now, Some(&verdict(0, VerdictStatus::Danger, 0.8)));
+        s.without_plan(now, &ego_at(now));
+        s.output(4, now, &ego_at(now), None, &mut out);
+        assert_eq!(out.source, TrajectorySource::EmergencyStop as u8);
+        // From standstill, planning starts again.
+        let still = Ego {
+            speed: 0.0,
+            ..ego_at(now)
+        };
+        let now = 5 * S;
+        s.on_verdict(now, Some(&verdict(0, VerdictStatus::Safe, 1e9)));
+        let p = plan(9, 5, now, still.pos.x);
+        assert!(matches!(
+            s.on_plan(now, &still, &EMPTY, PlanReason::InvalidPlan, Some(&p), 5),
+            PlanOutcome::Adopted(_)
+        ));
+    }
+
+    #[test]
+    fn a_valid_plan_into_an_observed_car_is_refused_before_adoption() {
+        // The lead of `valid_scene` is 20 m ahead at 8 m/s; a plan at 20 m/s runs into it.
+        let scene = vigil_interfaces::testing::valid_scene(0);
+        let mut s = Scheduler::new(cfg(SchedulingMode::Adaptive));
+        monitor_up(&mut s, 0);
+        let mut p = plan(1, 0, 0, 0.0);
+        for (i, q) in p.trajectory.points.iter_mut().enumerate() {
+            let t = i as f32 * DT;
+            q.x = 20.0 * t;
+            q.v = 20.0;
+        }
+        // The ego already at 20 m/s: it closes 12 m/s on a 15 m gap.
+        let ego = Ego {
+            pos: Vec2::ZERO,
+            yaw: 0.0,
+            speed: 20.0,
+        };
+        let o = s.on_plan(0, &ego, &scene, PlanReason::Startup, Some(&p), 0);
+        assert!(
+            matches!(o, PlanOutcome::Unsafe(PrecheckError::Agent { id: 100, .. })),
+            "{o:?}"
+        );
+        let mut out: Box<ActiveTrajectory> = boxed_zeroed();
+        s.output(0, 0, &ego, Some(PlanReason::Startup), &mut out);
+        assert_ne!(out.events & events::PLAN_UNSAFE, 0);
+        assert_ne!(out.source, TrajectorySource::Plan as u8);
+        // Following it at its speed is adopted.
+        let ego = Ego { speed: 8.0, ..ego };
+        let mut slow = plan(2, 0, 0, 0.0);
+        for (i, q) in slow.trajectory.points.iter_mut().enumerate() {
+            q.x = 8.0 * i as f32 * DT;
+            q.v = 8.0;
+        }
+        let o = s.on_plan(0, &ego, &scene, PlanReason::Startup, Some(&slow), 0);
+        assert!(matches!(o, PlanOutcome::Adopted(_)), "{o:?}");
     }
 }

@@ -121,7 +121,11 @@ impl Checker {
             Err(TrajectoryError::StartsAway { distance, .. }) => {
                 return Some(Unsafe::StartsAway { distance });
             }
-            Err(e @ TrajectoryError::Limit { .. }) => {
+            Err(
+                e @ (TrajectoryError::Limit { .. }
+                | TrajectoryError::Inconsistent { .. }
+                | TrajectoryError::Discontinuous { .. }),
+            ) => {
                 return Some(Unsafe::Infeasible(e.to_string()));
             }
         }

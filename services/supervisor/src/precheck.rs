@@ -1,0 +1,213 @@
+//! The supervisor's own check of a new trajectory before it is adopted — the one check that does
+//! not use the network. Planner and monitor share one network and one snapshot, so one wrong
+//! network can fool both; this check only uses what the vehicle observed: the agents' current
+//! positions and velocities moved at constant velocity, the lane geometry and the static
+//! obstacles of the scene, over the first seconds of the trajectory.
+//!
+//! Refused (a [`PrecheckError`] naming what and when) when, within its horizon:
+//! - the ego's footprint along the trajectory overlaps an observed agent moved at constant
+//!   velocity (not counting being run into from behind), within `fallback.precheck_cv_s`;
+//! - it overlaps a static obstacle;
+//! - a footprint corner leaves the drivable area by more than `monitor.offroad_margin`, from
+//!   0.5 s on and where it is worse than where the vehicle is now.
+
+use glam::Vec2;
+use thiserror::Error;
+use vigil_interfaces::*;
+use vigil_safety::Footprint;
+use vigil_safety::drivable::footprint_outside;
+use vigil_safety::kinematics::sample_at;
+use vigil_safety::ttc::{Track, constant_velocity, first_conflict, first_overlap};
+
+/// First step judged for drivable area (now is the tracker's business, not the plan's).
+const OFFROAD_FROM: usize = 5;
+
+/// Why a trajectory was refused before adoption.
+#[derive(Debug, Error, Clone, Copy, PartialEq)]
+pub enum PrecheckError {
+    #[error("collides with agent {id} (observed, at constant velocity) after {t:.1} s")]
+    Agent { id: u32, t: f32 },
+    #[error("overlaps static obstacle {index} after {t:.1} s")]
+    Obstacle { index: usize, t: f32 },
+    #[error("leaves the drivable area by {by:.2} m after {t:.1} s")]
+    Offroad { by: f32, t: f32 },
+}
+
+/// Settings and buffers of the check, allocated once.
+pub struct Precheck {
+    steps: usize,
+    cv_steps: usize,
+    margin: f32,
+    ego_xy: Box<[[f32; 2]; TRAJ_POINTS]>,
+    ego_yaw: Box<[f32; TRAJ_POINTS]>,
+    other_xy: Box<[[f32; 2]; TRAJ_POINTS]>,
+    other_yaw: Box<[f32; TRAJ_POINTS]>,
+}
+
+impl Precheck {
+    /// `horizon_s` of the trajectory checked against the map and obstacles, `cv_s` of it
+    /// against the observed agents, drivable-area `margin` in metres.
+    pub fn new(horizon_s: f64, cv_s: f64, margin: f32) -> Self {
+        let steps = |s: f64| ((s / DT as f64).round() as usize + 1).min(TRAJ_POINTS);
+        Self {
+            steps: steps(horizon_s),
+            cv_steps: steps(cv_s),
+            margin,
+            ego_xy: Box::new([[0.0; 2]; TRAJ_POINTS]),
+            ego_yaw: Box::new([0.0; TRAJ_POINTS]),
+            other_xy: Box::new([[0.0; 2]; TRAJ_POINTS]),
+            other_yaw: Box::new([0.0; TRAJ_POINTS]),
+        }
+    }
+
+    /// Check `traj` from `now_ns` against what `scene` observed.
+    pub fn check(
+        &mut self,
+        traj: &Trajectory,
+        now_ns: i64,
+        scene: &SceneInput,
+    ) -> Result<(), PrecheckError> {
+        for t in 0..TRAJ_POINTS {
+            let p = sample_at(traj, now_ns + t as i64 * DT_NS).unwrap_or_default();
+            self.ego_xy[t] = [p.x, p.y];
+            self.ego_yaw[t] = p.yaw;
+        }
+        let (len, wid) = (scene.ego.length, scene.ego.width);
+        let ego = Track {
+            xy: &self.ego_xy[..],
+            yaw: &self.ego_yaw[..],
+            length: len,
+            width: wid,
+        };
+        for a in scene.agents() {
+            if a.valid & (1 << (HISTORY - 1)) == 0 {
+                continue;
+            }
+            let s = a.history[HISTORY - 1];
+            constant_velocity(
+                Vec2::new(s.x, s.y),
+                Vec2::new(s.vx, s.vy),
+                &mut self.other_xy[..],
+            );
+            self.other_yaw.fill(s.yaw);
+            let other = Track {
+                xy: &self.other_xy[..],
+                yaw: &self.other_yaw[..],
+                length: a.length,
+                width: a.width,
+            };
+            if let Some(k) = first_conflict(&ego, &other, self.cv_steps, 0.0) {
+                return Err(PrecheckError::Agent {
+                    id: a.id,
+                    t: k as f32 * DT,
+                });
+            }
+        }
+        for (index, o) in scene.obstacles().iter().enumerate() {
+            self.other_xy.fill([o.x, o.y]);
+            self.other_yaw.fill(o.yaw);
+            let ob = Track {
+                xy: &self.other_xy[..],
+                yaw: &self.other_yaw[..],
+                length: o.length,
+                width: o.width,
+            };
+            if let Some(k) = first_overlap(&ego, &ob, self.steps, 0.0) {
+                return Err(PrecheckError::Obstacle {
+                    index,
+                    t: k as f32 * DT,
+                });
+            }
+        }
+        let lanes = scene.lane_points();
+        if !lanes.is_empty() {
+            let e = scene.ego_now();
+            let now = Footprint::new(Vec2::new(e.x, e.y), e.yaw, len, wid);
+            let allowed = self
+                .margin
+                .max(footprint_outside(lanes, &now.corners()) + 0.05);
+            for t in OFFROAD_FROM..self.steps {
+                let fp = Footprint::new(Vec2::from(self.ego_xy[t]), self.ego_yaw[t], len, wid);
+                let by = footprint_outside(lanes, &fp.corners());
+                if by > allowed {
+                    return Err(PrecheckError::Offroad {
+                        by,
+                        t: t as f32 * DT,
+                    });
+                }
+            }
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use vigil_interfaces::testing::valid_scene;
+
+    /// A trajectory from (0, 0) at `v` m/s, drifting sideways at `vy` m/s.
+    fn traj(v: f32, vy: f32, t0: i64) -> Trajectory {
+        let mut tr: Trajectory = bytemuck::Zeroable::zeroed();
+        tr.t0_ns = t0;
+        tr.num_points = TRAJ_POINTS as u32;
+        for i in 0..TRAJ_POINTS {
+            let t = i as f32 * DT;
+            tr.points[i] = TrajPoint {
+                t,
+                x: v * t,
+                y: vy * t,
+                yaw: vy.atan2(v),
+                v: (v * v + vy * vy).sqrt(),
+                ..Default::default()
+            };
+        }
+        tr
+    }
+
+    #[test]
+    fn following_the_lead_at_its_speed_passes() {
+        let s = valid_scene(2_000_000_000);
+        let mut c = Precheck::new(3.0, 2.0, 0.3);
+        assert_eq!(
+            c.check(&traj(8.0, 0.0, 2_000_000_000), 2_000_000_000, &s),
+            Ok(())
+        );
+    }
+
+    #[test]
+    fn running_into_the_lead_is_refused() {
+        // The lead is 20 m ahead at 8 m/s; at 20 m/s the ego reaches it in under 2 s.
+        let s = valid_scene(2_000_000_000);
+        let mut c = Precheck::new(3.0, 2.0, 0.3);
+        let e = c.check(&traj(20.0, 0.0, 2_000_000_000), 2_000_000_000, &s);
+        assert!(
+            matches!(e, Err(PrecheckError::Agent { id: 100, .. })),
+            "{e:?}"
+        );
+    }
+
+    #[test]
+    fn leaving_the_road_and_hitting_an_obstacle_are_refused() {
+        let mut s = valid_scene(2_000_000_000);
+        s.num_agents = 0;
+        let mut c = Precheck::new(3.0, 2.0, 0.3);
+        // 2 m/s to the right: out of the road (y < -1.75 - 0.3 for the corners) within 1 s.
+        let e = c.check(&traj(8.0, -2.0, 2_000_000_000), 2_000_000_000, &s);
+        assert!(matches!(e, Err(PrecheckError::Offroad { .. })), "{e:?}");
+        s.num_obstacles = 1;
+        s.obstacles[0] = Obstacle {
+            x: 15.0,
+            y: 0.0,
+            yaw: 0.0,
+            length: 4.0,
+            width: 2.0,
+            kind: ObstacleKind::Parked as u32,
+        };
+        let e = c.check(&traj(8.0, 0.0, 2_000_000_000), 2_000_000_000, &s);
+        assert!(
+            matches!(e, Err(PrecheckError::Obstacle { index: 0, .. })),
+            "{e:?}"
+        );
+    }
+}
