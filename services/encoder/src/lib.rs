@@ -34,6 +34,8 @@ impl Worker for Encoder {
     const KIND: WorkerKind = WorkerKind::Encoder;
 
     fn start(cx: &mut Context<'_>, model: Model) -> Result<Self, WorkerError> {
+        // The rules of the model it loaded: a model sees what it was trained on.
+        let scratch = Scratch::new(model.features());
         Ok(Self {
             ws: Workspace::new(&model),
             model,
@@ -42,7 +44,7 @@ impl Worker for Encoder {
             validator: SceneValidator::new(),
             last_good: boxed_zeroed(),
             has_good: false,
-            scratch: Scratch::default(),
+            scratch,
         })
     }
 

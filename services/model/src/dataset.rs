@@ -157,6 +157,7 @@ pub struct Sample {
 pub struct ShardWriter {
     dir: PathBuf,
     shard_size: usize,
+    features: Option<crate::features::Rules>,
     pending: Vec<Sample>,
     shards: usize,
     written: usize,
@@ -172,10 +173,19 @@ impl ShardWriter {
         Ok(Self {
             dir: dir.into(),
             shard_size: shard_size.max(1),
+            features: None,
             pending: Vec::new(),
             shards: 0,
             written: 0,
         })
+    }
+
+    /// Record in every shard (safetensors metadata `features`) the rules its inputs were built
+    /// with, so a trainer can refuse mixed sets and write the rules into the model's
+    /// `model.json`: a checkpoint must be served with the rules it was trained on.
+    pub fn with_features(mut self, rules: crate::features::Rules) -> Self {
+        self.features = Some(rules);
+        self
     }
 
     /// Queue a sample; writes a shard when `shard_size` are queued.
@@ -204,7 +214,7 @@ impl ShardWriter {
         let path = self
             .dir
             .join(format!("shard_{:05}.safetensors", self.shards));
-        write_shard(&path, &self.pending)?;
+        write_shard(&path, &self.pending, self.features)?;
         self.written += self.pending.len();
         self.shards += 1;
         self.pending.clear();
@@ -226,8 +236,13 @@ fn gather(samples: &[Sample], field: &Field, bytes_of: impl Fn(&Sample) -> &[u8]
     out
 }
 
-/// Write `samples` to one shard file.
-pub fn write_shard(path: &Path, samples: &[Sample]) -> Result<(), DatasetError> {
+/// Write `samples` to one shard file, with the feature rules they were built with (metadata
+/// `features`) when known.
+pub fn write_shard(
+    path: &Path,
+    samples: &[Sample],
+    features: Option<crate::features::Rules>,
+) -> Result<(), DatasetError> {
     let b = samples.len();
     let mut buffers: Vec<(String, Dtype, Vec<usize>, Vec<u8>)> = Vec::new();
     for f in INPUT_FIELDS {
@@ -273,7 +288,9 @@ pub fn write_shard(path: &Path, samples: &[Sample]) -> Result<(), DatasetError> 
         })
         .collect();
     let tmp = path.with_extension("tmp");
-    safetensors::serialize_to_file(views, None, &tmp).map_err(|e| DatasetError::Format {
+    let metadata = features
+        .map(|r| std::collections::HashMap::from([("features".to_string(), r.name().to_string())]));
+    safetensors::serialize_to_file(views, metadata, &tmp).map_err(|e| DatasetError::Format {
         path: tmp.clone(),
         detail: e.to_string(),
     })?;
@@ -435,10 +452,15 @@ mod tests {
     #[test]
     fn shard_round_trip_is_exact() {
         let dir = std::env::temp_dir().join(format!("vigil_ds_{}", std::process::id()));
-        let mut w = ShardWriter::new(&dir, 2).unwrap();
+        let mut w = ShardWriter::new(&dir, 2)
+            .unwrap()
+            .with_features(crate::features::Rules::V1);
         let mut inputs = Vec::new();
         for k in 0..3 {
-            let input = crate::features::build(&valid_scene(2_000_000_000 + k * DT_NS));
+            let input = crate::features::build(
+                &valid_scene(2_000_000_000 + k * DT_NS),
+                crate::features::Rules::V1,
+            );
             let mut target: Box<Target> = boxed_zeroed();
             target.fut_xy[1][5] = [k as f32, 2.0];
             target.fut_valid[1][5] = 1.0;
@@ -456,6 +478,13 @@ mod tests {
             inputs.push((input, target));
         }
         assert_eq!(w.finish().unwrap(), (3, 2));
+        // Every shard records its feature rules (the trainer reads them).
+        for k in 0..2 {
+            let data = std::fs::read(dir.join(format!("shard_0000{k}.safetensors"))).unwrap();
+            let (_, header) = safetensors::SafeTensors::read_metadata(&data).unwrap();
+            let md = header.metadata().clone().unwrap_or_default();
+            assert_eq!(md.get("features").map(String::as_str), Some("v1"));
+        }
         let a = read_shard(&dir.join("shard_00000.safetensors")).unwrap();
         let b = read_shard(&dir.join("shard_00001.safetensors")).unwrap();
         let all: Vec<_> = a.into_iter().chain(b).collect();

@@ -10,32 +10,105 @@
 //!
 //! Allocation: `build_into` writes into a caller's `ModelInput` and uses a [`Scratch`] sized
 //! once, so the per-tick path allocates nothing.
+//!
+//! **Rules are versioned** ([`Rules`]): a checkpoint must see at run time exactly what it was
+//! trained on, and the shipped v1 checkpoint's closed-loop result must stay reproducible bit
+//! for bit, so the rules are a value that comes from the model (`model.json` `features`,
+//! absent = v1) and that `vigil dataset --features` chooses for an export. `V1` is the
+//! featuriser of commit b512df3, byte for byte (a fixture made by that commit's code holds it
+//! to that); `V2` adds the ego's own neighbour rules and a sparser route (see [`Rules::V2`]).
 
 #![forbid(unsafe_code)]
 
+use serde::{Deserialize, Serialize};
 use vigil_interfaces::*;
 
-/// Reusable buffers for [`build_into`].
-#[derive(Debug)]
-pub struct Scratch {
-    order: Vec<(f32, u32)>,
-    route_pts: Vec<u32>,
+/// Which featurisation rules to apply (`model.json` key `features`: `"v1"` | `"v2"`).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Rules {
+    /// The rules of b512df3, what the shipped v1 checkpoint was trained on: every agent,
+    /// the ego included, takes its neighbours by current distance (agents within `AA_RADIUS`,
+    /// obstacles within `OBS_RADIUS`); the route is every route lane point from two behind the
+    /// ego's nearest on, at most `MODEL_ROUTE` (64, 2.5 m apart in the simulator).
+    #[default]
+    V1,
+    /// The ego ranks its agent neighbours by closest approach under constant velocity over 3 s
+    /// and its obstacles (within `SV_RADIUS`) by distance to the route ahead, so what it may
+    /// meet comes first; the route keeps every second route point counted from the ego's
+    /// nearest one (5 m apart in the simulator) plus every stop-line point (`STOP_LINE` with
+    /// `LANE_END`, whatever its parity, so no stop line is lost), from the kept point before
+    /// the nearest on, at most [`ROUTE_V2`] points. The route reaches as far ahead as v1's and
+    /// the decoder's route attention, the ego's largest cost, has half the keys.
+    V2,
 }
 
-impl Default for Scratch {
-    fn default() -> Self {
-        Self {
-            order: Vec::with_capacity(MAX_LANE_POINTS.max(MAX_AGENTS)),
-            route_pts: Vec::with_capacity(MAX_LANE_POINTS),
+impl Rules {
+    /// The name used in `model.json` and on the command line.
+    pub fn name(self) -> &'static str {
+        match self {
+            Rules::V1 => "v1",
+            Rules::V2 => "v2",
         }
     }
 }
 
-/// Build a fresh `ModelInput` (allocates; for tools and tests).
-pub fn build(scene: &SceneInput) -> Box<ModelInput> {
+impl std::str::FromStr for Rules {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "v1" => Ok(Rules::V1),
+            "v2" => Ok(Rules::V2),
+            _ => Err(format!("feature rules `{s}`: expected v1 or v2")),
+        }
+    }
+}
+
+impl std::fmt::Display for Rules {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+/// Route points the v2 rules keep at most (v1: `MODEL_ROUTE` = 64).
+pub const ROUTE_V2: usize = 32;
+const _: () = assert!(ROUTE_V2 <= MODEL_ROUTE);
+
+/// Reusable buffers for [`build_into`], and the rules it applies. There is deliberately no
+/// `Default`: whoever featurises must say which model's rules (usually `Model::features`).
+#[derive(Debug)]
+pub struct Scratch {
+    rules: Rules,
+    order: Vec<(f32, u32)>,
+    route_pts: Vec<u32>,
+}
+
+impl Scratch {
+    /// Buffers for featurising with `rules`.
+    pub fn new(rules: Rules) -> Self {
+        Self {
+            rules,
+            order: Vec::with_capacity(MAX_LANE_POINTS.max(MAX_AGENTS)),
+            route_pts: Vec::with_capacity(MAX_LANE_POINTS),
+        }
+    }
+
+    /// The rules [`build_into`] applies with this scratch.
+    pub fn rules(&self) -> Rules {
+        self.rules
+    }
+}
+
+/// Build a fresh `ModelInput` with `rules` (allocates; for tools and tests).
+pub fn build(scene: &SceneInput, rules: Rules) -> Box<ModelInput> {
     let mut out = boxed_zeroed::<ModelInput>();
-    build_into(scene, &mut out, &mut Scratch::default());
+    build_into(scene, &mut out, &mut Scratch::new(rules));
     out
+}
+
+/// Whether route point `p` marks a stop line (the route attribute `stop_line`).
+fn is_stop(p: &LanePoint) -> bool {
+    (p.flags & lane_flags::STOP_LINE != 0) && (p.flags & lane_flags::LANE_END != 0)
 }
 
 #[inline]
@@ -220,9 +293,36 @@ pub fn build_into(scene: &SceneInput, out: &mut ModelInput, scratch: &mut Scratc
         })
         .map_or(0, |(k, _)| k);
     let start = nearest.saturating_sub(2);
-    let n_route = (route_pts.len() - start.min(route_pts.len())).min(MODEL_ROUTE);
+    // The route points taken, as indices into `route_pts` (`kept`), and the position of the
+    // ego's nearest among them (`route_ahead`, where the route ahead of the ego starts).
+    let mut kept = [0u32; MODEL_ROUTE];
+    let (n_route, route_ahead) = match scratch.rules {
+        Rules::V1 => {
+            let n = (route_pts.len() - start.min(route_pts.len())).min(MODEL_ROUTE);
+            for (r, k) in kept[..n].iter_mut().enumerate() {
+                *k = (start + r) as u32;
+            }
+            (n, (nearest - start).min(n))
+        }
+        Rules::V2 => {
+            let (mut n, mut ahead) = (0, 0);
+            for k in start..route_pts.len() {
+                if n == ROUTE_V2 {
+                    break;
+                }
+                if (k % 2 == nearest % 2) || is_stop(&points[route_pts[k] as usize]) {
+                    if k == nearest {
+                        ahead = n;
+                    }
+                    kept[n] = k as u32;
+                    n += 1;
+                }
+            }
+            (n, ahead)
+        }
+    };
     for r in 0..n_route {
-        let j = route_pts[start + r] as usize;
+        let j = route_pts[kept[r] as usize] as usize;
         let p = &points[j];
         out.route_xy[r] = rel(p.x, p.y);
         out.route_dir[r] = lane_dir(points, j);
@@ -232,8 +332,7 @@ pub fn build_into(scene: &SceneInput, out: &mut ModelInput, scratch: &mut Scratc
             light[1],
             light[2],
             p.speed_limit / 10.0,
-            ((p.flags & lane_flags::STOP_LINE != 0) && (p.flags & lane_flags::LANE_END != 0)) as u8
-                as f32,
+            is_stop(p) as u8 as f32,
         ];
         out.route_mask[r] = 1.0;
     }
@@ -259,10 +358,11 @@ pub fn build_into(scene: &SceneInput, out: &mut ModelInput, scratch: &mut Scratc
     }
     out.num_obstacles = n_obs as u32;
 
-    // --- Neighbourhoods of every agent, from its current position; the ego's by what it may
-    // meet: agents by closest approach over 3 s (`ego_approach`, every agent in the model),
-    // obstacles within SV_RADIUS by distance to the route ahead (`ego_obstacle_key`).
-    let route_ahead = (nearest - start).min(n_route);
+    // --- Neighbourhoods of every agent, from its current position; under the v2 rules the
+    // ego's by what it may meet: agents by closest approach over 3 s (`ego_approach`, every
+    // agent in the model), obstacles within SV_RADIUS by distance to the route ahead
+    // (`ego_obstacle_key`).
+    let ego_rules = scratch.rules == Rules::V2;
     for i in 0..n_agents {
         let p = out.agent_xy[i][HISTORY - 1];
         order.clear();
@@ -270,7 +370,7 @@ pub fn build_into(scene: &SceneInput, out: &mut ModelInput, scratch: &mut Scratc
             if j != i {
                 let d = d2(out.agent_xy[j][HISTORY - 1], p);
                 // The ego ranks every agent in the model (all within SV_RADIUS).
-                if i == 0 {
+                if i == 0 && ego_rules {
                     order.push((ego_approach(out, j), j as u32));
                 } else if d <= AA_RADIUS * AA_RADIUS {
                     order.push((d, j as u32));
@@ -297,7 +397,7 @@ pub fn build_into(scene: &SceneInput, out: &mut ModelInput, scratch: &mut Scratc
         order.clear();
         for o in 0..n_obs {
             let d = d2(out.obs_xy[o], p);
-            if i == 0 {
+            if i == 0 && ego_rules {
                 if d <= SV_RADIUS * SV_RADIUS {
                     let key = ego_obstacle_key(out, o, route_ahead, n_route);
                     order.push((key, o as u32));
@@ -381,7 +481,7 @@ mod tests {
     #[test]
     fn ego_first_then_nearest_agents() {
         let s = valid_scene(2_000_000_000);
-        let m = build(&s);
+        let m = build(&s, Rules::V1);
         assert_eq!(m.num_agents, 3);
         assert_eq!(m.agent_index[0], -1);
         // Agent 1 (5 m, left lane) is nearer than agent 0 (20 m ahead).
@@ -399,7 +499,7 @@ mod tests {
     #[test]
     fn route_follows_route_lane_from_behind_the_ego() {
         let s = valid_scene(2_000_000_000);
-        let m = build(&s);
+        let m = build(&s, Rules::V1);
         // Route lane 1 at y = 0, points every 4 m from x = -40; the nearest to the ego is x = 0.
         assert_eq!(m.route_xy[0], [-8.0, 0.0]);
         assert_eq!(m.route_xy[2], [0.0, 0.0]);
@@ -411,12 +511,14 @@ mod tests {
     #[test]
     fn deterministic_and_reuses_buffers() {
         let s = valid_scene(2_000_000_000);
-        let a = build(&s);
-        let mut b = boxed_zeroed::<ModelInput>();
-        let mut scratch = Scratch::default();
-        build_into(&s, &mut b, &mut scratch);
-        build_into(&s, &mut b, &mut scratch);
-        assert_eq!(bytemuck::bytes_of(&*a), bytemuck::bytes_of(&*b));
+        for rules in [Rules::V1, Rules::V2] {
+            let a = build(&s, rules);
+            let mut b = boxed_zeroed::<ModelInput>();
+            let mut scratch = Scratch::new(rules);
+            build_into(&s, &mut b, &mut scratch);
+            build_into(&s, &mut b, &mut scratch);
+            assert_eq!(bytemuck::bytes_of(&*a), bytemuck::bytes_of(&*b));
+        }
     }
 
     #[test]
@@ -426,7 +528,7 @@ mod tests {
             h.x += 100.0;
         }
         s.agents[1].valid &= !0b111;
-        let m = build(&s);
+        let m = build(&s, Rules::V1);
         assert_eq!(m.num_agents, 2);
         assert_eq!(m.agent_valid[1][..4], [0.0, 0.0, 0.0, 1.0]);
         assert_eq!(m.agent_xy[1][0], [0.0, 0.0]);
@@ -470,7 +572,7 @@ mod tests {
             (0..8).map(|k| (-6.0 + 4.0 * k as f32, 7.0, 0.0)).collect();
         agents.push((-45.0, 0.0, 25.0));
         agents.push((55.0, 3.5, -12.0));
-        let m = build(&scene_with(&agents));
+        let m = build(&scene_with(&agents), Rules::V2);
         assert_eq!(m.num_agents, 11);
         let (fast, oncoming) = (slot_of(&m, 208), slot_of(&m, 209));
         // By current distance both would be left out (eight agents are nearer).
@@ -503,7 +605,7 @@ mod tests {
         assert_eq!(&m.aa_index[p][..want.len()], &want[..]);
         // Deterministic with reused buffers.
         let mut b = boxed_zeroed::<ModelInput>();
-        let mut scratch = Scratch::default();
+        let mut scratch = Scratch::new(Rules::V2);
         build_into(&scene_with(&agents), &mut b, &mut scratch);
         build_into(&scene_with(&agents), &mut b, &mut scratch);
         assert_eq!(bytemuck::bytes_of(&*m), bytemuck::bytes_of(&*b));
@@ -511,6 +613,21 @@ mod tests {
 
     #[test]
     fn ego_obstacles_rank_by_distance_to_the_route_ahead() {
+        let s = obstacle_scene();
+        let m = build(&s, Rules::V2);
+        assert_eq!(m.num_obstacles, 5);
+        let parked = (0..5).find(|&o| m.obs_xy[o] == [40.0, 0.2]).unwrap() as i32;
+        assert_eq!(m.obs_index[0][0], parked, "{:?}", m.obs_index[0]);
+        assert!(m.obs_index[0].iter().all(|&o| o >= 0));
+        // SVs keep the OBS_RADIUS rule: the SV at (5, 3.5) is 35 m from the parked car.
+        let sv = slot_of(&m, 101) as usize;
+        assert!(!m.obs_index[sv].contains(&parked), "{:?}", m.obs_index[sv]);
+        assert!(m.obs_index[sv].iter().any(|&o| o >= 0));
+    }
+
+    /// Four obstacles beside the road, 8..12 m from the ego; a parked car on the route lane
+    /// 40 m ahead (beyond OBS_RADIUS).
+    fn obstacle_scene() -> Box<SceneInput> {
         let mut s = valid_scene(2_000_000_000);
         // Four obstacles beside the road, 8..12 m from the ego; a parked car on the route
         // lane 40 m ahead (beyond OBS_RADIUS).
@@ -532,14 +649,132 @@ mod tests {
             };
         }
         s.num_obstacles = obs.len() as u32;
-        let m = build(&s);
-        assert_eq!(m.num_obstacles, 5);
+        s
+    }
+
+    #[test]
+    fn v1_rules_rank_the_ego_neighbours_by_current_distance() {
+        // The scenes of the two v2 ego tests under v1: the closing and the oncoming car are
+        // left out (eight agents are nearer now), the parked car on the route is beyond
+        // OBS_RADIUS, and the ego's lists are those of the current-distance rule.
+        let mut agents: Vec<(f32, f32, f32)> =
+            (0..8).map(|k| (-6.0 + 4.0 * k as f32, 7.0, 0.0)).collect();
+        agents.push((-45.0, 0.0, 25.0));
+        agents.push((55.0, 3.5, -12.0));
+        let m = build(&scene_with(&agents), Rules::V1);
+        let (fast, oncoming) = (slot_of(&m, 208), slot_of(&m, 209));
+        assert!(!m.aa_index[0].contains(&fast), "{:?}", m.aa_index[0]);
+        assert!(!m.aa_index[0].contains(&oncoming), "{:?}", m.aa_index[0]);
+        let mut want: Vec<(f32, u32)> = (1..11)
+            .map(|j| (d2(m.agent_xy[j][HISTORY - 1], [0.0, 0.0]), j as u32))
+            .collect();
+        sort_by_distance(&mut want);
+        let want: Vec<i32> = want.iter().take(K_AA).map(|(_, j)| *j as i32).collect();
+        assert_eq!(&m.aa_index[0][..], &want[..]);
+
+        let m = build(&obstacle_scene(), Rules::V1);
         let parked = (0..5).find(|&o| m.obs_xy[o] == [40.0, 0.2]).unwrap() as i32;
-        assert_eq!(m.obs_index[0][0], parked, "{:?}", m.obs_index[0]);
-        assert!(m.obs_index[0].iter().all(|&o| o >= 0));
-        // SVs keep the OBS_RADIUS rule: the SV at (5, 3.5) is 35 m from the parked car.
-        let sv = slot_of(&m, 101) as usize;
-        assert!(!m.obs_index[sv].contains(&parked), "{:?}", m.obs_index[sv]);
-        assert!(m.obs_index[sv].iter().any(|&o| o >= 0));
+        assert!(!m.obs_index[0].contains(&parked), "{:?}", m.obs_index[0]);
+        assert_eq!(m.obs_index[0], [0, 1, 2, 3]);
+    }
+
+    #[test]
+    fn v2_route_keeps_every_second_point_from_the_nearest() {
+        // Route lane at y = 0, points every 4 m from x = -40 (j = 0..49); the nearest to the ego
+        // is j = 10 (x = 0). v1: j = 8..49 (42 points); v2: j = 8, 10, …, 48 (21 points).
+        let s = valid_scene(2_000_000_000);
+        let (a, b) = (build(&s, Rules::V1), build(&s, Rules::V2));
+        assert_eq!(a.num_route, 42);
+        assert_eq!(b.num_route, 21);
+        for r in 0..21 {
+            assert_eq!(b.route_xy[r], [-8.0 + 8.0 * r as f32, 0.0], "point {r}");
+            assert_eq!(b.route_xy[r], a.route_xy[2 * r]);
+            assert_eq!(b.route_dir[r], a.route_dir[2 * r]);
+            assert_eq!(b.route_attr[r], a.route_attr[2 * r]);
+            assert_eq!(b.route_mask[r], 1.0);
+        }
+        assert!(b.route_mask[21..].iter().all(|&m| m == 0.0));
+        assert!(b.route_xy[21..].iter().all(|&p| p == [0.0, 0.0]));
+        // The parity is counted from the nearest point: with the ego 4 m further on
+        // (nearest j = 11), v2 starts at j = 9 and keeps the odd points.
+        let mut s = valid_scene(2_000_000_000);
+        for h in s.ego.history.iter_mut() {
+            h.x += 4.0;
+        }
+        let b = build(&s, Rules::V2);
+        assert_eq!(b.route_xy[0], [-8.0, 0.0]); // relative to the ego at x = 4
+        assert_eq!(b.route_xy[1], [0.0, 0.0]);
+        assert_eq!(b.num_route, 21); // j = 9, 11, …, 49
+    }
+
+    #[test]
+    fn v2_route_keeps_stop_lines_whatever_their_parity() {
+        // The route lane split at j = 25 (x = 60), an odd offset from the nearest (j = 10):
+        // lane 1 ends there at a stop line, lane 3 goes on; route [1, 3].
+        let mut s = valid_scene(2_000_000_000);
+        for j in 0..50 {
+            let p = &mut s.lane_points[j];
+            if j <= 25 {
+                p.flags |= lane_flags::STOP_LINE;
+            } else {
+                p.lane_id = 3;
+            }
+        }
+        s.lane_points[25].flags |= lane_flags::LANE_END;
+        s.num_route = 2;
+        s.route[1] = 3;
+        let a = build(&s, Rules::V1);
+        let b = build(&s, Rules::V2);
+        let stop = |m: &ModelInput| {
+            (0..m.num_route as usize)
+                .filter(|&r| m.route_attr[r][4] == 1.0)
+                .map(|r| m.route_xy[r])
+                .collect::<Vec<_>>()
+        };
+        assert_eq!(stop(&a), vec![[60.0, 0.0]]);
+        assert_eq!(stop(&b), vec![[60.0, 0.0]]);
+        let xs: Vec<f32> = (0..b.num_route as usize)
+            .map(|r| b.route_xy[r][0])
+            .collect();
+        let mut want: Vec<f32> = (0..9).map(|r| -8.0 + 8.0 * r as f32).collect(); // j 8..24
+        want.push(60.0); // j = 25, the stop line
+        want.extend((0..12).map(|r| 64.0 + 8.0 * r as f32)); // j = 26, 28, …, 48
+        assert_eq!(xs, want);
+        // Without the stop line the odd point is dropped like any other.
+        s.lane_points[25].flags &= !lane_flags::STOP_LINE;
+        let c = build(&s, Rules::V2);
+        assert!((0..c.num_route as usize).all(|r| c.route_xy[r][0] != 60.0));
+    }
+
+    #[test]
+    fn v2_route_has_at_most_32_points() {
+        // One route lane of 121 points 2.5 m apart from x = -40; nearest j = 16 (x = 0).
+        let mut s = valid_scene(2_000_000_000);
+        let base = s.lane_points[0];
+        for j in 0..121 {
+            let p = &mut s.lane_points[j];
+            *p = base;
+            p.x = -40.0 + 2.5 * j as f32;
+            p.flags = lane_flags::ROUTE | if j == 120 { lane_flags::LANE_END } else { 0 };
+        }
+        s.num_lane_points = 121;
+        let (a, b) = (build(&s, Rules::V1), build(&s, Rules::V2));
+        assert_eq!(a.num_route as usize, MODEL_ROUTE);
+        assert_eq!(a.route_xy[0], [-5.0, 0.0]);
+        assert_eq!(a.route_xy[MODEL_ROUTE - 1], [152.5, 0.0]);
+        assert_eq!(b.num_route as usize, ROUTE_V2);
+        assert_eq!(b.route_xy[0], [-5.0, 0.0]);
+        assert_eq!(b.route_xy[ROUTE_V2 - 1], [150.0, 0.0]); // as far ahead as v1
+        assert!(b.route_mask[ROUTE_V2..].iter().all(|&m| m == 0.0));
+    }
+
+    #[test]
+    fn rules_names_round_trip() {
+        for r in [Rules::V1, Rules::V2] {
+            assert_eq!(r.name().parse::<Rules>().unwrap(), r);
+            assert_eq!(serde_json::to_string(&r).unwrap(), format!("\"{r}\""));
+        }
+        assert!("v3".parse::<Rules>().is_err());
+        assert_eq!(Rules::default(), Rules::V1);
     }
 }

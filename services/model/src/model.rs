@@ -97,6 +97,12 @@ impl Model {
         })
     }
 
+    /// The featurisation rules this model was trained on: build its `ModelInput`s with
+    /// `features::Scratch::new(model.features())`.
+    pub fn features(&self) -> crate::features::Rules {
+        self.config.features
+    }
+
     /// The backbone: node and mode features of every valid agent, snapshot layout
     /// `[agent][1 + MODES][HIDDEN]`. Invalid slots are written as zeros.
     pub fn backbone(

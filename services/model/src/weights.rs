@@ -102,6 +102,10 @@ fn is_default_decode(d: &Decode) -> bool {
     *d == Decode::All
 }
 
+fn is_default_features(r: &crate::features::Rules) -> bool {
+    *r == crate::features::Rules::V1
+}
+
 /// `model.json`: the dimensions the weights were trained with, the tensor table and provenance.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ModelConfig {
@@ -116,6 +120,11 @@ pub struct ModelConfig {
     /// The decoded SV set (v1: all, v2: the ego's neighbours). Absent in v1 files.
     #[serde(default, skip_serializing_if = "is_default_decode")]
     pub decode: Decode,
+    /// The featurisation rules the model was trained on (`features::Rules`); absent = v1, the
+    /// rules every file written before the key existed was trained on. Any version may set it
+    /// (a v1 network trained on v2 features is a legitimate experiment).
+    #[serde(default, skip_serializing_if = "is_default_features")]
+    pub features: crate::features::Rules,
     pub hidden: usize,
     pub heads: usize,
     pub modes: usize,
@@ -146,6 +155,7 @@ impl ModelConfig {
             version: 1,
             sv_chunks: CHUNKS,
             decode: Decode::All,
+            features: crate::features::Rules::V1,
             hidden: HIDDEN,
             heads: HEADS,
             modes: MODES,

@@ -18,7 +18,7 @@ use vigil_model::{Decoded, Model, Workspace};
 
 /// The cut-in: ego at 15 m/s in lane y = 0; the SV 15 m ahead in the left lane (y = 3.5) at
 /// 13 m/s, drifting right at 1 m/s for the last second (yaw turned towards the ego lane).
-fn cut_in() -> Box<ModelInput> {
+fn cut_in(rules: vigil_model::features::Rules) -> Box<ModelInput> {
     let mut s = testing::valid_scene(10_000_000_000);
     let n = HISTORY;
     for k in 0..n {
@@ -51,7 +51,7 @@ fn cut_in() -> Box<ModelInput> {
             vy,
         };
     }
-    vigil_model::features::build(&s)
+    vigil_model::features::build(&s, rules)
 }
 
 /// Mean over steps of the distance between two paths.
@@ -75,7 +75,7 @@ fn cut_in_prediction_depends_on_the_ego_plan() {
         return;
     }
     let model = Model::load(&dir).unwrap_or_else(|e| panic!("{}: {e}", dir.display()));
-    let input = cut_in();
+    let input = cut_in(model.features());
     let sv = (1..MODEL_AGENTS)
         .find(|&i| input.agent_id[i] == 7)
         .expect("the SV has a slot");
@@ -143,7 +143,7 @@ fn cut_in_sv_yields_when_the_ego_enters_its_path() {
     let dir =
         std::env::var_os("VIGIL_CONDITIONING_MODEL").map_or_else(config_model_dir, Into::into);
     let model = Model::load(&dir).unwrap_or_else(|e| panic!("{}: {e}", dir.display()));
-    let input = cut_in();
+    let input = cut_in(model.features());
     let sv = (1..MODEL_AGENTS)
         .find(|&i| input.agent_id[i] == 7)
         .expect("the SV has a slot");

@@ -222,7 +222,7 @@ impl<'m> Predictor<'m> {
         Self {
             model,
             ws: Workspace::new(model),
-            scratch: Scratch::default(),
+            scratch: Scratch::new(model.features()),
             input: boxed_zeroed(),
             features: boxed_zeroed(),
             decoded: Decoded::boxed(),

@@ -100,6 +100,12 @@ pub struct DatasetArgs {
     /// Leave out the windows of the expert's own log (e.g. a DAgger-only export).
     #[arg(long)]
     pub no_expert: bool,
+    /// Featurisation rules of the samples (`v1`: what the shipped v1 checkpoint was trained
+    /// on; `v2`: the ego's neighbours by closest approach and the route, a 5 m route of at
+    /// most 32 points); a model trained on the set must carry the same `features` in its
+    /// model.json.
+    #[arg(long, default_value = "v2")]
+    pub features: vigil_model::features::Rules,
 }
 
 /// The number of cores this process may run on (1 when unknown).
@@ -532,9 +538,9 @@ fn scenario_samples(
     let (log, forks) = recovery::forks(scn, &windows, args.perturb);
     let mut out = vec![];
     if !args.no_expert {
-        out.extend(dataset::samples(scn, &log, args.stride));
+        out.extend(dataset::samples(scn, &log, args.stride, args.features));
     }
-    out.extend(recovery::fork_samples(scn, &forks));
+    out.extend(recovery::fork_samples(scn, &forks, args.features));
     if let Some(planner) = stack {
         let mut seq = 0;
         let opts = RunOptions {
@@ -547,7 +553,14 @@ fn scenario_samples(
         visited.extend(&rec.ego);
         let mut frames = log.frames[..WARMUP_TICKS].to_vec();
         frames.extend(rec.frames);
-        out.extend(recovery::relabel(scn, &log, &visited, &frames, &windows));
+        out.extend(recovery::relabel(
+            scn,
+            &log,
+            &visited,
+            &frames,
+            &windows,
+            args.features,
+        ));
     }
     Ok(out)
 }
@@ -573,7 +586,8 @@ pub fn export(
         * (usize::from(!args.no_expert) + args.perturb + usize::from(stack.is_some()));
     let pb = progress((order.len() * windows_per).min(target) as u64, "samples");
     let mut writer = vigil_model::dataset::ShardWriter::new(&args.out, args.shard_size)
-        .with_context(|| format!("creating {}", args.out.display()))?;
+        .with_context(|| format!("creating {}", args.out.display()))?
+        .with_features(args.features);
     let mut stats = ExportStats::default();
     let mut skipped = 0usize;
     // Stacks start once per chunk and job: larger chunks under --dagger.

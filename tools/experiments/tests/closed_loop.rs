@@ -226,6 +226,7 @@ fn dataset_shards_read_back_consistent_with_the_logs() {
         perturb: 0,
         dagger: false,
         no_expert: false,
+        features: vigil_model::features::Rules::V2,
     };
     let st = vigil_experiments::cli::export(&suite, &args, None).unwrap();
     let (n, shards, used) = (st.samples, st.shards, st.scenarios);
@@ -349,7 +350,7 @@ fn perturbed_forks_leave_the_log_untouched_drift_off_and_recover() {
         "drift {drift:.2} m, 4 s later {after:.2} m"
     );
     // Samples: a scene built from the fork's own history, labelled by the fork's future.
-    let samples = vigil_sim::recovery::fork_samples(&scn, &forks);
+    let samples = vigil_sim::recovery::fork_samples(&scn, &forks, vigil_model::features::Rules::V2);
     for (s, f) in samples.iter().zip(&forks) {
         let now = f.ego[PERTURB_TICKS];
         assert!((s.input.origin[0] - now.x as f32).abs() < 1e-3);

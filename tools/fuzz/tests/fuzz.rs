@@ -128,9 +128,12 @@ fn scene_target(c: &SceneCase) -> bool {
     let ok = validate_scene(&h, &s, c.prev).is_ok();
     if ok {
         let mut input: Box<ModelInput> = boxed_zeroed();
-        let mut scratch = vigil_model::features::Scratch::default();
-        vigil_model::features::build_into(&s, &mut input, &mut scratch);
-        check_model_input(&input);
+        use vigil_model::features::{Rules, Scratch};
+        for rules in [Rules::V1, Rules::V2] {
+            let mut scratch = Scratch::new(rules);
+            vigil_model::features::build_into(&s, &mut input, &mut scratch);
+            check_model_input(&input);
+        }
     }
     // The sequence checker must not panic on it either, before or after a good scene.
     let mut v = SceneValidator::new();

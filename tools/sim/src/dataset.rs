@@ -88,10 +88,10 @@ pub fn scene_at(scn: &Scenario, log: &Log, i: usize, out: &mut SceneInput) {
     build_into(&src, out);
 }
 
-/// Every sample of one scenario's log.
-pub fn samples(scn: &Scenario, log: &Log, stride: usize) -> Vec<Sample> {
+/// Every sample of one scenario's log, featurised with `rules`.
+pub fn samples(scn: &Scenario, log: &Log, stride: usize, rules: features::Rules) -> Vec<Sample> {
     let mut scene: Box<SceneInput> = boxed_zeroed();
-    let mut scratch = features::Scratch::default();
+    let mut scratch = features::Scratch::new(rules);
     windows(log, stride)
         .into_iter()
         .map(|i| {

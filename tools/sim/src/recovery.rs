@@ -164,6 +164,7 @@ fn sample_from(
     ego: &[EgoState],
     frames: &[Vec<AgentState>],
     source: u32,
+    rules: features::Rules,
 ) -> Sample {
     let k = now - first;
     let h0 = (k + 1).saturating_sub(HISTORY);
@@ -178,7 +179,7 @@ fn sample_from(
     let mut scene: Box<SceneInput> = boxed_zeroed();
     build_into(&src, &mut scene);
     let mut input: Box<ModelInput> = boxed_zeroed();
-    let mut scratch = features::Scratch::default();
+    let mut scratch = features::Scratch::new(rules);
     features::build_into(&scene, &mut input, &mut scratch);
     let target = target_with(
         &input,
@@ -202,11 +203,14 @@ fn sample_from(
     }
 }
 
-/// The samples of a scenario's perturbed forks.
-pub fn fork_samples(scn: &Scenario, forks: &[Fork]) -> Vec<Sample> {
+/// The samples of a scenario's perturbed forks, featurised with `rules`.
+pub fn fork_samples(scn: &Scenario, forks: &[Fork], rules: features::Rules) -> Vec<Sample> {
     forks
         .iter()
-        .map(|f| sample_from(scn, f.start, f.now(), &f.ego, &f.frames, Meta::PERTURBED))
+        .map(|f| {
+            let (e, fr) = (&f.ego, &f.frames);
+            sample_from(scn, f.start, f.now(), e, fr, Meta::PERTURBED, rules)
+        })
         .collect()
 }
 
@@ -221,6 +225,7 @@ pub fn relabel(
     visited: &[EgoState],
     frames: &[Vec<AgentState>],
     windows: &[usize],
+    rules: features::Rules,
 ) -> Vec<Sample> {
     let net = &scn.net;
     let shape = shape_of(scn);
@@ -252,7 +257,7 @@ pub fn relabel(
                 drive.push(next);
                 ego = next;
             }
-            out.push(sample_from(scn, 0, i, &drive, &seen, Meta::DAGGER));
+            out.push(sample_from(scn, 0, i, &drive, &seen, Meta::DAGGER, rules));
         }
         // Bring the expert's own state along the visited path (its plan is not used here).
         expert.plan(net, t, &visited[i], &frames[i], &scn.obstacles);
