@@ -1,4 +1,4 @@
-//! Latency of the network on one core at 32 surrounding vehicles, v1 and v2 side by side:
+//! Latency of the network on one core at 32 surrounding vehicles, v1, v2 and v3 side by side:
 //! backbone, MPP, CMP and CMP limited to the monitor's 3 s (p50 / p99 over ≥ 200 runs after
 //! warm-up), the MFLOP each pass performs (counted by the code: every GEMM plus the attention
 //! kernels' per-edge work), the GFLOP/s it achieves, and faer's GEMM peak on the same shapes
@@ -186,6 +186,30 @@ fn setup_scene() -> Vec<Box<ModelInput>> {
     vigil_model::dataset::read_inputs(&fixture).unwrap_or_else(|e| panic!("scene: {e}"))
 }
 
+/// `input` with the route of the v2 feature rules: every second route point, at most
+/// `features::ROUTE_V2` (the scene's route lane points are 2.5 m apart like the simulator's, and
+/// it has no stop line).
+fn with_v2_route(input: &ModelInput) -> Box<ModelInput> {
+    let mut w = Box::new(*input);
+    let n = input.num_route as usize;
+    let kept: Vec<usize> = (0..n)
+        .step_by(2)
+        .take(vigil_model::features::ROUTE_V2)
+        .collect();
+    w.route_xy = [[0.0; 2]; MODEL_ROUTE];
+    w.route_dir = [[0.0; 2]; MODEL_ROUTE];
+    w.route_attr = [[0.0; ROUTE_ATTR]; MODEL_ROUTE];
+    w.route_mask = [0.0; MODEL_ROUTE];
+    for (r, &k) in kept.iter().enumerate() {
+        w.route_xy[r] = input.route_xy[k];
+        w.route_dir[r] = input.route_dir[k];
+        w.route_attr[r] = input.route_attr[k];
+        w.route_mask[r] = input.route_mask[k];
+    }
+    w.num_route = kept.len() as u32;
+    w
+}
+
 /// `input` with 16 obstacles and every valid agent's `obs_index` full (4 obstacles each).
 fn with_obstacles(input: &ModelInput) -> Box<ModelInput> {
     let mut w = Box::new(*input);
@@ -296,8 +320,14 @@ fn main() {
     cfg.train = w2.config.train.clone();
     w2.config = cfg;
     let v2 = Model::from_weights(&w2).expect("v2");
+    let mut w3 = weights.clone();
+    let mut cfg = ModelConfig::v3();
+    cfg.train = w3.config.train.clone();
+    w3.config = cfg;
+    let v3 = Model::from_weights(&w3).expect("v3");
     let scene_v1 = &setup_scene()[0];
     let scene_v2 = &setup_scene_v2()[0];
+    let scene_v3 = &with_v2_route(scene_v2);
     let svs = scene_v1
         .agent_mask
         .iter()
@@ -308,14 +338,18 @@ fn main() {
     let load0 = loadavg();
     println!(
         "vigil-model bench: weights {which}, {svs} SVs ({} slots), one core, {runs} runs; \
-         v1 = sv_chunks 16, every SV decoded; v2 = sv_chunks 6, the ego's {} neighbours decoded \
-         (same weights; v2 scene featurised with the v2 ego ranking); load average {load0:.2}",
+         v1 = sv_chunks 16, every SV decoded; v2 = sv_chunks 6, the ego's {} neighbours decoded; \
+         v3 = sv_chunks 16, the ego's neighbours, the v2 feature route ({} of {} route points) \
+         (same weights; v2/v3 scene featurised with the v2 ego ranking); load average {load0:.2}",
         scene_v1.num_agents,
-        scene_v2.aa_index[0].iter().filter(|&&j| j > 0).count()
+        scene_v2.aa_index[0].iter().filter(|&&j| j > 0).count(),
+        scene_v3.num_route,
+        scene_v2.num_route
     );
     let versions = [
         run_version("v1", &v1, scene_v1, runs, &rollout),
         run_version("v2", &v2, scene_v2, runs, &rollout),
+        run_version("v3", &v3, scene_v3, runs, &rollout),
     ];
     let peak_machine = machine_peak();
     println!(
@@ -384,23 +418,31 @@ fn main() {
     println!(
         "machine GEMM peak (faer, one core, best of 128³/256³/384³): {peak_machine:.1} GFLOP/s"
     );
-    for n in ["mpp", "cmp", "cmp@3s"] {
-        let (a, b) = (find("v1", n), find("v2", n));
+    for ver in ["v2", "v3"] {
+        for n in ["mpp", "cmp", "cmp@3s"] {
+            let (a, b) = (find("v1", n), find(ver, n));
+            println!(
+                "{n}: {ver}/v1 MFLOP {:.3} ({:.2} / {:.2}), p50 time {:.3} ({:.3} / {:.3} ms)",
+                b.3 as f64 / a.3 as f64,
+                b.3 as f64 / 1e6,
+                a.3 as f64 / 1e6,
+                b.2 / a.2,
+                b.2,
+                a.2
+            );
+        }
+        let (a, b) = (find("v1", "cmp"), find(ver, "cmp@3s"));
         println!(
-            "{n}: v2/v1 MFLOP {:.3} ({:.2} / {:.2}), p50 time {:.3} ({:.3} / {:.3} ms)",
+            "monitor CMP: {ver} cmp@3s / v1 cmp MFLOP {:.3}, time {:.3}",
             b.3 as f64 / a.3 as f64,
-            b.3 as f64 / 1e6,
-            a.3 as f64 / 1e6,
-            b.2 / a.2,
-            b.2,
-            a.2
+            b.2 / a.2
         );
     }
-    let (a, b) = (find("v1", "cmp"), find("v2", "cmp@3s"));
+    let (a, b) = (find("v1", "mpp"), find("v3", "mpp"));
     println!(
-        "monitor CMP: v2 cmp@3s / v1 cmp MFLOP {:.3}, time {:.3}",
+        "targets: v3 MPP / v1 MPP MFLOP {:.3} (≤ 0.5), v3 cmp@3s / v1 CMP MFLOP {:.3} (≤ 0.25)",
         b.3 as f64 / a.3 as f64,
-        b.2 / a.2
+        find("v3", "cmp@3s").3 as f64 / find("v1", "cmp").3 as f64
     );
     let load1 = loadavg();
     let cores = std::thread::available_parallelism().map_or(1, |n| n.get());

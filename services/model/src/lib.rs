@@ -31,9 +31,10 @@
 //! The forward calls allocate nothing and are bit-for-bit deterministic (single-threaded faer,
 //! fixed summation orders). `model.json` decides the version: v1 decodes every SV for 8 s, v2
 //! (`sv_chunks` 6, `decode` = ego_neighbours) only the ego's ≤ 8 neighbours for 3 s, the rest at
-//! constant velocity; see `MODEL.md` "v2". At 32 SVs v2 needs 0.094 of v1's CMP FLOPs and 0.15
-//! of its MPP FLOPs (`benches/model.rs` prints both side by side); `decode_cmp_chunks` limits
-//! CMP to the monitor's horizon.
+//! constant velocity; v3 the ego's neighbours for 8 s with the SV confidence also trained at the
+//! monitor's 3 s (`monitor_chunks`, read by `decode_cmp_chunks`); see `MODEL.md` "v2", "v3".
+//! `benches/model.rs` prints the FLOPs of the three side by side. The model also says which
+//! feature rules it was trained on ([`Model::features`], `features::Rules`): featurise with them.
 
 // Numeric kernels index several parallel arrays by the same loop variable, and the layer
 // entry points take (matrix, stride, rows) triples: both lints would make them harder to read.

@@ -103,6 +103,13 @@ impl Model {
         self.config.features
     }
 
+    /// The monitor's horizon in chunks whose SV confidence this model was trained for
+    /// (`model.json` `monitor_chunks`, v3); `None` for v1/v2 models. Decode CMP with
+    /// [`Model::decode_cmp_chunks`] to this many chunks and the logits are that confidence.
+    pub fn monitor_chunks(&self) -> Option<usize> {
+        (self.config.monitor_chunks > 0).then_some(self.config.monitor_chunks)
+    }
+
     /// The backbone: node and mode features of every valid agent, snapshot layout
     /// `[agent][1 + MODES][HIDDEN]`. Invalid slots are written as zeros.
     pub fn backbone(

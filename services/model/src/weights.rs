@@ -22,8 +22,9 @@ pub const HEADS: usize = 4;
 /// Width of one head.
 pub const HEAD_DIM: usize = HIDDEN / HEADS;
 /// Newest format version of `model.json` this loader reads (1: the v1 network; 2: adds the
-/// version-dependent decoder settings `sv_chunks` and `decode`, see `MODEL.md` "v2").
-pub const VERSION: u32 = 2;
+/// version-dependent decoder settings `sv_chunks` and `decode`, see `MODEL.md` "v2"; 3: adds
+/// `monitor_chunks`, the horizon whose SV confidence is trained, see `MODEL.md` "v3").
+pub const VERSION: u32 = 3;
 
 const _: () = assert!(
     HIDDEN.is_multiple_of(HEADS) && HEAD_DIM == 16,
@@ -102,6 +103,10 @@ fn is_default_decode(d: &Decode) -> bool {
     *d == Decode::All
 }
 
+fn is_zero(c: &usize) -> bool {
+    *c == 0
+}
+
 fn is_default_features(r: &crate::features::Rules) -> bool {
     *r == crate::features::Rules::V1
 }
@@ -120,6 +125,12 @@ pub struct ModelConfig {
     /// The decoded SV set (v1: all, v2: the ego's neighbours). Absent in v1 files.
     #[serde(default, skip_serializing_if = "is_default_decode")]
     pub decode: Decode,
+    /// v3: the monitor's horizon in chunks (6 = 3 s). The SV confidence (`dec.sv_conf`) on the
+    /// hidden state after that many chunks was trained against labels at that horizon, so
+    /// `Model::decode_cmp_chunks(…, monitor_chunks, …)`'s logits are a confidence *at the
+    /// monitor's horizon*. 0 (absent, v1/v2): no such training.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub monitor_chunks: usize,
     /// The featurisation rules the model was trained on (`features::Rules`); absent = v1, the
     /// rules every file written before the key existed was trained on. Any version may set it
     /// (a v1 network trained on v2 features is a legitimate experiment).
@@ -155,6 +166,7 @@ impl ModelConfig {
             version: 1,
             sv_chunks: CHUNKS,
             decode: Decode::All,
+            monitor_chunks: 0,
             features: crate::features::Rules::V1,
             hidden: HIDDEN,
             heads: HEADS,
@@ -188,6 +200,20 @@ impl ModelConfig {
         }
     }
 
+    /// The v3 settings (`MODEL.md` "v3"): SVs decoded over the whole horizon but only the ego's
+    /// neighbours, the SV confidence also trained at the monitor's 3 s (`monitor_chunks` 6),
+    /// the v2 feature rules. Dimensions and tensors as v1.
+    pub fn v3() -> Self {
+        Self {
+            version: 3,
+            sv_chunks: CHUNKS,
+            decode: Decode::EgoNeighbours,
+            monitor_chunks: 6,
+            features: crate::features::Rules::V2,
+            ..Self::expected()
+        }
+    }
+
     /// Every dimension against caps, the settings against the version, then the tensor table
     /// against the architecture.
     pub fn check(&self) -> Result<(), LoadError> {
@@ -208,6 +234,20 @@ impl ModelConfig {
                 key: "version",
                 found: "1 with v2 settings (sv_chunks / decode)".into(),
                 expected: "2 for a file that sets sv_chunks or decode",
+            });
+        }
+        if self.version < 3 && self.monitor_chunks != 0 {
+            return Err(LoadError::Setting {
+                key: "version",
+                found: format!("{} with monitor_chunks", self.version),
+                expected: "3 for a file that sets monitor_chunks",
+            });
+        }
+        if self.version == 3 && !(1..=CHUNKS).contains(&self.monitor_chunks) {
+            return Err(LoadError::Setting {
+                key: "monitor_chunks",
+                found: self.monitor_chunks.to_string(),
+                expected: "1 ..= 16 (CHUNKS) in a version-3 file",
             });
         }
         let dims: [(&'static str, usize, usize); 16] = [

@@ -53,6 +53,7 @@ fn forward_passes_allocate_nothing() {
     for (model, scenes) in [
         (random_model(), fixture_scenes()),
         (random_model_v2(), fixture_scenes_v2()),
+        (random_model_v3(), fixture_scenes_v3()),
     ] {
         let mut ws = Workspace::new(&model);
         let mut feats = Box::new([0.0f32; SNAPSHOT_FEATURES]);

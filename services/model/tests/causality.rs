@@ -9,8 +9,12 @@ use vigil_model::{Decoded, Workspace};
 
 #[test]
 fn cmp_is_causal() {
-    let model = random_model();
-    let input = &fixture_scenes()[0];
+    cmp_is_causal_for(&random_model(), &fixture_scenes()[0]);
+    // v3: held SVs are fixed inputs too; the decoded ones must still be causal over 8 s.
+    cmp_is_causal_for(&random_model_v3(), &fixture_scenes_v3()[0]);
+}
+
+fn cmp_is_causal_for(model: &vigil_model::Model, input: &ModelInput) {
     let mut ws = Workspace::new(&model);
     let mut feats = Box::new([0.0f32; SNAPSHOT_FEATURES]);
     model.backbone(input, &mut ws, &mut feats);

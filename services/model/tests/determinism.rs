@@ -24,6 +24,7 @@ fn run(
 fn runs_are_bit_identical() {
     runs_are_bit_identical_for(random_model(), fixture_scenes());
     runs_are_bit_identical_for(random_model_v2(), fixture_scenes_v2());
+    runs_are_bit_identical_for(random_model_v3(), fixture_scenes_v3());
 }
 
 fn runs_are_bit_identical_for(model: Model, scenes: Vec<Box<ModelInput>>) {

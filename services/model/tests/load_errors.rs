@@ -99,8 +99,8 @@ fn dimension_disagreeing_with_caps_names_the_key() {
         );
     }
     let mut w = Weights::random(4);
-    w.config.version = 3;
-    assert!(load_err(&w, "version").contains("version 3"));
+    w.config.version = 4;
+    assert!(load_err(&w, "version").contains("version 4"));
 }
 
 #[test]
@@ -163,6 +163,61 @@ fn v2_settings_are_checked() {
     let e = Model::load(&dir).unwrap_err().to_string();
     assert!(e.contains("model.json") && e.contains("nearest"), "{e}");
     std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn v3_settings_and_feature_rules_are_checked() {
+    use vigil_model::features::Rules;
+    use vigil_model::weights::{Decode, ModelConfig};
+    // The v3 settings load and round-trip through model.json, rules included.
+    let mut w = Weights::random(4);
+    w.config = ModelConfig {
+        train: w.config.train.clone(),
+        ..ModelConfig::v3()
+    };
+    let dir = std::env::temp_dir().join(format!("vigil_v3cfg_{}", std::process::id()));
+    w.save(&dir).unwrap();
+    let text = std::fs::read_to_string(dir.join("model.json")).unwrap();
+    assert!(
+        text.contains("\"monitor_chunks\": 6") && text.contains("\"features\": \"v2\""),
+        "{text}"
+    );
+    assert!(!text.contains("sv_chunks"), "16 is the default: {text}");
+    let m = Model::load(&dir).unwrap();
+    assert_eq!(
+        (m.config.version, m.config.sv_chunks, m.config.decode),
+        (3, vigil_interfaces::CHUNKS, Decode::EgoNeighbours)
+    );
+    assert_eq!((m.monitor_chunks(), m.features()), (Some(6), Rules::V2));
+    // Unknown feature rules are a JSON error naming the file.
+    let p = dir.join("model.json");
+    std::fs::write(&p, text.replace("\"v2\"", "\"v9\"")).unwrap();
+    let e = Model::load(&dir).unwrap_err().to_string();
+    assert!(e.contains("model.json") && e.contains("v9"), "{e}");
+    std::fs::remove_dir_all(&dir).unwrap();
+    // Absent keys: v1 rules and no monitor horizon (every file written before v3).
+    let w1 = Weights::random(4);
+    let text = serde_json::to_string(&w1.config).unwrap();
+    assert!(
+        !text.contains("features") && !text.contains("monitor_chunks"),
+        "{text}"
+    );
+    let m1 = Model::from_weights(&w1).unwrap();
+    assert_eq!((m1.monitor_chunks(), m1.features()), (None, Rules::V1));
+    // monitor_chunks only in version 3, and within 1..=16 there.
+    for (set, want) in [
+        (
+            (|c: &mut ModelConfig| c.monitor_chunks = 0) as fn(&mut _),
+            "monitor_chunks",
+        ),
+        (|c| c.monitor_chunks = 17, "monitor_chunks"),
+        (|c| c.version = 2, "version"),
+    ] {
+        let mut w = w.clone();
+        set(&mut w.config);
+        let e = load_err(&w, want);
+        assert!(e.contains(want), "{e}");
+    }
 }
 
 #[test]

@@ -1,6 +1,8 @@
 //! Parity of the Rust forward pass with the PyTorch reference (`tools/train`), on the committed
 //! fixtures of `tests/fixtures/` (no PyTorch needed): backbone features, MPP and CMP outputs of
-//! every valid agent within 1e-4 max abs, for the v1 and the v2 settings.
+//! every valid agent within 1e-4 max abs, for the v1, v2 and v3 settings; for fixtures that
+//! carry them (v3), also CMP limited to the monitor's 6 chunks (`decode_cmp_chunks`), whose
+//! logits are the v3 monitor logits.
 
 mod common;
 
@@ -20,6 +22,8 @@ fn check(model: &Model, fixture: &Path) -> Vec<(&'static str, f32)> {
     let mut feats = Box::new([0.0f32; SNAPSHOT_FEATURES]);
     let mut mpp = Decoded::boxed();
     let mut cmp = Decoded::boxed();
+    let mut cmp6 = Decoded::boxed();
+    let with6 = fx.tensors.contains_key("cmp6_loc");
     let names = [
         "features",
         "mpp_loc",
@@ -28,7 +32,11 @@ fn check(model: &Model, fixture: &Path) -> Vec<(&'static str, f32)> {
         "cmp_loc",
         "cmp_scale",
         "cmp_logits",
+        "cmp6_loc",
+        "cmp6_scale",
+        "cmp6_logits",
     ];
+    let names = &names[..if with6 { 10 } else { 7 }];
     let mut worst = vec![0.0f32; names.len()];
     for (f, input) in fx.inputs.iter().enumerate() {
         model.backbone(input, &mut ws, &mut feats);
@@ -36,7 +44,7 @@ fn check(model: &Model, fixture: &Path) -> Vec<(&'static str, f32)> {
         model.decode_mpp(input, &feats, &mut ws, &mut mpp);
         model.decode_cmp(input, &feats, &fx.rollout(f), &mut ws, &mut cmp);
         let per_traj = MODES * HORIZON * 2;
-        let errs = [
+        let mut errs = vec![
             max_abs_valid(
                 input,
                 &feats[..],
@@ -80,16 +88,26 @@ fn check(model: &Model, fixture: &Path) -> Vec<(&'static str, f32)> {
                 MODES,
             ),
         ];
+        if with6 {
+            model.decode_cmp_chunks(input, &feats, &fx.rollout(f), 6, &mut ws, &mut cmp6);
+            for (out, name, per) in [
+                (bytemuck::cast_slice(&cmp6.loc), "cmp6_loc", per_traj),
+                (bytemuck::cast_slice(&cmp6.scale), "cmp6_scale", per_traj),
+                (bytemuck::cast_slice(&cmp6.logits), "cmp6_logits", MODES),
+            ] {
+                errs.push(max_abs_valid(input, out, fx.sample(name, f), per));
+            }
+        }
         println!(
             "sample {f} ({} agents): {:?}",
             input.num_agents,
-            names.iter().zip(errs).collect::<Vec<_>>()
+            names.iter().zip(&errs).collect::<Vec<_>>()
         );
-        for (w, e) in worst.iter_mut().zip(errs) {
-            *w = w.max(e);
+        for (w, e) in worst.iter_mut().zip(&errs) {
+            *w = w.max(*e);
         }
     }
-    names.into_iter().zip(worst).collect()
+    names.iter().copied().zip(worst).collect()
 }
 
 fn assert_within(errs: &[(&str, f32)]) {
@@ -122,6 +140,26 @@ fn parity_random_weights_v2() {
         "a v2 fixture"
     );
     let errs = check(&model, &dir.join("parity.safetensors"));
+    assert_within(&errs);
+}
+
+/// v3 settings (SVs over the whole horizon, only the ego's neighbours; the monitor logits at
+/// 6 chunks), the same weights; CMP to 6 chunks checked too.
+#[test]
+fn parity_random_weights_v3() {
+    let dir = crate_path("tests/fixtures/random_v3");
+    let model = Model::load(&dir).unwrap_or_else(|e| panic!("{}: {e}", dir.display()));
+    assert_eq!(
+        (
+            model.config.version,
+            model.config.sv_chunks,
+            model.monitor_chunks()
+        ),
+        (3, CHUNKS, Some(6)),
+        "a v3 fixture"
+    );
+    let errs = check(&model, &dir.join("parity.safetensors"));
+    assert_eq!(errs.len(), 10, "the v3 fixture carries CMP to 6 chunks");
     assert_within(&errs);
 }
 

@@ -133,6 +133,7 @@ fn cmp_chunks_equals_cmp_where_it_decodes() {
     for (model, input) in [
         (random_model(), fixture_scenes().swap_remove(0)),
         (random_model_v2(), fixture_scenes_v2().swap_remove(0)),
+        (random_model_v3(), fixture_scenes_v3().swap_remove(0)),
     ] {
         let mut ws = Workspace::new(&model);
         let mut feats = Box::new([0.0f32; SNAPSHOT_FEATURES]);

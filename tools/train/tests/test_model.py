@@ -22,6 +22,7 @@ torch.set_num_threads(2)
 REPO = os.path.abspath(os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "..", ".."))
 RANDOM_FIX = os.path.join(REPO, "services", "model", "tests", "fixtures", "random")
 RANDOM_FIX_V2 = os.path.join(REPO, "services", "model", "tests", "fixtures", "random_v2")
+RANDOM_FIX_V3 = os.path.join(REPO, "services", "model", "tests", "fixtures", "random_v3")
 
 _CACHE = {}
 
@@ -40,10 +41,12 @@ def batch_of(n, seed=11):
     return to_torch(b)
 
 
-def random_model(seed=7, v2=False):
+def random_model(seed=7, v2=False, v3=False):
     m = export.randomize(VigilNet(), seed).eval()
     if v2:
         m.sv_chunks, m.decode = 6, "ego_neighbours"
+    if v3:
+        m.sv_chunks, m.decode, m.monitor_chunks = caps.CHUNKS, "ego_neighbours", 6
     return m
 
 
@@ -84,16 +87,45 @@ class Shapes(unittest.TestCase):
         geo = geometry(b)
         ego = L.local_gt(b, geo)[:, 0]
         valid = b["agent_mask"] > 0
-        for v2 in (False, True):
+        for version in ("v1", "v2", "v3"):
             for fixed in (torch.tensor([True, False, True, False]), torch.ones(4, dtype=torch.bool), None):
-                m = random_model(v2=v2)
+                m = random_model(v2=version == "v2", v3=version == "v3")
                 args = (b,) if fixed is None else (b, ego, fixed)
                 with torch.no_grad():
-                    ref = m(*args, return_features=True)
+                    ref = m(*args, return_features=True, monitor=True)
                     m.set_fast(True)
-                    fast = m(*args, return_features=True)
+                    fast = m(*args, return_features=True, monitor=True)
+                self.assertEqual(len(ref), 5)
                 for r, f in zip(ref, fast):
-                    self.assertLess(float((r - f)[valid].abs().max()), 1e-4, (v2, fixed))
+                    self.assertLess(float((r - f)[valid].abs().max()), 1e-4, (version, fixed))
+            # CMP limited to 6 chunks (the monitor's), fast vs reference.
+            with torch.no_grad():
+                m.set_fast(False)
+                ref = m.cmp_chunks(b, ego, 6)
+                m.set_fast(True)
+                fast = m.cmp_chunks(b, ego, 6)
+            for r, f in zip(ref, fast):
+                self.assertLess(float((r - f)[valid].abs().max()), 1e-4, (version, "cmp6"))
+
+    def test_v3_monitor_logits_are_cmp_to_3s(self):
+        """v3: the monitor logits of a full CMP pass are exactly the logits of CMP limited to 6
+        chunks (what `decode_cmp_chunks(6)` outputs), its steps ≤ 30 are the full CMP's
+        (causality), and they differ from the 8 s logits; held SVs and the ego get 0."""
+        from vigil_train.model import decoded_svs
+        b = batch_of(4)
+        ego = L.local_gt(b, geometry(b))[:, 0]
+        dec = decoded_svs(b, "ego_neighbours") & (b["agent_mask"] > 0)
+        for fast in (False, True):
+            m = random_model(v3=True).set_fast(fast)
+            with torch.no_grad():
+                loc, scale, logits, mon = m(b, ego, monitor=True)
+                l6, s6, g6 = m.cmp_chunks(b, ego, 6)
+            self.assertLess(float((mon - g6)[dec].abs().max()), 1e-5)
+            self.assertLess(float((loc[..., :30, :] - l6[..., :30, :])[dec].abs().max()), 1e-5)
+            self.assertTrue(torch.equal(scale[..., :30, :][dec], s6[..., :30, :][dec]) or
+                            float((scale[..., :30, :] - s6[..., :30, :])[dec].abs().max()) < 1e-5)
+            self.assertGreater(float((mon - logits)[dec].abs().max()), 1e-3)
+            self.assertTrue(bool((mon[~dec] == 0).all()))
 
     def test_v2_constant_velocity_svs_and_tail(self):
         """v2: SVs outside aa_index[0] are the CV line (scale 1, logits 0); decoded SVs continue
@@ -225,6 +257,51 @@ class Loss(unittest.TestCase):
                     if n.startswith("dec.ego_conf") and p.grad is not None)
             self.assertEqual(g == 0.0, want_zero, (w, g))
 
+    def test_v3_objective(self):
+        """v3 loss: the SVs are scored over 8 s; the monitor terms only over their first 3 s;
+        they train dec.sv_conf through the monitor logits."""
+        from vigil_train.model import decoded_svs
+        m = random_model(v3=True).train().set_fast(True)
+        b = batch_of(4)
+        dec = decoded_svs(b, m.decode)
+
+        def total(batch):
+            g = geometry(batch)
+            out = m(batch, monitor=True)
+            return L.loss(out, batch, g, None, objective="v3", sv_steps=m.sv_steps, decoded=dec,
+                          monitor_steps=5 * m.monitor_chunks)
+
+        t0, p0 = total(b)
+        self.assertIn("mon_reg", p0)
+        self.assertGreater(p0["mon_conf"], 0.0)
+        b2 = dict(b)
+        b2["fut_xy"] = b["fut_xy"].clone()
+        b2["fut_xy"][:, 1:, 30:] += 7.0                  # SV future after 3 s
+        t1, p1 = total(b2)
+        self.assertNotAlmostEqual(float(t0.detach()), float(t1.detach()), places=3)
+        self.assertAlmostEqual(p0["mon_reg"], p1["mon_reg"], places=5)
+        self.assertAlmostEqual(p0["mon_conf"], p1["mon_conf"], places=5)
+        b3 = dict(b)
+        b3["fut_xy"] = b["fut_xy"].clone()
+        b3["fut_xy"][:, 1:, 10:30] += 2.0                 # SV future within 3 s
+        _, p3 = total(b3)
+        self.assertNotAlmostEqual(p0["mon_reg"], p3["mon_reg"], places=2)
+        self.assertNotAlmostEqual(p0["mon_conf"], p3["mon_conf"], places=6)
+        # The monitor's confidence term alone reaches dec.sv_conf.
+        g = geometry(b)
+        loc, scale, _, mon = m(b, monitor=True)
+        y = L.local_gt(b, g)
+        nll = (torch.log(2 * scale) + (y.unsqueeze(2) - loc).abs() / scale).sum(-1)
+        m.zero_grad()
+        ws = b["agent_mask"] * dec.to(torch.float32)
+        lm, _ = L._monitor_terms(mon, loc, nll, y, b["fut_valid"], ws, 30)
+        lm.backward()
+        gc = sum(float(p.grad.abs().sum()) for n, p in m.named_parameters()
+                 if n.startswith("dec.sv_conf") and p.grad is not None)
+        self.assertGreater(gc, 0.0)
+        with self.assertRaises(ValueError):
+            L.loss(m(b), b, g, None, objective="v3", sv_steps=m.sv_steps, decoded=dec, monitor_steps=30)
+
     def test_teacher_mask(self):
         b = batch_of(8)
         f = L.teacher_mask(b, 0.5, torch.Generator().manual_seed(0))
@@ -276,6 +353,28 @@ class Data(unittest.TestCase):
                 open_shard(bad)
             self.assertIn("`origin`", str(e.exception))
 
+    def test_shards_record_their_feature_rules(self):
+        from vigil_train import train
+        s = samples(4)
+        with tempfile.TemporaryDirectory() as d:
+            a, b, c = (os.path.join(d, x) for x in "abc")
+            for x in (a, b, c):
+                os.makedirs(x)
+            write_shard(os.path.join(a, "shard_00000.safetensors"), s[:2], features="v2")
+            write_shard(os.path.join(a, "shard_00001.safetensors"), s[2:], features="v2")
+            write_shard(os.path.join(b, "shard_00000.safetensors"), s[:2], features="v1")
+            write_shard(os.path.join(c, "shard_00000.safetensors"), s[:2])
+            self.assertEqual(ShardDataset(a).features, "v2")
+            self.assertIsNone(ShardDataset(c).features)
+            with self.assertRaises(ShardError):
+                ShardDataset([a, b])
+            self.assertEqual(train.resolve_features(ShardDataset(a), ShardDataset(c), None), "v2")
+            self.assertEqual(train.resolve_features(ShardDataset(c), ShardDataset(c), None), "v1")
+            self.assertEqual(train.resolve_features(ShardDataset(c), ShardDataset(c), "v2"), "v2")
+            for tr, va, given in ((a, b, None), (a, c, "v1")):
+                with self.assertRaises(SystemExit):
+                    train.resolve_features(ShardDataset(tr), ShardDataset(va), given)
+
     def test_synthetic_samples_are_plausible(self):
         for inp, tgt, meta in samples(6):
             na = int(inp["num_agents"])
@@ -306,13 +405,14 @@ class ExportAndFixtures(unittest.TestCase):
         """The committed fixtures (v1 and v2) come from this code: a change to the model shows
         here."""
         from safetensors.numpy import load_file
-        for d, version in ((RANDOM_FIX, 1), (RANDOM_FIX_V2, 2)):
+        for d, version in ((RANDOM_FIX, 1), (RANDOM_FIX_V2, 2), (RANDOM_FIX_V3, 3)):
             path = os.path.join(d, "parity.safetensors")
             m = export.load_exported(d)
-            self.assertEqual(export.settings_json(m)["version"], version)
+            self.assertEqual(export.settings_json(m, m.features_rules)["version"], version)
             f = load_file(path)
             ref = fixtures.reference(m, [{k: f[k][i] for k in caps.INPUT_FIELDS} for i in range(len(f["origin"]))],
-                                     f["ego_rollout"])
+                                     f["ego_rollout"], cmp6=version == 3)
+            self.assertEqual("cmp6_logits" in ref, version == 3)
             mask = f["agent_mask"] > 0
             for k, v in ref.items():
                 self.assertLess(float(np.abs(v - f[k])[mask].max()), 1e-5, (d, k))
@@ -328,6 +428,19 @@ class ExportAndFixtures(unittest.TestCase):
             cfg = export.export(random_model(3), d, {"samples": 0})
             self.assertEqual(cfg["version"], 1)
             self.assertNotIn("sv_chunks", cfg)
+            self.assertNotIn("features", cfg)
+        m = random_model(3, v3=True)
+        with tempfile.TemporaryDirectory() as d:
+            cfg = export.export(m, d, {"samples": 0, "data": ["/abs/where/data/train"]}, "v2")
+            self.assertEqual((cfg["version"], cfg["monitor_chunks"], cfg["decode"], cfg["features"]),
+                             (3, 6, "ego_neighbours", "v2"))
+            self.assertNotIn("sv_chunks", cfg)          # 16, the default
+            self.assertEqual(cfg["train"]["data"], ["data/train"])
+            m2 = export.load_exported(d)
+            with open(os.path.join(d, "model.json")) as f:
+                self.assertNotIn("/abs", f.read())
+        self.assertEqual((m2.settings(), m2.features_rules), (m.settings(), "v2"))
+        self.assertEqual(export.portable(os.path.join(os.getcwd(), "x", "y")), os.path.join("x", "y"))
 
 
 class Training(unittest.TestCase):

@@ -30,6 +30,16 @@ class ShardError(ValueError):
     pass
 
 
+def shard_features(path: str) -> str | None:
+    """The feature rules a shard's inputs were built with (`vigil dataset --features`, the
+    safetensors metadata `features`: "v1" | "v2"); None for shards written before it was
+    recorded."""
+    with open(path, "rb") as f:
+        n = struct.unpack("<Q", f.read(8))[0]
+        header = json.loads(f.read(n))
+    return (header.get("__metadata__") or {}).get("features")
+
+
 def open_shard(path: str) -> dict:
     """Memory-map every tensor of a shard; check names, dtypes and shapes."""
     with open(path, "rb") as f:
@@ -66,8 +76,9 @@ def open_shard(path: str) -> dict:
     return arrays
 
 
-def write_shard(path: str, samples) -> None:
-    """Write [(input dict, target dict, meta [4] u32), …] as one shard (atomically)."""
+def write_shard(path: str, samples, features: str | None = None) -> None:
+    """Write [(input dict, target dict, meta [4] u32), …] as one shard (atomically), with the
+    feature rules of its inputs (metadata `features`) when given."""
     from safetensors.numpy import save_file
 
     tensors = {}
@@ -77,7 +88,7 @@ def write_shard(path: str, samples) -> None:
         tensors[name] = np.ascontiguousarray(np.stack([s[1][name] for s in samples]).astype(dtype))
     tensors["meta"] = np.ascontiguousarray(np.stack([s[2] for s in samples]).astype(np.uint32))
     tmp = path + ".tmp"
-    save_file(tensors, tmp)
+    save_file(tensors, tmp, metadata=None if features is None else {"features": features})
     os.replace(tmp, path)
 
 
@@ -98,6 +109,11 @@ class ShardDataset:
         if isinstance(dirs, str):
             dirs = [dirs]
         self.paths = [p for d in dirs for p in shard_paths(d)]
+        rules = {shard_features(p) for p in self.paths}
+        if len(rules) > 1:
+            raise ShardError(f"{dirs}: shards built with different feature rules {sorted(map(str, rules))}")
+        # The feature rules of every shard ("v1" | "v2"), None when the shards do not say.
+        self.features = rules.pop()
         self.shards = [open_shard(p) for p in self.paths]
         sizes = np.array([s["meta"].shape[0] for s in self.shards])
         total = int(sizes.sum())

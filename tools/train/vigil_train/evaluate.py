@@ -2,8 +2,8 @@
 printed as markdown tables: overall, and per scenario type (meta column 1; the names in the
 simulator's order, `tools/sim/src/scenario.rs` `ScenarioType::ALL` = `sim_dataset.TYPES`).
 
-    python -m vigil_train.evaluate --model config/model --data /work/data/val
-    python -m vigil_train.evaluate --ckpt /work/data/run/best.pt --data /work/data/val --sv-steps 30
+    python -m vigil_train.evaluate --model config/model --data $DATA/val
+    python -m vigil_train.evaluate --ckpt $DATA/run/best.pt --data $DATA/val --sv-steps 30
 
 SV metrics are over the SV horizon (`--sv-steps`, default 30 = 3 s, the monitor's horizon and
 the v2 model's SV horizon; the tables say which), ego metrics over the whole 8 s. minADE/minFDE
@@ -62,6 +62,7 @@ def table(v: dict) -> str:
         f"| SV minADE (K=6), m | {f('cmp_sv_minade')} | {f('mppc_sv_minade')} |",
         f"| SV minFDE (K=6), m | {f('cmp_sv_minfde')} | {f('mppc_sv_minfde')} |",
         f"| ego-neighbour SV minADE (K=6), m | {f('cmp_nb_sv_minade')} | {f('mppc_nb_sv_minade')} |",
+        f"| monitor's pick (CMP to 3 s, its top-1) ADE / FDE, m | {f('mon_sv_ade')} / {f('mon_sv_fde')} | |",
     ]
     return "\n".join(rows)
 
@@ -88,7 +89,7 @@ def load_model(model_dir: str | None, ckpt: str | None) -> VigilNet:
         return load_exported(model_dir)
     ck = torch.load(ckpt, map_location="cpu", weights_only=False)
     st = ck.get("settings", {"sv_chunks": 16, "decode": "all"})
-    model = VigilNet(st["sv_chunks"], st["decode"])
+    model = VigilNet(st["sv_chunks"], st["decode"], st.get("monitor_chunks", 0))
     model.load_state_dict(ck["model"])
     return model
 

@@ -6,6 +6,9 @@ of the model in eval mode, f32:
   features   [F,33,7,64]   snapshot layout: [i][0] = node feature, [i][1+k] = mode feature k
   mpp_loc    [F,33,6,80,2] mpp_scale [F,33,6,80,2] mpp_logits [F,33,6]
   cmp_loc    [F,33,6,80,2] cmp_scale [F,33,6,80,2] cmp_logits [F,33,6]
+  cmp6_loc   [F,33,6,80,2] cmp6_scale [F,33,6,80,2] cmp6_logits [F,33,6]   (with --cmp6: CMP
+             limited to the monitor's 6 chunks, Rust `decode_cmp_chunks(…, 6, …)`; for a v3
+             model its logits are the monitor logits)
 Outputs are in agent frames (MODEL.md "Outputs"). Rows of invalid agents (agent_mask = 0) are
 what the spec computes for them but carry no meaning; compare valid rows.
 
@@ -105,7 +108,7 @@ def pick_synthetic(count: int, tries: int = 3000):
 
 
 @torch.no_grad()
-def reference(model, inps: list[dict], ego_rollout: np.ndarray) -> dict:
+def reference(model, inps: list[dict], ego_rollout: np.ndarray, cmp6: bool = False) -> dict:
     model.eval()
     batch = {k: np.stack([x[k] for x in inps]) for k in inps[0]}
     tb = to_torch(batch)
@@ -113,11 +116,15 @@ def reference(model, inps: list[dict], ego_rollout: np.ndarray) -> dict:
     mloc, mscale, mlog, feats = model(tb, return_features=True)
     cloc, cscale, clog = model(tb, ego)
     f32 = lambda t: t.detach().to(torch.float32).numpy()  # noqa: E731
-    return {"features": f32(feats), "mpp_loc": f32(mloc), "mpp_scale": f32(mscale), "mpp_logits": f32(mlog),
-            "cmp_loc": f32(cloc), "cmp_scale": f32(cscale), "cmp_logits": f32(clog)}
+    out = {"features": f32(feats), "mpp_loc": f32(mloc), "mpp_scale": f32(mscale), "mpp_logits": f32(mlog),
+           "cmp_loc": f32(cloc), "cmp_scale": f32(cscale), "cmp_logits": f32(clog)}
+    if cmp6:
+        l6, s6, g6 = model.cmp_chunks(tb, ego, 6)
+        out.update({"cmp6_loc": f32(l6), "cmp6_scale": f32(s6), "cmp6_logits": f32(g6)})
+    return out
 
 
-def write(model, samples, out: str, seed: int = 0) -> dict:
+def write(model, samples, out: str, seed: int = 0, cmp6: bool = False) -> dict:
     """samples: [(input dict, target dict or None)]"""
     rng = np.random.default_rng(seed)
     inps = [s[0] for s in samples]
@@ -126,7 +133,7 @@ def write(model, samples, out: str, seed: int = 0) -> dict:
     for name, (dtype, shape) in INPUT_FIELDS.items():
         tensors[name] = np.ascontiguousarray(np.stack([x[name] for x in inps]).astype(dtype).reshape(len(inps), *shape))
     tensors["ego_rollout"] = ego_rollout
-    tensors.update(reference(model, [{k: x[k] for k in INPUT_FIELDS} for x in inps], ego_rollout))
+    tensors.update(reference(model, [{k: x[k] for k in INPUT_FIELDS} for x in inps], ego_rollout, cmp6))
     tensors = {k: np.ascontiguousarray(v) for k, v in tensors.items()}
     os.makedirs(os.path.dirname(os.path.abspath(out)), exist_ok=True)
     save_file(tensors, out)
@@ -140,6 +147,8 @@ def main():
     ap.add_argument("--data", help="shard directory to take samples from (default: synthetic scenes)")
     ap.add_argument("--count", type=int, default=3)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--cmp6", action="store_true",
+                    help="also CMP limited to 6 chunks (default for a model with monitor_chunks)")
     a = ap.parse_args()
     torch.set_num_threads(2)
     model = load_exported(a.model)
@@ -161,7 +170,7 @@ def main():
     else:
         samples = [(s[0], s[1]) for s in pick_synthetic(a.count)]
         src = f"synthetic scenes (vigil_train.synth seed {FIXTURE_SEED})"
-    t = write(model, samples, a.out, a.seed)
+    t = write(model, samples, a.out, a.seed, a.cmp6 or model.monitor_chunks > 0)
     size = os.path.getsize(a.out)
     print(f"wrote {a.out}: {len(samples)} samples from {src}, {len(t)} tensors, {size / 1e6:.2f} MB")
 

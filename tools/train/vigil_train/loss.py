@@ -90,26 +90,29 @@ def _obs_term(loc, scale, k_conf, y, v, batch, geo, ego_w):
 
 def loss(out, batch: dict, geo: dict, fixed: torch.Tensor | None = None, objective: str = "v1",
          sv_steps: int = HORIZON, decoded: torch.Tensor | None = None, ego_weight: float = 1.0,
-         ego_soft_a: float = EGO_SOFT_A):
+         ego_soft_a: float = EGO_SOFT_A, monitor_steps: int = 0):
     """Total loss and its parts (floats) for one batch. `fixed` [B]: teacher-forced samples.
 
     `objective="v1"`: MODEL.md "Loss" (every agent-step averaged together, labels from the
     endpoint). `"v2"` (MODEL.md "Loss v2"): SV terms over the decoded SVs (`decoded` [B,N]) and
     steps ≤ `sv_steps` only; the ego's terms averaged over the ego samples on their own and
     added with `ego_weight`; ego confidence labels softmax(−a·ADE_k) over the whole horizon.
+    `"v3"` (MODEL.md "Loss v3"): v2 plus the monitor terms on `out[3]` (the monitor logits):
+    soft labels from the endpoint within the first `monitor_steps` steps and L_reg of the mode
+    they select over those steps.
     """
-    loc, scale, logits = out
+    loc, scale, logits = out[:3]
     b, n = logits.shape[:2]
     y = local_gt(batch, geo)                                     # [B,N,T,2]
     v = batch["fut_valid"]                                       # [B,N,T]
-    if objective == "v2":
+    if objective in ("v2", "v3"):
         v = v.clone()
         v[:, 1:, sv_steps:] = 0.0                                # SVs: their horizon only
     has = batch["agent_mask"] * (v.sum(-1) > 0)                  # [B,N]
     w = has.clone()
     if fixed is not None:
         w[:, 0] = w[:, 0] * (~fixed).to(w.dtype)
-    if objective == "v2" and decoded is not None:
+    if objective in ("v2", "v3") and decoded is not None:
         w[:, 1:] = w[:, 1:] * decoded[:, 1:].to(w.dtype)
     tau = last_valid(v)
     y_tau = y.gather(2, tau.view(b, n, 1, 1).expand(b, n, 1, 2)).squeeze(2)   # [B,N,2]
@@ -131,7 +134,7 @@ def loss(out, batch: dict, geo: dict, fixed: torch.Tensor | None = None, objecti
         parts = {"loss": total.item(), "reg_star": l_star.item(), "reg_conf": l_conf_mode.item(),
                  "conf": l_cls.item(), "obs": l_obs.item()}
         return total, parts
-    if objective != "v2":
+    if objective not in ("v2", "v3"):
         raise ValueError(f"objective {objective!r}")
 
     # SVs
@@ -141,6 +144,12 @@ def loss(out, batch: dict, geo: dict, fixed: torch.Tensor | None = None, objecti
     sv_star, sv_confm = _reg_terms(nll, k_star, k_conf, vws)
     sv_cls = -((q * logp).sum(-1) * ws).sum() / (K * ws.sum().clamp(min=1.0))
     l_sv = sv_star + sv_confm + ALPHA_CONF * sv_cls
+    mon_parts = {}
+    if objective == "v3":
+        if len(out) < 4 or out[3] is None or monitor_steps <= 0:
+            raise ValueError("objective v3 needs the monitor logits (out[3]) and monitor_steps > 0")
+        l_mon, mon_parts = _monitor_terms(out[3], loc, nll, y, v, ws, monitor_steps)
+        l_sv = l_sv + l_mon
     # ego: its own averages (MPP samples with a future)
     we = w[:, :1]
     vwe = v[:, :1] * we.unsqueeze(-1)
@@ -154,8 +163,28 @@ def loss(out, batch: dict, geo: dict, fixed: torch.Tensor | None = None, objecti
     total = l_sv + ego_weight * l_ego
     parts = {"loss": total.item(), "reg_star": sv_star.item(), "reg_conf": sv_confm.item(),
              "conf": sv_cls.item(), "ego_reg_star": e_star.item(), "ego_reg_conf": e_confm.item(),
-             "ego_conf": e_cls.item(), "obs": e_obs.item()}
+             "ego_conf": e_cls.item(), "obs": e_obs.item(), **mon_parts}
     return total, parts
+
+
+def _monitor_terms(mon, loc, nll, y, v, ws, steps: int):
+    """The SV confidence at the monitor's horizon (MODEL.md "Loss v3"): for the SVs in the loss
+    (`ws` [B,N]) with a valid step within the first `steps`, τ_M = the last such step, labels
+    q = softmax(−a‖loc_τM − ȳ_τM‖₁) (a = 1, as the SVs' endpoint labels), L_conf on log
+    softmax(mon), and L_reg (NLL over steps ≤ `steps`) of the mode the monitor picks,
+    argmax mon. Returns the sum (α₁ on L_conf) and its parts."""
+    b, n = mon.shape[:2]
+    vm = v.clone()
+    vm[:, :, steps:] = 0.0
+    wm = ws * (vm.sum(-1) > 0).to(ws.dtype)
+    tau = last_valid(vm)
+    y_tau = y.gather(2, tau.view(b, n, 1, 1).expand(b, n, 1, 2)).squeeze(2)
+    diff = at_step(loc, tau) - y_tau.unsqueeze(2)
+    q = torch.softmax(-SOFT_A * diff.abs().sum(-1), -1).detach()
+    cls = -((q * F.log_softmax(mon, -1)).sum(-1) * wm).sum() / (K * wm.sum().clamp(min=1.0))
+    vw = vm * wm.unsqueeze(-1)
+    reg = (pick_mode(nll, mon.argmax(-1)) * vw).sum() / vw.sum().clamp(min=1.0)
+    return reg + ALPHA_CONF * cls, {"mon_reg": reg.item(), "mon_conf": cls.item()}
 
 
 # ----------------------------------------------------------------------------- metrics
@@ -233,6 +262,7 @@ class Metrics:
 
 
 SV_EVAL_STEPS = 30   # 3 s: the monitor's horizon and the v2 SV horizon
+MONITOR_CHUNKS = 6   # the monitor decodes CMP to 3 s
 
 
 @torch.no_grad()
@@ -248,7 +278,10 @@ def evaluate_batches(model, batches, sv_steps: int = SV_EVAL_STEPS, groups=None)
         geo = geometry(batch)
         out = model(batch)
         ok = (batch["fut_valid"][:, 0] > 0).all(-1)
-        cout = model(batch, local_gt(batch, geo)[:, 0]) if ok.any() else None
+        gt = local_gt(batch, geo)[:, 0]
+        cout = model(batch, gt) if ok.any() else None
+        # What the monitor sees: CMP to 3 s (decode_cmp_chunks(6)); its logits pick the mode.
+        mout = model(batch, gt, chunks=MONITOR_CHUNKS) if ok.any() else None
         sels = [(m, None)]
         if groups is not None:
             gv = groups(batch)
@@ -261,6 +294,7 @@ def evaluate_batches(model, batches, sv_steps: int = SV_EVAL_STEPS, groups=None)
                 if cs.any():
                     mm.update(cout, batch, geo, prefix="cmp_", cv=False, ego=False, select=cs, sv_steps=sv_steps)
                     mm.update(out, batch, geo, prefix="mppc_", cv=False, ego=False, select=cs, sv_steps=sv_steps)
+                    mm.update(mout, batch, geo, prefix="mon_", cv=False, ego=False, select=cs, sv_steps=sv_steps)
     res = m.result()
     res["sv_steps"] = sv_steps
     if groups is not None:

@@ -373,17 +373,19 @@ class Decoder(nn.Module):
 
     def forward(self, inp: dict, rows: Rows, geo: dict, node: torch.Tensor, modes: torch.Tensor,
                 ego_traj: torch.Tensor | None = None, fixed: torch.Tensor | None = None,
-                sv_chunks: int = CHUNKS):
+                sv_chunks: int = CHUNKS, monitor_chunks: int = 0):
         """Rows as in `Rows` (ego rows [:B], decoded SV rows [B:B+nd], constant-velocity SV rows
-        after). Returns loc, scale [A,K,T,2], logits [A,K]."""
+        after). Returns loc, scale [A,K,T,2], logits [A,K] and the monitor logits [A,K]
+        (`dec.sv_conf` on the decoded SVs' hidden state after chunk min(monitor_chunks,
+        sv_chunks) − 1, 0 elsewhere; None when monitor_chunks is 0)."""
         if ego_traj is not None:
             b = rows.ne
             if fixed is None:
                 fixed = torch.ones(b, dtype=torch.bool, device=node.device)
             ego_traj = ego_traj.to(node.dtype)
         if self.fused:
-            return self._fast(inp, rows, geo, node, modes, ego_traj, fixed, sv_chunks)
-        return self._reference(inp, rows, geo, node, modes, ego_traj, fixed, sv_chunks)
+            return self._fast(inp, rows, geo, node, modes, ego_traj, fixed, sv_chunks, monitor_chunks)
+        return self._reference(inp, rows, geo, node, modes, ego_traj, fixed, sv_chunks, monitor_chunks)
 
     # ------------------------------------------------------------------ shared pieces
 
@@ -457,7 +459,7 @@ class Decoder(nn.Module):
 
     # ------------------------------------------------------------------ reference path
 
-    def _reference(self, inp, rows, geo, node, modes, ego_traj, fixed, sv_chunks):
+    def _reference(self, inp, rows, geo, node, modes, ego_traj, fixed, sv_chunks, monitor_chunks=0):
         """MODEL.md literally: every row of every chunk is computed; rows that are not decoded
         at a chunk (SVs held at constant velocity, SVs past `sv_chunks`, a fixed ego) then take
         their prescribed values and keep their hidden state."""
@@ -486,6 +488,7 @@ class Decoder(nn.Module):
         if ego_traj is not None:
             fx = fixed.view(b, 1, 1, 1)
         locs, scales = [], []
+        h_mon = None
         for ch in range(CHUNKS):
             w = rot(c3, s3, yhat) + pk
             dsc = rot(c3, s3, delta)
@@ -519,17 +522,23 @@ class Decoder(nn.Module):
             last_scale = torch.where(lv, scale[:, :, S - 1], last_scale)
             locs.append(loc)
             scales.append(scale)
+            if ch == monitor_chunks - 1:
+                h_mon = h        # after chunk M − 1 (frozen since sv_chunks − 1 if that is earlier)
 
         logits = torch.cat((self.ego_conf(h[:b]), self.sv_conf(h[b:])), 0).view(a, K)
         logits = torch.where(is_cv.view(a, 1), torch.zeros_like(logits), logits)
         if ego_traj is not None:
             logits = torch.cat((torch.where(fixed.view(b, 1), torch.zeros_like(logits[:b]), logits[:b]),
                                 logits[b:]), 0)
-        return torch.cat(locs, 2), torch.cat(scales, 2), logits
+        mon = None
+        if monitor_chunks > 0:
+            mon = self.sv_conf(h_mon).view(a, K)
+            mon = torch.where(is_dec.view(a, 1), mon, torch.zeros_like(mon))
+        return torch.cat(locs, 2), torch.cat(scales, 2), logits, mon
 
     # ------------------------------------------------------------------ fast path
 
-    def _fast(self, inp, rows, geo, node, modes, ego_traj, fixed, sv_chunks):
+    def _fast(self, inp, rows, geo, node, modes, ego_traj, fixed, sv_chunks, monitor_chunks=0):
         """The same outputs computing only the rows decoded at each chunk: the live ego rows
         (all in MPP, none of a fixed sample) for 16 chunks, the decoded SVs for `sv_chunks`;
         SVs held at constant velocity and a fixed ego are state only (their hidden state never
@@ -590,6 +599,7 @@ class Decoder(nn.Module):
             yfix = ego_traj.view(b, 1, CHUNKS, S, 2)
         locs_e, scales_e, locs_s, scales_s = [], [], [], []
         y_stop = d_stop = sc_stop = None
+        hs_mon = None
         n_chunks = CHUNKS if ne > 0 else L
         for ch in range(n_chunks):
             sv_live = ch < L
@@ -639,6 +649,8 @@ class Decoder(nn.Module):
                 # otherwise reach the SV's last chunk amplified by up to (16 − L)×.
                 ys_new = (y_stop + float(ch + 1 - L) * d_stop).detach()
                 ds_new = d_stop.detach()
+            if ch == monitor_chunks - 1:
+                hs_mon = hs      # after chunk M − 1 (unchanged since L − 1 if that is earlier)
             y_cv = float(ch + 1) * d_cv
             de_new = ye_new - yhat[:b]
             yhat = torch.cat((ye_new, ys_new, y_cv), 0)
@@ -678,7 +690,14 @@ class Decoder(nn.Module):
             parts_l.append(u * d_cv.unsqueeze(2))
             parts_s.append(torch.ones(ncv, K, T, 2, dtype=dt, device=dev))
             parts_g.append(torch.zeros(ncv, K, dtype=dt, device=dev))
-        return torch.cat(parts_l, 0), torch.cat(parts_s, 0), torch.cat(parts_g, 0)
+        mon = None
+        if monitor_chunks > 0:
+            # The loop ended before chunk M − 1 only in CMP with L < M: the state after L − 1.
+            hm = hs if hs_mon is None else hs_mon
+            mon = torch.zeros(a, K, dtype=dt, device=dev)
+            if nd > 0:
+                mon = torch.cat((mon[:b], self.sv_conf(hm).view(nd, K), mon[b + nd:]), 0)
+        return torch.cat(parts_l, 0), torch.cat(parts_s, 0), torch.cat(parts_g, 0), mon
 
 
 # ----------------------------------------------------------------------------- the network
@@ -707,20 +726,25 @@ def decoded_svs(inp: dict, decode: str) -> torch.Tensor:
 
 class VigilNet(nn.Module):
     """The network. `sv_chunks` (SV rows decoded for chunks 0..sv_chunks−1, then constant
-    velocity) and `decode` (`all` | `ego_neighbours`) are the version-dependent settings of
-    model.json (v1: 16, all; v2: 6, ego_neighbours); the parameters are the same."""
+    velocity), `decode` (`all` | `ego_neighbours`) and `monitor_chunks` (v3: the horizon whose
+    SV confidence is trained too, 0 = none) are the version-dependent settings of model.json
+    (v1: 16, all, 0; v2: 6, ego_neighbours, 0; v3: 16, ego_neighbours, 6); the parameters are
+    the same."""
 
-    def __init__(self, sv_chunks: int = CHUNKS, decode: str = "all"):
+    def __init__(self, sv_chunks: int = CHUNKS, decode: str = "all", monitor_chunks: int = 0):
         super().__init__()
         if not 1 <= sv_chunks <= CHUNKS:
             raise ValueError(f"sv_chunks = {sv_chunks}, expected 1..{CHUNKS}")
         if decode not in DECODE_MODES:
             raise ValueError(f"decode = {decode!r}, expected one of {DECODE_MODES}")
+        if not 0 <= monitor_chunks <= CHUNKS:
+            raise ValueError(f"monitor_chunks = {monitor_chunks}, expected 0..{CHUNKS}")
         self.bb = Backbone()
         self.dec = Decoder()
         self.compact = False
         self.sv_chunks = sv_chunks
         self.decode = decode
+        self.monitor_chunks = monitor_chunks
 
     @property
     def sv_steps(self) -> int:
@@ -728,7 +752,10 @@ class VigilNet(nn.Module):
         return S * self.sv_chunks
 
     def settings(self) -> dict:
-        return {"sv_chunks": self.sv_chunks, "decode": self.decode}
+        st = {"sv_chunks": self.sv_chunks, "decode": self.decode}
+        if self.monitor_chunks:
+            st["monitor_chunks"] = self.monitor_chunks
+        return st
 
     def set_fast(self, on: bool = True) -> "VigilNet":
         """Training speed: only valid agent rows, only the rows decoded at each chunk, folded
@@ -749,16 +776,25 @@ class VigilNet(nn.Module):
         return rows.scatter(torch.cat((node.unsqueeze(1), modes), 1))
 
     def forward(self, inp: dict, ego_traj: torch.Tensor | None = None,
-                fixed: torch.Tensor | None = None, return_features: bool = False):
+                fixed: torch.Tensor | None = None, return_features: bool = False,
+                monitor: bool = False, chunks: int | None = None):
         """loc, scale [B,N,K,T,2], logits [B,N,K] (unselected slots when compact: loc 0,
-        scale 1, logits 0)."""
+        scale 1, logits 0); with `monitor` also the monitor logits [B,N,K] (v3, MODEL.md "v3";
+        zeros when the model has no `monitor_chunks`). `chunks`: CMP limited to that many chunks
+        (Rust `decode_cmp_chunks`), SVs decoded for min(sv_chunks, chunks)."""
         if self.compact:
             inp = trim_inputs(inp)
         rows = Rows(inp, self.compact, self.decoded(inp))
         geo = geometry(inp, rows)
         node, modes = self.bb(inp, rows, geo)
-        loc, scale, logits = self.dec(inp, rows, geo, node, modes, ego_traj, fixed, self.sv_chunks)
+        svc = self.sv_chunks if chunks is None else max(1, min(self.sv_chunks, chunks))
+        mc = self.monitor_chunks if monitor else 0
+        if monitor and mc == 0:
+            mc = svc      # no monitor horizon: the logits after the last decoded chunk
+        loc, scale, logits, mon = self.dec(inp, rows, geo, node, modes, ego_traj, fixed, svc, mc)
         out = (rows.scatter(loc), rows.scatter(scale, 1.0), rows.scatter(logits))
+        if monitor:
+            out = out + (rows.scatter(mon),)
         if return_features:
             return out + (rows.scatter(torch.cat((node.unsqueeze(1), modes), 1)),)
         return out
@@ -768,6 +804,10 @@ class VigilNet(nn.Module):
 
     def cmp(self, inp: dict, ego_traj: torch.Tensor):
         return self.forward(inp, ego_traj)
+
+    def cmp_chunks(self, inp: dict, ego_traj: torch.Tensor, chunks: int):
+        """CMP limited to `chunks` chunks (Rust `Model::decode_cmp_chunks`)."""
+        return self.forward(inp, ego_traj, chunks=chunks)
 
 
 def param_count(model: nn.Module) -> int:

@@ -4,9 +4,9 @@ the whole export): a failing range is split in halves down to single scenarios, 
 skipped and listed in `OUT/export.json`.
 
     python -m vigil_train.sim_dataset --vigil target/release/vigil --split train \\
-        --per-type 160 --out /work/data/train
+        --per-type 160 --features v2 --out $DATA/train
     python -m vigil_train.sim_dataset --vigil target/release/vigil --split val \\
-        --per-type 10 --stride 5 --out /work/data/val
+        --per-type 10 --stride 5 --features v2 --out $DATA/val
 
 Each (type, range) goes to `OUT/<type>_<first>_<count>/`; pass `OUT/*` to train.py (or OUT:
 the loader accepts a directory of such directories through `expand_dirs`). Suite files are
@@ -40,7 +40,7 @@ def run_range(a, kind: str, first: int, count: int, report: dict) -> int:
     out = os.path.join(a.out, name)
     shutil.rmtree(out, ignore_errors=True)
     cmd = [a.vigil, "dataset", "--split", a.split, "--suite", suite, "--scenarios", str(count),
-           "--stride", str(a.stride), "--jobs", str(a.jobs), "--shard-size", str(a.shard_size), "--out", out]
+           "--stride", str(a.stride), "--jobs", str(a.jobs), "--shard-size", str(a.shard_size), "--features", a.features, "--out", out]
     r = subprocess.run(cmd, capture_output=True, text=True, cwd=a.repo)
     if r.returncode == 0:
         line = r.stdout.strip().splitlines()[-1] if r.stdout.strip() else ""
@@ -69,13 +69,15 @@ def main():
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--shard-size", type=int, default=1000)
     ap.add_argument("--types", nargs="*", default=TYPES)
+    ap.add_argument("--features", choices=["v1", "v2"], default="v2",
+                    help="feature rules of the samples (vigil dataset --features; v1 for a v1 model)")
     ap.add_argument("--out", required=True)
     a = ap.parse_args()
     a.vigil = os.path.abspath(a.vigil)
     if a.duration is None:
         a.duration = 30.0 if a.split == "train" else 15.0
     os.makedirs(os.path.join(a.out, "suites"), exist_ok=True)
-    report = {"split": a.split, "per_type": a.per_type, "first_index": a.first_index, "stride": a.stride,
+    report = {"split": a.split, "per_type": a.per_type, "first_index": a.first_index, "stride": a.stride, "features": a.features,
               "duration": a.duration, "vigil": a.vigil, "ranges": [], "skipped": []}
     t0 = time.time()
     total = 0

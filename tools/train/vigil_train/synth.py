@@ -8,7 +8,7 @@ kerb, pedestrians on the sidewalk and the crosswalk, parked cars on the shoulder
 drives its route lane with IDM. Featurised with the NumPy port of features.rs and written as
 `shard_XXXXX.safetensors` with exactly the tensors of `services/model/src/dataset.rs`.
 
-    python -m vigil_train.synth --out /work/data/synth_train --samples 50000 --seed 1
+    python -m vigil_train.synth --out $DATA/synth_train --samples 50000 --seed 1
 """
 
 from __future__ import annotations

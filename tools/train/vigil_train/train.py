@@ -1,13 +1,17 @@
 """Train the vigil network on dataset shards.
 
-    python -m vigil_train.train --data /work/data/train --val /work/data/val \\
-        --version v2 --epochs 8 --out /work/data/run --seed 1
+    python -m vigil_train.train --data $DATA/train --val $DATA/val \\
+        --version v3 --epochs 8 --out $DATA/run --seed 1
     # data-parallel, 2 processes × 1 thread (gloo); the same command line under torchrun:
     torchrun --standalone --nproc_per_node 2 -m vigil_train.train --data … --out …
 
-`--version v2` (the default) trains the v2 model of MODEL.md (SV horizon 3 s, only the ego's
-neighbours decoded, the v2 objective); `--version v1` the v1 model and objective as before.
-The individual settings (`--sv-chunks`, `--decode`, `--objective`) override the version's.
+`--version v3` (the default) trains the v3 model of MODEL.md (only the ego's neighbours
+decoded, over the whole horizon; the SV confidence also trained at the monitor's 3 s; the v3
+objective); `--version v2` the v2 model (SV horizon 3 s), `--version v1` the v1 model and
+objective as before. The individual settings (`--sv-chunks`, `--decode`, `--monitor-chunks`,
+`--objective`) override the version's. The feature rules of the shards (recorded by `vigil
+dataset --features`) go into the checkpoint and model.json (`--features` for shards that do
+not record them).
 
 Per epoch: a progress bar over shuffled batches (loss parts, samples/s), validation (ego
 ADE/FDE at the most confident mode, SV minADE/minFDE over K and miss rate at 2 m over the first
@@ -47,7 +51,9 @@ from .model import VigilNet, compile_edge_attention, decoded_svs, geometry, para
 VERSIONS = {
     "v1": {"sv_chunks": CHUNKS, "decode": "all", "objective": "v1"},
     "v2": {"sv_chunks": 6, "decode": "ego_neighbours", "objective": "v2"},
+    "v3": {"sv_chunks": CHUNKS, "decode": "ego_neighbours", "objective": "v3", "monitor_chunks": 6},
 }
+MONITOR_CHUNKS = L.MONITOR_CHUNKS   # the monitor decodes CMP to 3 s; validation does too
 
 
 def batches(ds: ShardDataset, order: np.ndarray, bs: int):
@@ -155,9 +161,25 @@ def _eval_into(model, it, m: "L.Metrics", sv_steps: int):
         m.update(out, batch, geo, sv_steps=sv_steps)
         ok = (batch["fut_valid"][:, 0] > 0).all(-1)
         if ok.any():
-            cout = model(batch, L.local_gt(batch, geo)[:, 0])
+            gt = L.local_gt(batch, geo)[:, 0]
+            cout = model(batch, gt)
             m.update(cout, batch, geo, prefix="cmp_", cv=False, ego=False, select=ok, sv_steps=sv_steps)
             m.update(out, batch, geo, prefix="mppc_", cv=False, ego=False, select=ok, sv_steps=sv_steps)
+            # What the monitor sees: CMP to 3 s, its logits pick the mode (mon_sv_ade / _fde).
+            mout = model(batch, gt, chunks=MONITOR_CHUNKS)
+            m.update(mout, batch, geo, prefix="mon_", cv=False, ego=False, select=ok, sv_steps=sv_steps)
+
+
+def resolve_features(train: ShardDataset, val: ShardDataset, given: str | None) -> str:
+    """The feature rules the model is trained on: what the shards record (train and val must
+    agree), `given` for shards that do not record them, else v1 (every shard written before
+    the rules were recorded was meant for the v1 model). A model must be served with them."""
+    rec = {r for r in (train.features, val.features) if r is not None}
+    if len(rec) > 1:
+        raise SystemExit(f"train shards have feature rules {train.features}, val shards {val.features}")
+    if rec and given is not None and given not in rec:
+        raise SystemExit(f"--features {given}, but the shards record {rec.pop()}")
+    return rec.pop() if rec else (given or "v1")
 
 
 def lr_at(step: int, total: int, base: float, warmup: int) -> float:
@@ -177,10 +199,13 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--data", required=True, nargs="+", help="training shard directories")
     ap.add_argument("--val", required=True, nargs="+", help="validation shard directories")
-    ap.add_argument("--version", choices=sorted(VERSIONS), default="v2")
+    ap.add_argument("--version", choices=sorted(VERSIONS), default="v3")
     ap.add_argument("--sv-chunks", type=int, help="SV chunks decoded (v1 16, v2 6)")
     ap.add_argument("--decode", choices=["all", "ego_neighbours"], help="decoded SV set")
-    ap.add_argument("--objective", choices=["v1", "v2"], help="loss (MODEL.md Loss / Loss v2)")
+    ap.add_argument("--monitor-chunks", type=int, help="v3: chunks of the monitor's horizon (6)")
+    ap.add_argument("--objective", choices=["v1", "v2", "v3"], help="loss (MODEL.md Loss / Loss v2 / v3)")
+    ap.add_argument("--features", choices=["v1", "v2"],
+                    help="feature rules of shards that do not record them (default: what they record, else v1)")
     ap.add_argument("--ego-weight", type=float, default=1.0, help="v2: weight of the ego's terms")
     ap.add_argument("--ego-soft-a", type=float, default=L.EGO_SOFT_A,
                     help="v2: ego confidence labels softmax(-a·ADE), a per metre")
@@ -209,7 +234,8 @@ def main(argv=None):
     ap.add_argument("--no-progress", action="store_true")
     a = ap.parse_args(argv)
     cfg = dict(VERSIONS[a.version])
-    for k in ("sv_chunks", "decode", "objective"):
+    cfg.setdefault("monitor_chunks", 0)
+    for k in ("sv_chunks", "decode", "objective", "monitor_chunks"):
         if getattr(a, k) is not None:
             cfg[k] = getattr(a, k)
 
@@ -228,11 +254,14 @@ def main(argv=None):
     train = ShardDataset(a.data, in_ram=in_ram, limit=a.limit)
     val = ShardDataset(a.val, in_ram=in_ram)
     meta = train.meta()
+    features = resolve_features(train, val, a.features)
     say(f"train: {len(train)} samples from {len(train.paths)} shards ({train.bytes / 2**30:.2f} GiB, "
         f"{'RAM' if train.in_ram else 'memory-mapped'}), val: {len(val)}; loaded in {time.time() - t_load:.1f} s",
         flush=True)
 
-    model = VigilNet(cfg["sv_chunks"], cfg["decode"]).set_fast(not a.reference)
+    if cfg["objective"] == "v3" and cfg["monitor_chunks"] <= 0:
+        raise SystemExit("objective v3 needs --monitor-chunks > 0")
+    model = VigilNet(cfg["sv_chunks"], cfg["decode"], cfg["monitor_chunks"]).set_fast(not a.reference)
     if a.compile:
         compile_edge_attention(True)
     params = list(model.parameters())
@@ -241,6 +270,7 @@ def main(argv=None):
     total_steps = steps_per_epoch * a.epochs
     info = {
         "version": a.version, "settings": model.settings(), "objective": cfg["objective"],
+        "features": features,
         "samples": len(train), "epochs": a.epochs, "seed": a.seed, "batch": a.batch, "lr": a.lr,
         "weight_decay": a.wd, "rho": a.rho, "threads": threads, "processes": dd.world,
         "data": a.data, "val_data": a.val,
@@ -267,7 +297,7 @@ def main(argv=None):
         say(f"resumed from {last} (epoch {ck['epoch'] + 1} done, step {step}"
             f"{'' if planned in (None, a.epochs) else f'; schedule re-planned from {planned} to {a.epochs} epochs'})",
             flush=True)
-    say(f"model: {cfg} {param_count(model)} parameters; {steps_per_epoch} steps/epoch of {a.batch} "
+    say(f"model: {cfg}, features {features}, {param_count(model)} parameters; {steps_per_epoch} steps/epoch of {a.batch} "
         f"({dd.world} process(es) × {threads} thread(s))", flush=True)
 
     t_train = time.time()
@@ -291,10 +321,10 @@ def main(argv=None):
             geo = geometry(batch)
             fixed = L.teacher_mask(batch, a.rho, gen)
             ego = L.local_gt(batch, geo)[:, 0]
-            out = model(batch, ego, fixed)
+            out = model(batch, ego, fixed, monitor=cfg["objective"] == "v3")
             total, parts = L.loss(out, batch, geo, fixed, objective=cfg["objective"], sv_steps=model.sv_steps,
                                   decoded=decoded_svs(batch, model.decode), ego_weight=a.ego_weight,
-                                  ego_soft_a=a.ego_soft_a)
+                                  ego_soft_a=a.ego_soft_a, monitor_steps=5 * model.monitor_chunks)
             opt.zero_grad(set_to_none=True)
             finite = torch.isfinite(total)
             if finite:
@@ -346,7 +376,7 @@ def main(argv=None):
         if dd.main:
             ck = {"model": model.state_dict(), "opt": opt.state_dict(), "epoch": epoch, "step": step,
                   "val": v, "train_info": dict(info, epochs_done=epoch + 1), "best": best, "history": history,
-                  "settings": model.settings(), "stale": stale,
+                  "settings": model.settings(), "features": features, "stale": stale,
                   "rng": {"torch": torch.get_rng_state(), "numpy": np.random.get_state()}}
             torch.save(ck, os.path.join(a.out, f"epoch_{epoch + 1:02d}.pt"))
             torch.save(ck, last + ".tmp")

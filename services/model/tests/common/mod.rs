@@ -28,6 +28,7 @@ impl Fixture {
         let bytes = std::fs::read(path).unwrap();
         let st = safetensors::SafeTensors::deserialize(&bytes).unwrap();
         let mut tensors = HashMap::new();
+        let optional = ["cmp6_loc", "cmp6_scale", "cmp6_logits"];
         for name in [
             "ego_rollout",
             "features",
@@ -37,10 +38,15 @@ impl Fixture {
             "cmp_loc",
             "cmp_scale",
             "cmp_logits",
-        ] {
-            let t = st
-                .tensor(name)
-                .unwrap_or_else(|e| panic!("{path:?}: {name}: {e}"));
+        ]
+        .into_iter()
+        .chain(optional)
+        {
+            let t = match st.tensor(name) {
+                Ok(t) => t,
+                Err(_) if optional.contains(&name) => continue,
+                Err(e) => panic!("{path:?}: {name}: {e}"),
+            };
             assert_eq!(t.dtype(), safetensors::Dtype::F32, "{name}");
             let data = t
                 .data()
@@ -112,6 +118,18 @@ pub fn straight(v: f32) -> [[f32; 2]; HORIZON] {
 pub fn random_model_v2() -> vigil_model::Model {
     let dir = crate_path("tests/fixtures/random_v2");
     vigil_model::Model::load(&dir).unwrap_or_else(|e| panic!("{}: {e}", dir.display()))
+}
+
+/// The v3 random-weight model (`tests/fixtures/random_v3`: version 3, the same weights).
+pub fn random_model_v3() -> vigil_model::Model {
+    let dir = crate_path("tests/fixtures/random_v3");
+    vigil_model::Model::load(&dir).unwrap_or_else(|e| panic!("{}: {e}", dir.display()))
+}
+
+/// The v3 fixture scenes (the v2 fixture's synthetic scenes).
+pub fn fixture_scenes_v3() -> Vec<Box<ModelInput>> {
+    vigil_model::dataset::read_inputs(&crate_path("tests/fixtures/random_v3/parity.safetensors"))
+        .unwrap()
 }
 
 /// The v2 fixture scenes (featurised with the v2 ego-neighbour ranking; same kinds as
