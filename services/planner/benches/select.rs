@@ -107,7 +107,7 @@ fn main() {
     let model = Model::load(&dir).expect("config/model");
     let cfg = Config::default();
     let scene = dense_scene(2_000_000_000);
-    let input = features::build(&scene);
+    let input = features::build(&scene, model.config.features);
     let mut ws = Workspace::new(&model);
     let mut feats = Box::new([0.0f32; SNAPSHOT_FEATURES]);
     model.backbone(&input, &mut ws, &mut feats);
@@ -116,7 +116,7 @@ fn main() {
     let mut paper = Selector::new(&cfg);
     let mut plan: Box<Plan> = boxed_zeroed();
     let t0 = scene.history_time_ns[HISTORY - 1];
-    let mut time = |f: &mut dyn FnMut()| {
+    let time = |f: &mut dyn FnMut()| {
         for _ in 0..20 {
             f();
         }
@@ -138,7 +138,10 @@ fn main() {
         input.num_agents - 1,
         scene.num_agents
     );
-    println!("  MPP decode          p50 {:7.3} ms  p99 {:7.3} ms", mpp.0, mpp.1);
+    println!(
+        "  MPP decode          p50 {:7.3} ms  p99 {:7.3} ms",
+        mpp.0, mpp.1
+    );
     println!(
         "  guarded selection   p50 {:7.3} ms  p99 {:7.3} ms  ({:.2}× MPP p50; {} candidates, gates {:?})",
         g.0,

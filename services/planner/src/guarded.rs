@@ -693,7 +693,7 @@ mod tests {
     }
 
     fn select(scene: &SceneInput, d: &Decoded) -> Box<Plan> {
-        let input = features::build(scene);
+        let input = features::build(scene, features::Rules::V2);
         let mut g = Guarded::new(&Config::default());
         let mut plan: Box<Plan> = boxed_zeroed();
         g.select(
@@ -721,7 +721,7 @@ mod tests {
     #[test]
     fn a_mode_that_leaves_the_road_is_never_chosen_while_an_on_road_one_exists() {
         let scene = valid_scene(2_000_000_000);
-        let input = features::build(&scene);
+        let input = features::build(&scene, features::Rules::V2);
         // The off-road mode is by far the most confident; mode 1 follows the lead.
         let conf = [0.9, 0.02, 0.02, 0.02, 0.02, 0.02];
         let d = decoded(
@@ -766,7 +766,7 @@ mod tests {
             width: 1.9,
             kind: ObstacleKind::Parked as u32,
         };
-        let input = features::build(&scene);
+        let input = features::build(&scene, features::Rules::V2);
         let conf = [0.9, 0.1, 0.0, 0.0, 0.0, 0.0];
         // Mode 0 drives through it; mode 1 stops 8 m short of it.
         let stop = |t: usize| {
@@ -796,7 +796,7 @@ mod tests {
     #[test]
     fn a_centre_line_candidate_is_chosen_when_every_learned_mode_is_gated() {
         let scene = valid_scene(2_000_000_000);
-        let input = features::build(&scene);
+        let input = features::build(&scene, features::Rules::V2);
         let d = decoded(&input, |_, t| off_road(t), [1.0 / MODES as f32; MODES]);
         let plan = select(&scene, &d);
         assert_eq!(plan.status, PlanStatus::Ok as u8);
@@ -826,7 +826,7 @@ mod tests {
             width: 6.0,
             kind: ObstacleKind::Static as u32,
         };
-        let input = features::build(&scene);
+        let input = features::build(&scene, features::Rules::V2);
         let d = decoded(
             &input,
             |_, t| straight(10.0, t),
@@ -840,7 +840,7 @@ mod tests {
     #[test]
     fn scoring_is_deterministic() {
         let scene = valid_scene(2_000_000_000);
-        let input = features::build(&scene);
+        let input = features::build(&scene, features::Rules::V2);
         let conf = [0.3, 0.3, 0.1, 0.1, 0.1, 0.1];
         let d = decoded(&input, |k, t| straight(6.0 + k as f32, t), conf);
         let a = select(&scene, &d);
