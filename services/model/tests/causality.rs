@@ -15,7 +15,7 @@ fn cmp_is_causal() {
 }
 
 fn cmp_is_causal_for(model: &vigil_model::Model, input: &ModelInput) {
-    let mut ws = Workspace::new(&model);
+    let mut ws = Workspace::new(model);
     let mut feats = Box::new([0.0f32; SNAPSHOT_FEATURES]);
     model.backbone(input, &mut ws, &mut feats);
     let base = straight(10.0);

@@ -40,7 +40,10 @@ def run_range(a, kind: str, first: int, count: int, report: dict) -> int:
     out = os.path.join(a.out, name)
     shutil.rmtree(out, ignore_errors=True)
     cmd = [a.vigil, "dataset", "--split", a.split, "--suite", suite, "--scenarios", str(count),
-           "--stride", str(a.stride), "--jobs", str(a.jobs), "--shard-size", str(a.shard_size), "--features", a.features, "--out", out]
+           "--stride", str(a.stride), "--jobs", str(a.jobs), "--shard-size", str(a.shard_size), "--features", a.features,
+           "--perturb", str(a.perturb), "--out", out]
+    if a.dagger:
+        cmd += ["--dagger", "--no-expert"] + sum((["--set", kv] for kv in a.set), [])
     r = subprocess.run(cmd, capture_output=True, text=True, cwd=a.repo)
     if r.returncode == 0:
         line = r.stdout.strip().splitlines()[-1] if r.stdout.strip() else ""
@@ -71,6 +74,13 @@ def main():
     ap.add_argument("--types", nargs="*", default=TYPES)
     ap.add_argument("--features", choices=["v1", "v2"], default="v2",
                     help="feature rules of the samples (vigil dataset --features; v1 for a v1 model)")
+    ap.add_argument("--perturb", type=int, default=0,
+                    help="perturbed copies per window: the expert's recovery from a drifted ego (vigil dataset --perturb)")
+    ap.add_argument("--dagger", action="store_true",
+                    help="one round of DAgger: run the stack (--set model.path=...) and label the visited states "
+                         "with the expert (vigil dataset --dagger --no-expert)")
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                    help="config override for the stack under --dagger, e.g. model.path=/path/to/round1")
     ap.add_argument("--out", required=True)
     a = ap.parse_args()
     a.vigil = os.path.abspath(a.vigil)
