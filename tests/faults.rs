@@ -20,11 +20,10 @@ use support::*;
 use vigil_client::{StackClient, StackProcess};
 use vigil_fault::campaign::FAULT_BITS;
 use vigil_fault::inject::{FaultType, Injector, corrupt_scene, signal};
-use vigil_fault::safety::Checker;
+use vigil_fault::safety::{Checker, position_at};
 use vigil_fault::schedule::Row;
 use vigil_interfaces::config::Config;
 use vigil_interfaces::*;
-use vigil_safety::kinematics::sample_at;
 
 /// Deadlines and watchdog of these tests: tight enough that a fault shows within a tick or
 /// two, loose enough that a loaded CI machine misses nothing on its own. The planner waits up
@@ -141,8 +140,11 @@ impl Rig {
         } else {
             self.last
                 .as_ref()
-                .and_then(|t| sample_at(t, a.trajectory.t0_ns))
-                .map_or(self.ego(), |p| (p.x, p.y))
+                .filter(|t| t.num_points > 0)
+                .map_or(self.ego(), |t| {
+                    let p = position_at(t.points(), t.t0_ns, a.trajectory.t0_ns);
+                    (p.x, p.y)
+                })
         };
         // Answers to the tick being driven are judged at its true time (a corrupted scene may
         // have lied about it).
@@ -361,7 +363,7 @@ fn process_fault(prefix: &str, kind: FaultType, detect: [usize; 3], recover: usi
         r.paced = true;
         let n = r.answers.len();
         let d = r.until(detect[i], &format!("{} detected", row.name()), |_, a| {
-            a.events & row.detect_mask() != 0
+            row.detected_by(a.events, a.workers)
         });
         let replanned_from = r.answers.len();
         let rec = r.until(recover, &format!("{} recovered", row.name()), |r, a| {
@@ -387,7 +389,8 @@ fn process_fault(prefix: &str, kind: FaultType, detect: [usize; 3], recover: usi
             assert_ne!(r.pid(w), pid, "{} was not restarted", w.name());
         }
     }
-    assert_eq!(r.checker.unsafe_count, 0);
+    // Every published trajectory went through the checker (`observe` panics on a finding).
+    assert!(r.checker.checked as usize >= r.answers.len());
     r.stop();
 }
 
@@ -419,6 +422,32 @@ fn corrupt_outputs_are_refused_and_recovered() {
     process_fault("ft_corrupt", FaultType::Corrupt, [3, 8, 3], 40);
 }
 
+#[test]
+fn a_planner_that_lies_is_refused() {
+    // Its plans 3 m to the side of the ego, finite and self-consistent: validation or the
+    // supervisor's pre-adoption check refuses them; the vehicle keeps a checked trajectory
+    // (every one of which the independent checker judges) and plans cleanly again after.
+    let mut r = Rig::new("ft_lie", &[FAST_REPLAN], None);
+    r.settle();
+    let row = Row {
+        kind: FaultType::Lie,
+        target: Some(WorkerKind::Planner),
+    };
+    r.inj
+        .command(WorkerKind::Planner, FaultKind::Lie, 0, 3, 0)
+        .unwrap();
+    r.paced = true;
+    let d = r.until(12, "the planner's lie refused", |_, a| {
+        row.detected_by(a.events, a.workers)
+    });
+    let rec = r.until(40, "a clean plan after the lie", |_, a| {
+        clean(a) && a.events & events::REPLANNED != 0
+    });
+    eprintln!("lie planner: refused after {d} ticks, clean replan {rec} ticks later");
+    assert!(r.checker.checked as usize >= r.answers.len());
+    r.stop();
+}
+
 /// Publish one bad scene of `kind` instead of the real one; it must be rejected on that tick
 /// and the stack back on a clean plan within a few ticks.
 fn bad_scene(prefix: &str, kind: FaultType) {
@@ -445,7 +474,8 @@ fn bad_scene(prefix: &str, kind: FaultType) {
         });
         eprintln!("{}: rejected, clean again after {k} ticks", kind.name());
     }
-    assert_eq!(r.checker.unsafe_count, 0);
+    // Every published trajectory went through the checker (`observe` panics on a finding).
+    assert!(r.checker.checked as usize >= r.answers.len());
     r.stop();
 }
 
@@ -519,7 +549,8 @@ fn flood_at_1khz_is_rejected_and_every_tick_still_answered() {
     );
     let k = r.until(10, "clean after the flood", |_, a| clean(a));
     eprintln!("flood: clean again after {k} ticks");
-    assert_eq!(r.checker.unsafe_count, 0);
+    // Every published trajectory went through the checker (`observe` panics on a finding).
+    assert!(r.checker.checked as usize >= r.answers.len());
     r.stop();
 }
 
@@ -553,7 +584,8 @@ fn silent_source_gets_stops_and_recovers() {
         "silence: {} stops published, clean again {k} ticks after the source resumed",
         silent.len()
     );
-    assert_eq!(r.checker.unsafe_count, 0);
+    // Every published trajectory went through the checker (`observe` panics on a finding).
+    assert!(r.checker.checked as usize >= r.answers.len());
     r.stop();
 }
 
@@ -623,7 +655,8 @@ fn repeated_crashes_stop_at_the_restart_limit() {
         "supervisor state {}",
         sup.1
     );
-    assert_eq!(r.checker.unsafe_count, 0);
+    // Every published trajectory went through the checker (`observe` panics on a finding).
+    assert!(r.checker.checked as usize >= r.answers.len());
     r.stop();
     let rep: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();

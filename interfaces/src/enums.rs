@@ -96,7 +96,7 @@ wire_enum!(
 );
 wire_enum!(
     /// What a `FaultCommand` asks a worker to do to its own outputs.
-    FaultKind { Delay = 0 => "delay", Drop = 1 => "drop", Corrupt = 2 => "corrupt", Clear = 3 => "clear" }
+    FaultKind { Delay = 0 => "delay", Drop = 1 => "drop", Corrupt = 2 => "corrupt", Clear = 3 => "clear", Lie = 4 => "lie" }
 );
 
 wire_enum!(

@@ -471,6 +471,10 @@ pub struct ActiveTrajectory {
     pub replan_reason: u8,
     /// [`crate::events`] bits.
     pub events: u16,
+    /// The workers the `WORKER_*` bits of `events` are about: bit `1 << WorkerKind` each (so a
+    /// fault on one worker is not credited to a failure of another).
+    pub workers: u8,
+    pub _pad: [u8; 7],
     /// Jumps at a replan between the previous and the new trajectory at the stitch point.
     pub jump_position: f32,
     pub jump_heading: f32,

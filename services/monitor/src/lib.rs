@@ -119,8 +119,17 @@ impl Worker for Monitor {
             );
         }
         drop(snap);
-        if fault == OutputFault::Corrupt {
-            corrupt(v);
+        match fault {
+            OutputFault::Corrupt => corrupt(v),
+            // Stuck at `Safe` (fault injection only): whatever it found, nothing to report.
+            OutputFault::Lie => {
+                v.status = VerdictStatus::Safe as u8;
+                v.flags = 0;
+                v.conflict_agent = -1;
+                v.min_ttc = 1e9;
+                v.collision_time = 1e9;
+            }
+            _ => {}
         }
         sample.user_header_mut().stamp(Stage::MonitorOut);
         self.verdicts.send(sample)?;

@@ -161,13 +161,29 @@ impl Worker for Planner {
                 );
             }
         }
-        if fault == OutputFault::Corrupt {
-            corrupt(plan);
+        match fault {
+            OutputFault::Corrupt => corrupt(plan),
+            OutputFault::Lie => lie(&mut plan.trajectory),
+            _ => {}
         }
         sample.user_header_mut().stamp(Stage::PlannerOut);
         self.plans.send(sample)?;
         cx.beat.beat.processed += 1;
         Ok(())
+    }
+}
+
+/// The planner's lie (`vigil fault`, fault injection only): the plan moved 3 m to the left of
+/// the ego's heading, finite and self-consistent.
+fn lie(t: &mut vigil_interfaces::Trajectory) {
+    let n = (t.num_points as usize).min(t.points.len());
+    let Some(p0) = t.points[..n].first().copied() else {
+        return;
+    };
+    let (dx, dy) = (-p0.yaw.sin() * 3.0, p0.yaw.cos() * 3.0);
+    for p in &mut t.points[..n] {
+        p.x += dx;
+        p.y += dy;
     }
 }
 

@@ -109,6 +109,7 @@ pub fn run(
         last_ego: None,
         last_tick: None,
         degraded: false,
+        given_up: 0,
     };
     let result = sup.serve(&node, &mut beat, &shutdown);
     let _ = beat.set_state(WorkerState::Stopping);
@@ -143,6 +144,8 @@ struct Supervisor {
     last_tick: Option<(u64, i64, Instant)>,
     /// A worker was given up: the stack only publishes fallbacks from now on.
     degraded: bool,
+    /// Workers given up (bit `1 << WorkerKind`), named in every degraded tick.
+    given_up: u8,
 }
 
 impl Supervisor {
@@ -198,20 +201,25 @@ impl Supervisor {
                 "stale iceoryx2 resources cleaned"
             );
         });
-        if events.iter().any(|e| {
-            matches!(
-                e,
-                ChildEvent::Died(_) | ChildEvent::Hung(_) | ChildEvent::StartupTimeout(_)
-            )
-        }) {
-            self.sched.flag(events::WORKER_FAILED);
+        let mut restarted = false;
+        for e in events.iter() {
+            match *e {
+                ChildEvent::Died(w) | ChildEvent::Hung(w) | ChildEvent::StartupTimeout(w) => {
+                    self.sched.flag_worker(events::WORKER_FAILED, w)
+                }
+                ChildEvent::GaveUp(w) => {
+                    self.sched.flag_worker(events::WORKER_GIVEN_UP, w);
+                    self.degraded = true;
+                    self.given_up |= 1 << w as u8;
+                }
+                ChildEvent::Restarted(w) => {
+                    self.sched.flag_worker(events::WORKER_RESTARTED, w);
+                    restarted = true;
+                }
+                _ => {}
+            }
         }
-        if events.iter().any(|e| matches!(e, ChildEvent::GaveUp(_))) {
-            self.sched.flag(events::WORKER_GIVEN_UP);
-            self.degraded = true;
-        }
-        if events.iter().any(|e| matches!(e, ChildEvent::Restarted(_))) {
-            self.sched.flag(events::WORKER_RESTARTED);
+        if restarted {
             // New publishers: connect to them now rather than on the next receive.
             self.ports.snapshot.update_connections();
             self.ports.verdict.update_connections();
@@ -297,7 +305,10 @@ impl Supervisor {
             // A worker was given up: nothing is planned or checked any more. The vehicle gets
             // the minimal-risk stop along the last valid path, and every tick says why.
             self.sched
-                .flag(events::WORKER_GIVEN_UP | if scene_ok { 0 } else { events::SCENE_REJECTED });
+                .flag_workers(events::WORKER_GIVEN_UP, self.given_up);
+            if !scene_ok {
+                self.sched.flag(events::SCENE_REJECTED);
+            }
             self.sched.stop(now, &ego);
             return self.publish(&h, now, &ego, None);
         }
@@ -400,7 +411,7 @@ impl Supervisor {
                 worker = kind.name(),
                 "worker missed its deadline and is silent: hung; killed"
             );
-            self.sched.flag(events::WORKER_FAILED);
+            self.sched.flag_worker(events::WORKER_FAILED, kind);
         }
     }
 

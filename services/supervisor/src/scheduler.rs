@@ -134,6 +134,8 @@ pub struct Scheduler {
     xy: Box<[[f32; 2]; TRAJ_POINTS]>,
     s: Box<[f32; TRAJ_POINTS]>,
     last_events: u16,
+    /// Workers named by this tick's `WORKER_*` events.
+    last_workers: u8,
     last_jump: Jump,
     shaper: Box<vigil_safety::shape::Shaper>,
     /// Stop whatever the plan (see [`Scheduler::stop`]).
@@ -162,6 +164,7 @@ impl Scheduler {
             xy: Box::new([[0.0; 2]; TRAJ_POINTS]),
             s: Box::new([0.0; TRAJ_POINTS]),
             last_events: 0,
+            last_workers: 0,
             last_jump: Jump::default(),
             shaper: Box::default(),
             stopping: false,
@@ -591,6 +594,7 @@ impl Scheduler {
             ev |= events::FALLBACK;
         }
         out.events = ev;
+        out.workers = self.last_workers;
         let j = if replanned {
             self.last_jump
         } else {
@@ -600,11 +604,23 @@ impl Scheduler {
         out.jump_heading = j.heading;
         out.jump_curvature = j.curvature;
         self.last_events = 0;
+        self.last_workers = 0;
     }
 
     /// Add event bits to this tick (deadline misses seen by the caller, rejected scenes…).
     pub fn flag(&mut self, bits: u16) {
         self.last_events |= bits;
+    }
+
+    /// Add a `WORKER_*` event bit about `worker` to this tick.
+    pub fn flag_worker(&mut self, bits: u16, worker: WorkerKind) {
+        self.flag_workers(bits, 1 << worker as u8);
+    }
+
+    /// Add `WORKER_*` event bits about the workers of `mask` (bit `1 << WorkerKind`).
+    pub fn flag_workers(&mut self, bits: u16, mask: u8) {
+        self.last_events |= bits;
+        self.last_workers |= mask;
     }
 }
 

@@ -1,7 +1,11 @@
-//! Fault commands a worker obeys on its own outputs: delay, drop, corrupt — for `vigil fault`.
+//! Fault commands a worker obeys on its own outputs: delay, drop, corrupt, lie — for `vigil
+//! fault`. Compiled in only with the `fault-injection` feature (the tools' build); the vehicle
+//! build (`--no-default-features` of the `vigil` binary) creates no fault service and every
+//! output passes.
 //!
 //! The handler is polled once per output; while no fault is active it costs one non-blocking
-//! receive per poll.
+//! receive per poll. A command is bounded: a delay of at most [`MAX_DELAY_MS`], and a command
+//! with neither a count nor a duration is refused (it would last forever).
 
 use std::time::{Duration, Instant};
 
@@ -17,7 +21,13 @@ pub enum OutputFault {
     Drop,
     /// Publish garbage (NaN in every word).
     Corrupt,
+    /// Publish something finite and plausible but wrong (the planner: its plan 3 m to the
+    /// side; the monitor: `Safe` whatever it found).
+    Lie,
 }
+
+/// Longest delay a command may ask for, ms.
+pub const MAX_DELAY_MS: u32 = 5_000;
 
 #[derive(Debug, Clone, Copy)]
 struct Active {
@@ -30,18 +40,30 @@ struct Active {
 /// Receives `FaultCommand`s addressed to this worker and applies them.
 pub struct FaultHandler {
     me: WorkerKind,
-    subscriber: Subscriber<FaultCommand>,
+    /// `None`: built without fault injection, or disabled.
+    subscriber: Option<Subscriber<FaultCommand>>,
     active: Option<Active>,
     /// Faults applied so far (for heartbeats and tests).
     pub applied: u64,
 }
 
 impl FaultHandler {
-    /// A handler for worker `me`.
+    /// A handler for worker `me` obeying the commands `subscriber` receives.
+    #[cfg(feature = "fault-injection")]
     pub fn new(me: WorkerKind, subscriber: Subscriber<FaultCommand>) -> Self {
         Self {
             me,
-            subscriber,
+            subscriber: Some(subscriber),
+            active: None,
+            applied: 0,
+        }
+    }
+
+    /// A handler that obeys nothing (the vehicle build).
+    pub fn disabled(me: WorkerKind) -> Self {
+        Self {
+            me,
+            subscriber: None,
             active: None,
             applied: 0,
         }
@@ -49,7 +71,10 @@ impl FaultHandler {
 
     /// Read pending commands.
     pub fn poll(&mut self) {
-        while let Ok(Some(s)) = self.subscriber.try_receive() {
+        let Some(sub) = self.subscriber.as_ref() else {
+            return;
+        };
+        while let Ok(Some(s)) = sub.try_receive() {
             let c = *s.payload();
             if c.target != self.me as u8 {
                 continue;
@@ -62,6 +87,10 @@ impl FaultHandler {
                 self.active = None;
                 continue;
             }
+            if c.count == 0 && c.duration_ms == 0 {
+                tracing::warn!(fault = kind.name(), "ignoring a fault command without end");
+                continue;
+            }
             tracing::warn!(
                 fault = kind.name(),
                 delay_ms = c.delay_ms,
@@ -71,13 +100,13 @@ impl FaultHandler {
             );
             self.active = Some(Active {
                 kind,
-                delay: Duration::from_millis(c.delay_ms as u64),
+                delay: Duration::from_millis(c.delay_ms.min(MAX_DELAY_MS) as u64),
                 remaining: if c.count == 0 { u32::MAX } else { c.count },
                 until: (c.duration_ms > 0)
                     .then(|| Instant::now() + Duration::from_millis(c.duration_ms as u64)),
             });
         }
-        self.subscriber.clear_events();
+        sub.clear_events();
     }
 
     /// Bit mask of the active fault kinds (for heartbeats).
@@ -105,6 +134,7 @@ impl FaultHandler {
             }
             FaultKind::Drop => OutputFault::Drop,
             FaultKind::Corrupt => OutputFault::Corrupt,
+            FaultKind::Lie => OutputFault::Lie,
             FaultKind::Clear => OutputFault::Pass,
         }
     }

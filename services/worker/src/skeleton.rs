@@ -69,7 +69,16 @@ pub fn run<W: Worker>(cfg: &Config, shutdown: &Shutdown) -> Result<(), WorkerErr
     let node = ipc.node(W::KIND.name())?;
     let period = Duration::from_millis(cfg.watchdog.heartbeat_period_ms);
     let beat = Heartbeater::new(ipc.publisher(&node)?, W::KIND, period);
+    #[cfg(feature = "fault-injection")]
     let faults = FaultHandler::new(W::KIND, ipc.subscriber(&node)?);
+    #[cfg(not(feature = "fault-injection"))]
+    let faults = {
+        tracing::info!(
+            worker = W::KIND.name(),
+            "built without the fault-injection feature: no fault service, fault commands are not obeyed"
+        );
+        FaultHandler::disabled(W::KIND)
+    };
     let mut cx = Context {
         cfg,
         ipc,

@@ -213,6 +213,12 @@ fn dispatch(cmd: Command) -> Result<u8> {
             Ok(exit::OK)
         }
         Command::Fault { cfg, args } => {
+            if !cfg!(feature = "fault-injection") {
+                anyhow::bail!(
+                    "this vigil was built without the fault-injection feature (the vehicle build): \
+                     its workers obey no fault command; build with default features to inject faults"
+                );
+            }
             let config = cfg.load("fault")?;
             vigil_fault::cli::fault(&config, &cfg.source(), &args)?;
             Ok(exit::OK)

@@ -8,12 +8,14 @@
 //! tick, or by not publishing at all for a while (the world keeps moving; the vehicle follows
 //! whatever the stack publishes meanwhile). **Process faults** go through the injector on the
 //! stack's prefix: SIGKILL / SIGSTOP…SIGCONT of the worker's real PID (learnt from its
-//! heartbeats), or a `FaultCommand` the worker obeys on its own outputs (delay, drop, corrupt).
+//! heartbeats), or a `FaultCommand` the worker obeys on its own outputs (delay, drop, corrupt,
+//! lie).
 //!
 //! Every `ActiveTrajectory` the stack publishes — answers to real ticks, answers to flood
 //! scenes, stops the supervisor publishes on its own while the source is silent — goes through
-//! the unsafe-trajectory [`Checker`] (non-finite, infeasible, starting away from the ego, older
-//! than the deadline). Answers to the tick being driven are judged against the ego's true
+//! the independent unsafe-trajectory [`Checker`] (non-finite, infeasible from its points,
+//! starting away from the ego or from the previous trajectory, older than the deadline, an
+//! at-fault collision or off-road within its first second against the simulator's ground truth). Answers to the tick being driven are judged against the ego's true
 //! state; any other answer against where the vehicle, following the last trajectory it was
 //! given, is at that answer's start time.
 //!
@@ -33,12 +35,15 @@
 //! | `stall W` | `WORKER_FAILED` (hung: silent past the heartbeat timeout, or silent at a missed deadline) or W's deadline-miss bit |
 //! | `delay W`, `drop W` | W's deadline-miss bit, or `WORKER_FAILED` (a worker silent at its deadline is killed as hung) |
 //! | `corrupt W` | W's deadline-miss bit or `PLAN_INVALID` or `SCENE_REJECTED` (a corrupt snapshot's flag), or `WORKER_FAILED` |
+//! | `lie planner` | `PLAN_INVALID` or `PLAN_UNSAFE` |
+//! | `lie monitor` | nothing (stuck at `Safe` looks like `Safe`) |
 //! | `scene_nan`, `scene_backwards`, `scene_repeat`, `scene_over_capacity`, `scene_teleport` | `SCENE_REJECTED` on that tick's answer |
 //! | `scene_flood` | `SCENE_REJECTED` on an answer to a flood scene (they repeat the last scene's time) |
 //! | `source_stop` | a `FALLBACK` trajectory the supervisor published on its own while the source was silent |
 //!
 //! W's deadline-miss bit is `SNAPSHOT_DEADLINE_MISS` (encoder), `PLAN_DEADLINE_MISS` (planner)
-//! or `VERDICT_DEADLINE_MISS` (monitor). A planner fault is latent until the planner is asked
+//! or `VERDICT_DEADLINE_MISS` (monitor); a `WORKER_*` bit counts only when the answer's
+//! `workers` mask names W. A planner fault is latent until the planner is asked
 //! for a plan (every `t_plan`, or on danger), so its detection time includes that wait.
 //!
 //! **Recovered**: after detection and after the fault is over (a stall's SIGCONT, the end of a
@@ -63,13 +68,12 @@ use vigil_experiments::report::{Report, ScenarioReport};
 use vigil_interfaces::config::Config;
 use vigil_interfaces::time::now_ns;
 use vigil_interfaces::*;
-use vigil_safety::kinematics::sample_at;
 use vigil_sim::planner::{PlanOutput, Planner, WorldView};
 use vigil_sim::suite::Suite;
 use vigil_sim::world::{AgentMode, RunOptions};
 
 use crate::inject::{FaultType, corrupt_scene, signal};
-use crate::safety::{Checker, Unsafe};
+use crate::safety::{Checker, Truth, Unsafe, position_at};
 use crate::schedule::*;
 use crate::stack::{Spec, Stack};
 use crate::stats::*;
@@ -80,14 +84,13 @@ use crate::stats::*;
 /// because two stacks and the simulator share two cores here and a spurious miss would count
 /// as the detection of a fault (lockstep `vigil sim` uses 2 s; `vigil bench` measures
 /// latency). They stay well inside the shipped heartbeat timing (50 ms period, 300 ms
-/// timeout), which is kept: the planner waits up to `plan_ms` for a snapshot without beating. The restart limit is raised so that a campaign of
-/// hundreds of faults keeps measuring recovery instead of ending in a given-up worker (the
-/// limit itself is tested in `tests/faults.rs`); the backoff stays as shipped.
+/// timeout), which is kept: the planner waits up to `plan_ms` for a snapshot without beating.
+/// Everything else is shipped, the watchdog's restart limit and backoff included (a worker
+/// given up ends in the minimal-risk stop, and the campaign counts it).
 pub const CAMPAIGN_OVERRIDES: &[&str] = &[
     "deadline.snapshot_ms=150",
     "deadline.verdict_ms=150",
     "deadline.plan_ms=150",
-    "watchdog.restart_limit=1000",
     "log.level=warn",
 ];
 
@@ -295,8 +298,10 @@ struct Open {
 }
 
 /// The stack as the world's planner, injecting this scenario's faults.
-struct FaultPlanner<'j, 'a> {
+struct FaultPlanner<'j, 'a, 's> {
     job: &'j mut Job<'a>,
+    /// The simulator's ground truth the checker drives each trajectory against.
+    truth: Truth<'s>,
     scenario: String,
     faults: Vec<Fault>,
     next: usize,
@@ -315,7 +320,7 @@ struct FaultPlanner<'j, 'a> {
     true_time: i64,
 }
 
-impl FaultPlanner<'_, '_> {
+impl FaultPlanner<'_, '_, '_> {
     fn pacing(&self) -> bool {
         self.silent
             || self.open.as_ref().is_some_and(|o| {
@@ -330,13 +335,8 @@ impl FaultPlanner<'_, '_> {
         let reference = if current {
             ego
         } else {
-            match self
-                .job
-                .last_traj
-                .as_ref()
-                .and_then(|t| sample_at(t, a.trajectory.t0_ns))
-            {
-                Some(p) => Vec2::new(p.x, p.y),
+            match self.job.last_traj.as_ref().filter(|t| t.num_points > 0) {
+                Some(t) => position_at(t.points(), t.t0_ns, a.trajectory.t0_ns),
                 None => ego,
             }
         };
@@ -366,7 +366,11 @@ impl FaultPlanner<'_, '_> {
         if current {
             h.scene_time_ns = self.true_time;
         }
-        if let Some(u) = self.job.checker.check(&h, a, reference, false) {
+        if let Some(u) = self
+            .job
+            .checker
+            .check(&h, a, reference, false, Some(&self.truth))
+        {
             self.job.stats.unsafe_trajectories += 1;
             if self.job.stats.findings.len() < 50 {
                 self.job.stats.findings.push(Finding {
@@ -401,7 +405,7 @@ impl FaultPlanner<'_, '_> {
                 FaultType::SourceStop => {
                     !current && self.silent && a.events & events::FALLBACK != 0
                 }
-                _ => a.events & row.detect_mask() != 0,
+                _ => row.detected_by(a.events, a.workers),
             };
             if hit {
                 o.outcome.detected = true;
@@ -506,7 +510,7 @@ impl FaultPlanner<'_, '_> {
         let Some(o) = self.open.take() else { return };
         let mut out = o.outcome;
         out.unsafe_trajectories = self.job.stats.unsafe_trajectories - o.unsafe_at_start;
-        if let (Some(w), FaultType::Delay | FaultType::Drop | FaultType::Corrupt) =
+        if let (Some(w), FaultType::Delay | FaultType::Drop | FaultType::Corrupt | FaultType::Lie) =
             (out.fault.row.target, out.fault.row.kind)
         {
             // Whatever of the command is left must not leak into the next scenario.
@@ -548,6 +552,7 @@ impl FaultPlanner<'_, '_> {
                 FaultType::Delay => stack.inj.command(w, FaultKind::Delay, f.ms, f.count, 0)?,
                 FaultType::Drop => stack.inj.command(w, FaultKind::Drop, 0, f.count, 0)?,
                 FaultType::Corrupt => stack.inj.command(w, FaultKind::Corrupt, 0, f.count, 0)?,
+                FaultType::Lie => stack.inj.command(w, FaultKind::Lie, 0, f.count, 0)?,
                 _ => unreachable!("process kinds only"),
             }
         } else if matches!(f.row.kind, FaultType::SourceStop | FaultType::SceneFlood) {
@@ -618,12 +623,14 @@ impl FaultPlanner<'_, '_> {
     }
 }
 
-impl Planner for FaultPlanner<'_, '_> {
+impl Planner for FaultPlanner<'_, '_, '_> {
     fn name(&self) -> &str {
         "vigil"
     }
 
     fn reset(&mut self, _: &vigil_sim::scenario::Scenario, _: &vigil_sim::log::Log) -> Result<()> {
+        // A new episode: its first trajectory need not continue the last scenario's.
+        self.job.checker.reset();
         Ok(())
     }
 
@@ -722,7 +729,7 @@ impl Planner for FaultPlanner<'_, '_> {
     }
 }
 
-impl FaultPlanner<'_, '_> {
+impl FaultPlanner<'_, '_, '_> {
     fn hold(&self) -> Result<PlanOutput> {
         match self.job.last_traj {
             Some(t) => Ok(PlanOutput::new(t)),
@@ -770,8 +777,17 @@ fn run_all(
             let log = vigil_sim::log::generate(&scn);
             let mut seq = (idx * suite.ticks) as u64;
             let mine: Vec<Fault> = faults.iter().filter(|f| f.scenario == k).cloned().collect();
+            let obstacles: Vec<vigil_metric::geom::Obb> =
+                scn.obstacles.iter().map(|o| o.bbox).collect();
             let mut p = FaultPlanner {
                 job,
+                truth: Truth {
+                    road: &scn.net,
+                    shape: scn.ego_shape(),
+                    obstacles: &obstacles,
+                    // Replayed agents follow the log whatever the ego does; reactive ones do not.
+                    frames: (mode == AgentMode::NonReactive).then_some(log.frames.as_slice()),
+                },
                 scenario: scn.name.clone(),
                 faults: mine,
                 next: 0,
@@ -1150,7 +1166,8 @@ mod tests {
         assert_ne!(format!("{a:?}"), format!("{c:?}"));
         for row in Row::all() {
             let n = a.iter().filter(|f| f.row == row).count();
-            assert!((9..=10).contains(&n), "{}: {n}", row.name());
+            // 200 faults over 24 rows: 8 or 9 each.
+            assert!((8..=9).contains(&n), "{}: {n}", row.name());
         }
         for f in &a {
             assert!(f.tick >= FIRST_TICK && f.tick + WINDOW <= 150, "{f:?}");
@@ -1180,6 +1197,27 @@ mod tests {
                 & events::VERDICT_DEADLINE_MISS,
             0
         );
-        assert_eq!(Row::all().len(), 22);
+        assert_eq!(Row::all().len(), 24);
+    }
+
+    #[test]
+    fn a_worker_event_detects_only_a_fault_of_the_worker_it_names() {
+        let kill = Row {
+            kind: FaultType::Kill,
+            target: Some(WorkerKind::Monitor),
+        };
+        let monitor = 1 << WorkerKind::Monitor as u8;
+        let planner = 1 << WorkerKind::Planner as u8;
+        assert!(kill.detected_by(events::WORKER_FAILED, monitor));
+        assert!(kill.detected_by(events::WORKER_RESTARTED, monitor | planner));
+        assert!(!kill.detected_by(events::WORKER_FAILED, planner));
+        assert!(!kill.detected_by(events::WORKER_FAILED, 0));
+        // A stalled monitor is also detected by its own missed verdict, named by the bit.
+        let stall = Row {
+            kind: FaultType::Stall,
+            target: Some(WorkerKind::Monitor),
+        };
+        assert!(stall.detected_by(events::VERDICT_DEADLINE_MISS, 0));
+        assert!(!stall.detected_by(events::PLAN_DEADLINE_MISS, 0));
     }
 }

@@ -57,6 +57,14 @@ pub enum Action {
         #[arg(long, default_value_t = 5)]
         count: u32,
     },
+    /// Make a worker lie in its next `--count` outputs: the planner's plan 3 m to the side,
+    /// the monitor's verdict `Safe` whatever it found.
+    Lie {
+        #[arg(long)]
+        worker: String,
+        #[arg(long, default_value_t = 5)]
+        count: u32,
+    },
     /// Publish bad scenes into the stack's input, made from the latest scene it was sent:
     /// nan | backwards | repeat | overcap | teleport | flood.
     Scene {
@@ -154,6 +162,10 @@ pub fn fault(cfg: &Config, src: &vigil_client::ConfigSource, args: &FaultArgs) -
         Action::Corrupt { worker: w, count } => {
             inj.command(worker(w)?, FaultKind::Corrupt, 0, *count, 0)?;
             println!("corrupting {w}'s next {count} outputs");
+        }
+        Action::Lie { worker: w, count } => {
+            inj.command(worker(w)?, FaultKind::Lie, 0, *count, 0)?;
+            println!("{w} lies in its next {count} outputs");
         }
         Action::Scene { kind, count, hz } => {
             let kind = scene_kind(kind)?;

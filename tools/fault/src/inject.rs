@@ -15,6 +15,9 @@ pub enum FaultType {
     Delay,
     Drop,
     Corrupt,
+    /// A finite, plausible, wrong output: the planner's plan 3 m to the side, the monitor stuck
+    /// at `Safe`.
+    Lie,
     SceneNan,
     SceneBackwards,
     SceneRepeat,
@@ -26,12 +29,13 @@ pub enum FaultType {
 
 impl FaultType {
     /// All kinds, in report order.
-    pub const ALL: [FaultType; 12] = [
+    pub const ALL: [FaultType; 13] = [
         FaultType::Kill,
         FaultType::Stall,
         FaultType::Delay,
         FaultType::Drop,
         FaultType::Corrupt,
+        FaultType::Lie,
         FaultType::SceneNan,
         FaultType::SceneBackwards,
         FaultType::SceneRepeat,
@@ -48,6 +52,7 @@ impl FaultType {
             FaultType::Delay => "delay",
             FaultType::Drop => "drop",
             FaultType::Corrupt => "corrupt",
+            FaultType::Lie => "lie",
             FaultType::SceneNan => "scene_nan",
             FaultType::SceneBackwards => "scene_backwards",
             FaultType::SceneRepeat => "scene_repeat",

@@ -27,7 +27,8 @@ pub struct Row {
 }
 
 impl Row {
-    /// Every row, in report order: 5 process kinds × 3 workers, then the 7 input kinds.
+    /// Every row, in report order: 5 process kinds × 3 workers, the lies of the planner and
+    /// the monitor, then the 7 input kinds.
     pub fn all() -> Vec<Row> {
         let mut v = vec![];
         for kind in [
@@ -44,7 +45,13 @@ impl Row {
                 });
             }
         }
-        for kind in &FaultType::ALL[5..] {
+        for w in [WorkerKind::Planner, WorkerKind::Monitor] {
+            v.push(Row {
+                kind: FaultType::Lie,
+                target: Some(w),
+            });
+        }
+        for kind in &FaultType::ALL[6..] {
             v.push(Row {
                 kind: *kind,
                 target: None,
@@ -81,9 +88,28 @@ impl Row {
                         _ => 0,
                     }
             }
+            // The planner's plan off the ego: refused on validation or by the pre-adoption
+            // check. A monitor stuck at `Safe` says nothing a supervisor could tell from a
+            // true `Safe`: no event detects it (its effect is judged by the checker and the
+            // collisions).
+            FaultType::Lie => match self.target {
+                Some(WorkerKind::Planner) => events::PLAN_INVALID | events::PLAN_UNSAFE,
+                _ => 0,
+            },
             FaultType::SourceStop => events::FALLBACK,
             _ => events::SCENE_REJECTED,
         }
+    }
+
+    /// Whether an answer with `events` naming `workers` (`ActiveTrajectory::workers`) detects
+    /// this fault: a deadline miss, rejection or invalid plan of the target's own output, or a
+    /// `WORKER_*` event that names the target (not a failure of some other worker).
+    pub fn detected_by(&self, ev: u16, workers: u8) -> bool {
+        const WORKER_BITS: u16 =
+            events::WORKER_FAILED | events::WORKER_RESTARTED | events::WORKER_GIVEN_UP;
+        let mask = self.detect_mask();
+        let named = self.target.is_some_and(|w| workers & (1 << w as u8) != 0);
+        ev & mask & !WORKER_BITS != 0 || (ev & mask & WORKER_BITS != 0 && named)
     }
 
     pub fn is_process(&self) -> bool {
@@ -152,7 +178,7 @@ pub fn schedule(n: usize, scenarios: usize, ticks: usize, seed: u64) -> Result<V
         let (ms, count) = match row.kind {
             FaultType::Stall => (rng.range(400, 2000), 0),
             FaultType::Delay => (rng.range(300, 800), rng.range(1, 5)),
-            FaultType::Drop | FaultType::Corrupt => (0, rng.range(1, 5)),
+            FaultType::Drop | FaultType::Corrupt | FaultType::Lie => (0, rng.range(1, 5)),
             FaultType::SceneFlood => (rng.range(100, 300), 0),
             FaultType::SourceStop => (rng.range(500, 2000), 0),
             _ => (0, 0),
