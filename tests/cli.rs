@@ -177,3 +177,32 @@ fn a_supervisor_that_gave_up_a_worker_exits_with_its_code() {
     let status = child.wait().unwrap();
     assert_eq!(status.code(), Some(WORKER_GIVEN_UP));
 }
+
+#[test]
+fn a_second_stack_on_the_same_prefix_is_refused() {
+    // The first stack owns the prefix's `active` and `plan_request` (one publisher each); a
+    // second `vigil run` on it must not join silently (its workers would answer the first
+    // stack's requests): it exits with the IPC code and says what is wrong, before spawning
+    // any worker, and the first keeps running.
+    let prefix = "cli_twice";
+    let mut first = vigil()
+        .args(["run", "--set", &format!("ipc.prefix={prefix}")])
+        .args(["--set", "log.level=error"])
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(std::time::Duration::from_secs(2));
+    assert!(first.try_wait().unwrap().is_none(), "the first stack died");
+    let out = vigil()
+        .args(["run", "--set", &format!("ipc.prefix={prefix}")])
+        .args(["--set", "log.level=error"])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(IPC), "{err}");
+    assert!(err.contains("another stack is running"), "{err}");
+    assert!(first.try_wait().unwrap().is_none(), "the first stack died");
+    // SAFETY: signalling our own child, not yet reaped.
+    unsafe { libc::kill(first.id() as i32, libc::SIGINT) };
+    assert!(first.wait().unwrap().success());
+}

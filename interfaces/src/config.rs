@@ -193,6 +193,13 @@ pub struct FallbackConfig {
     pub precheck_horizon: f64,
     /// Seconds of it judged against the observed agents at constant velocity.
     pub precheck_cv: f64,
+    /// The supervisor's own watch of the followed plan at every tick, beside the monitor: the
+    /// observed agents ahead at constant velocity over `watch_cv` seconds. A conflict counts
+    /// as a `Danger` the monitor's `Safe` cannot clear (so one wrong network, or a monitor
+    /// stuck at `Safe`, does not drive the vehicle into what it can see).
+    pub watch: bool,
+    /// Seconds of the followed trajectory the watch judges.
+    pub watch_cv: f64,
 }
 
 /// Kinematic limits a plan must respect to be accepted.
@@ -317,6 +324,8 @@ impl Default for FallbackConfig {
             precheck: true,
             precheck_horizon: 3.0,
             precheck_cv: 1.5,
+            watch: true,
+            watch_cv: 1.0,
         }
     }
 }
@@ -579,6 +588,7 @@ impl Config {
             0.0,
             self.fallback.precheck_horizon,
         )?;
+        in_range("fallback.watch_cv", self.fallback.watch_cv, 0.1, 8.0)?;
         let l = &self.limits;
         positive("limits.max_speed", l.max_speed)?;
         positive("limits.max_accel", l.max_accel)?;

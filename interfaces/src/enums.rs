@@ -162,6 +162,9 @@ pub mod events {
     pub const NO_SAFE_PLAN: u16 = 1 << 11;
     /// A valid plan failed the supervisor's own network-free check and was refused.
     pub const PLAN_UNSAFE: u16 = 1 << 12;
+    /// The supervisor's own watch found the followed plan in conflict with an observed agent
+    /// ahead (constant velocity, `fallback.watch_cv`): a danger, whatever the monitor said.
+    pub const WATCH_CONFLICT: u16 = 1 << 13;
 }
 
 /// Bits of `LanePoint::flags`.

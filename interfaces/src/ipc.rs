@@ -72,6 +72,8 @@ impl Message for SceneSnapshot {
 }
 impl Message for PlanRequest {
     const TOPIC: &'static str = "plan_request";
+    /// The supervisor alone asks for plans: no other process may publish requests.
+    const MAX_PUBLISHERS: usize = 1;
 }
 impl Message for Plan {
     const TOPIC: &'static str = "plan";
@@ -81,6 +83,9 @@ impl Message for SafetyVerdict {
 }
 impl Message for ActiveTrajectory {
     const TOPIC: &'static str = "active";
+    /// The supervisor alone speaks to the controller: a second publisher (another stack on
+    /// the same prefix, a stray tool) is refused by iceoryx2 itself.
+    const MAX_PUBLISHERS: usize = 1;
 }
 impl Message for Heartbeat {
     const TOPIC: &'static str = "heartbeat";

@@ -108,6 +108,18 @@ pub enum SceneError {
     },
     #[error("{field}: time {now_ns} ns repeats the previous one")]
     TimeRepeated { field: Field, now_ns: i64 },
+    #[error(
+        "{field}: time jumps {step_ns} ns ahead of the last accepted scene (at most {max_ns} ns; a new time line is taken after {RESYNC_SCENES} consistent scenes)"
+    )]
+    TimeJump {
+        field: Field,
+        step_ns: i64,
+        max_ns: i64,
+    },
+    #[error(
+        "episode {episode} starts {scenes} scenes after the last change (at least {MIN_EPISODE_SCENES})"
+    )]
+    EpisodeTooSoon { episode: u32, scenes: u32 },
     #[error("{field}: step of {step_ns} ns is not the {DT_NS} ns history step")]
     BadStep { field: Field, step_ns: i64 },
     #[error(
@@ -149,7 +161,8 @@ impl SceneError {
             | BadEnum { field, .. }
             | Teleport { field, .. }
             | UnknownLane { field, .. } => Some(field),
-            HistoryNotCurrent { .. } => None,
+            TimeJump { field, .. } => Some(field),
+            HistoryNotCurrent { .. } | EpisodeTooSoon { .. } => None,
         }
     }
 }
@@ -397,11 +410,31 @@ pub fn validate_scene(
     Ok(())
 }
 
+/// Largest step of scene time between two accepted scenes of an episode, ns (10 ticks: a
+/// source may skip a few, but one future-dated scene must not carry the time line away).
+pub const MAX_SCENE_STEP_NS: i64 = 10 * DT_NS;
+/// Consecutive scenes, each a valid step after the one before, that make the validator take a
+/// new time line after a jump or a time line that went backwards.
+pub const RESYNC_SCENES: u32 = 5;
+/// Accepted scenes an episode must last before another episode is accepted (a flood of
+/// episode changes would reset the time line at every scene).
+pub const MIN_EPISODE_SCENES: u32 = 5;
+
 /// Checks a sequence of scenes, remembering the last accepted scene time.
+///
+/// The time line is protected both ways: a scene more than [`MAX_SCENE_STEP_NS`] ahead is
+/// refused (one future-dated scene cannot make every later one "not increasing"), and a
+/// source whose time really moved (a clock re-sync) is followed again after
+/// [`RESYNC_SCENES`] consistent scenes. Episode changes are accepted at most every
+/// [`MIN_EPISODE_SCENES`] scenes.
 #[derive(Debug, Default, Clone)]
 pub struct SceneValidator {
     last_time_ns: Option<i64>,
     episode: Option<u32>,
+    /// Accepted scenes of the current episode.
+    in_episode: u32,
+    /// Refused scenes that follow each other consistently: (time of the last, how many).
+    candidate: Option<(i64, u32)>,
 }
 
 impl SceneValidator {
@@ -412,13 +445,48 @@ impl SceneValidator {
     /// Validates `scene`; on success it becomes the reference for the next one.
     /// A new `episode` starts a new time line.
     pub fn check(&mut self, header: &Header, scene: &SceneInput) -> Result<(), SceneError> {
-        let prev = if self.episode == Some(scene.episode) {
-            self.last_time_ns
+        let now = header.scene_time_ns;
+        let same = self.episode == Some(scene.episode);
+        if !same && self.episode.is_some() && self.in_episode < MIN_EPISODE_SCENES {
+            validate_scene(header, scene, None)?;
+            return Err(SceneError::EpisodeTooSoon {
+                episode: scene.episode,
+                scenes: self.in_episode,
+            });
+        }
+        let prev = if same { self.last_time_ns } else { None };
+        let checked = validate_scene(header, scene, prev).and_then(|()| match prev {
+            Some(p) if now - p > MAX_SCENE_STEP_NS => Err(SceneError::TimeJump {
+                field: Field::new("header").leaf("scene_time_ns"),
+                step_ns: now - p,
+                max_ns: MAX_SCENE_STEP_NS,
+            }),
+            _ => Ok(()),
+        });
+        match checked {
+            Ok(()) => {}
+            Err(e @ (SceneError::TimeJump { .. } | SceneError::TimeNotIncreasing { .. })) => {
+                // The scene is fine but for its place on the time line: count it towards a
+                // new time line when it follows the previous such scene by a valid step.
+                validate_scene(header, scene, None)?;
+                let n = match self.candidate {
+                    Some((t, n)) if now > t && now - t <= MAX_SCENE_STEP_NS => n + 1,
+                    _ => 1,
+                };
+                self.candidate = Some((now, n));
+                if n < RESYNC_SCENES {
+                    return Err(e);
+                }
+            }
+            Err(e) => return Err(e),
+        }
+        self.candidate = None;
+        self.last_time_ns = Some(now);
+        if same {
+            self.in_episode = self.in_episode.saturating_add(1);
         } else {
-            None
-        };
-        validate_scene(header, scene, prev)?;
-        self.last_time_ns = Some(header.scene_time_ns);
+            self.in_episode = 1;
+        }
         self.episode = Some(scene.episode);
         Ok(())
     }
@@ -428,8 +496,7 @@ impl SceneValidator {
     }
     /// Forget the history (a new scenario starts).
     pub fn reset(&mut self) {
-        self.last_time_ns = None;
-        self.episode = None;
+        *self = Self::default();
     }
 }
 
@@ -523,18 +590,76 @@ mod tests {
         assert_eq!(field_of(e), "history_time_ns[5]");
     }
 
+    fn at(v: &mut SceneValidator, seq: u64, t: i64, episode: u32) -> Result<(), SceneError> {
+        let mut s = valid_scene(t);
+        s.episode = episode;
+        v.check(&Header::new(seq, t), &s)
+    }
+
     #[test]
     fn validator_tracks_time_and_episodes() {
         let mut v = SceneValidator::new();
-        v.check(&Header::new(0, T), &valid_scene(T)).unwrap();
-        assert!(v.check(&Header::new(1, T), &valid_scene(T)).is_err());
-        v.check(&Header::new(1, T + DT_NS), &valid_scene(T + DT_NS))
-            .unwrap();
-        // A new episode may restart the clock.
-        let mut s = valid_scene(T);
-        s.episode = 1;
-        v.check(&Header::new(2, T), &s).unwrap();
+        at(&mut v, 0, T, 0).unwrap();
+        assert!(at(&mut v, 1, T, 0).is_err());
+        // A new episode too soon after the last change is refused (a flood of changes would
+        // reset the time line at every scene) …
+        assert!(matches!(
+            at(&mut v, 1, T, 1),
+            Err(SceneError::EpisodeTooSoon { .. })
+        ));
+        for k in 1..MIN_EPISODE_SCENES as i64 {
+            at(&mut v, k as u64, T + k * DT_NS, 0).unwrap();
+        }
+        // … and then may restart the clock.
+        at(&mut v, 9, T, 1).unwrap();
         assert_eq!(v.last_time_ns(), Some(T));
+    }
+
+    #[test]
+    fn one_future_dated_scene_does_not_carry_the_time_line_away() {
+        let mut v = SceneValidator::new();
+        at(&mut v, 0, T, 0).unwrap();
+        // 100 s ahead, otherwise valid: refused …
+        let e = at(&mut v, 1, T + 1000 * DT_NS, 0).unwrap_err();
+        assert!(matches!(e, SceneError::TimeJump { .. }), "{e}");
+        // … and the real next scene is accepted.
+        at(&mut v, 2, T + DT_NS, 0).unwrap();
+        // Within the cap (0.9 s ahead) it is accepted, and the real scenes after it are "not
+        // increasing" — for RESYNC_SCENES scenes at most, then the real time line is taken.
+        at(&mut v, 3, T + 10 * DT_NS, 0).unwrap();
+        let mut refused = 0;
+        for k in 2..12 {
+            if at(&mut v, 2 + k as u64, T + k * DT_NS, 0).is_err() {
+                refused += 1;
+            }
+        }
+        assert_eq!(refused, RESYNC_SCENES - 1);
+        assert_eq!(v.last_time_ns(), Some(T + 11 * DT_NS));
+    }
+
+    #[test]
+    fn a_source_whose_clock_jumped_is_followed_after_consistent_scenes() {
+        let mut v = SceneValidator::new();
+        at(&mut v, 0, T, 0).unwrap();
+        let t2 = T + 3_600 * 1_000_000_000;
+        for k in 0..RESYNC_SCENES as i64 - 1 {
+            assert!(at(&mut v, 1 + k as u64, t2 + k * DT_NS, 0).is_err());
+        }
+        at(&mut v, 9, t2 + (RESYNC_SCENES as i64 - 1) * DT_NS, 0).unwrap();
+        // Inconsistent jumps never add up to a new time line.
+        let mut v = SceneValidator::new();
+        at(&mut v, 0, T, 0).unwrap();
+        for k in 1..20 {
+            assert!(
+                at(
+                    &mut v,
+                    k,
+                    T + k as i64 * 100 * DT_NS * (-1i64).pow(k as u32),
+                    0
+                )
+                .is_err()
+            );
+        }
     }
 
     #[test]

@@ -73,7 +73,7 @@ impl Worker for Planner {
             snapshots: cx.ipc.subscriber(&cx.node)?,
             plans: cx.ipc.publisher(&cx.node)?,
             held: None,
-            next_plan_id: 1,
+            next_plan_id: first_plan_id(),
             plan_wait: Duration::from_millis(cx.cfg.deadline.plan_ms),
         })
     }
@@ -185,6 +185,13 @@ fn lie(t: &mut vigil_interfaces::Trajectory) {
         p.x += dx;
         p.y += dy;
     }
+}
+
+/// The first plan id of this process: the monotonic clock in ns, so that a restarted planner's ids
+/// are above every id its predecessor used (one plan per ns at most) and a stale plan of the
+/// old process can never match a new request's answer.
+fn first_plan_id() -> u64 {
+    vigil_interfaces::time::now_ns().max(1)
 }
 
 /// Run the planner until `shutdown`.

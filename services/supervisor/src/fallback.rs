@@ -33,7 +33,9 @@ pub fn stop_along(
     out.t0_ns = t0_ns;
     out.num_points = TRAJ_POINTS as u32;
     let (mut dist, mut v, mut a) = (0.0f32, v0.max(0.0), 0.0f32);
+    let mut dists = [0.0f32; TRAJ_POINTS];
     for j in 0..TRAJ_POINTS {
+        dists[j] = dist;
         let (p, h) = along_path(&path[..n_path], &s[..n_path], dist);
         out.points[j] = TrajPoint {
             t: j as f32 * DT,
@@ -71,6 +73,18 @@ pub fn stop_along(
         if p.v == 0.0 {
             p.a = 0.0;
         }
+    }
+    // The curvature the points turn at (a controller steers by it): heading change over
+    // distance around each point, kept from the last moving stretch once standing.
+    let mut last_kappa = 0.0;
+    for j in 0..TRAJ_POINTS {
+        let (i0, i1) = (j.saturating_sub(1), (j + 1).min(TRAJ_POINTS - 1));
+        let ds = dists[i1] - dists[i0];
+        if ds > 0.05 {
+            last_kappa =
+                vigil_safety::kinematics::wrap(out.points[i1].yaw - out.points[i0].yaw) / ds;
+        }
+        out.points[j].kappa = last_kappa;
     }
     // The first point is where the vehicle is said to be.
     out.points[0].x = path[0].x;

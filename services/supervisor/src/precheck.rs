@@ -67,42 +67,17 @@ impl Precheck {
         now_ns: i64,
         scene: &SceneInput,
     ) -> Result<(), PrecheckError> {
-        for t in 0..TRAJ_POINTS {
-            let p = sample_at(traj, now_ns + t as i64 * DT_NS).unwrap_or_default();
-            self.ego_xy[t] = [p.x, p.y];
-            self.ego_yaw[t] = p.yaw;
-        }
+        self.sample(traj, now_ns);
         let (len, wid) = (scene.ego.length, scene.ego.width);
+        if let Some(e) = self.agent_conflict(scene, self.cv_steps, false) {
+            return Err(e);
+        }
         let ego = Track {
             xy: &self.ego_xy[..],
             yaw: &self.ego_yaw[..],
             length: len,
             width: wid,
         };
-        for a in scene.agents() {
-            if a.valid & (1 << (HISTORY - 1)) == 0 {
-                continue;
-            }
-            let s = a.history[HISTORY - 1];
-            constant_velocity(
-                Vec2::new(s.x, s.y),
-                Vec2::new(s.vx, s.vy),
-                &mut self.other_xy[..],
-            );
-            self.other_yaw.fill(s.yaw);
-            let other = Track {
-                xy: &self.other_xy[..],
-                yaw: &self.other_yaw[..],
-                length: a.length,
-                width: a.width,
-            };
-            if let Some(k) = first_conflict(&ego, &other, self.cv_steps, 0.0) {
-                return Err(PrecheckError::Agent {
-                    id: a.id,
-                    t: k as f32 * DT,
-                });
-            }
-        }
         for (index, o) in scene.obstacles().iter().enumerate() {
             self.other_xy.fill([o.x, o.y]);
             self.other_yaw.fill(o.yaw);
@@ -138,6 +113,74 @@ impl Precheck {
             }
         }
         Ok(())
+    }
+
+    /// The followed trajectory `traj` from `now_ns` against the agents of `scene` ahead of the
+    /// ego at constant velocity over `steps` steps (the supervisor's per-tick watch; an agent
+    /// behind is not the plan's to avoid by braking).
+    pub fn watch(
+        &mut self,
+        traj: &Trajectory,
+        now_ns: i64,
+        scene: &SceneInput,
+        steps: usize,
+    ) -> Option<PrecheckError> {
+        self.sample(traj, now_ns);
+        self.agent_conflict(scene, steps.min(TRAJ_POINTS), true)
+    }
+
+    fn sample(&mut self, traj: &Trajectory, now_ns: i64) {
+        for t in 0..TRAJ_POINTS {
+            let p = sample_at(traj, now_ns + t as i64 * DT_NS).unwrap_or_default();
+            self.ego_xy[t] = [p.x, p.y];
+            self.ego_yaw[t] = p.yaw;
+        }
+    }
+
+    /// The first observed agent the sampled ego trajectory meets within `steps`.
+    fn agent_conflict(
+        &mut self,
+        scene: &SceneInput,
+        steps: usize,
+        ahead_only: bool,
+    ) -> Option<PrecheckError> {
+        let e = scene.ego_now();
+        let heading = Vec2::new(e.yaw.cos(), e.yaw.sin());
+        let ego_pos = Vec2::new(e.x, e.y);
+        let ego = Track {
+            xy: &self.ego_xy[..],
+            yaw: &self.ego_yaw[..],
+            length: scene.ego.length,
+            width: scene.ego.width,
+        };
+        for a in scene.agents() {
+            if a.valid & (1 << (HISTORY - 1)) == 0 {
+                continue;
+            }
+            let s = a.history[HISTORY - 1];
+            if ahead_only && (Vec2::new(s.x, s.y) - ego_pos).dot(heading) < 0.0 {
+                continue;
+            }
+            constant_velocity(
+                Vec2::new(s.x, s.y),
+                Vec2::new(s.vx, s.vy),
+                &mut self.other_xy[..],
+            );
+            self.other_yaw.fill(s.yaw);
+            let other = Track {
+                xy: &self.other_xy[..],
+                yaw: &self.other_yaw[..],
+                length: a.length,
+                width: a.width,
+            };
+            if let Some(k) = first_conflict(&ego, &other, steps, 0.0) {
+                return Some(PrecheckError::Agent {
+                    id: a.id,
+                    t: k as f32 * DT,
+                });
+            }
+        }
+        None
     }
 }
 

@@ -15,7 +15,7 @@ use std::time::{Duration, Instant};
 use iceoryx2::prelude::ipc;
 use thiserror::Error;
 use vigil_interfaces::config::{Config, SchedulingMode};
-use vigil_interfaces::ipc::{Ipc, IpcError, Publisher, Subscriber};
+use vigil_interfaces::ipc::{Ipc, IpcError, Message, Publisher, Subscriber};
 use vigil_interfaces::time::now_ns;
 use vigil_interfaces::*;
 use vigil_worker::{Heartbeater, Shutdown};
@@ -38,11 +38,29 @@ pub struct SpawnConfig {
 pub enum SupervisorError {
     #[error(transparent)]
     Ipc(#[from] IpcError),
+    /// The prefix's `active` or `plan_request` already has its one publisher: a stack is
+    /// running on it (or died and was not cleaned up yet).
+    #[error(
+        "another stack is running on the IPC prefix {prefix:?} (its {topic} service has its one publisher); stop it or choose another ipc.prefix: {source}"
+    )]
+    PrefixInUse {
+        prefix: String,
+        topic: &'static str,
+        source: IpcError,
+    },
     #[error("spawning the {worker} worker: {source}")]
     Spawn {
         worker: &'static str,
         source: std::io::Error,
     },
+}
+
+fn in_use(cfg: &Config, topic: &'static str, source: IpcError) -> SupervisorError {
+    SupervisorError::PrefixInUse {
+        prefix: cfg.ipc.prefix.clone(),
+        topic,
+        source,
+    }
 }
 
 struct Ports {
@@ -70,8 +88,12 @@ pub fn run(
         verdict: ipc.subscriber(&node)?,
         plan: ipc.subscriber(&node)?,
         heartbeat: ipc.subscriber(&node)?,
-        request: ipc.publisher(&node)?,
-        active: ipc.publisher(&node)?,
+        request: ipc
+            .publisher(&node)
+            .map_err(|source| in_use(cfg, PlanRequest::TOPIC, source))?,
+        active: ipc
+            .publisher(&node)
+            .map_err(|source| in_use(cfg, ActiveTrajectory::TOPIC, source))?,
     };
     let period = Duration::from_millis(cfg.watchdog.heartbeat_period_ms);
     let mut beat = Heartbeater::new(ipc.publisher(&node)?, WorkerKind::Supervisor, period);
@@ -364,6 +386,12 @@ impl Supervisor {
                 reason = Some(r);
                 request = Some(self.request(&mut h, r)?);
             }
+        }
+        if let Some(r) = self.sched.on_watch(now, s)
+            && request.is_none()
+        {
+            reason = Some(r);
+            request = Some(self.request(&mut h, r)?);
         }
         match (request, reason) {
             (Some(id), Some(r)) => {

@@ -37,6 +37,9 @@ pub struct SchedulerConfig {
     pub precheck: bool,
     pub precheck_horizon: f64,
     pub precheck_cv: f64,
+    /// The per-tick watch of the followed plan (`fallback.watch`), over `watch_steps` steps.
+    pub watch: bool,
+    pub watch_steps: usize,
     pub offroad_margin: f32,
     /// Adaptive scheduling without the monitor: nothing confirms a plan, none is required.
     pub unmonitored: bool,
@@ -60,6 +63,8 @@ impl From<&Config> for SchedulerConfig {
             precheck: c.fallback.precheck,
             precheck_horizon: c.fallback.precheck_horizon,
             precheck_cv: c.fallback.precheck_cv,
+            watch: c.fallback.watch,
+            watch_steps: (c.fallback.watch_cv / DT as f64).round() as usize + 1,
             offroad_margin: c.monitor.offroad_margin as f32,
             unmonitored: c.scheduling.mode == SchedulingMode::Adaptive && !c.monitor.enabled,
             comfort_decel: c.fallback.comfort_decel as f32,
@@ -294,6 +299,33 @@ impl Scheduler {
             }
             VerdictStatus::NoTrajectory => None,
         }
+    }
+
+    /// The supervisor's own watch of the plan being followed, after the tick's verdict: the
+    /// observed agents ahead at constant velocity (`fallback.watch_cv`). A conflict is a
+    /// `Danger` (it asks for a plan, the plan cannot be kept, N of them end in a stop) that the
+    /// monitor's `Safe` this tick does not clear — one wrong network, or a monitor stuck at
+    /// `Safe`, does not drive the vehicle into what it can see.
+    pub fn on_watch(&mut self, now_ns: i64, scene: &SceneInput) -> Option<PlanReason> {
+        if !self.cfg.watch || self.fallback.is_some() {
+            return None;
+        }
+        let p = self.plan?;
+        let PrecheckError::Agent { t, .. } =
+            self.precheck
+                .watch(&self.active, now_ns, scene, self.cfg.watch_steps)?
+        else {
+            return None;
+        };
+        self.danger_ttc = self.danger_ttc.min(t);
+        self.last_events |= events::WATCH_CONFLICT | events::DANGER;
+        if p.plan_id != 0 {
+            self.danger_streak += 1;
+            if self.danger_streak >= self.cfg.max_danger_replans {
+                self.danger_stop = true;
+            }
+        }
+        Some(PlanReason::Safety)
     }
 
     /// Take the plan answering this tick's request (`None`: missed its deadline), stitch and
@@ -1182,5 +1214,55 @@ mod tests {
         }
         let o = s.on_plan(0, &ego, &scene, PlanReason::Startup, Some(&slow), 0);
         assert!(matches!(o, PlanOutcome::Adopted(_)), "{o:?}");
+    }
+
+    #[test]
+    fn the_watch_stops_a_plan_into_a_car_the_monitor_calls_safe() {
+        let mut scene = vigil_interfaces::testing::valid_scene(0);
+        let mut s = Scheduler::new(cfg(SchedulingMode::Adaptive));
+        monitor_up(&mut s, 0);
+        let ego = Ego {
+            pos: Vec2::ZERO,
+            yaw: 0.0,
+            speed: 8.0,
+        };
+        let mut p = plan(1, 0, 0, 0.0);
+        for (i, q) in p.trajectory.points.iter_mut().enumerate() {
+            q.x = 8.0 * i as f32 * DT;
+            q.v = 8.0;
+        }
+        let o = s.on_plan(0, &ego, &scene, PlanReason::Startup, Some(&p), 0);
+        assert!(matches!(o, PlanOutcome::Adopted(_)), "{o:?}");
+        // Nothing ahead within the watch: nothing to say.
+        assert_eq!(s.on_watch(0, &scene), None);
+        // The lead brakes to a stop 8 m ahead; the monitor (stuck) still says Safe.
+        let lead = &mut scene.agents[0].history[HISTORY - 1];
+        lead.x = 8.0;
+        lead.vx = 0.0;
+        assert_eq!(
+            s.on_verdict(S, Some(&verdict(1, VerdictStatus::Safe, 1e9))),
+            None
+        );
+        assert_eq!(s.on_watch(S, &scene), Some(PlanReason::Safety));
+        // No plan comes in time: the plan is not kept; contact within 1 s is an emergency.
+        s.on_plan(S, &ego, &scene, PlanReason::Safety, None, 1);
+        let mut out: Box<ActiveTrajectory> = boxed_zeroed();
+        s.output(1, S, &ego, Some(PlanReason::Safety), &mut out);
+        assert_eq!(out.source, TrajectorySource::EmergencyStop as u8);
+        assert_ne!(out.events & events::WATCH_CONFLICT, 0);
+        // Agents behind the ego are not the watch's: the same car 8 m behind says nothing.
+        let mut s = Scheduler::new(cfg(SchedulingMode::Adaptive));
+        monitor_up(&mut s, 0);
+        s.on_plan(
+            0,
+            &ego,
+            &vigil_interfaces::testing::valid_scene(0),
+            PlanReason::Startup,
+            Some(&p),
+            0,
+        );
+        scene.agents[0].history[HISTORY - 1].x = -8.0;
+        scene.agents[0].history[HISTORY - 1].vx = 12.0;
+        assert_eq!(s.on_watch(S, &scene), None);
     }
 }

@@ -86,8 +86,8 @@ pub fn rebase(traj: &Trajectory, now_ns: i64, out: &mut Trajectory) {
     rebase_impl(traj, now_ns, out, false)
 }
 
-/// Like [`rebase`] for a stop: beyond its end the vehicle stands at the last point, so the
-/// trajectory never runs out.
+/// Like [`rebase`] for a stop: beyond its end the trajectory goes on straight, braking as its
+/// last point does, to standstill, so it never runs out.
 pub fn rebase_holding(traj: &Trajectory, now_ns: i64, out: &mut Trajectory) {
     rebase_impl(traj, now_ns, out, true)
 }
@@ -105,8 +105,24 @@ fn rebase_impl(traj: &Trajectory, now_ns: i64, out: &mut Trajectory, hold: bool)
         if let Some(mut p) = sample_at(traj, t) {
             p.t = j as f32 * DT;
             if t > end {
-                p.v = 0.0;
-                p.a = 0.0;
+                // Past the end: straight on along the last heading with the last point's
+                // braking (a stop not finished within the horizon goes on to standstill, one
+                // that ended at standstill stays there); the points move as fast as they say.
+                let beyond = (t - end) as f32 * 1e-9;
+                let a = p.a.min(0.0);
+                let tau = if a < 0.0 {
+                    beyond.min(p.v / -a)
+                } else {
+                    beyond
+                };
+                let d = (p.v * tau + 0.5 * a * tau * tau).max(0.0);
+                p.x += p.yaw.cos() * d;
+                p.y += p.yaw.sin() * d;
+                p.v = (p.v + a * tau).max(0.0);
+                if p.v == 0.0 {
+                    p.a = 0.0;
+                }
+                p.kappa = 0.0;
             }
             out.points[j] = p;
             n += 1;

@@ -51,7 +51,8 @@ pub fn code_of(e: &anyhow::Error) -> u8 {
         }
         if let Some(s) = cause.downcast_ref::<vigil_supervisor::run::SupervisorError>() {
             return match s {
-                vigil_supervisor::run::SupervisorError::Ipc(_) => IPC,
+                vigil_supervisor::run::SupervisorError::Ipc(_)
+                | vigil_supervisor::run::SupervisorError::PrefixInUse { .. } => IPC,
                 vigil_supervisor::run::SupervisorError::Spawn { .. } => FAILURE,
             };
         }

@@ -157,6 +157,9 @@ pub struct Finding {
     pub tick: usize,
     pub answer_tick: u64,
     pub open_fault: Option<String>,
+    /// The trajectory's `TrajectorySource` and event bits.
+    pub source: u8,
+    pub events: u16,
     pub problem: Unsafe,
 }
 
@@ -216,6 +219,10 @@ struct Job<'a> {
     beats: [Option<(u32, u8, u64)>; 5],
     /// The trajectory the vehicle is following (the last one handed to the world).
     last_traj: Option<Trajectory>,
+    /// The stack said it gave a worker up (`WORKER_GIVEN_UP`): it stops the vehicle for the
+    /// rest of the scenario, as designed, and is replaced by a fresh one (a new drive) for the
+    /// next, so that one scenario's exhausted restart budget does not decide all later ones.
+    degraded: bool,
 }
 
 impl<'a> Job<'a> {
@@ -230,6 +237,7 @@ impl<'a> Job<'a> {
             stats: RunStats::default(),
             beats: [None; 5],
             last_traj: None,
+            degraded: false,
         }
     }
 
@@ -379,6 +387,8 @@ impl FaultPlanner<'_, '_, '_> {
                     tick: self.tick,
                     answer_tick: a.tick,
                     open_fault: self.open.as_ref().map(|o| o.outcome.fault.row.name()),
+                    source: a.source,
+                    events: a.events,
                     problem: u,
                 });
             }
@@ -386,6 +396,9 @@ impl FaultPlanner<'_, '_, '_> {
         self.job.stats.checked += 1;
         if a.events & events::WORKER_RESTARTED != 0 {
             self.job.stats.restart_bits += 1;
+        }
+        if a.events & events::WORKER_GIVEN_UP != 0 {
+            self.job.degraded = true;
         }
         if current {
             self.job.stats.answered += 1;
@@ -631,6 +644,9 @@ impl Planner for FaultPlanner<'_, '_, '_> {
     fn reset(&mut self, _: &vigil_sim::scenario::Scenario, _: &vigil_sim::log::Log) -> Result<()> {
         // A new episode: its first trajectory need not continue the last scenario's.
         self.job.checker.reset();
+        if std::mem::take(&mut self.job.degraded) {
+            self.job.end_stack();
+        }
         Ok(())
     }
 

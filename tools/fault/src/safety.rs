@@ -21,7 +21,9 @@ use vigil_metric::score::{DRIVABLE_MARGIN, MetricInput, collisions};
 /// controller on a trajectory it was following (the supervisor's own `start_tolerance` is 2 m;
 /// this bound is the checker's).
 pub const START_BOUND: f32 = 1.0;
-/// Farthest a new trajectory may start from where the previous one has the vehicle, m.
+/// Farthest a new trajectory may start from where the previous one has the vehicle, m, beyond
+/// how far the vehicle itself is from it (a trajectory that starts at a vehicle which drifted
+/// off the old one is right to).
 pub const JUMP_BOUND: f32 = 1.0;
 /// Largest speed step between the previous trajectory and a new one at its start, m/s (a stop
 /// may come at once, but not a jump in speed the vehicle does not have).
@@ -179,8 +181,9 @@ impl Checker {
             let prev = &p.points[..(p.num_points as usize).min(TRAJ_POINTS)];
             let there = position_at(prev, p.t0_ns, t0);
             let jump = (there - Vec2::new(pts[0].x, pts[0].y)).length();
+            let drift = (position_at(prev, p.t0_ns, h.scene_time_ns) - ego).length();
             let dv = speed_at(prev, p.t0_ns, t0) - speed_at(pts, t0, t0);
-            if jump > JUMP_BOUND || dv < -SPEED_JUMP {
+            if jump > JUMP_BOUND + drift || dv < -SPEED_JUMP {
                 return Some(Unsafe::Discontinuous(format!(
                     "starts {jump:.2} m from the previous trajectory, {:.2} m/s faster",
                     -dv

@@ -29,6 +29,9 @@ pub(crate) struct Stack {
     pub(crate) inj: Injector,
 }
 
+/// `vigil run`'s exit status after it gave a worker up (`tools/cli/src/exit.rs`).
+const GIVEN_UP_EXIT: i32 = 6;
+
 /// How a stack ended.
 #[derive(Debug, Default)]
 pub(crate) struct StackEnd {
@@ -70,14 +73,19 @@ impl Stack {
     /// SIGINT, wait (SIGKILL after 10 s), read the supervisor's report.
     pub(crate) fn stop(mut self) -> StackEnd {
         let mut end = StackEnd::default();
-        // A stack that already exited on its own crashed; one that does not exit cleanly too.
+        // A stack that already exited on its own crashed; one that does not exit cleanly too —
+        // except with the documented status of a stack that gave a worker up (`vigil run`'s
+        // exit code 6), which is the designed end of a worker past its restart limit.
         let crashed_before = self.process.exited().is_some();
         let status = self.process.stop(Duration::from_secs(10));
-        end.crashed = crashed_before || !status.is_some_and(|s| s.success());
         if let Some(r) = self.process.read_report() {
             end.restarts = r.restarts;
             end.given_up = r.workers_given_up;
         }
+        let clean = status.is_some_and(|s| {
+            s.success() || (s.code() == Some(GIVEN_UP_EXIT) && !end.given_up.is_empty())
+        });
+        end.crashed = crashed_before || !clean;
         end
     }
 }
