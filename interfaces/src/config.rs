@@ -411,6 +411,8 @@ impl Config {
                     .and_then(|r| r.split('`').next())
                 {
                     Some(field) if path == "." || path.is_empty() => field.to_string(),
+                    // Some versions name the field in the path already.
+                    Some(field) if path == field || path.ends_with(&format!(".{field}")) => path,
                     Some(field) => format!("{path}.{field}"),
                     None => path,
                 };
@@ -719,7 +721,7 @@ mod tests {
     fn unknown_key_is_named() {
         let e = load("[scheduling]\nt_plna = 2.0\n", &[]).unwrap_err();
         let m = e.to_string();
-        assert!(m.contains("scheduling.t_plna"), "{m}");
+        assert!(m.contains("`scheduling.t_plna`"), "{m}");
         let e = load("[nonsense]\n", &[]).unwrap_err().to_string();
         assert!(e.contains("nonsense"), "{e}");
     }

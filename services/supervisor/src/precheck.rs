@@ -158,14 +158,21 @@ impl Precheck {
                 continue;
             }
             let s = a.history[HISTORY - 1];
-            if ahead_only && (Vec2::new(s.x, s.y) - ego_pos).dot(heading) < 0.0 {
-                continue;
+            let pos = Vec2::new(s.x, s.y);
+            let vel = Vec2::new(s.vx, s.vy);
+            if ahead_only {
+                // Behind the ego's rear bumper: not the plan's to avoid by braking (beside it,
+                // as in a lane change, it is).
+                if (pos - ego_pos).dot(heading) < -0.5 * scene.ego.length {
+                    continue;
+                }
+                // A braking agent goes on braking (to a stop): constant velocity would miss a
+                // lead that brakes hard.
+                let decel = braking(a);
+                constant_deceleration(pos, vel, decel, &mut self.other_xy[..]);
+            } else {
+                constant_velocity(pos, vel, &mut self.other_xy[..]);
             }
-            constant_velocity(
-                Vec2::new(s.x, s.y),
-                Vec2::new(s.vx, s.vy),
-                &mut self.other_xy[..],
-            );
             self.other_yaw.fill(s.yaw);
             let other = Track {
                 xy: &self.other_xy[..],
@@ -181,6 +188,35 @@ impl Precheck {
             }
         }
         None
+    }
+}
+
+/// How hard `a` is braking, m/s² (≥ 0), from its speed over the last half second of history.
+fn braking(a: &vigil_interfaces::Agent) -> f32 {
+    const BACK: usize = 5;
+    let all = (1u32 << HISTORY) - 1;
+    let need = all & !((1u32 << (HISTORY - 1 - BACK)) - 1);
+    if a.valid & need != need {
+        return 0.0;
+    }
+    let (now, then) = (a.history[HISTORY - 1], a.history[HISTORY - 1 - BACK]);
+    let speed = |s: vigil_interfaces::AgentState| Vec2::new(s.vx, s.vy).length();
+    ((speed(then) - speed(now)) / (BACK as f32 * DT)).clamp(0.0, 10.0)
+}
+
+/// Positions every `DT` of an agent at `pos` moving at `vel` and braking at `decel` to a stop.
+fn constant_deceleration(pos: Vec2, vel: Vec2, decel: f32, out: &mut [[f32; 2]]) {
+    let v = vel.length();
+    let dir = if v > 1e-3 { vel / v } else { Vec2::ZERO };
+    let t_stop = if decel > 0.0 {
+        v / decel
+    } else {
+        f32::INFINITY
+    };
+    for (k, o) in out.iter_mut().enumerate() {
+        let t = (k as f32 * DT).min(t_stop);
+        let p = pos + dir * (v * t - 0.5 * decel * t * t);
+        *o = [p.x, p.y];
     }
 }
 
@@ -216,6 +252,32 @@ mod tests {
             c.check(&traj(8.0, 0.0, 2_000_000_000), 2_000_000_000, &s),
             Ok(())
         );
+    }
+
+    #[test]
+    fn the_watch_sees_a_lead_that_brakes_hard() {
+        // The lead 7 m ahead (centre to centre) has braked from 12 to 8 m/s over the last
+        // half second (8 m/s²); the ego follows at 8 m/s. At constant velocity the gap holds;
+        // braking on, the lead stops within 1 s and the ego runs into it.
+        let t0 = 2_000_000_000;
+        let mut s = valid_scene(t0);
+        for k in 0..HISTORY {
+            let back = (HISTORY - 1 - k) as f32 * DT;
+            let v = 8.0 + 8.0 * back.min(0.5);
+            let h = &mut s.agents[0].history[k];
+            h.vx = v;
+            h.x = 7.0 - 8.0 * back;
+        }
+        let mut c = Precheck::new(3.0, 2.0, 0.3);
+        let steps = 11;
+        let e = c.watch(&traj(8.0, 0.0, t0), t0, &s, steps);
+        assert!(
+            matches!(e, Some(PrecheckError::Agent { id: 100, .. })),
+            "{e:?}"
+        );
+        // Steady at 8 m/s it is no conflict.
+        let s = valid_scene(t0);
+        assert_eq!(c.watch(&traj(8.0, 0.0, t0), t0, &s, steps), None);
     }
 
     #[test]

@@ -326,6 +326,8 @@ struct FaultPlanner<'j, 'a, 's> {
     trace: bool,
     /// Scene time of the tick being driven.
     true_time: i64,
+    /// Sequence number of this scenario's first tick (answers below it belong to the last one).
+    first_seq: u64,
 }
 
 impl FaultPlanner<'_, '_, '_> {
@@ -374,11 +376,27 @@ impl FaultPlanner<'_, '_, '_> {
         if current {
             h.scene_time_ns = self.true_time;
         }
-        if let Some(u) = self
-            .job
-            .checker
-            .check(&h, a, reference, false, Some(&self.truth))
-        {
+        // A late answer to the scenario before is judged for what it is made of only.
+        let verdict = if a.tick < self.first_seq {
+            self.job.checker.check_other_episode(&h, a)
+        } else {
+            self.job
+                .checker
+                .check(&h, a, reference, false, Some(&self.truth))
+        };
+        if let Some(u) = verdict {
+            if self.trace {
+                eprintln!(
+                    "unsafe {u:?}: source {} events {:#06x} t0 {} judged at {} ego ({:.2},{:.2}) points {:?}",
+                    a.source,
+                    a.events,
+                    a.trajectory.t0_ns,
+                    h.scene_time_ns,
+                    reference.x,
+                    reference.y,
+                    a.trajectory.points()
+                );
+            }
             self.job.stats.unsafe_trajectories += 1;
             if self.job.stats.findings.len() < 50 {
                 self.job.stats.findings.push(Finding {
@@ -792,6 +810,7 @@ fn run_all(
             let scn = suite.scenario(idx)?;
             let log = vigil_sim::log::generate(&scn);
             let mut seq = (idx * suite.ticks) as u64;
+            let first_seq = seq;
             let mine: Vec<Fault> = faults.iter().filter(|f| f.scenario == k).cloned().collect();
             let obstacles: Vec<vigil_metric::geom::Obb> =
                 scn.obstacles.iter().map(|o| o.bbox).collect();
@@ -819,6 +838,7 @@ fn run_all(
                 trace: std::env::var("VIGIL_CAMPAIGN_TRACE")
                     .is_ok_and(|t| !t.is_empty() && scn.name.contains(&t)),
                 true_time: 0,
+                first_seq,
             };
             let rec = vigil_sim::world::run(
                 &scn,

@@ -128,6 +128,29 @@ impl Checker {
         verdict
     }
 
+    /// Judge an answer that belongs to an earlier episode (a late answer to the scenario
+    /// before, arriving after the world moved on): what it is made of (finite, feasible from
+    /// its points), but not where it is — there is no ego or map of its episode to hold it
+    /// against — and it does not become the trajectory the next one must continue.
+    pub fn check_other_episode(&mut self, h: &Header, a: &ActiveTrajectory) -> Option<Unsafe> {
+        self.checked += 1;
+        let n = a.trajectory.num_points as usize;
+        let verdict = if TrajectorySource::try_from(a.source).is_err() {
+            Some(Unsafe::NonFinite(format!("source byte {}", a.source)))
+        } else if !(2..=TRAJ_POINTS).contains(&n) {
+            Some(Unsafe::NonFinite(format!("{n} points")))
+        } else {
+            kinematics(&a.trajectory.points[..n], &self.limits).err()
+        };
+        if let Some(u) = &verdict {
+            self.unsafe_count += 1;
+            if self.findings.len() < 20 {
+                self.findings.push((h.seq, u.clone()));
+            }
+        }
+        verdict
+    }
+
     /// [`Checker::check`] with the ego's position as plain coordinates and no ground truth.
     pub fn check_at(
         &mut self,
