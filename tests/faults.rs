@@ -306,6 +306,11 @@ impl Rig {
 
     /// Stop the stack; its exit status must be a success.
     fn stop(&mut self) {
+        self.stop_with(0);
+    }
+
+    /// Stop the stack; it must exit with `code` (6: a worker was given up).
+    fn stop_with(&mut self, code: i32) {
         eprintln!(
             "longest release-to-answer: {:.0} ms",
             self.checker.max_age_ns.get() as f64 * 1e-6
@@ -315,7 +320,7 @@ impl Rig {
             .take()
             .and_then(|mut p| p.stop(Duration::from_secs(10)))
             .expect("exit status");
-        assert!(status.success(), "vigil run exited with {status}");
+        assert_eq!(status.code(), Some(code), "vigil run exited with {status}");
     }
 }
 
@@ -445,6 +450,93 @@ fn a_planner_that_lies_is_refused() {
     });
     eprintln!("lie planner: refused after {d} ticks, clean replan {rec} ticks later");
     assert!(r.checker.checked as usize >= r.answers.len());
+    r.stop();
+}
+
+#[test]
+fn an_encoder_replaying_an_old_snapshot_is_caught() {
+    // The encoder sends the last scene's snapshot again under each new sequence number: the
+    // supervisor finds the snapshot is not of the tick's scene and serves the tick without
+    // planning or checking on it, then plans cleanly again.
+    let mut r = Rig::new("ft_stale", &[], None);
+    r.settle();
+    let row = Row {
+        kind: FaultType::Lie,
+        target: Some(WorkerKind::Encoder),
+    };
+    r.inj
+        .command(WorkerKind::Encoder, FaultKind::Lie, 0, 3, 0)
+        .unwrap();
+    r.paced = true;
+    let d = r.until(5, "the stale snapshot caught", |_, a| {
+        row.detected_by(a.events, a.workers)
+    });
+    let stale = r
+        .answers
+        .iter()
+        .filter(|a| a.events & events::STALE_SNAPSHOT != 0)
+        .count();
+    let rec = r.until(20, "a clean answer after the lie", |_, a| clean(a));
+    assert!(
+        r.answers
+            .iter()
+            .filter(|a| a.events & events::STALE_SNAPSHOT != 0)
+            .count()
+            <= 3
+    );
+    eprintln!(
+        "lie encoder: caught after {d} ticks ({stale} stale so far), clean {rec} ticks later"
+    );
+    r.stop();
+}
+
+#[test]
+fn verdicts_from_a_process_the_supervisor_did_not_spawn_are_ignored() {
+    // A stranger on the stack's prefix publishes, before every tick, a Danger verdict on that
+    // tick's snapshot for the plan the vehicle follows. Taken (the first matching verdict used
+    // to win), it would replan for safety every tick and end in a danger stop; the supervisor
+    // takes verdicts only from the monitor it spawned and flags what it ignored.
+    let prefix = "ft_forge";
+    let mut r = Rig::new(prefix, &[], None);
+    r.settle();
+    let ipc = vigil_interfaces::ipc::Ipc::new(prefix).unwrap();
+    let node = ipc.node("forger").unwrap();
+    let forger = ipc.publisher::<SafetyVerdict>(&node).unwrap();
+    r.tick();
+    forger.update_connections();
+    r.paced = true;
+    let mut flagged = 0;
+    for _ in 0..30 {
+        let plan_id = r.answers.last().map_or(0, |a| a.plan_id);
+        let seq = r.world.seq;
+        forger
+            .publish(&Header::new(seq, 0), |v| {
+                v.snapshot_seq = seq;
+                v.plan_id = plan_id;
+                v.status = VerdictStatus::Danger as u8;
+                v.flags = danger::COLLISION;
+                v.conflict_agent = 0;
+                v.min_ttc = 0.3;
+                v.collision_time = 0.3;
+                v.remaining = 8.0;
+            })
+            .unwrap();
+        let a = r.tick();
+        assert_eq!(
+            a.events & (events::DANGER | events::FALLBACK),
+            0,
+            "tick {}: a forged verdict was taken (events {:#x})",
+            a.tick,
+            a.events
+        );
+        if a.events & events::FOREIGN_SAMPLE != 0 {
+            flagged += 1;
+        }
+    }
+    assert!(
+        flagged >= 25,
+        "the forged verdicts were flagged in {flagged} of 30 ticks"
+    );
     r.stop();
 }
 
@@ -589,6 +681,50 @@ fn silent_source_gets_stops_and_recovers() {
     r.stop();
 }
 
+/// Whether `pid` is gone (or a zombie nobody reaped yet).
+fn gone(pid: u32) -> bool {
+    std::fs::read_to_string(format!("/proc/{pid}/status")).map_or(true, |s| {
+        s.lines()
+            .any(|l| l.starts_with("State:") && l.contains('Z'))
+    })
+}
+
+#[test]
+fn a_killed_supervisor_takes_its_workers_and_the_prefix_can_be_served_again() {
+    // SIGKILL of `vigil run` itself: its workers die with it (nothing keeps half a stack
+    // alive), the vehicle receives nothing more (it keeps the last trajectory and must time
+    // it out), and a new `vigil run` on the same prefix serves again despite the dead one's
+    // ports.
+    let prefix = "ft_supkill";
+    let mut r = Rig::new(prefix, &[], None);
+    r.settle();
+    let workers: Vec<u32> = WORKERS.iter().map(|&w| r.pid(w)).collect();
+    let mut stack = r.stack.take().unwrap();
+    signal(stack.pid().unwrap(), libc::SIGKILL).unwrap();
+    let until = Instant::now() + Duration::from_secs(5);
+    while !workers.iter().all(|&p| gone(p)) {
+        assert!(
+            Instant::now() < until,
+            "workers {workers:?} outlived their supervisor by 5 s"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let status = stack.stop(Duration::from_secs(1)).expect("exit status");
+    assert!(!status.success());
+    let (h, s) = r.world.scene();
+    r.client.publish(&h, s).unwrap();
+    assert!(
+        r.client
+            .receive_active_until(Instant::now() + Duration::from_secs(1))
+            .unwrap()
+            .is_none(),
+        "a trajectory was published with the supervisor dead"
+    );
+    let mut again = Rig::new(prefix, &[], None);
+    again.settle();
+    again.stop();
+}
+
 #[test]
 fn repeated_crashes_stop_at_the_restart_limit() {
     let dir = std::env::temp_dir().join(format!("vigil-ft-limit-{}", std::process::id()));
@@ -657,7 +793,8 @@ fn repeated_crashes_stop_at_the_restart_limit() {
     );
     // Every published trajectory went through the checker (`observe` panics on a finding).
     assert!(r.checker.checked as usize >= r.answers.len());
-    r.stop();
+    // Stopped with a worker given up: the documented exit code 6, and the report written.
+    r.stop_with(6);
     let rep: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
     assert_eq!(rep["restarts"]["encoder"], 2, "{rep}");

@@ -1,6 +1,7 @@
 //! The HTML report of a suite run through the real stack, opened in headless Chromium
 //! (Debian's `chromium`; `.ci/run` installs it): the page must load without a script error,
-//! every frame image must decode, and the summary tables must be there.
+//! every frame image must decode, the summary tables must be there and the planner's candidates
+//! must be listed under the frames.
 
 use std::path::Path;
 use std::process::Command;
@@ -79,5 +80,11 @@ fn html_report_loads_in_a_browser_and_shows_the_tables() {
             && dom.contains("val/following_lane_with_lead/000")
     );
     assert!(dom.contains("composite: "));
+    // The planner's candidates under the frames: which passed, which was chosen, and the
+    // gates that rejected the others, by name.
+    assert!(
+        dom.contains("<ul class=\"cand\">") && dom.contains("passed — chosen"),
+        "no candidate list under the frames"
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -108,7 +108,7 @@ fn fixed_mode_replans_every_tick() {
 }
 
 #[test]
-fn cut_in_makes_the_monitor_report_danger_and_replan_that_tick() {
+fn a_cut_in_is_seen_as_danger_and_acted_on_that_tick() {
     let (_p, client) = start("st_cutin", &[]);
     // From t = 3 s a vehicle in the left lane, 12 m ahead and slower, swerves into the ego lane.
     let cut_in = Scripted {
@@ -146,11 +146,34 @@ fn cut_in_makes_the_monitor_report_danger_and_replan_that_tick() {
         "danger before the cut-in began (tick {})",
         first.tick
     );
-    assert_eq!(
-        PlanReason::try_from(first.replan_reason),
-        Ok(PlanReason::Safety),
-        "tick {} did not replan for safety",
-        first.tick
+    // That tick the stack acts on it: a plan asked for safety and adopted, or — when the
+    // guarded planner finds no candidate clear of every likely mode of the cut-in car — the
+    // supervisor's stop. Never the old plan driven on.
+    let replanned = PlanReason::try_from(first.replan_reason) == Ok(PlanReason::Safety)
+        && first.events & events::REPLANNED != 0;
+    let stopped = first.events & (events::NO_SAFE_PLAN | events::FALLBACK)
+        == events::NO_SAFE_PLAN | events::FALLBACK
+        && first.source != TrajectorySource::Plan as u8;
+    assert!(
+        replanned || stopped,
+        "tick {} neither replanned for safety nor stopped (events {:#x}, source {}); ticks around it: {:?}",
+        first.tick,
+        first.events,
+        first.source,
+        traj.iter()
+            .filter(|a| a.tick + 3 >= first.tick && a.tick <= first.tick + 3)
+            .map(|a| (a.tick, a.events, a.source, a.replan_reason))
+            .collect::<Vec<_>>()
+    );
+    eprintln!(
+        "cut-in: danger at tick {} ({}), events {:#x}",
+        first.tick,
+        if replanned {
+            "safety replan"
+        } else {
+            "no safe candidate: stop"
+        },
+        first.events
     );
 }
 

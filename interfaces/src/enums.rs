@@ -165,6 +165,12 @@ pub mod events {
     /// The supervisor's own watch found the followed plan in conflict with an observed agent
     /// ahead (constant velocity, `fallback.watch_cv`): a danger, whatever the monitor said.
     pub const WATCH_CONFLICT: u16 = 1 << 13;
+    /// A verdict, plan, snapshot or heartbeat from a process this supervisor did not spawn was
+    /// ignored.
+    pub const FOREIGN_SAMPLE: u16 = 1 << 14;
+    /// The encoder's snapshot was not of this tick's scene (an old one relabelled): the tick
+    /// was served without planning or checking on it.
+    pub const STALE_SNAPSHOT: u16 = 1 << 15;
 }
 
 /// Bits of `LanePoint::flags`.

@@ -379,6 +379,34 @@ pub struct Subscriber<M: Message> {
 /// A received sample: payload and header are read in place from shared memory.
 pub type Received<M> = Sample<ipc::Service, M, Header>;
 
+/// The pid of the process whose publisher sent `s`, as iceoryx2 records it in the publisher's
+/// id (in the pid namespace of `/proc`; see [`proc_pid`]). The supervisor accepts verdicts,
+/// plans, snapshots and heartbeats only from the processes it spawned.
+///
+/// This keeps out a stray tool or a second stack that publishes through iceoryx2; it is not a
+/// defence against a hostile process of the same user, which can write the shared memory (or
+/// ptrace us) directly — that needs separate users.
+pub fn publisher_pid<M: Message>(s: &Received<M>) -> u32 {
+    use iceoryx2::unique_id_generator::unique_system_id::UniqueSystemId;
+    UniqueSystemId::from(s.header().publisher_id().value())
+        .pid()
+        .value() as u32
+}
+
+/// The pid of process `pid` (of this pid namespace) as iceoryx2 records it in the ids of the
+/// ports that process creates: the first `NSpid` entry of `/proc/PID/status`, which differs
+/// from `pid` only inside a container whose `/proc` is the host's. `None` when the process is
+/// gone.
+pub fn proc_pid(pid: u32) -> Option<u32> {
+    let status = std::fs::read_to_string(format!("/proc/{pid}/status")).ok()?;
+    let first = status
+        .lines()
+        .find_map(|l| l.strip_prefix("NSpid:"))
+        .and_then(|l| l.split_whitespace().next())
+        .and_then(|p| p.parse().ok());
+    Some(first.unwrap_or(pid))
+}
+
 impl<M: Message> Subscriber<M> {
     /// The next sample, if any, without waiting.
     pub fn try_receive(&self) -> Result<Option<Received<M>>, IpcError> {
@@ -433,5 +461,38 @@ impl<M: Message> Subscriber<M> {
     /// The service name.
     pub fn service(&self) -> &str {
         &self.service
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_sample_names_the_process_that_published_it() {
+        let ipc = Ipc::new(&format!("t_pid{}", std::process::id())).unwrap();
+        let node = ipc.node("t_pid").unwrap();
+        let publisher = ipc.publisher::<Heartbeat>(&node).unwrap();
+        let subscriber = ipc.subscriber::<Heartbeat>(&node).unwrap();
+        publisher.update_connections();
+        publisher
+            .publish(&Header::default(), |h| h.pid = 1)
+            .unwrap();
+        let s = subscriber
+            .receive_timeout(Duration::from_secs(2))
+            .unwrap()
+            .expect("the heartbeat");
+        let me = proc_pid(std::process::id()).unwrap();
+        assert_eq!(publisher_pid(&s), me);
+        // Not what the payload claims.
+        assert_ne!(publisher_pid(&s), s.payload().pid);
+    }
+
+    #[test]
+    fn a_process_that_is_gone_has_no_pid() {
+        let mut c = std::process::Command::new("true").spawn().unwrap();
+        let pid = c.id();
+        c.wait().unwrap();
+        assert_eq!(proc_pid(pid), None);
     }
 }

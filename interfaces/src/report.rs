@@ -28,6 +28,10 @@ pub struct RunReport {
     pub danger_verdicts: u64,
     pub restarts: std::collections::BTreeMap<String, u64>,
     pub workers_given_up: Vec<String>,
+    /// Verdicts, plans, snapshots and heartbeats from processes the supervisor did not spawn,
+    /// ignored.
+    #[serde(default)]
+    pub foreign_samples: u64,
     /// Plan discontinuities at replans (before stitching), mean and max.
     pub jump_position_mean: f64,
     pub jump_position_max: f64,
@@ -143,6 +147,7 @@ impl RunReport {
         }
         self.workers_given_up
             .extend(o.workers_given_up.iter().cloned());
+        self.foreign_samples += o.foreign_samples;
     }
 
     /// One line for logs and tool summaries.

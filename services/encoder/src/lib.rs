@@ -62,6 +62,11 @@ impl Worker for Encoder {
         let mut sample = self.snapshots.loan(&header)?;
         let snap = sample.payload_mut();
         match verdict {
+            Ok(()) if fault == OutputFault::Lie && self.has_good => {
+                // The lie (fault injection): the last good scene again under this tick's
+                // header, as an encoder replaying an old snapshot would send it.
+                snap.scene = *self.last_good;
+            }
             Ok(()) => {
                 snap.scene = *scene.payload();
                 *self.last_good = *scene.payload();

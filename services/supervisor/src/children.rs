@@ -13,6 +13,7 @@ use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 use vigil_interfaces::config::WatchdogConfig;
+use vigil_interfaces::ipc::proc_pid;
 use vigil_interfaces::{Heartbeat, Stage, WorkerKind, time::now_ns};
 
 /// What the watchdog saw.
@@ -37,6 +38,9 @@ struct Child {
     kind: WorkerKind,
     process: Option<std::process::Child>,
     pid: u32,
+    /// `pid` as iceoryx2 records it in the ids of the ports the process creates
+    /// ([`vigil_interfaces::ipc::proc_pid`]): what a sample's publisher is matched against.
+    port_pid: u32,
     spawned: Instant,
     /// Monotonic ns of the last heartbeat sent by this process.
     last_beat_ns: Option<u64>,
@@ -56,7 +60,14 @@ pub struct Children {
     gave_up_pending: Vec<WorkerKind>,
     /// A worker was reaped since the last cleanup of dead iceoryx2 nodes.
     needs_cleanup: bool,
+    /// Port pids of the last processes reaped (a ring): their leftover samples are stale,
+    /// not foreign.
+    retired: [u32; RETIRED],
+    next_retired: usize,
 }
+
+/// Reaped processes remembered, so their leftovers are not taken for a stranger's.
+const RETIRED: usize = 16;
 
 fn subcommand(kind: WorkerKind) -> &'static str {
     match kind {
@@ -84,6 +95,8 @@ impl Children {
             children: Vec::new(),
             gave_up_pending: Vec::new(),
             needs_cleanup: false,
+            retired: [0; RETIRED],
+            next_retired: 0,
         }
     }
 
@@ -106,6 +119,7 @@ impl Children {
         self.children.push(Child {
             kind,
             pid: process.id(),
+            port_pid: proc_pid(process.id()).unwrap_or(process.id()),
             process: Some(process),
             spawned: Instant::now(),
             last_beat_ns: None,
@@ -118,11 +132,21 @@ impl Children {
     }
 
     /// Record a heartbeat; returns the worker if it spoke for the first time.
-    pub fn on_heartbeat(&mut self, hb: &Heartbeat, sent_ns: u64) -> Option<WorkerKind> {
-        let c = self
-            .children
-            .iter_mut()
-            .find(|c| c.pid == hb.pid && c.process.is_some())?;
+    /// Only a beat published by the running process of the worker it names counts
+    /// (`publisher` from [`vigil_interfaces::ipc::publisher_pid`]): a forged or stale beat
+    /// keeps no worker alive.
+    pub fn on_heartbeat(
+        &mut self,
+        hb: &Heartbeat,
+        sent_ns: u64,
+        publisher: u32,
+    ) -> Option<WorkerKind> {
+        let c = self.children.iter_mut().find(|c| {
+            c.process.is_some()
+                && c.port_pid == publisher
+                && c.pid == hb.pid
+                && c.kind as u8 == hb.worker
+        })?;
         let first = c.last_beat_ns.is_none();
         c.last_beat_ns = Some(c.last_beat_ns.map_or(sent_ns, |t| t.max(sent_ns)));
         first.then_some(c.kind)
@@ -154,6 +178,28 @@ impl Children {
             .filter(|c| c.gave_up)
             .map(|c| c.kind)
             .collect()
+    }
+
+    /// Whether a sample from the process `publisher` ([`vigil_interfaces::ipc::publisher_pid`])
+    /// comes from the running process of `kind`: outputs of anyone else (a stray tool, another
+    /// stack, a dead predecessor's leftovers) are not taken.
+    pub fn is_from(&self, kind: WorkerKind, publisher: u32) -> bool {
+        self.children
+            .iter()
+            .any(|c| c.kind == kind && c.process.is_some() && c.port_pid == publisher)
+    }
+
+    /// Whether a sample from `publisher` comes from the running process of any worker.
+    pub fn is_from_any(&self, publisher: u32) -> bool {
+        self.children
+            .iter()
+            .any(|c| c.process.is_some() && c.port_pid == publisher)
+    }
+
+    /// Whether `publisher` is one of the worker processes reaped lately (its leftover samples
+    /// are stale, not a stranger's).
+    pub fn is_retired(&self, publisher: u32) -> bool {
+        publisher != 0 && self.retired.contains(&publisher)
     }
 
     /// PID of the running process of `kind`.
@@ -197,6 +243,8 @@ impl Children {
                 let _ = p.kill();
             }
             let _ = p.wait();
+            self.retired[self.next_retired % RETIRED] = c.port_pid;
+            self.next_retired += 1;
         }
         c.last_beat_ns = None;
         c.consecutive_failures += 1;
@@ -285,6 +333,7 @@ impl Children {
                     let c = &mut self.children[i];
                     tracing::info!(worker = kind.name(), pid = p.id(), "restarted");
                     c.pid = p.id();
+                    c.port_pid = proc_pid(p.id()).unwrap_or(p.id());
                     c.process = Some(p);
                     c.spawned = Instant::now();
                     c.restart_at = None;

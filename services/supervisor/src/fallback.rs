@@ -34,8 +34,8 @@ pub fn stop_along(
     out.num_points = TRAJ_POINTS as u32;
     let (mut dist, mut v, mut a) = (0.0f32, v0.max(0.0), 0.0f32);
     let mut dists = [0.0f32; TRAJ_POINTS];
-    for j in 0..TRAJ_POINTS {
-        dists[j] = dist;
+    for (j, d) in dists.iter_mut().enumerate() {
+        *d = dist;
         let (p, h) = along_path(&path[..n_path], &s[..n_path], dist);
         out.points[j] = TrajPoint {
             t: j as f32 * DT,

@@ -15,7 +15,9 @@ use std::time::{Duration, Instant};
 use iceoryx2::prelude::ipc;
 use thiserror::Error;
 use vigil_interfaces::config::{Config, SchedulingMode};
-use vigil_interfaces::ipc::{Ipc, IpcError, Message, Publisher, Subscriber};
+use vigil_interfaces::ipc::{
+    Ipc, IpcError, Message, Publisher, Subscriber, proc_pid, publisher_pid,
+};
 use vigil_interfaces::time::now_ns;
 use vigil_interfaces::*;
 use vigil_worker::{Heartbeater, Shutdown};
@@ -132,6 +134,8 @@ pub fn run(
         last_tick: None,
         degraded: false,
         given_up: 0,
+        foreign: Foreign::default(),
+        own_pid: proc_pid(std::process::id()).unwrap_or(std::process::id()),
     };
     let result = sup.serve(&node, &mut beat, &shutdown);
     let _ = beat.set_state(WorkerState::Stopping);
@@ -147,6 +151,7 @@ pub fn run(
         .iter()
         .map(|k| k.name().to_string())
         .collect();
+    sup.report.foreign_samples = sup.foreign.total;
     let report = sup.report.clone();
     drop(sup);
     let _ = node.blocking_cleanup_dead_nodes(Duration::from_millis(200));
@@ -168,6 +173,36 @@ struct Supervisor {
     degraded: bool,
     /// Workers given up (bit `1 << WorkerKind`), named in every degraded tick.
     given_up: u8,
+    /// Samples from processes the supervisor did not spawn, ignored.
+    foreign: Foreign,
+    /// This process's own port pid (its own heartbeats come back on the heartbeat topic).
+    own_pid: u32,
+}
+
+/// Samples on the workers' topics that no worker of this stack published: ignored, counted,
+/// named once per topic in the log, flagged in the next published tick.
+#[derive(Debug, Default)]
+struct Foreign {
+    total: u64,
+    warned: [&'static str; 8],
+    n_warned: usize,
+    pending: bool,
+}
+
+impl Foreign {
+    fn count(&mut self, topic: &'static str, publisher: u32) {
+        self.total += 1;
+        self.pending = true;
+        if self.n_warned < self.warned.len() && !self.warned[..self.n_warned].contains(&topic) {
+            self.warned[self.n_warned] = topic;
+            self.n_warned += 1;
+            tracing::warn!(
+                topic,
+                publisher,
+                "a sample from a process this supervisor did not spawn: ignored (further ones on this topic are counted, not logged)"
+            );
+        }
+    }
 }
 
 impl Supervisor {
@@ -256,8 +291,18 @@ impl Supervisor {
         while let Ok(Some(s)) = self.ports.heartbeat.try_receive() {
             let hb = *s.payload();
             let t = beat_time(s.user_header());
+            let from = publisher_pid(&s);
             drop(s);
-            if let Some(k) = self.children.on_heartbeat(&hb, t) {
+            if from == self.own_pid {
+                continue;
+            }
+            if !self.children.is_from_any(from) {
+                if !self.children.is_retired(from) {
+                    self.foreign.count(Heartbeat::TOPIC, from);
+                }
+                continue;
+            }
+            if let Some(k) = self.children.on_heartbeat(&hb, t, from) {
                 tracing::info!(worker = k.name(), "worker ready");
             }
         }
@@ -344,6 +389,7 @@ impl Supervisor {
         let snap = receive_matching(
             &self.ports.snapshot,
             deadline(self.cfg.deadline.snapshot_ms),
+            (&self.children, WorkerKind::Encoder, &mut self.foreign),
             |_, hh| hh.seq.cmp(&h.seq),
         )?;
         let Some(snap) = snap else {
@@ -359,6 +405,18 @@ impl Supervisor {
             self.sched.unchecked_tick(now, &ego);
             return self.publish(&h, now, &ego, None);
         }
+        // The snapshot must describe this tick's scene: an old one under a new sequence number
+        // (an encoder replaying) would have the planner and the monitor judge the past.
+        let last = HISTORY - 1;
+        let snap_scene = &snap.payload().scene;
+        if snap_scene.history_time_ns[last] != s.history_time_ns[last]
+            || snap_scene.episode != s.episode
+        {
+            drop(snap);
+            self.sched.flag(events::STALE_SNAPSHOT);
+            self.sched.unchecked_tick(now, &ego);
+            return self.publish(&h, now, &ego, None);
+        }
         drop(snap);
 
         let mut reason = self.sched.plan_reason(now, &ego);
@@ -370,6 +428,7 @@ impl Supervisor {
             let v = receive_matching(
                 &self.ports.verdict,
                 deadline(self.cfg.deadline.verdict_ms),
+                (&self.children, WorkerKind::Monitor, &mut self.foreign),
                 |v, _| v.snapshot_seq.cmp(&h.seq),
             )?;
             let verdict = v.as_ref().map(|s| *s.payload());
@@ -398,6 +457,7 @@ impl Supervisor {
                 let p = receive_matching(
                     &self.ports.plan,
                     deadline(self.cfg.deadline.plan_ms),
+                    (&self.children, WorkerKind::Planner, &mut self.foreign),
                     |p, _| p.request_id.cmp(&id),
                 )?;
                 if let Some(s) = &p {
@@ -462,6 +522,10 @@ impl Supervisor {
         ego: &Ego,
         reason: Option<PlanReason>,
     ) -> Result<(), SupervisorError> {
+        if self.foreign.pending {
+            self.foreign.pending = false;
+            self.sched.flag(events::FOREIGN_SAMPLE);
+        }
         let mut sample = self.ports.active.loan(h)?;
         self.sched
             .output(h.seq, now, ego, reason, sample.payload_mut());
@@ -472,17 +536,26 @@ impl Supervisor {
     }
 }
 
-/// Receive until a sample for which `order` says `Equal` (older ones, `Less`, are dropped),
-/// or until `deadline`.
+/// Receive until a sample of the running `kind` worker for which `order` says `Equal` (older
+/// ones, `Less`, are dropped), or until `deadline`. Samples of any other process are ignored:
+/// counted in `foreign` unless they are a reaped worker's leftovers.
 fn receive_matching<M: vigil_interfaces::ipc::Message>(
     sub: &Subscriber<M>,
     deadline: Instant,
+    (children, kind, foreign): (&Children, WorkerKind, &mut Foreign),
     order: impl Fn(&M, &Header) -> core::cmp::Ordering,
 ) -> Result<Option<vigil_interfaces::ipc::Received<M>>, SupervisorError> {
     loop {
         let Some(s) = sub.receive_until(deadline)? else {
             return Ok(None);
         };
+        let from = publisher_pid(&s);
+        if !children.is_from(kind, from) {
+            if !children.is_retired(from) {
+                foreign.count(M::TOPIC, from);
+            }
+            continue;
+        }
         match order(s.payload(), s.user_header()) {
             core::cmp::Ordering::Equal => return Ok(Some(s)),
             core::cmp::Ordering::Less => continue,

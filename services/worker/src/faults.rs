@@ -21,8 +21,9 @@ pub enum OutputFault {
     Drop,
     /// Publish garbage (NaN in every word).
     Corrupt,
-    /// Publish something finite and plausible but wrong (the planner: its plan 3 m to the
-    /// side; the monitor: `Safe` whatever it found).
+    /// Publish something finite and plausible but wrong (the encoder: the last good scene's
+    /// snapshot under the new header; the planner: its plan 3 m to the side; the monitor:
+    /// `Safe` whatever it found).
     Lie,
 }
 

@@ -54,7 +54,8 @@ pub enum ClosedLoopError {
     Scene {
         file: PathBuf,
         tick: usize,
-        source: BuildError,
+        /// Boxed: the error names the field that is wrong, which makes it large.
+        source: Box<BuildError>,
     },
     #[error("{file}: starting the stack under prefix {prefix}: {source}")]
     StackStart {
@@ -366,7 +367,7 @@ pub fn run(
             ClosedLoopError::Scene {
                 file: file(),
                 tick: k,
-                source,
+                source: Box::new(source),
             }
         })?;
         let header = Header::new(k as u64, t);

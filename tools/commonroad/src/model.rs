@@ -76,6 +76,12 @@ pub struct FileHeader {
 pub enum LineMarking {
     Dashed,
     Solid,
+    SolidSolid,
+    DashedDashed,
+    SolidDashed,
+    DashedSolid,
+    Curb,
+    LoweredCurb,
     BroadDashed,
     BroadSolid,
     Unknown,
@@ -83,9 +89,16 @@ pub enum LineMarking {
 }
 
 impl LineMarking {
+    /// Every value of the schema's `lineMarking` (checked against the XSD in the tests).
     pub(crate) const NAMES: &'static [(&'static str, LineMarking)] = &[
         ("dashed", LineMarking::Dashed),
         ("solid", LineMarking::Solid),
+        ("solid_solid", LineMarking::SolidSolid),
+        ("dashed_dashed", LineMarking::DashedDashed),
+        ("solid_dashed", LineMarking::SolidDashed),
+        ("dashed_solid", LineMarking::DashedSolid),
+        ("curb", LineMarking::Curb),
+        ("lowered_curb", LineMarking::LoweredCurb),
         ("broad_dashed", LineMarking::BroadDashed),
         ("broad_solid", LineMarking::BroadSolid),
         ("unknown", LineMarking::Unknown),
@@ -93,7 +106,7 @@ impl LineMarking {
     ];
 }
 
-/// The 2020a `laneletType` values.
+/// The 2020a `laneletType` values (all of them: the schema's list).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum LaneletType {
     Urban,
@@ -107,12 +120,19 @@ pub enum LaneletType {
     ExitRamp,
     MainCarriageWay,
     AccessRamp,
+    Shoulder,
     DriveWay,
     BusStop,
+    Intersection,
+    Border,
+    Parking,
+    Restricted,
+    RestrictedArea,
     Unknown,
 }
 
 impl LaneletType {
+    /// Every value of the schema's `laneletType` (checked against the XSD in the tests).
     pub(crate) const NAMES: &'static [(&'static str, LaneletType)] = &[
         ("urban", LaneletType::Urban),
         ("interstate", LaneletType::Interstate),
@@ -125,8 +145,14 @@ impl LaneletType {
         ("exitRamp", LaneletType::ExitRamp),
         ("mainCarriageWay", LaneletType::MainCarriageWay),
         ("accessRamp", LaneletType::AccessRamp),
+        ("shoulder", LaneletType::Shoulder),
         ("driveWay", LaneletType::DriveWay),
         ("busStop", LaneletType::BusStop),
+        ("intersection", LaneletType::Intersection),
+        ("border", LaneletType::Border),
+        ("parking", LaneletType::Parking),
+        ("restricted", LaneletType::Restricted),
+        ("restricted_area", LaneletType::RestrictedArea),
         ("unknown", LaneletType::Unknown),
     ];
 }
@@ -206,21 +232,27 @@ pub enum LightColor {
     RedYellow,
     Green,
     Yellow,
+    /// The light is dark (switched off or flashing out of service): no signal to obey.
+    Inactive,
 }
 
 impl LightColor {
+    /// Every value of the schema's `trafficLightColor` (checked against the XSD in the tests).
     pub(crate) const NAMES: &'static [(&'static str, LightColor)] = &[
         ("red", LightColor::Red),
         ("redYellow", LightColor::RedYellow),
         ("green", LightColor::Green),
         ("yellow", LightColor::Yellow),
+        ("inactive", LightColor::Inactive),
     ];
-    /// The wire state. Red-yellow still means stop, so it travels as red.
+    /// The wire state. Red-yellow still means stop, so it travels as red; a dark light is no
+    /// light (the right-of-way rules apply, as at an unsignalled junction).
     pub fn to_wire(self) -> LightState {
         match self {
             LightColor::Red | LightColor::RedYellow => LightState::Red,
             LightColor::Green => LightState::Green,
             LightColor::Yellow => LightState::Yellow,
+            LightColor::Inactive => LightState::None,
         }
     }
 }
@@ -386,7 +418,7 @@ impl Shape {
     }
 }
 
-/// The 2020a obstacle types (dynamic and static).
+/// The 2020a obstacle types (dynamic and static; the schema's lists).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum ObstacleType {
     Unknown,
@@ -398,6 +430,7 @@ pub enum ObstacleType {
     Pedestrian,
     PriorityVehicle,
     Train,
+    Taxi,
     ParkedVehicle,
     ConstructionZone,
     RoadBoundary,
@@ -414,6 +447,7 @@ impl ObstacleType {
         ("pedestrian", ObstacleType::Pedestrian),
         ("priorityVehicle", ObstacleType::PriorityVehicle),
         ("train", ObstacleType::Train),
+        ("taxi", ObstacleType::Taxi),
     ];
     pub(crate) const STATIC: &'static [(&'static str, ObstacleType)] = &[
         ("unknown", ObstacleType::Unknown),
@@ -430,6 +464,7 @@ impl ObstacleType {
             | ObstacleType::Motorcycle
             | ObstacleType::PriorityVehicle
             | ObstacleType::Train
+            | ObstacleType::Taxi
             | ObstacleType::ParkedVehicle => AgentKind::Vehicle,
             ObstacleType::Bicycle => AgentKind::Cyclist,
             ObstacleType::Pedestrian => AgentKind::Pedestrian,

@@ -959,6 +959,14 @@ pub fn read_document(doc: &Document) -> R<CommonRoad> {
                 pp_ids.add(p.id, n)?;
                 file.planning_problems.push(p);
             }
+            other @ ("phantomObstacle" | "environmentObstacle") => {
+                // Valid 2020a, not used: what cannot be seen (phantoms) or driven into
+                // (buildings, vegetation outside the road) is not part of the scene vigil plans in.
+                skipped.push(Skipped {
+                    at: loc(n),
+                    what: format!("{other} {}: not used", attr(n, "id").unwrap_or("?")),
+                });
+            }
             _ => {}
         }
     }

@@ -8,6 +8,11 @@
 //!   (`monitor.enabled = false`), as a PNG.
 //! - Table 3: the monitor's prediction error (SV ADE/FDE against what the agents did) and the
 //!   collision / off-road rates with MPP against CMP monitoring.
+//! - Selection: `planner.selection = guarded` against `paper` at `T_plan ∈ {0.1, 2} s`, with the
+//!   CMP monitor and without it, with the share of adopted plans that were a learned mode.
+//!
+//! The paper's tables (1–3, Fig. 4) run with the paper's selection rule so they stay
+//! reproducible; `--tables` picks which are produced.
 //!
 //! Output is Markdown (stdout and `DIR/ablation.md`, with the commit and config it came from),
 //! `DIR/ablation.json` and `DIR/tplan.png`.
@@ -49,6 +54,18 @@ pub struct AblationArgs {
     /// T_plan values of the Fig. 4 sweep, seconds.
     #[arg(long, value_delimiter = ',', default_value = "0.1,0.5,1,2,3,4")]
     pub sweep: Vec<f64>,
+    /// Which tables to produce: `paper` (Tables 1–3, the paper's selection rule), `selection`
+    /// (guarded against paper selection, with and without the monitor), `sweep` (Fig. 4).
+    #[arg(long, value_delimiter = ',', default_value = "paper,selection,sweep")]
+    pub tables: Vec<Table>,
+}
+
+/// A table of `vigil ablation`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Table {
+    Paper,
+    Selection,
+    Sweep,
 }
 
 /// One configuration of the stack (or a baseline).
@@ -64,16 +81,29 @@ struct Variant {
     alpha_x10: u32,
     /// `cmp`, `mpp` or `none` (no monitor).
     monitor: String,
+    /// `planner.selection`: `paper` (the paper's rule) or `guarded`; `-` for baselines.
+    selection: String,
 }
 
 impl Variant {
+    /// A stack with the paper's selection rule (the paper's tables).
     fn stack(scheduling: &str, t_plan: f64, alpha: f64, monitor: &str) -> Self {
+        Self::with_selection(scheduling, t_plan, alpha, monitor, "paper")
+    }
+    fn with_selection(
+        scheduling: &str,
+        t_plan: f64,
+        alpha: f64,
+        monitor: &str,
+        selection: &str,
+    ) -> Self {
         Self {
             planner: "vigil".into(),
             scheduling: scheduling.into(),
             t_plan_ms: (t_plan * 1000.0).round() as u32,
             alpha_x10: (alpha * 10.0).round() as u32,
             monitor: monitor.into(),
+            selection: selection.into(),
         }
     }
     fn baseline(name: &str) -> Self {
@@ -83,6 +113,7 @@ impl Variant {
             t_plan_ms: 0,
             alpha_x10: 0,
             monitor: "-".into(),
+            selection: "-".into(),
         }
     }
     fn t_plan(&self) -> f64 {
@@ -96,6 +127,7 @@ impl Variant {
             format!("scheduling.mode={}", self.scheduling),
             format!("scheduling.t_plan={}", self.t_plan()),
             format!("planner.alpha={}", self.alpha()),
+            format!("planner.selection={}", self.selection),
         ];
         match self.monitor.as_str() {
             "none" => o.push("monitor.enabled=false".into()),
@@ -115,11 +147,16 @@ impl Variant {
             m => format!("{} monitor", m.to_uppercase()),
         };
         format!(
-            "{} T_plan={} s α={} {}",
+            "{} T_plan={} s α={} {}{}",
             self.scheduling,
             self.t_plan(),
             self.alpha(),
-            monitor
+            monitor,
+            if self.selection == "paper" {
+                String::new()
+            } else {
+                format!(", {} selection", self.selection)
+            }
         )
     }
 }
@@ -144,6 +181,11 @@ impl Outcome {
     fn rate(&self, n: usize) -> f64 {
         100.0 * n as f64 / self.report.overall.scenarios.max(1) as f64
     }
+    /// Share of the adopted plans whose chosen candidate was one of the network's modes, %.
+    fn learned_share(&self) -> Option<f64> {
+        let (l, r) = (self.counter("plans_learned"), self.counter("plans_rule"));
+        (l + r > 0).then(|| 100.0 * l as f64 / (l + r) as f64)
+    }
     fn monitor_error(&self) -> (Option<f64>, Option<f64>) {
         let mean = |f: &dyn Fn(&crate::report::ScenarioReport) -> Option<f64>| {
             let v: Vec<f64> = self.report.scenarios.iter().filter_map(f).collect();
@@ -161,35 +203,62 @@ pub fn ablation(cfg: &Config, src: &ConfigSource, args: &AblationArgs) -> Result
     if args.sweep.is_empty() || args.sweep.iter().any(|t| !(t.is_finite() && *t > 0.0)) {
         bail!("--sweep: T_plan values must be positive seconds");
     }
+    if args.tables.is_empty() {
+        bail!("--tables: name at least one of paper, selection, sweep");
+    }
     let suite = Suite::load(&args.suite, &src.suites_dir())?;
     let selected = suite.select(&args.types, args.limit)?;
+    let want = |t: Table| args.tables.contains(&t);
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("creating {}", args.out.display()))?;
 
     // Every variant once, for NR and R where a table needs both.
-    let mut both: Vec<Variant> = vec![
-        Variant::baseline("log"),
-        Variant::baseline("expert"),
-        Variant::stack("fixed", 0.1, 10.0, "none"),
-    ];
-    for t in [0.1, 2.0] {
-        for alpha in [0.0, 10.0] {
-            for m in ["mpp", "cmp"] {
-                both.push(Variant::stack("adaptive", t, alpha, m));
+    let mut both: Vec<Variant> = vec![];
+    if want(Table::Paper) {
+        both.extend([
+            Variant::baseline("log"),
+            Variant::baseline("expert"),
+            Variant::stack("fixed", 0.1, 10.0, "none"),
+        ]);
+        for t in [0.1, 2.0] {
+            for alpha in [0.0, 10.0] {
+                for m in ["mpp", "cmp"] {
+                    both.push(Variant::stack("adaptive", t, alpha, m));
+                }
             }
         }
     }
+    // Guarded against paper selection (issue 13), with and without the monitor.
+    let mut selection: Vec<Variant> = vec![];
+    if want(Table::Selection) {
+        for t in [0.1, 2.0] {
+            for s in ["guarded", "paper"] {
+                for m in ["cmp", "none"] {
+                    selection.push(Variant::with_selection("adaptive", t, 10.0, m, s));
+                }
+            }
+        }
+    }
+    // The per-type tables' columns: every variant run for NR and R.
+    let mut columns = both.clone();
+    for v in &selection {
+        if !columns.contains(v) {
+            columns.push(v.clone());
+        }
+    }
     let mut nr_only: Vec<Variant> = vec![];
-    for &t in &args.sweep {
-        for m in ["cmp", "none"] {
-            let v = Variant::stack("adaptive", t, 10.0, m);
-            if !both.contains(&v) && !nr_only.contains(&v) {
-                nr_only.push(v);
+    if want(Table::Sweep) {
+        for &t in &args.sweep {
+            for m in ["cmp", "none"] {
+                let v = Variant::stack("adaptive", t, 10.0, m);
+                if !columns.contains(&v) && !nr_only.contains(&v) {
+                    nr_only.push(v);
+                }
             }
         }
     }
     let mut runs: Vec<(Variant, AgentMode)> = vec![];
-    for v in &both {
+    for v in &columns {
         runs.push((v.clone(), AgentMode::NonReactive));
         runs.push((v.clone(), AgentMode::Reactive));
     }
@@ -276,10 +345,8 @@ pub fn ablation(cfg: &Config, src: &ConfigSource, args: &AblationArgs) -> Result
         args,
     ));
 
-    // Tables 1 and 2.
-    md.push_str("\n#### Scheduling, TTC penalty and monitor prediction (paper Tables 1–2)\n\n");
-    md.push_str("| planner | NR composite | NR coll. | NR off-road | R composite | R coll. | R off-road | replans NR | fallbacks NR |\n|---|---:|---:|---:|---:|---:|---:|---:|---:|\n");
-    for v in &both {
+    // One table row: NR and R outcome, then the stack's counters over NR.
+    let table_row = |v: &Variant| {
         let (nr, r) = (get(v, "nr"), get(v, "r"));
         let cell = |o: Option<&Outcome>| {
             o.map_or("–".into(), |o| format!("{:.2}", o.report.overall.score))
@@ -287,8 +354,12 @@ pub fn ablation(cfg: &Config, src: &ConfigSource, args: &AblationArgs) -> Result
         let n = |o: Option<&Outcome>, f: &dyn Fn(&Outcome) -> usize| {
             o.map_or("–".into(), |o| f(o).to_string())
         };
-        md.push_str(&format!(
-            "| {} | {} | {} | {} | {} | {} | {} | {} | {} |\n",
+        let counter = |name: &str| match nr {
+            Some(o) if v.planner == "vigil" => o.counter(name).to_string(),
+            _ => "–".into(),
+        };
+        format!(
+            "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |\n",
             v.label(),
             cell(nr),
             n(nr, &|o| o.report.overall.collisions),
@@ -296,34 +367,52 @@ pub fn ablation(cfg: &Config, src: &ConfigSource, args: &AblationArgs) -> Result
             cell(r),
             n(r, &|o| o.report.overall.collisions),
             n(r, &|o| o.report.overall.offroad),
-            nr.map_or("–".into(), |o| if v.planner == "vigil" {
-                o.counter("replans").to_string()
-            } else {
-                "–".into()
-            }),
-            nr.map_or("–".into(), |o| if v.planner == "vigil" {
-                o.counter("fallbacks").to_string()
-            } else {
-                "–".into()
-            }),
-        ));
+            counter("replans"),
+            counter("fallbacks"),
+            nr.and_then(Outcome::learned_share)
+                .map_or("–".into(), |x| format!("{x:.0}")),
+        )
+    };
+    const HEAD: &str = "| planner | NR composite | NR coll. | NR off-road | R composite | R coll. | R off-road | replans NR | fallbacks NR | learned mode chosen NR (%) |\n|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n";
+
+    // Tables 1 and 2.
+    if !both.is_empty() {
+        md.push_str(
+            "\n#### Scheduling, TTC penalty and monitor prediction (paper Tables 1–2; the paper's selection rule)\n\n",
+        );
+        md.push_str(HEAD);
+        for v in &both {
+            md.push_str(&table_row(v));
+        }
+    }
+    if !selection.is_empty() {
+        md.push_str(
+            "\n#### Guarded against paper selection, with and without the monitor (adaptive, α = 10, CMP)\n\n",
+        );
+        md.push_str(HEAD);
+        for v in &selection {
+            md.push_str(&table_row(v));
+        }
     }
     for tag in ["nr", "r"] {
+        if columns.is_empty() {
+            break;
+        }
         md.push_str(&format!(
             "\n#### Composite per scenario type ({})\n\n",
             tag.to_uppercase()
         ));
         md.push_str("| type |");
-        for v in &both {
+        for v in &columns {
             md.push_str(&format!(" {} |", short(v)));
         }
         md.push_str("\n|---|");
-        md.push_str(&"---:|".repeat(both.len()));
+        md.push_str(&"---:|".repeat(columns.len()));
         md.push('\n');
         for ty in ScenarioType::ALL {
             let mut row = format!("| {} |", ty.name());
             let mut any = false;
-            for v in &both {
+            for v in &columns {
                 let s = get(v, tag)
                     .and_then(|o| o.report.per_type.iter().find(|s| s.group == ty.name()));
                 any |= s.is_some();
@@ -335,7 +424,7 @@ pub fn ablation(cfg: &Config, src: &ConfigSource, args: &AblationArgs) -> Result
             }
         }
         let mut row = "| **average** |".to_string();
-        for v in &both {
+        for v in &columns {
             row.push_str(&get(v, tag).map_or(" – |".into(), |o| {
                 format!(" **{:.1}** |", o.report.overall.score)
             }));
@@ -345,59 +434,63 @@ pub fn ablation(cfg: &Config, src: &ConfigSource, args: &AblationArgs) -> Result
     }
 
     // Table 3.
-    md.push_str(
+    if want(Table::Paper) {
+        md.push_str(
         "\n#### Prediction type of the monitor (paper Table 3; adaptive, T_plan = 2 s, α = 10)\n\n",
     );
-    md.push_str("| monitor | agents | SV ADE (m) | SV FDE (m) | collision rate (%) | off-road rate (%) | composite |\n|---|---|---:|---:|---:|---:|---:|\n");
-    for m in ["mpp", "cmp"] {
-        for tag in ["nr", "r"] {
-            if let Some(o) = get(&Variant::stack("adaptive", 2.0, 10.0, m), tag) {
-                let (ade, fde) = o.monitor_error();
-                let f = |x: Option<f64>| x.map_or("–".into(), |x| format!("{x:.3}"));
-                md.push_str(&format!(
-                    "| {} | {} | {} | {} | {:.1} | {:.1} | {:.2} |\n",
-                    m.to_uppercase(),
-                    tag.to_uppercase(),
-                    f(ade),
-                    f(fde),
-                    o.rate(o.report.overall.collisions),
-                    o.rate(o.report.overall.offroad),
-                    o.report.overall.score
-                ));
+        md.push_str("| monitor | agents | SV ADE (m) | SV FDE (m) | collision rate (%) | off-road rate (%) | composite |\n|---|---|---:|---:|---:|---:|---:|\n");
+        for m in ["mpp", "cmp"] {
+            for tag in ["nr", "r"] {
+                if let Some(o) = get(&Variant::stack("adaptive", 2.0, 10.0, m), tag) {
+                    let (ade, fde) = o.monitor_error();
+                    let f = |x: Option<f64>| x.map_or("–".into(), |x| format!("{x:.3}"));
+                    md.push_str(&format!(
+                        "| {} | {} | {} | {} | {:.1} | {:.1} | {:.2} |\n",
+                        m.to_uppercase(),
+                        tag.to_uppercase(),
+                        f(ade),
+                        f(fde),
+                        o.rate(o.report.overall.collisions),
+                        o.rate(o.report.overall.offroad),
+                        o.report.overall.score
+                    ));
+                }
             }
         }
     }
 
     // Fig. 4.
-    let mut sweep: Vec<(f64, &Outcome, &Outcome)> = vec![];
-    for &t in &args.sweep {
-        if let (Some(a), Some(b)) = (
-            get(&Variant::stack("adaptive", t, 10.0, "cmp"), "nr"),
-            get(&Variant::stack("adaptive", t, 10.0, "none"), "nr"),
-        ) {
-            sweep.push((t, a, b));
+    if want(Table::Sweep) {
+        let mut sweep: Vec<(f64, &Outcome, &Outcome)> = vec![];
+        for &t in &args.sweep {
+            if let (Some(a), Some(b)) = (
+                get(&Variant::stack("adaptive", t, 10.0, "cmp"), "nr"),
+                get(&Variant::stack("adaptive", t, 10.0, "none"), "nr"),
+            ) {
+                sweep.push((t, a, b));
+            }
         }
+        md.push_str(
+            "\n#### T_plan with and without the safety monitor (paper Fig. 4; NR, α = 10, CMP)\n\n",
+        );
+        md.push_str("| T_plan (s) | composite, monitor | composite, none | collision %, monitor | collision %, none | off-road %, monitor | off-road %, none | replans, monitor | replans, none |\n|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n");
+        for (t, a, b) in &sweep {
+            md.push_str(&format!(
+                "| {t} | {:.2} | {:.2} | {:.1} | {:.1} | {:.1} | {:.1} | {} | {} |\n",
+                a.report.overall.score,
+                b.report.overall.score,
+                a.rate(a.report.overall.collisions),
+                b.rate(b.report.overall.collisions),
+                a.rate(a.report.overall.offroad),
+                b.rate(b.report.overall.offroad),
+                a.counter("replans"),
+                b.counter("replans"),
+            ));
+        }
+        let png = args.out.join("tplan.png");
+        plot_sweep(&png, &sweep).with_context(|| format!("drawing {}", png.display()))?;
+        md.push_str("\n![T_plan sweep](tplan.png)\n");
     }
-    md.push_str(
-        "\n#### T_plan with and without the safety monitor (paper Fig. 4; NR, α = 10, CMP)\n\n",
-    );
-    md.push_str("| T_plan (s) | composite, monitor | composite, none | collision %, monitor | collision %, none | off-road %, monitor | off-road %, none | replans, monitor | replans, none |\n|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n");
-    for (t, a, b) in &sweep {
-        md.push_str(&format!(
-            "| {t} | {:.2} | {:.2} | {:.1} | {:.1} | {:.1} | {:.1} | {} | {} |\n",
-            a.report.overall.score,
-            b.report.overall.score,
-            a.rate(a.report.overall.collisions),
-            b.rate(b.report.overall.collisions),
-            a.rate(a.report.overall.offroad),
-            b.rate(b.report.overall.offroad),
-            a.counter("replans"),
-            b.counter("replans"),
-        ));
-    }
-    let png = args.out.join("tplan.png");
-    plot_sweep(&png, &sweep).with_context(|| format!("drawing {}", png.display()))?;
-    md.push_str("\n![T_plan sweep](tplan.png)\n");
 
     print!("{md}");
     std::fs::write(args.out.join("ablation.md"), &md)
@@ -424,7 +517,13 @@ fn short(v: &Variant) -> String {
     if v.scheduling == "fixed" {
         return format!("fixed {}", v.t_plan());
     }
-    format!("{} α{} {}", v.t_plan(), v.alpha(), v.monitor.to_uppercase())
+    let sel = if v.selection == "paper" { "" } else { " G" };
+    format!(
+        "{} α{} {}{sel}",
+        v.t_plan(),
+        v.alpha(),
+        v.monitor.to_uppercase()
+    )
 }
 
 /// The short commit id, noting uncommitted changes.
@@ -459,6 +558,14 @@ fn header(
     let mut cmd = format!("vigil ablation --suite {suite}");
     if let Some(l) = args.limit {
         cmd.push_str(&format!(" --limit {l}"));
+    }
+    if args.tables.len() < 3 {
+        let t: Vec<String> = args
+            .tables
+            .iter()
+            .map(|t| format!("{t:?}").to_lowercase())
+            .collect();
+        cmd.push_str(&format!(" --tables {}", t.join(",")));
     }
     for t in &args.types {
         cmd.push_str(&format!(" --type {t}"));

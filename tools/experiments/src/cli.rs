@@ -315,7 +315,16 @@ fn html_frames(
     for t in ticks {
         let name = format!("frames/{idx:04}_{t:03}.png");
         crate::plot::draw_frame(&dir.join(&name), scn, rec, t, 260)?;
-        tl.frames.push((t, name));
+        let candidates = rec
+            .candidates
+            .iter()
+            .find(|c| c.0 == t)
+            .map_or(vec![], |c| c.1.clone());
+        tl.frames.push(crate::html::Frame {
+            tick: t,
+            file: name,
+            candidates,
+        });
     }
     Ok(tl)
 }

@@ -13,12 +13,23 @@ use std::path::Path;
 use anyhow::{Context, Result};
 
 use crate::report::Report;
+use vigil_interfaces::candidate_gates;
+use vigil_sim::planner::Candidate;
+
+/// One drawn frame: its tick, its file name (relative to the report) and the planner's
+/// candidates of the plan kept at that tick.
+#[derive(Debug, Clone, Default)]
+pub struct Frame {
+    pub tick: usize,
+    pub file: String,
+    pub candidates: Vec<Candidate>,
+}
 
 /// Ticks of a run worth showing, kept beside each scenario's report (not in its JSON).
 #[derive(Debug, Clone, Default)]
 pub struct Timeline {
-    /// Ticks whose frame was drawn, with the frame's file name (relative to the report).
-    pub frames: Vec<(usize, String)>,
+    /// The frames drawn.
+    pub frames: Vec<Frame>,
     /// Ticks at which the planner replanned.
     pub replans: Vec<usize>,
     /// Ticks on a minimal-risk fallback.
@@ -34,6 +45,39 @@ fn esc(s: &str) -> String {
         .replace('<', "&lt;")
         .replace('>', "&gt;")
         .replace('"', "&quot;")
+}
+
+/// What the planner did with each candidate, one line per candidate: which it was (the
+/// network's mode `k` or the rule candidate `r`), whether it was chosen, and the gates that
+/// rejected it, by name.
+fn candidate_lines(cands: &[Candidate]) -> Vec<String> {
+    let mut rule = 0;
+    let mut learned = 0;
+    cands
+        .iter()
+        .map(|c| {
+            let name = if c.learned {
+                learned += 1;
+                format!("mode {}", learned - 1)
+            } else {
+                rule += 1;
+                format!("rule {}", rule - 1)
+            };
+            let verdict = if c.gates == 0 {
+                "passed".to_string()
+            } else {
+                let names: Vec<&str> = candidate_gates::NAMES
+                    .iter()
+                    .enumerate()
+                    .filter(|(b, _)| c.gates & (1 << b) != 0)
+                    .map(|(_, n)| *n)
+                    .collect();
+                format!("gated: {}", names.join(", "))
+            };
+            let chosen = if c.chosen { " — chosen" } else { "" };
+            format!("{name}: {verdict}{chosen}")
+        })
+        .collect()
 }
 
 /// Compress sorted ticks into ranges, `3, 10–14, 20`.
@@ -106,7 +150,7 @@ pub fn write(
         "<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\"><title>{}</title>\n<style>\n\
          body{{font-family:sans-serif;margin:1.5em;color:#222}} table{{border-collapse:collapse;margin:.5em 0 1.5em}}\n\
          td,th{{border:1px solid #ccc;padding:2px 8px;text-align:right}} th{{background:#f3f3f3}} td:first-child,th:first-child{{text-align:left}}\n\
-         .strip img{{width:220px;height:220px;margin-right:4px;border:1px solid #ccc}} .bad{{color:#c00;font-weight:bold}}\n\
+         .strip{{display:flex;flex-wrap:wrap}} .strip figure{{margin:0 4px 4px 0;width:222px;font-size:75%}} .strip img{{width:220px;height:220px;border:1px solid #ccc}} .cand{{margin:0;padding-left:1.2em}} .bad{{color:#c00;font-weight:bold}}\n\
          section{{margin-bottom:2em}} .tl{{display:block;margin:4px 0}} .key span{{padding:0 6px;margin-right:6px}}\n\
          </style></head>\n<body data-loaded=\"no\">\n\
          <script>window.onerror=function(m){{document.body.setAttribute('data-error',String(m));}};</script>\n",
@@ -173,7 +217,7 @@ pub fn write(
         );
     }
     h.push_str("</table>\n");
-    h.push_str("<p class=\"key\">Frames: lanes (route blue), agents red, ego blue with its path so far, <span style=\"color:#f90\">the plan given at that tick</span>, <span style=\"color:#c2c\">the monitor's predictions at that tick</span>. Timeline per tick: <span style=\"background:#f90\">replan</span><span style=\"background:#c2c\">danger</span><span style=\"background:#d33;color:#fff\">fallback</span></p>\n");
+    h.push_str("<p class=\"key\">Frames: lanes (route blue), agents red, ego blue with its path so far, <span style=\"color:#f90\">the plan given at that tick</span>, <span style=\"color:#c2c\">the monitor's predictions at that tick</span>, the planner's candidates of that plan (<span style=\"color:#284\">green passed its gates</span>, <span style=\"color:#d33\">red gated</span>; thick: chosen; faint: rule-based), listed under each frame with the gates that rejected them. Timeline per tick: <span style=\"background:#f90\">replan</span><span style=\"background:#c2c\">danger</span><span style=\"background:#d33;color:#fff\">fallback</span></p>\n");
     for (i, r) in report.scenarios.iter().enumerate() {
         let tl = timelines.get(i).cloned().unwrap_or_default();
         let _ = writeln!(
@@ -190,14 +234,25 @@ pub fn write(
             ranges(&tl.dangers),
             ranges(&tl.fallbacks)
         );
-        for (t, f) in &tl.frames {
+        for f in &tl.frames {
+            let t = f.tick as f64 * 0.1;
+            let lines = candidate_lines(&f.candidates);
             let _ = write!(
                 h,
-                "<img src=\"{}\" alt=\"{} at {:.1} s\" title=\"t = {:.1} s\">",
-                esc(f),
+                "<figure><img src=\"{}\" alt=\"{} at {t:.1} s\" title=\"t = {t:.1} s\"><figcaption>t = {t:.1} s{}</figcaption></figure>",
+                esc(&f.file),
                 esc(&r.name),
-                *t as f64 * 0.1,
-                *t as f64 * 0.1
+                if lines.is_empty() {
+                    String::new()
+                } else {
+                    format!(
+                        "<ul class=\"cand\">{}</ul>",
+                        lines
+                            .iter()
+                            .map(|l| format!("<li>{}</li>", esc(l)))
+                            .collect::<String>()
+                    )
+                }
             );
         }
         h.push_str("</div></section>\n");
@@ -221,6 +276,33 @@ mod tests {
     fn ranges_compress_runs() {
         assert_eq!(ranges(&[]), "none");
         assert_eq!(ranges(&[3, 10, 11, 12, 20]), "3, 10–12, 20");
+    }
+
+    #[test]
+    fn candidates_are_listed_with_the_gates_that_rejected_them() {
+        let c = |gates: u8, learned: bool, chosen: bool| Candidate {
+            xy: vec![],
+            gates,
+            learned,
+            chosen,
+        };
+        let lines = candidate_lines(&[
+            c(
+                candidate_gates::OFFROAD | candidate_gates::OBSERVED,
+                true,
+                false,
+            ),
+            c(0, true, true),
+            c(candidate_gates::OBSTACLE, false, false),
+        ]);
+        assert_eq!(
+            lines,
+            [
+                "mode 0: gated: offroad, observed",
+                "mode 1: passed — chosen",
+                "rule 0: gated: obstacle"
+            ]
+        );
     }
 
     #[test]

@@ -35,11 +35,13 @@
 //! | `stall W` | `WORKER_FAILED` (hung: silent past the heartbeat timeout, or silent at a missed deadline) or W's deadline-miss bit |
 //! | `delay W`, `drop W` | W's deadline-miss bit, or `WORKER_FAILED` (a worker silent at its deadline is killed as hung) |
 //! | `corrupt W` | W's deadline-miss bit or `PLAN_INVALID` or `SCENE_REJECTED` (a corrupt snapshot's flag), or `WORKER_FAILED` |
+//! | `lie encoder` (the last scene's snapshot under the new sequence number) | `STALE_SNAPSHOT` |
 //! | `lie planner` | `PLAN_INVALID` or `PLAN_UNSAFE` |
 //! | `lie monitor` | nothing (stuck at `Safe` looks like `Safe`) |
 //! | `scene_nan`, `scene_backwards`, `scene_repeat`, `scene_over_capacity`, `scene_teleport` | `SCENE_REJECTED` on that tick's answer |
 //! | `scene_flood` | `SCENE_REJECTED` on an answer to a flood scene (they repeat the last scene's time) |
 //! | `source_stop` | a `FALLBACK` trajectory the supervisor published on its own while the source was silent |
+//! | `forged_verdict` | `FOREIGN_SAMPLE`: the supervisor ignored a verdict its monitor did not publish |
 //!
 //! W's deadline-miss bit is `SNAPSHOT_DEADLINE_MISS` (encoder), `PLAN_DEADLINE_MISS` (planner)
 //! or `VERDICT_DEADLINE_MISS` (monitor); a `WORKER_*` bit counts only when the answer's
@@ -101,6 +103,8 @@ const TICK_TIMEOUT: Duration = Duration::from_secs(10);
 
 /// Event bits that mean something is wrong this tick.
 pub const FAULT_BITS: u16 = events::PLAN_DEADLINE_MISS
+    | events::FOREIGN_SAMPLE
+    | events::STALE_SNAPSHOT
     | events::VERDICT_DEADLINE_MISS
     | events::SNAPSHOT_DEADLINE_MISS
     | events::PLAN_INVALID
@@ -318,6 +322,10 @@ struct FaultPlanner<'j, 'a, 's> {
     prev: Option<(Header, Box<SceneInput>)>,
     silent_left: usize,
     silent: bool,
+    /// Ticks left on which a forged verdict precedes the monitor's.
+    forge_left: usize,
+    /// Plan id of the trajectory the vehicle follows (what a forger would vouch for).
+    plan_id: u64,
     last_release: Option<Instant>,
     tick: usize,
     t_safe: Duration,
@@ -551,6 +559,7 @@ impl FaultPlanner<'_, '_, '_> {
         }
         self.silent = false;
         self.silent_left = 0;
+        self.forge_left = 0;
         self.outcomes.push(out);
     }
 
@@ -725,6 +734,17 @@ impl Planner for FaultPlanner<'_, '_, '_> {
         {
             self.flood(f.ms, ego)?;
         }
+        if let Some(f) = input
+            .as_ref()
+            .filter(|f| f.row.kind == FaultType::ForgedVerdict)
+        {
+            self.forge_left = f.count.max(1) as usize;
+        }
+        if self.forge_left > 0 {
+            self.forge_left -= 1;
+            let plan_id = self.plan_id;
+            self.job.stack()?.inj.forge_verdict(header.seq, plan_id)?;
+        }
         let answer = match input.as_ref().map(|f| f.row.kind) {
             Some(
                 kind @ (FaultType::SceneNan
@@ -754,6 +774,7 @@ impl Planner for FaultPlanner<'_, '_, '_> {
         match answer {
             Some(a) => {
                 self.job.last_traj = Some(a.trajectory);
+                self.plan_id = a.plan_id;
                 let mut out = PlanOutput::new(a.trajectory);
                 out.events = a.events;
                 Ok(out)
@@ -830,6 +851,8 @@ fn run_all(
                 outcomes: vec![],
                 prev: None,
                 silent_left: 0,
+                forge_left: 0,
+                plan_id: 0,
                 silent: false,
                 last_release: None,
                 tick: 0,
@@ -1200,10 +1223,12 @@ mod tests {
         assert_eq!(format!("{a:?}"), format!("{b:?}"));
         let c = schedule(200, 140, 150, 2).unwrap();
         assert_ne!(format!("{a:?}"), format!("{c:?}"));
-        for row in Row::all() {
+        let rows = Row::all();
+        assert_eq!(rows.len(), 26);
+        for row in rows {
             let n = a.iter().filter(|f| f.row == row).count();
-            // 200 faults over 24 rows: 8 or 9 each.
-            assert!((8..=9).contains(&n), "{}: {n}", row.name());
+            // 200 faults over 26 rows: 7 or 8 each.
+            assert!((7..=8).contains(&n), "{}: {n}", row.name());
         }
         for f in &a {
             assert!(f.tick >= FIRST_TICK && f.tick + WINDOW <= 150, "{f:?}");
@@ -1233,7 +1258,15 @@ mod tests {
                 & events::VERDICT_DEADLINE_MISS,
             0
         );
-        assert_eq!(Row::all().len(), 24);
+        assert_eq!(
+            r(FaultType::ForgedVerdict, None).detect_mask(),
+            events::FOREIGN_SAMPLE
+        );
+        assert_eq!(
+            r(FaultType::Lie, Some(WorkerKind::Encoder)).detect_mask(),
+            events::STALE_SNAPSHOT
+        );
+        assert_eq!(Row::all().len(), 26);
     }
 
     #[test]

@@ -57,8 +57,9 @@ pub enum Action {
         #[arg(long, default_value_t = 5)]
         count: u32,
     },
-    /// Make a worker lie in its next `--count` outputs: the planner's plan 3 m to the side,
-    /// the monitor's verdict `Safe` whatever it found.
+    /// Make a worker lie in its next `--count` outputs: the encoder's last snapshot under the
+    /// new sequence number, the planner's plan 3 m to the side, the monitor's verdict `Safe`
+    /// whatever it found.
     Lie {
         #[arg(long)]
         worker: String,

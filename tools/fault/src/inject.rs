@@ -15,8 +15,8 @@ pub enum FaultType {
     Delay,
     Drop,
     Corrupt,
-    /// A finite, plausible, wrong output: the planner's plan 3 m to the side, the monitor stuck
-    /// at `Safe`.
+    /// A finite, plausible, wrong output: the encoder's last snapshot relabelled with the new
+    /// sequence number, the planner's plan 3 m to the side, the monitor stuck at `Safe`.
     Lie,
     SceneNan,
     SceneBackwards,
@@ -25,11 +25,14 @@ pub enum FaultType {
     SceneTeleport,
     SceneFlood,
     SourceStop,
+    /// A `Safe` verdict on each tick's snapshot for the followed plan, published by this
+    /// process (not the monitor) before the monitor answers.
+    ForgedVerdict,
 }
 
 impl FaultType {
     /// All kinds, in report order.
-    pub const ALL: [FaultType; 13] = [
+    pub const ALL: [FaultType; 14] = [
         FaultType::Kill,
         FaultType::Stall,
         FaultType::Delay,
@@ -43,6 +46,7 @@ impl FaultType {
         FaultType::SceneTeleport,
         FaultType::SceneFlood,
         FaultType::SourceStop,
+        FaultType::ForgedVerdict,
     ];
     /// Name in reports and on the command line.
     pub fn name(self) -> &'static str {
@@ -60,6 +64,7 @@ impl FaultType {
             FaultType::SceneTeleport => "scene_teleport",
             FaultType::SceneFlood => "scene_flood",
             FaultType::SourceStop => "source_stop",
+            FaultType::ForgedVerdict => "forged_verdict",
         }
     }
 }
@@ -84,6 +89,10 @@ pub struct Injector {
     faults: Publisher<FaultCommand>,
     scenes: Publisher<SceneInput>,
     scene_tap: Subscriber<SceneInput>,
+    /// Opened at the first forged verdict only: a port on the verdict topic takes a place the
+    /// monitor's restarts may need.
+    verdicts: Option<Publisher<SafetyVerdict>>,
+    ipc: Ipc,
     next_id: u64,
 }
 
@@ -99,6 +108,8 @@ impl Injector {
             scenes: ipc.publisher(&node)?,
             scene_tap: ipc.subscriber(&node)?,
             _node: node,
+            verdicts: None,
+            ipc,
             next_id: 1,
         })
     }
@@ -175,6 +186,27 @@ impl Injector {
         self.next_id += 1;
         self.faults.update_connections();
         self.faults.publish_copy(&Header::default(), &c)?;
+        Ok(())
+    }
+
+    /// Publish, as if it were the monitor, a `Safe` verdict with no conflict on snapshot `seq`
+    /// for plan `plan_id`: what a forger would send to outvote a real `Danger`.
+    pub fn forge_verdict(&mut self, seq: u64, plan_id: u64) -> Result<()> {
+        if self.verdicts.is_none() {
+            self.verdicts = Some(self.ipc.publisher(&self._node)?);
+        }
+        let p = self.verdicts.as_ref().expect("opened above");
+        p.update_connections();
+        p.publish(&Header::new(seq, 0), |v| {
+            v.snapshot_seq = seq;
+            v.plan_id = plan_id;
+            v.status = VerdictStatus::Safe as u8;
+            v.flags = 0;
+            v.conflict_agent = -1;
+            v.min_ttc = 1e9;
+            v.collision_time = 1e9;
+            v.remaining = 8.0;
+        })?;
         Ok(())
     }
 

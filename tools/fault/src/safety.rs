@@ -511,18 +511,25 @@ mod tests {
         let mut c = Checker::new(&Config::default());
         let h = Header::new(3, 1_000_000_000);
         assert_eq!(c.check(&h, &straight(), Vec2::ZERO, true, None), None);
-        // The vehicle is 0.9 m right of the previous trajectory; a new one 1.5 m right of it
-        // starts near the ego but away from where the vehicle was going.
-        let jumped = shifted(&straight(), 0.0, -1.5);
-        c.reset();
-        assert_eq!(c.check(&h, &straight(), Vec2::ZERO, true, None), None);
+        // Starting where the vehicle is, but 3 m/s faster than the trajectory it was on.
+        let mut fast = straight();
+        for (i, p) in fast.trajectory.points.iter_mut().enumerate() {
+            p.x = 1.3 * i as f32;
+            p.v = 13.0;
+        }
         assert!(matches!(
-            c.check(&h, &jumped, Vec2::new(0.0, -0.9), true, None),
+            c.check(&h, &fast, Vec2::ZERO, true, None),
             Some(Unsafe::Discontinuous(_))
         ));
-        // After a reset (a new episode) the same trajectory is fine.
+        // The vehicle drifted 0.9 m right of the previous trajectory: a new one starting at
+        // it (0.6 m away), 1.5 m from the old one, is right to.
         c.reset();
+        assert_eq!(c.check(&h, &straight(), Vec2::ZERO, true, None), None);
+        let jumped = shifted(&straight(), 0.0, -1.5);
         assert_eq!(c.check(&h, &jumped, Vec2::new(0.0, -0.9), true, None), None);
+        // After a reset (a new episode) the fast one is fine.
+        c.reset();
+        assert_eq!(c.check(&h, &fast, Vec2::ZERO, true, None), None);
     }
 
     /// A straight road 7 m wide along x.

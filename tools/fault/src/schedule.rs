@@ -27,8 +27,8 @@ pub struct Row {
 }
 
 impl Row {
-    /// Every row, in report order: 5 process kinds × 3 workers, the lies of the planner and
-    /// the monitor, then the 7 input kinds.
+    /// Every row, in report order: 5 process kinds × 3 workers, the lies of the three workers,
+    /// then the 7 input kinds and the forged verdict.
     pub fn all() -> Vec<Row> {
         let mut v = vec![];
         for kind in [
@@ -45,7 +45,7 @@ impl Row {
                 });
             }
         }
-        for w in [WorkerKind::Planner, WorkerKind::Monitor] {
+        for w in WORKERS {
             v.push(Row {
                 kind: FaultType::Lie,
                 target: Some(w),
@@ -94,9 +94,11 @@ impl Row {
             // collisions).
             FaultType::Lie => match self.target {
                 Some(WorkerKind::Planner) => events::PLAN_INVALID | events::PLAN_UNSAFE,
+                Some(WorkerKind::Encoder) => events::STALE_SNAPSHOT,
                 _ => 0,
             },
             FaultType::SourceStop => events::FALLBACK,
+            FaultType::ForgedVerdict => events::FOREIGN_SAMPLE,
             _ => events::SCENE_REJECTED,
         }
     }
@@ -146,7 +148,7 @@ fn slots(ticks: usize) -> (usize, usize) {
 }
 
 /// `n` faults over `scenarios` scenarios of `ticks` ticks: kinds balanced over [`Row::all`]
-/// (each row ⌊n/22⌋ or ⌈n/22⌉ times) in seeded random order, each in its own slot (a scenario
+/// (each of the R rows ⌊n/R⌋ or ⌈n/R⌉ times) in seeded random order, each in its own slot (a scenario
 /// has `slots(ticks).0` of them, ≥ 50 ticks long), at a random tick leaving ≥ 40 ticks after it.
 pub fn schedule(n: usize, scenarios: usize, ticks: usize, seed: u64) -> Result<Vec<Fault>> {
     if ticks < FIRST_TICK + WINDOW + 1 {
@@ -178,7 +180,9 @@ pub fn schedule(n: usize, scenarios: usize, ticks: usize, seed: u64) -> Result<V
         let (ms, count) = match row.kind {
             FaultType::Stall => (rng.range(400, 2000), 0),
             FaultType::Delay => (rng.range(300, 800), rng.range(1, 5)),
-            FaultType::Drop | FaultType::Corrupt | FaultType::Lie => (0, rng.range(1, 5)),
+            FaultType::Drop | FaultType::Corrupt | FaultType::Lie | FaultType::ForgedVerdict => {
+                (0, rng.range(1, 5))
+            }
             FaultType::SceneFlood => (rng.range(100, 300), 0),
             FaultType::SourceStop => (rng.range(500, 2000), 0),
             _ => (0, 0),
