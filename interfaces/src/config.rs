@@ -95,6 +95,10 @@ pub struct SchedulingConfig {
     pub max_deviation: f64,
     /// Heading difference from the active trajectory that triggers a replan, radians.
     pub max_heading_deviation: f64,
+    /// How far scene time may run ahead of the encoder's own clock of the scenes' arrival, ms
+    /// (a racing source clock, a burst of future-dated scenes); 0 turns the check off, as
+    /// lockstep simulation (faster than real time) must.
+    pub max_clock_lead_ms: u64,
 }
 
 /// The MPP planner.
@@ -264,6 +268,7 @@ impl Default for SchedulingConfig {
             t_plan: 2.0,
             max_deviation: 1.0,
             max_heading_deviation: 0.35,
+            max_clock_lead_ms: 1000,
         }
     }
 }
@@ -484,6 +489,22 @@ impl Config {
         }
         positive("scheduling.max_deviation", s.max_deviation)?;
         positive("scheduling.max_heading_deviation", s.max_heading_deviation)?;
+        if s.max_clock_lead_ms != 0 && (s.max_clock_lead_ms as f64) < s.t_safe * 1000.0 {
+            return bad(
+                "scheduling.max_clock_lead_ms",
+                s.max_clock_lead_ms,
+                &format!(
+                    "must be 0 (off) or at least one tick (t_safe = {} s)",
+                    s.t_safe
+                ),
+            );
+        }
+        ms(
+            "scheduling.max_clock_lead_ms",
+            s.max_clock_lead_ms,
+            0,
+            60_000,
+        )?;
         in_range("planner.alpha", self.planner.alpha, 0.0, 1e6)?;
         in_range("planner.tau0", self.planner.tau0, 0.0, 10.0)?;
         in_range("planner.ttc_horizon", self.planner.ttc_horizon, 0.1, 8.0)?;

@@ -117,6 +117,14 @@ pub enum SceneError {
         max_ns: i64,
     },
     #[error(
+        "{field}: scene time runs {lead_ns} ns ahead of the time the scenes arrived (at most {max_ns} ns; a new time line is taken after {RESYNC_SCENES} consistent scenes)"
+    )]
+    ClockAhead {
+        field: Field,
+        lead_ns: i64,
+        max_ns: i64,
+    },
+    #[error(
         "episode {episode} starts {scenes} scenes after the last change (at least {MIN_EPISODE_SCENES})"
     )]
     EpisodeTooSoon { episode: u32, scenes: u32 },
@@ -161,7 +169,7 @@ impl SceneError {
             | BadEnum { field, .. }
             | Teleport { field, .. }
             | UnknownLane { field, .. } => Some(field),
-            TimeJump { field, .. } => Some(field),
+            TimeJump { field, .. } | ClockAhead { field, .. } => Some(field),
             HistoryNotCurrent { .. } | EpisodeTooSoon { .. } => None,
         }
     }
@@ -427,6 +435,13 @@ pub const MIN_EPISODE_SCENES: u32 = 5;
 /// source whose time really moved (a clock re-sync) is followed again after
 /// [`RESYNC_SCENES`] consistent scenes. Episode changes are accepted at most every
 /// [`MIN_EPISODE_SCENES`] scenes.
+///
+/// With [`SceneValidator::with_clock_check`] the time line is also held to the checker's own
+/// monotonic clock ([`SceneValidator::check_at`]): scene time may not run ahead of the time the
+/// scenes arrived by more than the bound (a source whose clock races, or a burst of
+/// future-dated scenes each within the step cap). Scene time falling behind (a source that
+/// paused) is followed at once. Lockstep simulation, which runs faster than real time, leaves
+/// it off.
 #[derive(Debug, Default, Clone)]
 pub struct SceneValidator {
     last_time_ns: Option<i64>,
@@ -435,6 +450,10 @@ pub struct SceneValidator {
     in_episode: u32,
     /// Refused scenes that follow each other consistently: (time of the last, how many).
     candidate: Option<(i64, u32)>,
+    /// Largest lead of scene time over arrival time, ns (`None`: not checked).
+    max_lead_ns: Option<i64>,
+    /// (scene time, arrival time) the lead is measured from.
+    anchor: Option<(i64, u64)>,
 }
 
 impl SceneValidator {
@@ -442,9 +461,28 @@ impl SceneValidator {
     pub fn new() -> Self {
         Self::default()
     }
+    /// A validator that also holds scene time to the arrival clock, `max_lead_ns` at most
+    /// ahead of it (see [`SceneValidator::check_at`]).
+    pub fn with_clock_check(max_lead_ns: i64) -> Self {
+        Self {
+            max_lead_ns: Some(max_lead_ns),
+            ..Self::default()
+        }
+    }
     /// Validates `scene`; on success it becomes the reference for the next one.
     /// A new `episode` starts a new time line.
     pub fn check(&mut self, header: &Header, scene: &SceneInput) -> Result<(), SceneError> {
+        self.check_at(header, scene, None)
+    }
+    /// [`SceneValidator::check`], with `arrival_ns` the checker's own `CLOCK_MONOTONIC` stamp
+    /// of the scene's arrival (not the source's: a source could lie about it). Without a clock
+    /// check or an arrival stamp, the same as `check`.
+    pub fn check_at(
+        &mut self,
+        header: &Header,
+        scene: &SceneInput,
+        arrival_ns: Option<u64>,
+    ) -> Result<(), SceneError> {
         let now = header.scene_time_ns;
         let same = self.episode == Some(scene.episode);
         if !same && self.episode.is_some() && self.in_episode < MIN_EPISODE_SCENES {
@@ -455,17 +493,34 @@ impl SceneValidator {
             });
         }
         let prev = if same { self.last_time_ns } else { None };
-        let checked = validate_scene(header, scene, prev).and_then(|()| match prev {
-            Some(p) if now - p > MAX_SCENE_STEP_NS => Err(SceneError::TimeJump {
+        let anchor = if prev.is_some() { self.anchor } else { None };
+        let lead = match (self.max_lead_ns, arrival_ns, anchor) {
+            (Some(max), Some(arr), Some((s0, m0))) => {
+                Some(((now - s0) - (arr as i64 - m0 as i64), max))
+            }
+            _ => None,
+        };
+        let checked = validate_scene(header, scene, prev).and_then(|()| match (prev, lead) {
+            (Some(p), _) if now - p > MAX_SCENE_STEP_NS => Err(SceneError::TimeJump {
                 field: Field::new("header").leaf("scene_time_ns"),
                 step_ns: now - p,
                 max_ns: MAX_SCENE_STEP_NS,
             }),
+            (_, Some((lead_ns, max_ns))) if lead_ns > max_ns => Err(SceneError::ClockAhead {
+                field: Field::new("header").leaf("scene_time_ns"),
+                lead_ns,
+                max_ns,
+            }),
             _ => Ok(()),
         });
+        let mut resynced = false;
         match checked {
             Ok(()) => {}
-            Err(e @ (SceneError::TimeJump { .. } | SceneError::TimeNotIncreasing { .. })) => {
+            Err(
+                e @ (SceneError::TimeJump { .. }
+                | SceneError::TimeNotIncreasing { .. }
+                | SceneError::ClockAhead { .. }),
+            ) => {
                 // The scene is fine but for its place on the time line: count it towards a
                 // new time line when it follows the previous such scene by a valid step.
                 validate_scene(header, scene, None)?;
@@ -477,11 +532,21 @@ impl SceneValidator {
                 if n < RESYNC_SCENES {
                     return Err(e);
                 }
+                resynced = true;
             }
             Err(e) => return Err(e),
         }
         self.candidate = None;
         self.last_time_ns = Some(now);
+        // The lead is measured from the latest point at which scene time was not ahead: a new
+        // time line, a re-sync, or a scene that came later than its time says.
+        if let Some(arr) = arrival_ns
+            && (anchor.is_none() || resynced || lead.is_some_and(|(l, _)| l < 0))
+        {
+            self.anchor = Some((now, arr));
+        } else if arrival_ns.is_none() {
+            self.anchor = None;
+        }
         if same {
             self.in_episode = self.in_episode.saturating_add(1);
         } else {
@@ -496,7 +561,10 @@ impl SceneValidator {
     }
     /// Forget the history (a new scenario starts).
     pub fn reset(&mut self) {
-        *self = Self::default();
+        *self = Self {
+            max_lead_ns: self.max_lead_ns,
+            ..Self::default()
+        };
     }
 }
 
@@ -660,6 +728,61 @@ mod tests {
                 .is_err()
             );
         }
+    }
+
+    /// Scene at time `t` arriving at monotonic `arr`.
+    fn arriving(v: &mut SceneValidator, seq: u64, t: i64, arr: i64) -> Result<(), SceneError> {
+        v.check_at(&Header::new(seq, t), &valid_scene(t), Some(arr as u64))
+    }
+
+    #[test]
+    fn scene_time_racing_ahead_of_its_arrival_is_refused() {
+        const MAX: i64 = 1_000_000_000;
+        let mut v = SceneValidator::with_clock_check(MAX);
+        // A source whose clock runs twice as fast: 0.2 s of scene time every 0.1 s, each step
+        // within the cap. The lead grows 0.1 s a scene: the 11th scene is 1.1 s ahead.
+        let mut first_refused = None;
+        for k in 0..20i64 {
+            if arriving(&mut v, k as u64, T + 2 * k * DT_NS, k * DT_NS).is_err() {
+                first_refused.get_or_insert(k);
+            }
+        }
+        assert_eq!(first_refused, Some(11));
+        // The same scenes without a clock check, or without arrival stamps, pass.
+        let mut v = SceneValidator::new();
+        for k in 0..20i64 {
+            arriving(&mut v, k as u64, T + 2 * k * DT_NS, k * DT_NS).unwrap();
+        }
+        let mut v = SceneValidator::with_clock_check(MAX);
+        for k in 0..20i64 {
+            at(&mut v, k as u64, T + 2 * k * DT_NS, 0).unwrap();
+        }
+    }
+
+    #[test]
+    fn a_pause_of_the_source_gives_no_credit_for_a_burst() {
+        const MAX: i64 = 1_000_000_000;
+        let mut v = SceneValidator::with_clock_check(MAX);
+        for k in 0..5i64 {
+            arriving(&mut v, k as u64, T + k * DT_NS, k * DT_NS).unwrap();
+        }
+        // 3 s without a scene, then scenes 0.1 s of scene time apart arriving 10 ms apart: the
+        // pause does not let 3 s of scenes through; the lead is counted from the pause's end.
+        let mut accepted = 0;
+        for k in 5..60i64 {
+            let arr = 3_000_000_000 + k * 10_000_000;
+            if arriving(&mut v, k as u64, T + k * DT_NS, arr).is_err() {
+                break;
+            }
+            accepted += 1;
+        }
+        // Lead after n scenes: (n - 1) · 90 ms ≤ 1 s.
+        assert_eq!(accepted, 12);
+        // After a reset (a new scenario) the check still holds.
+        v.reset();
+        assert!(
+            (0..20i64).any(|k| arriving(&mut v, k as u64, T + 2 * k * DT_NS, k * DT_NS).is_err())
+        );
     }
 
     #[test]

@@ -23,6 +23,7 @@ pub fn lockstep_overrides() -> Vec<String> {
         "deadline.verdict_ms=3000",
         "deadline.plan_ms=3000",
         "watchdog.heartbeat_timeout_ms=10000",
+        "scheduling.max_clock_lead_ms=0",
         "log.level=warn",
     ]
     .iter()

@@ -41,7 +41,10 @@ impl Worker for Encoder {
             model,
             scenes: cx.ipc.subscriber(&cx.node)?,
             snapshots: cx.ipc.publisher(&cx.node)?,
-            validator: SceneValidator::new(),
+            validator: match cx.cfg.scheduling.max_clock_lead_ms {
+                0 => SceneValidator::new(),
+                ms => SceneValidator::with_clock_check(ms as i64 * 1_000_000),
+            },
             last_good: boxed_zeroed(),
             has_good: false,
             scratch,
@@ -54,7 +57,10 @@ impl Worker for Encoder {
         };
         let mut header = *scene.user_header();
         header.stamp(Stage::EncoderIn);
-        let verdict = self.validator.check(&header, scene.payload());
+        // Held to the encoder's own stamp of the arrival, not to one the source wrote.
+        let verdict =
+            self.validator
+                .check_at(&header, scene.payload(), header.at(Stage::EncoderIn));
         let fault = cx.faults.on_output();
         if fault == OutputFault::Drop {
             return Ok(());

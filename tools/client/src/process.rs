@@ -39,6 +39,8 @@ pub const LOCKSTEP_DEADLINES: &[&str] = &[
     "deadline.verdict_ms=2000",
     "deadline.plan_ms=2000",
     "watchdog.heartbeat_timeout_ms=5000",
+    // Lockstep runs faster than real time: scene time races ahead of the wall clock.
+    "scheduling.max_clock_lead_ms=0",
 ];
 
 /// How to start a `vigil run`.

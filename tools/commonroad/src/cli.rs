@@ -184,7 +184,10 @@ pub fn commonroad(cfg: &Config, src: &ConfigSource, args: &CommonroadArgs) -> Re
     let model = Model::load(&cfg.model.path)
         .with_context(|| format!("loading the model from {}", cfg.model.path.display()))?;
     let mut overrides = src.overrides.clone();
-    if !args.keep_deadlines {
+    if args.keep_deadlines {
+        // Still lockstep, faster than real time: no clock check.
+        overrides.push("scheduling.max_clock_lead_ms=0".to_string());
+    } else {
         overrides.extend(LOCKSTEP_DEADLINES.iter().map(|s| s.to_string()));
     }
     let every = ((args.prediction_every / crate::eval::DT_S).round() as usize).max(1);

@@ -375,22 +375,23 @@ pub fn ablation(cfg: &Config, src: &ConfigSource, args: &AblationArgs) -> Result
     };
     const HEAD: &str = "| planner | NR composite | NR coll. | NR off-road | R composite | R coll. | R off-road | replans NR | fallbacks NR | learned mode chosen NR (%) |\n|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n";
 
-    // Tables 1 and 2.
-    if !both.is_empty() {
-        md.push_str(
-            "\n#### Scheduling, TTC penalty and monitor prediction (paper Tables 1–2; the paper's selection rule)\n\n",
-        );
-        md.push_str(HEAD);
-        for v in &both {
-            md.push_str(&table_row(v));
+    // Tables 1 and 2, then the selection table.
+    for (title, variants) in [
+        (
+            "Scheduling, TTC penalty and monitor prediction (paper Tables 1–2; the paper's selection rule)",
+            &both,
+        ),
+        (
+            "Guarded against paper selection, with and without the monitor (adaptive, α = 10; monitor CMP)",
+            &selection,
+        ),
+    ] {
+        if variants.is_empty() {
+            continue;
         }
-    }
-    if !selection.is_empty() {
-        md.push_str(
-            "\n#### Guarded against paper selection, with and without the monitor (adaptive, α = 10, CMP)\n\n",
-        );
+        md.push_str(&format!("\n#### {title}\n\n"));
         md.push_str(HEAD);
-        for v in &selection {
+        for v in variants {
             md.push_str(&table_row(v));
         }
     }

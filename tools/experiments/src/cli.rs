@@ -387,7 +387,8 @@ pub fn sim(cfg: &Config, src: &ConfigSource, args: &SimArgs) -> Result<()> {
     let suite = Suite::load(&args.suite, &src.suites_dir())?;
     let selected = suite.select(&args.types, args.limit)?;
     let mut lockstep: Vec<String> = if args.keep_deadlines {
-        vec![]
+        // Still lockstep, faster than real time: no clock check.
+        vec!["scheduling.max_clock_lead_ms=0".to_string()]
     } else {
         LOCKSTEP_DEADLINES.iter().map(|s| s.to_string()).collect()
     };

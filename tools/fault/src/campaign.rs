@@ -93,6 +93,8 @@ pub const CAMPAIGN_OVERRIDES: &[&str] = &[
     "deadline.snapshot_ms=150",
     "deadline.verdict_ms=150",
     "deadline.plan_ms=150",
+    // Between faults the campaign runs in lockstep, faster than real time.
+    "scheduling.max_clock_lead_ms=0",
     "log.level=warn",
 ];
 
