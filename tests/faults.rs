@@ -156,9 +156,16 @@ impl Rig {
             .checker
             .check_at(&h, a, reference.0, reference.1, false)
         {
+            let p0 = |t: &Trajectory| (t.t0_ns, t.points[0].x, t.points[0].y, t.points[0].v);
             panic!(
-                "unsafe trajectory published (tick {}, answer for {}, source {}, events {:#x}): {u:?}",
-                self.world.seq, a.tick, a.source, a.events
+                "unsafe trajectory published (tick {}, answer for {}, source {}, events {:#x}): {u:?}; header time {}, this (t0, x, y, v) {:?}, the one before {:?}, reference {reference:?}",
+                self.world.seq,
+                a.tick,
+                a.source,
+                a.events,
+                h.scene_time_ns,
+                p0(&a.trajectory),
+                self.last.as_ref().map(p0)
             );
         }
         if current {

@@ -8,8 +8,9 @@
 //!   (`monitor.enabled = false`), as a PNG.
 //! - Table 3: the monitor's prediction error (SV ADE/FDE against what the agents did) and the
 //!   collision / off-road rates with MPP against CMP monitoring.
-//! - Selection: `planner.selection = guarded` against `paper` at `T_plan ∈ {0.1, 2} s`, with the
-//!   CMP monitor and without it, with the share of adopted plans that were a learned mode.
+//! - Selection: `planner.selection = guarded` against `paper` at `T_plan ∈ {0.1, 2} s`
+//!   (`--selection-t-plan`), with the CMP monitor and without it, with the share of adopted
+//!   plans that were a learned mode.
 //!
 //! The paper's tables (1–3, Fig. 4) run with the paper's selection rule so they stay
 //! reproducible; `--tables` picks which are produced.
@@ -58,6 +59,9 @@ pub struct AblationArgs {
     /// (guarded against paper selection, with and without the monitor), `sweep` (Fig. 4).
     #[arg(long, value_delimiter = ',', default_value = "paper,selection,sweep")]
     pub tables: Vec<Table>,
+    /// T_plan values of the selection table, seconds.
+    #[arg(long, value_delimiter = ',', default_value = "0.1,2")]
+    pub selection_t_plan: Vec<f64>,
 }
 
 /// A table of `vigil ablation`.
@@ -200,8 +204,13 @@ pub fn ablation(cfg: &Config, src: &ConfigSource, args: &AblationArgs) -> Result
     if args.jobs == 0 {
         bail!("--jobs 0: need at least one worker");
     }
-    if args.sweep.is_empty() || args.sweep.iter().any(|t| !(t.is_finite() && *t > 0.0)) {
-        bail!("--sweep: T_plan values must be positive seconds");
+    for (flag, values) in [
+        ("--sweep", &args.sweep),
+        ("--selection-t-plan", &args.selection_t_plan),
+    ] {
+        if values.is_empty() || values.iter().any(|t| !(t.is_finite() && *t > 0.0)) {
+            bail!("{flag}: T_plan values must be positive seconds");
+        }
     }
     if args.tables.is_empty() {
         bail!("--tables: name at least one of paper, selection, sweep");
@@ -231,7 +240,7 @@ pub fn ablation(cfg: &Config, src: &ConfigSource, args: &AblationArgs) -> Result
     // Guarded against paper selection (issue 13), with and without the monitor.
     let mut selection: Vec<Variant> = vec![];
     if want(Table::Selection) {
-        for t in [0.1, 2.0] {
+        for &t in &args.selection_t_plan {
             for s in ["guarded", "paper"] {
                 for m in ["cmp", "none"] {
                     selection.push(Variant::with_selection("adaptive", t, 10.0, m, s));
@@ -559,6 +568,14 @@ fn header(
     let mut cmd = format!("vigil ablation --suite {suite}");
     if let Some(l) = args.limit {
         cmd.push_str(&format!(" --limit {l}"));
+    }
+    if args.selection_t_plan != [0.1, 2.0] {
+        let t: Vec<String> = args
+            .selection_t_plan
+            .iter()
+            .map(|t| t.to_string())
+            .collect();
+        cmd.push_str(&format!(" --selection-t-plan {}", t.join(",")));
     }
     if args.tables.len() < 3 {
         let t: Vec<String> = args
