@@ -434,6 +434,22 @@ fn corrupt_outputs_are_refused_and_recovered() {
     process_fault("ft_corrupt", FaultType::Corrupt, [3, 8, 3], 40);
 }
 
+/// Make `w` lie in its next 3 outputs (paced from then on); the ticks until the supervisor
+/// says so by an event that names the fault, at most `within`.
+fn lie(r: &mut Rig, w: WorkerKind, within: usize) -> usize {
+    let row = Row {
+        kind: FaultType::Lie,
+        target: Some(w),
+    };
+    r.inj.command(w, FaultKind::Lie, 0, 3, 0).unwrap();
+    r.paced = true;
+    r.until(
+        within,
+        &format!("the {}'s lie detected", w.name()),
+        |_, a| row.detected_by(a.events, a.workers),
+    )
+}
+
 #[test]
 fn a_planner_that_lies_is_refused() {
     // Its plans 3 m to the side of the ego, finite and self-consistent: validation or the
@@ -441,17 +457,7 @@ fn a_planner_that_lies_is_refused() {
     // (every one of which the independent checker judges) and plans cleanly again after.
     let mut r = Rig::new("ft_lie", &[FAST_REPLAN], None);
     r.settle();
-    let row = Row {
-        kind: FaultType::Lie,
-        target: Some(WorkerKind::Planner),
-    };
-    r.inj
-        .command(WorkerKind::Planner, FaultKind::Lie, 0, 3, 0)
-        .unwrap();
-    r.paced = true;
-    let d = r.until(12, "the planner's lie refused", |_, a| {
-        row.detected_by(a.events, a.workers)
-    });
+    let d = lie(&mut r, WorkerKind::Planner, 12);
     let rec = r.until(40, "a clean plan after the lie", |_, a| {
         clean(a) && a.events & events::REPLANNED != 0
     });
@@ -467,33 +473,15 @@ fn an_encoder_replaying_an_old_snapshot_is_caught() {
     // planning or checking on it, then plans cleanly again.
     let mut r = Rig::new("ft_stale", &[], None);
     r.settle();
-    let row = Row {
-        kind: FaultType::Lie,
-        target: Some(WorkerKind::Encoder),
-    };
-    r.inj
-        .command(WorkerKind::Encoder, FaultKind::Lie, 0, 3, 0)
-        .unwrap();
-    r.paced = true;
-    let d = r.until(5, "the stale snapshot caught", |_, a| {
-        row.detected_by(a.events, a.workers)
-    });
+    let d = lie(&mut r, WorkerKind::Encoder, 5);
+    let rec = r.until(20, "a clean answer after the lie", |_, a| clean(a));
     let stale = r
         .answers
         .iter()
         .filter(|a| a.events & events::STALE_SNAPSHOT != 0)
         .count();
-    let rec = r.until(20, "a clean answer after the lie", |_, a| clean(a));
-    assert!(
-        r.answers
-            .iter()
-            .filter(|a| a.events & events::STALE_SNAPSHOT != 0)
-            .count()
-            <= 3
-    );
-    eprintln!(
-        "lie encoder: caught after {d} ticks ({stale} stale so far), clean {rec} ticks later"
-    );
+    assert!(stale <= 3, "{stale} stale snapshots for a lie of 3 outputs");
+    eprintln!("lie encoder: caught after {d} ticks ({stale} stale), clean {rec} ticks later");
     r.stop();
 }
 
@@ -504,7 +492,10 @@ fn verdicts_from_a_process_the_supervisor_did_not_spawn_are_ignored() {
     // to win), it would replan for safety every tick and end in a danger stop; the supervisor
     // takes verdicts only from the monitor it spawned and flags what it ignored.
     let prefix = "ft_forge";
-    let mut r = Rig::new(prefix, &[], None);
+    let dir = std::env::temp_dir().join(format!("vigil-ft-forge-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let report = dir.join("report.json");
+    let mut r = Rig::new(prefix, &[], Some(&report));
     r.settle();
     let ipc = vigil_interfaces::ipc::Ipc::new(prefix).unwrap();
     let node = ipc.node("forger").unwrap();
@@ -540,11 +531,21 @@ fn verdicts_from_a_process_the_supervisor_did_not_spawn_are_ignored() {
             flagged += 1;
         }
     }
+    // A subscriber takes its publishers in turn, not in time order: a forgery read after the
+    // monitor's verdict is counted on the next tick, two may share one. Every one is counted.
     assert!(
-        flagged >= 25,
+        flagged >= 15,
         "the forged verdicts were flagged in {flagged} of 30 ticks"
     );
     r.stop();
+    let rep: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
+    let counted = rep["foreign_samples"].as_u64().unwrap();
+    assert!(
+        (29..=30).contains(&counted),
+        "{counted} of 30 forged verdicts counted"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
 }
 
 /// Publish one bad scene of `kind` instead of the real one; it must be rejected on that tick

@@ -407,6 +407,11 @@ pub fn proc_pid(pid: u32) -> Option<u32> {
     Some(first.unwrap_or(pid))
 }
 
+/// [`proc_pid`], or `pid` itself when `/proc` does not say (the process is gone already).
+pub fn port_pid(pid: u32) -> u32 {
+    proc_pid(pid).unwrap_or(pid)
+}
+
 impl<M: Message> Subscriber<M> {
     /// The next sample, if any, without waiting.
     pub fn try_receive(&self) -> Result<Option<Received<M>>, IpcError> {

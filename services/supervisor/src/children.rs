@@ -13,7 +13,7 @@ use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 use vigil_interfaces::config::WatchdogConfig;
-use vigil_interfaces::ipc::proc_pid;
+use vigil_interfaces::ipc::port_pid;
 use vigil_interfaces::{Heartbeat, Stage, WorkerKind, time::now_ns};
 
 /// What the watchdog saw.
@@ -64,6 +64,17 @@ pub struct Children {
     /// not foreign.
     retired: [u32; RETIRED],
     next_retired: usize,
+}
+
+/// Who published a sample, as far as the supervisor's children tell ([`Children::origin`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Origin {
+    /// The running worker process asked about.
+    Ours,
+    /// A worker process reaped lately: a stale leftover, dropped quietly.
+    Reaped,
+    /// No process of this stack: ignored and counted.
+    Foreign,
 }
 
 /// Reaped processes remembered, so their leftovers are not taken for a stranger's.
@@ -119,7 +130,7 @@ impl Children {
         self.children.push(Child {
             kind,
             pid: process.id(),
-            port_pid: proc_pid(process.id()).unwrap_or(process.id()),
+            port_pid: port_pid(process.id()),
             process: Some(process),
             spawned: Instant::now(),
             last_beat_ns: None,
@@ -180,26 +191,21 @@ impl Children {
             .collect()
     }
 
-    /// Whether a sample from the process `publisher` ([`vigil_interfaces::ipc::publisher_pid`])
-    /// comes from the running process of `kind`: outputs of anyone else (a stray tool, another
-    /// stack, a dead predecessor's leftovers) are not taken.
-    pub fn is_from(&self, kind: WorkerKind, publisher: u32) -> bool {
-        self.children
-            .iter()
-            .any(|c| c.kind == kind && c.process.is_some() && c.port_pid == publisher)
-    }
-
-    /// Whether a sample from `publisher` comes from the running process of any worker.
-    pub fn is_from_any(&self, publisher: u32) -> bool {
-        self.children
-            .iter()
-            .any(|c| c.process.is_some() && c.port_pid == publisher)
-    }
-
-    /// Whether `publisher` is one of the worker processes reaped lately (its leftover samples
-    /// are stale, not a stranger's).
-    pub fn is_retired(&self, publisher: u32) -> bool {
-        publisher != 0 && self.retired.contains(&publisher)
+    /// Where a sample from the process `publisher` ([`vigil_interfaces::ipc::publisher_pid`])
+    /// comes from: the running process of `kind` (of any worker when `None`), a worker reaped
+    /// lately (its leftovers), or anyone else — a stray tool, another stack — whose outputs
+    /// are not taken.
+    pub fn origin(&self, kind: Option<WorkerKind>, publisher: u32) -> Origin {
+        let ours = self.children.iter().any(|c| {
+            kind.is_none_or(|k| c.kind == k) && c.process.is_some() && c.port_pid == publisher
+        });
+        if ours {
+            Origin::Ours
+        } else if publisher != 0 && self.retired.contains(&publisher) {
+            Origin::Reaped
+        } else {
+            Origin::Foreign
+        }
     }
 
     /// PID of the running process of `kind`.
@@ -333,7 +339,7 @@ impl Children {
                     let c = &mut self.children[i];
                     tracing::info!(worker = kind.name(), pid = p.id(), "restarted");
                     c.pid = p.id();
-                    c.port_pid = proc_pid(p.id()).unwrap_or(p.id());
+                    c.port_pid = port_pid(p.id());
                     c.process = Some(p);
                     c.spawned = Instant::now();
                     c.restart_at = None;

@@ -16,13 +16,13 @@ use iceoryx2::prelude::ipc;
 use thiserror::Error;
 use vigil_interfaces::config::{Config, SchedulingMode};
 use vigil_interfaces::ipc::{
-    Ipc, IpcError, Message, Publisher, Subscriber, proc_pid, publisher_pid,
+    Ipc, IpcError, Message, Publisher, Subscriber, port_pid, publisher_pid,
 };
 use vigil_interfaces::time::now_ns;
 use vigil_interfaces::*;
 use vigil_worker::{Heartbeater, Shutdown};
 
-use crate::children::{ChildEvent, Children, beat_time};
+use crate::children::{ChildEvent, Children, Origin, beat_time};
 use crate::scheduler::{Ego, Scheduler, SchedulerConfig};
 use vigil_interfaces::report::RunReport;
 
@@ -135,7 +135,7 @@ pub fn run(
         degraded: false,
         given_up: 0,
         foreign: Foreign::default(),
-        own_pid: proc_pid(std::process::id()).unwrap_or(std::process::id()),
+        own_pid: port_pid(std::process::id()),
     };
     let result = sup.serve(&node, &mut beat, &shutdown);
     let _ = beat.set_state(WorkerState::Stopping);
@@ -296,11 +296,13 @@ impl Supervisor {
             if from == self.own_pid {
                 continue;
             }
-            if !self.children.is_from_any(from) {
-                if !self.children.is_retired(from) {
+            match self.children.origin(None, from) {
+                Origin::Ours => {}
+                Origin::Reaped => continue,
+                Origin::Foreign => {
                     self.foreign.count(Heartbeat::TOPIC, from);
+                    continue;
                 }
-                continue;
             }
             if let Some(k) = self.children.on_heartbeat(&hb, t, from) {
                 tracing::info!(worker = k.name(), "worker ready");
@@ -550,11 +552,13 @@ fn receive_matching<M: vigil_interfaces::ipc::Message>(
             return Ok(None);
         };
         let from = publisher_pid(&s);
-        if !children.is_from(kind, from) {
-            if !children.is_retired(from) {
+        match children.origin(Some(kind), from) {
+            Origin::Ours => {}
+            Origin::Reaped => continue,
+            Origin::Foreign => {
                 foreign.count(M::TOPIC, from);
+                continue;
             }
-            continue;
         }
         match order(s.payload(), s.user_header()) {
             core::cmp::Ordering::Equal => return Ok(Some(s)),

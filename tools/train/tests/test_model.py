@@ -431,14 +431,16 @@ class ExportAndFixtures(unittest.TestCase):
             self.assertNotIn("features", cfg)
         m = random_model(3, v3=True)
         with tempfile.TemporaryDirectory() as d:
-            cfg = export.export(m, d, {"samples": 0, "data": ["/abs/where/data/train"]}, "v2")
+            # An absolute path of the training machine (built here, not written out).
+            absolute = os.path.join(os.sep, "abs", "where", "data", "train")
+            cfg = export.export(m, d, {"samples": 0, "data": [absolute]}, "v2")
             self.assertEqual((cfg["version"], cfg["monitor_chunks"], cfg["decode"], cfg["features"]),
                              (3, 6, "ego_neighbours", "v2"))
             self.assertNotIn("sv_chunks", cfg)          # 16, the default
             self.assertEqual(cfg["train"]["data"], ["data/train"])
             m2 = export.load_exported(d)
             with open(os.path.join(d, "model.json")) as f:
-                self.assertNotIn("/abs", f.read())
+                self.assertNotIn(os.path.join(os.sep, "abs"), f.read())
         self.assertEqual((m2.settings(), m2.features_rules), (m.settings(), "v2"))
         self.assertEqual(export.portable(os.path.join(os.getcwd(), "x", "y")), os.path.join("x", "y"))
 
