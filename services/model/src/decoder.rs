@@ -53,6 +53,8 @@ pub struct Decoder {
     pub sv_chunks: usize,
     /// The decoded SV set (`model.json` `decode`).
     pub decode: Decode,
+    /// Entries of the ego's neighbour list decoded (`model.json` `decode_neighbours`).
+    pub decode_neighbours: usize,
 }
 
 /// The parameters not shared between ego and SVs, after local fusion.
@@ -172,17 +174,18 @@ impl Decoder {
             sv: Side::load(w, "sv")?,
             sv_chunks: w.config.sv_chunks,
             decode: w.config.decode,
+            decode_neighbours: w.config.decode_neighbours,
         })
     }
 
     /// The SV slots this model decodes (`MODEL.md` "v2", `decode`): every slot, or the slots of
-    /// the ego's neighbour list `aa_index[0]`.
+    /// the first `decode_neighbours` entries of the ego's ranked neighbour list `aa_index[0]`.
     pub fn decoded_slots(&self, input: &ModelInput) -> [bool; MODEL_AGENTS] {
         match self.decode {
             Decode::All => [true; MODEL_AGENTS],
             Decode::EgoNeighbours => {
                 let mut d = [false; MODEL_AGENTS];
-                for &j in &input.aa_index[0] {
+                for &j in input.aa_index[0].iter().take(self.decode_neighbours) {
                     if let Some(j) = index(j, MODEL_AGENTS).filter(|&j| j != 0) {
                         d[j] = true;
                     }

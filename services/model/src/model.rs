@@ -110,6 +110,20 @@ impl Model {
         (self.config.monitor_chunks > 0).then_some(self.config.monitor_chunks)
     }
 
+    /// The chunks a monitor that checks `horizon_chunks` chunks must decode with
+    /// [`Model::decode_cmp_chunks`] for predictions to its horizon *and* a confidence this
+    /// model was trained to give there: its `monitor_chunks` (v3) or its SV horizon (v2, a
+    /// confidence after the last decoded chunk) when those are within reach; a v1 model's
+    /// confidence exists only after all its chunks, so it decodes them all.
+    pub fn monitor_decode_chunks(&self, horizon_chunks: usize) -> usize {
+        let h = horizon_chunks.clamp(1, CHUNKS);
+        match self.monitor_chunks() {
+            Some(m) => h.max(m),
+            None if self.config.sv_chunks <= h => h,
+            None => CHUNKS,
+        }
+    }
+
     /// The backbone: node and mode features of every valid agent, snapshot layout
     /// `[agent][1 + MODES][HIDDEN]`. Invalid slots are written as zeros.
     pub fn backbone(
@@ -167,5 +181,41 @@ impl Model {
         self.decoder
             .forward(input, features, Some(ego_rollout), chunks.max(1), ws, out);
         out.clear_inactive(&ws.agents);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::weights::{ModelConfig, Weights};
+
+    fn model(config: ModelConfig) -> Model {
+        let mut w = Weights::random(3);
+        w.config = ModelConfig {
+            train: w.config.train.clone(),
+            ..config
+        };
+        Model::from_weights(&w).unwrap()
+    }
+
+    #[test]
+    fn the_monitor_decodes_its_horizon_where_the_model_has_a_confidence_there() {
+        // v1: confidence only after all 16 chunks.
+        assert_eq!(
+            model(ModelConfig::expected()).monitor_decode_chunks(6),
+            CHUNKS
+        );
+        // v2 (SVs decoded for 6 chunks): the confidence after chunk 6 is its last.
+        let v2 = model(ModelConfig::v2());
+        assert_eq!(v2.monitor_decode_chunks(6), 6);
+        assert_eq!(v2.monitor_decode_chunks(10), 10);
+        assert_eq!(v2.monitor_decode_chunks(4), CHUNKS);
+        // v3 (monitor confidence trained after chunk 6).
+        let v3 = model(ModelConfig::v3());
+        assert_eq!(v3.monitor_decode_chunks(6), 6);
+        assert_eq!(v3.monitor_decode_chunks(2), 6);
+        assert_eq!(v3.monitor_decode_chunks(9), 9);
+        assert_eq!(v3.monitor_decode_chunks(0), 6);
+        assert_eq!(v3.monitor_decode_chunks(99), CHUNKS);
     }
 }

@@ -103,6 +103,14 @@ fn is_default_decode(d: &Decode) -> bool {
     *d == Decode::All
 }
 
+fn default_decode_neighbours() -> usize {
+    K_AA
+}
+
+fn is_default_decode_neighbours(n: &usize) -> bool {
+    *n == K_AA
+}
+
 fn is_zero(c: &usize) -> bool {
     *c == 0
 }
@@ -125,6 +133,14 @@ pub struct ModelConfig {
     /// The decoded SV set (v1: all, v2: the ego's neighbours). Absent in v1 files.
     #[serde(default, skip_serializing_if = "is_default_decode")]
     pub decode: Decode,
+    /// With `decode = ego_neighbours`: only the first this many entries of the ego's ranked
+    /// neighbour list are decoded (1 ..= `K_AA`; absent = all `K_AA`). The others are held at
+    /// constant velocity like every SV outside the list.
+    #[serde(
+        default = "default_decode_neighbours",
+        skip_serializing_if = "is_default_decode_neighbours"
+    )]
+    pub decode_neighbours: usize,
     /// v3: the monitor's horizon in chunks (6 = 3 s). The SV confidence (`dec.sv_conf`) on the
     /// hidden state after that many chunks was trained against labels at that horizon, so
     /// `Model::decode_cmp_chunks(…, monitor_chunks, …)`'s logits are a confidence *at the
@@ -166,6 +182,7 @@ impl ModelConfig {
             version: 1,
             sv_chunks: CHUNKS,
             decode: Decode::All,
+            decode_neighbours: K_AA,
             monitor_chunks: 0,
             features: crate::features::Rules::V1,
             hidden: HIDDEN,
@@ -234,6 +251,15 @@ impl ModelConfig {
                 key: "version",
                 found: "1 with v2 settings (sv_chunks / decode)".into(),
                 expected: "2 for a file that sets sv_chunks or decode",
+            });
+        }
+        if !(1..=K_AA).contains(&self.decode_neighbours)
+            || (self.decode_neighbours != K_AA && self.decode != Decode::EgoNeighbours)
+        {
+            return Err(LoadError::Setting {
+                key: "decode_neighbours",
+                found: format!("{} with decode {:?}", self.decode_neighbours, self.decode),
+                expected: "1 ..= 8 (K_AA), and a value below 8 only with decode = ego_neighbours",
             });
         }
         if self.version < 3 && self.monitor_chunks != 0 {

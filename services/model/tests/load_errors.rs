@@ -5,8 +5,11 @@ use std::path::PathBuf;
 use vigil_model::weights::{Tensor, Weights};
 use vigil_model::{LoadError, Model};
 
+/// A fresh directory per call: tests run in parallel and reuse tags.
 fn dir(tag: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("vigil_load_{tag}_{}", std::process::id()));
+    static N: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
+    let n = N.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+    let d = std::env::temp_dir().join(format!("vigil_load_{tag}_{}_{n}", std::process::id()));
     let _ = std::fs::remove_dir_all(&d);
     d
 }
@@ -125,6 +128,14 @@ fn v2_settings_are_checked() {
         (6, Decode::EgoNeighbours)
     );
     std::fs::remove_dir_all(&dir).unwrap();
+    // decode_neighbours: written only when it caps the list, read back.
+    assert!(!text.contains("decode_neighbours"), "{text}");
+    let mut w4 = w.clone();
+    w4.config.decode_neighbours = 4;
+    let text = serde_json::to_string(&w4.config).unwrap();
+    assert!(text.contains("\"decode_neighbours\":4"), "{text}");
+    let back: ModelConfig = serde_json::from_str(&text).unwrap();
+    assert_eq!(back.decode_neighbours, 4);
     // A v1 file has neither key.
     let w1 = Weights::random(4);
     let text = serde_json::to_string(&w1.config).unwrap();
@@ -145,6 +156,15 @@ fn v2_settings_are_checked() {
                 c.decode = Decode::EgoNeighbours
             },
             "version",
+        ),
+        (|c| c.decode_neighbours = 0, "decode_neighbours"),
+        (|c| c.decode_neighbours = 9, "decode_neighbours"),
+        (
+            |c| {
+                c.decode = Decode::All;
+                c.decode_neighbours = 4
+            },
+            "decode_neighbours",
         ),
     ] {
         let mut w = w.clone();

@@ -143,6 +143,28 @@ fn parity_random_weights_v2() {
     assert_within(&errs);
 }
 
+/// v2 settings with `decode_neighbours` 4 (only the first 4 of the ego's ranked neighbours
+/// decoded), the v2 weights, against PyTorch on busy recorded scenes (8 ego neighbours); the
+/// same scenes decoded with all 8 neighbours must differ, so the setting is what is checked.
+#[test]
+fn parity_random_weights_v2_four_neighbours() {
+    let dir = crate_path("tests/fixtures/random_v2");
+    let fixture = dir.join("parity_n4.safetensors");
+    let mut w = vigil_model::Weights::load(&dir).unwrap();
+    let all = Model::from_weights(&w).unwrap();
+    w.config.decode_neighbours = 4;
+    let four = Model::from_weights(&w).unwrap();
+    assert_within(&check(&four, &fixture));
+    let worst = check(&all, &fixture)
+        .iter()
+        .map(|e| e.1)
+        .fold(0.0f32, f32::max);
+    assert!(
+        worst > 1e-2,
+        "decoding all 8 neighbours matches the 4-neighbour fixture (max err {worst}): the fixture does not test the cap"
+    );
+}
+
 /// v3 settings (SVs over the whole horizon, only the ego's neighbours; the monitor logits at
 /// 6 chunks), the same weights; CMP to 6 chunks checked too.
 #[test]

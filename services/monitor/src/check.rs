@@ -66,6 +66,15 @@ impl Checker {
         to_ego_frame(input, &self.ego_xy, &mut self.rollout);
     }
 
+    /// Decoder chunks that cover the checked horizon: CMP decodes no further (its outputs up to
+    /// there equal a full decode, CMP being causal), so the monitor computes what it uses.
+    pub fn chunks(&self) -> usize {
+        // `horizon` counts points from t = 0, the decoder's steps start at t = 1.
+        (self.horizon.saturating_sub(1))
+            .div_ceil(CHUNK)
+            .clamp(1, CHUNKS)
+    }
+
     /// The fixed ego rollout for CMP (ego frame, steps 1..=HORIZON).
     pub fn ego_rollout(&self) -> &[[f32; 2]; HORIZON] {
         &self.rollout

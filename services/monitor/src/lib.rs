@@ -28,6 +28,8 @@ pub struct Monitor {
     ws: Workspace,
     decoded: Box<Decoded>,
     checker: Checker,
+    /// CMP decodes this many chunks (`Model::monitor_decode_chunks` of the checked horizon).
+    cmp_chunks: usize,
     prediction: MonitorPrediction,
     snapshots: Subscriber<SceneSnapshot>,
     actives: Subscriber<ActiveTrajectory>,
@@ -40,12 +42,15 @@ impl Worker for Monitor {
     const KIND: WorkerKind = WorkerKind::Monitor;
 
     fn start(cx: &mut Context<'_>, model: Model) -> Result<Self, WorkerError> {
-        tracing::info!(prediction = ?cx.cfg.monitor.prediction, "monitor prediction");
+        let checker = Checker::new(cx.cfg);
+        let cmp_chunks = model.monitor_decode_chunks(checker.chunks());
+        tracing::info!(prediction = ?cx.cfg.monitor.prediction, cmp_chunks, "monitor prediction");
         Ok(Self {
+            cmp_chunks,
             ws: Workspace::new(&model),
             model,
             decoded: boxed_zeroed(),
-            checker: Checker::new(cx.cfg),
+            checker,
             prediction: cx.cfg.monitor.prediction,
             snapshots: cx.ipc.subscriber(&cx.node)?,
             actives: cx.ipc.subscriber(&cx.node)?,
@@ -97,10 +102,11 @@ impl Worker for Monitor {
             self.checker
                 .rollout(&s.input, &active.trajectory, header.scene_time_ns);
             match self.prediction {
-                MonitorPrediction::Cmp => self.model.decode_cmp(
+                MonitorPrediction::Cmp => self.model.decode_cmp_chunks(
                     &s.input,
                     &s.features,
                     self.checker.ego_rollout(),
+                    self.cmp_chunks,
                     &mut self.ws,
                     &mut self.decoded,
                 ),

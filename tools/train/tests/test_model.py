@@ -107,6 +107,31 @@ class Shapes(unittest.TestCase):
             for r, f in zip(ref, fast):
                 self.assertLess(float((r - f)[valid].abs().max()), 1e-4, (version, "cmp6"))
 
+    def test_fast_path_gradients_match_reference(self):
+        """The training path's gradients (folded attention, skinny-layer backward, the loss on
+        the rows in it) equal the reference path's with the same loss, v2 and v3 settings."""
+        b = batch_of(4)
+        geo = geometry(b)
+        ego = L.local_gt(b, geo)[:, 0]
+        fixed = torch.tensor([True, False, False, True])
+        for version in ("v2", "v3"):
+            m = random_model(v2=version == "v2", v3=version == "v3")
+            grads = []
+            for fast in (False, True):
+                m.set_fast(fast)
+                m.zero_grad()
+                out = m(b, ego, fixed, monitor=version == "v3")
+                total, _ = L.loss(out, b, geo, fixed, objective=version, sv_steps=m.sv_steps,
+                                  decoded=m.decoded(b), monitor_steps=5 * m.monitor_chunks)
+                total.backward()
+                grads.append(torch.cat([(p.grad if p.grad is not None else torch.zeros_like(p)).flatten()
+                                        for p in m.parameters()]))
+            ref, got = grads
+            self.assertEqual(ref.shape, got.shape)
+            err = float((ref - got).abs().max()) / float(ref.abs().max())
+            self.assertLess(err, 1e-4, version)
+            self.assertGreater(float(ref.abs().max()), 0.0)
+
     def test_v3_monitor_logits_are_cmp_to_3s(self):
         """v3: the monitor logits of a full CMP pass are exactly the logits of CMP limited to 6
         chunks (what `decode_cmp_chunks(6)` outputs), its steps ≤ 30 are the full CMP's

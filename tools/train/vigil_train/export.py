@@ -87,6 +87,8 @@ def settings_json(model: VigilNet, features: str = "v1") -> dict:
         cfg = {"version": 1}
     else:
         cfg = {"version": 2, "sv_chunks": model.sv_chunks, "decode": model.decode}
+    if model.decode_neighbours != caps.K_AA:
+        cfg["decode_neighbours"] = model.decode_neighbours
     if features not in ("v1", "v2"):
         raise ValueError(f"feature rules {features!r}, expected v1 or v2")
     if features != "v1":
@@ -157,7 +159,7 @@ def load_exported(d: str) -> VigilNet:
     if cfg.get("features", "v1") not in ("v1", "v2"):
         raise ValueError(f"{d}/model.json: features {cfg.get('features')!r}, expected v1 or v2")
     sd = load_file(os.path.join(d, "model.safetensors"))
-    m = VigilNet(sv_chunks, decode, monitor)
+    m = VigilNet(sv_chunks, decode, monitor, cfg.get("decode_neighbours", caps.K_AA))
     m.features_rules = cfg.get("features", "v1")
     want = m.state_dict()
     for k, v in want.items():
@@ -196,7 +198,8 @@ def main():
     else:
         ck = torch.load(a.ckpt, map_location="cpu", weights_only=False)
         st = ck.get("settings", {"sv_chunks": caps.CHUNKS, "decode": "all"})
-        model = VigilNet(st["sv_chunks"], st["decode"], st.get("monitor_chunks", 0))
+        model = VigilNet(st["sv_chunks"], st["decode"], st.get("monitor_chunks", 0),
+                         st.get("decode_neighbours", caps.K_AA))
         features = ck.get("features", ck.get("train_info", {}).get("features", "v1"))
         model.load_state_dict(ck["model"])
         train = dict(ck.get("train_info", {}))

@@ -149,9 +149,13 @@ def main():
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--cmp6", action="store_true",
                     help="also CMP limited to 6 chunks (default for a model with monitor_chunks)")
+    ap.add_argument("--decode-neighbours", type=int,
+                    help="override the model's decode_neighbours (a fixture for that setting on the same weights)")
     a = ap.parse_args()
     torch.set_num_threads(2)
     model = load_exported(a.model)
+    if a.decode_neighbours is not None:
+        model.decode_neighbours = a.decode_neighbours
     if a.data:
         ds = ShardDataset(a.data, in_ram=False)
         meta = ds.meta()

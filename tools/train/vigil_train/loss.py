@@ -114,17 +114,9 @@ def loss(out, batch: dict, geo: dict, fixed: torch.Tensor | None = None, objecti
         w[:, 0] = w[:, 0] * (~fixed).to(w.dtype)
     if objective in ("v2", "v3") and decoded is not None:
         w[:, 1:] = w[:, 1:] * decoded[:, 1:].to(w.dtype)
-    tau = last_valid(v)
-    y_tau = y.gather(2, tau.view(b, n, 1, 1).expand(b, n, 1, 2)).squeeze(2)   # [B,N,2]
-    loc_tau = at_step(loc, tau)                                  # [B,N,K,2]
-    diff_tau = loc_tau - y_tau.unsqueeze(2)
-    k_star = diff_tau.norm(dim=-1).argmin(-1)                    # [B,N]
-    k_conf = logits.argmax(-1)
-    nll = (torch.log(2 * scale) + (y.unsqueeze(2) - loc).abs() / scale).sum(-1)   # [B,N,K,T]
-    logp = F.log_softmax(logits, -1)
-    q = torch.softmax(-SOFT_A * diff_tau.abs().sum(-1), -1).detach()          # endpoint labels
 
     if objective == "v1":
+        nll, k_star, k_conf, logp, q = _mode_terms(loc, scale, logits, y, v)
         vw = v * w.unsqueeze(-1)
         l_star, l_conf_mode = _reg_terms(nll, k_star, k_conf, vw)
         l_reg = l_star + l_conf_mode
@@ -137,34 +129,60 @@ def loss(out, batch: dict, geo: dict, fixed: torch.Tensor | None = None, objecti
     if objective not in ("v2", "v3"):
         raise ValueError(f"objective {objective!r}")
 
-    # SVs
+    # SVs: only the rows in the loss (weight > 0; the others add nothing to any SV term), as
+    # one pseudo-sample [1, R, …] — the padded [B, 33, K, T, 2] tensors cost more than the model.
     ws = w.clone()
     ws[:, 0] = 0.0
-    vws = v * ws.unsqueeze(-1)
-    sv_star, sv_confm = _reg_terms(nll, k_star, k_conf, vws)
-    sv_cls = -((q * logp).sum(-1) * ws).sum() / (K * ws.sum().clamp(min=1.0))
+    bi, ni = torch.nonzero(ws > 0, as_tuple=True)
+
+    def sv_rows(x):
+        return x[bi, ni].unsqueeze(0)
+
+    ls_, ss_, gs_, ys_, vs_, wss = (sv_rows(x) for x in (loc, scale, logits, y, v, ws))
+    nll_s, ks_s, kc_s, logp_s, q_s = _mode_terms(ls_, ss_, gs_, ys_, vs_)
+    vws = vs_ * wss.unsqueeze(-1)
+    sv_star, sv_confm = _reg_terms(nll_s, ks_s, kc_s, vws)
+    sv_cls = -((q_s * logp_s).sum(-1) * wss).sum() / (K * wss.sum().clamp(min=1.0))
     l_sv = sv_star + sv_confm + ALPHA_CONF * sv_cls
     mon_parts = {}
     if objective == "v3":
         if len(out) < 4 or out[3] is None or monitor_steps <= 0:
             raise ValueError("objective v3 needs the monitor logits (out[3]) and monitor_steps > 0")
-        l_mon, mon_parts = _monitor_terms(out[3], loc, nll, y, v, ws, monitor_steps)
+        l_mon, mon_parts = _monitor_terms(sv_rows(out[3]), ls_, nll_s, ys_, vs_, wss, monitor_steps)
         l_sv = l_sv + l_mon
-    # ego: its own averages (MPP samples with a future)
+    # ego: its own averages (MPP samples with a future), slot 0 only
+    loc_e, y_e, v_e = loc[:, :1], y[:, :1], v[:, :1]
+    nll_e, ks_e, kc_e, logp_e, _ = _mode_terms(loc_e, scale[:, :1], logits[:, :1], y_e, v_e)
     we = w[:, :1]
-    vwe = v[:, :1] * we.unsqueeze(-1)
-    e_star, e_confm = _reg_terms(nll[:, :1], k_star[:, :1], k_conf[:, :1], vwe)
-    err = (loc[:, :1] - y[:, :1].unsqueeze(2)).norm(dim=-1)      # [B,1,K,T]
-    ade = (err * v[:, :1].unsqueeze(2)).sum(-1) / v[:, :1].sum(-1, keepdim=True).clamp(min=1.0)
+    vwe = v_e * we.unsqueeze(-1)
+    e_star, e_confm = _reg_terms(nll_e, ks_e, kc_e, vwe)
+    err = (loc_e - y_e.unsqueeze(2)).norm(dim=-1)                # [B,1,K,T]
+    ade = (err * v_e.unsqueeze(2)).sum(-1) / v_e.sum(-1, keepdim=True).clamp(min=1.0)
     qe = torch.softmax(-ego_soft_a * ade, -1).detach()          # [B,1,K]
-    e_cls = -((qe * logp[:, :1]).sum(-1) * we).sum() / (K * we.sum().clamp(min=1.0))
-    e_obs = _obs_term(loc, scale, k_conf, y, v, batch, geo, w[:, 0])
+    e_cls = -((qe * logp_e).sum(-1) * we).sum() / (K * we.sum().clamp(min=1.0))
+    e_obs = _obs_term(loc_e, scale[:, :1], kc_e, y_e, v_e, batch, geo, w[:, 0])
     l_ego = e_star + e_confm + ALPHA_CONF * e_cls + ALPHA_OBS * e_obs
     total = l_sv + ego_weight * l_ego
     parts = {"loss": total.item(), "reg_star": sv_star.item(), "reg_conf": sv_confm.item(),
              "conf": sv_cls.item(), "ego_reg_star": e_star.item(), "ego_reg_conf": e_confm.item(),
              "ego_conf": e_cls.item(), "obs": e_obs.item(), **mon_parts}
     return total, parts
+
+
+def _mode_terms(loc, scale, logits, y, v):
+    """Per agent row of [B,N,K,T,2] outputs: the Laplace NLL per mode and step [B,N,K,T], the
+    mode k* closest at the last valid step, the most confident mode k°, log softmax of the
+    logits and the endpoint soft labels q = softmax(−a‖loc_τ − ȳ_τ‖₁)."""
+    b, n = logits.shape[:2]
+    tau = last_valid(v)
+    y_tau = y.gather(2, tau.view(b, n, 1, 1).expand(b, n, 1, 2)).squeeze(2)   # [B,N,2]
+    diff_tau = at_step(loc, tau) - y_tau.unsqueeze(2)           # [B,N,K,2]
+    k_star = diff_tau.norm(dim=-1).argmin(-1)                    # [B,N]
+    k_conf = logits.argmax(-1)
+    nll = (torch.log(2 * scale) + (y.unsqueeze(2) - loc).abs() / scale).sum(-1)   # [B,N,K,T]
+    logp = F.log_softmax(logits, -1)
+    q = torch.softmax(-SOFT_A * diff_tau.abs().sum(-1), -1).detach()          # endpoint labels
+    return nll, k_star, k_conf, logp, q
 
 
 def _monitor_terms(mon, loc, nll, y, v, ws, steps: int):

@@ -23,7 +23,7 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
-from .caps import (AGENT_ATTR, CHUNK, CHUNKS, HEADS, HIDDEN, HISTORY, HORIZON, LANE_ATTR,
+from .caps import (AGENT_ATTR, CHUNK, CHUNKS, HEADS, HIDDEN, HISTORY, HORIZON, K_AA, LANE_ATTR,
                    MODES, ROUTE_ATTR)
 
 D = HIDDEN
@@ -100,6 +100,40 @@ class Folded:
         self.lin0, self.ln = edge[0], edge[1]
 
 
+class _SkinnyLinear(torch.autograd.Function):
+    """x Wᵀ + b for a layer with few inputs (edge geometry: 2–13 features), with the backward
+    products ordered for the BLAS: the weight gradient as (xᵀ·g)ᵀ ([k, N]·[N, D], ~9× faster
+    on CPU than gᵀ·x, [D, N]·[N, k]) and the input gradient as (W̃·gᵀ)ᵀ. Same values as
+    F.linear up to summation order (training speed only)."""
+
+    @staticmethod
+    def forward(ctx, x, w, b):
+        ctx.save_for_backward(x, w)
+        ctx.has_b = b is not None
+        return F.linear(x, w, b)
+
+    @staticmethod
+    def backward(ctx, g):
+        x, w = ctx.saved_tensors
+        k = w.shape[1]
+        g2 = g.reshape(-1, g.shape[-1])
+        gx = gw = gb = None
+        if ctx.needs_input_grad[0]:
+            gx = torch.matmul(w.t(), g2.t()).t().reshape(*g.shape[:-1], k)
+        if ctx.needs_input_grad[1]:
+            gw = torch.matmul(x.reshape(-1, k).t(), g2).t()
+        if ctx.has_b and ctx.needs_input_grad[2]:
+            gb = g2.sum(0)
+        return gx, gw, gb
+
+
+def skinny_linear(x, w, b=None):
+    """`F.linear` for layers with ≤ 16 inputs, faster backward (`_SkinnyLinear`)."""
+    if torch.is_grad_enabled() and (x.requires_grad or w.requires_grad):
+        return _SkinnyLinear.apply(x, w, b)
+    return F.linear(x, w, b)
+
+
 def _edge_core(pre, lnw, lnb, x, mq, bq, mv, cv, bo, mbias, m):
     """The folded edge attention on plain tensors (so `torch.compile` can fuse it): edge hidden
     r = ReLU(LN(W0 g + b0)), scores r·q̃_h (+ mask bias), softmax · mask, r̄_h = Σ w r, output.
@@ -143,7 +177,7 @@ def fused_edge_attention(f: Folded, x, g, mbias, m, pre=None):
     `m` = 1 / 0, both [..., M, 1]. `pre`: the edge MLP's first layer W0 g + b0 when the caller
     has it in a cheaper form (then `g` is unused)."""
     if pre is None:
-        pre = F.linear(g, f.lin0.weight, f.lin0.bias)
+        pre = skinny_linear(g, f.lin0.weight, f.lin0.bias)
     return _CORE["fn"](pre, f.ln.weight, f.ln.bias, x, f.mq, f.bq, f.mv, f.cv, f.bo, mbias, m)
 
 
@@ -445,7 +479,7 @@ class Decoder(nn.Module):
     @staticmethod
     def _u(f: "Folded", yq):
         """W0[:, :2] ŷ of the query rows [n,K,1,D] (the position part of an obstacle/route edge)."""
-        return torch.matmul(yq, f.lin0.weight[:, :2].t()).unsqueeze(2)
+        return skinny_linear(yq, f.lin0.weight[:, :2]).unsqueeze(2)
 
     def _fuse_head(self, side: str, h, node_k, yhat_q):
         fuse, norm, hd = ((self.ego_fuse, self.ego_fuse_norm, self.ego_head) if side == "ego"
@@ -581,11 +615,11 @@ class Decoder(nn.Module):
         # Obstacle and route edges: Rᵀ_i(o − w_ik) = Rᵀ_i(o − p_i) − ŷ_ik, so the first layer is
         # a constant per (query agent, key) minus W0[:, :2] ŷ_ik: one broadcast per chunk.
         zero_e = torch.zeros(ne, 1, 2, dtype=dt, device=dev)
-        base_obs_e = F.linear(self._obs_geometry(ctx_e, zero_e + pe.unsqueeze(1), ce, se),
+        base_obs_e = skinny_linear(self._obs_geometry(ctx_e, zero_e + pe.unsqueeze(1), ce, se),
                               fold["ego_obs"].lin0.weight, fold["ego_obs"].lin0.bias)   # [ne,1,Ko,D]
-        base_rte = F.linear(self._route_geometry(inp, zero_e + pe.unsqueeze(1), ce, se, e_idx),
+        base_rte = skinny_linear(self._route_geometry(inp, zero_e + pe.unsqueeze(1), ce, se, e_idx),
                             fold["ego_route"].lin0.weight, fold["ego_route"].lin0.bias)  # [ne,1,R,D]
-        base_obs_s = F.linear(self._obs_geometry(ctx_s, torch.zeros(nd, 1, 2, dtype=dt, device=dev)
+        base_obs_s = skinny_linear(self._obs_geometry(ctx_s, torch.zeros(nd, 1, 2, dtype=dt, device=dev)
                                                  + ps.unsqueeze(1), cs, ss),
                               fold["sv_obs"].lin0.weight, fold["sv_obs"].lin0.bias)     # [nd,1,Ko,D]
 
@@ -705,16 +739,17 @@ class Decoder(nn.Module):
 DECODE_MODES = ("all", "ego_neighbours")
 
 
-def decoded_svs(inp: dict, decode: str) -> torch.Tensor:
+def decoded_svs(inp: dict, decode: str, neighbours: int = K_AA) -> torch.Tensor:
     """[B, N] bool: the slots whose SV rows the decoder decodes. `all` (v1): every SV slot;
-    `ego_neighbours` (v2): the slots of the ego's neighbour list aa_index[:, 0] (≤ K_AA). Slot 0
-    (the ego) is never an SV."""
+    `ego_neighbours` (v2): the slots of the first `neighbours` entries of the ego's neighbour
+    list aa_index[:, 0] (ranked by closest approach, features v2; ≤ K_AA). Slot 0 (the ego) is
+    never an SV."""
     mask = inp["agent_mask"]
     b, n = mask.shape
     if decode == "all":
         d = torch.ones(b, n, dtype=torch.bool, device=mask.device)
     elif decode == "ego_neighbours":
-        idx = inp["aa_index"][:, 0].long()                               # [B, Ka]
+        idx = inp["aa_index"][:, 0, :neighbours].long()                  # [B, ≤ Ka]
         cnt = torch.zeros(b, n, dtype=torch.long, device=mask.device)
         cnt.scatter_add_(1, idx.clamp(min=0), (idx >= 0).long())
         d = cnt > 0
@@ -728,11 +763,18 @@ class VigilNet(nn.Module):
     """The network. `sv_chunks` (SV rows decoded for chunks 0..sv_chunks−1, then constant
     velocity), `decode` (`all` | `ego_neighbours`) and `monitor_chunks` (v3: the horizon whose
     SV confidence is trained too, 0 = none) are the version-dependent settings of model.json
-    (v1: 16, all, 0; v2: 6, ego_neighbours, 0; v3: 16, ego_neighbours, 6); the parameters are
-    the same."""
+    (v1: 16, all, 0; v2: 6, ego_neighbours, 0; v3: 16, ego_neighbours, 6); with
+    `ego_neighbours`, `decode_neighbours` caps the decoded SVs at the first entries of the
+    ego's ranked neighbour list (default all K_AA = 8; model.json writes it when smaller). The
+    parameters are the same."""
 
-    def __init__(self, sv_chunks: int = CHUNKS, decode: str = "all", monitor_chunks: int = 0):
+    def __init__(self, sv_chunks: int = CHUNKS, decode: str = "all", monitor_chunks: int = 0,
+                 decode_neighbours: int = K_AA):
         super().__init__()
+        if not 1 <= decode_neighbours <= K_AA:
+            raise ValueError(f"decode_neighbours = {decode_neighbours}, expected 1..{K_AA}")
+        if decode_neighbours != K_AA and decode != "ego_neighbours":
+            raise ValueError("decode_neighbours applies to decode = ego_neighbours only")
         if not 1 <= sv_chunks <= CHUNKS:
             raise ValueError(f"sv_chunks = {sv_chunks}, expected 1..{CHUNKS}")
         if decode not in DECODE_MODES:
@@ -745,6 +787,7 @@ class VigilNet(nn.Module):
         self.sv_chunks = sv_chunks
         self.decode = decode
         self.monitor_chunks = monitor_chunks
+        self.decode_neighbours = decode_neighbours
 
     @property
     def sv_steps(self) -> int:
@@ -755,6 +798,8 @@ class VigilNet(nn.Module):
         st = {"sv_chunks": self.sv_chunks, "decode": self.decode}
         if self.monitor_chunks:
             st["monitor_chunks"] = self.monitor_chunks
+        if self.decode_neighbours != K_AA:
+            st["decode_neighbours"] = self.decode_neighbours
         return st
 
     def set_fast(self, on: bool = True) -> "VigilNet":
@@ -767,7 +812,7 @@ class VigilNet(nn.Module):
 
     def decoded(self, inp: dict) -> torch.Tensor:
         """[B, N] bool: the SV slots this model decodes (`decoded_svs`)."""
-        return decoded_svs(inp, self.decode)
+        return decoded_svs(inp, self.decode, self.decode_neighbours)
 
     def features(self, inp: dict) -> torch.Tensor:
         """Backbone context in the snapshot layout [B, N, 1+K, D]."""

@@ -46,7 +46,7 @@ from . import loss as L
 from .caps import CHUNKS
 from .data import ShardDataset, to_torch
 from .export import git_commit
-from .model import VigilNet, compile_edge_attention, decoded_svs, geometry, param_count
+from .model import VigilNet, compile_edge_attention, geometry, param_count
 
 VERSIONS = {
     "v1": {"sv_chunks": CHUNKS, "decode": "all", "objective": "v1"},
@@ -203,6 +203,8 @@ def main(argv=None):
     ap.add_argument("--sv-chunks", type=int, help="SV chunks decoded (v1 16, v2 6)")
     ap.add_argument("--decode", choices=["all", "ego_neighbours"], help="decoded SV set")
     ap.add_argument("--monitor-chunks", type=int, help="v3: chunks of the monitor's horizon (6)")
+    ap.add_argument("--decode-neighbours", type=int,
+                    help="ego_neighbours: decode only the first N of the ego's ranked neighbours (1..8; default 8)")
     ap.add_argument("--objective", choices=["v1", "v2", "v3"], help="loss (MODEL.md Loss / Loss v2 / v3)")
     ap.add_argument("--features", choices=["v1", "v2"],
                     help="feature rules of shards that do not record them (default: what they record, else v1)")
@@ -235,7 +237,8 @@ def main(argv=None):
     a = ap.parse_args(argv)
     cfg = dict(VERSIONS[a.version])
     cfg.setdefault("monitor_chunks", 0)
-    for k in ("sv_chunks", "decode", "objective", "monitor_chunks"):
+    cfg.setdefault("decode_neighbours", 8)
+    for k in ("sv_chunks", "decode", "objective", "monitor_chunks", "decode_neighbours"):
         if getattr(a, k) is not None:
             cfg[k] = getattr(a, k)
 
@@ -261,7 +264,8 @@ def main(argv=None):
 
     if cfg["objective"] == "v3" and cfg["monitor_chunks"] <= 0:
         raise SystemExit("objective v3 needs --monitor-chunks > 0")
-    model = VigilNet(cfg["sv_chunks"], cfg["decode"], cfg["monitor_chunks"]).set_fast(not a.reference)
+    model = VigilNet(cfg["sv_chunks"], cfg["decode"], cfg["monitor_chunks"],
+                     cfg["decode_neighbours"]).set_fast(not a.reference)
     if a.compile:
         compile_edge_attention(True)
     params = list(model.parameters())
@@ -323,7 +327,7 @@ def main(argv=None):
             ego = L.local_gt(batch, geo)[:, 0]
             out = model(batch, ego, fixed, monitor=cfg["objective"] == "v3")
             total, parts = L.loss(out, batch, geo, fixed, objective=cfg["objective"], sv_steps=model.sv_steps,
-                                  decoded=decoded_svs(batch, model.decode), ego_weight=a.ego_weight,
+                                  decoded=model.decoded(batch), ego_weight=a.ego_weight,
                                   ego_soft_a=a.ego_soft_a, monitor_steps=5 * model.monitor_chunks)
             opt.zero_grad(set_to_none=True)
             finite = torch.isfinite(total)
