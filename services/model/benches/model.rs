@@ -320,6 +320,10 @@ fn main() {
     cfg.train = w2.config.train.clone();
     w2.config = cfg;
     let v2 = Model::from_weights(&w2).expect("v2");
+    // The setting `tools/train/reproduce.sh` trains: v2 with the ego's first 4 neighbours decoded.
+    let mut w2n4 = w2.clone();
+    w2n4.config.decode_neighbours = 4;
+    let v2n4 = Model::from_weights(&w2n4).expect("v2n4");
     let mut w3 = weights.clone();
     let mut cfg = ModelConfig::v3();
     cfg.train = w3.config.train.clone();
@@ -338,7 +342,7 @@ fn main() {
     let load0 = loadavg();
     println!(
         "vigil-model bench: weights {which}, {svs} SVs ({} slots), one core, {runs} runs; \
-         v1 = sv_chunks 16, every SV decoded; v2 = sv_chunks 6, the ego's {} neighbours decoded; \
+         v1 = sv_chunks 16, every SV decoded; v2 = sv_chunks 6, the ego's {} neighbours decoded (v2n4: its first 4); \
          v3 = sv_chunks 16, the ego's neighbours, the v2 feature route ({} of {} route points) \
          (same weights; v2/v3 scene featurised with the v2 ego ranking); load average {load0:.2}",
         scene_v1.num_agents,
@@ -349,11 +353,12 @@ fn main() {
     let versions = [
         run_version("v1", &v1, scene_v1, runs, &rollout),
         run_version("v2", &v2, scene_v2, runs, &rollout),
+        run_version("v2n4", &v2n4, scene_v2, runs, &rollout),
         run_version("v3", &v3, scene_v3, runs, &rollout),
     ];
     let peak_machine = machine_peak();
     println!(
-        "{:<3} {:<9} {:>8} {:>8} {:>9} {:>8} {:>8} {:>8} {:>9} {:>10} {:>6}",
+        "{:<4} {:<9} {:>8} {:>8} {:>9} {:>8} {:>8} {:>8} {:>9} {:>10} {:>6}",
         "ver",
         "pass",
         "p50 ms",
@@ -381,7 +386,7 @@ fn main() {
             let achieved = total as f64 / (p50 * 1e-3) / 1e9;
             let eff = if peak > 0.0 { achieved / peak } else { 0.0 };
             println!(
-                "{:<3} {:<9} {:>8.3} {:>8.3} {:>9.3} {:>8.2} {:>8.2} {:>8.2} {:>9.2} {:>10.1} {:>5.1}%",
+                "{:<4} {:<9} {:>8.3} {:>8.3} {:>9.3} {:>8.2} {:>8.2} {:>8.2} {:>9.2} {:>10.1} {:>5.1}%",
                 v.label,
                 p.name,
                 p50,
@@ -418,7 +423,7 @@ fn main() {
     println!(
         "machine GEMM peak (faer, one core, best of 128³/256³/384³): {peak_machine:.1} GFLOP/s"
     );
-    for ver in ["v2", "v3"] {
+    for ver in ["v2", "v2n4", "v3"] {
         for n in ["mpp", "cmp", "cmp@3s"] {
             let (a, b) = (find("v1", n), find(ver, n));
             println!(
@@ -438,12 +443,13 @@ fn main() {
             b.2 / a.2
         );
     }
-    let (a, b) = (find("v1", "mpp"), find("v3", "mpp"));
-    println!(
-        "targets: v3 MPP / v1 MPP MFLOP {:.3} (≤ 0.5), v3 cmp@3s / v1 CMP MFLOP {:.3} (≤ 0.25)",
-        b.3 as f64 / a.3 as f64,
-        find("v3", "cmp@3s").3 as f64 / find("v1", "cmp").3 as f64
-    );
+    for ver in ["v3", "v2n4"] {
+        println!(
+            "targets: {ver} MPP / v1 MPP MFLOP {:.3} (≤ 0.5), {ver} cmp@3s / v1 CMP MFLOP {:.3} (≤ 0.25)",
+            find(ver, "mpp").3 as f64 / find("v1", "mpp").3 as f64,
+            find(ver, "cmp@3s").3 as f64 / find("v1", "cmp").3 as f64
+        );
+    }
     let load1 = loadavg();
     let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
     if load0.max(load1) > cores as f64 * 0.75 {
