@@ -8,7 +8,8 @@
 # Stopped? Run it again with the same settings: the exports that finished are kept
 # ($DATA/*/export.json) and training continues from $DATA/run/last.pt (--resume); the
 # committed tools/train/run/last.pt seeds an empty $DATA/run, so a run continues on a fresh
-# machine (the dataset is regenerated deterministically).
+# machine (the dataset is regenerated deterministically). A run stopped by hand: snapshot it
+# with `python -m vigil_train.snapshot --run $DATA/run --out tools/train/run` and commit.
 #
 # Everything large goes to $DATA (outside the repo); only config/model/* and
 # services/model/tests/fixtures/parity.safetensors are written inside it.
@@ -65,6 +66,8 @@ fi
     --data "$DATA/train" "$DATA/train_weak" "$DATA/dagger1" --val "$DATA/val" --version "$VERSION" \
     --decode-neighbours "$DECODE_NEIGHBOURS" --epochs "$EPOCHS" --batch "$BATCH" \
     --out "$DATA/run" --seed "$SEED" --resume --no-progress
+
+"$PY" -m vigil_train.snapshot --run "$DATA/run" --out "$REPO/tools/train/run"   # resumable from the repo
 
 echo "== export, fixtures, evaluation"
 "$PY" -m vigil_train.export --ckpt "$DATA/run/best.pt" --out "$REPO/config/model"

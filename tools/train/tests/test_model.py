@@ -473,8 +473,9 @@ class ExportAndFixtures(unittest.TestCase):
 class Training(unittest.TestCase):
     def test_resume_continues_the_run_exactly(self):
         """Two epochs in one go equal one epoch, a stop, and --resume (model, optimiser,
-        schedule, RNG), for the v2 trainer."""
-        from vigil_train import train
+        schedule, RNG), for the v2 trainer — also when the stopped run is first snapshotted
+        (`vigil_train.snapshot`, what is committed) and resumed elsewhere from the snapshot."""
+        from vigil_train import snapshot, train
         s = samples(12)
         with tempfile.TemporaryDirectory() as d:
             data = os.path.join(d, "data")
@@ -485,12 +486,23 @@ class Training(unittest.TestCase):
             with contextlib.redirect_stdout(io.StringIO()):
                 train.main(common + ["--epochs", "2", "--out", os.path.join(d, "a")])
                 train.main(common + ["--epochs", "2", "--max-epochs-now", "1", "--out", os.path.join(d, "b")])
+                snapshot.main(["--run", os.path.join(d, "b"), "--out", os.path.join(d, "snap")])
+                os.makedirs(os.path.join(d, "c"))
+                for f in ("last.pt", "best.pt", "metrics.json"):
+                    with open(os.path.join(d, "snap", f), "rb") as src, open(os.path.join(d, "c", f), "wb") as dst:
+                        dst.write(src.read())
                 train.main(common + ["--epochs", "2", "--resume", "--out", os.path.join(d, "b")])
+                train.main(common + ["--epochs", "2", "--resume", "--out", os.path.join(d, "c")])
+            with open(os.path.join(d, "snap", "last.pt"), "rb") as f:
+                self.assertNotIn(d.encode(), f.read(), "an absolute path in the snapshot")
+            best = torch.load(os.path.join(d, "snap", "best.pt"), weights_only=False)
+            self.assertNotIn("opt", best)
             a = torch.load(os.path.join(d, "a", "last.pt"), weights_only=False)
-            b = torch.load(os.path.join(d, "b", "last.pt"), weights_only=False)
-            self.assertEqual((a["epoch"], a["step"]), (b["epoch"], b["step"]))
-            for k, v in a["model"].items():
-                self.assertTrue(torch.equal(v, b["model"][k]), k)
+            for run in ("b", "c"):
+                b = torch.load(os.path.join(d, run, "last.pt"), weights_only=False)
+                self.assertEqual((a["epoch"], a["step"]), (b["epoch"], b["step"]))
+                for k, v in a["model"].items():
+                    self.assertTrue(torch.equal(v, b["model"][k]), (run, k))
 
 
 if __name__ == "__main__":

@@ -45,7 +45,7 @@ from tqdm import tqdm
 from . import loss as L
 from .caps import CHUNKS
 from .data import ShardDataset, to_torch
-from .export import git_commit
+from .export import git_commit, portable
 from .model import VigilNet, compile_edge_attention, geometry, param_count
 
 VERSIONS = {
@@ -277,7 +277,7 @@ def main(argv=None):
         "features": features,
         "samples": len(train), "epochs": a.epochs, "seed": a.seed, "batch": a.batch, "lr": a.lr,
         "weight_decay": a.wd, "rho": a.rho, "threads": threads, "processes": dd.world,
-        "data": a.data, "val_data": a.val,
+        "data": portable(a.data), "val_data": portable(a.val),   # no absolute path of this machine
         "scenario_seeds": [int(meta[:, 0].min()), int(meta[:, 0].max())] if len(meta) else [],
         "val_samples": len(val), "compiled": a.compile, "commit": git_commit(), "torch": torch.__version__,
         "python": platform.python_version(), "params": param_count(model),
