@@ -60,7 +60,9 @@ export_once "$DATA/val" --split val --per-type 10 --stride 5
 echo "== train"
 mkdir -p "$DATA/run"
 if [ ! -f "$DATA/run/last.pt" ] && [ -f "$REPO/tools/train/run/last.pt" ]; then
-    cp "$REPO"/tools/train/run/{last.pt,best.pt,metrics.json} "$DATA/run/"   # best.pt: weights only
+    for f in last.pt best.pt metrics.json; do       # best.pt: weights only
+        cp "$REPO/tools/train/run/$f" "$DATA/run/$f"
+    done
 fi
 "$PY" -m torch.distributed.run --standalone --nproc_per_node 2 -m vigil_train.train \
     --data "$DATA/train" "$DATA/train_weak" "$DATA/dagger1" --val "$DATA/val" --version "$VERSION" \

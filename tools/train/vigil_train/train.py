@@ -43,7 +43,7 @@ import torch.distributed as dist
 from tqdm import tqdm
 
 from . import loss as L
-from .caps import CHUNKS
+from .caps import CHUNKS, K_AA
 from .data import ShardDataset, to_torch
 from .export import git_commit, portable
 from .model import VigilNet, compile_edge_attention, geometry, param_count
@@ -237,7 +237,7 @@ def main(argv=None):
     a = ap.parse_args(argv)
     cfg = dict(VERSIONS[a.version])
     cfg.setdefault("monitor_chunks", 0)
-    cfg.setdefault("decode_neighbours", 8)
+    cfg.setdefault("decode_neighbours", K_AA)
     for k in ("sv_chunks", "decode", "objective", "monitor_chunks", "decode_neighbours"):
         if getattr(a, k) is not None:
             cfg[k] = getattr(a, k)
