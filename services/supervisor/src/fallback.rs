@@ -1,14 +1,22 @@
 //! Minimal-risk manoeuvres: stop along the last valid path, comfortably or in an emergency.
 
 use glam::Vec2;
+use vigil_interfaces::config::LimitsConfig;
 use vigil_interfaces::{DT, TRAJ_POINTS, TrajPoint, Trajectory};
 use vigil_safety::kinematics::{along_path, arc_lengths};
 
+use crate::stitch::BLEND_S;
+
 /// Fill `out` with a stop along `path` (scene frame, from its first point; a straight line
-/// along `yaw` when `path` is empty) from `start` at speed `v0`, braking at up to `decel` with
-/// the deceleration built up at `jerk` (so even an emergency stop stays within the limits the
-/// supervisor validates plans against). `t0_ns` is the scene time of the first point. `s` is
-/// scratch of `TRAJ_POINTS`.
+/// along `yaw` when `path` is empty) from the vehicle's pose `start`, `yaw` at speed `v0`,
+/// braking at up to `decel` with the deceleration built up at 0.9 of `limits.max_jerk` (so even
+/// an emergency stop stays within the limits the supervisor validates plans against). `t0_ns` is the scene time
+/// of the first point. `s` is scratch of `TRAJ_POINTS`.
+///
+/// The stop begins at the pose and hands over to the path (over at least [`BLEND_S`]), the way
+/// a replan is stitched: a vehicle that crosses its path at an angle (mid-turn, tracking badly) gets a
+/// stop it can follow from where it points, not a heading step its steering needs a second to
+/// take (a fault campaign saw such a vehicle run 1.8 m wide of its stop).
 #[allow(clippy::too_many_arguments)]
 pub fn stop_along(
     path: &[TrajPoint],
@@ -16,11 +24,12 @@ pub fn stop_along(
     yaw: f32,
     v0: f32,
     decel: f32,
-    jerk: f32,
+    limits: &LimitsConfig,
     t0_ns: i64,
     s: &mut [f32; TRAJ_POINTS],
     out: &mut Trajectory,
 ) {
+    let jerk = 0.9 * limits.max_jerk as f32;
     let straight = [TrajPoint {
         x: start.x,
         y: start.y,
@@ -29,14 +38,69 @@ pub fn stop_along(
     }];
     let path = if path.len() >= 2 { path } else { &straight[..] };
     let n_path = path.len().min(TRAJ_POINTS);
+    // From the pose into the path: the pose's offset from the path's start, in the path's own
+    // frame, decays along it (a cubic that leaves at the vehicle's heading and meets the path
+    // with its heading, [`blend_length`] long), so the stop keeps the path's curvature and
+    // takes only the turn the vehicle needs to get back onto it. The stop then runs along the
+    // blended points, so its speeds are those of its points.
     arc_lengths(&path[..n_path], &mut s[..n_path]);
+    let mut bl = [TrajPoint::default(); TRAJ_POINTS];
+    bl[..n_path].copy_from_slice(&path[..n_path]);
+    let (sn0, cs0) = path[0].yaw.sin_cos();
+    let rel = start - Vec2::new(path[0].x, path[0].y);
+    let (lon0, lat0) = (rel.x * cs0 + rel.y * sn0, -rel.x * sn0 + rel.y * cs0);
+    let theta = vigil_safety::kinematics::wrap(yaw - path[0].yaw).clamp(-MAX_ERROR, MAX_ERROR);
+    let blend_len = blend_length(theta, lat0, v0, limits);
+    let slope = theta.tan() * blend_len;
+    let mut blend = 0usize;
+    for (q, &d) in bl[..n_path].iter_mut().zip(&s[..n_path]) {
+        if d >= blend_len {
+            break;
+        }
+        let u = d / blend_len;
+        let (h00, h10) = (
+            (1.0 - u) * (1.0 - u) * (1.0 + 2.0 * u),
+            u * (1.0 - u) * (1.0 - u),
+        );
+        let (lat, lon) = (h00 * lat0 + h10 * slope, h00 * lon0);
+        let (sn, cs) = q.yaw.sin_cos();
+        q.x += lon * cs - lat * sn;
+        q.y += lon * sn + lat * cs;
+        blend += 1;
+    }
+    // Headings of the blended points from their neighbours (the first is the vehicle's; a
+    // standing stretch keeps the heading before it).
+    let mut heading = yaw;
+    for j in 0..blend {
+        let (i0, i1) = (j.saturating_sub(1), (j + 1).min(n_path - 1));
+        let (a, b) = (bl[i0], bl[i1]);
+        if j > 0 && (b.x - a.x).hypot(b.y - a.y) > 0.05 {
+            heading = (b.y - a.y).atan2(b.x - a.x);
+        }
+        bl[j].yaw = heading;
+    }
+    let path = &bl[..n_path];
+    arc_lengths(path, &mut s[..n_path]);
     out.t0_ns = t0_ns;
     out.num_points = TRAJ_POINTS as u32;
     let (mut dist, mut v, mut a) = (0.0f32, v0.max(0.0), 0.0f32);
     let mut dists = [0.0f32; TRAJ_POINTS];
     for (j, d) in dists.iter_mut().enumerate() {
         *d = dist;
-        let (p, h) = along_path(&path[..n_path], &s[..n_path], dist);
+        let (p, _) = along_path(path, &s[..n_path], dist);
+        // The heading interpolated between the points' own (along_path's is the chord's: a
+        // step at every point, which reads as a curvature spike where the stop moves less
+        // than a chord per step).
+        let h = if n_path < 2 || dist >= s[n_path - 1] {
+            path[n_path - 1].yaw
+        } else {
+            let hi = s[..n_path]
+                .partition_point(|&x| x <= dist)
+                .clamp(1, n_path - 1);
+            let (a, b) = (&path[hi - 1], &path[hi]);
+            let u = ((dist - s[hi - 1]) / (s[hi] - s[hi - 1]).max(1e-6)).clamp(0.0, 1.0);
+            a.yaw + vigil_safety::kinematics::wrap(b.yaw - a.yaw) * u
+        };
         out.points[j] = TrajPoint {
             t: j as f32 * DT,
             x: p.x,
@@ -87,8 +151,26 @@ pub fn stop_along(
         out.points[j].kappa = last_kappa;
     }
     // The first point is where the vehicle is said to be.
-    out.points[0].x = path[0].x;
-    out.points[0].y = path[0].y;
+    out.points[0].x = start.x;
+    out.points[0].y = start.y;
+}
+
+/// Largest heading error between the vehicle and its path a stop blends out, rad (beyond it,
+/// the stop leaves at this angle: a vehicle pointing further across its path is not driven
+/// back onto it by a stop).
+const MAX_ERROR: f32 = 1.2;
+
+/// Distance over which a stop from a pose `heading_error` rad and `offset` m (lateral) off its
+/// path at speed `v0` hands over to the path (see [`stop_along`]): long enough that the turn
+/// it adds (at most 6 |offset| / L² + 4 |tan heading_error| / L) stays within half the
+/// curvature and lateral-acceleration limits, and no shorter than [`BLEND_S`] at `v0`.
+pub fn blend_length(heading_error: f32, offset: f32, v0: f32, limits: &LimitsConfig) -> f32 {
+    let v = v0.max(0.0);
+    let k = (0.5 * limits.max_curvature as f32).min(0.5 * limits.max_lat_accel as f32 / (v * v));
+    let t = heading_error.clamp(-MAX_ERROR, MAX_ERROR).tan().abs();
+    // The least L with 6 |offset| / L² + 4 t / L <= k.
+    let l = (4.0 * t + (16.0 * t * t + 24.0 * k * offset.abs()).sqrt()) / (2.0 * k);
+    (v * BLEND_S).max(1.0).max(l)
 }
 
 #[cfg(test)]
@@ -103,7 +185,8 @@ mod tests {
         }
         let mut s = [0.0; TRAJ_POINTS];
         let mut out: Trajectory = bytemuck::Zeroable::zeroed();
-        stop_along(&path, Vec2::ZERO, 0.0, 10.0, 2.5, 27.0, 0, &mut s, &mut out);
+        let l = vigil_interfaces::config::LimitsConfig::default();
+        stop_along(&path, Vec2::ZERO, 0.0, 10.0, 2.5, &l, 0, &mut s, &mut out);
         // 10 m/s at 2.5 m/s² stops after about 4 s and 20 m (a little more for the ramp).
         let last = out.points[TRAJ_POINTS - 1];
         assert!((last.x - 20.0).abs() < 0.5 && last.v == 0.0, "{last:?}");
@@ -111,6 +194,59 @@ mod tests {
         assert_eq!(out.points[10].a, -2.5);
         let l = vigil_interfaces::config::LimitsConfig::default();
         vigil_safety::validate::validate_trajectory(&out, Vec2::ZERO, &l).unwrap();
+    }
+
+    #[test]
+    fn a_stop_from_a_pose_off_the_path_is_within_the_limits_and_ends_on_it() {
+        // A path along +x, sampled like the trajectory it comes from (every 0.1 s at the
+        // vehicle's speed); the vehicle up to 1 m beside it, pointing up to 0.6 rad across it,
+        // at 0–30 m/s, comfort and emergency braking: the stop starts at the pose, stays within
+        // the limits plans are validated against, and ends on the path.
+        let l = vigil_interfaces::config::LimitsConfig::default();
+        let (mut s, mut cases, mut converged) = ([0.0; TRAJ_POINTS], 0, 0);
+        for v0 in [0.0f32, 1.0, 3.0, 7.0, 12.0, 20.0, 30.0] {
+            let mut path = [TrajPoint::default(); TRAJ_POINTS];
+            for (i, p) in path.iter_mut().enumerate() {
+                p.x = v0.max(1.0) * DT * i as f32;
+            }
+            for yaw in [-0.6f32, -0.2, 0.0, 0.1, 0.35, 0.6] {
+                for off in [-1.0f32, 0.0, 0.4, 1.0] {
+                    for decel in [2.5, 7.0] {
+                        let start = Vec2::new(0.0, off);
+                        let mut out: Trajectory = bytemuck::Zeroable::zeroed();
+                        stop_along(&path, start, yaw, v0, decel, &l, 0, &mut s, &mut out);
+                        let case = format!("v0 {v0} yaw {yaw} off {off} decel {decel}");
+                        let p = out.points();
+                        assert_eq!((p[0].x, p[0].y, p[0].yaw), (0.0, off, yaw), "{case}");
+                        vigil_safety::validate::validate_trajectory(&out, start, &l)
+                            .unwrap_or_else(|e| panic!("{case}: {e}"));
+                        // On the path at the end, unless the stop is shorter than the blend
+                        // (then between the pose's line and the path, never beyond either).
+                        // Never wider of the path than the pose or the line it points along.
+                        for q in p {
+                            let wide = off.abs().max((off + q.x * yaw.tan()).abs());
+                            assert!(q.y.abs() <= wide + 1e-3, "{case}: at {q:?}");
+                        }
+                        let last = p[TRAJ_POINTS - 1];
+                        if last.x > blend_length(yaw, off, v0, &l) + 0.5 {
+                            assert!(last.y.abs() < 1e-3, "{case}: ends at {last:?}");
+                            converged += 1;
+                        }
+                        if v0 >= 3.0 && (yaw.abs() > 0.05 || off != 0.0) {
+                            // Its first step goes the way the vehicle points.
+                            let dir = (p[1].y - p[0].y).atan2(p[1].x - p[0].x);
+                            assert!((dir - yaw).abs() < 0.05, "{case}: first step at {dir}");
+                        }
+                        cases += 1;
+                    }
+                }
+            }
+        }
+        assert_eq!(cases, 7 * 6 * 4 * 2);
+        assert!(
+            converged > 30,
+            "only {converged} stops long enough to reach the path"
+        );
     }
 
     #[test]
@@ -123,7 +259,7 @@ mod tests {
             core::f32::consts::FRAC_PI_2,
             14.0,
             7.0,
-            27.0,
+            &vigil_interfaces::config::LimitsConfig::default(),
             5,
             &mut s,
             &mut out,

@@ -546,20 +546,21 @@ impl Scheduler {
                     }
                 }
             }
-            let start = if path_len > 0 {
-                Vec2::new(self.scratch.points[0].x, self.scratch.points[0].y)
-            } else {
-                ego.pos
+            // The stop begins at the vehicle's pose and blends into the path (`stop_along`);
+            // without a fresh observation, at the path's own start.
+            let (start, yaw) = match self.scratch.points[..path_len].first() {
+                Some(p) if !observed => (Vec2::new(p.x, p.y), p.yaw),
+                _ => (ego.pos, ego.yaw),
             };
             let path = &self.scratch.points[..path_len];
             let mut out: Trajectory = bytemuck::Zeroable::zeroed();
             stop_along(
                 path,
                 start,
-                ego.yaw,
+                yaw,
                 v0,
                 decel,
-                0.9 * self.cfg.limits.max_jerk as f32,
+                &self.cfg.limits,
                 now_ns,
                 &mut self.s,
                 &mut out,
@@ -574,11 +575,13 @@ impl Scheduler {
         }
     }
 
-    /// Whether `traj` at `now_ns` lies within the start tolerance of the vehicle.
+    /// Whether `traj` at `now_ns` still describes the vehicle: within `max_deviation` of it,
+    /// the distance beyond which a replan is asked for and a stitch no longer blends (so a kept
+    /// plan or stop never starts farther from the vehicle than that; `limits.start_tolerance`
+    /// is the looser bound on a new plan computed from a snapshot the vehicle has since left).
     fn near(&self, traj: &Trajectory, now_ns: i64, ego: &Ego) -> bool {
-        sample_at(traj, now_ns).is_some_and(|q| {
-            (Vec2::new(q.x, q.y) - ego.pos).length() <= self.cfg.limits.start_tolerance as f32
-        })
+        sample_at(traj, now_ns)
+            .is_some_and(|q| (Vec2::new(q.x, q.y) - ego.pos).length() <= self.cfg.max_deviation)
     }
 
     /// The tick's trajectory, re-based to start at `now_ns`, with what happened this tick.
@@ -1004,13 +1007,15 @@ mod tests {
             0,
         );
         let mut out: Box<ActiveTrajectory> = boxed_zeroed();
-        // 1.5 m off the plan: replans fail, the plan is kept (within the start tolerance).
+        // 0.8 m off the plan: replans fail, the plan is kept (within `max_deviation`).
         let mut ego = ego_at(S);
-        ego.pos.y = 1.5;
+        ego.pos.y = 0.8;
         s.on_plan(S, &ego, &EMPTY, PlanReason::Deviation, None, 1);
         s.output(1, S, &ego, None, &mut out);
         assert_eq!(out.source, TrajectorySource::Plan as u8);
-        // 2.5 m off: not publishable any more; the stop starts at the vehicle, along the path.
+        // 2.5 m off (anything beyond `max_deviation`, though within the start tolerance a new
+        // plan may have): not publishable any more; the stop starts at the vehicle, along the
+        // path.
         let mut ego = ego_at(2 * S);
         ego.pos.y = 2.5;
         s.on_plan(2 * S, &ego, &EMPTY, PlanReason::Deviation, None, 2);
@@ -1039,6 +1044,74 @@ mod tests {
             "{p0:?} vs {:?}",
             ego.pos
         );
+    }
+
+    #[test]
+    fn nothing_is_published_farther_from_the_vehicle_than_max_deviation() {
+        // Between `max_deviation` (1 m) and the start tolerance (2 m): a kept plan, then a kept
+        // stop, are built again from the vehicle (a campaign's checker bounds starts at 1 m).
+        let mut s = Scheduler::new(cfg(SchedulingMode::Adaptive));
+        monitor_up(&mut s, 0);
+        s.on_plan(
+            0,
+            &ego_at(0),
+            &EMPTY,
+            PlanReason::Startup,
+            Some(&plan(1, 0, 0, 0.0)),
+            0,
+        );
+        let mut out: Box<ActiveTrajectory> = boxed_zeroed();
+        for (k, y) in [(1, 1.3f32), (2, 0.0), (3, 1.2)] {
+            let mut ego = ego_at(k * S);
+            ego.pos.y = y;
+            s.on_plan(k * S, &ego, &EMPTY, PlanReason::Deviation, None, k as u64);
+            s.output(k as u64, k * S, &ego, None, &mut out);
+            assert_eq!(out.source, TrajectorySource::ComfortStop as u8, "tick {k}");
+            let p0 = out.trajectory.points[0];
+            let d = (Vec2::new(p0.x, p0.y) - ego.pos).length();
+            assert!(d <= 1.0, "tick {k}: starts {d} m from the vehicle");
+        }
+    }
+
+    #[test]
+    fn a_stop_starts_with_the_vehicle_heading_and_meets_the_path() {
+        // Mid-turn, the vehicle points 0.35 rad left of the straight plan it is on when the
+        // planner gives up: the stop starts where it points and is on the path within the blend.
+        let mut s = Scheduler::new(cfg(SchedulingMode::Adaptive));
+        monitor_up(&mut s, 0);
+        s.on_plan(
+            0,
+            &ego_at(0),
+            &EMPTY,
+            PlanReason::Startup,
+            Some(&plan(1, 0, 0, 0.0)),
+            0,
+        );
+        let mut ego = ego_at(S);
+        ego.yaw = 0.35;
+        let mut np = plan(2, 1, S, 1.0);
+        np.status = PlanStatus::NoSafeCandidate as u8;
+        s.on_plan(S, &ego, &EMPTY, PlanReason::Periodic, Some(&np), 1);
+        let mut out: Box<ActiveTrajectory> = boxed_zeroed();
+        s.output(1, S, &ego, None, &mut out);
+        assert_eq!(out.source, TrajectorySource::ComfortStop as u8);
+        let pts = out.trajectory.points();
+        assert!((pts[0].yaw - 0.35).abs() < 1e-3, "{:?}", pts[0]);
+        // Its first step goes the way the vehicle points.
+        let dir = (pts[1].y - pts[0].y).atan2(pts[1].x - pts[0].x);
+        assert!((dir - 0.35).abs() < 0.05, "first step at {dir} rad");
+        // It turns back towards the path (at 10 m/s and 0.35 rad the blend within half the
+        // lateral-acceleration limit is longer than the stop), never wider than the line the
+        // vehicle points along.
+        let last = pts[pts.len() - 1];
+        let line = (last.x - 1.0) * 0.35f32.tan();
+        assert!(last.y < 0.5 * line && last.v == 0.0, "{last:?}");
+        assert!(
+            pts.iter()
+                .all(|p| p.y >= -1e-3 && p.y <= (p.x - 1.0) * 0.35f32.tan() + 1e-3)
+        );
+        vigil_safety::validate::validate_trajectory(&out.trajectory, ego.pos, &s.cfg.limits)
+            .unwrap();
     }
 
     #[test]
