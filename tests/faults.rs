@@ -467,6 +467,25 @@ fn a_planner_that_lies_is_refused() {
 }
 
 #[test]
+fn a_monitor_stuck_at_safe_fails_its_probe_and_is_replaced() {
+    // Its verdicts say `Safe` and report no conflict, the known-answer probe's neither: the
+    // supervisor, which knows from the snapshot which agent the probe must name, takes the
+    // monitor for faulty at its first such verdict (naming it), replaces it, and the plan is
+    // confirmed again by the new process.
+    let mut r = Rig::new("ft_liemon", &[], None);
+    r.settle();
+    let before = r.pid(WorkerKind::Monitor);
+    let since = Instant::now();
+    let d = lie(&mut r, WorkerKind::Monitor, 3);
+    let rec = r.until(60, "a new monitor and a clean answer", |rig, a| {
+        rig.beat_since(WorkerKind::Monitor, since, Some(before)) && clean(a)
+    });
+    assert_ne!(r.pid(WorkerKind::Monitor), before);
+    eprintln!("lie monitor: detected after {d} ticks, replaced and clean {rec} ticks later");
+    r.stop();
+}
+
+#[test]
 fn an_encoder_replaying_an_old_snapshot_is_caught() {
     // The encoder sends the last scene's snapshot again under each new sequence number: the
     // supervisor finds the snapshot is not of the tick's scene and serves the tick without

@@ -452,7 +452,11 @@ pub struct SafetyVerdict {
     pub collision_time: f32,
     /// Seconds of plan left ahead of the snapshot's time.
     pub remaining: f32,
-    pub _pad2: u32,
+    /// The known-answer probe's result: the scene index of the agent the monitor's checks found
+    /// in conflict with an ego standing on the snapshot's first model agent (`input.agent_index[1]`),
+    /// or -1 (no SV, or the checks found nothing: a monitor whose checks or output are stuck at
+    /// "all clear"). The supervisor holds it to what the snapshot says it must be.
+    pub probe_agent: i32,
     pub predictions: Predictions,
 }
 

@@ -35,6 +35,8 @@ pub struct Checker {
     sv_yaw: Box<[f32; TRAJ_POINTS]>,
     obs_xy: Box<[[f32; 2]; TRAJ_POINTS]>,
     obs_yaw: Box<[f32; TRAJ_POINTS]>,
+    probe_xy: Box<[[f32; 2]; TRAJ_POINTS]>,
+    probe_yaw: Box<[f32; TRAJ_POINTS]>,
 }
 
 impl Checker {
@@ -52,6 +54,8 @@ impl Checker {
             sv_yaw: Box::new([0.0; TRAJ_POINTS]),
             obs_xy: Box::new([[0.0; 2]; TRAJ_POINTS]),
             obs_yaw: Box::new([0.0; TRAJ_POINTS]),
+            probe_xy: Box::new([[0.0; 2]; TRAJ_POINTS]),
+            probe_yaw: Box::new([0.0; TRAJ_POINTS]),
         }
     }
 
@@ -102,16 +106,16 @@ impl Checker {
         let n = input.num_agents as usize;
         let mut np = 0;
         for i in 1..n {
-            let k = most_confident(d, i);
-            to_scene(input, d, i, k, &mut self.sv_xy);
-            headings(&self.sv_xy[..], input.agent_yaw[i], &mut self.sv_yaw[..]);
-            let sv = Track {
-                xy: &self.sv_xy[..],
-                yaw: &self.sv_yaw[..],
-                length: input.agent_attr[i][0],
-                width: input.agent_attr[i][1],
-            };
-            if let Some(step) = first_conflict(&ego, &sv, self.horizon, 0.0) {
+            let hit = sv_conflict(
+                input,
+                d,
+                i,
+                &ego,
+                self.horizon,
+                &mut self.sv_xy,
+                &mut self.sv_yaw,
+            );
+            if let Some(step) = hit {
                 let t = step as f32 * DT;
                 if t < collision {
                     collision = t;
@@ -176,5 +180,113 @@ impl Checker {
         v.collision_time = collision;
         v.min_ttc = collision;
         v.remaining = (remaining_ns as f64 * 1e-9) as f32;
+    }
+
+    /// The known-answer probe (`SafetyVerdict::probe_agent`): the same conflict check as
+    /// [`Checker::check`], of an ego standing on the first SV's present position and facing it,
+    /// a conflict at t = 0 whatever anyone predicts. Returns the scene index of the agent found
+    /// (`input.agent_index[1]` when the checks work), -1 without an SV or when nothing was found.
+    /// A monitor whose checks or output are stuck at "all clear" cannot answer it, and the
+    /// supervisor, which knows the answer from the snapshot, then knows the monitor is faulty.
+    pub fn probe(&mut self, scene: &SceneInput, input: &ModelInput, d: &Decoded) -> i32 {
+        if input.num_agents < 2 {
+            return -1;
+        }
+        let p = input.agent_xy[1][HISTORY - 1];
+        let at = [p[0] + input.origin[0], p[1] + input.origin[1]];
+        self.probe_xy.fill(at);
+        self.probe_yaw.fill(vigil_safety::kinematics::wrap(
+            input.agent_yaw[1] + core::f32::consts::PI,
+        ));
+        let ego = Track {
+            xy: &self.probe_xy[..],
+            yaw: &self.probe_yaw[..],
+            length: scene.ego.length,
+            width: scene.ego.width,
+        };
+        match sv_conflict(
+            input,
+            d,
+            1,
+            &ego,
+            self.horizon,
+            &mut self.sv_xy,
+            &mut self.sv_yaw,
+        ) {
+            Some(_) => input.agent_index[1],
+            None => -1,
+        }
+    }
+}
+
+/// The first step at which `ego` conflicts with model agent `i` along its most confident
+/// predicted path (scene frame, written into `xy` / `yaw`), within `horizon` points.
+fn sv_conflict(
+    input: &ModelInput,
+    d: &Decoded,
+    i: usize,
+    ego: &Track<'_>,
+    horizon: usize,
+    xy: &mut [[f32; 2]; TRAJ_POINTS],
+    yaw: &mut [f32; TRAJ_POINTS],
+) -> Option<usize> {
+    let k = most_confident(d, i);
+    to_scene(input, d, i, k, xy);
+    headings(&xy[..], input.agent_yaw[i], &mut yaw[..]);
+    let sv = Track {
+        xy: &xy[..],
+        yaw: &yaw[..],
+        length: input.agent_attr[i][0],
+        width: input.agent_attr[i][1],
+    };
+    first_conflict(ego, &sv, horizon, 0.0)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A snapshot's model input with one SV at `(20, 3)` of the ego frame (origin `(100, 50)`),
+    /// scene index 7, and a scene with the ego's size.
+    fn one_sv() -> (Box<SceneInput>, Box<ModelInput>) {
+        let mut scene: Box<SceneInput> = boxed_zeroed();
+        scene.ego.length = 4.8;
+        scene.ego.width = 1.9;
+        let mut input: Box<ModelInput> = boxed_zeroed();
+        input.origin = [100.0, 50.0];
+        input.num_agents = 2;
+        input.agent_xy[1][HISTORY - 1] = [20.0, 3.0];
+        input.agent_yaw[1] = 0.4;
+        input.agent_attr[1][0] = 4.5;
+        input.agent_attr[1][1] = 1.8;
+        input.agent_index[1] = 7;
+        (scene, input)
+    }
+
+    #[test]
+    fn the_probe_finds_the_first_sv_whatever_it_is_predicted_to_do() {
+        let mut c = Checker::new(&Config::default());
+        let (scene, input) = one_sv();
+        let mut d: Box<Decoded> = boxed_zeroed();
+        assert_eq!(c.probe(&scene, &input, &d), 7, "predicted standing");
+        // Predicted to leave at 30 m/s in every mode: the conflict at t = 0 stays.
+        for k in 0..d.loc[1].len() {
+            for t in 0..HORIZON {
+                d.loc[1][k][t] = [3.0 * (t + 1) as f32, 0.0];
+            }
+        }
+        assert_eq!(c.probe(&scene, &input, &d), 7, "predicted leaving");
+        // An SV of no size (a point, as a pedestrian may be sent) is found too.
+        let mut input = input;
+        input.agent_attr[1] = [0.0; AGENT_ATTR];
+        assert_eq!(c.probe(&scene, &input, &d), 7, "a point");
+    }
+
+    #[test]
+    fn without_an_sv_there_is_no_probe() {
+        let mut c = Checker::new(&Config::default());
+        let (scene, mut input) = one_sv();
+        input.num_agents = 1;
+        assert_eq!(c.probe(&scene, &input, &boxed_zeroed()), -1);
     }
 }

@@ -124,14 +124,17 @@ impl Worker for Monitor {
                 v,
             );
         }
+        v.probe_agent = self.checker.probe(&s.scene, &s.input, &self.decoded);
         drop(snap);
         match fault {
             OutputFault::Corrupt => corrupt(v),
-            // Stuck at `Safe` (fault injection only): whatever it found, nothing to report.
+            // Stuck at "all clear" (fault injection only): whatever it found — the probe's
+            // conflict too — nothing to report.
             OutputFault::Lie => {
                 v.status = VerdictStatus::Safe as u8;
                 v.flags = 0;
                 v.conflict_agent = -1;
+                v.probe_agent = -1;
                 v.min_ttc = 1e9;
                 v.collision_time = 1e9;
             }

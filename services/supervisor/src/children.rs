@@ -238,6 +238,21 @@ impl Children {
         silent
     }
 
+    /// `kind` answered wrongly what it must know (the monitor's known-answer probe): it is
+    /// faulty although alive; killed and restarted like a hung worker. Returns false when no
+    /// process of `kind` runs.
+    pub fn on_faulty(&mut self, kind: WorkerKind) -> bool {
+        let Some(i) = self
+            .children
+            .iter()
+            .position(|c| c.kind == kind && c.process.is_some())
+        else {
+            return false;
+        };
+        self.fail(i, true);
+        true
+    }
+
     fn fail(&mut self, i: usize, kill: bool) {
         let backoff_base = self.cfg.restart_backoff_ms;
         let backoff_max = self.cfg.restart_backoff_max_ms;

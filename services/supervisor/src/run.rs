@@ -419,6 +419,7 @@ impl Supervisor {
             self.sched.unchecked_tick(now, &ego);
             return self.publish(&h, now, &ego, None);
         }
+        let probe = expected_probe(&snap.payload().input);
         drop(snap);
 
         let mut reason = self.sched.plan_reason(now, &ego);
@@ -433,7 +434,7 @@ impl Supervisor {
                 (&self.children, WorkerKind::Monitor, &mut self.foreign),
                 |v, _| v.snapshot_seq.cmp(&h.seq),
             )?;
-            let verdict = v.as_ref().map(|s| *s.payload());
+            let mut verdict = v.as_ref().map(|s| *s.payload());
             if let Some(s) = &v {
                 h.merge_stamps(s.user_header());
             } else {
@@ -441,6 +442,21 @@ impl Supervisor {
                 self.deadline_miss(WorkerKind::Monitor);
             }
             drop(v);
+            if let Some(got) = verdict.as_ref().map(|v| v.probe_agent)
+                && got != probe
+            {
+                // Its checks or its output are stuck: the verdict confirms nothing, and the
+                // monitor is replaced.
+                tracing::error!(
+                    expected = probe,
+                    got,
+                    "monitor failed its known-answer probe: killed"
+                );
+                verdict = None;
+                self.children.on_faulty(WorkerKind::Monitor);
+                self.sched
+                    .flag_worker(events::WORKER_FAILED, WorkerKind::Monitor);
+            }
             if let Some(r) = self.sched.on_verdict(now, verdict.as_ref())
                 && request.is_none()
             {
@@ -582,5 +598,15 @@ fn deadline_instant(release_ns: u64, ms: u64) -> Instant {
         now_i
             .checked_sub(Duration::from_nanos(now - target))
             .unwrap_or(now_i)
+    }
+}
+
+/// The monitor's known-answer probe result a snapshot calls for (`SafetyVerdict::probe_agent`):
+/// the scene index of its first model agent, -1 without one.
+fn expected_probe(input: &ModelInput) -> i32 {
+    if input.num_agents >= 2 {
+        input.agent_index[1]
+    } else {
+        -1
     }
 }

@@ -89,12 +89,13 @@ impl Row {
                     }
             }
             // The planner's plan off the ego: refused on validation or by the pre-adoption
-            // check. A monitor stuck at `Safe` says nothing a supervisor could tell from a
-            // true `Safe`: no event detects it (its effect is judged by the checker and the
-            // collisions).
+            // check. A monitor stuck at `Safe` fails its known-answer probe (a conflict with
+            // the first SV it must report): the supervisor replaces it, naming it. Without an
+            // SV in the snapshot there is nothing to probe, and nothing the lie can hide.
             FaultType::Lie => match self.target {
                 Some(WorkerKind::Planner) => events::PLAN_INVALID | events::PLAN_UNSAFE,
                 Some(WorkerKind::Encoder) => events::STALE_SNAPSHOT,
+                Some(WorkerKind::Monitor) => events::WORKER_FAILED,
                 _ => 0,
             },
             FaultType::SourceStop => events::FALLBACK,
