@@ -3,7 +3,7 @@
 use glam::Vec2;
 use vigil_interfaces::config::LimitsConfig;
 use vigil_interfaces::{DT, TRAJ_POINTS, TrajPoint, Trajectory};
-use vigil_safety::kinematics::{along_path, arc_lengths};
+use vigil_safety::kinematics::arc_lengths;
 
 use crate::stitch::BLEND_S;
 
@@ -85,12 +85,12 @@ pub fn stop_along(
     out.num_points = TRAJ_POINTS as u32;
     let (mut dist, mut v, mut a) = (0.0f32, v0.max(0.0), 0.0f32);
     let mut dists = [0.0f32; TRAJ_POINTS];
-    for (j, d) in dists.iter_mut().enumerate() {
-        *d = dist;
-        let (p, _) = along_path(path, &s[..n_path], dist);
-        // The heading interpolated between the points' own (along_path's is the chord's: a
-        // step at every point, which reads as a curvature spike where the stop moves less
-        // than a chord per step).
+    for j in 0..TRAJ_POINTS {
+        dists[j] = dist;
+        // The heading interpolated between the points' own, and the position driven along it
+        // from the start (a chord's heading would step at every point of the path, a spike of
+        // curvature where the stop moves less than a chord per step; positions on the chords
+        // with smooth headings would turn where the points do not).
         let h = if n_path < 2 || dist >= s[n_path - 1] {
             path[n_path - 1].yaw
         } else {
@@ -100,6 +100,15 @@ pub fn stop_along(
             let (a, b) = (&path[hi - 1], &path[hi]);
             let u = ((dist - s[hi - 1]) / (s[hi] - s[hi - 1]).max(1e-6)).clamp(0.0, 1.0);
             a.yaw + vigil_safety::kinematics::wrap(b.yaw - a.yaw) * u
+        };
+        let p = match j {
+            0 => start,
+            _ => {
+                let q = &out.points[j - 1];
+                let step = dist - dists[j - 1];
+                let mid = q.yaw + 0.5 * vigil_safety::kinematics::wrap(h - q.yaw);
+                Vec2::new(q.x, q.y) + step * Vec2::new(mid.cos(), mid.sin())
+            }
         };
         out.points[j] = TrajPoint {
             t: j as f32 * DT,
@@ -220,16 +229,16 @@ mod tests {
                         assert_eq!((p[0].x, p[0].y, p[0].yaw), (0.0, off, yaw), "{case}");
                         vigil_safety::validate::validate_trajectory(&out, start, &l)
                             .unwrap_or_else(|e| panic!("{case}: {e}"));
-                        // On the path at the end, unless the stop is shorter than the blend
-                        // (then between the pose's line and the path, never beyond either).
                         // Never wider of the path than the pose or the line it points along.
                         for q in p {
                             let wide = off.abs().max((off + q.x * yaw.tan()).abs());
                             assert!(q.y.abs() <= wide + 1e-3, "{case}: at {q:?}");
                         }
+                        // On the path at the end (within 5 cm: it is driven along the
+                        // headings) when the stop is longer than the blend.
                         let last = p[TRAJ_POINTS - 1];
                         if last.x > blend_length(yaw, off, v0, &l) + 0.5 {
-                            assert!(last.y.abs() < 1e-3, "{case}: ends at {last:?}");
+                            assert!(last.y.abs() < 0.05, "{case}: ends at {last:?}");
                             converged += 1;
                         }
                         if v0 >= 3.0 && (yaw.abs() > 0.05 || off != 0.0) {
@@ -247,6 +256,61 @@ mod tests {
             converged > 30,
             "only {converged} stops long enough to reach the path"
         );
+    }
+
+    #[test]
+    fn a_stop_on_a_coarse_curved_path_turns_as_it_declares() {
+        // An arc of radius 20 m sampled every 2 m (a plan at 20 m/s), the vehicle on it at
+        // 3–20 m/s: the stop steps less than a chord per tick. Its headings and curvatures
+        // must be those of its own points (finite differences, as an independent checker
+        // sees them), and it stays on the arc.
+        let r = 20.0f32;
+        let mut path = [TrajPoint::default(); TRAJ_POINTS];
+        for (i, p) in path.iter_mut().enumerate() {
+            let th = 2.0 * i as f32 / r;
+            *p = TrajPoint {
+                x: r * th.sin(),
+                y: r * (1.0 - th.cos()),
+                yaw: th,
+                kappa: 1.0 / r,
+                ..Default::default()
+            };
+        }
+        let l = vigil_interfaces::config::LimitsConfig::default();
+        let mut s = [0.0; TRAJ_POINTS];
+        for v0 in [3.0f32, 8.0, 12.0] {
+            let mut out: Trajectory = bytemuck::Zeroable::zeroed();
+            stop_along(&path, Vec2::ZERO, 0.0, v0, 2.5, &l, 0, &mut s, &mut out);
+            let p = out.points();
+            for i in 2..p.len() {
+                let (a, b, c) = (p[i - 2], p[i - 1], p[i]);
+                let (d0, d1) = (
+                    Vec2::new(b.x - a.x, b.y - a.y),
+                    Vec2::new(c.x - b.x, c.y - b.y),
+                );
+                if d0.length() < 0.2 || d1.length() < 0.2 {
+                    continue;
+                }
+                let turn = vigil_safety::kinematics::wrap(d1.y.atan2(d1.x) - d0.y.atan2(d0.x))
+                    / (0.5 * (d0.length() + d1.length()));
+                assert!(
+                    (b.kappa - turn).abs() < 0.02,
+                    "v0 {v0} point {}: declares {}, turns {turn}",
+                    i - 1,
+                    b.kappa
+                );
+                assert!(
+                    (turn - 1.0 / r).abs() < 0.01,
+                    "v0 {v0} point {}: turns {turn}",
+                    i - 1
+                );
+                let heading = d1.y.atan2(d1.x);
+                let mid = b.yaw + 0.5 * vigil_safety::kinematics::wrap(c.yaw - b.yaw);
+                assert!((heading - mid).abs() < 0.01, "v0 {v0} point {i}: heading");
+                let off = (Vec2::new(c.x, c.y - r).length() - r).abs();
+                assert!(off < 0.05, "v0 {v0} point {i}: {off} m off the arc");
+            }
+        }
     }
 
     #[test]

@@ -815,6 +815,7 @@ fn run_all(
     spec: &Spec,
     suite: &Suite,
     selected: &[usize],
+    passes: usize,
     faults: &[Fault],
     mode: AgentMode,
     jobs: usize,
@@ -825,14 +826,17 @@ fn run_all(
     let job_ids = AtomicUsize::new(0);
     let t_safe = Duration::from_secs_f64(spec.cfg.scheduling.t_safe);
     let (results, stats) = vigil_sim::par::map_fold(
-        selected.len(),
+        selected.len() * passes,
         jobs,
         || Job::new(spec, run, job_ids.fetch_add(1, Ordering::Relaxed)),
         |job, k| -> Result<ScenarioResult> {
-            let idx = selected[k];
-            let scn = suite.scenario(idx)?;
+            let idx = selected[k % selected.len()];
+            let mut scn = suite.scenario(idx)?;
+            // A later pass is a new episode, with sequence numbers after every earlier pass's.
+            let episode = idx + (k / selected.len()) * suite.entries.len();
+            scn.index = episode as u32;
             let log = vigil_sim::log::generate(&scn);
-            let mut seq = (idx * suite.ticks) as u64;
+            let mut seq = (episode * suite.ticks) as u64;
             let first_seq = seq;
             let mine: Vec<Fault> = faults.iter().filter(|f| f.scenario == k).cloned().collect();
             let obstacles: Vec<vigil_metric::geom::Obb> =
@@ -930,6 +934,8 @@ struct CampaignReport<'a> {
     mode: &'a str,
     seed: u64,
     scenarios: usize,
+    /// Passes over the scenarios with faults (the run without faults makes one).
+    passes: usize,
     jobs: usize,
     overrides: Vec<String>,
     faults: usize,
@@ -961,7 +967,13 @@ pub fn run(cfg: &Config, src: &ConfigSource, args: &crate::cli::CampaignArgs) ->
     }
     let suite = Suite::load(&args.suite, &src.suites_dir())?;
     let selected = suite.select(&args.types, args.limit)?;
-    let faults = schedule(args.faults, selected.len(), suite.ticks, args.seed)?;
+    // More faults than one pass of the scenarios has slots for: the faulted run goes over them
+    // again (each pass a new episode of every scenario, its own share of the schedule).
+    let passes = args
+        .faults
+        .div_ceil((selected.len() * slots_per_scenario(suite.ticks)).max(1))
+        .max(1);
+    let faults = schedule(args.faults, selected.len() * passes, suite.ticks, args.seed)?;
     let mut overrides = src.overrides.clone();
     overrides.extend(CAMPAIGN_OVERRIDES.iter().map(|s| s.to_string()));
     let effective =
@@ -988,7 +1000,7 @@ pub fn run(cfg: &Config, src: &ConfigSource, args: &crate::cli::CampaignArgs) ->
         AgentMode::NonReactive
     };
     let runs = if args.no_baseline { 1 } else { 2 };
-    let pb = ProgressBar::new((runs * selected.len()) as u64);
+    let pb = ProgressBar::new(((runs - 1 + passes) * selected.len()) as u64);
     pb.set_style(
         ProgressStyle::with_template(
             "{spinner} {msg} [{bar:40}] {pos}/{len} scenarios {elapsed_precise} eta {eta}",
@@ -1006,6 +1018,7 @@ pub fn run(cfg: &Config, src: &ConfigSource, args: &crate::cli::CampaignArgs) ->
             &spec,
             &suite,
             &selected,
+            1,
             &[],
             mode,
             args.jobs,
@@ -1015,7 +1028,7 @@ pub fn run(cfg: &Config, src: &ConfigSource, args: &crate::cli::CampaignArgs) ->
     };
     pb.set_message(format!("faults 0/{}", faults.len()));
     let faulted = run_all(
-        "faults", &spec, &suite, &selected, &faults, mode, args.jobs, &pb, &injected,
+        "faults", &spec, &suite, &selected, passes, &faults, mode, args.jobs, &pb, &injected,
     )?;
     pb.finish_and_clear();
 
@@ -1044,9 +1057,14 @@ pub fn run(cfg: &Config, src: &ConfigSource, args: &crate::cli::CampaignArgs) ->
         .collect();
 
     println!(
-        "fault campaign: suite {} ({} scenarios, {}), {} faults, seed {}, {} jobs",
+        "fault campaign: suite {} ({} scenarios{}, {}), {} faults, seed {}, {} jobs",
         suite.name,
         selected.len(),
+        if passes > 1 {
+            format!(" × {passes} passes with faults")
+        } else {
+            String::new()
+        },
         if args.reactive {
             "reactive (R)"
         } else {
@@ -1174,6 +1192,7 @@ pub fn run(cfg: &Config, src: &ConfigSource, args: &crate::cli::CampaignArgs) ->
             mode: mode.tag(),
             seed: args.seed,
             scenarios: selected.len(),
+            passes,
             jobs: args.jobs,
             overrides: CAMPAIGN_OVERRIDES.iter().map(|s| s.to_string()).collect(),
             faults: faults.len(),

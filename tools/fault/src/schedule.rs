@@ -141,6 +141,11 @@ pub struct Fault {
     pub count: u32,
 }
 
+/// Fault slots in a scenario of `ticks` ticks.
+pub fn slots_per_scenario(ticks: usize) -> usize {
+    slots(ticks).0
+}
+
 /// Fault slots per scenario of `ticks` ticks and their length.
 fn slots(ticks: usize) -> (usize, usize) {
     let usable = ticks.saturating_sub(FIRST_TICK);

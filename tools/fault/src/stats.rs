@@ -13,9 +13,11 @@ pub struct RowStats {
     pub detected: usize,
     pub recovered: usize,
     pub detect_ms_median: Option<f64>,
+    pub detect_ms_p99: Option<f64>,
     pub detect_ms_max: Option<f64>,
     pub detect_ticks_max: Option<usize>,
     pub recover_ms_median: Option<f64>,
+    pub recover_ms_p99: Option<f64>,
     pub recover_ms_max: Option<f64>,
     pub recover_ticks_max: Option<usize>,
     pub fallback_ticks: u32,
@@ -33,6 +35,17 @@ fn median(mut v: Vec<f64>) -> Option<f64> {
     } else {
         0.5 * (v[n / 2 - 1] + v[n / 2])
     })
+}
+
+/// The nearest-rank `q` quantile (0 < q <= 1): the smallest value with at least `q` of the
+/// values at or below it.
+fn quantile(mut v: Vec<f64>, q: f64) -> Option<f64> {
+    if v.is_empty() {
+        return None;
+    }
+    v.sort_by(f64::total_cmp);
+    let rank = ((q * v.len() as f64).ceil() as usize).clamp(1, v.len());
+    Some(v[rank - 1])
 }
 
 fn max_f(v: &[f64]) -> Option<f64> {
@@ -56,9 +69,11 @@ pub fn row_stats(outcomes: &[Outcome]) -> Vec<RowStats> {
                 detected: os.iter().filter(|o| o.detected).count(),
                 recovered: os.iter().filter(|o| o.recovered).count(),
                 detect_ms_median: median(dm.clone()),
+                detect_ms_p99: quantile(dm.clone(), 0.99),
                 detect_ms_max: max_f(&dm),
                 detect_ticks_max: os.iter().filter_map(|o| o.detect_ticks).max(),
                 recover_ms_median: median(rm.clone()),
+                recover_ms_p99: quantile(rm.clone(), 0.99),
                 recover_ms_max: max_f(&rm),
                 recover_ticks_max: os.iter().filter_map(|o| o.recover_ticks).max(),
                 fallback_ticks: os.iter().map(|o| o.fallback_ticks).sum(),
@@ -73,32 +88,57 @@ pub fn table(rows: &[RowStats]) -> String {
     let f = |x: Option<f64>| x.map_or("-".to_string(), |v| format!("{v:.0}"));
     let t = |x: Option<usize>| x.map_or("-".to_string(), |v| v.to_string());
     let mut s = format!(
-        "{:<22} {:>4} {:>4} {:>4} {:>15} {:>5} {:>15} {:>5} {:>6} {:>6}\n",
+        "{:<22} {:>4} {:>4} {:>4} {:>20} {:>5} {:>20} {:>5} {:>6} {:>6}\n",
         "fault",
         "inj",
         "det",
         "rec",
-        "detect ms med/max",
+        "detect ms p50/p99/max",
         "ticks",
-        "recover ms med/max",
+        "recover ms p50/p99/max",
         "ticks",
         "fb_tk",
         "unsafe"
     );
     for r in rows {
         s += &format!(
-            "{:<22} {:>4} {:>4} {:>4} {:>15} {:>5} {:>15} {:>5} {:>6} {:>6}\n",
+            "{:<22} {:>4} {:>4} {:>4} {:>20} {:>5} {:>20} {:>5} {:>6} {:>6}\n",
             r.kind,
             r.injected,
             r.detected,
             r.recovered,
-            format!("{}/{}", f(r.detect_ms_median), f(r.detect_ms_max)),
+            format!(
+                "{}/{}/{}",
+                f(r.detect_ms_median),
+                f(r.detect_ms_p99),
+                f(r.detect_ms_max)
+            ),
             t(r.detect_ticks_max),
-            format!("{}/{}", f(r.recover_ms_median), f(r.recover_ms_max)),
+            format!(
+                "{}/{}/{}",
+                f(r.recover_ms_median),
+                f(r.recover_ms_p99),
+                f(r.recover_ms_max)
+            ),
             t(r.recover_ticks_max),
             r.fallback_ticks,
             r.unsafe_trajectories
         );
     }
     s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn nearest_rank_quantiles() {
+        let v: Vec<f64> = (1..=200).map(f64::from).collect();
+        assert_eq!(quantile(v.clone(), 0.99), Some(198.0));
+        assert_eq!(quantile(v, 1.0), Some(200.0));
+        assert_eq!(quantile(vec![5.0, 1.0, 3.0], 0.99), Some(5.0));
+        assert_eq!(quantile(vec![7.0], 0.5), Some(7.0));
+        assert_eq!(quantile(vec![], 0.99), None);
+    }
 }
