@@ -20,6 +20,10 @@ DATA="${DATA:-$REPO/../vigil-data}"
 PY="${PY:-$HOME/venv/bin/python}"
 EPOCHS="${EPOCHS:-8}"
 BATCH="${BATCH:-256}"
+# Epochs 1-3 of the committed run were trained at LR 2e-3 / clip 5; epoch 4 at those diverged
+# (val ego ADE 2.04 -> 14.95 m), so the run continues from epoch 3 at 1e-3 / clip 2.
+LR="${LR:-1e-3}"
+CLIP="${CLIP:-2.0}"
 VERSION="${VERSION:-v2}"           # v2 (MODEL.md "v2": SVs decoded for the monitor's 3 s), v3 or v1
 DECODE_NEIGHBOURS="${DECODE_NEIGHBOURS:-4}"   # the ego's first 4 ranked neighbours decoded, the others at constant velocity
 FEATURES="${FEATURES:-v2}"         # feature rules of the export (MODEL.md "Feature rules"; v1 for a v1 model)
@@ -66,7 +70,7 @@ if [ ! -f "$DATA/run/last.pt" ] && [ -f "$REPO/tools/train/run/last.pt" ]; then
 fi
 "$PY" -m torch.distributed.run --standalone --nproc_per_node 2 -m vigil_train.train \
     --data "$DATA/train" "$DATA/train_weak" "$DATA/dagger1" --val "$DATA/val" --version "$VERSION" \
-    --decode-neighbours "$DECODE_NEIGHBOURS" --epochs "$EPOCHS" --batch "$BATCH" \
+    --decode-neighbours "$DECODE_NEIGHBOURS" --epochs "$EPOCHS" --batch "$BATCH" --lr "$LR" --clip "$CLIP" \
     --out "$DATA/run" --seed "$SEED" --resume --no-progress
 
 "$PY" -m vigil_train.snapshot --run "$DATA/run" --out "$REPO/tools/train/run"   # resumable from the repo

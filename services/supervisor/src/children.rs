@@ -221,11 +221,7 @@ impl Children {
     pub fn on_deadline_miss(&mut self, kind: WorkerKind, events: &mut Vec<ChildEvent>) -> bool {
         let period_ns = self.cfg.heartbeat_period_ms * 2_000_000;
         let now = now_ns();
-        let Some(i) = self
-            .children
-            .iter()
-            .position(|c| c.kind == kind && c.process.is_some())
-        else {
+        let Some(i) = self.running(kind) else {
             return false;
         };
         let silent = self.children[i]
@@ -242,15 +238,18 @@ impl Children {
     /// faulty although alive; killed and restarted like a hung worker. Returns false when no
     /// process of `kind` runs.
     pub fn on_faulty(&mut self, kind: WorkerKind) -> bool {
-        let Some(i) = self
-            .children
-            .iter()
-            .position(|c| c.kind == kind && c.process.is_some())
-        else {
+        let Some(i) = self.running(kind) else {
             return false;
         };
         self.fail(i, true);
         true
+    }
+
+    /// Index of the running process of `kind`.
+    fn running(&self, kind: WorkerKind) -> Option<usize> {
+        self.children
+            .iter()
+            .position(|c| c.kind == kind && c.process.is_some())
     }
 
     fn fail(&mut self, i: usize, kill: bool) {

@@ -702,6 +702,21 @@ mod tests {
         s.on_verdict(now, Some(&verdict(0, VerdictStatus::NoTrajectory, 1e9)));
     }
 
+    /// An adaptive scheduler with the monitor up, on plan 1 (straight along +x from 0) since 0.
+    fn on_first_plan() -> Scheduler {
+        let mut s = Scheduler::new(cfg(SchedulingMode::Adaptive));
+        monitor_up(&mut s, 0);
+        s.on_plan(
+            0,
+            &ego_at(0),
+            &EMPTY,
+            PlanReason::Startup,
+            Some(&plan(1, 0, 0, 0.0)),
+            0,
+        );
+        s
+    }
+
     fn ego_at(t_ns: i64) -> Ego {
         Ego {
             pos: Vec2::new(10.0 * t_ns as f32 * 1e-9, 0.0),
@@ -875,16 +890,7 @@ mod tests {
 
     #[test]
     fn danger_without_a_new_plan_falls_back_and_escalates() {
-        let mut s = Scheduler::new(cfg(SchedulingMode::Adaptive));
-        monitor_up(&mut s, 0);
-        s.on_plan(
-            0,
-            &ego_at(0),
-            &EMPTY,
-            PlanReason::Startup,
-            Some(&plan(1, 0, 0, 0.0)),
-            0,
-        );
+        let mut s = on_first_plan();
         let mut out: Box<ActiveTrajectory> = boxed_zeroed();
         let now = S;
         assert_eq!(
@@ -935,16 +941,7 @@ mod tests {
 
     #[test]
     fn stop_ends_a_confirmed_plan_and_stays() {
-        let mut s = Scheduler::new(cfg(SchedulingMode::Adaptive));
-        monitor_up(&mut s, 0);
-        s.on_plan(
-            0,
-            &ego_at(0),
-            &EMPTY,
-            PlanReason::Startup,
-            Some(&plan(1, 0, 0, 0.0)),
-            0,
-        );
+        let mut s = on_first_plan();
         let mut out: Box<ActiveTrajectory> = boxed_zeroed();
         for k in 1..4 {
             let now = k * S;
@@ -964,16 +961,7 @@ mod tests {
 
     #[test]
     fn a_stop_built_ahead_of_time_is_built_again_when_time_comes_back() {
-        let mut s = Scheduler::new(cfg(SchedulingMode::Adaptive));
-        monitor_up(&mut s, 0);
-        s.on_plan(
-            0,
-            &ego_at(0),
-            &EMPTY,
-            PlanReason::Startup,
-            Some(&plan(1, 0, 0, 0.0)),
-            0,
-        );
+        let mut s = on_first_plan();
         let mut out: Box<ActiveTrajectory> = boxed_zeroed();
         // Silent source: the supervisor goes on to 1 s and falls back there (the plan is
         // unconfirmed by then).
@@ -996,16 +984,7 @@ mod tests {
 
     #[test]
     fn the_vehicle_drifting_off_a_kept_plan_gets_a_stop_from_where_it_is() {
-        let mut s = Scheduler::new(cfg(SchedulingMode::Adaptive));
-        monitor_up(&mut s, 0);
-        s.on_plan(
-            0,
-            &ego_at(0),
-            &EMPTY,
-            PlanReason::Startup,
-            Some(&plan(1, 0, 0, 0.0)),
-            0,
-        );
+        let mut s = on_first_plan();
         let mut out: Box<ActiveTrajectory> = boxed_zeroed();
         // 0.8 m off the plan: replans fail, the plan is kept (within `max_deviation`).
         let mut ego = ego_at(S);
@@ -1050,16 +1029,7 @@ mod tests {
     fn nothing_is_published_farther_from_the_vehicle_than_max_deviation() {
         // Between `max_deviation` (1 m) and the start tolerance (2 m): a kept plan, then a kept
         // stop, are built again from the vehicle (a campaign's checker bounds starts at 1 m).
-        let mut s = Scheduler::new(cfg(SchedulingMode::Adaptive));
-        monitor_up(&mut s, 0);
-        s.on_plan(
-            0,
-            &ego_at(0),
-            &EMPTY,
-            PlanReason::Startup,
-            Some(&plan(1, 0, 0, 0.0)),
-            0,
-        );
+        let mut s = on_first_plan();
         let mut out: Box<ActiveTrajectory> = boxed_zeroed();
         for (k, y) in [(1, 1.3f32), (2, 0.0), (3, 1.2)] {
             let mut ego = ego_at(k * S);
@@ -1077,16 +1047,7 @@ mod tests {
     fn a_stop_starts_with_the_vehicle_heading_and_meets_the_path() {
         // Mid-turn, the vehicle points 0.35 rad left of the straight plan it is on when the
         // planner gives up: the stop starts where it points and is on the path within the blend.
-        let mut s = Scheduler::new(cfg(SchedulingMode::Adaptive));
-        monitor_up(&mut s, 0);
-        s.on_plan(
-            0,
-            &ego_at(0),
-            &EMPTY,
-            PlanReason::Startup,
-            Some(&plan(1, 0, 0, 0.0)),
-            0,
-        );
+        let mut s = on_first_plan();
         let mut ego = ego_at(S);
         ego.yaw = 0.35;
         let mut np = plan(2, 1, S, 1.0);
@@ -1116,16 +1077,7 @@ mod tests {
 
     #[test]
     fn deviation_triggers_a_replan() {
-        let mut s = Scheduler::new(cfg(SchedulingMode::Adaptive));
-        monitor_up(&mut s, 0);
-        s.on_plan(
-            0,
-            &ego_at(0),
-            &EMPTY,
-            PlanReason::Startup,
-            Some(&plan(1, 0, 0, 0.0)),
-            0,
-        );
+        let mut s = on_first_plan();
         let mut ego = ego_at(5 * S);
         assert_eq!(s.plan_reason(5 * S, &ego), None);
         ego.pos.y = 1.5;
@@ -1174,16 +1126,7 @@ mod tests {
 
     #[test]
     fn a_danger_is_never_lost_behind_a_pending_request() {
-        let mut s = Scheduler::new(cfg(SchedulingMode::Adaptive));
-        monitor_up(&mut s, 0);
-        s.on_plan(
-            0,
-            &ego_at(0),
-            &EMPTY,
-            PlanReason::Startup,
-            Some(&plan(1, 0, 0, 0.0)),
-            0,
-        );
+        let mut s = on_first_plan();
         s.on_verdict(S, Some(&verdict(1, VerdictStatus::Safe, 1e9)));
         // A periodic request is out when the monitor says Danger on plan 1; the plan then
         // misses its deadline. Before: the plan judged dangerous was kept (the request's reason
@@ -1202,16 +1145,7 @@ mod tests {
 
     #[test]
     fn consecutive_dangers_on_fresh_plans_end_in_a_stop() {
-        let mut s = Scheduler::new(cfg(SchedulingMode::Adaptive));
-        monitor_up(&mut s, 0);
-        s.on_plan(
-            0,
-            &ego_at(0),
-            &EMPTY,
-            PlanReason::Startup,
-            Some(&plan(1, 0, 0, 0.0)),
-            0,
-        );
+        let mut s = on_first_plan();
         let mut out: Box<ActiveTrajectory> = boxed_zeroed();
         // Every fresh plan is judged dangerous (collision in 3 s: no emergency).
         for k in 1..=3i64 {
