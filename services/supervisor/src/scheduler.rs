@@ -1077,7 +1077,7 @@ mod tests {
 
     #[test]
     fn deviation_triggers_a_replan() {
-        let mut s = on_first_plan();
+        let s = on_first_plan();
         let mut ego = ego_at(5 * S);
         assert_eq!(s.plan_reason(5 * S, &ego), None);
         ego.pos.y = 1.5;
