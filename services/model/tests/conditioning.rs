@@ -133,12 +133,11 @@ fn progress(path: &[[f32; 2]; HORIZON], p0: [f32; 2], yaw: f32, t: usize) -> f32
 /// ≥ 0.5 m at 3 s (the monitor's horizon, the v2 SV horizon) from the one with the plan staying
 /// away (the ego brakes to a stop), *and* the SV must yield: less progress along its heading.
 ///
-/// Learnt behaviour: it passes only with a checkpoint that conditions on the ego (a trained v2
-/// one); the shipped v1 checkpoint fails it (see `tools/train/README.md`), so it is ignored in
-/// the default run. `cargo test -p vigil-model --release --test conditioning -- --ignored
-/// --nocapture` runs it on `config/model/`; `VIGIL_CONDITIONING_MODEL=dir` on another model.
+/// Learnt behaviour, held against the shipped `config/model/`: the v1 checkpoint and v2 up to
+/// epoch 3 failed it (the SV's prediction hardly moved); v2 epoch 4 passes (moved 0.645 m, 0.64 m
+/// less progress with the ego in its path). `VIGIL_CONDITIONING_MODEL=dir` runs it on another
+/// model (`--nocapture` prints the figures).
 #[test]
-#[ignore = "needs a checkpoint trained to yield (v2); run with --ignored"]
 fn cut_in_sv_yields_when_the_ego_enters_its_path() {
     let dir =
         std::env::var_os("VIGIL_CONDITIONING_MODEL").map_or_else(config_model_dir, Into::into);
