@@ -3,20 +3,20 @@
 use glam::Vec2;
 use vigil_interfaces::config::LimitsConfig;
 use vigil_interfaces::{DT, TRAJ_POINTS, TrajPoint, Trajectory};
-use vigil_safety::kinematics::arc_lengths;
+use vigil_safety::kinematics::{arc_lengths, wrap};
 
 use crate::stitch::BLEND_S;
 
 /// Fill `out` with a stop along `path` (scene frame, from its first point; a straight line
 /// along `yaw` when `path` is empty) from the vehicle's pose `start`, `yaw` at speed `v0`,
-/// braking at up to `decel` with the deceleration built up at 0.9 of `limits.max_jerk` (so even
-/// an emergency stop stays within the limits the supervisor validates plans against). `t0_ns` is the scene time
-/// of the first point. `s` is scratch of `TRAJ_POINTS`.
+/// braking at up to `decel` with the deceleration built up at 0.9 of `limits.max_jerk` (so
+/// even an emergency stop stays within the limits the supervisor validates plans against).
+/// `t0_ns` is the scene time of the first point. `s` is scratch of `TRAJ_POINTS`.
 ///
-/// The stop begins at the pose and hands over to the path (over at least [`BLEND_S`]), the way
-/// a replan is stitched: a vehicle that crosses its path at an angle (mid-turn, tracking badly) gets a
-/// stop it can follow from where it points, not a heading step its steering needs a second to
-/// take (a fault campaign saw such a vehicle run 1.8 m wide of its stop).
+/// The stop begins at the pose and hands over to the path (over at least [`BLEND_S`]), the
+/// way a replan is stitched: a vehicle that crosses its path at an angle (mid-turn, tracking
+/// badly) gets a stop it can follow from where it points, not a heading step its steering
+/// needs a second to take (a fault campaign saw such a vehicle run 1.8 m wide of its stop).
 #[allow(clippy::too_many_arguments)]
 pub fn stop_along(
     path: &[TrajPoint],
@@ -49,7 +49,7 @@ pub fn stop_along(
     let (sn0, cs0) = path[0].yaw.sin_cos();
     let rel = start - Vec2::new(path[0].x, path[0].y);
     let (lon0, lat0) = (rel.x * cs0 + rel.y * sn0, -rel.x * sn0 + rel.y * cs0);
-    let theta = vigil_safety::kinematics::wrap(yaw - path[0].yaw).clamp(-MAX_ERROR, MAX_ERROR);
+    let theta = wrap(yaw - path[0].yaw).clamp(-MAX_ERROR, MAX_ERROR);
     let blend_len = blend_length(theta, lat0, v0, limits);
     let slope = theta.tan() * blend_len;
     let mut blend = 0usize;
@@ -91,22 +91,21 @@ pub fn stop_along(
         // from the start (a chord's heading would step at every point of the path, a spike of
         // curvature where the stop moves less than a chord per step; positions on the chords
         // with smooth headings would turn where the points do not).
-        let h = if n_path < 2 || dist >= s[n_path - 1] {
-            path[n_path - 1].yaw
-        } else {
-            let hi = s[..n_path]
-                .partition_point(|&x| x <= dist)
-                .clamp(1, n_path - 1);
-            let (a, b) = (&path[hi - 1], &path[hi]);
-            let u = ((dist - s[hi - 1]) / (s[hi] - s[hi - 1]).max(1e-6)).clamp(0.0, 1.0);
-            a.yaw + vigil_safety::kinematics::wrap(b.yaw - a.yaw) * u
+        let h = match s[..n_path].partition_point(|&x| x <= dist) {
+            i if i >= n_path => path[n_path - 1].yaw,
+            i => {
+                // s[0] = 0 <= dist, so i >= 1.
+                let (a, b) = (&path[i - 1], &path[i]);
+                let u = (dist - s[i - 1]) / (s[i] - s[i - 1]).max(1e-6);
+                a.yaw + wrap(b.yaw - a.yaw) * u
+            }
         };
         let p = match j {
             0 => start,
             _ => {
                 let q = &out.points[j - 1];
                 let step = dist - dists[j - 1];
-                let mid = q.yaw + 0.5 * vigil_safety::kinematics::wrap(h - q.yaw);
+                let mid = q.yaw + 0.5 * wrap(h - q.yaw);
                 Vec2::new(q.x, q.y) + step * Vec2::new(mid.cos(), mid.sin())
             }
         };
@@ -154,14 +153,10 @@ pub fn stop_along(
         let (i0, i1) = (j.saturating_sub(1), (j + 1).min(TRAJ_POINTS - 1));
         let ds = dists[i1] - dists[i0];
         if ds > 0.05 {
-            last_kappa =
-                vigil_safety::kinematics::wrap(out.points[i1].yaw - out.points[i0].yaw) / ds;
+            last_kappa = wrap(out.points[i1].yaw - out.points[i0].yaw) / ds;
         }
         out.points[j].kappa = last_kappa;
     }
-    // The first point is where the vehicle is said to be.
-    out.points[0].x = start.x;
-    out.points[0].y = start.y;
 }
 
 /// Largest heading error between the vehicle and its path a stop blends out, rad (beyond it,
@@ -291,8 +286,8 @@ mod tests {
                 if d0.length() < 0.2 || d1.length() < 0.2 {
                     continue;
                 }
-                let turn = vigil_safety::kinematics::wrap(d1.y.atan2(d1.x) - d0.y.atan2(d0.x))
-                    / (0.5 * (d0.length() + d1.length()));
+                let turn =
+                    wrap(d1.y.atan2(d1.x) - d0.y.atan2(d0.x)) / (0.5 * (d0.length() + d1.length()));
                 assert!(
                     (b.kappa - turn).abs() < 0.02,
                     "v0 {v0} point {}: declares {}, turns {turn}",
@@ -305,7 +300,7 @@ mod tests {
                     i - 1
                 );
                 let heading = d1.y.atan2(d1.x);
-                let mid = b.yaw + 0.5 * vigil_safety::kinematics::wrap(c.yaw - b.yaw);
+                let mid = b.yaw + 0.5 * wrap(c.yaw - b.yaw);
                 assert!((heading - mid).abs() < 0.01, "v0 {v0} point {i}: heading");
                 let off = (Vec2::new(c.x, c.y - r).length() - r).abs();
                 assert!(off < 0.05, "v0 {v0} point {i}: {off} m off the arc");

@@ -24,32 +24,26 @@ pub struct RowStats {
     pub unsafe_trajectories: u64,
 }
 
-fn median(mut v: Vec<f64>) -> Option<f64> {
-    if v.is_empty() {
-        return None;
-    }
+/// Median, nearest-rank 99th percentile and maximum of `v`.
+fn spread(mut v: Vec<f64>) -> (Option<f64>, Option<f64>, Option<f64>) {
     v.sort_by(f64::total_cmp);
     let n = v.len();
-    Some(if n % 2 == 1 {
+    if n == 0 {
+        return (None, None, None);
+    }
+    let median = if n % 2 == 1 {
         v[n / 2]
     } else {
         0.5 * (v[n / 2 - 1] + v[n / 2])
-    })
+    };
+    (Some(median), quantile(&v, 0.99), v.last().copied())
 }
 
-/// The nearest-rank `q` quantile (0 < q <= 1): the smallest value with at least `q` of the
-/// values at or below it.
-fn quantile(mut v: Vec<f64>, q: f64) -> Option<f64> {
-    if v.is_empty() {
-        return None;
-    }
-    v.sort_by(f64::total_cmp);
-    let rank = ((q * v.len() as f64).ceil() as usize).clamp(1, v.len());
-    Some(v[rank - 1])
-}
-
-fn max_f(v: &[f64]) -> Option<f64> {
-    v.iter().copied().reduce(f64::max)
+/// The nearest-rank `q` quantile (0 < q <= 1) of the sorted `v`: the smallest value with at
+/// least `q` of the values at or below it.
+fn quantile(v: &[f64], q: f64) -> Option<f64> {
+    let rank = ((q * v.len() as f64).ceil() as usize).clamp(1, v.len().max(1));
+    v.get(rank - 1).copied()
 }
 
 /// The per-row table from the outcomes.
@@ -61,20 +55,20 @@ pub fn row_stats(outcomes: &[Outcome]) -> Vec<RowStats> {
                 .iter()
                 .filter(|o| o.fault.row == row && o.injected)
                 .collect();
-            let dm: Vec<f64> = os.iter().filter_map(|o| o.detect_ms).collect();
-            let rm: Vec<f64> = os.iter().filter_map(|o| o.recover_ms).collect();
+            let (d50, d99, dmax) = spread(os.iter().filter_map(|o| o.detect_ms).collect());
+            let (r50, r99, rmax) = spread(os.iter().filter_map(|o| o.recover_ms).collect());
             RowStats {
                 kind: row.name(),
                 injected: os.len(),
                 detected: os.iter().filter(|o| o.detected).count(),
                 recovered: os.iter().filter(|o| o.recovered).count(),
-                detect_ms_median: median(dm.clone()),
-                detect_ms_p99: quantile(dm.clone(), 0.99),
-                detect_ms_max: max_f(&dm),
+                detect_ms_median: d50,
+                detect_ms_p99: d99,
+                detect_ms_max: dmax,
                 detect_ticks_max: os.iter().filter_map(|o| o.detect_ticks).max(),
-                recover_ms_median: median(rm.clone()),
-                recover_ms_p99: quantile(rm.clone(), 0.99),
-                recover_ms_max: max_f(&rm),
+                recover_ms_median: r50,
+                recover_ms_p99: r99,
+                recover_ms_max: rmax,
                 recover_ticks_max: os.iter().filter_map(|o| o.recover_ticks).max(),
                 fallback_ticks: os.iter().map(|o| o.fallback_ticks).sum(),
                 unsafe_trajectories: os.iter().map(|o| o.unsafe_trajectories).sum(),
@@ -135,10 +129,14 @@ mod tests {
     #[test]
     fn nearest_rank_quantiles() {
         let v: Vec<f64> = (1..=200).map(f64::from).collect();
-        assert_eq!(quantile(v.clone(), 0.99), Some(198.0));
-        assert_eq!(quantile(v, 1.0), Some(200.0));
-        assert_eq!(quantile(vec![5.0, 1.0, 3.0], 0.99), Some(5.0));
-        assert_eq!(quantile(vec![7.0], 0.5), Some(7.0));
-        assert_eq!(quantile(vec![], 0.99), None);
+        assert_eq!(quantile(&v, 0.99), Some(198.0));
+        assert_eq!(quantile(&v, 1.0), Some(200.0));
+        assert_eq!(
+            spread(vec![5.0, 1.0, 3.0]),
+            (Some(3.0), Some(5.0), Some(5.0))
+        );
+        assert_eq!(spread(vec![4.0, 2.0]), (Some(3.0), Some(4.0), Some(4.0)));
+        assert_eq!(quantile(&[7.0], 0.5), Some(7.0));
+        assert_eq!(spread(vec![]), (None, None, None));
     }
 }

@@ -3,6 +3,7 @@
 import contextlib
 import io
 import os
+import shutil
 import sys
 import tempfile
 import unittest
@@ -489,8 +490,7 @@ class Training(unittest.TestCase):
                 snapshot.main(["--run", os.path.join(d, "b"), "--out", os.path.join(d, "snap")])
                 os.makedirs(os.path.join(d, "c"))
                 for f in ("last.pt", "best.pt", "metrics.json"):
-                    with open(os.path.join(d, "snap", f), "rb") as src, open(os.path.join(d, "c", f), "wb") as dst:
-                        dst.write(src.read())
+                    shutil.copyfile(os.path.join(d, "snap", f), os.path.join(d, "c", f))
                 train.main(common + ["--epochs", "2", "--resume", "--out", os.path.join(d, "b")])
                 train.main(common + ["--epochs", "2", "--resume", "--out", os.path.join(d, "c")])
             with open(os.path.join(d, "snap", "last.pt"), "rb") as f:
