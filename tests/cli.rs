@@ -206,3 +206,43 @@ fn a_second_stack_on_the_same_prefix_is_refused() {
     unsafe { libc::kill(first.id() as i32, libc::SIGINT) };
     assert!(first.wait().unwrap().success());
 }
+
+#[test]
+fn the_stack_gives_byte_identical_reports_whatever_the_number_of_jobs() {
+    // Scenarios go to whichever stack is free, so with 3 jobs each stack runs a different
+    // sequence of episodes than the single stack of `--jobs 1`: nothing carried from one
+    // episode to the next may change a result. The monitor's prediction errors are in the
+    // report and are the most sensitive part (its first verdict of an episode once judged the
+    // previous episode's trajectory).
+    let dir = std::env::temp_dir().join(format!("vigil_cli_det_{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let run = |jobs: &str| {
+        let path = dir.join(format!("jobs{jobs}.json"));
+        let out = vigil()
+            .args([
+                "sim",
+                "--suite",
+                "val",
+                "--types",
+                "changing_lane,starting_left_turn",
+            ])
+            .args(["--limit", "12", "--jobs", jobs, "--report"])
+            .arg(&path)
+            .output()
+            .unwrap();
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        std::fs::read_to_string(&path).unwrap()
+    };
+    let one = run("1");
+    let three = run("3");
+    assert_eq!(one.matches("\"monitor_ade_m\"").count(), 12, "{one}");
+    if one != three {
+        let line = one.lines().zip(three.lines()).position(|(a, b)| a != b);
+        panic!("--jobs 1 and --jobs 3 differ from report line {line:?}");
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}

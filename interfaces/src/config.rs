@@ -153,6 +153,10 @@ pub struct DeadlineConfig {
     pub verdict_ms: u64,
     /// A plan requested in the tick, ms after the release.
     pub plan_ms: u64,
+    /// No scene for this long after a tick: the source is silent and the supervisor publishes
+    /// stops on its own, ms; 0 turns it off, as lockstep simulation must (a descheduled
+    /// simulator is not a silent source, and wall time must not decide a lockstep result).
+    pub source_silence_ms: u64,
 }
 
 /// Worker supervision.
@@ -303,6 +307,7 @@ impl Default for DeadlineConfig {
             snapshot_ms: 150,
             verdict_ms: 40,
             plan_ms: 60,
+            source_silence_ms: 300,
         }
     }
 }
@@ -528,6 +533,18 @@ impl Config {
         ms("deadline.snapshot_ms", self.deadline.snapshot_ms, 1, 10_000)?;
         ms("deadline.verdict_ms", self.deadline.verdict_ms, 1, 10_000)?;
         ms("deadline.plan_ms", self.deadline.plan_ms, 1, 10_000)?;
+        let silence = self.deadline.source_silence_ms;
+        if silence != 0 && (silence as f64) < 2.0 * self.scheduling.t_safe * 1000.0 {
+            return bad(
+                "deadline.source_silence_ms",
+                silence,
+                &format!(
+                    "must be 0 (off) or at least two ticks (t_safe = {} s): a source one tick late is not silent",
+                    self.scheduling.t_safe
+                ),
+            );
+        }
+        ms("deadline.source_silence_ms", silence, 0, 10_000)?;
         let w = &self.watchdog;
         ms(
             "watchdog.heartbeat_period_ms",
@@ -768,6 +785,18 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.contains("deadline.plan_ms"), "{e}");
+        // Silence shorter than two ticks would fire between two punctual scenes; 0 is off.
+        let e = load("[deadline]\nsource_silence_ms = 150\n", &[])
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("deadline.source_silence_ms"), "{e}");
+        assert_eq!(
+            load("[deadline]\nsource_silence_ms = 0\n", &[])
+                .unwrap()
+                .deadline
+                .source_silence_ms,
+            0
+        );
         let e = load("[ipc]\nprefix = \"a/b\"\n", &[])
             .unwrap_err()
             .to_string();

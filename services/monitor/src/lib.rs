@@ -36,6 +36,9 @@ pub struct Monitor {
     verdicts: Publisher<SafetyVerdict>,
     active: Box<ActiveTrajectory>,
     has_active: bool,
+    /// Episode of the last snapshot: at a change, the trajectory tracked so far belongs to the
+    /// previous episode and is not judged against the new one's scene.
+    episode: Option<u32>,
 }
 
 impl Worker for Monitor {
@@ -57,6 +60,7 @@ impl Worker for Monitor {
             verdicts: cx.ipc.publisher(&cx.node)?,
             active: boxed_zeroed(),
             has_active: false,
+            episode: None,
         })
     }
 
@@ -66,12 +70,19 @@ impl Worker for Monitor {
         };
         let mut header = *snap.user_header();
         header.stamp(Stage::MonitorIn);
-        // The trajectory published for the previous tick is the one the vehicle now tracks.
-        if let Some(a) = self.actives.latest()? {
+        let s = snap.payload();
+        // The trajectory published for the previous tick is the one the vehicle now tracks —
+        // unless this snapshot starts a new episode: every trajectory published so far was
+        // published before its first scene, so belongs to the last one (judging it here made
+        // the first verdict of an episode depend on which episode ran before).
+        let latest = self.actives.latest()?;
+        if self.episode != Some(s.scene.episode) {
+            self.episode = Some(s.scene.episode);
+            self.has_active = false;
+        } else if let Some(a) = latest {
             *self.active = *a.payload();
             self.has_active = true;
         }
-        let s = snap.payload();
         if s.scene_rejected != 0 {
             return Ok(()); // nothing to judge; the supervisor handles the tick without us
         }

@@ -316,9 +316,10 @@ impl Supervisor {
         let Some((seq, t_ns, at)) = self.last_tick else {
             return Ok(());
         };
+        let limit = self.cfg.deadline.source_silence_ms;
         let silent = at.elapsed();
         let t_safe = Duration::from_secs_f64(self.cfg.scheduling.t_safe);
-        if silent < 3 * t_safe {
+        if limit == 0 || silent < Duration::from_millis(limit) {
             return Ok(());
         }
         // Scene time advances with wall time while the source is silent.

@@ -41,6 +41,8 @@ pub const LOCKSTEP_DEADLINES: &[&str] = &[
     "watchdog.heartbeat_timeout_ms=5000",
     // Lockstep runs faster than real time: scene time races ahead of the wall clock.
     "scheduling.max_clock_lead_ms=0",
+    // The simulator, not the wall clock, decides when the next scene comes.
+    "deadline.source_silence_ms=0",
 ];
 
 /// How to start a `vigil run`.

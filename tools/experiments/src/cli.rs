@@ -387,8 +387,12 @@ pub fn sim(cfg: &Config, src: &ConfigSource, args: &SimArgs) -> Result<()> {
     let suite = Suite::load(&args.suite, &src.suites_dir())?;
     let selected = suite.select(&args.types, args.limit)?;
     let mut lockstep: Vec<String> = if args.keep_deadlines {
-        // Still lockstep, faster than real time: no clock check.
-        vec!["scheduling.max_clock_lead_ms=0".to_string()]
+        // Still lockstep, faster than real time: no clock check, and the simulator decides
+        // when the next scene comes.
+        vec![
+            "scheduling.max_clock_lead_ms=0".to_string(),
+            "deadline.source_silence_ms=0".to_string(),
+        ]
     } else {
         LOCKSTEP_DEADLINES.iter().map(|s| s.to_string()).collect()
     };
