@@ -50,8 +50,23 @@ pub fn stop_along(
     let rel = start - Vec2::new(path[0].x, path[0].y);
     let (lon0, lat0) = (rel.x * cs0 + rel.y * sn0, -rel.x * sn0 + rel.y * cs0);
     let theta = wrap(yaw - path[0].yaw).clamp(-MAX_ERROR, MAX_ERROR);
-    let blend_len = blend_length(theta, lat0, v0, limits);
-    let slope = theta.tan() * blend_len;
+    // The blend's turn adds to the path's own: it is budgeted against the tightest turn each
+    // way along the stretch the stop can cover (a stop off a tight turn once steered
+    // 0.51 1/m). Beside a turning path an offset curve runs (1 - kappa·lat) as far as the
+    // path, so its first step leaves at the vehicle's heading only with the slope scaled so.
+    let v = v0.max(0.0);
+    let reach = v * v / (2.0 * decel.max(0.1)) + v * decel / jerk.max(0.1) + 1.0;
+    let turns = path[..n_path]
+        .iter()
+        .zip(&s[..n_path])
+        .take_while(|&(_, &d)| d <= reach)
+        .fold((0.0f32, 0.0f32), |(l, r), (p, _)| {
+            (l.max(p.kappa), r.max(-p.kappa))
+        });
+    let stretch = (1.0 - path[0].kappa * lat0).max(0.2);
+    let rate = theta.tan() * stretch;
+    let blend_len = blend_length(rate, lat0, v0, turns, reach, limits);
+    let slope = rate * blend_len;
     let mut blend = 0usize;
     for (q, &d) in bl[..n_path].iter_mut().zip(&s[..n_path]) {
         if d >= blend_len {
@@ -164,17 +179,43 @@ pub fn stop_along(
 /// back onto it by a stop).
 const MAX_ERROR: f32 = 1.2;
 
-/// Distance over which a stop from a pose `heading_error` rad and `offset` m (lateral) off its
-/// path at speed `v0` hands over to the path (see [`stop_along`]): long enough that the turn
-/// it adds (at most 6 |offset| / L² + 4 |tan heading_error| / L) stays within half the
-/// curvature and lateral-acceleration limits, and no shorter than [`BLEND_S`] at `v0`.
-pub fn blend_length(heading_error: f32, offset: f32, v0: f32, limits: &LimitsConfig) -> f32 {
+/// Distance over which a stop from a pose `offset` m (lateral, left positive) off its path,
+/// leaving it at `rate` (lateral metres per metre of path: the tangent of the heading error)
+/// at speed `v0`, hands over to the path (see [`stop_along`]). The cubic's turn adds to the
+/// path's, linearly along it: (−6·offset − 4·rate·L)/L² at its start, (6·offset + 2·rate·L)/L²
+/// at its end. Over the part a stop can cover (`reach` m) it must stay within half the
+/// curvature and lateral-acceleration limits and, on top of the path's own tightest turn
+/// that way (`turns`: left, right, 1/m), within 0.9 of them — at least a twentieth of them
+/// is given to the blend, as a path at the limit cannot be joined within it. No shorter than
+/// [`BLEND_S`] at `v0`, nor than 1 m.
+pub fn blend_length(
+    rate: f32,
+    offset: f32,
+    v0: f32,
+    turns: (f32, f32),
+    reach: f32,
+    limits: &LimitsConfig,
+) -> f32 {
     let v = v0.max(0.0);
-    let k = (0.5 * limits.max_curvature as f32).min(0.5 * limits.max_lat_accel as f32 / (v * v));
-    let t = heading_error.clamp(-MAX_ERROR, MAX_ERROR).tan().abs();
-    // The least L with 6 |offset| / L² + 4 t / L <= k.
-    let l = (4.0 * t + (16.0 * t * t + 24.0 * k * offset.abs()).sqrt()) / (2.0 * k);
-    (v * BLEND_S).max(1.0).max(l)
+    let cap = (limits.max_curvature as f32).min(limits.max_lat_accel as f32 / (v * v));
+    let budget = |own: f32| (0.5 * cap).min((0.9 * cap - own).max(0.05 * cap));
+    let (left, right) = (budget(turns.0), budget(turns.1));
+    let added =
+        |l: f32, u: f32| ((-6.0 + 12.0 * u) * offset + (-4.0 + 6.0 * u) * rate * l) / (l * l);
+    let fits = |l: f32| {
+        [0.0, (reach / l).min(1.0)].into_iter().all(|u| {
+            let c = added(l, u);
+            c <= left && -c <= right
+        })
+    };
+    let mut l = (v * BLEND_S).max(1.0);
+    for _ in 0..80 {
+        if fits(l) {
+            break;
+        }
+        l *= 1.1;
+    }
+    l
 }
 
 #[cfg(test)]
@@ -232,7 +273,9 @@ mod tests {
                         // On the path at the end (within 5 cm: it is driven along the
                         // headings) when the stop is longer than the blend.
                         let last = p[TRAJ_POINTS - 1];
-                        if last.x > blend_length(yaw, off, v0, &l) + 0.5 {
+                        if last.x
+                            > blend_length(yaw.tan(), off, v0, (0.0, 0.0), f32::INFINITY, &l) + 0.5
+                        {
                             assert!(last.y.abs() < 0.05, "{case}: ends at {last:?}");
                             converged += 1;
                         }
@@ -306,6 +349,87 @@ mod tests {
                 assert!(off < 0.05, "v0 {v0} point {i}: {off} m off the arc");
             }
         }
+    }
+
+    #[test]
+    fn a_stop_from_a_pose_off_a_tight_turn_turns_within_the_limits() {
+        // A turn at up to 0.3 1/m (the limit is 0.35), left and right, sampled like the plan
+        // it comes from; the vehicle up to 1 m beside it and 0.35 rad across it: the blend's
+        // turn adds to the path's own, and the sum is what the vehicle must steer. Curvature
+        // and lateral acceleration by finite differences of the points (an independent
+        // checker's view), with the checker's slack.
+        let l = vigil_interfaces::config::LimitsConfig::default();
+        let mut s = [0.0; TRAJ_POINTS];
+        let (mut worst, mut cases) = ((0.0f32, String::new()), 0);
+        for kappa in [-0.3f32, -0.15, 0.15, 0.3] {
+            for v0 in [2.5f32, 4.0, 6.0, 9.0] {
+                if kappa.abs() * v0 * v0 > 0.8 * l.max_lat_accel as f32 {
+                    continue; // a plan no validator would have passed
+                }
+                let mut path = [TrajPoint::default(); TRAJ_POINTS];
+                let step = v0 * DT;
+                for (i, p) in path.iter_mut().enumerate() {
+                    let th = kappa * step * i as f32;
+                    *p = TrajPoint {
+                        x: th.sin() / kappa,
+                        y: (1.0 - th.cos()) / kappa,
+                        yaw: th,
+                        kappa,
+                        v: v0,
+                        ..Default::default()
+                    };
+                }
+                for yaw in [-0.35f32, -0.1, 0.0, 0.1, 0.35] {
+                    for off in [-1.0f32, -0.4, 0.0, 0.4, 1.0] {
+                        // 1 m inside a 3.3 m radius the parallel curve alone turns at 0.43:
+                        // no stop that starts along it can be within the limit.
+                        if kappa.abs() / (1.0 - kappa.abs() * off.abs())
+                            > 0.9 * l.max_curvature as f32
+                        {
+                            continue;
+                        }
+                        for decel in [2.5, 7.0] {
+                            let start = Vec2::new(0.0, off);
+                            let mut out: Trajectory = bytemuck::Zeroable::zeroed();
+                            stop_along(&path, start, yaw, v0, decel, &l, 0, &mut s, &mut out);
+                            let case =
+                                format!("kappa {kappa} v0 {v0} yaw {yaw} off {off} decel {decel}");
+                            cases += 1;
+                            vigil_safety::validate::validate_trajectory(&out, start, &l)
+                                .unwrap_or_else(|e| panic!("{case}: {e}"));
+                            let p = out.points();
+                            for i in 2..p.len() {
+                                let (a, b, c) = (p[i - 2], p[i - 1], p[i]);
+                                let d0 = Vec2::new(b.x - a.x, b.y - a.y);
+                                let d1 = Vec2::new(c.x - b.x, c.y - b.y);
+                                if d0.length() <= 0.2 || d1.length() <= 0.2 {
+                                    continue;
+                                }
+                                let k = wrap(d1.y.atan2(d1.x) - d0.y.atan2(d0.x))
+                                    / (0.5 * (d0.length() + d1.length()));
+                                let v = d1.length() / DT;
+                                assert!(
+                                    k.abs() <= l.max_curvature as f32 + 0.05,
+                                    "{case}: point {i} turns at {k}"
+                                );
+                                assert!(
+                                    v * v * k.abs() <= l.max_lat_accel as f32 + 0.5,
+                                    "{case}: point {i} at {v} m/s turns at {k}"
+                                );
+                                if k.abs() > worst.0 {
+                                    worst = (k.abs(), format!("{case} point {i}"));
+                                }
+                            }
+                        }
+                    }
+                }
+            }
+        }
+        eprintln!(
+            "{cases} stops, tightest turn {:.3} 1/m ({})",
+            worst.0, worst.1
+        );
+        assert!(cases >= 300, "only {cases} stops checked");
     }
 
     #[test]
