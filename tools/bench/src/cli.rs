@@ -92,7 +92,12 @@ pub struct BenchReport {
     pub verdict_deadline_misses: u64,
     pub snapshot_deadline_misses: u64,
     pub fallback_ticks: u64,
+    /// Plans adopted.
     pub replans: u64,
+    /// Ticks that sent a plan request (adopted or not), after warm-up.
+    pub requests: u64,
+    /// Adopted plans by the reason they were requested for.
+    pub replans_by_reason: std::collections::BTreeMap<String, u64>,
     pub e2e_tick_p99_ms: f64,
     pub e2e_replan_p99_ms: f64,
     pub ipc_hop_p99_us: f64,
@@ -264,7 +269,7 @@ pub fn bench(
     let mut tick = Stages::default();
     let mut replan = Stages::default();
     let mut hop = Latency::default();
-    let (mut sent, mut answered) = (0u64, 0u64);
+    let (mut sent, mut answered, mut requests) = (0u64, 0u64, 0u64);
     let mut report = vigil_client::RunReport::default();
     let mut rss: Vec<(f64, Vec<(String, u64)>)> = Vec::new();
     let t_safe = Duration::from_secs_f64(cfg.scheduling.t_safe);
@@ -297,11 +302,14 @@ pub fn bench(
                 continue;
             }
             report.observe(&at);
-            let st = if at.replan_reason != 255 {
-                &mut replan
-            } else {
-                &mut tick
-            };
+            // A tick that sent a plan request is a replan tick whatever became of the plan: one
+            // that missed its deadline or was refused is the slowest of them (the answer's
+            // `replan_reason` says only whether a plan was adopted).
+            let requested = h.at(Stage::RequestOut).is_some();
+            if requested {
+                requests += 1;
+            }
+            let st = if requested { &mut replan } else { &mut tick };
             if let Some(src) = h.at(Stage::Source) {
                 st.e2e.record_ns(t_rx.saturating_sub(src));
             }
@@ -369,6 +377,8 @@ pub fn bench(
         snapshot_deadline_misses: report.snapshot_deadline_misses,
         fallback_ticks: report.fallback_ticks,
         replans: report.replans_total,
+        requests,
+        replans_by_reason: report.replans.clone(),
         e2e_tick_p99_ms: tick.e2e.percentiles().p99_ms,
         e2e_replan_p99_ms: replan.e2e.percentiles().p99_ms,
         ipc_hop_p99_us: transport
@@ -435,8 +445,8 @@ fn print_table(r: &BenchReport) {
         r.scenario, r.agents_min, r.agents_max, r.seconds, r.cores, r.load, r.realtime
     );
     for (title, s) in [
-        ("ticks without a replan", &r.tick),
-        ("ticks with a replan", &r.replan),
+        ("ticks without a plan request", &r.tick),
+        ("ticks with a plan request (adopted or not)", &r.replan),
     ] {
         println!("{title} (ms):");
         println!(
@@ -477,6 +487,16 @@ fn print_table(r: &BenchReport) {
         r.snapshot_deadline_misses,
         r.verdict_deadline_misses,
         r.plan_deadline_misses
+    );
+    let reasons: Vec<String> = r
+        .replans_by_reason
+        .iter()
+        .map(|(k, n)| format!("{k} {n}"))
+        .collect();
+    println!(
+        "plan requests {}  adopted by reason: {}",
+        r.requests,
+        reasons.join(", ")
     );
     println!("processes:");
     for p in &r.processes {

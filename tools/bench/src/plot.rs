@@ -1,4 +1,4 @@
-//! Latency plots: end-to-end CDFs (ticks with and without a replan) and per-stage CDFs.
+//! Latency plots: end-to-end CDFs (ticks with and without a plan request) and per-stage CDFs.
 
 use std::path::Path;
 
@@ -77,7 +77,10 @@ pub(crate) fn draw(
     cdf_panel(
         &a,
         "end to end: scene published → trajectory received",
-        &[("no replan", tick.e2e, BLUE), ("replan", replan.e2e, RED)],
+        &[
+            ("no request", tick.e2e, BLUE),
+            ("plan requested", replan.e2e, RED),
+        ],
     )?;
     cdf_panel(
         &b,
