@@ -185,9 +185,9 @@ const MAX_ERROR: f32 = 1.2;
 /// path's, linearly along it: (−6·offset − 4·rate·L)/L² at its start, (6·offset + 2·rate·L)/L²
 /// at its end. Over the part a stop can cover (`reach` m) it must stay within half the
 /// curvature and lateral-acceleration limits and, on top of the path's own tightest turn
-/// that way (`turns`: left, right, 1/m), within 0.9 of them — at least a twentieth of them
-/// is given to the blend, as a path at the limit cannot be joined within it. No shorter than
-/// [`BLEND_S`] at `v0`, nor than 1 m.
+/// that way (`turns`: left, right, 1/m), within 0.9 of them — at least a twentieth of the
+/// curvature limit and a fifth of the lateral one are given to the blend, as a path at the
+/// limit cannot be joined within it. No shorter than [`BLEND_S`] at `v0`, nor than 1 m.
 pub fn blend_length(
     rate: f32,
     offset: f32,
@@ -197,8 +197,16 @@ pub fn blend_length(
     limits: &LimitsConfig,
 ) -> f32 {
     let v = v0.max(0.0);
-    let cap = (limits.max_curvature as f32).min(limits.max_lat_accel as f32 / (v * v));
-    let budget = |own: f32| (0.5 * cap).min((0.9 * cap - own).max(0.05 * cap));
+    let (kmax, lcap) = (
+        limits.max_curvature as f32,
+        limits.max_lat_accel as f32 / (v * v),
+    );
+    // A path at a limit leaves the blend a floor, larger for lateral acceleration than for
+    // curvature: the stop slows down along the turn, and a blend that left a fast curve to
+    // stay strictly within the limit would leave the road (a campaign saw one run 1.6 m off).
+    let share =
+        |cap: f32, own: f32, floor: f32| (0.5 * cap).min((0.9 * cap - own).max(floor * cap));
+    let budget = |own: f32| share(kmax, own, 0.05).min(share(lcap, own, 0.2));
     let (left, right) = (budget(turns.0), budget(turns.1));
     let added =
         |l: f32, u: f32| ((-6.0 + 12.0 * u) * offset + (-4.0 + 6.0 * u) * rate * l) / (l * l);
@@ -363,8 +371,10 @@ mod tests {
         let (mut worst, mut cases) = ((0.0f32, String::new()), 0);
         for kappa in [-0.3f32, -0.15, 0.15, 0.3] {
             for v0 in [2.5f32, 4.0, 6.0, 9.0] {
-                if kappa.abs() * v0 * v0 > 0.8 * l.max_lat_accel as f32 {
-                    continue; // a plan no validator would have passed
+                if kappa.abs() * v0 * v0 > 0.7 * l.max_lat_accel as f32 {
+                    // Beyond, the blend's floor (a fifth of the limit) may take the sum over
+                    // it: the stop keeps to the road rather than to the limit.
+                    continue;
                 }
                 let mut path = [TrajPoint::default(); TRAJ_POINTS];
                 let step = v0 * DT;
@@ -430,6 +440,45 @@ mod tests {
             worst.0, worst.1
         );
         assert!(cases >= 300, "only {cases} stops checked");
+    }
+
+    #[test]
+    fn a_stop_from_a_fast_curve_keeps_to_it() {
+        // 20 m/s on a curve at 0.9 of the lateral-acceleration limit, the vehicle beside it
+        // and pointing off it: the blend has almost no budget left, and must still hand over
+        // to the curve rather than run straight on (a fault campaign saw a stop 1.6 m off the
+        // road after 3 s of such a curve).
+        let l = vigil_interfaces::config::LimitsConfig::default();
+        let v0 = 20.0f32;
+        let kappa = 0.9 * l.max_lat_accel as f32 / (v0 * v0);
+        let r = 1.0 / kappa;
+        let mut path = [TrajPoint::default(); TRAJ_POINTS];
+        for (i, p) in path.iter_mut().enumerate() {
+            let th = kappa * v0 * DT * i as f32;
+            *p = TrajPoint {
+                x: r * th.sin(),
+                y: r * (1.0 - th.cos()),
+                yaw: th,
+                kappa,
+                v: v0,
+                ..Default::default()
+            };
+        }
+        let mut s = [0.0; TRAJ_POINTS];
+        for (off, yaw) in [(0.5f32, 0.05f32), (-0.5, -0.05), (0.5, -0.05), (0.0, 0.08)] {
+            let mut out: Trajectory = bytemuck::Zeroable::zeroed();
+            let start = Vec2::new(0.0, off);
+            stop_along(&path, start, yaw, v0, 2.5, &l, 0, &mut s, &mut out);
+            let wide = out
+                .points()
+                .iter()
+                .map(|q| (Vec2::new(q.x, q.y - r).length() - r).abs())
+                .fold(0.0f32, f32::max);
+            assert!(
+                wide <= off.abs() + 0.55,
+                "off {off} yaw {yaw}: {wide:.2} m off the curve"
+            );
+        }
     }
 
     #[test]
