@@ -70,6 +70,19 @@ struct Rig {
 
 impl Rig {
     fn new(prefix: &str, extra: &[&str], report: Option<&Path>) -> Self {
+        let agents = vec![
+            straight(7, 30.0, 0.0, 10.0),
+            straight(8, -5.0, LANE_W, 11.0),
+        ];
+        Self::with_agents(prefix, extra, report, agents)
+    }
+
+    fn with_agents(
+        prefix: &str,
+        extra: &[&str],
+        report: Option<&Path>,
+        agents: Vec<Scripted>,
+    ) -> Self {
         let mut o = lockstep_overrides();
         o.extend(OVERRIDES.iter().chain(extra).map(|s| s.to_string()));
         if let Ok(m) = std::env::var("VIGIL_TEST_MODEL") {
@@ -92,13 +105,7 @@ impl Rig {
             b = b.report(r);
         }
         let (p, client) = b.spawn_ready("test_source").expect("stack ready");
-        let world = World::new(
-            10.0,
-            vec![
-                straight(7, 30.0, 0.0, 10.0),
-                straight(8, -5.0, LANE_W, 11.0),
-            ],
-        );
+        let world = World::new(10.0, agents);
         Self {
             stack: Some(p),
             client,
@@ -482,6 +489,24 @@ fn a_monitor_stuck_at_safe_fails_its_probe_and_is_replaced() {
     });
     assert_ne!(r.pid(WorkerKind::Monitor), before);
     eprintln!("lie monitor: detected after {d} ticks, replaced and clean {rec} ticks later");
+    r.stop();
+}
+
+#[test]
+fn a_monitor_stuck_at_safe_on_an_empty_road_fails_its_probe() {
+    // No SV for the probe to stand on: the probe asks the drivable-area check instead, so a
+    // monitor stuck at "all clear" is caught on an empty road too (a fault campaign found
+    // such lies unseen).
+    let mut r = Rig::with_agents("ft_liemon_empty", &[], None, vec![]);
+    r.settle();
+    let before = r.pid(WorkerKind::Monitor);
+    let since = Instant::now();
+    let d = lie(&mut r, WorkerKind::Monitor, 3);
+    r.until(60, "a new monitor and a clean answer", |rig, a| {
+        rig.beat_since(WorkerKind::Monitor, since, Some(before)) && clean(a)
+    });
+    assert_ne!(r.pid(WorkerKind::Monitor), before);
+    eprintln!("lie monitor on an empty road: detected after {d} ticks");
     r.stop();
 }
 

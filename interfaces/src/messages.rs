@@ -426,6 +426,14 @@ pub struct Plan {
     pub predictions: Predictions,
 }
 
+/// [`SafetyVerdict::probe_agent`] of a snapshot without SVs: the monitor's drivable-area check
+/// found the probe's ego, placed far off every lane, outside them.
+pub const PROBE_OFFROAD: i32 = -2;
+
+/// How far from the ego the drivable-area probe places its ego, m: beyond any lane a snapshot
+/// carries.
+pub const PROBE_OFFROAD_M: f32 = 10_000.0;
+
 /// The monitor's judgement of the active trajectory on a snapshot.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, Zeroable, Pod)]
@@ -453,9 +461,11 @@ pub struct SafetyVerdict {
     /// Seconds of plan left ahead of the snapshot's time.
     pub remaining: f32,
     /// The known-answer probe's result: the scene index of the agent the monitor's checks found
-    /// in conflict with an ego standing on the snapshot's first model agent (`input.agent_index[1]`),
-    /// or -1 (no SV, or the checks found nothing: a monitor whose checks or output are stuck at
-    /// "all clear"). The supervisor holds it to what the snapshot says it must be.
+    /// in conflict with an ego standing on the snapshot's first model agent (`input.agent_index[1]`);
+    /// without an SV, [`PROBE_OFFROAD`] when its drivable-area check found an ego placed far off
+    /// the scene's lanes outside them; -1 when there was nothing to probe (no SV, no lane) or the
+    /// checks found nothing (a monitor whose checks or output are stuck at "all clear"). The
+    /// supervisor holds it to what the snapshot says it must be.
     pub probe_agent: i32,
     pub predictions: Predictions,
 }

@@ -151,20 +151,11 @@ impl Checker {
                 collision = collision.min(step as f32 * DT);
             }
         }
-        let lanes = scene.lane_points();
-        if !lanes.is_empty() {
-            for t in OFFROAD_FROM..self.horizon {
-                let fp = Footprint::new(
-                    Vec2::from(self.ego_xy[t]),
-                    self.ego_yaw[t],
-                    scene.ego.length,
-                    scene.ego.width,
-                );
-                if footprint_outside(lanes, &fp.corners()) > self.offroad_margin {
-                    flags |= danger::OFFROAD;
-                    break;
-                }
-            }
+        if !scene.lane_points().is_empty()
+            && (OFFROAD_FROM..self.horizon)
+                .any(|t| self.outside(scene, Vec2::from(self.ego_xy[t]), self.ego_yaw[t]))
+        {
+            flags |= danger::OFFROAD;
         }
         let remaining_ns = traj.end_ns() - now_ns;
         if remaining_ns < self.min_remaining_ns {
@@ -190,7 +181,14 @@ impl Checker {
     /// supervisor, which knows the answer from the snapshot, then knows the monitor is faulty.
     pub fn probe(&mut self, scene: &SceneInput, input: &ModelInput, d: &Decoded) -> i32 {
         if input.num_agents < 2 {
-            return -1;
+            // No SV to stand on: the drivable-area check's turn, with an ego far off the lanes
+            // (a stuck monitor would otherwise be unseen on an empty road).
+            let far = Vec2::new(input.origin[0] + PROBE_OFFROAD_M, input.origin[1]);
+            return if !scene.lane_points().is_empty() && self.outside(scene, far, 0.0) {
+                PROBE_OFFROAD
+            } else {
+                -1
+            };
         }
         let p = input.agent_xy[1][HISTORY - 1];
         let at = [p[0] + input.origin[0], p[1] + input.origin[1]];
@@ -216,6 +214,15 @@ impl Checker {
             Some(_) => input.agent_index[1],
             None => -1,
         }
+    }
+}
+
+impl Checker {
+    /// Whether the ego's footprint at `xy`, `yaw` leaves the scene's lanes by more than the
+    /// margin.
+    fn outside(&self, scene: &SceneInput, xy: Vec2, yaw: f32) -> bool {
+        let fp = Footprint::new(xy, yaw, scene.ego.length, scene.ego.width);
+        footprint_outside(scene.lane_points(), &fp.corners()) > self.offroad_margin
     }
 }
 
@@ -288,5 +295,31 @@ mod tests {
         let (scene, mut input) = one_sv();
         input.num_agents = 1;
         assert_eq!(c.probe(&scene, &input, &boxed_zeroed()), -1);
+    }
+
+    #[test]
+    fn without_an_sv_the_probe_asks_the_drivable_area_check() {
+        // An empty road (a lane along the ego, no SV): a monitor stuck at "all clear" must
+        // still be told from a working one, so the probe places an ego far off the lane.
+        let mut c = Checker::new(&Config::default());
+        let (mut scene, mut input) = one_sv();
+        input.num_agents = 1;
+        for k in 0..20 {
+            scene.lane_points[k] = LanePoint {
+                x: 80.0 + 5.0 * k as f32,
+                y: 50.0,
+                lane_id: 1,
+                half_width: 1.8,
+                speed_limit: 15.0,
+                flags: if k == 19 { lane_flags::LANE_END } else { 0 },
+                light: 0,
+                kind: 0,
+                _pad: 0,
+            };
+        }
+        scene.num_lane_points = 20;
+        assert_eq!(c.probe(&scene, &input, &boxed_zeroed()), PROBE_OFFROAD);
+        // The same ego on the lane is inside it: the check looks, it does not just answer.
+        assert!(!c.outside(&scene, Vec2::new(100.0, 50.0), 0.0));
     }
 }

@@ -420,7 +420,7 @@ impl Supervisor {
             self.sched.unchecked_tick(now, &ego);
             return self.publish(&h, now, &ego, None);
         }
-        let probe = expected_probe(&snap.payload().input);
+        let probe = expected_probe(snap.payload());
         drop(snap);
 
         let mut reason = self.sched.plan_reason(now, &ego);
@@ -603,10 +603,13 @@ fn deadline_instant(release_ns: u64, ms: u64) -> Instant {
 }
 
 /// The monitor's known-answer probe result a snapshot calls for (`SafetyVerdict::probe_agent`):
-/// the scene index of its first model agent, -1 without one.
-fn expected_probe(input: &ModelInput) -> i32 {
-    if input.num_agents >= 2 {
-        input.agent_index[1]
+/// the scene index of its first model agent; without one, [`PROBE_OFFROAD`] when the scene has
+/// lanes, else -1.
+fn expected_probe(snap: &SceneSnapshot) -> i32 {
+    if snap.input.num_agents >= 2 {
+        snap.input.agent_index[1]
+    } else if !snap.scene.lane_points().is_empty() {
+        PROBE_OFFROAD
     } else {
         -1
     }
