@@ -114,3 +114,46 @@ impl SplitMix {
         }
     }
 }
+
+/// A global allocator that counts this thread's allocations while [`counted`] runs (other
+/// threads, such as the test harness's, are not counted): how the tests prove that a hot path
+/// allocates nothing. A test binary installs it with
+/// `#[global_allocator] static A: CountingAlloc = CountingAlloc;`.
+pub struct CountingAlloc;
+
+thread_local! {
+    static COUNTING: std::cell::Cell<bool> = const { std::cell::Cell::new(false) };
+    static ALLOCATIONS: std::cell::Cell<u64> = const { std::cell::Cell::new(0) };
+}
+
+fn count_one() {
+    // `try_with`: the thread-locals may be gone while a thread is torn down.
+    if COUNTING.try_with(|o| o.get()).unwrap_or(false) {
+        let _ = ALLOCATIONS.try_with(|c| c.set(c.get() + 1));
+    }
+}
+
+// SAFETY: every call is passed on to the system allocator unchanged.
+unsafe impl std::alloc::GlobalAlloc for CountingAlloc {
+    unsafe fn alloc(&self, l: std::alloc::Layout) -> *mut u8 {
+        count_one();
+        unsafe { std::alloc::System.alloc(l) }
+    }
+    unsafe fn dealloc(&self, p: *mut u8, l: std::alloc::Layout) {
+        unsafe { std::alloc::System.dealloc(p, l) }
+    }
+    unsafe fn realloc(&self, p: *mut u8, l: std::alloc::Layout, n: usize) -> *mut u8 {
+        count_one();
+        unsafe { std::alloc::System.realloc(p, l, n) }
+    }
+}
+
+/// Allocations (and reallocations) of this thread during `f`, with [`CountingAlloc`]
+/// installed (0 without it: check that it counts before trusting a 0).
+pub fn counted(f: impl FnOnce()) -> u64 {
+    ALLOCATIONS.with(|c| c.set(0));
+    COUNTING.with(|o| o.set(true));
+    f();
+    COUNTING.with(|o| o.set(false));
+    ALLOCATIONS.with(|c| c.get())
+}

@@ -2,52 +2,16 @@
 //! against every SV, obstacle and lane, and the known-answer probe run on buffers sized when
 //! the checker is built.
 //!
-//! A counting global allocator counts the allocations of this thread while the flag is set
-//! (other threads of the test harness are not counted).
-
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
+//! `vigil_interfaces::testing::CountingAlloc` counts the allocations of this thread.
 
 use vigil_interfaces::config::Config;
+use vigil_interfaces::testing::{CountingAlloc, counted};
 use vigil_interfaces::*;
 use vigil_model::Decoded;
 use vigil_monitor::check::Checker;
 
-struct Counting;
-
-thread_local! {
-    static ON: Cell<bool> = const { Cell::new(false) };
-    static COUNT: Cell<u64> = const { Cell::new(0) };
-}
-
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, l: Layout) -> *mut u8 {
-        if ON.with(|o| o.get()) {
-            COUNT.with(|c| c.set(c.get() + 1));
-        }
-        unsafe { System.alloc(l) }
-    }
-    unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
-        unsafe { System.dealloc(p, l) }
-    }
-    unsafe fn realloc(&self, p: *mut u8, l: Layout, n: usize) -> *mut u8 {
-        if ON.with(|o| o.get()) {
-            COUNT.with(|c| c.set(c.get() + 1));
-        }
-        unsafe { System.realloc(p, l, n) }
-    }
-}
-
 #[global_allocator]
-static A: Counting = Counting;
-
-fn counted(f: impl FnOnce()) -> u64 {
-    COUNT.with(|c| c.set(0));
-    ON.with(|o| o.set(true));
-    f();
-    ON.with(|o| o.set(false));
-    COUNT.with(|c| c.get())
-}
+static A: CountingAlloc = CountingAlloc;
 
 #[test]
 fn checks_and_probe_allocate_nothing() {

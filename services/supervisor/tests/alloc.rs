@@ -3,44 +3,16 @@
 //! periodic and safety replans, a missed plan, a monitor gone silent (its stop), scenes
 //! rejected and a final stop, after a warm-up.
 //!
-//! A counting global allocator counts the allocations of this thread while the flag is set
-//! (other threads of the test harness are not counted).
-
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
+//! `vigil_interfaces::testing::CountingAlloc` counts the allocations of this thread.
 
 use glam::Vec2;
 use vigil_interfaces::config::Config;
+use vigil_interfaces::testing::{CountingAlloc, counted};
 use vigil_interfaces::*;
 use vigil_supervisor::scheduler::{Ego, Scheduler, SchedulerConfig};
 
-struct Counting;
-
-thread_local! {
-    static ON: Cell<bool> = const { Cell::new(false) };
-    static COUNT: Cell<u64> = const { Cell::new(0) };
-}
-
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, l: Layout) -> *mut u8 {
-        if ON.with(|o| o.get()) {
-            COUNT.with(|c| c.set(c.get() + 1));
-        }
-        unsafe { System.alloc(l) }
-    }
-    unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
-        unsafe { System.dealloc(p, l) }
-    }
-    unsafe fn realloc(&self, p: *mut u8, l: Layout, n: usize) -> *mut u8 {
-        if ON.with(|o| o.get()) {
-            COUNT.with(|c| c.set(c.get() + 1));
-        }
-        unsafe { System.realloc(p, l, n) }
-    }
-}
-
 #[global_allocator]
-static A: Counting = Counting;
+static A: CountingAlloc = CountingAlloc;
 
 const S: i64 = 100_000_000;
 const TICKS: u64 = 400;
@@ -171,12 +143,4 @@ fn the_scheduler_allocates_nothing_per_tick() {
         seen.fallback_ticks
     );
     assert_eq!(n, 0, "{n} allocations in {} ticks", TICKS - WARM);
-}
-
-fn counted(f: impl FnOnce()) -> u64 {
-    COUNT.with(|c| c.set(0));
-    ON.with(|o| o.set(true));
-    f();
-    ON.with(|o| o.set(false));
-    COUNT.with(|c| c.get())
 }
