@@ -157,3 +157,24 @@ pub fn counted(f: impl FnOnce()) -> u64 {
     COUNTING.with(|o| o.set(false));
     ALLOCATIONS.with(|c| c.get())
 }
+
+/// A straight plan at 10 m/s along +x from `x0`, starting at `t0` (scene time, ns), for plan
+/// `id` on snapshot `seq`.
+pub fn straight_plan(id: u64, seq: u64, t0: i64, x0: f32) -> Box<Plan> {
+    let mut p: Box<Plan> = bytemuck::allocation::zeroed_box();
+    p.plan_id = id;
+    p.snapshot_seq = seq;
+    p.status = PlanStatus::Ok as u8;
+    p.trajectory.t0_ns = t0;
+    p.trajectory.num_points = TRAJ_POINTS as u32;
+    for (i, q) in p.trajectory.points.iter_mut().enumerate() {
+        let t = i as f32 * DT;
+        *q = TrajPoint {
+            t,
+            x: x0 + 10.0 * t,
+            v: 10.0,
+            ..Default::default()
+        };
+    }
+    p
+}

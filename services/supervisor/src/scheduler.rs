@@ -676,25 +676,7 @@ mod tests {
         SchedulerConfig::from(&c)
     }
 
-    /// A straight plan at 10 m/s along +x from `x0`, starting at `t0`.
-    fn plan(id: u64, seq: u64, t0: i64, x0: f32) -> Box<Plan> {
-        let mut p: Box<Plan> = boxed_zeroed();
-        p.plan_id = id;
-        p.snapshot_seq = seq;
-        p.status = PlanStatus::Ok as u8;
-        p.trajectory.t0_ns = t0;
-        p.trajectory.num_points = TRAJ_POINTS as u32;
-        for i in 0..TRAJ_POINTS {
-            let t = i as f32 * DT;
-            p.trajectory.points[i] = TrajPoint {
-                t,
-                x: x0 + 10.0 * t,
-                v: 10.0,
-                ..Default::default()
-            };
-        }
-        p
-    }
+    use vigil_interfaces::testing::straight_plan as plan;
 
     /// The monitor speaks before the first plan (at startup it has nothing to judge yet): a
     /// plan is only adopted where the monitor is alive.

@@ -7,7 +7,7 @@
 
 use glam::Vec2;
 use vigil_interfaces::config::Config;
-use vigil_interfaces::testing::{CountingAlloc, counted};
+use vigil_interfaces::testing::{CountingAlloc, counted, straight_plan as plan};
 use vigil_interfaces::*;
 use vigil_supervisor::scheduler::{Ego, Scheduler, SchedulerConfig};
 
@@ -17,26 +17,6 @@ static A: CountingAlloc = CountingAlloc;
 const S: i64 = 100_000_000;
 const TICKS: u64 = 400;
 const WARM: u64 = 40;
-
-/// A straight plan at 10 m/s along +x from `x0`, starting at `t0`.
-fn plan(id: u64, seq: u64, t0: i64, x0: f32) -> Box<Plan> {
-    let mut p: Box<Plan> = boxed_zeroed();
-    p.plan_id = id;
-    p.snapshot_seq = seq;
-    p.status = PlanStatus::Ok as u8;
-    p.trajectory.t0_ns = t0;
-    p.trajectory.num_points = TRAJ_POINTS as u32;
-    for i in 0..TRAJ_POINTS {
-        let t = i as f32 * DT;
-        p.trajectory.points[i] = TrajPoint {
-            t,
-            x: x0 + 10.0 * t,
-            v: 10.0,
-            ..Default::default()
-        };
-    }
-    p
-}
 
 fn ego_at(t_ns: i64) -> Ego {
     Ego {
