@@ -97,6 +97,12 @@ struct Route {
     xy: [Vec2; MODEL_ROUTE],
     s: [f32; MODEL_ROUTE],
     limit: [f32; MODEL_ROUTE],
+    /// Per segment `j → j + 1`, computed once per plan: the selection projects every agent at
+    /// every step of every rule candidate, and the headings (an `atan2` each) were most of
+    /// its time. Unit direction and heading as `project` uses them, heading as `at` uses it.
+    dir: [Vec2; MODEL_ROUTE],
+    head_project: [f32; MODEL_ROUTE],
+    head_at: [f32; MODEL_ROUTE],
     /// Stop here (a red light, or a yellow one the ego can stop for) at this arc length.
     stop_s: f32,
 }
@@ -108,6 +114,9 @@ impl Route {
             xy: [Vec2::ZERO; MODEL_ROUTE],
             s: [0.0; MODEL_ROUTE],
             limit: [0.0; MODEL_ROUTE],
+            dir: [Vec2::ZERO; MODEL_ROUTE],
+            head_project: [0.0; MODEL_ROUTE],
+            head_at: [0.0; MODEL_ROUTE],
             stop_s: f32::INFINITY,
         }
     }
@@ -142,14 +151,23 @@ impl Route {
             }
             self.n += 1;
         }
+        for j in 0..self.n.saturating_sub(1) {
+            let ab = self.xy[j + 1] - self.xy[j];
+            let dir = ab / ab.length_squared().max(1e-9).sqrt();
+            self.dir[j] = dir;
+            self.head_project[j] = dir.y.atan2(dir.x);
+            let d = ab / (self.s[j + 1] - self.s[j]).max(1e-6);
+            self.head_at[j] = d.y.atan2(d.x);
+        }
     }
 
     /// Arc length, signed lateral offset (left positive) and heading of the projection of `p`.
-    fn project(&self, p: Vec2) -> Option<(f32, f32, f32)> {
+    fn project(&self, p: Vec2) -> Option<OnRoute> {
         if self.n < 2 {
             return None;
         }
-        let mut best: Option<(f32, f32, f32, f32)> = None;
+        // The nearest segment first (distance only), its lateral offset and heading after.
+        let (mut best_d2, mut best_j, mut best_u) = (f32::INFINITY, usize::MAX, 0.0);
         for j in 0..self.n - 1 {
             let (a, b) = (self.xy[j], self.xy[j + 1]);
             let ab = b - a;
@@ -157,13 +175,15 @@ impl Route {
             let u = ((p - a).dot(ab) / l2).clamp(0.0, 1.0);
             let q = a + ab * u;
             let d2 = (p - q).length_squared();
-            if best.is_none_or(|b| d2 < b.0) {
-                let dir = ab / l2.sqrt();
-                let lat = dir.perp_dot(p - a);
-                best = Some((d2, self.s[j] + u * l2.sqrt(), lat, dir.y.atan2(dir.x)));
+            if best_j == usize::MAX || d2 < best_d2 {
+                (best_d2, best_j, best_u) = (d2, j, u);
             }
         }
-        best.map(|b| (b.1, b.2, b.3))
+        let j = best_j;
+        let (a, b) = (self.xy[j], self.xy[j + 1]);
+        let l = (b - a).length_squared().max(1e-9).sqrt();
+        let lat = self.dir[j].perp_dot(p - a);
+        Some((self.s[j] + best_u * l, lat, self.head_project[j]))
     }
 
     /// Point, heading and speed limit at arc length `s` (held at the ends).
@@ -183,13 +203,16 @@ impl Route {
         } else {
             a + (b - a) * u
         };
-        (p, d.y.atan2(d.x), self.limit[j])
+        (p, self.head_at[j], self.limit[j])
     }
 
     fn length(&self) -> f32 {
         if self.n == 0 { 0.0 } else { self.s[self.n - 1] }
     }
 }
+
+/// A point projected on the route: arc length, signed lateral offset, heading.
+type OnRoute = (f32, f32, f32);
 
 /// Buffers of the guarded selection, allocated once.
 pub struct Guarded {
@@ -209,6 +232,10 @@ pub struct Guarded {
     cv_vel: Box<[Vec2; MAX_AGENTS]>,
     obs_xy: Box<[[f32; 2]; TRAJ_POINTS]>,
     obs_yaw: Box<[f32; TRAJ_POINTS]>,
+    /// Each observed agent at constant velocity projected on the route at each step, and each
+    /// static obstacle: the same for every rule candidate, so computed once per plan.
+    agent_on_route: Box<[[Option<OnRoute>; TRAJ_POINTS]; MAX_AGENTS]>,
+    obstacle_on_route: Box<[Option<OnRoute>; MAX_OBSTACLES]>,
     route: Box<Route>,
 }
 
@@ -240,6 +267,8 @@ impl Guarded {
             cv_vel: Box::new([Vec2::ZERO; MAX_AGENTS]),
             obs_xy: Box::new([[0.0; 2]; TRAJ_POINTS]),
             obs_yaw: Box::new([0.0; TRAJ_POINTS]),
+            agent_on_route: Box::new([[None; TRAJ_POINTS]; MAX_AGENTS]),
+            obstacle_on_route: Box::new([None; MAX_OBSTACLES]),
             route: Box::new(Route::empty()),
         }
     }
@@ -298,6 +327,17 @@ impl Guarded {
             };
             self.cv_vel[j] = vel;
             constant_velocity(Vec2::new(s.x, s.y), vel, &mut self.cv_xy[j]);
+            for (t, on) in self.agent_on_route[j].iter_mut().enumerate() {
+                let p = Vec2::new(s.x, s.y) + vel * (t as f32 * DT);
+                *on = self.route.project(p);
+            }
+        }
+        for (o, on) in scene
+            .obstacles()
+            .iter()
+            .zip(self.obstacle_on_route.iter_mut())
+        {
+            *on = self.route.project(Vec2::new(o.x, o.y));
         }
 
         // Candidates: the learned modes, then the rule-based ones.
@@ -426,11 +466,10 @@ impl Guarded {
         let (mut s, mut v) = (s0, v0);
         self.raw[0] = [x, y];
         for t in 1..TRAJ_POINTS {
-            let tau = (t - 1) as f32 * DT;
             let (_, _, limit) = self.route.at(s);
             let v_des = (frac * limit).max(0.0);
             // The nearest leader ahead on the centre line at this time.
-            let (gap, v_lead) = self.leader(scene, s, tau, len, wid);
+            let (gap, v_lead) = self.leader(scene, s, t - 1, len, wid);
             let a = if v_des < 0.1 {
                 // The stop candidate: brake comfortably to a standstill.
                 if v > 0.0 { -b_comf.min(v / DT) } else { 0.0 }
@@ -457,9 +496,10 @@ impl Guarded {
     }
 
     /// Gap (m, bumper to bumper) and speed along the route of the nearest thing ahead of arc
-    /// length `s` in the ego's corridor at time `tau`: agents at constant velocity, static
-    /// obstacles, a stop line with a red light. `INFINITY` when nothing is there.
-    fn leader(&self, scene: &SceneInput, s: f32, tau: f32, len: f32, wid: f32) -> (f32, f32) {
+    /// length `s` in the ego's corridor at step `step` (`step · DT` from now): agents at
+    /// constant velocity, static obstacles, a stop line with a red light. `INFINITY` when
+    /// nothing is there.
+    fn leader(&self, scene: &SceneInput, s: f32, step: usize, len: f32, wid: f32) -> (f32, f32) {
         let mut best = (f32::INFINITY, 0.0);
         let half = 0.5 * len;
         let mut consider = |s_obj: f32, lat: f32, obj_len: f32, obj_wid: f32, v_obj: f32| {
@@ -477,17 +517,15 @@ impl Guarded {
                 // A pedestrian standing at the kerb is not a leader.
                 continue;
             }
-            let st = a.history[HISTORY - 1];
-            let p = Vec2::new(st.x, st.y) + self.cv_vel[j] * tau;
-            if let Some((so, lat, h)) = self.route.project(p)
+            if let Some((so, lat, h)) = self.agent_on_route[j][step]
                 && so < reach
             {
                 let v_along = self.cv_vel[j].dot(Vec2::new(h.cos(), h.sin()));
                 consider(so, lat, a.length, a.width, v_along.max(0.0));
             }
         }
-        for o in scene.obstacles() {
-            if let Some((so, lat, _)) = self.route.project(Vec2::new(o.x, o.y))
+        for (o, on) in scene.obstacles().iter().zip(self.obstacle_on_route.iter()) {
+            if let Some((so, lat, _)) = *on
                 && so < reach
             {
                 consider(so, lat, o.length, o.width, 0.0);
