@@ -94,30 +94,6 @@ fn measure(name: &'static str, runs: usize, warm: usize, mut f: impl FnMut()) ->
     }
 }
 
-/// Best time of one GEMM of shape (m, k, n) in isolation, hot cache, the forward pass's layout
-/// (row-major x and y, W `[n][k]`), in seconds.
-fn gemm_time(s: &Shape) -> f64 {
-    let (m, k, n) = (s.m as usize, s.k as usize, s.n as usize);
-    let x: Vec<f32> = (0..m * k)
-        .map(|i| ((i * 7919) % 13) as f32 * 0.1 - 0.6)
-        .collect();
-    let w: Vec<f32> = (0..n * k)
-        .map(|i| ((i * 104729) % 11) as f32 * 0.1 - 0.5)
-        .collect();
-    let mut y = vec![0.0f32; m * n];
-    let reps = (2e7 / (2.0 * (m * k * n) as f64)).clamp(20.0, 20000.0) as usize;
-    let mut best = f64::MAX;
-    for _ in 0..7 {
-        let t = Instant::now();
-        for _ in 0..reps {
-            linalg::xwt(&mut y, n, &x, k, &w, k, m, k, n, false);
-        }
-        best = best.min(t.elapsed().as_secs_f64() / reps as f64);
-    }
-    std::hint::black_box(&y);
-    best
-}
-
 /// Run one pass `runs` times and nothing else (no GEMM calibration), for `perf record`.
 fn profile(only: &str, runs: usize) {
     let (model, _) = setup_model();
@@ -241,22 +217,6 @@ fn rollout() -> [[f32; 2]; HORIZON] {
     rollout
 }
 
-/// The machine's GEMM peak: the best of a few large square products, GFLOP/s.
-fn machine_peak() -> f64 {
-    [128usize, 256, 384]
-        .iter()
-        .map(|&n| {
-            let s = Shape {
-                m: n as u32,
-                k: n as u32,
-                n: n as u32,
-                count: 1,
-            };
-            s.flops() as f64 / gemm_time(&s) / 1e9
-        })
-        .fold(0.0, f64::max)
-}
-
 /// One model version's passes on its scene.
 struct Version {
     label: &'static str,
@@ -356,7 +316,7 @@ fn main() {
         run_version("v2n4", &v2n4, scene_v2, runs, &rollout),
         run_version("v3", &v3, scene_v3, runs, &rollout),
     ];
-    let peak_machine = machine_peak();
+    let peak_machine = linalg::gemm_peak_gflops();
     println!(
         "{:<4} {:<9} {:>8} {:>8} {:>9} {:>8} {:>8} {:>8} {:>9} {:>10} {:>6}",
         "ver",
@@ -375,7 +335,11 @@ fn main() {
     for v in &versions {
         for p in &v.passes {
             // GEMM peak on the pass's own shapes: their FLOPs / their time in isolation.
-            let peak_s: f64 = p.shapes.iter().map(|s| gemm_time(s) * s.count as f64).sum();
+            let peak_s: f64 = p
+                .shapes
+                .iter()
+                .map(|s| linalg::gemm_seconds(s) * s.count as f64)
+                .sum();
             let peak = if peak_s > 0.0 {
                 p.flops as f64 / peak_s / 1e9
             } else {
@@ -403,7 +367,7 @@ fn main() {
                 let mut sh = p.shapes.clone();
                 sh.sort_by_key(|s| std::cmp::Reverse(s.flops() * s.count as u64));
                 for s in sh {
-                    let t = gemm_time(&s);
+                    let t = linalg::gemm_seconds(&s);
                     println!(
                         "    {:>5}x{:<4}x{:<4} ×{:<4} {:>7.2} MFLOP  {:>6.1} GF/s  {:>7.3} ms",
                         s.m,

@@ -164,6 +164,49 @@ pub fn warm_up() {
     STATS.with(|t| *t.borrow_mut() = s);
 }
 
+/// Best time of one GEMM of shape `s` in isolation, hot cache, the forward pass's layout
+/// (row-major x and y, W `[n][k]`), in seconds. It allocates its operands: a calibration for
+/// benchmarks, not for the tick path.
+pub fn gemm_seconds(s: &Shape) -> f64 {
+    let (m, k, n) = (s.m as usize, s.k as usize, s.n as usize);
+    let x: Vec<f32> = (0..m * k)
+        .map(|i| ((i * 7919) % 13) as f32 * 0.1 - 0.6)
+        .collect();
+    let w: Vec<f32> = (0..n * k)
+        .map(|i| ((i * 104729) % 11) as f32 * 0.1 - 0.5)
+        .collect();
+    let mut y = vec![0.0f32; m * n];
+    let reps = (2e7 / (2.0 * (m * k * n) as f64)).clamp(20.0, 20000.0) as usize;
+    let mut best = f64::MAX;
+    for _ in 0..7 {
+        let t = std::time::Instant::now();
+        for _ in 0..reps {
+            xwt(&mut y, n, &x, k, &w, k, m, k, n, false);
+        }
+        best = best.min(t.elapsed().as_secs_f64() / reps as f64);
+    }
+    std::hint::black_box(&y);
+    best
+}
+
+/// This machine's GEMM peak on one thread, GFLOP/s: the best of a few large square products.
+/// Printed beside absolute times, so figures from machines of different SIMD speed can be
+/// compared as ratios.
+pub fn gemm_peak_gflops() -> f64 {
+    [128u32, 256, 384]
+        .iter()
+        .map(|&n| {
+            let s = Shape {
+                m: n,
+                k: n,
+                n,
+                count: 1,
+            };
+            s.flops() as f64 / gemm_seconds(&s) / 1e9
+        })
+        .fold(0.0, f64::max)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -45,6 +45,9 @@ pub struct BenchArgs {
     /// Ask for SCHED_FIFO real-time scheduling (refused without CAP_SYS_NICE: a message says so).
     #[arg(long)]
     pub rt: bool,
+    /// Passes of each network stage timed in the bench process, for the ratio line (0 skips).
+    #[arg(long, default_value_t = 200)]
+    pub model_runs: usize,
     /// Samples per transport in the iceoryx2-vs-socket measurement (0 skips it).
     #[arg(long, default_value_t = 2000)]
     pub transport_samples: usize,
@@ -101,6 +104,12 @@ pub struct BenchReport {
     pub e2e_tick_p99_ms: f64,
     pub e2e_replan_p99_ms: f64,
     pub ipc_hop_p99_us: f64,
+    /// The network's CPU time per pass on this machine, and its GEMM peak (`--model-runs`).
+    pub model_cpu: Option<crate::model_cpu::ModelCpu>,
+    /// `e2e_tick_p99 / cmp_cpu_p50`: the tick's tail in units of the monitor's own work.
+    pub tick_ratio: Option<f64>,
+    /// `e2e_replan_p99 / (cmp_cpu_p50 + mpp_cpu_p50)`.
+    pub replan_ratio: Option<f64>,
     pub tick: StageReport,
     pub replan: StageReport,
     pub transport: Option<TransportReport>,
@@ -245,6 +254,22 @@ pub fn bench(
         None
     };
 
+    // The network's work, timed before the stack starts (CPU time of this thread, so a busy
+    // machine lengthens it little): the denominator of the ratio line.
+    let model_cpu = if args.model_runs > 0 {
+        eprintln!(
+            "vigil bench: timing backbone, CMP and MPP, {} passes each …",
+            args.model_runs
+        );
+        Some(crate::model_cpu::measure(
+            cfg,
+            &scenes.scenes,
+            args.model_runs,
+        )?)
+    } else {
+        None
+    };
+
     let stop_hogs = Arc::new(AtomicBool::new(false));
     let hogs = if args.load {
         spin_hogs(&args.cores, stop_hogs.clone())
@@ -361,6 +386,9 @@ pub fn bench(
     }
 
     let growth = rss_growth(&rss, args.warmup);
+    let e2e_tick_p99_ms = tick.e2e.percentiles().p99_ms;
+    let e2e_replan_p99_ms = replan.e2e.percentiles().p99_ms;
+    let ratio = |num: f64, den: f64| (den > 0.0 && num > 0.0).then(|| num / den);
     let r = BenchReport {
         scenario: scenes.name.clone(),
         agents_min: scenes.agents_min,
@@ -379,8 +407,15 @@ pub fn bench(
         replans: report.replans_total,
         requests,
         replans_by_reason: report.replans.clone(),
-        e2e_tick_p99_ms: tick.e2e.percentiles().p99_ms,
-        e2e_replan_p99_ms: replan.e2e.percentiles().p99_ms,
+        e2e_tick_p99_ms,
+        e2e_replan_p99_ms,
+        tick_ratio: model_cpu
+            .as_ref()
+            .and_then(|m| ratio(e2e_tick_p99_ms, m.cmp.p50_ms)),
+        replan_ratio: model_cpu
+            .as_ref()
+            .and_then(|m| ratio(e2e_replan_p99_ms, m.cmp.p50_ms + m.mpp.p50_ms)),
+        model_cpu,
         ipc_hop_p99_us: transport
             .as_ref()
             .map_or(hop.percentiles().p99_ms * 1e3, |t| t.iceoryx2_us.p99),
@@ -400,9 +435,15 @@ pub fn bench(
         crate::plot::draw(p, &tick.view(), &replan.view(), &r)
             .with_context(|| format!("drawing {}", p.display()))?;
     }
+    let opt = |v: Option<f64>| v.map_or("-".to_string(), |v| format!("{v:.2}"));
     println!(
-        "e2e_tick_p99_ms: {:.2}  e2e_replan_p99_ms: {:.2}  ipc_hop_p99_us: {:.1}  deadline_misses: {}",
-        r.e2e_tick_p99_ms, r.e2e_replan_p99_ms, r.ipc_hop_p99_us, r.deadline_misses
+        "e2e_tick_p99_ms: {:.2}  e2e_replan_p99_ms: {:.2}  ipc_hop_p99_us: {:.1}  deadline_misses: {}  tick_ratio: {}  replan_ratio: {}",
+        r.e2e_tick_p99_ms,
+        r.e2e_replan_p99_ms,
+        r.ipc_hop_p99_us,
+        r.deadline_misses,
+        opt(r.tick_ratio),
+        opt(r.replan_ratio)
     );
     Ok(())
 }
@@ -498,6 +539,27 @@ fn print_table(r: &BenchReport) {
         r.requests,
         reasons.join(", ")
     );
+    if let Some(m) = &r.model_cpu {
+        println!(
+            "network, CPU time per pass on one thread (ms; GEMM peak {:.1} GFLOP/s):",
+            m.gemm_peak_gflops
+        );
+        for (name, p) in [
+            ("backbone (encoder)", &m.backbone),
+            ("CMP (monitor)", &m.cmp),
+            ("MPP (planner)", &m.mpp),
+            ("selection (planner)", &m.selection),
+        ] {
+            row(name, p);
+        }
+        println!(
+            "  CMP decodes {} of {} chunks; tick p99 / CMP p50 = {}, replan p99 / (CMP + MPP) p50 = {}",
+            m.cmp_chunks,
+            CHUNKS,
+            r.tick_ratio.map_or("-".into(), |v| format!("{v:.2}")),
+            r.replan_ratio.map_or("-".into(), |v| format!("{v:.2}"))
+        );
+    }
     println!("processes:");
     for p in &r.processes {
         println!(
