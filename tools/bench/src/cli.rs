@@ -30,6 +30,11 @@ pub struct BenchArgs {
     /// Surrounding vehicles the network must see (copies are added when the scenario has fewer).
     #[arg(long, default_value_t = 32)]
     pub agents: usize,
+    /// Replay the expert's recorded drive whatever the stack answers (the vehicle never follows
+    /// the stack: its plans drift from the ego and deviation replans inflate the replan
+    /// share). By default the ego follows the published trajectory on the simulator's tracker.
+    #[arg(long)]
+    pub open_loop: bool,
     /// Seconds to run at 10 Hz (600 for a soak).
     #[arg(long, default_value_t = 60.0)]
     pub seconds: f64,
@@ -87,6 +92,8 @@ pub struct BenchReport {
     pub seconds: f64,
     pub cores: Vec<usize>,
     pub load: bool,
+    /// The ego followed the stack's trajectory (false: `--open-loop` replay).
+    pub closed_loop: bool,
     pub realtime: String,
     pub ticks_sent: u64,
     pub ticks_answered: u64,
@@ -110,6 +117,8 @@ pub struct BenchReport {
     pub tick_ratio: Option<f64>,
     /// `e2e_replan_p99 / (cmp_cpu_p50 + mpp_cpu_p50)`.
     pub replan_ratio: Option<f64>,
+    /// Published → received inside the stack, per topic (ms).
+    pub hops: Vec<(String, Percentiles)>,
     pub tick: StageReport,
     pub replan: StageReport,
     pub transport: Option<TransportReport>,
@@ -294,6 +303,27 @@ pub fn bench(
     let mut tick = Stages::default();
     let mut replan = Stages::default();
     let mut hop = Latency::default();
+    // The in-stack hops: published → received, per topic (the stamps of both ends).
+    let mut hops: [(&str, Stage, Stage, Latency); 3] = [
+        (
+            "scene → encoder",
+            Stage::Source,
+            Stage::EncoderIn,
+            Latency::default(),
+        ),
+        (
+            "snapshot → monitor",
+            Stage::EncoderOut,
+            Stage::MonitorIn,
+            Latency::default(),
+        ),
+        (
+            "request → planner",
+            Stage::RequestOut,
+            Stage::PlannerIn,
+            Latency::default(),
+        ),
+    ];
     let (mut sent, mut answered, mut requests) = (0u64, 0u64, 0u64);
     let mut report = vigil_client::RunReport::default();
     let mut rss: Vec<(f64, Vec<(String, u64)>)> = Vec::new();
@@ -303,15 +333,24 @@ pub fn bench(
     let warm_ticks = (args.warmup / cfg.scheduling.t_safe).round() as u64;
     let mut next_rss = 0.0;
     let n = scenes.scenes.len();
+    let mut closed = (!args.open_loop).then(|| crate::source::ClosedLoop::new(&scenes));
+    // The trajectory the vehicle follows: the newest answer of the current lap.
+    let mut steer: Option<Box<Trajectory>> = None;
+    let mut lap_start = 0u64;
     for k in 0..total {
         let release = start + t_safe * k as u32;
         let now = Instant::now();
         if release > now {
             std::thread::sleep(release - now);
         }
-        let lap = (k as usize / n) as u32;
-        let mut scene = scenes.scenes[k as usize % n].clone();
-        scene.episode = lap;
+        let scene = match &closed {
+            Some(c) => c.scene(),
+            None => {
+                let mut scene = scenes.scenes[k as usize % n].clone();
+                scene.episode = (k as usize / n) as u32;
+                scene
+            }
+        };
         let header = Header::new(k, scene.history_time_ns[HISTORY - 1]);
         client.publish(&header, &scene)?;
         sent += 1;
@@ -323,6 +362,9 @@ pub fn bench(
             let at = *a.payload();
             drop(a);
             answered += 1;
+            if h.seq >= lap_start {
+                steer = Some(Box::new(at.trajectory));
+            }
             if h.seq < warm_ticks {
                 continue;
             }
@@ -352,6 +394,17 @@ pub fn bench(
                 Stage::SupervisorOut,
             );
             rec(&mut hop, Stage::Source, Stage::EncoderIn);
+            for (_, a, b, l) in hops.iter_mut() {
+                rec(l, *a, *b);
+            }
+        }
+        if let Some(c) = &mut closed {
+            let lap = c.lap;
+            c.advance(steer.as_deref());
+            if c.lap != lap {
+                steer = None;
+                lap_start = k + 1;
+            }
         }
         let el = start.elapsed().as_secs_f64();
         if el >= next_rss {
@@ -396,6 +449,7 @@ pub fn bench(
         seconds: args.seconds,
         cores: args.cores.clone(),
         load: args.load,
+        closed_loop: !args.open_loop,
         realtime,
         ticks_sent: sent,
         ticks_answered: answered,
@@ -419,6 +473,10 @@ pub fn bench(
         ipc_hop_p99_us: transport
             .as_ref()
             .map_or(hop.percentiles().p99_ms * 1e3, |t| t.iceoryx2_us.p99),
+        hops: hops
+            .iter()
+            .map(|(n, _, _, l)| (n.to_string(), l.percentiles()))
+            .collect(),
         tick: tick.report(),
         replan: replan.report(),
         transport,
@@ -482,8 +540,19 @@ fn row(name: &str, p: &Percentiles) {
 
 fn print_table(r: &BenchReport) {
     println!(
-        "vigil bench — {} ({}–{} SVs), {} s, cores {:?}, load {}, realtime {}",
-        r.scenario, r.agents_min, r.agents_max, r.seconds, r.cores, r.load, r.realtime
+        "vigil bench — {} ({}–{} SVs), {}, {} s, cores {:?}, load {}, realtime {}",
+        r.scenario,
+        r.agents_min,
+        r.agents_max,
+        if r.closed_loop {
+            "closed loop"
+        } else {
+            "open loop (the expert's drive replayed)"
+        },
+        r.seconds,
+        r.cores,
+        r.load,
+        r.realtime
     );
     for (title, s) in [
         ("ticks without a plan request", &r.tick),
@@ -499,6 +568,18 @@ fn print_table(r: &BenchReport) {
         row("plan request → plan", &s.planner);
         row("tick → active trajectory", &s.supervisor);
         row("end to end", &s.e2e);
+    }
+    println!("hops inside the stack, published → received (µs):");
+    for (name, p) in &r.hops {
+        println!(
+            "  {name:<28} {:>7.1} {:>7.1} {:>7.1} {:>8.1} {:>7.1} {:>7}",
+            p.p50_ms * 1e3,
+            p.p90_ms * 1e3,
+            p.p99_ms * 1e3,
+            p.p999_ms * 1e3,
+            p.max_ms * 1e3,
+            p.count
+        );
     }
     if let Some(t) = &r.transport {
         println!("transport, one hop of {} bytes (µs):", t.bytes);

@@ -138,12 +138,13 @@ pub fn measure(exe: &std::path::Path, count: usize, interval: Duration) -> Resul
     }
     publisher.update_connections();
     for k in 0..count + 10 {
+        // Stamped where the hand-over starts, as the socket's is before its `write_all`: the
+        // loan (which zero-fills the sample, as the stack's publishers do), the payload written
+        // in place (as the encoder does), the send and the notification are all in the hop.
         let mut h = Header::new(k as u64, 0);
-        let mut s = publisher.loan(&h)?;
-        // The producer writes its payload in place, as the encoder does.
-        s.payload_mut().backbone_us = k as u32;
         h.stamp(Stage::Source);
-        *s.user_header_mut() = h;
+        let mut s = publisher.loan(&h)?;
+        s.payload_mut().backbone_us = k as u32;
         publisher.send(s)?;
         std::thread::sleep(interval);
     }

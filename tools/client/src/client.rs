@@ -89,9 +89,12 @@ impl StackClient {
 
     /// Publish `scene` for tick `header.seq` (stamping `Stage::Source`).
     pub fn publish(&self, header: &Header, scene: &SceneInput) -> Result<(), ClientError> {
-        let mut h = *header;
-        h.stamp(Stage::Source);
-        self.scene.publish(&h, |s| *s = *scene)?;
+        // Stamped after the copy, just before the send, as every stage of the stack stamps its
+        // output: the hop to the encoder is the transport, not this process's memcpy.
+        let mut sample = self.scene.loan(header)?;
+        *sample.payload_mut() = *scene;
+        sample.user_header_mut().stamp(Stage::Source);
+        self.scene.send(sample)?;
         Ok(())
     }
 
