@@ -258,3 +258,70 @@ fn dump() {
         );
     }
 }
+
+/// The CPUs `pid` may run on, from `/proc/<pid>/status` (`Cpus_allowed_list: 0-1,4`).
+fn cpus_allowed(pid: u32) -> Vec<usize> {
+    let s = std::fs::read_to_string(format!("/proc/{pid}/status")).unwrap();
+    let list = s
+        .lines()
+        .find_map(|l| l.strip_prefix("Cpus_allowed_list:"))
+        .unwrap()
+        .trim()
+        .to_string();
+    let mut out = Vec::new();
+    for part in list.split(',') {
+        match part.split_once('-') {
+            Some((a, b)) => out.extend(a.parse::<usize>().unwrap()..=b.parse::<usize>().unwrap()),
+            None => out.push(part.parse().unwrap()),
+        }
+    }
+    out
+}
+
+#[test]
+fn with_realtime_placement_the_planner_runs_on_a_core_of_its_own() {
+    let cores = cpus_allowed(std::process::id());
+    if cores.len() < 2 {
+        eprintln!("skipped: this test process may use only cores {cores:?}");
+        return;
+    }
+    let (first, last) = (cores[0], *cores.last().unwrap());
+    let (mut p, client) = start("st_rt", &["realtime.enabled=true", "realtime.priority=0"]);
+    let sup = p.pid().expect("supervisor pid");
+    let mut placed = std::collections::BTreeMap::new();
+    for task in std::fs::read_dir(format!("/proc/{sup}/task"))
+        .unwrap()
+        .flatten()
+    {
+        let kids = std::fs::read_to_string(task.path().join("children")).unwrap_or_default();
+        for pid in kids.split_whitespace().map(|c| c.parse::<u32>().unwrap()) {
+            let cmd = std::fs::read_to_string(format!("/proc/{pid}/cmdline")).unwrap();
+            let role = cmd.split('\0').nth(1).unwrap_or("").to_string();
+            placed.insert(role, cpus_allowed(pid));
+        }
+    }
+    placed.insert("supervisor".into(), cpus_allowed(sup));
+    let want = [
+        ("encoder", first),
+        ("monitor", first),
+        ("supervisor", first),
+        ("planner", last),
+    ];
+    for (role, core) in want {
+        assert_eq!(
+            placed.get(role),
+            Some(&vec![core]),
+            "{role} placed on {:?} (all: {placed:?})",
+            placed.get(role)
+        );
+    }
+    // And it drives.
+    let mut w = World::new(10.0, vec![straight(7, 30.0, 0.0, 10.0)]);
+    assert_eq!(drive(&mut w, &client, 20).len(), 20);
+    drop(client);
+    assert!(
+        p.stop(Duration::from_secs(10))
+            .expect("exit status")
+            .success()
+    );
+}

@@ -234,6 +234,31 @@ pub struct ModelConfig {
     pub path: PathBuf,
 }
 
+/// Real-time placement of the stack's processes (`vigil run --rt`).
+///
+/// Enabled, each process pins itself to its role's core when it starts: the encoder, the
+/// monitor and the supervisor on the first core the process may use, the planner on the last,
+/// so a replan never competes with the monitor's check on a tick that needs both (on one core
+/// everything shares it). With `priority` > 0 each also asks for `SCHED_FIFO` at that priority;
+/// without the capability (root or `CAP_SYS_NICE`) it says so once and keeps the normal
+/// scheduler — the placement still holds.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RealtimeConfig {
+    pub enabled: bool,
+    /// `SCHED_FIFO` priority (1–99), or 0 for the normal scheduler.
+    pub priority: u8,
+}
+
+impl Default for RealtimeConfig {
+    fn default() -> Self {
+        Self {
+            enabled: false,
+            priority: 50,
+        }
+    }
+}
+
 /// The whole configuration.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
 #[serde(deny_unknown_fields, default)]
@@ -248,6 +273,7 @@ pub struct Config {
     pub fallback: FallbackConfig,
     pub limits: LimitsConfig,
     pub model: ModelConfig,
+    pub realtime: RealtimeConfig,
 }
 
 impl Default for LogConfig {
@@ -658,6 +684,13 @@ impl Config {
         }
         if self.model.path.as_os_str().is_empty() {
             return bad("model.path", "\"\"", "must name the model directory");
+        }
+        if self.realtime.priority > 99 {
+            return bad(
+                "realtime.priority",
+                self.realtime.priority,
+                "must lie in [0, 99] (0: the normal scheduler)",
+            );
         }
         Ok(())
     }

@@ -55,6 +55,8 @@ pub enum SupervisorError {
         worker: &'static str,
         source: std::io::Error,
     },
+    #[error("real-time placement: {0}")]
+    Realtime(#[from] vigil_worker::realtime::RealtimeError),
 }
 
 fn in_use(cfg: &Config, topic: &'static str, source: IpcError) -> SupervisorError {
@@ -101,13 +103,25 @@ pub fn run(
     let mut beat = Heartbeater::new(ipc.publisher(&node)?, WorkerKind::Supervisor, period);
     beat.tick()?;
 
+    let mut env = vec![(
+        vigil_interfaces::ipc::PREFIX_ENV.to_string(),
+        cfg.ipc.prefix.clone(),
+    )];
+    if cfg.realtime.enabled {
+        // The children inherit this process's affinity once it is pinned: tell them the set
+        // the stack was started with.
+        let cores = vigil_worker::realtime::stack_cores()?;
+        let list: Vec<String> = cores.iter().map(usize::to_string).collect();
+        env.push((
+            vigil_worker::realtime::CORES_ENV.to_string(),
+            list.join(","),
+        ));
+        vigil_worker::realtime::apply(&cfg.realtime, WorkerKind::Supervisor)?;
+    }
     let mut children = Children::new(
         spawn.exe.clone(),
         spawn.args.clone(),
-        vec![(
-            vigil_interfaces::ipc::PREFIX_ENV.to_string(),
-            cfg.ipc.prefix.clone(),
-        )],
+        env,
         cfg.watchdog.clone(),
     );
     let mut workers = vec![WorkerKind::Encoder, WorkerKind::Planner];

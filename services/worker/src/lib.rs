@@ -9,6 +9,7 @@
 
 pub mod faults;
 pub mod heartbeat;
+pub mod realtime;
 pub mod shutdown;
 pub mod skeleton;
 

@@ -25,6 +25,8 @@ pub enum WorkerError {
     Ipc(#[from] IpcError),
     #[error("loading the model from {path}: {source}")]
     Model { path: String, source: LoadError },
+    #[error("real-time placement: {0}")]
+    Realtime(#[from] crate::realtime::RealtimeError),
 }
 
 /// What the skeleton owns and lends to the worker on every call.
@@ -64,6 +66,7 @@ pub fn load_model(cfg: &Config) -> Result<Model, WorkerError> {
 
 /// Run worker `W` until `shutdown`.
 pub fn run<W: Worker>(cfg: &Config, shutdown: &Shutdown) -> Result<(), WorkerError> {
+    crate::realtime::apply(&cfg.realtime, W::KIND)?;
     let model = load_model(cfg)?;
     let ipc = Ipc::new(&cfg.ipc.prefix)?;
     let node = ipc.node(W::KIND.name())?;

@@ -16,6 +16,7 @@ use vigil_interfaces::*;
 use crate::hist::{Latency, Percentiles};
 use crate::procstat::{self, ProcStat};
 use crate::transport::{self, TransportReport};
+use vigil_worker::realtime;
 
 /// `vigil bench` options.
 #[derive(Args, Debug, Clone)]
@@ -47,7 +48,9 @@ pub struct BenchArgs {
     /// Run a CPU hog on each core beside the stack.
     #[arg(long)]
     pub load: bool,
-    /// Ask for SCHED_FIFO real-time scheduling (refused without CAP_SYS_NICE: a message says so).
+    /// Ask for SCHED_FIFO real-time scheduling for the scene source, and start the stack with
+    /// `realtime.enabled` (the planner on a core of its own, SCHED_FIFO where permitted;
+    /// refused without CAP_SYS_NICE: a message says so).
     #[arg(long)]
     pub rt: bool,
     /// Passes of each network stage timed in the bench process, for the ratio line (0 skips).
@@ -181,7 +184,10 @@ fn spin_hogs(cores: &[usize], stop: Arc<AtomicBool>) -> Vec<std::thread::JoinHan
         .map(|&c| {
             let stop = stop.clone();
             std::thread::spawn(move || {
-                let _ = procstat::pin(&[c]);
+                // A hog at the bench's SCHED_FIFO would never yield its core (`--load --rt`
+                // starved everything, the bench included): load, not a lockup.
+                let _ = realtime::set_normal();
+                let _ = realtime::pin_to(&[c]);
                 let mut x = 1u64;
                 while !stop.load(Ordering::Relaxed) {
                     for _ in 0..10_000 {
@@ -214,10 +220,12 @@ pub fn bench(
     if let Some(&c) = args.cores.iter().find(|&&c| c >= ncpu) {
         bail!("--cores: core {c} does not exist (this machine has {ncpu})");
     }
-    procstat::pin(&args.cores).with_context(|| format!("pinning to cores {:?}", args.cores))?;
+    realtime::pin_to(&args.cores).with_context(|| format!("pinning to cores {:?}", args.cores))?;
     let realtime = if args.rt {
-        match procstat::realtime(50) {
-            Ok(()) => "SCHED_FIFO 50".to_string(),
+        match realtime::set_fifo(50) {
+            Ok(()) => {
+                "SCHED_FIFO 50 (source); stack placed per role (realtime.enabled)".to_string()
+            }
             Err(e) => {
                 eprintln!(
                     "vigil bench: real-time scheduling refused ({e}); it needs root or CAP_SYS_NICE (e.g. `sudo setcap cap_sys_nice+ep target/release/vigil`). Continuing with the normal scheduler."
@@ -287,9 +295,13 @@ pub fn bench(
     };
 
     let prefix = format!("bench_{}", std::process::id());
+    let mut overrides = overrides.to_vec();
+    if args.rt {
+        overrides.push("realtime.enabled=true".into());
+    }
     let (mut stack, client) = StackProcess::builder(&exe)
         .config(config_path)
-        .overrides(overrides)
+        .overrides(&overrides)
         .prefix(&prefix)
         .spawn_ready("bench_source")
         .context("starting the stack")?;
@@ -640,6 +652,16 @@ fn print_table(r: &BenchReport) {
             r.tick_ratio.map_or("-".into(), |v| format!("{v:.2}")),
             r.replan_ratio.map_or("-".into(), |v| format!("{v:.2}"))
         );
+        // The tick's critical path also runs the backbone (encoder) before the CMP: the part of
+        // the tail that is neither is transport and scheduling.
+        let work = m.backbone.p50_ms + m.cmp.p50_ms;
+        if work > 0.0 {
+            println!(
+                "  the tick's model work (backbone + CMP) p50 {:.2} ms; tick p99 / that = {:.2}",
+                work,
+                r.e2e_tick_p99_ms / work
+            );
+        }
     }
     println!("processes:");
     for p in &r.processes {

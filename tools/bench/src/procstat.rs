@@ -86,30 +86,3 @@ pub fn stack(supervisor: u32) -> Vec<ProcStat> {
     }
     out
 }
-
-/// Pin the calling process (and what it spawns later) to `cores`.
-pub fn pin(cores: &[usize]) -> std::io::Result<()> {
-    // SAFETY: a zeroed cpu_set_t is valid; CPU_SET writes within it.
-    unsafe {
-        let mut set: libc::cpu_set_t = core::mem::zeroed();
-        for &c in cores {
-            libc::CPU_SET(c, &mut set);
-        }
-        if libc::sched_setaffinity(0, core::mem::size_of::<libc::cpu_set_t>(), &set) != 0 {
-            return Err(std::io::Error::last_os_error());
-        }
-    }
-    Ok(())
-}
-
-/// Ask for SCHED_FIFO at `priority` for the calling process (inherited by children).
-pub fn realtime(priority: i32) -> std::io::Result<()> {
-    let p = libc::sched_param {
-        sched_priority: priority,
-    };
-    // SAFETY: valid policy and parameter for the calling process.
-    if unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &p) } != 0 {
-        return Err(std::io::Error::last_os_error());
-    }
-    Ok(())
-}

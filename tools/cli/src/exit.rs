@@ -47,13 +47,15 @@ pub fn code_of(e: &anyhow::Error) -> u8 {
             return match w {
                 WorkerError::Ipc(_) => IPC,
                 WorkerError::Model { .. } => MODEL,
+                WorkerError::Realtime(_) => FAILURE,
             };
         }
         if let Some(s) = cause.downcast_ref::<vigil_supervisor::run::SupervisorError>() {
             return match s {
                 vigil_supervisor::run::SupervisorError::Ipc(_)
                 | vigil_supervisor::run::SupervisorError::PrefixInUse { .. } => IPC,
-                vigil_supervisor::run::SupervisorError::Spawn { .. } => FAILURE,
+                vigil_supervisor::run::SupervisorError::Spawn { .. }
+                | vigil_supervisor::run::SupervisorError::Realtime(_) => FAILURE,
             };
         }
     }

@@ -83,6 +83,11 @@ enum Command {
         /// plan discontinuities) as JSON to FILE on shutdown.
         #[arg(long, value_name = "FILE")]
         report: Option<PathBuf>,
+        /// Real-time placement (`--set realtime.enabled=true`): the planner on a core of its
+        /// own, the encoder, monitor and supervisor on the first; SCHED_FIFO at
+        /// `realtime.priority` where permitted.
+        #[arg(long)]
+        rt: bool,
     },
     /// The encoder process: validates scenes, runs the backbone into shared memory.
     Encoder(ConfigArgs),
@@ -154,7 +159,14 @@ fn main() -> std::process::ExitCode {
 /// Run a command; `Ok` carries the exit code of a command that ran to its end.
 fn dispatch(cmd: Command) -> Result<u8> {
     match cmd {
-        Command::Run { cfg, report } => {
+        Command::Run {
+            mut cfg,
+            report,
+            rt,
+        } => {
+            if rt {
+                cfg.overrides.push("realtime.enabled=true".into());
+            }
             let config = cfg.load("supervisor")?;
             let shutdown = vigil_worker::Shutdown::install();
             let spawn = vigil_supervisor::run::SpawnConfig {
