@@ -46,6 +46,13 @@ pub struct RunReport {
 }
 
 impl RunReport {
+    /// A new episode starts: a fallback that runs on from the previous one is counted again,
+    /// so each episode's `fallbacks` are its own whichever episode ran before it on the stack
+    /// (in a parallel run that depends on which stack was free, and the totals differed).
+    pub fn new_episode(&mut self) {
+        self.in_fallback = false;
+    }
+
     /// Count one published trajectory.
     pub fn observe(&mut self, a: &ActiveTrajectory) {
         self.ticks += 1;
@@ -158,5 +165,42 @@ impl RunReport {
             self.fallbacks,
             self.deadline_misses()
         )
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn tick(source: TrajectorySource) -> ActiveTrajectory {
+        let mut a: ActiveTrajectory = bytemuck::Zeroable::zeroed();
+        a.source = source as u8;
+        a.replan_reason = 255;
+        a
+    }
+
+    /// Episodes `x` (ending in a stop) and `y` (starting in one) on one stack, in this order.
+    fn fallbacks(first: &[TrajectorySource], second: &[TrajectorySource]) -> u64 {
+        let mut r = RunReport::default();
+        for ep in [first, second] {
+            r.new_episode();
+            for &s in ep {
+                r.observe(&tick(s));
+            }
+        }
+        r.fallbacks
+    }
+
+    #[test]
+    fn a_fallback_is_counted_per_episode_whatever_ran_before_it() {
+        use TrajectorySource::{ComfortStop as S, Plan as P};
+        let ends_stopped = [P, P, S];
+        let starts_stopped = [S, P, P];
+        let clean = [P, P, P];
+        // Each episode alone: one fallback each. Together, in either order, two.
+        assert_eq!(fallbacks(&ends_stopped, &clean), 1);
+        assert_eq!(fallbacks(&clean, &starts_stopped), 1);
+        assert_eq!(fallbacks(&ends_stopped, &starts_stopped), 2);
+        assert_eq!(fallbacks(&starts_stopped, &ends_stopped), 2);
     }
 }

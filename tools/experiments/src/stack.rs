@@ -78,6 +78,7 @@ impl Planner for VigilPlanner {
 
     fn reset(&mut self, _: &Scenario, _: &Log) -> Result<()> {
         // The scenes carry the scenario index as `episode`; the supervisor starts afresh on it.
+        self.report.new_episode();
         Ok(())
     }
 
