@@ -58,13 +58,7 @@ impl Pass {
 
 /// CPU time of this thread, seconds.
 fn thread_cpu() -> f64 {
-    let mut ts = libc::timespec {
-        tv_sec: 0,
-        tv_nsec: 0,
-    };
-    // SAFETY: a valid timespec out-pointer and a clock id of this platform.
-    unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts) };
-    ts.tv_sec as f64 + ts.tv_nsec as f64 * 1e-9
+    vigil_interfaces::time::thread_cpu_ns() as f64 * 1e-9
 }
 
 /// Time `f` `runs` times after `warm` warm-up runs; also record the GEMMs of one run.

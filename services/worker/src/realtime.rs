@@ -17,14 +17,6 @@ use vigil_interfaces::config::RealtimeConfig;
 /// its children.
 pub const CORES_ENV: &str = "VIGIL_RT_CORES";
 
-/// Where a process was placed.
-#[derive(Debug, Clone, PartialEq, Eq)]
-pub struct Placement {
-    pub core: usize,
-    /// `SCHED_FIFO` priority obtained, or why it was not (0 priority asked: `None`).
-    pub fifo: Option<Result<u8, String>>,
-}
-
 /// A failed placement.
 #[derive(Debug, Error)]
 pub enum RealtimeError {
@@ -66,7 +58,8 @@ pub fn stack_cores() -> Result<Vec<usize>, RealtimeError> {
     }
 }
 
-/// The core of `kind` among `cores` (in ascending order, not empty).
+/// The core of `kind` among `cores` (any order): the planner on the highest, the rest on the
+/// lowest.
 pub fn core_for(kind: WorkerKind, cores: &[usize]) -> usize {
     let first = cores.iter().copied().min().unwrap_or(0);
     let last = cores.iter().copied().max().unwrap_or(0);
@@ -119,30 +112,29 @@ pub fn set_normal() -> io::Result<()> {
     policy(libc::SCHED_OTHER, 0)
 }
 
-/// Place this process as `kind` if `cfg.enabled` (else `Ok(None)`). A refused `SCHED_FIFO` is
-/// not an error (logged once; the placement holds); a refused pin is.
-pub fn apply(cfg: &RealtimeConfig, kind: WorkerKind) -> Result<Option<Placement>, RealtimeError> {
+/// Place this process as `kind` if `cfg.enabled`. A refused `SCHED_FIFO` is not an error
+/// (logged; the placement holds); a refused pin is.
+pub fn apply(cfg: &RealtimeConfig, kind: WorkerKind) -> Result<(), RealtimeError> {
     if !cfg.enabled {
-        return Ok(None);
+        return Ok(());
     }
-    let cores = stack_cores()?;
-    let core = core_for(kind, &cores);
+    let core = core_for(kind, &stack_cores()?);
     pin_to(&[core]).map_err(|source| RealtimeError::Pin { core, source })?;
-    let fifo = (cfg.priority > 0).then(|| {
-        set_fifo(cfg.priority)
-            .map(|()| cfg.priority)
-            .map_err(|e| e.to_string())
-    });
-    match &fifo {
+    match (cfg.priority > 0).then(|| set_fifo(cfg.priority)) {
         Some(Err(e)) => tracing::warn!(
             process = kind.name(),
             core,
             "SCHED_FIFO {} refused ({e}): it needs root or CAP_SYS_NICE; pinned, normal scheduler",
             cfg.priority
         ),
-        _ => tracing::info!(process = kind.name(), core, fifo = ?fifo, "real-time placement"),
+        fifo => tracing::info!(
+            process = kind.name(),
+            core,
+            fifo = fifo.is_some().then_some(cfg.priority),
+            "real-time placement"
+        ),
     }
-    Ok(Some(Placement { core, fifo }))
+    Ok(())
 }
 
 #[cfg(test)]

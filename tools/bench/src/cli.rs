@@ -347,7 +347,7 @@ pub fn bench(
     let n = scenes.scenes.len();
     let mut closed = (!args.open_loop).then(|| crate::source::ClosedLoop::new(&scenes));
     // The trajectory the vehicle follows: the newest answer of the current lap.
-    let mut steer: Option<Box<Trajectory>> = None;
+    let mut steer: Option<Trajectory> = None;
     let mut lap_start = 0u64;
     for k in 0..total {
         let release = start + t_safe * k as u32;
@@ -375,7 +375,7 @@ pub fn bench(
             drop(a);
             answered += 1;
             if h.seq >= lap_start {
-                steer = Some(Box::new(at.trajectory));
+                steer = Some(at.trajectory);
             }
             if h.seq < warm_ticks {
                 continue;
@@ -412,7 +412,7 @@ pub fn bench(
         }
         if let Some(c) = &mut closed {
             let lap = c.lap;
-            c.advance(steer.as_deref());
+            c.advance(steer.as_ref());
             if c.lap != lap {
                 steer = None;
                 lap_start = k + 1;
@@ -505,15 +505,14 @@ pub fn bench(
         crate::plot::draw(p, &tick.view(), &replan.view(), &r)
             .with_context(|| format!("drawing {}", p.display()))?;
     }
-    let opt = |v: Option<f64>| v.map_or("-".to_string(), |v| format!("{v:.2}"));
     println!(
         "e2e_tick_p99_ms: {:.2}  e2e_replan_p99_ms: {:.2}  ipc_hop_p99_us: {:.1}  deadline_misses: {}  tick_ratio: {}  replan_ratio: {}",
         r.e2e_tick_p99_ms,
         r.e2e_replan_p99_ms,
         r.ipc_hop_p99_us,
         r.deadline_misses,
-        opt(r.tick_ratio),
-        opt(r.replan_ratio)
+        opt2(r.tick_ratio),
+        opt2(r.replan_ratio)
     );
     Ok(())
 }
@@ -541,6 +540,11 @@ fn rss_growth(rss: &[(f64, Vec<(String, u64)>)], warmup: f64) -> Vec<(String, i6
                 .map(|(_, b)| (name.clone(), *b as i64 - *a as i64))
         })
         .collect()
+}
+
+/// A ratio to two decimals, or `-` when it was not measured.
+fn opt2(v: Option<f64>) -> String {
+    v.map_or("-".to_string(), |v| format!("{v:.2}"))
 }
 
 fn row(name: &str, p: &Percentiles) {
@@ -649,8 +653,8 @@ fn print_table(r: &BenchReport) {
             "  CMP decodes {} of {} chunks; tick p99 / CMP p50 = {}, replan p99 / (CMP + MPP) p50 = {}",
             m.cmp_chunks,
             CHUNKS,
-            r.tick_ratio.map_or("-".into(), |v| format!("{v:.2}")),
-            r.replan_ratio.map_or("-".into(), |v| format!("{v:.2}"))
+            opt2(r.tick_ratio),
+            opt2(r.replan_ratio)
         );
         // The tick's critical path also runs the backbone (encoder) before the CMP: the part of
         // the tail that is neither is transport and scheduling.

@@ -7,6 +7,7 @@
 use anyhow::{Context, Result};
 use serde::Serialize;
 use vigil_interfaces::config::{Config, PlannerSelection};
+use vigil_interfaces::time::thread_cpu_ns;
 use vigil_interfaces::*;
 use vigil_model::features::{Scratch, build_into};
 use vigil_model::{Decoded, Model, Workspace, linalg};
@@ -24,17 +25,6 @@ pub struct ModelCpu {
     /// Chunks of 0.5 s the monitor's CMP decodes.
     pub cmp_chunks: usize,
     pub gemm_peak_gflops: f64,
-}
-
-/// CPU time of the calling thread, ns.
-fn thread_cpu_ns() -> u64 {
-    let mut ts = libc::timespec {
-        tv_sec: 0,
-        tv_nsec: 0,
-    };
-    // SAFETY: a valid timespec out-pointer and a clock id of this platform.
-    unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts) };
-    ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
 }
 
 /// Measure the three passes on `scenes` (each in turn, `runs` passes in all), on this thread.

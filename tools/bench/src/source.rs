@@ -28,8 +28,9 @@ pub struct Scenes {
     /// The expert's drive replayed (padded): the open-loop source, and the scenes the
     /// network's own cost is timed on.
     pub scenes: Vec<Box<SceneInput>>,
-    /// The scenario itself, for the closed loop.
+    /// The scenario itself and its log, for the closed loop.
     pub scenario: Scenario,
+    pub log: Log,
     /// Requested surrounding vehicles (`--agents`).
     pub want: usize,
     /// Surrounding agents the network sees in each scene (after padding), min and max.
@@ -48,25 +49,25 @@ fn in_range(s: &SceneInput) -> usize {
         .count()
 }
 
-/// Replay scenes of `scn`, from the first tick with a full history to the end.
-pub fn replay(scn: &Scenario) -> Vec<Box<SceneInput>> {
-    let log = vigil_sim::log::generate(scn);
-    let mut out = Vec::new();
-    for i in HISTORY - 1..log.ego.len() {
-        let frames: Vec<&[vigil_sim::agent::AgentState]> = log.frames[i + 1 - HISTORY..=i]
-            .iter()
-            .map(|f| f.as_slice())
-            .collect();
-        let src = SceneSource {
-            scenario: scn,
-            ego_hist: &log.ego[i + 1 - HISTORY..=i],
-            frames: &frames,
-            obstacles: &scn.obstacles,
-            time_ns: scene_time_ns(i),
-        };
-        out.push(build(&src));
-    }
-    out
+/// The scene of tick `i`: the ego's states `ego[..=i]`, the log's frames up to `i`.
+fn scene_at(scn: &Scenario, log: &Log, ego: &[EgoState], i: usize) -> Box<SceneInput> {
+    let start = (i + 1).saturating_sub(HISTORY);
+    let frames: Vec<&[vigil_sim::agent::AgentState]> =
+        log.frames[start..=i].iter().map(|f| f.as_slice()).collect();
+    build(&SceneSource {
+        scenario: scn,
+        ego_hist: &ego[start..=i],
+        frames: &frames,
+        obstacles: &scn.obstacles,
+        time_ns: scene_time_ns(i),
+    })
+}
+
+/// Replay scenes of `scn`'s `log`, from the first tick with a full history to the end.
+pub fn replay(scn: &Scenario, log: &Log) -> Vec<Box<SceneInput>> {
+    (HISTORY - 1..log.ego.len())
+        .map(|i| scene_at(scn, log, &log.ego, i))
+        .collect()
 }
 
 /// Whether `a` is in the ego's corridor now (its lane, from 15 m behind to 100 m ahead), or
@@ -120,7 +121,7 @@ pub fn load(
     agents: usize,
 ) -> Result<Scenes> {
     let suite = Suite::load(suite, suites_dir).with_context(|| format!("loading suite {suite}"))?;
-    let mut best: Option<(usize, Scenario, Vec<Box<SceneInput>>)> = None;
+    let mut best: Option<(usize, Scenario, Log, Vec<Box<SceneInput>>)> = None;
     for k in 0..suite.entries.len() {
         let e = &suite.entries[k];
         if scenario.is_none() && e.kind != ScenarioType::NearMultipleVehicles {
@@ -132,16 +133,17 @@ pub fn load(
         if scenario.is_some_and(|name| scn.name != name) {
             continue;
         }
-        let scenes = replay(&scn);
+        let log = vigil_sim::log::generate(&scn);
+        let scenes = replay(&scn, &log);
         let density = scenes.iter().map(|s| in_range(s)).sum::<usize>();
         if best.as_ref().is_none_or(|b| density > b.0) {
-            best = Some((density, scn, scenes));
+            best = Some((density, scn, log, scenes));
         }
         if scenario.is_some() {
             break;
         }
     }
-    let (_, scn, mut scenes) = best.with_context(|| match scenario {
+    let (_, scn, log, mut scenes) = best.with_context(|| match scenario {
         Some(n) => format!("no scenario {n} in the suite"),
         None => "the suite has no near_multiple_vehicles scenario".to_string(),
     })?;
@@ -152,6 +154,7 @@ pub fn load(
     Ok(Scenes {
         name: scn.name.clone(),
         scenario: scn,
+        log,
         want: agents,
         agents_min: counts.iter().copied().min().unwrap_or(0),
         agents_max: counts.iter().copied().max().unwrap_or(0),
@@ -163,7 +166,7 @@ pub fn load(
 /// other vehicles on their log; at the scenario's end the drive starts again (a new episode).
 pub struct ClosedLoop<'a> {
     scn: &'a Scenario,
-    log: Log,
+    log: &'a Log,
     tracker: Tracker,
     want: usize,
     ego: Vec<EgoState>,
@@ -175,40 +178,24 @@ pub struct ClosedLoop<'a> {
 impl<'a> ClosedLoop<'a> {
     pub fn new(s: &'a Scenes) -> Self {
         let scn = &s.scenario;
-        let log = vigil_sim::log::generate(scn);
-        let tracker = Tracker::new(EgoShape {
-            length: scn.ego.length,
-            width: scn.ego.width,
-            wheelbase: scn.ego.wheelbase,
-        });
-        let ego = log.ego[..=WARMUP_TICKS].to_vec();
         Self {
             scn,
-            log,
-            tracker,
+            log: &s.log,
+            tracker: Tracker::new(EgoShape {
+                length: scn.ego.length,
+                width: scn.ego.width,
+                wheelbase: scn.ego.wheelbase,
+            }),
             want: s.want,
-            ego,
+            ego: s.log.ego[..=WARMUP_TICKS].to_vec(),
             k: 0,
             lap: 0,
         }
     }
 
-    /// The scene of the current tick (padded to the requested vehicles), and its scene time.
+    /// The scene of the current tick, padded to the requested vehicles.
     pub fn scene(&self) -> Box<SceneInput> {
-        let i = WARMUP_TICKS + self.k;
-        let start = (i + 1).saturating_sub(HISTORY);
-        let frames: Vec<&[vigil_sim::agent::AgentState]> = self.log.frames[start..=i]
-            .iter()
-            .map(|f| f.as_slice())
-            .collect();
-        let src = SceneSource {
-            scenario: self.scn,
-            ego_hist: &self.ego[start..=i],
-            frames: &frames,
-            obstacles: &self.scn.obstacles,
-            time_ns: scene_time_ns(i),
-        };
-        let mut scene = build(&src);
+        let mut scene = scene_at(self.scn, self.log, &self.ego, WARMUP_TICKS + self.k);
         pad(&mut scene, self.want);
         scene.episode = self.lap;
         scene
@@ -219,9 +206,10 @@ impl<'a> ClosedLoop<'a> {
     /// scenario's end.
     pub fn advance(&mut self, active: Option<&Trajectory>) {
         let i = WARMUP_TICKS + self.k;
-        let next = match active.map(from_trajectory) {
-            Some(pts) if !pts.is_empty() => {
-                let t_rel = ns_to_secs(scene_time_ns(i) - active.map_or(0, |a| a.t0_ns));
+        let pts = active.map(from_trajectory).unwrap_or_default();
+        let next = match active {
+            Some(a) if !pts.is_empty() => {
+                let t_rel = ns_to_secs(scene_time_ns(i) - a.t0_ns);
                 self.tracker.step(&self.ego[i], &pts, t_rel, DT)
             }
             _ => self.log.ego[i + 1],
