@@ -171,6 +171,26 @@ pub mod events {
     /// The encoder's snapshot was not of this tick's scene (an old one relabelled): the tick
     /// was served without planning or checking on it.
     pub const STALE_SNAPSHOT: u16 = 1 << 15;
+
+    /// The name of each bit, by bit index (logs, recordings).
+    pub const NAMES: [&str; 16] = [
+        "replanned",
+        "plan_deadline_miss",
+        "verdict_deadline_miss",
+        "snapshot_deadline_miss",
+        "plan_invalid",
+        "fallback",
+        "scene_rejected",
+        "worker_restarted",
+        "danger",
+        "worker_failed",
+        "worker_given_up",
+        "no_safe_plan",
+        "plan_unsafe",
+        "watch_conflict",
+        "foreign_sample",
+        "stale_snapshot",
+    ];
 }
 
 /// Bits of `LanePoint::flags`.
@@ -183,4 +203,34 @@ pub mod lane_flags {
     pub const LANE_END: u8 = 1 << 2;
     /// The lane has a stop line at its end.
     pub const STOP_LINE: u8 = 1 << 3;
+}
+
+#[cfg(test)]
+mod tests {
+    use super::events::*;
+
+    #[test]
+    fn each_event_bit_has_its_own_name() {
+        let named = [
+            (REPLANNED, "replanned"),
+            (PLAN_DEADLINE_MISS, "plan_deadline_miss"),
+            (VERDICT_DEADLINE_MISS, "verdict_deadline_miss"),
+            (SNAPSHOT_DEADLINE_MISS, "snapshot_deadline_miss"),
+            (PLAN_INVALID, "plan_invalid"),
+            (FALLBACK, "fallback"),
+            (SCENE_REJECTED, "scene_rejected"),
+            (WORKER_RESTARTED, "worker_restarted"),
+            (DANGER, "danger"),
+            (WORKER_FAILED, "worker_failed"),
+            (WORKER_GIVEN_UP, "worker_given_up"),
+            (NO_SAFE_PLAN, "no_safe_plan"),
+            (PLAN_UNSAFE, "plan_unsafe"),
+            (WATCH_CONFLICT, "watch_conflict"),
+            (FOREIGN_SAMPLE, "foreign_sample"),
+            (STALE_SNAPSHOT, "stale_snapshot"),
+        ];
+        for (bit, name) in named {
+            assert_eq!(NAMES[bit.trailing_zeros() as usize], name);
+        }
+    }
 }

@@ -463,6 +463,11 @@ impl<M: Message> Subscriber<M> {
         let _ = self.subscriber.update_connections();
     }
 
+    /// The wake-up listener, to attach to an iceoryx2 `WaitSet` that sleeps on several topics.
+    pub fn listener(&self) -> &Listener<ipc::Service> {
+        &self.listener
+    }
+
     /// The service name.
     pub fn service(&self) -> &str {
         &self.service

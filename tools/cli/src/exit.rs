@@ -26,10 +26,14 @@ pub const MODEL: u8 = 5;
 /// `vigil run` stopped after giving up a worker that kept failing (it published minimal-risk
 /// stops from then on).
 pub const WORKER_GIVEN_UP: u8 = 6;
+/// `vigil replay`: the replayed stack's outputs differ from the recording (the first difference
+/// is printed).
+pub const DIFFERS: u8 = 7;
 
 /// The text of `vigil --help`'s exit-code section.
 pub const HELP: &str = "Exit codes: 0 success, 1 other failure, 2 usage, 3 configuration, 4 IPC, \
-                        5 model, 6 a worker was given up (vigil run).";
+                        5 model, 6 a worker was given up (vigil run), 7 the replay differs \
+                        from the recording (vigil replay).";
 
 /// The exit code of an error: the first cause in its chain that has one.
 pub fn code_of(e: &anyhow::Error) -> u8 {

@@ -88,6 +88,27 @@ enum Command {
         /// `realtime.priority` where permitted.
         #[arg(long)]
         rt: bool,
+        /// Record every message of the run to this MCAP file (`vigil record` as a child
+        /// process, started before the stack so that the first tick is in it; its failure
+        /// costs the recording, never the drive).
+        #[arg(long, value_name = "FILE")]
+        record: Option<PathBuf>,
+    },
+    /// Record a running stack (its `ipc.prefix`) to an MCAP file until Ctrl-C: raw samples for
+    /// `vigil replay`, Foxglove schemas for viewing.
+    Record {
+        #[command(flatten)]
+        cfg: ConfigArgs,
+        #[command(flatten)]
+        args: vigil_record::cli::RecordArgs,
+    },
+    /// Feed a recording's scenes to a fresh stack in lockstep and compare every output with the
+    /// recording (exit 7 when they differ).
+    Replay {
+        #[command(flatten)]
+        cfg: ConfigArgs,
+        #[command(flatten)]
+        args: vigil_record::cli::ReplayArgs,
     },
     /// The encoder process: validates scenes, runs the backbone into shared memory.
     Encoder(ConfigArgs),
@@ -163,18 +184,30 @@ fn dispatch(cmd: Command) -> Result<u8> {
             mut cfg,
             report,
             rt,
+            record,
         } => {
             if rt {
                 cfg.overrides.push("realtime.enabled=true".into());
             }
             let config = cfg.load("supervisor")?;
             let shutdown = vigil_worker::Shutdown::install();
+            let exe = std::env::current_exe().context("locating the vigil executable")?;
+            // A recording that cannot start is reported, and the stack runs without it: the
+            // drive never depends on the black box.
+            let recorder = record.as_ref().and_then(|file| {
+                vigil_record::child::RecorderChild::start(&exe, &cfg.child_args(&config), file)
+                    .inspect_err(|e| tracing::error!("running without a recording: {e:#}"))
+                    .ok()
+            });
             let spawn = vigil_supervisor::run::SpawnConfig {
-                exe: std::env::current_exe().context("locating the vigil executable")?,
+                exe,
                 args: cfg.child_args(&config),
             };
-            let r = vigil_supervisor::run::run(&config, &spawn, shutdown)
-                .context("running the supervisor")?;
+            let r = vigil_supervisor::run::run(&config, &spawn, shutdown);
+            if let Some(rec) = recorder {
+                rec.stop();
+            }
+            let r = r.context("running the supervisor")?;
             tracing::info!("{}", r.summary());
             if let Some(path) = report {
                 std::fs::write(&path, serde_json::to_string_pretty(&r)?)
@@ -239,6 +272,38 @@ fn dispatch(cmd: Command) -> Result<u8> {
             let config = cfg.load("ablation")?;
             vigil_experiments::ablation::ablation(&config, &cfg.source(), &args)?;
             Ok(exit::OK)
+        }
+        Command::Record { cfg, args } => {
+            let config = cfg.load("recorder")?;
+            // Under `vigil run --record` the recorder outlives nothing: SIGTERM on the parent's
+            // death, and the file is finished cleanly.
+            vigil_worker::shutdown::die_with_parent();
+            vigil_record::cli::record(&config, &args, &vigil_worker::Shutdown::install())?;
+            Ok(exit::OK)
+        }
+        Command::Replay { cfg, args } => {
+            let config = cfg.load("replay")?;
+            let o = vigil_record::cli::replay(&cfg.source(), &config, &args)?;
+            let counts: Vec<String> = o.compared.iter().map(|(k, v)| format!("{v} {k}")).collect();
+            match &o.first_difference {
+                None => {
+                    println!(
+                        "identical: {} scenes replayed; compared {}",
+                        o.scenes,
+                        counts.join(", ")
+                    );
+                    Ok(exit::OK)
+                }
+                Some(d) => {
+                    println!("differs: {d}");
+                    println!(
+                        "({} scenes replayed; compared {})",
+                        o.scenes,
+                        counts.join(", ")
+                    );
+                    Ok(exit::DIFFERS)
+                }
+            }
         }
         Command::Commonroad { cfg, args } => {
             let config = cfg.load("commonroad")?;

@@ -135,16 +135,32 @@ impl StackClient {
 
     /// Plans published since the last call (for plots and reports).
     pub fn drain_plans(&self, mut f: impl FnMut(&Plan)) -> Result<(), ClientError> {
+        self.drain_plans_with_header(|_, p| f(p))
+    }
+
+    /// Plans published since the last call, with their headers (for `vigil replay`).
+    pub fn drain_plans_with_header(
+        &self,
+        mut f: impl FnMut(&Header, &Plan),
+    ) -> Result<(), ClientError> {
         while let Some(p) = self.plans.try_receive()? {
-            f(p.payload());
+            f(p.user_header(), p.payload());
         }
         Ok(())
     }
 
     /// Verdicts published since the last call.
     pub fn drain_verdicts(&self, mut f: impl FnMut(&SafetyVerdict)) -> Result<(), ClientError> {
+        self.drain_verdicts_with_header(|_, v| f(v))
+    }
+
+    /// Verdicts published since the last call, with their headers.
+    pub fn drain_verdicts_with_header(
+        &self,
+        mut f: impl FnMut(&Header, &SafetyVerdict),
+    ) -> Result<(), ClientError> {
         while let Some(v) = self.verdicts.try_receive()? {
-            f(v.payload());
+            f(v.user_header(), v.payload());
         }
         Ok(())
     }

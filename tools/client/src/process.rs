@@ -53,6 +53,7 @@ pub struct StackBuilder {
     overrides: Vec<String>,
     prefix: Option<String>,
     report: Option<PathBuf>,
+    record: Option<PathBuf>,
     stderr: Option<Stdio>,
 }
 
@@ -93,6 +94,12 @@ impl StackBuilder {
         self
     }
 
+    /// Record every message of the run to this MCAP file (`--record`).
+    pub fn record(mut self, path: impl Into<PathBuf>) -> Self {
+        self.record = Some(path.into());
+        self
+    }
+
     /// Where the stack's stderr (its log) goes; inherited by default.
     pub fn stderr(mut self, to: impl Into<Stdio>) -> Self {
         self.stderr = Some(to.into());
@@ -113,6 +120,9 @@ impl StackBuilder {
         cmd.arg("--set").arg(format!("ipc.prefix={prefix}"));
         if let Some(r) = &self.report {
             cmd.arg("--report").arg(r);
+        }
+        if let Some(r) = &self.record {
+            cmd.arg("--record").arg(r);
         }
         cmd.env_remove(vigil_interfaces::ipc::PREFIX_ENV)
             .stdin(Stdio::null())
@@ -157,6 +167,7 @@ impl StackProcess {
             overrides: vec![],
             prefix: None,
             report: None,
+            record: None,
             stderr: None,
         }
     }

@@ -199,6 +199,7 @@ pub fn commonroad(cfg: &Config, src: &ConfigSource, args: &CommonroadArgs) -> Re
             overrides: overrides.clone(),
             prefix: format!("{}_cr{}_{i}", cfg.ipc.prefix, std::process::id() % 100_000),
             tick_timeout: Duration::from_secs(30),
+            record: None,
         };
         let opts = Options {
             prediction_every: every,

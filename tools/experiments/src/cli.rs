@@ -60,6 +60,11 @@ pub struct SimArgs {
     /// Check every scene with the wire contract's validation.
     #[arg(long)]
     pub validate: bool,
+    /// Under `--planner vigil`: record each stack's run to an MCAP file (`vigil run --record`);
+    /// job 0 writes FILE, job j writes FILE with `.j` before its extension. `vigil replay`
+    /// feeds it back.
+    #[arg(long, value_name = "FILE")]
+    pub record: Option<PathBuf>,
 }
 
 /// `vigil dataset` options.
@@ -161,6 +166,7 @@ impl PlannerChoice {
                 overrides: o,
                 prefix: format!("{}_sim{}", cfg.ipc.prefix, std::process::id() % 100_000),
                 tick_timeout: std::time::Duration::from_secs(30),
+                record: None,
             }));
         }
         planner::by_name(name).map_err(|e| anyhow::anyhow!("--planner: {e} (or vigil)"))?;
@@ -182,10 +188,27 @@ impl PlannerChoice {
             PlannerChoice::Vigil(spec) => {
                 let mut spec = spec.clone();
                 spec.prefix = format!("{}_{job}", spec.prefix);
+                if job > 0 {
+                    spec.record = spec.record.map(|f| job_file(&f, job));
+                }
                 Ok(Box::new(crate::stack::VigilPlanner::start(&spec)?))
             }
         }
     }
+}
+
+/// Job `job`'s recording: `FILE` with `.job` before its extension (`run.mcap` → `run.1.mcap`).
+pub fn job_file(file: &Path, job: usize) -> PathBuf {
+    let stem = file
+        .file_stem()
+        .map_or_else(Default::default, |s| s.to_os_string());
+    let mut name = stem;
+    name.push(format!(".{job}"));
+    if let Some(e) = file.extension() {
+        name.push(".");
+        name.push(e);
+    }
+    file.with_file_name(name)
 }
 
 /// Run a suite with `choice` and return the report and the planners' counters.
@@ -397,7 +420,13 @@ pub fn sim(cfg: &Config, src: &ConfigSource, args: &SimArgs) -> Result<()> {
         LOCKSTEP_DEADLINES.iter().map(|s| s.to_string()).collect()
     };
     lockstep.push(stack_log_level(args.verbose).to_string());
-    let choice = PlannerChoice::from_name(&args.planner, src, cfg, &lockstep)?;
+    let mut choice = PlannerChoice::from_name(&args.planner, src, cfg, &lockstep)?;
+    if let Some(file) = &args.record {
+        match &mut choice {
+            PlannerChoice::Vigil(spec) => spec.record = Some(file.clone()),
+            PlannerChoice::InProcess(_) => bail!("--record records the stack: use --planner vigil"),
+        }
+    }
     if args.jobs == 0 {
         bail!("--jobs 0: need at least one worker");
     }
@@ -667,4 +696,18 @@ pub fn export(
     )
     .with_context(|| format!("writing {}/README.md", args.out.display()))?;
     Ok(stats)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn each_job_records_to_a_file_of_its_own() {
+        assert_eq!(
+            job_file(Path::new("d/run.mcap"), 2),
+            PathBuf::from("d/run.2.mcap")
+        );
+        assert_eq!(job_file(Path::new("run"), 1), PathBuf::from("run.1"));
+    }
 }

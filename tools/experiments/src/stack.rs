@@ -28,6 +28,8 @@ pub struct StackSpec {
     pub prefix: String,
     /// How long a tick may take before the run fails.
     pub tick_timeout: Duration,
+    /// Record the stack's run to this MCAP file (`vigil run --record`).
+    pub record: Option<PathBuf>,
 }
 
 /// The real stack, in lockstep.
@@ -47,10 +49,14 @@ pub struct VigilPlanner {
 impl VigilPlanner {
     /// Start the stack and wait until it is ready.
     pub fn start(spec: &StackSpec) -> Result<Self> {
-        let (stack, client) = StackProcess::builder(&spec.exe)
+        let mut b = StackProcess::builder(&spec.exe)
             .config(&spec.config)
             .overrides(&spec.overrides)
-            .prefix(&spec.prefix)
+            .prefix(&spec.prefix);
+        if let Some(r) = &spec.record {
+            b = b.record(r);
+        }
+        let (stack, client) = b
             .spawn_ready("sim")
             .with_context(|| format!("starting the stack under prefix {}", spec.prefix))?;
         Ok(Self {

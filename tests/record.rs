@@ -1,0 +1,241 @@
+//! The black box, with real processes: a lockstep run recorded by `vigil sim --record` replays
+//! identically and a changed stack does not; the file opens with the `mcap` crate's own summary
+//! reader and lists Foxglove's schemas; `kill -9` of the recorder leaves a file readable up to
+//! its last chunk while the stack drives on; a full disk stops the recording, not the stack.
+
+mod support;
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::time::{Duration, Instant};
+
+use support::{World, lockstep_overrides, root};
+use vigil_client::{StackClient, StackProcess};
+use vigil_interfaces::TrajectorySource;
+use vigil_record::read::read;
+use vigil_record::topics::Topic;
+
+fn vigil() -> Command {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_vigil"));
+    c.current_dir(root());
+    c.env_remove("RUST_LOG").env_remove("VIGIL_IPC_PREFIX");
+    c
+}
+
+fn tmp(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("vigil_record_{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    dir.join(name)
+}
+
+/// A stack recording to `file`, its stderr into `log`.
+fn start_recorded(prefix: &str, file: &Path, log: &Path) -> (StackProcess, StackClient) {
+    let mut o = lockstep_overrides();
+    if let Ok(m) = std::env::var("VIGIL_TEST_MODEL") {
+        o.push(format!("model.path={m}"));
+    }
+    StackProcess::builder(env!("CARGO_BIN_EXE_vigil"))
+        .config(root().join("config/default.toml"))
+        .overrides(&o)
+        .prefix(prefix)
+        .record(file)
+        .stderr(std::fs::File::create(log).unwrap())
+        .spawn_ready("test_source")
+        .expect("stack ready")
+}
+
+/// Drive `n` ticks; every one must be answered.
+fn drive(client: &StackClient, world: &mut World, n: usize) -> Vec<u8> {
+    let mut sources = vec![];
+    for _ in 0..n {
+        let (h, scene) = world.scene();
+        let a = client
+            .step(&h, scene, Duration::from_secs(10))
+            .expect("the stack answers");
+        sources.push(a.payload().source);
+        let traj = a.payload().trajectory;
+        drop(a);
+        world.advance(&traj);
+    }
+    sources
+}
+
+/// The recorder: the supervisor's child whose command line says `record`.
+fn recorder_pid(supervisor: u32) -> u32 {
+    let children =
+        std::fs::read_to_string(format!("/proc/{supervisor}/task/{supervisor}/children")).unwrap();
+    children
+        .split_whitespace()
+        .filter_map(|p| p.parse::<u32>().ok())
+        .find(|p| {
+            std::fs::read(format!("/proc/{p}/cmdline"))
+                .is_ok_and(|c| c.split(|b| *b == 0).any(|a| a == b"record"))
+        })
+        .expect("the recorder runs as a child of the supervisor")
+}
+
+fn gone(pid: u32) -> bool {
+    // A zombie still has a /proc entry; its state says Z.
+    std::fs::read_to_string(format!("/proc/{pid}/stat")).map_or(true, |s| {
+        s.rsplit(')')
+            .next()
+            .is_some_and(|r| r.trim_start().starts_with('Z'))
+    })
+}
+
+#[test]
+fn a_lockstep_recording_replays_identically_and_a_changed_stack_does_not() {
+    let file = tmp("sim.mcap");
+    let out = vigil()
+        .args([
+            "sim", "--suite", "val", "--limit", "1", "--jobs", "1", "--record",
+        ])
+        .arg(&file)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+
+    // The format's own reader (the summary the writer ends the file with), not ours.
+    let bytes = std::fs::read(&file).unwrap();
+    let summary = mcap::Summary::read(&bytes)
+        .expect("a complete MCAP file")
+        .expect("with a summary");
+    let schemas: Vec<&str> = summary.schemas.values().map(|s| s.name.as_str()).collect();
+    for s in [
+        "foxglove.SceneUpdate",
+        "foxglove.Log",
+        "vigil::SceneInput",
+        "vigil::Plan",
+    ] {
+        assert!(schemas.contains(&s), "{s} missing from {schemas:?}");
+    }
+    let stats = summary.stats.expect("statistics");
+    let count = |topic: &str| {
+        let id = summary
+            .channels
+            .values()
+            .find(|c| c.topic == topic)
+            .unwrap_or_else(|| panic!("no channel {topic}"))
+            .id;
+        stats.channel_message_counts.get(&id).copied().unwrap_or(0)
+    };
+    let scenes = count("/vigil/scene_input");
+    assert!(scenes >= 100, "{scenes} scenes");
+    assert_eq!(count("/vigil/active"), scenes);
+    assert_eq!(count("/scene"), scenes);
+    assert!(count("/vigil/plan") >= 1);
+
+    // Metadata: the model's hash as `sha256sum` computes it.
+    let rec = read(&file).unwrap();
+    assert!(rec.truncated.is_none());
+    let run = &rec.metadata["vigil.run"];
+    let model = root().join("config/model/model.safetensors");
+    let sum = Command::new("sha256sum").arg(&model).output().unwrap();
+    let sum = String::from_utf8_lossy(&sum.stdout);
+    assert_eq!(
+        run["sha256 model.safetensors"],
+        sum.split_whitespace().next().unwrap()
+    );
+    assert!(run["config"].contains("[scheduling]"), "{}", run["config"]);
+    assert!(!rec.metadata["vigil.processes"]["planner"].is_empty());
+
+    let out = vigil().arg("replay").arg(&file).output().unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success() && stdout.starts_with("identical"),
+        "{stdout}{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+
+    // Replanning twice as often changes what the vehicle receives: the replay must say where.
+    let out = vigil()
+        .args([
+            "replay",
+            "--current-config",
+            "--set",
+            "scheduling.t_plan=1.0",
+        ])
+        .arg(&file)
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert_eq!(out.status.code(), Some(7), "{stdout}");
+    assert!(stdout.starts_with("differs: /vigil/"), "{stdout}");
+}
+
+#[test]
+fn kill_9_of_the_recorder_leaves_a_file_readable_up_to_its_last_chunk() {
+    let file = tmp("kill.mcap");
+    let log = tmp("kill.log");
+    let prefix = format!("t_rk{}", std::process::id());
+    let (mut stack, client) = start_recorded(&prefix, &file, &log);
+    let mut world = World::new(10.0, vec![]);
+    drive(&client, &mut world, 30);
+    // Past one flush interval (1 s): those 30 ticks are in closed chunks.
+    std::thread::sleep(Duration::from_millis(1500));
+    let pid = recorder_pid(stack.pid().unwrap());
+    // SAFETY: a process of this test's stack.
+    unsafe { libc::kill(pid as i32, libc::SIGKILL) };
+    // The stack drives on without its recorder.
+    let after = drive(&client, &mut world, 10);
+    assert!(
+        after.iter().all(|&s| s == TrajectorySource::Plan as u8),
+        "{after:?}"
+    );
+
+    let rec = read(&file).expect("readable");
+    let seqs: Vec<u64> = rec.of(Topic::Scene).map(|m| m.header.seq).collect();
+    assert!(seqs.len() >= 30, "{} scenes", seqs.len());
+    assert_eq!(seqs[..30], (0..30).collect::<Vec<u64>>()[..]);
+    assert!(rec.of(Topic::Active).count() >= 30);
+    // Killed mid-file: no summary, so the format's own summary reader finds none.
+    let bytes = std::fs::read(&file).unwrap();
+    assert!(!matches!(mcap::Summary::read(&bytes), Ok(Some(_))));
+    assert!(stack.stop(Duration::from_secs(10)).unwrap().success());
+}
+
+#[test]
+fn kill_9_of_the_stack_leaves_a_finished_file() {
+    let file = tmp("stack.mcap");
+    let log = tmp("stack.log");
+    let prefix = format!("t_rs{}", std::process::id());
+    let (mut stack, client) = start_recorded(&prefix, &file, &log);
+    let mut world = World::new(10.0, vec![]);
+    drive(&client, &mut world, 20);
+    let sup = stack.pid().unwrap();
+    let pid = recorder_pid(sup);
+    // SAFETY: this test's own child.
+    unsafe { libc::kill(sup as i32, libc::SIGKILL) };
+    // The recorder is told (SIGTERM on its parent's death) and finishes the file.
+    let until = Instant::now() + Duration::from_secs(10);
+    while !gone(pid) && Instant::now() < until {
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    assert!(gone(pid), "the recorder outlived its stack");
+    let rec = read(&file).expect("readable");
+    assert!(rec.truncated.is_none(), "{:?}", rec.truncated);
+    assert!(rec.of(Topic::Scene).count() >= 20);
+    let bytes = std::fs::read(&file).unwrap();
+    assert!(matches!(mcap::Summary::read(&bytes), Ok(Some(_))));
+    let _ = stack.stop(Duration::from_secs(1));
+}
+
+#[test]
+fn a_full_disk_stops_the_recording_not_the_stack() {
+    let log = tmp("full.log");
+    let prefix = format!("t_rf{}", std::process::id());
+    let (mut stack, client) = start_recorded(&prefix, Path::new("/dev/full"), &log);
+    let mut world = World::new(10.0, vec![]);
+    let sources = drive(&client, &mut world, 40);
+    assert!(
+        sources.iter().all(|&s| s == TrajectorySource::Plan as u8),
+        "{sources:?}"
+    );
+    assert!(stack.stop(Duration::from_secs(10)).unwrap().success());
+    let text = std::fs::read_to_string(&log).unwrap();
+    assert!(text.contains("the disk is full"), "{text}");
+}

@@ -1,0 +1,420 @@
+//! The recorder process: a subscriber on every topic of one stack's prefix that copies each
+//! sample's bytes into a buffer of a pool sized at start, and a writer thread that turns them into
+//! MCAP records. The stack never waits for it: publishers overwrite what a slow subscriber has
+//! not taken (iceoryx2's safe overflow), and when the writer falls behind and the pool is empty the
+//! sample is dropped and counted, not queued. A disk that fills up stops the recording with a
+//! clear message; the stack drives on.
+
+use std::collections::{BTreeMap, BTreeSet};
+use std::path::PathBuf;
+use std::sync::mpsc::{Receiver, RecvTimeoutError, SyncSender, TrySendError, sync_channel};
+use std::time::{Duration, Instant};
+
+use foxglove::messages::log::Level;
+use iceoryx2::prelude::{CallbackProgression, SignalHandlingMode, WaitSetBuilder};
+use thiserror::Error;
+use vigil_interfaces::ipc::{Ipc, IpcError, Message, Received, Subscriber, publisher_pid};
+use vigil_interfaces::*;
+use vigil_worker::Shutdown;
+
+use crate::file::{FileOptions, McapFile, WriteError};
+use crate::topics::{RawPrefix, SnapshotSummary, Topic, max_record_size};
+use crate::viz::{self, View};
+
+/// Errors of a recording.
+#[derive(Debug, Error)]
+pub enum RecordError {
+    #[error(transparent)]
+    Ipc(#[from] IpcError),
+    #[error("the recorder's wait set: {0}")]
+    WaitSet(String),
+    #[error(transparent)]
+    Write(#[from] WriteError),
+    #[error("the recorder's writer thread panicked")]
+    WriterPanicked,
+}
+
+/// How to record.
+#[derive(Debug, Clone)]
+pub struct RecordOptions {
+    pub path: PathBuf,
+    /// Close the current chunk at least this often (what a `kill -9` may lose).
+    pub flush_every: Duration,
+    /// Buffers of the pool (each holds the largest message, ~66 kB).
+    pub buffers: usize,
+    pub file: FileOptions,
+}
+
+impl RecordOptions {
+    pub fn new(path: impl Into<PathBuf>) -> Self {
+        Self {
+            path: path.into(),
+            flush_every: Duration::from_secs(1),
+            buffers: 128,
+            file: FileOptions::default(),
+        }
+    }
+}
+
+/// What a recording did, per topic.
+#[derive(Debug, Clone, Default, serde::Serialize)]
+pub struct RecordStats {
+    /// Messages written, by MCAP topic.
+    pub written: BTreeMap<String, u64>,
+    /// Messages dropped because the writer was behind (the pool was empty), by MCAP topic.
+    pub dropped: BTreeMap<String, u64>,
+    /// Size of the file at the end.
+    pub bytes: u64,
+    /// Seconds recorded.
+    pub seconds: f64,
+}
+
+/// A sample's bytes on their way to the writer. `u64` storage keeps every payload aligned for
+/// reading it in place.
+struct Slot {
+    topic: Topic,
+    log_ns: u64,
+    publish_ns: u64,
+    len: usize,
+    buf: Vec<u64>,
+}
+
+impl Slot {
+    fn bytes(&self) -> &[u8] {
+        &bytemuck::cast_slice(&self.buf)[..self.len]
+    }
+    fn header(&self) -> &Header {
+        let o = size_of::<RawPrefix>();
+        bytemuck::from_bytes(&self.bytes()[o..o + size_of::<Header>()])
+    }
+    fn payload<T: bytemuck::Pod>(&self) -> &T {
+        let o = size_of::<RawPrefix>() + size_of::<Header>();
+        bytemuck::from_bytes(&self.bytes()[o..o + size_of::<T>()])
+    }
+}
+
+/// Wall-clock nanoseconds (MCAP's log time; viewers show it as a date).
+pub fn wall_ns() -> u64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_nanos() as u64)
+}
+
+struct Ports {
+    scene: Subscriber<SceneInput>,
+    snapshot: Subscriber<SceneSnapshot>,
+    request: Subscriber<PlanRequest>,
+    plan: Subscriber<Plan>,
+    verdict: Subscriber<SafetyVerdict>,
+    active: Subscriber<ActiveTrajectory>,
+    heartbeat: Subscriber<Heartbeat>,
+    fault: Subscriber<FaultCommand>,
+}
+
+/// The receiving side: drains the subscribers into slots.
+struct Intake {
+    free: Receiver<Slot>,
+    full: SyncSender<Slot>,
+    dropped: [u64; Topic::ALL.len()],
+    writer_gone: bool,
+}
+
+impl Intake {
+    /// Copy every pending sample of `sub` into a slot; `summary` turns a payload into what is
+    /// recorded of it (the identity except for snapshots).
+    fn drain<M: Message, R: bytemuck::Pod>(
+        &mut self,
+        sub: &Subscriber<M>,
+        summary: impl Fn(&M) -> R,
+    ) -> Result<(), IpcError> {
+        let t = Topic::of::<M>();
+        sub.clear_events();
+        while let Some(s) = sub.try_receive()? {
+            self.take(t, &s, &summary);
+        }
+        Ok(())
+    }
+
+    fn take<M: Message, R: bytemuck::Pod>(
+        &mut self,
+        t: Topic,
+        s: &Received<M>,
+        summary: &impl Fn(&M) -> R,
+    ) {
+        let Ok(mut slot) = self.free.try_recv() else {
+            self.dropped[t as usize] += 1;
+            return;
+        };
+        let prefix = RawPrefix {
+            publisher_pid: publisher_pid(s),
+            reserved: 0,
+        };
+        let header = *s.user_header();
+        let body = summary(s.payload());
+        let (a, b, c) = (size_of::<RawPrefix>(), size_of::<Header>(), size_of::<R>());
+        let bytes: &mut [u8] = bytemuck::cast_slice_mut(&mut slot.buf);
+        bytes[..a].copy_from_slice(bytemuck::bytes_of(&prefix));
+        bytes[a..a + b].copy_from_slice(bytemuck::bytes_of(&header));
+        bytes[a + b..a + b + c].copy_from_slice(bytemuck::bytes_of(&body));
+        slot.topic = t;
+        slot.len = a + b + c;
+        slot.log_ns = wall_ns();
+        slot.publish_ns = header.at(Stage::Source).unwrap_or(0);
+        match self.full.try_send(slot) {
+            Ok(()) => {}
+            Err(TrySendError::Full(_)) => self.dropped[t as usize] += 1,
+            Err(TrySendError::Disconnected(_)) => self.writer_gone = true,
+        }
+    }
+}
+
+fn id<M: Copy>(m: &M) -> M {
+    *m
+}
+
+/// Record the stack under `ipc` until `shutdown` (or until writing fails). `metadata` is written
+/// first (config, model hash…); `ready` is called once every subscriber is connected.
+pub fn record(
+    ipc: &Ipc,
+    metadata: BTreeMap<String, String>,
+    opts: &RecordOptions,
+    shutdown: &Shutdown,
+    ready: impl FnOnce(),
+) -> Result<RecordStats, RecordError> {
+    let node = ipc.node("recorder")?;
+    ipc.create_all(&node)?;
+    let ports = Ports {
+        scene: ipc.subscriber(&node)?,
+        snapshot: ipc.subscriber(&node)?,
+        request: ipc.subscriber(&node)?,
+        plan: ipc.subscriber(&node)?,
+        verdict: ipc.subscriber(&node)?,
+        active: ipc.subscriber(&node)?,
+        heartbeat: ipc.subscriber(&node)?,
+        fault: ipc.subscriber(&node)?,
+    };
+    let mut file = McapFile::create(&opts.path, &opts.file)?;
+    file.metadata("vigil.run", metadata)?;
+    file.flush()?;
+
+    // The pool: every buffer sized once, for the largest message.
+    let words = max_record_size().div_ceil(8);
+    let n = opts.buffers.max(2);
+    let (free_tx, free_rx) = sync_channel::<Slot>(n);
+    let (full_tx, full_rx) = sync_channel::<Slot>(n);
+    for _ in 0..n {
+        let _ = free_tx.try_send(Slot {
+            topic: Topic::Scene,
+            log_ns: 0,
+            publish_ns: 0,
+            len: 0,
+            buf: vec![0; words],
+        });
+    }
+    let flush_every = opts.flush_every;
+    let started = Instant::now();
+    let writer = std::thread::Builder::new()
+        .name("mcap-writer".into())
+        .spawn(move || write_loop(file, full_rx, free_tx, flush_every))
+        .map_err(|e| RecordError::WaitSet(format!("starting the writer thread: {e}")))?;
+
+    let waitset = WaitSetBuilder::new()
+        .signal_handling_mode(SignalHandlingMode::Disabled)
+        .create::<iceoryx2::prelude::ipc::Service>()
+        .map_err(|e| RecordError::WaitSet(format!("{e:?}")))?;
+    let attach = |l| {
+        waitset
+            .attach_notification(l)
+            .map_err(|e| RecordError::WaitSet(format!("{e:?}")))
+    };
+    let _guards = [
+        attach(ports.scene.listener())?,
+        attach(ports.snapshot.listener())?,
+        attach(ports.request.listener())?,
+        attach(ports.plan.listener())?,
+        attach(ports.verdict.listener())?,
+        attach(ports.active.listener())?,
+        attach(ports.heartbeat.listener())?,
+        attach(ports.fault.listener())?,
+    ];
+    let mut intake = Intake {
+        free: free_rx,
+        full: full_tx,
+        dropped: [0; Topic::ALL.len()],
+        writer_gone: false,
+    };
+    tracing::info!(path = %opts.path.display(), prefix = ipc.prefix(), "recording");
+    ready();
+    let mut last_connect = Instant::now();
+    while !shutdown.requested() && !intake.writer_gone {
+        // Woken by any topic's notifier; the timeout bounds how late a shutdown is seen.
+        let _ = waitset.wait_and_process_once_with_timeout(
+            |_| CallbackProgression::Continue,
+            Duration::from_millis(100),
+        );
+        if last_connect.elapsed() > Duration::from_millis(500) {
+            // Publishers that appeared since (a restarted worker) are connected here.
+            for u in [
+                &ports.scene as &dyn Connect,
+                &ports.snapshot,
+                &ports.request,
+                &ports.plan,
+                &ports.verdict,
+                &ports.active,
+                &ports.heartbeat,
+                &ports.fault,
+            ] {
+                u.connect();
+            }
+            last_connect = Instant::now();
+        }
+        intake.drain(&ports.scene, id)?;
+        intake.drain(&ports.snapshot, SnapshotSummary::of)?;
+        intake.drain(&ports.request, id)?;
+        intake.drain(&ports.plan, id)?;
+        intake.drain(&ports.verdict, id)?;
+        intake.drain(&ports.active, id)?;
+        intake.drain(&ports.heartbeat, id)?;
+        intake.drain(&ports.fault, id)?;
+    }
+    let dropped = intake.dropped;
+    drop(intake);
+    let mut stats = writer.join().map_err(|_| RecordError::WriterPanicked)??;
+    for t in Topic::ALL {
+        if dropped[t as usize] > 0 {
+            stats
+                .dropped
+                .insert(t.channel().into(), dropped[t as usize]);
+        }
+    }
+    stats.seconds = started.elapsed().as_secs_f64();
+    Ok(stats)
+}
+
+trait Connect {
+    fn connect(&self);
+}
+impl<M: Message> Connect for Subscriber<M> {
+    fn connect(&self) {
+        self.update_connections();
+    }
+}
+
+/// The writer thread: raw records, the Foxglove views, a flush at least every `flush_every`,
+/// and on the end of the intake the summary.
+fn write_loop(
+    mut file: McapFile,
+    full: Receiver<Slot>,
+    free: SyncSender<Slot>,
+    flush_every: Duration,
+) -> Result<RecordStats, RecordError> {
+    let mut written = [0u64; Topic::ALL.len()];
+    let mut pids: BTreeMap<&'static str, BTreeSet<u32>> = BTreeMap::new();
+    let mut out = Vec::with_capacity(1 << 16);
+    let mut last_flush = Instant::now();
+    let mut last_events = 0u16;
+    loop {
+        let wait = flush_every.saturating_sub(last_flush.elapsed());
+        match full.recv_timeout(wait) {
+            Ok(slot) => {
+                write_one(&mut file, &slot, &mut out, &mut pids, &mut last_events)?;
+                written[slot.topic as usize] += 1;
+                let _ = free.try_send(slot);
+            }
+            Err(RecvTimeoutError::Timeout) => {}
+            Err(RecvTimeoutError::Disconnected) => break,
+        }
+        if last_flush.elapsed() >= flush_every {
+            file.flush()?;
+            last_flush = Instant::now();
+        }
+    }
+    let mut stats = RecordStats::default();
+    for t in Topic::ALL {
+        stats
+            .written
+            .insert(t.channel().into(), written[t as usize]);
+    }
+    let procs = pids
+        .into_iter()
+        .map(|(k, v)| {
+            let list: Vec<String> = v.iter().map(u32::to_string).collect();
+            (k.to_string(), list.join(","))
+        })
+        .collect();
+    file.metadata("vigil.processes", procs)?;
+    let counts = stats
+        .written
+        .iter()
+        .map(|(k, v)| (format!("written {k}"), v.to_string()))
+        .collect();
+    file.metadata("vigil.recorder", counts)?;
+    stats.bytes = file.finish()?;
+    Ok(stats)
+}
+
+fn write_one(
+    file: &mut McapFile,
+    slot: &Slot,
+    out: &mut Vec<u8>,
+    pids: &mut BTreeMap<&'static str, BTreeSet<u32>>,
+    last_events: &mut u16,
+) -> Result<(), WriteError> {
+    let ns = slot.log_ns;
+    file.raw(slot.topic, ns, slot.publish_ns, slot.bytes())?;
+    match slot.topic {
+        Topic::Scene => {
+            viz::scene(slot.payload::<SceneInput>(), ns, out);
+            file.view(View::Scene, ns, out)?;
+        }
+        Topic::Active => {
+            let a = slot.payload::<ActiveTrajectory>();
+            viz::active(a, ns, out);
+            file.view(View::Active, ns, out)?;
+            viz::tick(a, slot.header(), out);
+            file.view(View::Tick, ns, out)?;
+            // Events worth a line: everything but the routine replan bit, once per change.
+            let ev = a.events & !events::REPLANNED;
+            if ev != 0 && ev != *last_events {
+                let level = if ev
+                    & (events::FALLBACK | events::WORKER_FAILED | events::WORKER_GIVEN_UP)
+                    != 0
+                {
+                    Level::Error
+                } else {
+                    Level::Warning
+                };
+                let msg = format!("tick {}: {}", a.tick, viz::event_names(ev).join(", "));
+                viz::log_line(level, "supervisor", msg, ns, out);
+                file.view(View::Log, ns, out)?;
+            }
+            *last_events = ev;
+        }
+        Topic::Plan => {
+            viz::candidates(slot.payload::<Plan>(), ns, out);
+            file.view(View::Candidates, ns, out)?;
+        }
+        Topic::Verdict => {
+            let v = slot.payload::<SafetyVerdict>();
+            viz::predictions(v, ns, out);
+            file.view(View::Predictions, ns, out)?;
+            if v.status == VerdictStatus::Danger as u8 {
+                let msg = format!(
+                    "snapshot {}: danger (flags {:#04x}, min TTC {:.2} s, agent {})",
+                    v.snapshot_seq, v.flags, v.min_ttc, v.conflict_agent
+                );
+                viz::log_line(Level::Warning, "monitor", msg, ns, out);
+                file.view(View::Log, ns, out)?;
+            }
+        }
+        Topic::Heartbeat => {
+            let h = slot.payload::<Heartbeat>();
+            let kind = WorkerKind::try_from(h.worker).map_or("unknown", |k| k.name());
+            let pid = bytemuck::from_bytes::<RawPrefix>(&slot.bytes()[..size_of::<RawPrefix>()])
+                .publisher_pid;
+            pids.entry(kind).or_default().insert(pid);
+        }
+        _ => {}
+    }
+    Ok(())
+}
