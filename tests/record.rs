@@ -44,14 +44,23 @@ fn start_recorded(prefix: &str, file: &Path, log: &Path) -> (StackProcess, Stack
         .expect("stack ready")
 }
 
-/// Drive `n` ticks; every one must be answered.
-fn drive(client: &StackClient, world: &mut World, n: usize) -> Vec<u8> {
+/// Drive `n` ticks; every one must be answered. `recorded`: wait for the recorder to take each
+/// tick, as a lockstep source that records does (faster than real time, the recorder's queue
+/// would overflow on a loaded machine).
+fn drive_recorded(client: &StackClient, world: &mut World, n: usize, recorded: bool) -> Vec<u8> {
     let mut sources = vec![];
     for _ in 0..n {
         let (h, scene) = world.scene();
         let a = client
             .step(&h, scene, Duration::from_secs(10))
             .expect("the stack answers");
+        if recorded {
+            assert!(
+                client
+                    .wait_recorded(h.seq, Duration::from_secs(10))
+                    .unwrap()
+            );
+        }
         sources.push(a.payload().source);
         let traj = a.payload().trajectory;
         drop(a);
@@ -61,6 +70,10 @@ fn drive(client: &StackClient, world: &mut World, n: usize) -> Vec<u8> {
 }
 
 /// The recorder: the supervisor's child whose command line says `record`.
+fn drive(client: &StackClient, world: &mut World, n: usize) -> Vec<u8> {
+    drive_recorded(client, world, n, false)
+}
+
 fn recorder_pid(supervisor: u32) -> u32 {
     let children =
         std::fs::read_to_string(format!("/proc/{supervisor}/task/{supervisor}/children")).unwrap();
@@ -174,7 +187,7 @@ fn kill_9_of_the_recorder_leaves_a_file_readable_up_to_its_last_chunk() {
     let prefix = format!("t_rk{}", std::process::id());
     let (mut stack, client) = start_recorded(&prefix, &file, &log);
     let mut world = World::new(10.0, vec![]);
-    drive(&client, &mut world, 30);
+    drive_recorded(&client, &mut world, 30, true);
     // Past one flush interval (1 s): those 30 ticks are in closed chunks.
     std::thread::sleep(Duration::from_millis(1500));
     let pid = recorder_pid(stack.pid().unwrap());
@@ -205,7 +218,7 @@ fn kill_9_of_the_stack_leaves_a_finished_file() {
     let prefix = format!("t_rs{}", std::process::id());
     let (mut stack, client) = start_recorded(&prefix, &file, &log);
     let mut world = World::new(10.0, vec![]);
-    drive(&client, &mut world, 20);
+    drive_recorded(&client, &mut world, 20, true);
     let sup = stack.pid().unwrap();
     let pid = recorder_pid(sup);
     // SAFETY: this test's own child.
@@ -238,4 +251,75 @@ fn a_full_disk_stops_the_recording_not_the_stack() {
     assert!(stack.stop(Duration::from_secs(10)).unwrap().success());
     let text = std::fs::read_to_string(&log).unwrap();
     assert!(text.contains("the disk is full"), "{text}");
+}
+
+#[test]
+fn a_disk_that_fills_up_mid_run_stops_the_recording_and_keeps_what_was_written() {
+    use std::os::unix::process::CommandExt;
+    let file = tmp("fill.mcap");
+    let prefix = format!("t_rm{}", std::process::id());
+    let (mut stack, client) = support::start(&prefix, &[]);
+    // A standalone recorder whose file may not grow past 256 kB (the kernel refuses the write
+    // beyond, as a full disk does; SIGXFSZ ignored so the write fails instead of killing it).
+    let mut rec = vigil();
+    rec.args([
+        "record",
+        "--set",
+        &format!("ipc.prefix={prefix}"),
+        "--flush-ms",
+        "100",
+    ])
+    .arg(&file)
+    .stdout(std::process::Stdio::piped())
+    .stderr(std::process::Stdio::piped());
+    // SAFETY: only async-signal-safe calls between fork and exec.
+    unsafe {
+        rec.pre_exec(|| {
+            let lim = libc::rlimit {
+                rlim_cur: 256 << 10,
+                rlim_max: 256 << 10,
+            };
+            libc::setrlimit(libc::RLIMIT_FSIZE, &lim);
+            libc::signal(libc::SIGXFSZ, libc::SIG_IGN);
+            Ok(())
+        });
+    }
+    let mut rec = rec.spawn().unwrap();
+    {
+        use std::io::BufRead;
+        let mut line = String::new();
+        std::io::BufReader::new(rec.stdout.as_mut().unwrap())
+            .read_line(&mut line)
+            .unwrap();
+        assert_eq!(line.trim(), vigil_record::cli::READY_LINE);
+    }
+    let mut world = World::new(10.0, vec![]);
+    let until = Instant::now() + Duration::from_secs(60);
+    let mut ticks = 0;
+    let status = loop {
+        let s = drive(&client, &mut world, 10);
+        assert!(
+            s.iter().all(|&s| s == TrajectorySource::Plan as u8),
+            "{s:?}"
+        );
+        ticks += 10;
+        // Real time, so the recorder's flushes happen between ticks.
+        std::thread::sleep(Duration::from_millis(100));
+        if let Some(st) = rec.try_wait().unwrap() {
+            break st;
+        }
+        assert!(Instant::now() < until, "the recorder never hit the limit");
+    };
+    assert!(!status.success());
+    let mut err = String::new();
+    use std::io::Read;
+    rec.stderr.take().unwrap().read_to_string(&mut err).unwrap();
+    assert!(err.contains("the disk is full"), "{err}");
+    // The stack drives on.
+    let after = drive(&client, &mut world, 10);
+    assert!(after.iter().all(|&s| s == TrajectorySource::Plan as u8));
+    let r = read(&file).expect("what was written is readable");
+    let scenes = r.of(Topic::Scene).count();
+    assert!(scenes >= 5 && scenes < ticks, "{scenes} of {ticks}");
+    assert!(stack.stop(Duration::from_secs(10)).unwrap().success());
 }

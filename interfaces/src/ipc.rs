@@ -96,6 +96,9 @@ impl Message for FaultCommand {
     const TOPIC: &'static str = "fault";
     const BUFFER: usize = 16;
 }
+impl Message for RecorderStatus {
+    const TOPIC: &'static str = "recorder";
+}
 
 /// Subscriber samples borrowed at once: a worker may hold its current snapshot while `latest`
 /// holds one and receives the next.
@@ -278,6 +281,7 @@ impl Ipc {
         self.pubsub::<ActiveTrajectory>(node)?;
         self.pubsub::<Heartbeat>(node)?;
         self.pubsub::<FaultCommand>(node)?;
+        self.pubsub::<RecorderStatus>(node)?;
         self.event::<SceneInput>(node)?;
         self.event::<SceneSnapshot>(node)?;
         self.event::<PlanRequest>(node)?;
@@ -286,6 +290,7 @@ impl Ipc {
         self.event::<ActiveTrajectory>(node)?;
         self.event::<Heartbeat>(node)?;
         self.event::<FaultCommand>(node)?;
+        self.event::<RecorderStatus>(node)?;
         Ok(())
     }
 }

@@ -536,3 +536,18 @@ pub struct FaultCommand {
     /// How long the fault lasts, milliseconds (0: until `count` outputs were affected).
     pub duration_ms: u32,
 }
+
+/// What a recorder (`vigil record`) has taken so far, published after each batch it reads. A
+/// lockstep source that records waits for the tick it just drove to appear here, so a recording
+/// of a run faster than real time is complete; nothing in the stack reads it.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend, Zeroable, Pod)]
+#[type_name("vigil::RecorderStatus")]
+pub struct RecorderStatus {
+    /// Scenes taken.
+    pub scenes: u64,
+    /// Tick of the last `ActiveTrajectory` taken (`u64::MAX` before the first).
+    pub last_active_tick: u64,
+    /// Messages lost so far (pool empty, or overwritten in the subscriber's queue).
+    pub dropped: u64,
+}

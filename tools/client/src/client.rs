@@ -35,6 +35,7 @@ pub struct StackClient {
     plans: Subscriber<Plan>,
     verdicts: Subscriber<SafetyVerdict>,
     heartbeat: Subscriber<Heartbeat>,
+    recorder: Subscriber<RecorderStatus>,
     prefix: String,
 }
 
@@ -51,6 +52,7 @@ impl StackClient {
             plans: ipc.subscriber(&node)?,
             verdicts: ipc.subscriber(&node)?,
             heartbeat: ipc.subscriber(&node)?,
+            recorder: ipc.subscriber(&node)?,
             _node: node,
             prefix: prefix.to_string(),
         })
@@ -123,6 +125,19 @@ impl StackClient {
                 None => return Err(ClientError::NoAnswer { tick: seq, timeout }),
             }
         }
+    }
+
+    /// Wait until a recorder (`vigil run --record`) has taken the `ActiveTrajectory` of tick
+    /// `seq`, at most `timeout`: a lockstep source that records calls this after each step so
+    /// that a run faster than real time is recorded whole. `false` on timeout.
+    pub fn wait_recorded(&self, seq: u64, timeout: Duration) -> Result<bool, ClientError> {
+        let until = Instant::now() + timeout;
+        while let Some(s) = self.recorder.receive_until(until)? {
+            if s.payload().last_active_tick == seq {
+                return Ok(true);
+            }
+        }
+        Ok(false)
     }
 
     /// The next `ActiveTrajectory` of any tick, waiting until `until`.

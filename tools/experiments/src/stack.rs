@@ -32,6 +32,10 @@ pub struct StackSpec {
     pub record: Option<PathBuf>,
 }
 
+/// How long a recorded lockstep tick waits for the recorder (it is slower than the stack only
+/// on a starved machine).
+const RECORD_WAIT: Duration = Duration::from_secs(2);
+
 /// The real stack, in lockstep.
 pub struct VigilPlanner {
     client: StackClient,
@@ -44,6 +48,10 @@ pub struct VigilPlanner {
     plans_learned: u64,
     plans_rule: u64,
     last_predictions: Vec<Vec<[f32; 2]>>,
+    /// The stack records (`--record`): each tick waits for the recorder to take it.
+    recording: bool,
+    /// Ticks the recorder did not confirm in time.
+    unrecorded: u64,
 }
 
 impl VigilPlanner {
@@ -68,6 +76,8 @@ impl VigilPlanner {
             plans_learned: 0,
             plans_rule: 0,
             last_predictions: vec![],
+            recording: spec.record.is_some(),
+            unrecorded: 0,
         })
     }
 
@@ -100,6 +110,15 @@ impl Planner for VigilPlanner {
             .with_context(|| format!("tick {}", header.seq))?;
         let active = *a.payload();
         drop(a);
+        if self.recording && !self.client.wait_recorded(header.seq, RECORD_WAIT)? {
+            if self.unrecorded == 0 {
+                tracing::warn!(
+                    tick = header.seq,
+                    "the recorder did not confirm the tick within {RECORD_WAIT:?}; going on"
+                );
+            }
+            self.unrecorded += 1;
+        }
         self.report.observe(&active);
         // Keep the latest plan's candidates and predictions for plots.
         let mut cands = None;

@@ -117,6 +117,10 @@ struct Intake {
     full: SyncSender<Slot>,
     dropped: [u64; Topic::ALL.len()],
     writer_gone: bool,
+    /// Per-tick topics: the last sequence number taken, to count what the subscriber's queue
+    /// overwrote (iceoryx2's safe overflow drops the oldest silently).
+    last_seq: [Option<u64>; Topic::ALL.len()],
+    status: RecorderStatus,
 }
 
 impl Intake {
@@ -135,6 +139,17 @@ impl Intake {
         Ok(())
     }
 
+    fn drain_all(&mut self, p: &Ports) -> Result<(), IpcError> {
+        self.drain(&p.scene, id)?;
+        self.drain(&p.snapshot, SnapshotSummary::of)?;
+        self.drain(&p.request, id)?;
+        self.drain(&p.plan, id)?;
+        self.drain(&p.verdict, id)?;
+        self.drain(&p.active, id)?;
+        self.drain(&p.heartbeat, id)?;
+        self.drain(&p.fault, id)
+    }
+
     fn take<M: Message, R: bytemuck::Pod>(
         &mut self,
         t: Topic,
@@ -151,6 +166,22 @@ impl Intake {
         };
         let header = *s.user_header();
         let body = summary(s.payload());
+        if matches!(t, Topic::Scene | Topic::Active) {
+            // Once per tick: a gap in the tick numbers is a loss in the subscriber's queue (a new
+            // episode restarts them, which is not).
+            let last = &mut self.last_seq[t as usize];
+            if let Some(l) = *last
+                && header.seq > l + 1
+            {
+                self.dropped[t as usize] += header.seq - l - 1;
+            }
+            *last = Some(header.seq);
+            if t == Topic::Scene {
+                self.status.scenes += 1;
+            } else {
+                self.status.last_active_tick = header.seq;
+            }
+        }
         let (a, b, c) = (size_of::<RawPrefix>(), size_of::<Header>(), size_of::<R>());
         let bytes: &mut [u8] = bytemuck::cast_slice_mut(&mut slot.buf);
         bytes[..a].copy_from_slice(bytemuck::bytes_of(&prefix));
@@ -242,7 +273,13 @@ pub fn record(
         full: full_tx,
         dropped: [0; Topic::ALL.len()],
         writer_gone: false,
+        last_seq: [None; Topic::ALL.len()],
+        status: RecorderStatus {
+            last_active_tick: u64::MAX,
+            ..Default::default()
+        },
     };
+    let status = ipc.publisher::<RecorderStatus>(&node)?;
     tracing::info!(path = %opts.path.display(), prefix = ipc.prefix(), "recording");
     ready();
     let mut last_connect = Instant::now();
@@ -268,15 +305,16 @@ pub fn record(
             }
             last_connect = Instant::now();
         }
-        intake.drain(&ports.scene, id)?;
-        intake.drain(&ports.snapshot, SnapshotSummary::of)?;
-        intake.drain(&ports.request, id)?;
-        intake.drain(&ports.plan, id)?;
-        intake.drain(&ports.verdict, id)?;
-        intake.drain(&ports.active, id)?;
-        intake.drain(&ports.heartbeat, id)?;
-        intake.drain(&ports.fault, id)?;
+        let before = intake.status;
+        intake.drain_all(&ports)?;
+        intake.status.dropped = intake.dropped.iter().sum();
+        if intake.status != before {
+            status.update_connections();
+            status.publish_copy(&Header::default(), &intake.status)?;
+        }
     }
+    // What arrived between the last wake-up and the shutdown request.
+    intake.drain_all(&ports)?;
     let dropped = intake.dropped;
     drop(intake);
     let mut stats = writer.join().map_err(|_| RecordError::WriterPanicked)??;
