@@ -140,6 +140,8 @@ fn a_lockstep_recording_replays_identically_and_a_changed_stack_does_not() {
     assert!(scenes >= 100, "{scenes} scenes");
     assert_eq!(count("/vigil/active"), scenes);
     assert_eq!(count("/scene"), scenes);
+    // The lanes are drawn when they change, not every tick.
+    assert!((1..scenes).contains(&count("/scene/lanes")));
     assert!(count("/vigil/plan") >= 1);
 
     // Metadata: the model's hash as `sha256sum` computes it.

@@ -112,6 +112,13 @@ pub fn set_normal() -> io::Result<()> {
     policy(libc::SCHED_OTHER, 0)
 }
 
+/// The idle scheduler for the calling thread (and the threads it spawns after): it runs only on
+/// a core nothing else wants, so a helper beside the stack (the recorder) never delays a tick.
+/// Needs no privilege.
+pub fn set_idle() -> io::Result<()> {
+    policy(libc::SCHED_IDLE, 0)
+}
+
 /// Place this process as `kind` if `cfg.enabled`. A refused `SCHED_FIFO` is not an error
 /// (logged; the placement holds); a refused pin is.
 pub fn apply(cfg: &RealtimeConfig, kind: WorkerKind) -> Result<(), RealtimeError> {

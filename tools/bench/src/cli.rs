@@ -68,6 +68,14 @@ pub struct BenchArgs {
     /// Draw latency CDFs and per-stage histograms as PNG.
     #[arg(long, value_name = "FILE")]
     pub plot: Option<PathBuf>,
+    /// Measure the recorder's cost side by side: after the warm-up, `vigil record` runs in every
+    /// other window of `--record-window` seconds (into FILE, FILE.1, …), and the ticks of the
+    /// windows with and without it are compared.
+    #[arg(long, value_name = "FILE")]
+    pub record: Option<PathBuf>,
+    /// Seconds per window of `--record`.
+    #[arg(long, default_value_t = 10.0, value_name = "SECONDS")]
+    pub record_window: f64,
     #[arg(long, hide = true)]
     pub transport_peer: Option<String>,
     #[arg(long, hide = true, default_value = "")]
@@ -130,6 +138,8 @@ pub struct BenchReport {
     pub rss: Vec<(f64, Vec<(String, u64)>)>,
     /// Growth of each process's RSS from the first sample after warm-up to the last, KiB.
     pub rss_growth_kib: Vec<(String, i64)>,
+    /// `--record`: the windows with and without the recorder.
+    pub record: Option<crate::record_ab::RecordReport>,
 }
 
 /// Per-stage percentiles.
@@ -346,10 +356,42 @@ pub fn bench(
     let mut next_rss = 0.0;
     let n = scenes.scenes.len();
     let mut closed = (!args.open_loop).then(|| crate::source::ClosedLoop::new(&scenes));
+    let mut ab = match &args.record {
+        Some(file) => {
+            if args.record_window.is_nan() || args.record_window < 2.0 {
+                bail!(
+                    "--record-window {} must be at least 2 s",
+                    args.record_window
+                );
+            }
+            let mut rec_args = vec!["--config".to_string(), config_path.display().to_string()];
+            for o in &overrides {
+                rec_args.push("--set".into());
+                rec_args.push(o.clone());
+            }
+            rec_args.push("--set".into());
+            rec_args.push(format!("ipc.prefix={prefix}"));
+            let windows = crate::record_ab::Windows {
+                warm_ticks,
+                window_ticks: (args.record_window / cfg.scheduling.t_safe).round() as u64,
+            };
+            Some(crate::record_ab::RecordAb::new(
+                &exe,
+                rec_args,
+                file,
+                windows,
+                args.record_window,
+            ))
+        }
+        None => None,
+    };
     // The trajectory the vehicle follows: the newest answer of the current lap.
     let mut steer: Option<Trajectory> = None;
     let mut lap_start = 0u64;
     for k in 0..total {
+        if let Some(ab) = &mut ab {
+            ab.before_tick(k);
+        }
         let release = start + t_safe * k as u32;
         let now = Instant::now();
         if release > now {
@@ -389,8 +431,12 @@ pub fn bench(
                 requests += 1;
             }
             let st = if requested { &mut replan } else { &mut tick };
-            if let Some(src) = h.at(Stage::Source) {
-                st.e2e.record_ns(t_rx.saturating_sub(src));
+            let e2e = h.at(Stage::Source).map(|src| t_rx.saturating_sub(src));
+            if let Some(ns) = e2e {
+                st.e2e.record_ns(ns);
+            }
+            if let Some(ab) = &mut ab {
+                ab.observe(&h, &at, e2e);
             }
             let rec = |l: &mut Latency, a: Stage, b: Stage| {
                 if let Some(d) = h.between(a, b) {
@@ -439,6 +485,7 @@ pub fn bench(
         }
     }
     let processes = procstat::stack(sup_pid);
+    let record = ab.map(|ab| ab.finish());
     stop_hogs.store(true, Ordering::Relaxed);
     for h in hogs {
         let _ = h.join();
@@ -495,6 +542,7 @@ pub fn bench(
         processes,
         rss,
         rss_growth_kib: growth,
+        record,
     };
     print_table(&r);
     if let Some(p) = &args.json {
@@ -666,6 +714,36 @@ fn print_table(r: &BenchReport) {
                 r.e2e_tick_p99_ms / work
             );
         }
+    }
+    if let Some(a) = &r.record {
+        println!(
+            "recorder side by side, end to end (ms), windows of {} s:",
+            a.window_s
+        );
+        println!(
+            "  {:<28} {:>7} {:>7} {:>7} {:>8} {:>7} {:>7}",
+            "", "p50", "p90", "p99", "p99.9", "max", "n"
+        );
+        row("ticks, recorder off", &a.off.tick);
+        row("ticks, recorder on", &a.on.tick);
+        row("plan requests, recorder off", &a.off.replan);
+        row("plan requests, recorder on", &a.on.replan);
+        println!(
+            "  tick p99 {:+.2} ms, replan p99 {:+.2} ms with the recorder; deadline misses off {} of {} / on {} of {}",
+            a.tick_p99_delta_ms,
+            a.replan_p99_delta_ms,
+            a.off.deadline_misses,
+            a.off.ticks,
+            a.on.deadline_misses,
+            a.on.ticks
+        );
+        println!(
+            "  recorded {:.2} MB in {:.1} s: {:.1} MB per minute ({} files)",
+            a.recorded_bytes as f64 / 1e6,
+            a.recorded_seconds,
+            a.mb_per_minute,
+            a.files.len()
+        );
     }
     println!("processes:");
     for p in &r.processes {

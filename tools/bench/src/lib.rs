@@ -13,5 +13,6 @@ pub mod hist;
 pub mod model_cpu;
 pub mod plot;
 pub mod procstat;
+pub mod record_ab;
 pub mod source;
 pub mod transport;

@@ -11,7 +11,7 @@ pub mod process;
 use std::path::PathBuf;
 
 pub use client::{ClientError, StackClient};
-pub use process::{ConfigSource, LOCKSTEP_DEADLINES, StackBuilder, StackProcess};
+pub use process::{ConfigSource, LOCKSTEP_DEADLINES, StackBuilder, StackProcess, numbered};
 pub use vigil_interfaces::report::RunReport;
 
 /// The `vigil` executable: the current one (tools run from the CLI start stacks of themselves).

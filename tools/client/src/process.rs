@@ -45,6 +45,18 @@ pub const LOCKSTEP_DEADLINES: &[&str] = &[
     "deadline.source_silence_ms=0",
 ];
 
+/// The `n`-th of several files named after `file`: `run.mcap` → `run.N.mcap` (one recording per
+/// job of a simulation, per window of a benchmark).
+pub fn numbered(file: &Path, n: usize) -> PathBuf {
+    let mut name = file.file_stem().unwrap_or_default().to_os_string();
+    name.push(format!(".{n}"));
+    if let Some(e) = file.extension() {
+        name.push(".");
+        name.push(e);
+    }
+    file.with_file_name(name)
+}
+
 /// How to start a `vigil run`.
 #[derive(Debug)]
 pub struct StackBuilder {
@@ -222,5 +234,19 @@ impl StackProcess {
 impl Drop for StackProcess {
     fn drop(&mut self) {
         self.stop(Duration::from_secs(3));
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn numbered_files_keep_their_extension() {
+        assert_eq!(
+            numbered(Path::new("d/run.mcap"), 2),
+            PathBuf::from("d/run.2.mcap")
+        );
+        assert_eq!(numbered(Path::new("run"), 1), PathBuf::from("run.1"));
     }
 }

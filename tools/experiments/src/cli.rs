@@ -189,26 +189,12 @@ impl PlannerChoice {
                 let mut spec = spec.clone();
                 spec.prefix = format!("{}_{job}", spec.prefix);
                 if job > 0 {
-                    spec.record = spec.record.map(|f| job_file(&f, job));
+                    spec.record = spec.record.map(|f| vigil_client::numbered(&f, job));
                 }
                 Ok(Box::new(crate::stack::VigilPlanner::start(&spec)?))
             }
         }
     }
-}
-
-/// Job `job`'s recording: `FILE` with `.job` before its extension (`run.mcap` → `run.1.mcap`).
-pub fn job_file(file: &Path, job: usize) -> PathBuf {
-    let stem = file
-        .file_stem()
-        .map_or_else(Default::default, |s| s.to_os_string());
-    let mut name = stem;
-    name.push(format!(".{job}"));
-    if let Some(e) = file.extension() {
-        name.push(".");
-        name.push(e);
-    }
-    file.with_file_name(name)
 }
 
 /// Run a suite with `choice` and return the report and the planners' counters.
@@ -696,18 +682,4 @@ pub fn export(
     )
     .with_context(|| format!("writing {}/README.md", args.out.display()))?;
     Ok(stats)
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn each_job_records_to_a_file_of_its_own() {
-        assert_eq!(
-            job_file(Path::new("d/run.mcap"), 2),
-            PathBuf::from("d/run.2.mcap")
-        );
-        assert_eq!(job_file(Path::new("run"), 1), PathBuf::from("run.1"));
-    }
 }

@@ -34,6 +34,9 @@ pub struct RecordArgs {
     /// ~66 kB); when all are in use a message is dropped and counted, never waited for.
     #[arg(long, default_value_t = 128, value_name = "N")]
     pub buffers: usize,
+    /// Record at the normal scheduler's priority instead of `SCHED_IDLE`.
+    #[arg(long)]
+    pub normal_priority: bool,
 }
 
 /// `vigil replay` options.
@@ -85,6 +88,14 @@ pub fn run_metadata(cfg: &Config) -> BTreeMap<String, String> {
 pub fn record(cfg: &Config, args: &RecordArgs, shutdown: &Shutdown) -> Result<RecordStats> {
     if args.flush_ms == 0 {
         bail!("--flush-ms 0: a chunk needs some time to fill; use at least 1");
+    }
+    // Below everything of the stack, whatever its placement: the recorder takes only idle CPU
+    // (a tick takes a few ms of the 100, so there is plenty), and its bursts of copying and
+    // compressing never land on a core in the middle of a tick.
+    if !args.normal_priority
+        && let Err(e) = vigil_worker::realtime::set_idle()
+    {
+        tracing::warn!("SCHED_IDLE refused ({e}); recording at normal priority");
     }
     let ipc = Ipc::new(&cfg.ipc.prefix)?;
     let mut opts = RecordOptions::new(&args.file);

@@ -351,11 +351,19 @@ fn write_loop(
     let mut out = Vec::with_capacity(1 << 16);
     let mut last_flush = Instant::now();
     let mut last_events = 0u16;
+    let mut last_lanes = None;
     loop {
         let wait = flush_every.saturating_sub(last_flush.elapsed());
         match full.recv_timeout(wait) {
             Ok(slot) => {
-                write_one(&mut file, &slot, &mut out, &mut pids, &mut last_events)?;
+                write_one(
+                    &mut file,
+                    &slot,
+                    &mut out,
+                    &mut pids,
+                    &mut last_events,
+                    &mut last_lanes,
+                )?;
                 written[slot.topic as usize] += 1;
                 let _ = free.try_send(slot);
             }
@@ -391,18 +399,44 @@ fn write_loop(
     Ok(stats)
 }
 
+/// A hash of the scene's lane points: the lanes are drawn again only when it changes.
+fn lanes_hash(s: &SceneInput) -> u64 {
+    use std::hash::{Hash, Hasher};
+    let mut h = std::collections::hash_map::DefaultHasher::new();
+    bytemuck::cast_slice::<LanePoint, u8>(s.lane_points()).hash(&mut h);
+    h.finish()
+}
+
 fn write_one(
     file: &mut McapFile,
     slot: &Slot,
     out: &mut Vec<u8>,
     pids: &mut BTreeMap<&'static str, BTreeSet<u32>>,
     last_events: &mut u16,
+    last_lanes: &mut Option<(u64, i64, u32)>,
 ) -> Result<(), WriteError> {
     let ns = slot.log_ns;
     file.raw(slot.topic, ns, slot.publish_ns, slot.bytes())?;
     match slot.topic {
         Topic::Scene => {
-            viz::scene(slot.payload::<SceneInput>(), ns, out);
+            let scene = slot.payload::<SceneInput>();
+            // The lanes around the ego change with every metre it drives, but a second-old
+            // drawing still covers where it is: at most once a second, at once on a new
+            // episode.
+            let lanes = lanes_hash(scene);
+            let t = slot.header().scene_time_ns;
+            let due = match *last_lanes {
+                None => true,
+                Some((h, at, ep)) => {
+                    ep != scene.episode || (h != lanes && t.abs_diff(at) >= 1_000_000_000)
+                }
+            };
+            if due {
+                viz::lanes(scene, ns, out);
+                file.view(View::Lanes, ns, out)?;
+                *last_lanes = Some((lanes, t, scene.episode));
+            }
+            viz::scene(scene, ns, out);
             file.view(View::Scene, ns, out)?;
         }
         Topic::Active => {

@@ -17,8 +17,11 @@ pub const FRAME: &str = "scene";
 /// A Foxglove channel of the recording.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum View {
-    /// `foxglove.SceneUpdate`: lanes, agents, obstacles, ego.
+    /// `foxglove.SceneUpdate`: agents, obstacles, ego.
     Scene,
+    /// `foxglove.SceneUpdate`: the lane centre lines, written when they changed, at most once a
+    /// second (a viewer keeps the last one of a topic, also when seeking).
+    Lanes,
     /// `foxglove.SceneUpdate`: the trajectory sent to the controller.
     Active,
     /// `foxglove.SceneUpdate`: a plan's candidates (the chosen one thick).
@@ -32,8 +35,9 @@ pub enum View {
 }
 
 impl View {
-    pub const ALL: [View; 6] = [
+    pub const ALL: [View; 7] = [
         View::Scene,
+        View::Lanes,
         View::Active,
         View::Candidates,
         View::Predictions,
@@ -44,6 +48,7 @@ impl View {
     pub fn channel(self) -> &'static str {
         match self {
             View::Scene => "/scene",
+            View::Lanes => "/scene/lanes",
             View::Active => "/active",
             View::Candidates => "/plan/candidates",
             View::Predictions => "/verdict/predictions",
@@ -59,7 +64,7 @@ impl View {
             (s.name, s.encoding, s.data.into_owned(), enc)
         };
         match self {
-            View::Scene | View::Active | View::Candidates | View::Predictions => fox(
+            View::Scene | View::Lanes | View::Active | View::Candidates | View::Predictions => fox(
                 SceneUpdate::get_schema(),
                 SceneUpdate::get_message_encoding(),
             ),
@@ -155,8 +160,8 @@ fn encode(m: &impl Encode, out: &mut Vec<u8>) {
     let _ = m.encode(out);
 }
 
-/// The scene as drawn: lane centre lines (route lanes blue), agents, obstacles, the ego.
-pub fn scene(s: &SceneInput, ns: u64, out: &mut Vec<u8>) {
+/// The lane centre lines (route lanes blue).
+pub fn lanes(s: &SceneInput, ns: u64, out: &mut Vec<u8>) {
     let mut lanes = entity("lanes", ns);
     let pts = s.lane_points();
     let mut start = 0;
@@ -174,6 +179,17 @@ pub fn scene(s: &SceneInput, ns: u64, out: &mut Vec<u8>) {
             start = i;
         }
     }
+    encode(
+        &SceneUpdate {
+            deletions: vec![],
+            entities: vec![lanes],
+        },
+        out,
+    );
+}
+
+/// The road users as drawn: agents, obstacles, the ego.
+pub fn scene(s: &SceneInput, ns: u64, out: &mut Vec<u8>) {
     let mut agents = entity("agents", ns);
     for a in s.agents() {
         let h = &a.history[HISTORY - 1];
@@ -213,7 +229,7 @@ pub fn scene(s: &SceneInput, ns: u64, out: &mut Vec<u8>) {
     encode(
         &SceneUpdate {
             deletions: vec![],
-            entities: vec![lanes, agents, obstacles, ego],
+            entities: vec![agents, obstacles, ego],
         },
         out,
     );
@@ -275,9 +291,10 @@ pub fn predictions(v: &SafetyVerdict, ns: u64, out: &mut Vec<u8>) {
     } else {
         color(1.0, 0.8, 0.2, 0.6)
     };
+    // Every fifth point (0.5 s) of each path: what the eye needs, a fifth of the bytes.
     for j in 0..n {
         e.lines.push(line(
-            v.predictions.xy[j].iter().map(|q| (q[0], q[1])),
+            v.predictions.xy[j].iter().step_by(5).map(|q| (q[0], q[1])),
             0.1,
             c,
         ));
