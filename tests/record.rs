@@ -157,6 +157,10 @@ fn a_lockstep_recording_replays_identically_and_a_changed_stack_does_not() {
     );
     assert!(run["config"].contains("[scheduling]"), "{}", run["config"]);
     assert!(!rec.metadata["vigil.processes"]["planner"].is_empty());
+    // A recording lockstep source waits for each tick to be taken: nothing lost.
+    let counts = &rec.metadata["vigil.recorder"];
+    assert_eq!(counts["dropped /vigil/scene_input"], "0", "{counts:?}");
+    assert_eq!(counts["written /vigil/scene_input"], scenes.to_string());
 
     let out = vigil().arg("replay").arg(&file).output().unwrap();
     let stdout = String::from_utf8_lossy(&out.stdout);
@@ -323,5 +327,80 @@ fn a_disk_that_fills_up_mid_run_stops_the_recording_and_keeps_what_was_written()
     let r = read(&file).expect("what was written is readable");
     let scenes = r.of(Topic::Scene).count();
     assert!(scenes >= 5 && scenes < ticks, "{scenes} of {ticks}");
+    assert!(stack.stop(Duration::from_secs(10)).unwrap().success());
+}
+
+#[test]
+fn the_live_view_serves_the_foxglove_channels_over_websocket() {
+    use foxglove::Decode;
+    use tungstenite::Message as Ws;
+    use tungstenite::client::IntoClientRequest;
+    // A port that was free a moment ago.
+    let port = std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port();
+    let prefix = format!("t_rl{}", std::process::id());
+    let mut o = lockstep_overrides();
+    if let Ok(m) = std::env::var("VIGIL_TEST_MODEL") {
+        o.push(format!("model.path={m}"));
+    }
+    let (mut stack, client) = StackProcess::builder(env!("CARGO_BIN_EXE_vigil"))
+        .config(root().join("config/default.toml"))
+        .overrides(&o)
+        .prefix(&prefix)
+        .foxglove(port)
+        .spawn_ready("test_source")
+        .expect("stack ready");
+
+    let mut req = format!("ws://127.0.0.1:{port}")
+        .into_client_request()
+        .unwrap();
+    req.headers_mut()
+        .insert("Sec-WebSocket-Protocol", "foxglove.sdk.v1".parse().unwrap());
+    let (mut ws, _) = tungstenite::connect(req).expect("the live view accepts a client");
+    if let tungstenite::stream::MaybeTlsStream::Plain(s) = ws.get_mut() {
+        s.set_read_timeout(Some(Duration::from_secs(5))).unwrap();
+    }
+    // The server advertises its channels; subscribe to the scene.
+    let until = Instant::now() + Duration::from_secs(10);
+    let scene_channel = loop {
+        assert!(Instant::now() < until, "no advertisement of /scene");
+        if let Ws::Text(t) = ws.read().unwrap() {
+            let v: serde_json::Value = serde_json::from_str(&t).unwrap();
+            if v["op"] == "advertise"
+                && let Some(c) = v["channels"]
+                    .as_array()
+                    .unwrap()
+                    .iter()
+                    .find(|c| c["topic"] == "/scene")
+            {
+                assert_eq!(c["schemaName"], "foxglove.SceneUpdate");
+                assert_eq!(c["encoding"], "protobuf");
+                break c["id"].as_u64().unwrap();
+            }
+        }
+    };
+    let sub = serde_json::json!({"op": "subscribe", "subscriptions": [{"id": 7, "channelId": scene_channel}]});
+    ws.send(Ws::Text(sub.to_string().into())).unwrap();
+    std::thread::sleep(Duration::from_millis(300));
+    let mut world = World::new(10.0, vec![]);
+    drive(&client, &mut world, 10);
+    // A message-data frame: opcode 1, the subscription id, a timestamp, the protobuf payload.
+    let update = loop {
+        assert!(
+            Instant::now() < until + Duration::from_secs(10),
+            "no scene message"
+        );
+        if let Ws::Binary(b) = ws.read().unwrap()
+            && b[0] == 1
+        {
+            assert_eq!(u32::from_le_bytes(b[1..5].try_into().unwrap()), 7);
+            break foxglove::messages::SceneUpdate::decode(&b[13..]).expect("a SceneUpdate");
+        }
+    };
+    let ids: Vec<&str> = update.entities.iter().map(|e| e.id.as_str()).collect();
+    assert!(ids.contains(&"ego"), "{ids:?}");
     assert!(stack.stop(Duration::from_secs(10)).unwrap().success());
 }

@@ -112,11 +112,17 @@ pub fn set_normal() -> io::Result<()> {
     policy(libc::SCHED_OTHER, 0)
 }
 
-/// The idle scheduler for the calling thread (and the threads it spawns after): it runs only on
-/// a core nothing else wants, so a helper beside the stack (the recorder) never delays a tick.
-/// Needs no privilege.
-pub fn set_idle() -> io::Result<()> {
-    policy(libc::SCHED_IDLE, 0)
+/// The lowest priority of the normal scheduler (nice 19) for the calling thread and the threads
+/// it spawns after: a helper beside the stack (the recorder) runs when the stack's processes
+/// sleep and takes ~1.5 % of a core from a busy one, so it neither delays a tick nor starves
+/// outright on a saturated machine (`SCHED_IDLE` would). Needs no privilege.
+pub fn set_background() -> io::Result<()> {
+    policy(libc::SCHED_OTHER, 0)?;
+    // SAFETY: setpriority on the calling thread (who 0) has no memory effects.
+    if unsafe { libc::setpriority(libc::PRIO_PROCESS, 0, 19) } != 0 {
+        return Err(io::Error::last_os_error());
+    }
+    Ok(())
 }
 
 /// Place this process as `kind` if `cfg.enabled`. A refused `SCHED_FIFO` is not an error

@@ -133,7 +133,8 @@ impl RecordAb {
             };
             for cmd in rx {
                 match cmd {
-                    Some(path) => match RecorderChild::start(&exe, &config_args, &path) {
+                    Some(path) => match RecorderChild::start(&exe, &config_args, Some(&path), None)
+                    {
                         Ok(c) => current = Some((c, path, Instant::now())),
                         Err(e) => eprintln!("vigil bench: the recorder did not start: {e:#}"),
                     },

@@ -93,6 +93,11 @@ enum Command {
         /// costs the recording, never the drive).
         #[arg(long, value_name = "FILE")]
         record: Option<PathBuf>,
+        /// Serve a live view of the run (the recording's Foxglove channels) over the Foxglove
+        /// WebSocket protocol on this port of localhost; open it in Foxglove with "Open
+        /// connection" → `ws://localhost:PORT`.
+        #[arg(long, value_name = "PORT")]
+        foxglove: Option<u16>,
     },
     /// Record a running stack (its `ipc.prefix`) to an MCAP file until Ctrl-C: raw samples for
     /// `vigil replay`, Foxglove schemas for viewing.
@@ -185,6 +190,7 @@ fn dispatch(cmd: Command) -> Result<u8> {
             report,
             rt,
             record,
+            foxglove,
         } => {
             if rt {
                 cfg.overrides.push("realtime.enabled=true".into());
@@ -194,11 +200,18 @@ fn dispatch(cmd: Command) -> Result<u8> {
             let exe = std::env::current_exe().context("locating the vigil executable")?;
             // A recording that cannot start is reported, and the stack runs without it: the
             // drive never depends on the black box.
-            let recorder = record.as_ref().and_then(|file| {
-                vigil_record::child::RecorderChild::start(&exe, &cfg.child_args(&config), file)
+            let recorder = (record.is_some() || foxglove.is_some())
+                .then(|| {
+                    vigil_record::child::RecorderChild::start(
+                        &exe,
+                        &cfg.child_args(&config),
+                        record.as_deref(),
+                        foxglove,
+                    )
                     .inspect_err(|e| tracing::error!("running without a recording: {e:#}"))
                     .ok()
-            });
+                })
+                .flatten();
             let spawn = vigil_supervisor::run::SpawnConfig {
                 exe,
                 args: cfg.child_args(&config),

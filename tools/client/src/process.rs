@@ -66,6 +66,7 @@ pub struct StackBuilder {
     prefix: Option<String>,
     report: Option<PathBuf>,
     record: Option<PathBuf>,
+    foxglove: Option<u16>,
     stderr: Option<Stdio>,
 }
 
@@ -112,6 +113,12 @@ impl StackBuilder {
         self
     }
 
+    /// Serve the live view on this port of localhost (`--foxglove`).
+    pub fn foxglove(mut self, port: u16) -> Self {
+        self.foxglove = Some(port);
+        self
+    }
+
     /// Where the stack's stderr (its log) goes; inherited by default.
     pub fn stderr(mut self, to: impl Into<Stdio>) -> Self {
         self.stderr = Some(to.into());
@@ -135,6 +142,9 @@ impl StackBuilder {
         }
         if let Some(r) = &self.record {
             cmd.arg("--record").arg(r);
+        }
+        if let Some(p) = self.foxglove {
+            cmd.arg("--foxglove").arg(p.to_string());
         }
         cmd.env_remove(vigil_interfaces::ipc::PREFIX_ENV)
             .stdin(Stdio::null())
@@ -180,6 +190,7 @@ impl StackProcess {
             prefix: None,
             report: None,
             record: None,
+            foxglove: None,
             stderr: None,
         }
     }

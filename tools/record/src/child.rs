@@ -1,4 +1,4 @@
-//! `vigil run --record`: the recorder as a child process of the stack's supervisor. It is
+//! `vigil run --record` / `--foxglove`: the recorder as a child process of the stack's supervisor. It is
 //! started first and waited for (it prints [`READY_LINE`] once subscribed), so the stack's first
 //! tick is recorded; it gets SIGINT when the stack stops and SIGTERM if the stack dies, and
 //! finishes its file either way. Nothing waits for it in between: if it fails, the stack drives
@@ -22,12 +22,23 @@ pub struct RecorderChild {
 }
 
 impl RecorderChild {
-    /// Start `exe record FILE` with the stack's `config_args` and wait until it is subscribed.
-    pub fn start(exe: &Path, config_args: &[String], file: &Path) -> Result<Self> {
-        let mut child = Command::new(exe)
-            .arg("record")
-            .args(config_args)
-            .arg(file)
+    /// Start `exe record [FILE] [--foxglove PORT]` with the stack's `config_args` and wait until
+    /// it is subscribed.
+    pub fn start(
+        exe: &Path,
+        config_args: &[String],
+        file: Option<&Path>,
+        foxglove: Option<u16>,
+    ) -> Result<Self> {
+        let mut cmd = Command::new(exe);
+        cmd.arg("record").args(config_args);
+        if let Some(p) = foxglove {
+            cmd.arg("--foxglove").arg(p.to_string());
+        }
+        if let Some(f) = file {
+            cmd.arg(f);
+        }
+        let mut child = cmd
             .stdin(Stdio::null())
             .stdout(Stdio::piped())
             .spawn()

@@ -24,9 +24,13 @@ pub const READY_LINE: &str = "vigil-record ready";
 /// `vigil record` options.
 #[derive(Args, Debug, Clone)]
 pub struct RecordArgs {
-    /// The MCAP file to write (replaced if it exists).
-    #[arg(value_name = "FILE")]
-    pub file: PathBuf,
+    /// The MCAP file to write (replaced if it exists); optional with `--foxglove`.
+    #[arg(value_name = "FILE", required_unless_present = "foxglove")]
+    pub file: Option<PathBuf>,
+    /// Also serve the views live over the Foxglove WebSocket protocol on this port of
+    /// localhost (0: any free port, printed in the log).
+    #[arg(long, value_name = "PORT")]
+    pub foxglove: Option<u16>,
     /// Close a chunk at least every MS milliseconds: the most a crash of the recorder loses.
     #[arg(long, default_value_t = 1000, value_name = "MS")]
     pub flush_ms: u64,
@@ -34,7 +38,7 @@ pub struct RecordArgs {
     /// ~66 kB); when all are in use a message is dropped and counted, never waited for.
     #[arg(long, default_value_t = 128, value_name = "N")]
     pub buffers: usize,
-    /// Record at the normal scheduler's priority instead of `SCHED_IDLE`.
+    /// Record at the normal scheduler's default priority instead of nice 19.
     #[arg(long)]
     pub normal_priority: bool,
 }
@@ -89,16 +93,17 @@ pub fn record(cfg: &Config, args: &RecordArgs, shutdown: &Shutdown) -> Result<Re
     if args.flush_ms == 0 {
         bail!("--flush-ms 0: a chunk needs some time to fill; use at least 1");
     }
-    // Below everything of the stack, whatever its placement: the recorder takes only idle CPU
-    // (a tick takes a few ms of the 100, so there is plenty), and its bursts of copying and
-    // compressing never land on a core in the middle of a tick.
+    // Below everything of the stack, whatever its placement: the recorder runs while the stack
+    // sleeps (a tick takes a few ms of the 100, so there is plenty of time), and its bursts of
+    // copying and compressing do not land on a core in the middle of a tick.
     if !args.normal_priority
-        && let Err(e) = vigil_worker::realtime::set_idle()
+        && let Err(e) = vigil_worker::realtime::set_background()
     {
-        tracing::warn!("SCHED_IDLE refused ({e}); recording at normal priority");
+        tracing::warn!("nice 19 refused ({e}); recording at normal priority");
     }
     let ipc = Ipc::new(&cfg.ipc.prefix)?;
-    let mut opts = RecordOptions::new(&args.file);
+    let mut opts = RecordOptions::new(args.file.clone());
+    opts.live = args.foxglove.map(|p| ("127.0.0.1".to_string(), p));
     opts.flush_every = Duration::from_millis(args.flush_ms);
     opts.buffers = args.buffers;
     let stats = record_run(&ipc, run_metadata(cfg), &opts, shutdown, || {
@@ -120,12 +125,14 @@ pub fn record(cfg: &Config, args: &RecordArgs, shutdown: &Shutdown) -> Result<Re
     let written: u64 = stats.written.values().sum();
     let dropped: u64 = stats.dropped.values().sum();
     let mb = stats.bytes as f64 / 1e6;
-    tracing::info!(
-        "recorded {written} messages ({dropped} dropped) in {:.1} s into {}: {mb:.2} MB, {:.1} MB/min",
-        stats.seconds,
-        args.file.display(),
-        mb / (stats.seconds / 60.0).max(1e-9)
-    );
+    if let Some(f) = &args.file {
+        tracing::info!(
+            "recorded {written} messages ({dropped} dropped) in {:.1} s into {}: {mb:.2} MB, {:.1} MB/min",
+            stats.seconds,
+            f.display(),
+            mb / (stats.seconds / 60.0).max(1e-9)
+        );
+    }
     Ok(stats)
 }
 

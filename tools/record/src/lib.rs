@@ -13,6 +13,7 @@
 pub mod child;
 pub mod cli;
 pub mod file;
+pub mod live;
 pub mod read;
 pub mod recorder;
 pub mod replay;

@@ -30,6 +30,10 @@ pub enum RecordError {
     WaitSet(String),
     #[error(transparent)]
     Write(#[from] WriteError),
+    #[error(transparent)]
+    Live(#[from] crate::live::LiveError),
+    #[error("nothing to record into: neither a file nor a live view")]
+    NoOutput,
     #[error("the recorder's writer thread panicked")]
     WriterPanicked,
 }
@@ -37,7 +41,10 @@ pub enum RecordError {
 /// How to record.
 #[derive(Debug, Clone)]
 pub struct RecordOptions {
-    pub path: PathBuf,
+    /// The MCAP file (none: the live view only).
+    pub path: Option<PathBuf>,
+    /// Serve the views live on this `(host, port)` (Foxglove WebSocket protocol).
+    pub live: Option<(String, u16)>,
     /// Close the current chunk at least this often (what a `kill -9` may lose).
     pub flush_every: Duration,
     /// Buffers of the pool (each holds the largest message, ~66 kB).
@@ -46,9 +53,10 @@ pub struct RecordOptions {
 }
 
 impl RecordOptions {
-    pub fn new(path: impl Into<PathBuf>) -> Self {
+    pub fn new(path: Option<PathBuf>) -> Self {
         Self {
-            path: path.into(),
+            path,
+            live: None,
             flush_every: Duration::from_secs(1),
             buffers: 128,
             file: FileOptions::default(),
@@ -224,7 +232,23 @@ pub fn record(
         heartbeat: ipc.subscriber(&node)?,
         fault: ipc.subscriber(&node)?,
     };
-    let mut file = McapFile::create(&opts.path, &opts.file)?;
+    if opts.path.is_none() && opts.live.is_none() {
+        return Err(RecordError::NoOutput);
+    }
+    let mut file = Out {
+        file: match &opts.path {
+            Some(p) => Some(McapFile::create(p, &opts.file)?),
+            None => None,
+        },
+        live: match &opts.live {
+            Some((host, port)) => {
+                let l = crate::live::Live::start(host, *port)?;
+                tracing::info!("live view on ws://{host}:{}", l.port());
+                Some(l)
+            }
+            None => None,
+        },
+    };
     file.metadata("vigil.run", metadata)?;
     file.flush()?;
 
@@ -244,9 +268,11 @@ pub fn record(
     }
     let flush_every = opts.flush_every;
     let started = Instant::now();
+    // The intake's loss counts, handed over at the end for the file's last metadata record.
+    let (dropped_tx, dropped_rx) = std::sync::mpsc::channel::<[u64; Topic::ALL.len()]>();
     let writer = std::thread::Builder::new()
         .name("mcap-writer".into())
-        .spawn(move || write_loop(file, full_rx, free_tx, flush_every))
+        .spawn(move || write_loop(file, full_rx, free_tx, dropped_rx, flush_every))
         .map_err(|e| RecordError::WaitSet(format!("starting the writer thread: {e}")))?;
 
     let waitset = WaitSetBuilder::new()
@@ -280,7 +306,7 @@ pub fn record(
         },
     };
     let status = ipc.publisher::<RecorderStatus>(&node)?;
-    tracing::info!(path = %opts.path.display(), prefix = ipc.prefix(), "recording");
+    tracing::info!(path = ?opts.path, prefix = ipc.prefix(), "recording");
     ready();
     let mut last_connect = Instant::now();
     while !shutdown.requested() && !intake.writer_gone {
@@ -316,6 +342,7 @@ pub fn record(
     // What arrived between the last wake-up and the shutdown request.
     intake.drain_all(&ports)?;
     let dropped = intake.dropped;
+    let _ = dropped_tx.send(dropped);
     drop(intake);
     let mut stats = writer.join().map_err(|_| RecordError::WriterPanicked)??;
     for t in Topic::ALL {
@@ -341,9 +368,10 @@ impl<M: Message> Connect for Subscriber<M> {
 /// The writer thread: raw records, the Foxglove views, a flush at least every `flush_every`,
 /// and on the end of the intake the summary.
 fn write_loop(
-    mut file: McapFile,
+    mut file: Out,
     full: Receiver<Slot>,
     free: SyncSender<Slot>,
+    dropped: Receiver<[u64; Topic::ALL.len()]>,
     flush_every: Duration,
 ) -> Result<RecordStats, RecordError> {
     let mut written = [0u64; Topic::ALL.len()];
@@ -389,14 +417,79 @@ fn write_loop(
         })
         .collect();
     file.metadata("vigil.processes", procs)?;
-    let counts = stats
+    let mut counts: BTreeMap<String, String> = stats
         .written
         .iter()
         .map(|(k, v)| (format!("written {k}"), v.to_string()))
         .collect();
+    if let Ok(d) = dropped.try_recv() {
+        for t in Topic::ALL {
+            counts.insert(
+                format!("dropped {}", t.channel()),
+                d[t as usize].to_string(),
+            );
+        }
+    }
     file.metadata("vigil.recorder", counts)?;
     stats.bytes = file.finish()?;
     Ok(stats)
+}
+
+/// Where the writer thread's records go: the file, the live view, or both.
+struct Out {
+    file: Option<McapFile>,
+    live: Option<crate::live::Live>,
+}
+
+impl Out {
+    fn raw(
+        &mut self,
+        t: Topic,
+        log_ns: u64,
+        publish_ns: u64,
+        data: &[u8],
+    ) -> Result<(), WriteError> {
+        match &mut self.file {
+            Some(f) => f.raw(t, log_ns, publish_ns, data),
+            None => Ok(()),
+        }
+    }
+
+    fn view(&mut self, v: View, log_ns: u64, data: &[u8]) -> Result<(), WriteError> {
+        if let Some(l) = &self.live {
+            l.view(v, log_ns, data);
+        }
+        match &mut self.file {
+            Some(f) => f.view(v, log_ns, data),
+            None => Ok(()),
+        }
+    }
+
+    /// Whether a view built now goes anywhere (a live view with no client takes none).
+    fn wants_views(&self) -> bool {
+        self.file.is_some() || self.live.as_ref().is_some_and(|l| l.has_clients())
+    }
+
+    fn metadata(&mut self, name: &str, values: BTreeMap<String, String>) -> Result<(), WriteError> {
+        match &mut self.file {
+            Some(f) => f.metadata(name, values),
+            None => Ok(()),
+        }
+    }
+
+    fn flush(&mut self) -> Result<(), WriteError> {
+        match &mut self.file {
+            Some(f) => f.flush(),
+            None => Ok(()),
+        }
+    }
+
+    fn finish(self) -> Result<u64, WriteError> {
+        match self.file {
+            Some(f) => f.finish(),
+            None => Ok(0),
+        }
+    }
 }
 
 /// A hash of the scene's lane points: the lanes are drawn again only when it changes.
@@ -408,7 +501,7 @@ fn lanes_hash(s: &SceneInput) -> u64 {
 }
 
 fn write_one(
-    file: &mut McapFile,
+    file: &mut Out,
     slot: &Slot,
     out: &mut Vec<u8>,
     pids: &mut BTreeMap<&'static str, BTreeSet<u32>>,
@@ -417,6 +510,9 @@ fn write_one(
 ) -> Result<(), WriteError> {
     let ns = slot.log_ns;
     file.raw(slot.topic, ns, slot.publish_ns, slot.bytes())?;
+    if !file.wants_views() {
+        return Ok(());
+    }
     match slot.topic {
         Topic::Scene => {
             let scene = slot.payload::<SceneInput>();
