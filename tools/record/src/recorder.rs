@@ -435,6 +435,21 @@ fn write_loop(
     Ok(stats)
 }
 
+/// Names of the danger bits of a verdict.
+fn danger_names(flags: u8) -> Vec<&'static str> {
+    [
+        (danger::COLLISION, "collision"),
+        (danger::TTC, "ttc"),
+        (danger::OFFROAD, "offroad"),
+        (danger::SHORT, "plan too short"),
+        (danger::OBSTACLE, "obstacle"),
+    ]
+    .into_iter()
+    .filter(|(b, _)| flags & b != 0)
+    .map(|(_, n)| n)
+    .collect()
+}
+
 /// Where the writer thread's records go: the file, the live view, or both.
 struct Out {
     file: Option<McapFile>,
@@ -567,9 +582,15 @@ fn write_one(
             viz::predictions(v, ns, out);
             file.view(View::Predictions, ns, out)?;
             if v.status == VerdictStatus::Danger as u8 {
+                let ttc = if v.min_ttc < 1e6 {
+                    format!("min TTC {:.2} s, agent {}", v.min_ttc, v.conflict_agent)
+                } else {
+                    "no TTC conflict".into()
+                };
                 let msg = format!(
-                    "snapshot {}: danger (flags {:#04x}, min TTC {:.2} s, agent {})",
-                    v.snapshot_seq, v.flags, v.min_ttc, v.conflict_agent
+                    "snapshot {}: danger ({}; {ttc})",
+                    v.snapshot_seq,
+                    danger_names(v.flags).join(", ")
                 );
                 viz::log_line(Level::Warning, "monitor", msg, ns, out);
                 file.view(View::Log, ns, out)?;

@@ -80,7 +80,7 @@ impl View {
 }
 
 const TICK_SCHEMA: &str = r#"{"type":"object","title":"vigil.Tick","properties":{
-"tick":{"type":"integer"},"plan_id":{"type":"integer"},"source":{"type":"string"},
+"tick":{"type":"integer"},"scene_time_s":{"type":"number"},"plan_id":{"type":"integer"},"source":{"type":"string"},
 "replan_reason":{"type":"string"},"events":{"type":"array","items":{"type":"string"}},
 "source_to_active_ms":{"type":"number","description":"scene published → trajectory sent"},
 "speed":{"type":"number"},"jump_position":{"type":"number"}}}"#;
@@ -338,6 +338,7 @@ pub fn tick(a: &ActiveTrajectory, h: &Header, out: &mut Vec<u8>) {
         .map(|ns| ns as f64 / 1e6);
     let v = serde_json::json!({
         "tick": a.tick,
+        "scene_time_s": h.scene_time_ns as f64 / 1e9,
         "plan_id": a.plan_id,
         "source": TrajectorySource::try_from(a.source).map_or("?", |s| s.name()),
         "replan_reason": PlanReason::try_from(a.replan_reason).map_or("none", |r| r.name()),

@@ -7,7 +7,7 @@ It reads the file with the `mcap` package and decodes the Foxglove channels (`/s
 `mcap-protobuf-support` — the decoding Foxglove itself does — and the `/tick` JSON channel. So
 the picture is also a check that the views a person opens are well-formed.
 
-    python tools/record/view/view.py run.mcap --out frame.png [--at SECONDS] [--window 30]
+    python tools/record/view/view.py run.mcap --out frame.png [--at SECONDS | --tick N] [--window 40]
 
 Without `--at` it shows the first tick with an event in the log (a danger, a fallback), or the
 middle of the run. Needs the packages of requirements.txt.
@@ -77,7 +77,8 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("file")
     ap.add_argument("--out", required=True)
-    ap.add_argument("--at", type=float, help="seconds from the start of the recording")
+    ap.add_argument("--at", type=float, help="scene time (s) of the moment shown")
+    ap.add_argument("--tick", type=int, help="tick (sequence number) of the moment shown")
     ap.add_argument("--window", type=float, default=40.0, help="metres shown around the ego")
     a = ap.parse_args()
 
@@ -85,8 +86,22 @@ def main():
     if not msgs["/scene"] or not ticks:
         sys.exit(f"{a.file}: no /scene or /tick messages")
     t0 = ticks[0][0]
-    if a.at is not None:
-        t = t0 + int(a.at * 1e9)
+    # The axis is scene time: a lockstep recording runs faster than the wall clock.
+    xs = [d.get("scene_time_s", (lt - t0) / 1e9) for lt, d in ticks]
+
+    def scene_s(lt):
+        best = xs[0]
+        for (tl_, _), x in zip(ticks, xs):
+            if tl_ <= lt:
+                best = x
+        return best
+    if a.tick is not None:
+        t = next((lt for lt, d in ticks if d.get("tick") == a.tick), None)
+        if t is None:
+            sys.exit(f"{a.file}: no tick {a.tick}")
+    elif a.at is not None:
+        # --at is scene time: the first tick at or after it.
+        t = next((lt for lt, d in ticks if d.get("scene_time_s", 0.0) >= a.at), ticks[-1][0])
     elif msgs["/log"]:
         t = msgs["/log"][0][0]
     else:
@@ -114,17 +129,31 @@ def main():
         ax.set_xlim(ego.x - a.window / 2, ego.x + a.window * 1.5)
         ax.set_ylim(ego.y - a.window * 0.75, ego.y + a.window * 0.75)
     ax.set_aspect("equal")
-    ax.set_title(f"{a.file.split('/')[-1]} at {(t - t0) / 1e9:.1f} s: lanes, vehicles (ego green), "
-                 "monitor's predictions, candidates, trajectory sent", fontsize=9)
+    first_log = last_before(msgs["/log"], t)
+    what = f" — {first_log.message}" if first_log is not None else ""
+    ax.set_title(f"{a.file.split('/')[-1]}, scene time {scene_s(t):.1f} s{what}\n"
+                 "lanes (grey, route blue), vehicles (ego green), the monitor's predictions (yellow; red: danger), "
+                 "candidates (cyan), trajectory sent (green; red: a stop)", fontsize=8)
     ax.set_xlabel("x (m, scene frame)")
 
-    xs = [(lt - t0) / 1e9 for lt, _ in ticks]
+
+    # Only the episode of the moment shown: scene time starts again with each episode.
+    i = max(k for k, (lt, _) in enumerate(ticks) if lt <= t) if ticks[0][0] <= t else 0
+    lo = i
+    while lo > 0 and xs[lo - 1] <= xs[lo]:
+        lo -= 1
+    hi = i
+    while hi + 1 < len(xs) and xs[hi + 1] >= xs[hi]:
+        hi += 1
+    t_lo, t_hi = ticks[lo][0], ticks[hi][0]
     ys = [d.get("source_to_active_ms") or 0.0 for _, d in ticks]
-    tl.plot(xs, ys, lw=0.8, color="tab:blue", label="scene → trajectory sent (ms)")
+    tl.plot(xs[lo:hi + 1], ys[lo:hi + 1], lw=0.8, color="tab:blue", label="scene → trajectory sent (ms)")
     for lt, log in msgs["/log"]:
-        tl.axvline((lt - t0) / 1e9, color="tab:red" if log.level >= 4 else "tab:orange", lw=0.6, alpha=0.6)
-    tl.axvline((t - t0) / 1e9, color="black", lw=1.2, label="shown above")
-    tl.set_xlabel("s (log time); red/orange lines: /log events")
+        if not t_lo <= lt <= t_hi:
+            continue
+        tl.axvline(scene_s(lt), color="tab:red" if log.level >= 4 else "tab:orange", lw=0.6, alpha=0.6)
+    tl.axvline(scene_s(t), color="black", lw=1.2, label="shown above")
+    tl.set_xlabel("scene time (s); red/orange lines: /log events (danger, fallback, …)")
     tl.legend(fontsize=8, loc="upper right")
     fig.tight_layout()
     fig.savefig(a.out, dpi=110)
