@@ -537,16 +537,17 @@ pub struct FaultCommand {
     pub duration_ms: u32,
 }
 
-/// What a recorder (`vigil record`) has taken so far, published after each batch it reads. A
-/// lockstep source that records waits for the tick it just drove to appear here, so a recording
-/// of a run faster than real time is complete; nothing in the stack reads it.
+/// What a recorder (`vigil record`) has written so far, published after each
+/// `ActiveTrajectory` it wrote. A lockstep source that records waits for the tick it just drove
+/// to appear here, so a recording of a run faster than real time is complete; nothing in the
+/// stack reads it.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend, Zeroable, Pod)]
 #[type_name("vigil::RecorderStatus")]
 pub struct RecorderStatus {
-    /// Scenes taken.
+    /// Scenes written.
     pub scenes: u64,
-    /// Tick of the last `ActiveTrajectory` taken (`u64::MAX` before the first).
+    /// Tick of the last `ActiveTrajectory` written (`u64::MAX` before the first).
     pub last_active_tick: u64,
     /// Messages lost so far (pool empty, or overwritten in the subscriber's queue).
     pub dropped: u64,

@@ -127,7 +127,7 @@ impl StackClient {
         }
     }
 
-    /// Wait until a recorder (`vigil run --record`) has taken the `ActiveTrajectory` of tick
+    /// Wait until a recorder (`vigil run --record`) has written the `ActiveTrajectory` of tick
     /// `seq`, at most `timeout`: a lockstep source that records calls this after each step so
     /// that a run faster than real time is recorded whole. `false` on timeout.
     pub fn wait_recorded(&self, seq: u64, timeout: Duration) -> Result<bool, ClientError> {

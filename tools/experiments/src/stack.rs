@@ -48,7 +48,7 @@ pub struct VigilPlanner {
     plans_learned: u64,
     plans_rule: u64,
     last_predictions: Vec<Vec<[f32; 2]>>,
-    /// The stack records (`--record`): each tick waits for the recorder to take it.
+    /// The stack records (`--record`): each tick waits for the recorder to write it.
     recording: bool,
     /// Ticks the recorder did not confirm in time.
     unrecorded: u64,

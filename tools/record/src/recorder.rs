@@ -7,6 +7,8 @@
 
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::PathBuf;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::mpsc::{Receiver, RecvTimeoutError, SyncSender, TrySendError, sync_channel};
 use std::time::{Duration, Instant};
 
@@ -128,7 +130,8 @@ struct Intake {
     /// Per-tick topics: the last sequence number taken, to count what the subscriber's queue
     /// overwrote (iceoryx2's safe overflow drops the oldest silently).
     last_seq: [Option<u64>; Topic::ALL.len()],
-    status: RecorderStatus,
+    /// The total of `dropped`, for the writer's status.
+    dropped_total: Arc<AtomicU64>,
 }
 
 impl Intake {
@@ -184,11 +187,6 @@ impl Intake {
                 self.dropped[t as usize] += header.seq - l - 1;
             }
             *last = Some(header.seq);
-            if t == Topic::Scene {
-                self.status.scenes += 1;
-            } else {
-                self.status.last_active_tick = header.seq;
-            }
         }
         let (a, b, c) = (size_of::<RawPrefix>(), size_of::<Header>(), size_of::<R>());
         let bytes: &mut [u8] = bytemuck::cast_slice_mut(&mut slot.buf);
@@ -270,9 +268,14 @@ pub fn record(
     let started = Instant::now();
     // The intake's loss counts, handed over at the end for the file's last metadata record.
     let (dropped_tx, dropped_rx) = std::sync::mpsc::channel::<[u64; Topic::ALL.len()]>();
+    let dropped_total = Arc::new(AtomicU64::new(0));
+    let status = Status {
+        ipc: ipc.clone(),
+        dropped: dropped_total.clone(),
+    };
     let writer = std::thread::Builder::new()
         .name("mcap-writer".into())
-        .spawn(move || write_loop(file, full_rx, free_tx, dropped_rx, flush_every))
+        .spawn(move || write_loop(file, full_rx, free_tx, dropped_rx, status, flush_every))
         .map_err(|e| RecordError::WaitSet(format!("starting the writer thread: {e}")))?;
 
     let waitset = WaitSetBuilder::new()
@@ -300,12 +303,8 @@ pub fn record(
         dropped: [0; Topic::ALL.len()],
         writer_gone: false,
         last_seq: [None; Topic::ALL.len()],
-        status: RecorderStatus {
-            last_active_tick: u64::MAX,
-            ..Default::default()
-        },
+        dropped_total,
     };
-    let status = ipc.publisher::<RecorderStatus>(&node)?;
     tracing::info!(path = ?opts.path, prefix = ipc.prefix(), "recording");
     ready();
     let mut last_connect = Instant::now();
@@ -331,13 +330,10 @@ pub fn record(
             }
             last_connect = Instant::now();
         }
-        let before = intake.status;
         intake.drain_all(&ports)?;
-        intake.status.dropped = intake.dropped.iter().sum();
-        if intake.status != before {
-            status.update_connections();
-            status.publish_copy(&Header::default(), &intake.status)?;
-        }
+        intake
+            .dropped_total
+            .store(intake.dropped.iter().sum(), Ordering::Relaxed);
     }
     // What arrived between the last wake-up and the shutdown request.
     intake.drain_all(&ports)?;
@@ -356,6 +352,12 @@ pub fn record(
     Ok(stats)
 }
 
+/// What the writer thread needs to publish its progress.
+struct Status {
+    ipc: Ipc,
+    dropped: Arc<AtomicU64>,
+}
+
 trait Connect {
     fn connect(&self);
 }
@@ -372,8 +374,17 @@ fn write_loop(
     full: Receiver<Slot>,
     free: SyncSender<Slot>,
     dropped: Receiver<[u64; Topic::ALL.len()]>,
+    status: Status,
     flush_every: Duration,
 ) -> Result<RecordStats, RecordError> {
+    // What has been written, published from here (ports are per thread): a recording lockstep
+    // source waits for its tick to be written, so the pool never runs dry however fast it goes.
+    let node = status.ipc.node("recorder_writer")?;
+    let publisher = status.ipc.publisher::<RecorderStatus>(&node)?;
+    let mut st = RecorderStatus {
+        last_active_tick: u64::MAX,
+        ..Default::default()
+    };
     let mut written = [0u64; Topic::ALL.len()];
     let mut pids: BTreeMap<&'static str, BTreeSet<u32>> = BTreeMap::new();
     let mut out = Vec::with_capacity(1 << 16);
@@ -393,6 +404,16 @@ fn write_loop(
                     &mut last_lanes,
                 )?;
                 written[slot.topic as usize] += 1;
+                match slot.topic {
+                    Topic::Scene => st.scenes += 1,
+                    Topic::Active => {
+                        st.last_active_tick = slot.header().seq;
+                        st.dropped = status.dropped.load(Ordering::Relaxed);
+                        publisher.update_connections();
+                        publisher.publish_copy(&Header::default(), &st)?;
+                    }
+                    _ => {}
+                }
                 let _ = free.try_send(slot);
             }
             Err(RecvTimeoutError::Timeout) => {}
