@@ -404,3 +404,74 @@ fn the_live_view_serves_the_foxglove_channels_over_websocket() {
     assert!(ids.contains(&"ego"), "{ids:?}");
     assert!(stack.stop(Duration::from_secs(10)).unwrap().success());
 }
+
+#[test]
+fn the_ring_keeps_the_last_seconds_and_the_window_around_a_fallback() {
+    let dir = tmp("ring");
+    std::fs::create_dir_all(&dir).unwrap();
+    let base = dir.join("ring.mcap");
+    let prefix = format!("t_rr{}", std::process::id());
+    let (mut stack, client) = support::start(&prefix, &[]);
+    let mut rec = vigil()
+        .args(["record", "--set", &format!("ipc.prefix={prefix}")])
+        .args([
+            "--ring-seconds",
+            "1",
+            "--segment-seconds",
+            "0.5",
+            "--flush-ms",
+            "100",
+        ])
+        .arg(&base)
+        .stdout(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    {
+        use std::io::BufRead;
+        let mut line = String::new();
+        std::io::BufReader::new(rec.stdout.as_mut().unwrap())
+            .read_line(&mut line)
+            .unwrap();
+        assert_eq!(line.trim(), vigil_record::cli::READY_LINE);
+    }
+    let mut world = World::new(10.0, vec![]);
+    let real_time = |client: &StackClient, world: &mut World, n: usize| {
+        for _ in 0..n {
+            drive(client, world, 1);
+            std::thread::sleep(Duration::from_millis(100));
+        }
+    };
+    real_time(&client, &mut world, 20);
+    // The source falls silent: the supervisor stops the vehicle on its own clock (a fallback).
+    std::thread::sleep(Duration::from_millis(1200));
+    real_time(&client, &mut world, 35);
+    // SAFETY: our own child.
+    unsafe { libc::kill(rec.id() as i32, libc::SIGINT) };
+    assert!(rec.wait().unwrap().success());
+    assert!(stack.stop(Duration::from_secs(10)).unwrap().success());
+
+    let mut names: Vec<String> = std::fs::read_dir(&dir)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    names.sort();
+    let frozen: Vec<&String> = names.iter().filter(|n| n.contains(".frozen.")).collect();
+    let plain = names.len() - frozen.len();
+    // ~11 segments were written; the first ones are gone, the last second is there.
+    assert!(!names.contains(&"ring.0.mcap".to_string()), "{names:?}");
+    assert!((2..=4).contains(&plain), "{names:?}");
+    // The window: the segment before the first fallback tick, those it lasted through (the
+    // silence spans two or three), the one after.
+    assert!((3..=6).contains(&frozen.len()), "{names:?}");
+    let fell_back = frozen.iter().any(|n| {
+        read(&dir.join(n.as_str()))
+            .unwrap()
+            .of(Topic::Active)
+            .any(|m| {
+                m.get::<vigil_interfaces::ActiveTrajectory>().events
+                    & vigil_interfaces::events::FALLBACK
+                    != 0
+            })
+    });
+    assert!(fell_back, "no fallback in the frozen segments {frozen:?}");
+}

@@ -38,6 +38,14 @@ pub struct RecordArgs {
     /// ~66 kB); when all are in use a message is dropped and counted, never waited for.
     #[arg(long, default_value_t = 128, value_name = "N")]
     pub buffers: usize,
+    /// Ring mode: keep only the last SECONDS of the run, in segments of `--segment-seconds`
+    /// (FILE.0.mcap, FILE.1.mcap, …; older ones deleted); a fallback or a worker failure keeps
+    /// the segment it falls in and its two neighbours (renamed FILE.N.frozen.mcap).
+    #[arg(long, value_name = "SECONDS", requires = "file")]
+    pub ring_seconds: Option<f64>,
+    /// Length of a ring segment.
+    #[arg(long, default_value_t = 60.0, value_name = "SECONDS")]
+    pub segment_seconds: f64,
     /// Record at the normal scheduler's default priority instead of nice 19.
     #[arg(long)]
     pub normal_priority: bool,
@@ -103,6 +111,19 @@ pub fn record(cfg: &Config, args: &RecordArgs, shutdown: &Shutdown) -> Result<Re
     }
     let ipc = Ipc::new(&cfg.ipc.prefix)?;
     let mut opts = RecordOptions::new(args.file.clone());
+    if let Some(keep) = args.ring_seconds {
+        let ok = |v: f64| v.is_finite() && v > 0.0 && v <= 7.0 * 86_400.0;
+        if !ok(keep) || !ok(args.segment_seconds) {
+            bail!(
+                "--ring-seconds {keep} / --segment-seconds {}: both must be in (0, 604800]",
+                args.segment_seconds
+            );
+        }
+        opts.ring = Some(crate::ring::RingOptions {
+            keep: Duration::from_secs_f64(keep),
+            segment: Duration::from_secs_f64(args.segment_seconds),
+        });
+    }
     opts.live = args.foxglove.map(|p| ("127.0.0.1".to_string(), p));
     opts.flush_every = Duration::from_millis(args.flush_ms);
     opts.buffers = args.buffers;

@@ -17,5 +17,6 @@ pub mod live;
 pub mod read;
 pub mod recorder;
 pub mod replay;
+pub mod ring;
 pub mod topics;
 pub mod viz;

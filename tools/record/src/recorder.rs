@@ -20,6 +20,7 @@ use vigil_interfaces::*;
 use vigil_worker::Shutdown;
 
 use crate::file::{FileOptions, McapFile, WriteError};
+use crate::ring::{Ring, RingOptions};
 use crate::topics::{RawPrefix, SnapshotSummary, Topic, max_record_size};
 use crate::viz::{self, View};
 
@@ -47,6 +48,8 @@ pub struct RecordOptions {
     pub path: Option<PathBuf>,
     /// Serve the views live on this `(host, port)` (Foxglove WebSocket protocol).
     pub live: Option<(String, u16)>,
+    /// Keep only the last part of the run, in segments (`path` names them).
+    pub ring: Option<RingOptions>,
     /// Close the current chunk at least this often (what a `kill -9` may lose).
     pub flush_every: Duration,
     /// Buffers of the pool (each holds the largest message, ~66 kB).
@@ -59,6 +62,7 @@ impl RecordOptions {
         Self {
             path,
             live: None,
+            ring: None,
             flush_every: Duration::from_secs(1),
             buffers: 128,
             file: FileOptions::default(),
@@ -233,11 +237,18 @@ pub fn record(
     if opts.path.is_none() && opts.live.is_none() {
         return Err(RecordError::NoOutput);
     }
+    let (ring, first) = match (&opts.path, &opts.ring) {
+        (Some(p), Some(r)) => {
+            let (ring, f) = Ring::start(p, r.clone(), opts.file.clone(), metadata.clone())?;
+            (Some(ring), Some(f))
+        }
+        (Some(p), None) => (None, Some(McapFile::create(p, &opts.file)?)),
+        (None, _) => (None, None),
+    };
+    let in_ring = ring.is_some();
     let mut file = Out {
-        file: match &opts.path {
-            Some(p) => Some(McapFile::create(p, &opts.file)?),
-            None => None,
-        },
+        file: first,
+        ring,
         live: match &opts.live {
             Some((host, port)) => {
                 let l = crate::live::Live::start(host, *port)?;
@@ -247,7 +258,10 @@ pub fn record(
             None => None,
         },
     };
-    file.metadata("vigil.run", metadata)?;
+    if !in_ring {
+        // (A ring writes it into each of its segments.)
+        file.metadata("vigil.run", metadata)?;
+    }
     file.flush()?;
 
     // The pool: every buffer sized once, for the largest message.
@@ -395,6 +409,7 @@ fn write_loop(
         let wait = flush_every.saturating_sub(last_flush.elapsed());
         match full.recv_timeout(wait) {
             Ok(slot) => {
+                file.rotate_if_due()?;
                 write_one(
                     &mut file,
                     &slot,
@@ -474,10 +489,29 @@ fn danger_names(flags: u8) -> Vec<&'static str> {
 /// Where the writer thread's records go: the file, the live view, or both.
 struct Out {
     file: Option<McapFile>,
+    ring: Option<Ring>,
     live: Option<crate::live::Live>,
 }
 
 impl Out {
+    /// In ring mode, start the next segment when the open one is full.
+    fn rotate_if_due(&mut self) -> Result<(), WriteError> {
+        if let (Some(r), Some(_)) = (&mut self.ring, &self.file)
+            && r.due()
+        {
+            let f = self.file.take().expect("checked above");
+            self.file = Some(r.rotate(f)?);
+        }
+        Ok(())
+    }
+
+    /// A fallback or a failure: in ring mode, keep the segments around it.
+    fn freeze(&mut self, why: &str) {
+        if let Some(r) = &mut self.ring {
+            r.freeze(why);
+        }
+    }
+
     fn raw(
         &mut self,
         t: Topic,
@@ -521,9 +555,10 @@ impl Out {
     }
 
     fn finish(self) -> Result<u64, WriteError> {
-        match self.file {
-            Some(f) => f.finish(),
-            None => Ok(0),
+        match (self.file, self.ring) {
+            (Some(f), Some(r)) => r.finish(f),
+            (Some(f), None) => f.finish(),
+            (None, _) => Ok(0),
         }
     }
 }
@@ -577,6 +612,14 @@ fn write_one(
             file.view(View::Active, ns, out)?;
             viz::tick(a, slot.header(), out);
             file.view(View::Tick, ns, out)?;
+            const FAILURE: u16 = events::FALLBACK | events::WORKER_FAILED | events::WORKER_GIVEN_UP;
+            if a.events & FAILURE != 0 {
+                file.freeze(&format!(
+                    "tick {}: {}",
+                    a.tick,
+                    viz::event_names(a.events & FAILURE).join(", ")
+                ));
+            }
             // Events worth a line: everything but the routine replan bit, once per change.
             let ev = a.events & !events::REPLANNED;
             if ev != 0 && ev != *last_events {
