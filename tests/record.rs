@@ -9,18 +9,11 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::time::{Duration, Instant};
 
-use support::{World, lockstep_overrides, root};
+use support::{World, root, vigil};
 use vigil_client::{StackClient, StackProcess};
 use vigil_interfaces::TrajectorySource;
 use vigil_record::read::read;
 use vigil_record::topics::Topic;
-
-fn vigil() -> Command {
-    let mut c = Command::new(env!("CARGO_BIN_EXE_vigil"));
-    c.current_dir(root());
-    c.env_remove("RUST_LOG").env_remove("VIGIL_IPC_PREFIX");
-    c
-}
 
 fn tmp(name: &str) -> PathBuf {
     let dir = std::env::temp_dir().join(format!("vigil_record_{}", std::process::id()));
@@ -30,18 +23,23 @@ fn tmp(name: &str) -> PathBuf {
 
 /// A stack recording to `file`, its stderr into `log`.
 fn start_recorded(prefix: &str, file: &Path, log: &Path) -> (StackProcess, StackClient) {
-    let mut o = lockstep_overrides();
-    if let Ok(m) = std::env::var("VIGIL_TEST_MODEL") {
-        o.push(format!("model.path={m}"));
-    }
-    StackProcess::builder(env!("CARGO_BIN_EXE_vigil"))
-        .config(root().join("config/default.toml"))
-        .overrides(&o)
-        .prefix(prefix)
+    support::builder(prefix, &[])
         .record(file)
         .stderr(std::fs::File::create(log).unwrap())
         .spawn_ready("test_source")
         .expect("stack ready")
+}
+
+/// Start `rec` (a `vigil record` command) with its stdout piped and wait for its ready line.
+fn spawn_recorder(rec: &mut Command) -> std::process::Child {
+    use std::io::BufRead;
+    let mut child = rec.stdout(std::process::Stdio::piped()).spawn().unwrap();
+    let mut line = String::new();
+    std::io::BufReader::new(child.stdout.as_mut().unwrap())
+        .read_line(&mut line)
+        .unwrap();
+    assert_eq!(line.trim(), vigil_record::cli::READY_LINE);
+    child
 }
 
 /// Drive `n` ticks; every one must be answered. `recorded`: wait for the recorder to take each
@@ -276,7 +274,6 @@ fn a_disk_that_fills_up_mid_run_stops_the_recording_and_keeps_what_was_written()
         "100",
     ])
     .arg(&file)
-    .stdout(std::process::Stdio::piped())
     .stderr(std::process::Stdio::piped());
     // SAFETY: only async-signal-safe calls between fork and exec.
     unsafe {
@@ -290,15 +287,7 @@ fn a_disk_that_fills_up_mid_run_stops_the_recording_and_keeps_what_was_written()
             Ok(())
         });
     }
-    let mut rec = rec.spawn().unwrap();
-    {
-        use std::io::BufRead;
-        let mut line = String::new();
-        std::io::BufReader::new(rec.stdout.as_mut().unwrap())
-            .read_line(&mut line)
-            .unwrap();
-        assert_eq!(line.trim(), vigil_record::cli::READY_LINE);
-    }
+    let mut rec = spawn_recorder(&mut rec);
     let mut world = World::new(10.0, vec![]);
     let until = Instant::now() + Duration::from_secs(60);
     let mut ticks = 0;
@@ -342,14 +331,7 @@ fn the_live_view_serves_the_foxglove_channels_over_websocket() {
         .unwrap()
         .port();
     let prefix = format!("t_rl{}", std::process::id());
-    let mut o = lockstep_overrides();
-    if let Ok(m) = std::env::var("VIGIL_TEST_MODEL") {
-        o.push(format!("model.path={m}"));
-    }
-    let (mut stack, client) = StackProcess::builder(env!("CARGO_BIN_EXE_vigil"))
-        .config(root().join("config/default.toml"))
-        .overrides(&o)
-        .prefix(&prefix)
+    let (mut stack, client) = support::builder(&prefix, &[])
         .foxglove(port)
         .spawn_ready("test_source")
         .expect("stack ready");
@@ -412,28 +394,19 @@ fn the_ring_keeps_the_last_seconds_and_the_window_around_a_fallback() {
     let base = dir.join("ring.mcap");
     let prefix = format!("t_rr{}", std::process::id());
     let (mut stack, client) = support::start(&prefix, &[]);
-    let mut rec = vigil()
-        .args(["record", "--set", &format!("ipc.prefix={prefix}")])
-        .args([
-            "--ring-seconds",
-            "1",
-            "--segment-seconds",
-            "0.5",
-            "--flush-ms",
-            "100",
-        ])
-        .arg(&base)
-        .stdout(std::process::Stdio::piped())
-        .spawn()
-        .unwrap();
-    {
-        use std::io::BufRead;
-        let mut line = String::new();
-        std::io::BufReader::new(rec.stdout.as_mut().unwrap())
-            .read_line(&mut line)
-            .unwrap();
-        assert_eq!(line.trim(), vigil_record::cli::READY_LINE);
-    }
+    let mut rec = spawn_recorder(
+        vigil()
+            .args(["record", "--set", &format!("ipc.prefix={prefix}")])
+            .args([
+                "--ring-seconds",
+                "1",
+                "--segment-seconds",
+                "0.5",
+                "--flush-ms",
+                "100",
+            ])
+            .arg(&base),
+    );
     let mut world = World::new(10.0, vec![]);
     let real_time = |client: &StackClient, world: &mut World, n: usize| {
         for _ in 0..n {

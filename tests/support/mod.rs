@@ -6,7 +6,7 @@
 
 use std::path::PathBuf;
 
-use vigil_client::{StackClient, StackProcess};
+use vigil_client::{StackBuilder, StackClient, StackProcess};
 use vigil_interfaces::*;
 
 /// Root of the repository.
@@ -31,20 +31,33 @@ pub fn lockstep_overrides() -> Vec<String> {
     .collect()
 }
 
-/// Start a stack under `prefix` with `extra` overrides and connect to it.
-pub fn start(prefix: &str, extra: &[&str]) -> (StackProcess, StackClient) {
+/// How a test starts a stack under `prefix` with `extra` overrides (the test overrides, the
+/// model of `VIGIL_TEST_MODEL` if set); add `.record(..)`, `.stderr(..)`, … before spawning.
+pub fn builder(prefix: &str, extra: &[&str]) -> StackBuilder {
     let mut o = lockstep_overrides();
     o.extend(extra.iter().map(|s| s.to_string()));
     if let Ok(m) = std::env::var("VIGIL_TEST_MODEL") {
         o.push(format!("model.path={m}"));
     }
-    let exe = PathBuf::from(env!("CARGO_BIN_EXE_vigil"));
-    StackProcess::builder(exe)
+    StackProcess::builder(PathBuf::from(env!("CARGO_BIN_EXE_vigil")))
         .config(root().join("config/default.toml"))
         .overrides(&o)
         .prefix(prefix)
+}
+
+/// Start a stack under `prefix` with `extra` overrides and connect to it.
+pub fn start(prefix: &str, extra: &[&str]) -> (StackProcess, StackClient) {
+    builder(prefix, extra)
         .spawn_ready("test_source")
         .expect("stack ready")
+}
+
+/// The `vigil` executable, run from the repository root with a clean environment.
+pub fn vigil() -> std::process::Command {
+    let mut c = std::process::Command::new(env!("CARGO_BIN_EXE_vigil"));
+    c.current_dir(root());
+    c.env_remove("RUST_LOG").env_remove("VIGIL_IPC_PREFIX");
+    c
 }
 
 /// A scripted surrounding vehicle: position and heading as a function of time (s).

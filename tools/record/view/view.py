@@ -26,7 +26,11 @@ from matplotlib.patches import Polygon  # noqa: E402
 from mcap.reader import make_reader  # noqa: E402
 from mcap_protobuf.decoder import DecoderFactory  # noqa: E402
 
-VIEWS = ["/scene", "/scene/lanes", "/active", "/plan/candidates", "/verdict/predictions", "/log"]
+# The recording's Foxglove channels (MCAP topics are rooted names: "/" + the name).
+SCENE, LANES, ACTIVE, CANDIDATES, PREDICTIONS, LOG, TICK = (
+    "/" + n for n in ("scene", "scene/lanes", "active", "plan/candidates", "verdict/predictions", "log", "tick")
+)
+VIEWS = [SCENE, LANES, ACTIVE, CANDIDATES, PREDICTIONS, LOG]
 
 
 def rgba(c):
@@ -58,7 +62,7 @@ def read(path):
             schemas.add(schema.name)
             msgs[channel.topic].append((message.log_time, decoded))
     with open(path, "rb") as f:
-        for _, channel, message in make_reader(f).iter_messages(topics=["/tick"]):
+        for _, channel, message in make_reader(f).iter_messages(topics=[TICK]):
             ticks.append((message.log_time, json.loads(message.data)))
     return msgs, ticks, schemas
 
@@ -83,7 +87,7 @@ def main():
     a = ap.parse_args()
 
     msgs, ticks, schemas = read(a.file)
-    if not msgs["/scene"] or not ticks:
+    if not msgs[SCENE] or not ticks:
         sys.exit(f"{a.file}: no /scene or /tick messages")
     t0 = ticks[0][0]
     # The axis is scene time: a lockstep recording runs faster than the wall clock.
@@ -102,14 +106,14 @@ def main():
     elif a.at is not None:
         # --at is scene time: the first tick at or after it.
         t = next((lt for lt, d in ticks if d.get("scene_time_s", 0.0) >= a.at), ticks[-1][0])
-    elif msgs["/log"]:
-        t = msgs["/log"][0][0]
+    elif msgs[LOG]:
+        t = msgs[LOG][0][0]
     else:
         t = ticks[len(ticks) // 2][0]
 
     fig, (ax, tl) = plt.subplots(2, 1, figsize=(9, 10), gridspec_kw={"height_ratios": [3, 1]})
-    lanes = last_before(msgs["/scene/lanes"], t)
-    scene = last_before(msgs["/scene"], t)
+    lanes = last_before(msgs[LANES], t)
+    scene = last_before(msgs[SCENE], t)
     ego = None
     for e in (lanes.entities if lanes else []):
         for line in e.lines:
@@ -119,7 +123,7 @@ def main():
             ax.add_patch(Polygon(box(cube), closed=True, color=rgba(cube.color)))
         if e.id == "ego" and e.cubes:
             ego = e.cubes[0].pose.position
-    for topic, lw in [("/verdict/predictions", 1.0), ("/plan/candidates", 1.0), ("/active", 2.5)]:
+    for topic, lw in [(PREDICTIONS, 1.0), (CANDIDATES, 1.0), (ACTIVE, 2.5)]:
         m = last_before(msgs[topic], t)
         for e in (m.entities if m else []):
             for line in e.lines:
@@ -129,7 +133,7 @@ def main():
         ax.set_xlim(ego.x - a.window / 2, ego.x + a.window * 1.5)
         ax.set_ylim(ego.y - a.window * 0.75, ego.y + a.window * 0.75)
     ax.set_aspect("equal")
-    first_log = last_before(msgs["/log"], t)
+    first_log = last_before(msgs[LOG], t)
     what = f" — {first_log.message}" if first_log is not None else ""
     ax.set_title(f"{a.file.split('/')[-1]}, scene time {scene_s(t):.1f} s{what}\n"
                  "lanes (grey, route blue), vehicles (ego green), the monitor's predictions (yellow; red: danger), "
@@ -148,7 +152,7 @@ def main():
     t_lo, t_hi = ticks[lo][0], ticks[hi][0]
     ys = [d.get("source_to_active_ms") or 0.0 for _, d in ticks]
     tl.plot(xs[lo:hi + 1], ys[lo:hi + 1], lw=0.8, color="tab:blue", label="scene → trajectory sent (ms)")
-    for lt, log in msgs["/log"]:
+    for lt, log in msgs[LOG]:
         if not t_lo <= lt <= t_hi:
             continue
         tl.axvline(scene_s(lt), color="tab:red" if log.level >= 4 else "tab:orange", lw=0.6, alpha=0.6)
