@@ -24,8 +24,24 @@ use crate::closed_loop::{self, FileReport, Options};
 #[derive(Args, Debug, Clone)]
 pub struct CommonroadArgs {
     /// CommonRoad 2020a XML files; each file's first planning problem is run.
-    #[arg(required = true, value_name = "FILE")]
+    #[arg(value_name = "FILE", required_unless_present = "suite")]
     pub files: Vec<PathBuf>,
+    /// Run a shipped suite of real recorded scenes as well: `real` (every scene of
+    /// `SUITE_DIR/real`, see its `manifest.tsv`) or `real-ci` (its short CI subset).
+    #[arg(long, value_name = "NAME")]
+    pub suite: Option<String>,
+    /// Where the suites live (relative to the working directory).
+    #[arg(long, value_name = "DIR", default_value = "tools/commonroad/suite")]
+    pub suite_dir: PathBuf,
+    /// Write each drive as a CommonRoad solution file `DIR/<benchmark id>.xml` (KS model,
+    /// vehicle type 2), for the CommonRoad tools and benchmark.
+    #[arg(long, value_name = "DIR")]
+    pub solutions: Option<PathBuf>,
+    /// Do not drive: score the solution files `DIR/<benchmark id>.xml` that planner NAME
+    /// wrote for the files, with the closed loop's own measures (repeat to compare planners
+    /// side by side, e.g. `--score vigil=a --score reactive=b`).
+    #[arg(long, value_name = "NAME=DIR")]
+    pub score: Vec<String>,
     /// Also write every measurement of every file to this JSON file.
     #[arg(long, value_name = "FILE")]
     pub json: Option<PathBuf>,
@@ -43,6 +59,8 @@ pub struct CommonroadArgs {
 #[derive(Debug, Serialize)]
 pub struct Outcome {
     pub file: PathBuf,
+    /// The suite's source of the file (`-` for a file given by name).
+    pub source: String,
     /// Why the file could not be run; `null` when it ran.
     pub error: Option<String>,
     pub report: Option<FileReport>,
@@ -88,7 +106,65 @@ impl std::fmt::Display for Summary {
 #[derive(Serialize)]
 struct JsonReport<'a> {
     summary: Summary,
+    /// Open-loop prediction error pooled per source.
+    sources: Vec<SourcePrediction>,
     files: &'a [Outcome],
+}
+
+/// Open-loop prediction error of every run from one source, pooled over their pairs.
+#[derive(Debug, Clone, Serialize)]
+pub struct SourcePrediction {
+    pub source: String,
+    pub scenes: usize,
+    pub prediction: crate::eval::PredictionError,
+}
+
+/// The prediction error of the runs, pooled per source (in order of first appearance).
+pub fn per_source(outcomes: &[Outcome]) -> Vec<SourcePrediction> {
+    let mut out: Vec<SourcePrediction> = vec![];
+    for o in outcomes {
+        let Some(r) = &o.report else { continue };
+        let i = match out.iter().position(|s| s.source == o.source) {
+            Some(i) => i,
+            None => {
+                out.push(SourcePrediction {
+                    source: o.source.clone(),
+                    scenes: 0,
+                    prediction: Default::default(),
+                });
+                out.len() - 1
+            }
+        };
+        out[i].scenes += 1;
+        out[i].prediction.merge(&r.prediction);
+    }
+    out
+}
+
+/// The per-source prediction table.
+pub fn source_table(sources: &[SourcePrediction]) -> String {
+    let mut s = String::new();
+    let _ = writeln!(
+        s,
+        "{:<14} {:>6} {:>6} {:>7} {:>7} {:>7} {:>7} {:>9}",
+        "source", "scenes", "pairs", "minADE", "cvADE", "minFDE", "cvFDE", "horizon_s"
+    );
+    for p in sources {
+        let e = &p.prediction;
+        let _ = writeln!(
+            s,
+            "{:<14} {:>6} {:>6} {:>7} {:>7} {:>7} {:>7} {:>9}",
+            p.source,
+            p.scenes,
+            e.pairs,
+            opt(e.min_ade_m, 2),
+            opt(e.cv_ade_m, 2),
+            opt(e.min_fde_m, 2),
+            opt(e.cv_fde_m, 2),
+            opt(e.mean_horizon_s, 1)
+        );
+    }
+    s
 }
 
 fn opt(v: Option<f64>, digits: usize) -> String {
@@ -191,8 +267,24 @@ pub fn commonroad(cfg: &Config, src: &ConfigSource, args: &CommonroadArgs) -> Re
         overrides.extend(LOCKSTEP_DEADLINES.iter().map(|s| s.to_string()));
     }
     let every = ((args.prediction_every / crate::eval::DT_S).round() as usize).max(1);
-    let mut outcomes = Vec::with_capacity(args.files.len());
-    for (i, file) in args.files.iter().enumerate() {
+    let mut files: Vec<(String, PathBuf)> = args
+        .files
+        .iter()
+        .map(|f| ("-".to_string(), f.clone()))
+        .collect();
+    if let Some(name) = &args.suite {
+        let suite = crate::suite::Suite::load(&args.suite_dir, name)?;
+        files.extend(suite.scenes.into_iter().map(|s| (s.source, s.path)));
+    }
+    if !args.score.is_empty() {
+        return score(&files, &args.score);
+    }
+    if let Some(dir) = &args.solutions {
+        std::fs::create_dir_all(dir)
+            .with_context(|| format!("creating the solutions directory {}", dir.display()))?;
+    }
+    let mut outcomes = Vec::with_capacity(files.len());
+    for (i, (source, file)) in files.iter().enumerate() {
         let spec = StackSpec {
             exe: vigil_client::vigil_exe(),
             config: src.path.clone(),
@@ -207,28 +299,41 @@ pub fn commonroad(cfg: &Config, src: &ConfigSource, args: &CommonroadArgs) -> Re
         };
         let result =
             closed_loop::prepare(file).and_then(|p| closed_loop::run(&p, &spec, &model, &opts));
+        let result = result.map_err(|e| anyhow::anyhow!("{e}")).and_then(|r| {
+            if let Some(dir) = &args.solutions {
+                write_solution(dir, &r)?;
+            }
+            Ok(r)
+        });
         outcomes.push(match result {
             Ok(r) => Outcome {
                 file: file.clone(),
+                source: source.clone(),
                 error: None,
                 report: Some(r),
             },
             Err(e) => {
-                eprintln!("vigil commonroad: error: {e}");
+                eprintln!("vigil commonroad: error: {e:#}");
                 Outcome {
                     file: file.clone(),
-                    error: Some(e.to_string()),
+                    source: source.clone(),
+                    error: Some(format!("{e:#}")),
                     report: None,
                 }
             }
         });
     }
     let summary = Summary::of(&outcomes);
+    let sources = per_source(&outcomes);
     print!("{}", table(&outcomes));
+    if sources.len() > 1 || args.suite.is_some() {
+        print!("{}", source_table(&sources));
+    }
     println!("{summary}");
     if let Some(path) = &args.json {
         let json = serde_json::to_string_pretty(&JsonReport {
             summary,
+            sources,
             files: &outcomes,
         })?;
         std::fs::write(path, json + "\n")
@@ -242,4 +347,155 @@ pub fn commonroad(cfg: &Config, src: &ConfigSource, args: &CommonroadArgs) -> Re
         );
     }
     Ok(())
+}
+
+/// Writes a run's drive as `dir/<benchmark id>.xml`.
+fn write_solution(dir: &std::path::Path, r: &FileReport) -> Result<()> {
+    let path = dir.join(format!("{}.xml", r.benchmark_id));
+    if r.time_step_check.contains("wrong") {
+        tracing::warn!(
+            file = %r.file.display(),
+            "the header's time step is wrong: the solution's steps are the data's ({} s), which \
+             the CommonRoad tools read at the header's",
+            r.time_step_s
+        );
+    }
+    std::fs::write(&path, r.solution.to_xml())
+        .with_context(|| format!("writing the solution {}", path.display()))
+}
+
+/// One planner's solution of one file, scored.
+#[derive(Debug, Serialize)]
+pub struct ScoreOutcome {
+    pub planner: String,
+    pub file: PathBuf,
+    pub source: String,
+    pub error: Option<String>,
+    pub scored: Option<crate::score::Scored>,
+}
+
+/// `--score NAME=DIR...`: every file's solution of every planner, scored, side by side.
+fn score(files: &[(String, PathBuf)], planners: &[String]) -> Result<()> {
+    let mut named = vec![];
+    for p in planners {
+        let Some((name, dir)) = p
+            .split_once('=')
+            .filter(|(n, d)| !n.is_empty() && !d.is_empty())
+        else {
+            bail!("--score {p}: expected NAME=DIR, e.g. --score reactive=out/reactive");
+        };
+        named.push((name.to_string(), PathBuf::from(dir)));
+    }
+    let mut rows: Vec<ScoreOutcome> = vec![];
+    for (source, file) in files {
+        let prepared = closed_loop::prepare(file);
+        for (name, dir) in &named {
+            let result = match &prepared {
+                Err(e) => Err(anyhow::anyhow!("{e}")),
+                Ok(p) => {
+                    let path = dir.join(format!("{}.xml", p.scenario.name()));
+                    crate::solution::Solution::read_file(&path)
+                        .map_err(anyhow::Error::from)
+                        .and_then(|sol| {
+                            crate::score::score(p, &sol)
+                                .with_context(|| format!("scoring {}", path.display()))
+                        })
+                        .with_context(|| format!("{name}: {}", path.display()))
+                }
+            };
+            rows.push(ScoreOutcome {
+                planner: name.clone(),
+                file: file.clone(),
+                source: source.clone(),
+                error: result.as_ref().err().map(|e| format!("{e:#}")),
+                scored: result.ok(),
+            });
+        }
+    }
+    print!("{}", score_table(&rows, &named));
+    let mut errors = 0;
+    for (name, _) in &named {
+        let mine: Vec<&ScoreOutcome> = rows.iter().filter(|r| &r.planner == name).collect();
+        let ok: Vec<&crate::score::Scored> =
+            mine.iter().filter_map(|r| r.scored.as_ref()).collect();
+        let n_err = mine.len() - ok.len();
+        errors += n_err;
+        let mut wall: Vec<f64> = ok.iter().filter_map(|s| s.computation_time_s).collect();
+        wall.sort_by(f64::total_cmp);
+        println!(
+            "{name}: scenes: {}  errors: {}  goal_reached: {}  at_fault_collisions: {}  collisions: {}  offroad: {}  comfortable: {}  wall_s_median: {}",
+            mine.len(),
+            n_err,
+            ok.iter().filter(|s| s.goal_reached).count(),
+            ok.iter().filter(|s| s.at_fault_collision).count(),
+            ok.iter().filter(|s| s.collision).count(),
+            ok.iter().filter(|s| s.offroad.offroad).count(),
+            ok.iter().filter(|s| s.comfortable).count(),
+            opt(wall.get(wall.len() / 2).copied(), 2)
+        );
+    }
+    if errors > 0 {
+        bail!("{errors} solution(s) could not be scored (see the table)");
+    }
+    Ok(())
+}
+
+/// One row per file: each planner's goal, collision, off-road, comfort and wall time.
+fn score_table(rows: &[ScoreOutcome], planners: &[(String, PathBuf)]) -> String {
+    let mut s = String::new();
+    let _ = write!(s, "{:<34} {:<12}", "scene", "source");
+    for (name, _) in planners {
+        let _ = write!(
+            s,
+            " | {:<10} {:>4} {:>5} {:>7} {:>5} {:>7}",
+            name, "goal", "coll", "offroad", "comfy", "wall_s"
+        );
+    }
+    s.push('\n');
+    for chunk in rows.chunks(planners.len().max(1)) {
+        let _ = write!(
+            s,
+            "{:<34} {:<12}",
+            chunk[0]
+                .file
+                .file_stem()
+                .map_or("?".into(), |f| f.to_string_lossy()),
+            chunk[0].source
+        );
+        for r in chunk {
+            match &r.scored {
+                None => {
+                    let _ = write!(
+                        s,
+                        " | {:<10} error: {}",
+                        r.planner,
+                        r.error.as_deref().unwrap_or("?")
+                    );
+                }
+                Some(c) => {
+                    let coll = match (c.collision, c.at_fault_collision) {
+                        (false, _) => "no",
+                        (true, true) => "FAULT",
+                        (true, false) => "yes",
+                    };
+                    let _ = write!(
+                        s,
+                        " | {:<10} {:>4} {:>5} {:>7} {:>5} {:>7}",
+                        r.planner,
+                        if c.goal_reached { "yes" } else { "no" },
+                        coll,
+                        format!(
+                            "{:.2}{}",
+                            c.offroad.max_m,
+                            if c.offroad.offroad { "!" } else { "" }
+                        ),
+                        if c.comfortable { "yes" } else { "no" },
+                        opt(c.computation_time_s, 2)
+                    );
+                }
+            }
+        }
+        s.push('\n');
+    }
+    s
 }

@@ -34,10 +34,12 @@ use vigil_sim::tracker::{Tracker, from_trajectory};
 use crate::eval::{self, Contact, Offroad, PredictionError, Progress, Tick};
 use crate::map::{GoalProbe, RouteError};
 use crate::scenario::{Scenario, Task};
+use crate::scene::EgoState;
 use crate::scene::{
     BuildError, initial_history, obstacle_states_at_time, recorded_future_at_time,
     scene_into_at_time,
 };
+use crate::solution::{self, Solution};
 use crate::xml::ReadError;
 
 /// Recording time before the first prediction sample: the network's history, 2 s.
@@ -79,11 +81,14 @@ pub struct Prepared {
     pub file: PathBuf,
     pub scenario: Scenario,
     pub task: Task,
+    /// The recorded vehicle that was the ego's own recording, removed
+    /// ([`Scenario::remove_ego_twin`]).
+    pub ego_twin: Option<u32>,
 }
 
 /// Reads `file` and prepares its first planning problem.
 pub fn prepare(file: &Path) -> Result<Prepared, ClosedLoopError> {
-    let scenario = Scenario::load(file).map_err(|source| ClosedLoopError::Read {
+    let mut scenario = Scenario::load(file).map_err(|source| ClosedLoopError::Read {
         file: file.to_path_buf(),
         source,
     })?;
@@ -97,10 +102,15 @@ pub fn prepare(file: &Path) -> Result<Prepared, ClosedLoopError> {
         // Replayed at the data's step (see `crate::timestep`); worth saying once.
         tracing::warn!(file = %file.display(), "{}", scenario.time_step);
     }
+    let ego_twin = scenario.remove_ego_twin(&task.problem);
+    if let Some(id) = ego_twin {
+        tracing::info!(file = %file.display(), "obstacle {id} is the ego's own recording: removed");
+    }
     Ok(Prepared {
         file: file.to_path_buf(),
         scenario,
         task,
+        ego_twin,
     })
 }
 
@@ -163,6 +173,8 @@ pub struct FileReport {
     pub file: PathBuf,
     pub benchmark_id: String,
     pub planning_problem: u32,
+    /// The recorded vehicle removed as the ego's own recording, if the file has one.
+    pub ego_twin: Option<u32>,
     pub route: Vec<u32>,
     /// The file's effective time step, seconds.
     pub time_step_s: f64,
@@ -192,6 +204,10 @@ pub struct FileReport {
     /// What the stack did (replans, fallbacks, deadline misses), from its answers.
     pub stack: RunReport,
     pub wall_s: f64,
+    /// What was driven as a CommonRoad solution (at the file's time steps), for
+    /// `--solutions`; not in the JSON, which has [`Self::trajectory`].
+    #[serde(skip)]
+    pub solution: Solution,
     /// The driven ego states, one per tick (for plots and for looking into a run).
     pub trajectory: Vec<EgoSample>,
 }
@@ -269,6 +285,30 @@ impl Drop for Stack {
     }
 }
 
+/// The closed loop's vehicle: the simulator's tracker on CommonRoad vehicle 2's kinematic
+/// single-track model (states at the vehicle's centre, the rear axle `rear_axle` behind it;
+/// vehicle 2's steering rate and power limit), so what it drives passes the drivability
+/// checker's KS feasibility test.
+pub fn tracker_for(ego: &crate::EgoShape) -> Tracker {
+    let mut t = Tracker::new(vigil_sim::agent::EgoShape {
+        length: ego.length,
+        width: ego.width,
+        wheelbase: ego.wheelbase,
+    });
+    t.rear_axle_offset = ego.rear_axle;
+    t.limits.max_steer = t.limits.max_steer.min(ego.max_steer);
+    t.limits.max_steer_rate = ego.max_steer_rate;
+    t.limits.power_limit = ego.power_limit;
+    t
+}
+
+/// Whether scene time `t_ns` is one of the file's time steps: CommonRoad judges a goal at its
+/// steps only, and a 0.1 s tick between two 0.2 s steps is none.
+fn on_step(scn: &Scenario, t_ns: i64) -> bool {
+    let q = t_ns as f64 * 1e-9 / scn.dt();
+    (q - q.round()).abs() < 1e-6
+}
+
 /// The time step of the file that is in effect at scene time `t_ns` (a step's state holds
 /// until the next step).
 fn step_at(scn: &Scenario, t_ns: i64) -> u32 {
@@ -299,7 +339,9 @@ pub fn run(
         .unwrap_or(0);
     let t_goal_end = scn.time_ns(goal_end as usize);
     let t_rec_end = scn.time_ns(scn.last_step() as usize);
-    let (t_end, end_reason) = if t_goal_end <= t_rec_end {
+    // A file whose only vehicle was the ego's twin has no recording to run out of.
+    let no_recording = scn.file.dynamic_obstacles.is_empty();
+    let (t_end, end_reason) = if t_goal_end <= t_rec_end || no_recording {
         (t_goal_end, Stop::GoalTimeOver)
     } else {
         (t_rec_end, Stop::RecordingEnded)
@@ -311,16 +353,13 @@ pub fn run(
         source,
     })?;
     tracing::debug!(prefix = %spec.prefix, "stack ready");
-    let tracker = Tracker::new(vigil_sim::agent::EgoShape {
-        length: task.ego.length,
-        width: task.ego.width,
-        wheelbase: task.ego.wheelbase,
-    });
+    let tracker = tracker_for(&task.ego);
     let statics = eval::static_obstacles(scn);
     let mut predictor = Predictor::new(model);
     let mut hist = initial_history(&task.problem);
     let mut scene: Box<SceneInput> = boxed_zeroed();
     let mut ticks: Vec<Tick> = vec![];
+    let mut commands: Vec<(f64, f64)> = vec![];
     let mut prediction = PredictionError::default();
     let mut check = StackCheck::default();
     // The sampled tick's most confident SV paths, by index into `scene.agents`, until the
@@ -355,7 +394,7 @@ pub fn run(
             velocity: ego.v,
             step: step_at(scn, t),
         };
-        if scn.map.goal_reached(&task.problem, &probe) {
+        if on_step(scn, t) && scn.map.goal_reached(&task.problem, &probe) {
             goal_reached_s = Some((t - t0) as f64 * 1e-9);
             break Stop::GoalReached;
         }
@@ -417,10 +456,28 @@ pub fn run(
             });
         }
         let t_rel = time::ns_to_secs(header.scene_time_ns - active.trajectory.t0_ns);
-        let next = tracker.step(&ego, &pts, t_rel, eval::DT_S);
-        hist.push(next);
+        let (a, steer) = tracker.control(&ego, &pts, t_rel);
+        commands.push((a, steer));
+        hist.push(tracker.integrate(&ego, a, steer, eval::DT_S));
     };
     drop(stack);
+    let wall_s = wall.elapsed().as_secs_f64();
+    let driven: Vec<EgoState> = ticks.iter().map(|t| t.ego).collect();
+    let solution = Solution {
+        vehicle: solution::VEHICLE.into(),
+        cost: solution::COST.into(),
+        scenario_id: scn.name().to_string(),
+        version: scn.file.header.version.clone(),
+        planning_problem: task.problem.id,
+        computation_time_s: Some(wall_s),
+        states: solution::sample(
+            &driven,
+            &commands,
+            &tracker,
+            task.problem.initial.step,
+            scn.dt(),
+        ),
+    };
 
     let collisions = eval::collisions(&ticks, &task.ego);
     let (comfortable, comfort) = eval::comfort(&ticks);
@@ -429,6 +486,7 @@ pub fn run(
         file: p.file.clone(),
         benchmark_id: scn.name().to_string(),
         planning_problem: task.problem.id,
+        ego_twin: p.ego_twin,
         route: task.route.lanes.clone(),
         time_step_s: scn.dt(),
         time_step_check: scn.time_step.to_string(),
@@ -450,7 +508,8 @@ pub fn run(
         prediction,
         stack_check: check,
         stack: report,
-        wall_s: wall.elapsed().as_secs_f64(),
+        wall_s,
+        solution,
         trajectory: ticks
             .iter()
             .map(|t| EgoSample {

@@ -478,6 +478,21 @@ impl PredictionError {
             }
             self.sum_steps += e.steps;
         }
+        self.update();
+    }
+
+    /// Pools another run's pairs into this one (a mean over all pairs of both).
+    pub fn merge(&mut self, other: &PredictionError) {
+        self.samples += other.samples;
+        self.pairs += other.pairs;
+        for (s, o) in self.sums.iter_mut().zip(other.sums) {
+            *s += o;
+        }
+        self.sum_steps += other.sum_steps;
+        self.update();
+    }
+
+    fn update(&mut self) {
         if self.pairs > 0 {
             let n = self.pairs as f64;
             self.min_ade_m = Some(self.sums[0] / n);
@@ -499,6 +514,10 @@ mod tests {
         length: 4.5,
         width: 1.8,
         wheelbase: 2.6,
+        rear_axle: 1.4,
+        max_steer: 0.9,
+        max_steer_rate: 0.4,
+        power_limit: 55.0,
     };
 
     /// Two lanelets 50 m long and 4 m wide along +x (1 → 2), and lanelet 3 left of 1.

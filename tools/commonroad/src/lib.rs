@@ -33,6 +33,9 @@ pub mod map;
 pub mod model;
 pub mod scenario;
 pub mod scene;
+pub mod score;
+pub mod solution;
+pub mod suite;
 pub mod timestep;
 pub mod xml;
 
@@ -44,5 +47,6 @@ pub use scene::{
     obstacle_states_at_time, recorded_future, recorded_future_at_time, scene_at, scene_at_time,
     scene_into, scene_into_at_time,
 };
+pub use solution::{Solution, SolutionError, SolutionState};
 pub use timestep::{Finding, TimeStepCheck};
 pub use xml::{Loc, ReadError, read, read_file};

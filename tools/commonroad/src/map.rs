@@ -159,6 +159,13 @@ impl Lane {
     }
 }
 
+/// How far beside every lanelet a goal region may lie and still be routed to (the nearest
+/// lanelet), metres.
+pub const GOAL_SNAP: f64 = 5.0;
+
+/// How far a route follows the road when the goal has no position, metres.
+pub const FOLLOW_ROAD_M: f64 = 1000.0;
+
 /// Why no route was found.
 #[derive(Debug, Error, Clone, PartialEq)]
 pub enum RouteError {
@@ -171,10 +178,8 @@ pub enum RouteError {
     )]
     StartOffMap { problem: u32, x: f64, y: f64 },
     #[error(
-        "planning problem {problem}: no goal state has a position, so there is nowhere to route to"
+        "planning problem {problem}: the goal region touches no lanelet and none is within {GOAL_SNAP} m"
     )]
-    GoalHasNoPosition { problem: u32 },
-    #[error("planning problem {problem}: the goal region touches no lanelet")]
     GoalOffMap { problem: u32 },
     #[error(
         "planning problem {problem}: no goal lanelet {goals:?} can be reached from start lanelet(s) {starts:?} along successors and same-direction neighbours"
@@ -411,13 +416,49 @@ impl Map {
             });
         }
         if problem.goals.iter().all(|g| g.position.is_none()) {
-            return Err(RouteError::GoalHasNoPosition { problem: pid });
+            // A goal of time (and speed, heading) only: keep to the road. CommonRoad's
+            // SUMO-made scenes and some NGSIM ones pose this "survive until" task.
+            let lanes = self.follow_road(starts[0]);
+            let last = self.lane(*lanes.last().expect("starts at a lanelet"));
+            let goal_point = last
+                .and_then(|l| l.centre.last().copied())
+                .unwrap_or(start_pos);
+            return Ok(Route {
+                cost: lanes
+                    .iter()
+                    .filter_map(|&id| self.lane(id))
+                    .map(|l| l.length)
+                    .sum(),
+                lanes,
+                goal: 0,
+                goal_point,
+            });
         }
         // Goal lanelet id → the first goal state it belongs to.
         let mut goal_of: HashMap<u32, usize> = HashMap::new();
         for (k, g) in problem.goals.iter().enumerate() {
             for id in self.goal_lanes(g) {
                 goal_of.entry(id).or_insert(k);
+            }
+        }
+        if goal_of.is_empty() {
+            // A goal region just beside the road (a recorded vehicle that ended in a
+            // driveway): route to the nearest lanelet within GOAL_SNAP of its centre.
+            for (k, g) in problem.goals.iter().enumerate() {
+                let Some(GoalPosition::Shapes(shapes)) = &g.position else {
+                    continue;
+                };
+                let c = shapes.first().map(Shape::center);
+                let near = c.and_then(|c| {
+                    self.lanes
+                        .iter()
+                        .map(|l| (l.distance(c), l.id))
+                        .filter(|(d, _)| *d <= GOAL_SNAP)
+                        .min_by(|a, b| a.0.total_cmp(&b.0))
+                });
+                if let Some((_, id)) = near {
+                    goal_of.entry(id).or_insert(k);
+                }
             }
         }
         if goal_of.is_empty() {
@@ -474,6 +515,37 @@ impl Map {
             starts,
             goals,
         })
+    }
+
+    /// The road ahead of lanelet `start`: successors followed, each time the one that goes on
+    /// most nearly straight, up to [`FOLLOW_ROAD_M`] or a lanelet with none (or one seen
+    /// before).
+    fn follow_road(&self, start: u32) -> Vec<u32> {
+        let heading = |a: P2, b: P2| (b[1] - a[1]).atan2(b[0] - a[0]);
+        let mut lanes = vec![start];
+        let mut length = 0.0;
+        while let Some(l) = self.lane(*lanes.last().expect("non-empty")) {
+            length += l.length;
+            let n = l.centre.len();
+            if length >= FOLLOW_ROAD_M || n < 2 {
+                break;
+            }
+            let end = heading(l.centre[n - 2], l.centre[n - 1]);
+            let next = l
+                .successors
+                .iter()
+                .filter_map(|&id| self.lane(id))
+                .filter(|s| s.centre.len() >= 2 && !lanes.contains(&s.id))
+                .min_by(|a, b| {
+                    let turn = |s: &Lane| wrap(heading(s.centre[0], s.centre[1]) - end).abs();
+                    turn(a).total_cmp(&turn(b))
+                });
+            match next {
+                Some(s) => lanes.push(s.id),
+                None => break,
+            }
+        }
+        lanes
     }
 
     /// A point of `goal`'s region on lanelet `lane`: the centre of a shape touching it (or of
@@ -631,10 +703,16 @@ mod tests {
             center: [0.0, 90.0],
         }]));
         assert!(matches!(map.route(&pp), Err(RouteError::GoalOffMap { .. })));
+        // A goal without a position: the road is followed to its end.
         pp.goals[0].position = None;
-        assert!(matches!(
-            map.route(&pp),
-            Err(RouteError::GoalHasNoPosition { .. })
-        ));
+        let r = map.route(&pp).unwrap();
+        let starts = map.lanes_for(pp.initial.position, pp.initial.orientation);
+        assert_eq!(r.lanes[0], starts[0]);
+        let last = map.lane(*r.lanes.last().unwrap()).unwrap();
+        assert!(
+            last.successors.is_empty() || r.cost >= FOLLOW_ROAD_M,
+            "{r:?}"
+        );
+        assert_eq!(r.goal_point, *last.centre.last().unwrap());
     }
 }

@@ -6,10 +6,17 @@ use std::path::Path;
 
 use vigil_interfaces::{DT_NS, Header};
 
+use crate::geom::{dist, wrap};
 use crate::map::{Map, Route, RouteError};
 use crate::model::{CommonRoad, PlanningProblem};
 use crate::timestep::{self, TimeStepCheck};
 use crate::xml::{self, ReadError};
+
+/// How close to the planning problem's initial state a recorded vehicle must be to be the
+/// ego's own recording ([`Scenario::remove_ego_twin`]), metres and radians. Two real vehicles
+/// are never 0.5 m apart centre to centre.
+pub const EGO_TWIN_M: f64 = 0.5;
+pub const EGO_TWIN_RAD: f64 = 0.5;
 
 /// A CommonRoad file ready to replay: what the closed loop holds.
 #[derive(Debug, Clone)]
@@ -75,6 +82,24 @@ impl Scenario {
             .unwrap_or(0)
     }
 
+    /// Removes the recorded vehicle that *is* the ego of `problem` and returns its id: some
+    /// conversions (highD, inD and MONA ones, CommonRoad's own ZAM scenes) keep the vehicle
+    /// the planning problem was cut from among the dynamic obstacles. Left in, it sits on the
+    /// ego at the start: a collision at tick 0 and an SV that is the ego's own recording. It
+    /// is the obstacle recorded at the initial time step within [`EGO_TWIN_M`] of the initial
+    /// position and [`EGO_TWIN_RAD`] of its heading.
+    pub fn remove_ego_twin(&mut self, problem: &PlanningProblem) -> Option<u32> {
+        let i = &problem.initial;
+        let k = self.file.dynamic_obstacles.iter().position(|o| {
+            o.states.iter().any(|s| {
+                s.step == i.step
+                    && dist(s.position, i.position) <= EGO_TWIN_M
+                    && wrap(s.orientation - i.orientation).abs() <= EGO_TWIN_RAD
+            })
+        })?;
+        Some(self.file.dynamic_obstacles.remove(k).id)
+    }
+
     /// The task of driving planning problem `id`, with the default ego and scene options.
     pub fn task(&self, id: u32) -> Result<Task, RouteError> {
         let problem = self
@@ -129,15 +154,30 @@ pub struct EgoShape {
     pub length: f64,
     pub width: f64,
     pub wheelbase: f64,
+    /// Centre to rear axle, metres (CommonRoad's `b`).
+    pub rear_axle: f64,
+    /// Largest steering angle, rad.
+    pub max_steer: f64,
+    /// Largest steering rate, rad/s.
+    pub max_steer_rate: f64,
+    /// `a_max · v_switch`, m²/s³: above `v_switch` the acceleration is at most this over the
+    /// speed.
+    pub power_limit: f64,
 }
 
 impl Default for EgoShape {
-    /// CommonRoad's benchmark vehicle 2 (BMW 320i): 4.508 m × 1.610 m, wheelbase 2.578 m.
+    /// CommonRoad's benchmark vehicle 2 (BMW 320i, `parameters_vehicle2` of
+    /// commonroad-vehicle-models): 4.508 m × 1.610 m, wheelbase 2.578 m (a = 1.156 m,
+    /// b = 1.422 m), steering ±0.910 rad at ≤ 0.4 rad/s, a_max 11.5 m/s² with v_switch 4.755 m/s.
     fn default() -> Self {
         Self {
             length: 4.508,
             width: 1.610,
             wheelbase: 2.578,
+            rear_axle: 1.422,
+            max_steer: 0.910,
+            max_steer_rate: 0.4,
+            power_limit: 11.5 * 4.755,
         }
     }
 }

@@ -46,6 +46,9 @@ pub enum Finding {
     HeaderWrong,
     /// Too few moving steps with speeds to judge; the header's is used.
     NoEvidence,
+    /// The data disagree with the header but imply no common recording period (speeds that
+    /// the positions do not follow, as in hand-made scenes); the header's is used.
+    Inconsistent,
 }
 
 /// The header's time step, the data's, and the one to use. Print it (`Display`).
@@ -94,6 +97,7 @@ impl fmt::Display for TimeStepCheck {
             Finding::Agrees => "agrees",
             Finding::HeaderWrong => "HEADER IS WRONG",
             Finding::NoEvidence => "not enough evidence",
+            Finding::Inconsistent => "speeds inconsistent with positions, no recording period",
         };
         write!(f, ": {verdict}; using {} s", self.effective)
     }
@@ -104,12 +108,12 @@ fn percentile(sorted: &[f64], q: f64) -> f64 {
     sorted[i.min(sorted.len() - 1)]
 }
 
-fn snap(v: f64) -> f64 {
+/// The common recording period within 2 % of `v`, if any.
+fn snap(v: f64) -> Option<f64> {
     COMMON_STEPS
         .iter()
         .copied()
         .find(|c| (v / c - 1.0).abs() <= 0.02)
-        .unwrap_or(v)
 }
 
 /// Compares the header's time step with the one the recorded obstacle states imply.
@@ -145,8 +149,12 @@ pub fn check(file: &CommonRoad) -> TimeStepCheck {
         Some(d) if ratios.len() >= MIN_SAMPLES && d > 0.0 => {
             if (d / header - 1.0).abs() <= TOLERANCE {
                 (Finding::Agrees, header)
+            } else if let Some(period) = snap(d) {
+                (Finding::HeaderWrong, period)
             } else {
-                (Finding::HeaderWrong, snap(d))
+                // Hand-made scenes give speeds that their positions do not follow; a real
+                // recording runs on a clock, and its step is one of the common periods.
+                (Finding::Inconsistent, header)
             }
         }
         _ => (Finding::NoEvidence, header),
@@ -209,9 +217,12 @@ mod tests {
         let c = check(&read(&file_with("0.1", 30, 25.4)).unwrap());
         assert_eq!(c.finding, Finding::HeaderWrong);
         assert_eq!(c.effective, 0.04);
-        // 1 m per step at 7 m/s is 0.142857 s: no common period near, used as it is.
+        // 1 m per step at 7 m/s is 0.142857 s: no recording period, so speeds that the
+        // positions do not follow (a hand-made scene); the header stays.
         let c = check(&read(&file_with("0.1", 30, 7.0)).unwrap());
-        assert!((c.effective - 1.0 / 7.0).abs() < 1e-9);
+        assert_eq!(c.finding, Finding::Inconsistent);
+        assert_eq!(c.effective, 0.1);
+        assert!(c.to_string().contains("inconsistent"), "{c}");
     }
 
     #[test]

@@ -283,9 +283,11 @@ fn uint(n: Node, what: &'static str, s: &str) -> R<u32> {
 /// An element id: a positive integer that fits vigil's `u32` lane ids.
 fn id_of(n: Node) -> R<u32> {
     let s = attr(n, "id")?;
+    // The schema says `positiveInteger`, but commonroad-io writes and reads id 0 (its inD
+    // and MONA conversions number lanelets from 0), and vigil gives 0 no special meaning.
     match s.trim().parse::<u32>() {
-        Ok(v) if v > 0 => Ok(v),
-        _ => Err(bad_number(n, "id", s, "a positive whole number below 2^32")),
+        Ok(v) => Ok(v),
+        _ => Err(bad_number(n, "id", s, "a whole number below 2^32")),
     }
 }
 
@@ -432,7 +434,7 @@ fn shapes(n: Node) -> R<Vec<Shape>> {
 // ---------------------------------------------------------------------------------------------
 // References, checked once every id is known.
 
-#[derive(Clone, Copy)]
+#[derive(Clone, Copy, PartialEq, Eq)]
 enum RefKind {
     Lanelet,
     TrafficSign,
@@ -779,6 +781,18 @@ fn dynamic_obstacle(n: Node, skipped: &mut Vec<Skipped>) -> R<DynamicObstacle> {
         for s in elems(t, "state") {
             let st = state(s)?;
             let prev = states.last().map_or(0, |p| p.step);
+            if states.len() == 1 && st.step == prev {
+                // Some files (CommonRoad's own ZAM scenes among them) start the trajectory at
+                // the initial state's time step; commonroad-io then answers with the initial
+                // state, and so does this reader.
+                skipped.push(Skipped {
+                    at: loc(s),
+                    what: format!(
+                        "trajectory state at time step {prev} of dynamic obstacle {id} repeats the initial state's time step: the initial state is used"
+                    ),
+                });
+                continue;
+            }
             if st.step <= prev {
                 return Err(ReadError::StatesOutOfOrder {
                     at: loc(s),
@@ -983,6 +997,47 @@ pub fn read_document(doc: &Document) -> R<CommonRoad> {
             RefKind::TrafficLight => (light_ids.has(*id), "traffic light"),
             RefKind::Incoming => (incoming_ids.has(*id), "incoming"),
         };
+        if !ok && *kind == RefKind::Incoming {
+            // Only `isLeftOf` refers to incomings, and nothing uses it; commonroad-io reads
+            // such files (CommonRoad's own T-junction scenes have one), so this one is dropped.
+            for inc in file.intersections.iter_mut().flat_map(|i| &mut i.incomings) {
+                if inc.is_left_of == Some(*id) {
+                    inc.is_left_of = None;
+                }
+            }
+            skipped.push(Skipped {
+                at: loc(*n),
+                what: format!(
+                    "isLeftOf refers to incoming {id}, which the file does not define: dropped (it is not used)"
+                ),
+            });
+            continue;
+        }
+        if !ok && matches!(kind, RefKind::TrafficSign | RefKind::TrafficLight) {
+            // A sign or light the file refers to but never defines (inD conversions refer
+            // to stop-line signs they leave out): commonroad-io reads such files; the
+            // reference is dropped, so no limit or light comes from it.
+            for l in &mut file.lanelets {
+                if *kind == RefKind::TrafficSign {
+                    l.traffic_signs.retain(|s| s != id);
+                    if let Some(sl) = &mut l.stop_line {
+                        sl.traffic_signs.retain(|s| s != id);
+                    }
+                } else {
+                    l.traffic_lights.retain(|s| s != id);
+                    if let Some(sl) = &mut l.stop_line
+                        && sl.traffic_light == Some(*id)
+                    {
+                        sl.traffic_light = None;
+                    }
+                }
+            }
+            skipped.push(Skipped {
+                at: loc(*n),
+                what: format!("refers to {name} {id}, which the file does not define: dropped"),
+            });
+            continue;
+        }
         if !ok {
             return Err(match kind {
                 RefKind::Lanelet => ReadError::UnknownLanelet {
@@ -1110,18 +1165,33 @@ mod tests {
             ),
             "{e}"
         );
-        let bad = tiny().replacen(
+        // A first trajectory state at the initial state's step repeats it: dropped, noted.
+        let again = tiny().replacen(
             "<time><exact>1</exact></time>",
             "<time><exact>0</exact></time>",
             1,
         );
-        let e = read(&bad).unwrap_err();
+        let f = read(&again).unwrap();
+        assert_eq!(f.dynamic_obstacles[0].states.len(), 1);
+        assert_eq!(f.dynamic_obstacles[0].states[0].position, [20.0, 0.0]);
+        assert!(
+            f.skipped[0].what.contains("repeats the initial state"),
+            "{:?}",
+            f.skipped
+        );
+        // Any later step that does not move on is refused.
+        let back = tiny().replacen(
+            "</trajectory>",
+            "<state><position><point><x>22</x><y>0</y></point></position><orientation><exact>0</exact></orientation><time><exact>1</exact></time></state></trajectory>",
+            1,
+        );
+        let e = read(&back).unwrap_err();
         assert!(
             matches!(
                 e,
                 ReadError::StatesOutOfOrder {
-                    step: 0,
-                    prev: 0,
+                    step: 1,
+                    prev: 1,
                     ..
                 }
             ),

@@ -295,23 +295,21 @@ fn dangling_references() {
     );
     assert_eq!(line_of(&e), 12057);
 
-    let e = err(&edit(
+    // A sign reference that resolves nowhere is dropped, named in `skipped` (commonroad-io
+    // reads such files: CommonRoad's inD conversions have them), and gives no speed limit.
+    let f = read(&edit(
         &peach(),
         "<trafficSignRef ref=\"43839\"/>",
         "<trafficSignRef ref=\"5\"/>",
-    ));
-    assert!(
-        matches!(
-            e,
-            ReadError::UnknownRef {
-                kind: "traffic sign",
-                id: 5,
-                ..
-            }
-        ),
-        "{e}"
-    );
-    assert_eq!(line_of(&e), 72);
+    ))
+    .unwrap();
+    let note = f
+        .skipped
+        .iter()
+        .find(|k| k.what.contains("traffic sign 5"))
+        .expect("the dropped reference is reported");
+    assert_eq!(note.at.line, 72);
+    assert!(f.lanelets.iter().all(|l| !l.traffic_signs.contains(&5)));
 }
 
 /// Lanelet 2's bound `side` with only its first `keep` points.

@@ -72,6 +72,21 @@ pub struct Limits {
     pub max_steer_rate: f64,
     pub max_accel: f64,
     pub max_decel: f64,
+    /// Above the speed `power_limit / max_accel` the acceleration is at most
+    /// `power_limit / v`, m²/s³ (CommonRoad's vehicle models: `a_max · v_switch`, the engine's
+    /// power); infinite for no such limit.
+    pub power_limit: f64,
+}
+
+impl Limits {
+    /// The largest acceleration at speed `v`.
+    pub fn max_accel_at(&self, v: f64) -> f64 {
+        if v > 0.0 {
+            self.max_accel.min(self.power_limit / v)
+        } else {
+            self.max_accel
+        }
+    }
 }
 
 impl Default for Limits {
@@ -81,6 +96,7 @@ impl Default for Limits {
             max_steer_rate: 0.8,
             max_accel: 3.0,
             max_decel: 8.0,
+            power_limit: f64::INFINITY,
         }
     }
 }
@@ -90,6 +106,11 @@ impl Default for Limits {
 pub struct Tracker {
     pub shape: EgoShape,
     pub limits: Limits,
+    /// Distance from the state's reference point back to the rear axle, metres, along the
+    /// heading. The bicycle's rear axle moves along the heading; a state at the vehicle's
+    /// centre (CommonRoad's solution states) sweeps sideways in a turn. 0 (the simulator's
+    /// choice) makes the state the rear axle itself.
+    pub rear_axle_offset: f64,
 }
 
 fn lerp(a: f64, b: f64, u: f64) -> f64 {
@@ -123,6 +144,7 @@ impl Tracker {
         Self {
             shape,
             limits: Limits::default(),
+            rear_axle_offset: 0.0,
         }
     }
 
@@ -139,7 +161,7 @@ impl Tracker {
         if r.v < 0.05 && ego.v < 0.3 && r.a <= 0.0 {
             a = a.min(-1.0); // hold the stop
         }
-        let a = a.clamp(-self.limits.max_decel, self.limits.max_accel);
+        let a = a.clamp(-self.limits.max_decel, self.limits.max_accel_at(ego.v));
 
         // Lateral: project on the plan's path, extended 10 m past its end.
         let mut pts: Vec<V2> = plan.iter().map(|p| p.pos()).collect();
@@ -187,7 +209,10 @@ impl Tracker {
     pub fn integrate(&self, ego: &EgoState, a: f64, steer_target: f64, dt: f64) -> EgoState {
         let sub = 5;
         let h = dt / sub as f64;
+        let b = self.rear_axle_offset;
         let mut s = *ego;
+        s.x -= b * ego.yaw.cos();
+        s.y -= b * ego.yaw.sin();
         let v_start = ego.v;
         for _ in 0..sub {
             let ds = (steer_target - s.steer).clamp(
@@ -196,7 +221,7 @@ impl Tracker {
             );
             s.steer = (s.steer + ds).clamp(-self.limits.max_steer, self.limits.max_steer);
             let v0 = s.v;
-            let v1 = (v0 + a * h).max(0.0);
+            let v1 = (v0 + a.min(self.limits.max_accel_at(v0)) * h).max(0.0);
             let vm = 0.5 * (v0 + v1);
             let yaw_rate = vm * s.steer.tan() / self.shape.wheelbase;
             let yaw_mid = s.yaw + 0.5 * yaw_rate * h;
@@ -205,6 +230,8 @@ impl Tracker {
             s.yaw = wrap(s.yaw + yaw_rate * h);
             s.v = v1;
         }
+        s.x += b * s.yaw.cos();
+        s.y += b * s.yaw.sin();
         s.a = (s.v - v_start) / dt;
         s
     }
