@@ -146,19 +146,20 @@ pub fn source_table(sources: &[SourcePrediction]) -> String {
     let mut s = String::new();
     let _ = writeln!(
         s,
-        "{:<14} {:>6} {:>6} {:>7} {:>7} {:>7} {:>7} {:>9}",
-        "source", "scenes", "pairs", "minADE", "cvADE", "minFDE", "cvFDE", "horizon_s"
+        "{:<14} {:>6} {:>6} {:>7} {:>7} {:>8} {:>7} {:>7} {:>9}",
+        "source", "scenes", "pairs", "minADE", "cvADE", "stillADE", "minFDE", "cvFDE", "horizon_s"
     );
     for p in sources {
         let e = &p.prediction;
         let _ = writeln!(
             s,
-            "{:<14} {:>6} {:>6} {:>7} {:>7} {:>7} {:>7} {:>9}",
+            "{:<14} {:>6} {:>6} {:>7} {:>7} {:>8} {:>7} {:>7} {:>9}",
             p.source,
             p.scenes,
             e.pairs,
             opt(e.min_ade_m, 2),
             opt(e.cv_ade_m, 2),
+            opt(e.still_ade_m, 2),
             opt(e.min_fde_m, 2),
             opt(e.cv_fde_m, 2),
             opt(e.mean_horizon_s, 1)

@@ -297,10 +297,16 @@ pub fn tracker_for(ego: &crate::EgoShape) -> Tracker {
     });
     t.rear_axle_offset = ego.rear_axle;
     t.limits.max_steer = t.limits.max_steer.min(ego.max_steer);
-    t.limits.max_steer_rate = ego.max_steer_rate;
-    t.limits.power_limit = ego.power_limit;
+    // 2 % inside the model's bounds: the checker's optimiser fails on a transition that
+    // needs an input exactly at its bound (seen at 0.4 rad/s on a 0.2 s MONA scene).
+    t.limits.max_steer_rate = ego.max_steer_rate * LIMIT_MARGIN;
+    t.limits.power_limit = ego.power_limit * LIMIT_MARGIN;
+    t.limits.friction = ego.max_accel * LIMIT_MARGIN;
     t
 }
+
+/// The share of vehicle 2's steering-rate and power limits the tracker uses.
+pub const LIMIT_MARGIN: f64 = 0.98;
 
 /// Whether scene time `t_ns` is one of the file's time steps: CommonRoad judges a goal at its
 /// steps only, and a 0.1 s tick between two 0.2 s steps is none.
@@ -394,7 +400,9 @@ pub fn run(
             velocity: ego.v,
             step: step_at(scn, t),
         };
-        if on_step(scn, t) && scn.map.goal_reached(&task.problem, &probe) {
+        // From the first step driven on: a solution of one state is none (the CommonRoad
+        // tools need a transition to check), and a start inside the goal is not a drive.
+        if k > 0 && on_step(scn, t) && scn.map.goal_reached(&task.problem, &probe) {
             goal_reached_s = Some((t - t0) as f64 * 1e-9);
             break Stop::GoalReached;
         }
@@ -456,7 +464,13 @@ pub fn run(
             });
         }
         let t_rel = time::ns_to_secs(header.scene_time_ns - active.trajectory.t0_ns);
-        let (a, steer) = tracker.control(&ego, &pts, t_rel);
+        // The command is held over each of the file's steps (a tick inside a 0.2 s step
+        // keeps the one from its start): CommonRoad's KS model holds its inputs over a step,
+        // and a drive that changes them between two steps is one it cannot reproduce.
+        let (a, steer) = match commands.last() {
+            Some(&held) if !on_step(scn, t) && scn.dt() > eval::DT_S + 1e-9 => held,
+            _ => tracker.control(&ego, &pts, t_rel),
+        };
         commands.push((a, steer));
         hist.push(tracker.integrate(&ego, a, steer, eval::DT_S));
     };

@@ -368,6 +368,9 @@ pub struct SvError {
     /// from a wrong frame.
     pub cv_ade: f64,
     pub cv_fde: f64,
+    /// The same for leaving the SV where it is now: the floor any predictor must beat (a
+    /// network that learnt nothing, or reads a frame wrongly, lands near it).
+    pub still_ade: f64,
 }
 
 /// minADE / minFDE over the `MODES` modes of every SV the network decoded (slots 1..), against
@@ -418,6 +421,8 @@ pub fn sv_errors(input: &ModelInput, d: &Decoded, futures: &[RecordedFuture]) ->
             *p = [now[0] + step[0] * j, now[1] + step[1] * j];
         }
         let (cv_ade, cv_fde) = displacement(&path[..n], truth);
+        path[..n].fill(now);
+        let (still_ade, _) = displacement(&path[..n], truth);
         out.push(SvError {
             id,
             min_ade,
@@ -425,6 +430,7 @@ pub fn sv_errors(input: &ModelInput, d: &Decoded, futures: &[RecordedFuture]) ->
             steps: n,
             cv_ade,
             cv_fde,
+            still_ade,
         });
     }
     out
@@ -457,8 +463,10 @@ pub struct PredictionError {
     /// The constant-velocity yardstick over the same pairs ([`SvError::cv_ade`]).
     pub cv_ade_m: Option<f64>,
     pub cv_fde_m: Option<f64>,
+    /// Leaving every SV where it is, over the same pairs ([`SvError::still_ade`]).
+    pub still_ade_m: Option<f64>,
     #[serde(skip)]
-    sums: [f64; 4],
+    sums: [f64; 5],
     #[serde(skip)]
     sum_steps: usize,
 }
@@ -469,10 +477,10 @@ impl PredictionError {
         self.samples += 1;
         for e in errors {
             self.pairs += 1;
-            for (s, v) in self
-                .sums
-                .iter_mut()
-                .zip([e.min_ade, e.min_fde, e.cv_ade, e.cv_fde])
+            for (s, v) in
+                self.sums
+                    .iter_mut()
+                    .zip([e.min_ade, e.min_fde, e.cv_ade, e.cv_fde, e.still_ade])
             {
                 *s += v;
             }
@@ -499,6 +507,7 @@ impl PredictionError {
             self.min_fde_m = Some(self.sums[1] / n);
             self.cv_ade_m = Some(self.sums[2] / n);
             self.cv_fde_m = Some(self.sums[3] / n);
+            self.still_ade_m = Some(self.sums[4] / n);
             self.mean_horizon_s = Some(self.sum_steps as f64 / n * DT_S);
         }
     }
@@ -518,6 +527,7 @@ mod tests {
         max_steer: 0.9,
         max_steer_rate: 0.4,
         power_limit: 55.0,
+        max_accel: 11.5,
     };
 
     /// Two lanelets 50 m long and 4 m wide along +x (1 → 2), and lanelet 3 left of 1.

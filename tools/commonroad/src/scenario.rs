@@ -163,6 +163,8 @@ pub struct EgoShape {
     /// `a_max · v_switch`, m²/s³: above `v_switch` the acceleration is at most this over the
     /// speed.
     pub power_limit: f64,
+    /// `a_max`, m/s²: the friction circle's radius.
+    pub max_accel: f64,
 }
 
 impl Default for EgoShape {
@@ -178,6 +180,7 @@ impl Default for EgoShape {
             max_steer: 0.910,
             max_steer_rate: 0.4,
             power_limit: 11.5 * 4.755,
+            max_accel: 11.5,
         }
     }
 }

@@ -76,6 +76,10 @@ pub struct Limits {
     /// `power_limit / v`, m²/s³ (CommonRoad's vehicle models: `a_max · v_switch`, the engine's
     /// power); infinite for no such limit.
     pub power_limit: f64,
+    /// Bound on the total acceleration `√(a_lon² + a_lat²)`, m/s² (CommonRoad's friction
+    /// circle): the steering angle is held where the lateral part stays inside it. Infinite
+    /// for none.
+    pub friction: f64,
 }
 
 impl Limits {
@@ -97,6 +101,7 @@ impl Default for Limits {
             max_accel: 3.0,
             max_decel: 8.0,
             power_limit: f64::INFINITY,
+            friction: f64::INFINITY,
         }
     }
 }
@@ -219,9 +224,17 @@ impl Tracker {
                 -self.limits.max_steer_rate * h,
                 self.limits.max_steer_rate * h,
             );
-            s.steer = (s.steer + ds).clamp(-self.limits.max_steer, self.limits.max_steer);
             let v0 = s.v;
-            let v1 = (v0 + a.min(self.limits.max_accel_at(v0)) * h).max(0.0);
+            let a_lon = a.min(self.limits.max_accel_at(v0));
+            let mut max_steer = self.limits.max_steer;
+            if self.limits.friction.is_finite() && v0 > 0.1 {
+                let lat = (self.limits.friction.powi(2) - a_lon * a_lon)
+                    .max(0.0)
+                    .sqrt();
+                max_steer = max_steer.min((lat * self.shape.wheelbase / (v0 * v0)).atan());
+            }
+            s.steer = (s.steer + ds).clamp(-max_steer, max_steer);
+            let v1 = (v0 + a_lon * h).max(0.0);
             let vm = 0.5 * (v0 + v1);
             let yaw_rate = vm * s.steer.tan() / self.shape.wheelbase;
             let yaw_mid = s.yaw + 0.5 * yaw_rate * h;
