@@ -154,9 +154,19 @@ pub fn read(text: &str) -> R<CommonRoad> {
 
 /// Reads a CommonRoad 2020a file.
 pub fn read_file(path: &std::path::Path) -> R<CommonRoad> {
-    let text = std::fs::read_to_string(path).map_err(|e| ReadError::Io {
+    let bytes = std::fs::read(path).map_err(|e| ReadError::Io {
         path: path.display().to_string(),
         message: e.to_string(),
+    })?;
+    let text = String::from_utf8(bytes).map_err(|_| ReadError::Io {
+        path: path.display().to_string(),
+        message: if path.extension().is_some_and(|e| e == "pb") {
+            "a CommonRoad protobuf file: only the XML format is read (commonroad-io converts \
+             between the two)"
+                .into()
+        } else {
+            "not UTF-8 text: not a CommonRoad XML file".into()
+        },
     })?;
     read(&text)
 }

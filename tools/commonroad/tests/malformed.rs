@@ -438,6 +438,14 @@ fn io_errors_name_the_path() {
         matches!(e, ReadError::Io { .. }) && e.to_string().contains("/nonexistent/scene.xml"),
         "{e}"
     );
+    // A protobuf file (commonroad-io's other format) is named as one.
+    let dir = std::env::temp_dir().join(format!("vigil-cr-pb-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let pb = dir.join("scene.pb");
+    std::fs::write(&pb, [0x0a, 0x8f, 0xff, 0x01, 0xc3]).unwrap();
+    let e = read_file(&pb).unwrap_err().to_string();
+    assert!(e.contains("protobuf") && e.contains("scene.pb"), "{e}");
+    let _ = std::fs::remove_dir_all(&dir);
 }
 
 /// Everything downstream of a successful read, which must not panic either.
