@@ -454,15 +454,16 @@ fn score_table(rows: &[ScoreOutcome], planners: &[(String, PathBuf)]) -> String 
     }
     s.push('\n');
     for chunk in rows.chunks(planners.len().max(1)) {
-        let _ = write!(
-            s,
-            "{:<34} {:<12}",
-            chunk[0]
-                .file
-                .file_stem()
-                .map_or("?".into(), |f| f.to_string_lossy()),
-            chunk[0].source
-        );
+        let name = chunk
+            .iter()
+            .find_map(|r| r.scored.as_ref().map(|c| c.benchmark_id.clone()))
+            .unwrap_or_else(|| {
+                chunk[0]
+                    .file
+                    .file_stem()
+                    .map_or("?".into(), |f| f.to_string_lossy().into_owned())
+            });
+        let _ = write!(s, "{:<34} {:<12}", name, chunk[0].source);
         for r in chunk {
             match &r.scored {
                 None => {

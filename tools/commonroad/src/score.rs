@@ -18,8 +18,6 @@ use crate::solution::Solution;
 /// Why a solution could not be scored against its file.
 #[derive(Debug, Error)]
 pub enum ScoreError {
-    #[error("the solution is for scenario {got}, the file is {want}")]
-    Scenario { got: String, want: String },
     #[error("planning problem {problem}: {source}")]
     Task { problem: u32, source: RouteError },
     #[error("the solution starts at time step {got}; planning problem {problem} starts at {want}")]
@@ -53,10 +51,14 @@ pub struct Scored {
 pub fn score(p: &Prepared, sol: &Solution) -> Result<Scored, ScoreError> {
     let scn = &p.scenario;
     if sol.scenario_id != scn.name() {
-        return Err(ScoreError::Scenario {
-            got: sol.scenario_id.clone(),
-            want: scn.name().to_string(),
-        });
+        // commonroad-io rewrites an id outside its grammar (ZAM-Ramp-1_1-T-1 becomes
+        // ZAM_ZAMRamp11T1-1) when it writes a solution; the file was found by the scene's own
+        // id, and the planning problem and start step below are checked either way.
+        tracing::warn!(
+            "solution for scenario {}, scored against {} (found by its name)",
+            sol.scenario_id,
+            scn.name()
+        );
     }
     let task = scn
         .task(sol.planning_problem)
