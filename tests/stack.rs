@@ -51,6 +51,37 @@ fn replan_ticks(traj: &[ActiveTrajectory]) -> Vec<(u64, PlanReason)> {
 }
 
 #[test]
+fn a_stack_whose_workers_never_come_up_reports_degraded_not_running() {
+    // Workers without a model exit at once; with one restart allowed they are given up before
+    // they ever spoke. The supervisor must then say `Degraded` (it publishes stops), never
+    // `Running`: a client waiting for the stack learns at once that it will not drive.
+    let started = std::time::Instant::now();
+    let r = builder(
+        "stack_never_up",
+        &[
+            "model.path=/nonexistent/model",
+            "watchdog.restart_limit=1",
+            "watchdog.restart_backoff_ms=10",
+            "log.level=error",
+        ],
+    )
+    .stderr(std::process::Stdio::null())
+    .spawn_ready("test_source");
+    match r {
+        Err(vigil_client::ClientError::StartedDegraded { prefix }) => {
+            assert_eq!(prefix, "stack_never_up")
+        }
+        Err(e) => panic!("expected StartedDegraded, got {e}"),
+        Ok(_) => panic!("the stack reported Running with no worker up"),
+    }
+    assert!(
+        started.elapsed() < Duration::from_secs(20),
+        "{:?}",
+        started.elapsed()
+    );
+}
+
+#[test]
 fn answers_every_tick_and_shuts_down_clean() {
     let prefix = "st_every";
     let (mut p, client) = start(prefix, &[]);

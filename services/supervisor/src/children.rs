@@ -165,9 +165,11 @@ impl Children {
 
     /// Whether every worker has spoken at least once.
     pub fn all_ready(&self) -> bool {
+        // A worker given up before it ever spoke is not ready: the stack never reports
+        // `Running` then, only `Degraded` (it publishes minimal-risk stops).
         self.children
             .iter()
-            .all(|c| c.last_beat_ns.is_some() || c.gave_up)
+            .all(|c| c.last_beat_ns.is_some() && !c.gave_up)
     }
 
     /// Whether `kind` is up (spoke, not being restarted).

@@ -68,6 +68,41 @@ pub fn code_of(e: &anyhow::Error) -> u8 {
 
 /// Print the error and turn it into the process's exit code.
 pub fn report(e: &anyhow::Error) -> ExitCode {
-    eprintln!("vigil: error: {e:#}");
+    eprintln!("vigil: error: {}", message(e));
     ExitCode::from(code_of(e))
+}
+
+/// The error and its causes, each said once: the libraries' errors name their source in
+/// their own message as well as exposing it, and `{:#}` would print it again after them.
+pub fn message(e: &anyhow::Error) -> String {
+    let mut msg = String::new();
+    for cause in e.chain() {
+        let t = cause.to_string();
+        if !msg.contains(&t) {
+            if !msg.is_empty() {
+                msg.push_str(": ");
+            }
+            msg.push_str(&t);
+        }
+    }
+    msg
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn causes_are_said_once() {
+        let io = std::io::Error::new(std::io::ErrorKind::NotFound, "no such file");
+        let e = anyhow::Error::new(vigil_model::LoadError::Io {
+            path: "/m/model.json".into(),
+            source: io,
+        })
+        .context("loading the model");
+        assert_eq!(
+            message(&e),
+            "loading the model: /m/model.json: no such file"
+        );
+    }
 }

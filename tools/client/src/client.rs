@@ -21,6 +21,10 @@ pub enum ClientError {
     NotReady { prefix: String, waited: Duration },
     #[error("the stack exited: {0}")]
     Exited(String),
+    #[error(
+        "the stack under prefix {prefix} started degraded: a worker never came up and was given up (its log says why); it publishes minimal-risk stops only"
+    )]
+    StartedDegraded { prefix: String },
     #[error("a stack needs an IPC prefix (StackBuilder::prefix)")]
     NoPrefix,
     #[error("no ActiveTrajectory for tick {tick} within {timeout:?}")]
@@ -59,7 +63,8 @@ impl StackClient {
     }
 
     /// Wait until the supervisor reports `Running` (all workers spoke), or `timeout`.
-    /// `process` is watched so a stack that dies on start-up fails fast.
+    /// `process` is watched so a stack that dies on start-up fails fast, and a supervisor that
+    /// reports `Degraded` first (a worker given up before it ever spoke) fails at once.
     pub fn wait_ready(
         &self,
         timeout: Duration,
@@ -74,6 +79,13 @@ impl StackClient {
             }
             if let Some(s) = self.heartbeat.receive_timeout(Duration::from_millis(50))? {
                 let hb = s.payload();
+                if hb.worker == WorkerKind::Supervisor as u8
+                    && hb.state == WorkerState::Degraded as u8
+                {
+                    return Err(ClientError::StartedDegraded {
+                        prefix: self.prefix.clone(),
+                    });
+                }
                 if hb.worker == WorkerKind::Supervisor as u8
                     && hb.state == WorkerState::Running as u8
                 {
