@@ -173,6 +173,15 @@ fn opt(v: Option<f64>, digits: usize) -> String {
         .map_or_else(|| "-".into(), |x| format!("{x:.digits$}"))
 }
 
+/// The collision column: `no`, `FAULT` (the ego is to blame), `yes` (it was hit).
+pub fn coll_word(collision: bool, at_fault: bool) -> &'static str {
+    match (collision, at_fault) {
+        (false, _) => "no",
+        (true, true) => "FAULT",
+        (true, false) => "yes",
+    }
+}
+
 /// The table: one row per file (an error row names the file and the reason).
 pub fn table(outcomes: &[Outcome]) -> String {
     let mut s = String::new();
@@ -210,11 +219,7 @@ pub fn table(outcomes: &[Outcome]) -> String {
             );
             continue;
         };
-        let coll = match (r.collision, r.at_fault_collision) {
-            (false, _) => "no",
-            (true, true) => "FAULT",
-            (true, false) => "yes",
-        };
+        let coll = coll_word(r.collision, r.at_fault_collision);
         let _ = writeln!(
             s,
             "{:<22} {:>5} {:>9} {:>4} {:>5} {:>8} {:>15} {:>5} {:>5.2} {:>5.2} {:>5.2} {:>5} {:>6} {:>6} {:>6} {:>6} {:>6} {:>5} {:>7} {:>5}",
@@ -475,11 +480,7 @@ fn score_table(rows: &[ScoreOutcome], planners: &[(String, PathBuf)]) -> String 
                     );
                 }
                 Some(c) => {
-                    let coll = match (c.collision, c.at_fault_collision) {
-                        (false, _) => "no",
-                        (true, true) => "FAULT",
-                        (true, false) => "yes",
-                    };
+                    let coll = coll_word(c.collision, c.at_fault_collision);
                     let _ = write!(
                         s,
                         " | {:<10} {:>4} {:>5} {:>7} {:>5} {:>7}",

@@ -1,64 +1,14 @@
 //! `vigil commonroad` end to end: the real binary, starting a real stack (`vigil run` with
 //! encoder, planner and monitor processes) per file, on the two shipped NGSIM scenes.
-//!
-//! Cargo builds this package's tests but not the `vigil` binary of the cli package, so the
-//! binary is the one of the same build: `VIGIL_EXE` when set, else `vigil` in the target
-//! directory the test runs from. Build it first (`cargo build --release`); a workspace run
-//! (`cargo nextest run --workspace --release`) builds it anyway.
+//! (The binary is found as `tests/common` says.)
 
-use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+mod common;
 
+use common::*;
 use serde_json::Value;
 
 const US101: &str = "tools/commonroad/tests/data/USA_US101-4_1_T-1.xml";
 const PEACH: &str = "tools/commonroad/tests/data/USA_Peach-4_8_T-1.xml";
-
-fn root() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
-}
-
-/// `target/<profile>/deps/closed_loop-<hash>` → `target/<profile>/vigil`.
-fn vigil_exe() -> PathBuf {
-    if let Some(p) = std::env::var_os("VIGIL_EXE") {
-        return PathBuf::from(p);
-    }
-    let me = std::env::current_exe().expect("the test's own path");
-    let exe = me
-        .parent()
-        .and_then(Path::parent)
-        .map(|d| d.join("vigil"))
-        .expect("target/<profile>/");
-    assert!(
-        exe.is_file(),
-        "{} does not exist: build the binary of this profile first (`cargo build --release`), or set VIGIL_EXE",
-        exe.display()
-    );
-    exe
-}
-
-/// A fresh scratch directory of one test (removed when the test passes).
-fn scratch(test: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!(
-        "vigil-commonroad-test-{}-{test}",
-        std::process::id()
-    ));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
-
-/// `vigil commonroad ARGS` from the repository root, quiet logs.
-fn commonroad(args: &[&str]) -> Output {
-    Command::new(vigil_exe())
-        .current_dir(root())
-        .env_remove("RUST_LOG")
-        .env_remove("VIGIL_IPC_PREFIX")
-        .args(["commonroad", "--set", "log.level=warn"])
-        .args(args)
-        .output()
-        .expect("running vigil")
-}
 
 /// The five counts of the last line, which must be the whole last line of stdout.
 fn last_line(stdout: &str) -> [usize; 5] {

@@ -12,11 +12,14 @@
 //! - scoring the solution files (`--score`) gives back the closed loop's goal results, and its
 //!   collisions where the file's step is the tick.
 //!
-//! The binary is found as in `closed_loop.rs`.
+//! The binary is found as `tests/common` says.
 
-use std::path::{Path, PathBuf};
+mod common;
+
+use std::path::PathBuf;
 use std::process::{Command, Output};
 
+use common::*;
 use serde_json::Value;
 use vigil_commonroad::suite::Suite;
 
@@ -24,49 +27,6 @@ use vigil_commonroad::suite::Suite;
 /// to a predictor that leaves every vehicle where it is: its pooled minADE at most
 /// `cv + STILL_SHARE · (still − cv)`. Random weights, which barely move the vehicles, fail it.
 const STILL_SHARE: f64 = 0.5;
-
-fn root() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
-}
-
-fn vigil_exe() -> PathBuf {
-    if let Some(p) = std::env::var_os("VIGIL_EXE") {
-        return PathBuf::from(p);
-    }
-    let me = std::env::current_exe().expect("the test's own path");
-    let exe = me
-        .parent()
-        .and_then(Path::parent)
-        .map(|d| d.join("vigil"))
-        .expect("target/<profile>/");
-    assert!(
-        exe.is_file(),
-        "{} does not exist: build the binary of this profile first (`cargo build --release`), or set VIGIL_EXE",
-        exe.display()
-    );
-    exe
-}
-
-fn scratch(test: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!(
-        "vigil-commonroad-suite-{}-{test}",
-        std::process::id()
-    ));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
-
-fn commonroad(args: &[&str]) -> Output {
-    Command::new(vigil_exe())
-        .current_dir(root())
-        .env_remove("RUST_LOG")
-        .env_remove("VIGIL_IPC_PREFIX")
-        .args(["commonroad", "--set", "log.level=warn"])
-        .args(args)
-        .output()
-        .expect("running vigil")
-}
 
 fn ok(out: &Output) -> String {
     let stdout = String::from_utf8_lossy(&out.stdout).to_string();
