@@ -86,9 +86,9 @@ impl Summary {
         Self {
             scenes: outcomes.len(),
             errors: outcomes.iter().filter(|o| o.error.is_some()).count(),
-            collisions: ok().filter(|r| r.collision).count(),
-            offroad: ok().filter(|r| r.offroad.offroad).count(),
-            goal_reached: ok().filter(|r| r.goal_reached).count(),
+            collisions: ok().filter(|r| r.judged.collision).count(),
+            offroad: ok().filter(|r| r.judged.offroad.offroad).count(),
+            goal_reached: ok().filter(|r| r.judged.goal_reached).count(),
         }
     }
 }
@@ -219,19 +219,19 @@ pub fn table(outcomes: &[Outcome]) -> String {
             );
             continue;
         };
-        let coll = coll_word(r.collision, r.at_fault_collision);
+        let coll = coll_word(r.judged.collision, r.judged.at_fault_collision);
         let _ = writeln!(
             s,
             "{:<22} {:>5} {:>9} {:>4} {:>5} {:>8} {:>15} {:>5} {:>5.2} {:>5.2} {:>5.2} {:>5} {:>6} {:>6} {:>6} {:>6} {:>6} {:>5} {:>7} {:>5}",
             r.benchmark_id,
             r.ticks,
             r.stop.name(),
-            if r.goal_reached { "yes" } else { "no" },
+            if r.judged.goal_reached { "yes" } else { "no" },
             coll,
             format!(
                 "{:.2}{}",
-                r.offroad.max_m,
-                if r.offroad.offroad { "!" } else { "" }
+                r.judged.offroad.max_m,
+                if r.judged.offroad.offroad { "!" } else { "" }
             ),
             format!(
                 "{:.1}/{:.1}",
@@ -239,10 +239,10 @@ pub fn table(outcomes: &[Outcome]) -> String {
             ),
             opt(r.progress.ratio, 2),
             r.max_abs_accel,
-            r.comfort.max_abs_jerk,
-            r.comfort.max_abs_yaw_rate,
-            if r.comfortable { "yes" } else { "no" },
-            opt(r.min_ttc_s, 1),
+            r.judged.comfort.max_abs_jerk,
+            r.judged.comfort.max_abs_yaw_rate,
+            if r.judged.comfortable { "yes" } else { "no" },
+            opt(r.judged.min_ttc_s, 1),
             opt(r.prediction.min_ade_m, 2),
             opt(r.prediction.min_fde_m, 2),
             opt(r.prediction.cv_ade_m, 2),
@@ -432,11 +432,11 @@ fn score(files: &[(String, PathBuf)], planners: &[String]) -> Result<()> {
             "{name}: scenes: {}  errors: {}  goal_reached: {}  at_fault_collisions: {}  collisions: {}  offroad: {}  comfortable: {}  wall_s_median: {}",
             mine.len(),
             n_err,
-            ok.iter().filter(|s| s.goal_reached).count(),
-            ok.iter().filter(|s| s.at_fault_collision).count(),
-            ok.iter().filter(|s| s.collision).count(),
-            ok.iter().filter(|s| s.offroad.offroad).count(),
-            ok.iter().filter(|s| s.comfortable).count(),
+            ok.iter().filter(|s| s.judged.goal_reached).count(),
+            ok.iter().filter(|s| s.judged.at_fault_collision).count(),
+            ok.iter().filter(|s| s.judged.collision).count(),
+            ok.iter().filter(|s| s.judged.offroad.offroad).count(),
+            ok.iter().filter(|s| s.judged.comfortable).count(),
             opt(wall.get(wall.len() / 2).copied(), 2)
         );
     }
@@ -480,19 +480,19 @@ fn score_table(rows: &[ScoreOutcome], planners: &[(String, PathBuf)]) -> String 
                     );
                 }
                 Some(c) => {
-                    let coll = coll_word(c.collision, c.at_fault_collision);
+                    let coll = coll_word(c.judged.collision, c.judged.at_fault_collision);
                     let _ = write!(
                         s,
                         " | {:<10} {:>4} {:>5} {:>7} {:>5} {:>7}",
                         r.planner,
-                        if c.goal_reached { "yes" } else { "no" },
+                        if c.judged.goal_reached { "yes" } else { "no" },
                         coll,
                         format!(
                             "{:.2}{}",
-                            c.offroad.max_m,
-                            if c.offroad.offroad { "!" } else { "" }
+                            c.judged.offroad.max_m,
+                            if c.judged.offroad.offroad { "!" } else { "" }
                         ),
-                        if c.comfortable { "yes" } else { "no" },
+                        if c.judged.comfortable { "yes" } else { "no" },
                         opt(c.computation_time_s, 2)
                     );
                 }

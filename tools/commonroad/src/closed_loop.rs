@@ -26,12 +26,11 @@ use vigil_client::RunReport;
 use vigil_client::{ClientError, StackClient, StackProcess};
 use vigil_experiments::stack::StackSpec;
 use vigil_interfaces::*;
-use vigil_metric::ComfortExtremes;
 use vigil_model::features::{Scratch, build_into};
 use vigil_model::{Decoded, Model, Workspace};
 use vigil_sim::tracker::{Tracker, from_trajectory};
 
-use crate::eval::{self, Contact, Offroad, PredictionError, Progress, Tick};
+use crate::eval::{self, Judged, PredictionError, Progress, Tick};
 use crate::map::{GoalProbe, RouteError};
 use crate::scenario::{Scenario, Task};
 use crate::scene::EgoState;
@@ -184,19 +183,12 @@ pub struct FileReport {
     pub ticks: usize,
     pub duration_s: f64,
     pub stop: Stop,
-    pub goal_reached: bool,
-    /// Seconds after the start at which the goal was reached.
-    pub goal_reached_s: Option<f64>,
-    pub collision: bool,
-    pub at_fault_collision: bool,
-    pub collisions: Vec<Contact>,
-    pub offroad: Offroad,
+    /// Goal, collisions, off-road, comfort, TTC (flattened into the JSON).
+    #[serde(flatten)]
+    pub judged: Judged,
     pub progress: Progress,
-    pub comfortable: bool,
-    pub comfort: ComfortExtremes,
     /// Largest |longitudinal acceleration|, m/s².
     pub max_abs_accel: f64,
-    pub min_ttc_s: Option<f64>,
     /// `min_ttc_s` at least nuPlan's bound (`vigil_metric::TTC_BOUND`).
     pub ttc_within_bound: bool,
     pub prediction: PredictionError,
@@ -493,9 +485,8 @@ pub fn run(
         ),
     };
 
-    let collisions = eval::collisions(&ticks, &task.ego);
-    let (comfortable, comfort) = eval::comfort(&ticks);
-    let min_ttc_s = eval::min_ttc(&ticks, &task.ego);
+    let judged = eval::judge(&scn.map, &ticks, &task.ego, goal_reached_s);
+    let (comfort, min_ttc_s) = (judged.comfort, judged.min_ttc_s);
     let r = FileReport {
         file: p.file.clone(),
         benchmark_id: scn.name().to_string(),
@@ -507,17 +498,9 @@ pub fn run(
         ticks: ticks.len(),
         duration_s: (ticks.len().saturating_sub(1)) as f64 * eval::DT_S,
         stop,
-        goal_reached: stop == Stop::GoalReached,
-        goal_reached_s,
-        collision: !collisions.is_empty(),
-        at_fault_collision: collisions.iter().any(|c| c.at_fault),
-        collisions,
-        offroad: eval::offroad(&scn.map, &ticks, &task.ego),
+        judged,
         progress: eval::progress(&scn.map, &task.route, &ticks),
-        comfortable,
         max_abs_accel: comfort.max_lon_accel.abs().max(comfort.min_lon_accel.abs()),
-        comfort,
-        min_ttc_s,
         ttc_within_bound: min_ttc_s.is_none_or(|t| t >= vigil_metric::TTC_BOUND),
         prediction,
         stack_check: check,
@@ -539,8 +522,8 @@ pub fn run(
     tracing::info!(
         ticks = r.ticks,
         stop = r.stop.name(),
-        collision = r.collision,
-        offroad = r.offroad.offroad,
+        collision = r.judged.collision,
+        offroad = r.judged.offroad.offroad,
         min_ade = ?r.prediction.min_ade_m,
         "closed loop done in {:.1} s",
         r.wall_s

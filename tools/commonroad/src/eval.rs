@@ -85,6 +85,39 @@ pub fn static_obstacles(scn: &Scenario) -> Vec<ObstacleState> {
         .collect()
 }
 
+/// How a drive went, judged the same way for the closed loop's own run and for any
+/// planner's solution file ([`crate::score`]).
+#[derive(Debug, Clone, Serialize)]
+pub struct Judged {
+    pub goal_reached: bool,
+    /// Seconds after the start at which the goal was reached.
+    pub goal_reached_s: Option<f64>,
+    pub collision: bool,
+    pub at_fault_collision: bool,
+    pub collisions: Vec<Contact>,
+    pub offroad: Offroad,
+    pub comfortable: bool,
+    pub comfort: ComfortExtremes,
+    pub min_ttc_s: Option<f64>,
+}
+
+/// Judges the ticks of a drive; `goal_reached_s` is when the goal was met, if it was.
+pub fn judge(map: &Map, ticks: &[Tick], shape: &EgoShape, goal_reached_s: Option<f64>) -> Judged {
+    let collisions = collisions(ticks, shape);
+    let (comfortable, comfort) = comfort(ticks);
+    Judged {
+        goal_reached: goal_reached_s.is_some(),
+        goal_reached_s,
+        collision: !collisions.is_empty(),
+        at_fault_collision: collisions.iter().any(|c| c.at_fault),
+        collisions,
+        offroad: offroad(map, ticks, shape),
+        comfortable,
+        comfort,
+        min_ttc_s: min_ttc(ticks, shape),
+    }
+}
+
 /// A first contact of the ego's footprint with another road user's.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct Contact {

@@ -8,10 +8,9 @@
 use serde::Serialize;
 use thiserror::Error;
 use vigil_interfaces::DT_NS;
-use vigil_metric::ComfortExtremes;
 
 use crate::closed_loop::Prepared;
-use crate::eval::{self, Contact, Offroad, Tick};
+use crate::eval::{self, Judged, Tick};
 use crate::map::{GoalProbe, RouteError};
 use crate::solution::Solution;
 
@@ -32,16 +31,9 @@ pub struct Scored {
     /// Solution states (the file's time steps).
     pub steps: usize,
     pub duration_s: f64,
-    pub goal_reached: bool,
-    /// Seconds after the start of the first solution state that meets a goal.
-    pub goal_reached_s: Option<f64>,
-    pub collision: bool,
-    pub at_fault_collision: bool,
-    pub collisions: Vec<Contact>,
-    pub offroad: Offroad,
-    pub comfortable: bool,
-    pub comfort: ComfortExtremes,
-    pub min_ttc_s: Option<f64>,
+    /// Goal (the first solution state that meets one), collisions, off-road, comfort, TTC.
+    #[serde(flatten)]
+    pub judged: Judged,
     /// The planner's own figure from the file (`computation_time`), seconds.
     pub computation_time_s: Option<f64>,
 }
@@ -103,22 +95,12 @@ pub fn score(p: &Prepared, sol: &Solution) -> Result<Scored, ScoreError> {
             Tick { t_ns, ego, others }
         })
         .collect();
-    let collisions = eval::collisions(&ticks, &task.ego);
-    let (comfortable, comfort) = eval::comfort(&ticks);
     Ok(Scored {
         benchmark_id: scn.name().to_string(),
         planning_problem: task.problem.id,
         steps: cut.states.len(),
         duration_s: (cut.states.len() - 1) as f64 * dt,
-        goal_reached: reached.is_some(),
-        goal_reached_s: reached.map(|i| i as f64 * dt),
-        collision: !collisions.is_empty(),
-        at_fault_collision: collisions.iter().any(|c| c.at_fault),
-        collisions,
-        offroad: eval::offroad(&scn.map, &ticks, &task.ego),
-        comfortable,
-        comfort,
-        min_ttc_s: eval::min_ttc(&ticks, &task.ego),
+        judged: eval::judge(&scn.map, &ticks, &task.ego, reached.map(|i| i as f64 * dt)),
         computation_time_s: sol.computation_time_s,
     })
 }
