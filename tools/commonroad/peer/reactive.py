@@ -327,18 +327,6 @@ def comfortable_stop(current: ReactivePlannerState, path: List[ReactivePlannerSt
 # ---------------------------------------------------------------------------------------------------------------
 # One scene
 # ---------------------------------------------------------------------------------------------------------------
-def _processor_name():
-    try:
-        with open("/proc/cpuinfo") as f:
-            for line in f:
-                if line.startswith("model name"):
-                    return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    import platform
-    return platform.processor() or platform.machine()
-
-
 def remove_ego_twin(scenario, pp) -> Optional[int]:
     """Removes the recorded vehicle that IS the ego and returns its id, with the rule of vigil's
     ``Scenario::remove_ego_twin`` (tools/commonroad/src/scenario.rs): the first dynamic obstacle in file order with a
@@ -573,7 +561,8 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     os.makedirs(args.out, exist_ok=True)
     logging.getLogger("RP_LOGGER").setLevel(logging.ERROR)
-    processor = _processor_name()
+    # commonroad-io's writer names the processor itself ("auto"), as for a benchmark upload.
+    processor = "auto"
 
     records = []
     for path in args.scenes:

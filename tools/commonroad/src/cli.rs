@@ -173,6 +173,11 @@ fn opt(v: Option<f64>, digits: usize) -> String {
         .map_or_else(|| "-".into(), |x| format!("{x:.digits$}"))
 }
 
+/// The off-road column: the largest distance outside the lanelets, `!` past the margin.
+fn offroad_cell(o: &crate::eval::Offroad) -> String {
+    format!("{:.2}{}", o.max_m, if o.offroad { "!" } else { "" })
+}
+
 /// The collision column: `no`, `FAULT` (the ego is to blame), `yes` (it was hit).
 pub fn coll_word(collision: bool, at_fault: bool) -> &'static str {
     match (collision, at_fault) {
@@ -228,11 +233,7 @@ pub fn table(outcomes: &[Outcome]) -> String {
             r.stop.name(),
             if r.judged.goal_reached { "yes" } else { "no" },
             coll,
-            format!(
-                "{:.2}{}",
-                r.judged.offroad.max_m,
-                if r.judged.offroad.offroad { "!" } else { "" }
-            ),
+            offroad_cell(&r.judged.offroad),
             format!(
                 "{:.1}/{:.1}",
                 r.progress.along_route_m, r.progress.route_to_goal_m
@@ -487,11 +488,7 @@ fn score_table(rows: &[ScoreOutcome], planners: &[(String, PathBuf)]) -> String 
                         r.planner,
                         if c.judged.goal_reached { "yes" } else { "no" },
                         coll,
-                        format!(
-                            "{:.2}{}",
-                            c.judged.offroad.max_m,
-                            if c.judged.offroad.offroad { "!" } else { "" }
-                        ),
+                        offroad_cell(&c.judged.offroad),
                         if c.judged.comfortable { "yes" } else { "no" },
                         opt(c.computation_time_s, 2)
                     );
