@@ -864,3 +864,47 @@ fn repeated_crashes_stop_at_the_restart_limit() {
     );
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// Failures far apart are not a crash loop: with `restart_limit=2`, three kills of the encoder,
+/// each after it has been up for `forgive_after_ms`, are all restarted, and the stack keeps
+/// driving on plans (with the 10 s forgiveness before `forgive_after_ms`, the 3rd kill gave up).
+#[test]
+fn failures_far_apart_do_not_reach_the_restart_limit() {
+    let mut r = Rig::new(
+        "ft_forgive",
+        &[
+            "watchdog.restart_limit=2",
+            "watchdog.restart_backoff_ms=50",
+            "watchdog.forgive_after_ms=500",
+        ],
+        None,
+    );
+    r.settle();
+    r.paced = true;
+    for k in 0..3 {
+        let pid = r.pid(WorkerKind::Encoder);
+        signal(pid, libc::SIGKILL).unwrap();
+        let killed = Instant::now();
+        // Back (a new PID), then up for longer than `forgive_after_ms`.
+        while !r.beat_since(WorkerKind::Encoder, killed, Some(pid)) {
+            let a = r.tick();
+            assert_eq!(
+                a.events & events::WORKER_GIVEN_UP,
+                0,
+                "kill {k}: the encoder was given up"
+            );
+        }
+        let back = Instant::now();
+        while back.elapsed() < Duration::from_millis(900) {
+            r.tick();
+        }
+    }
+    r.settle();
+    assert!(
+        r.answers
+            .iter()
+            .all(|a| a.events & events::WORKER_GIVEN_UP == 0),
+        "a worker was given up"
+    );
+    r.stop();
+}

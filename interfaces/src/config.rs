@@ -175,6 +175,10 @@ pub struct WatchdogConfig {
     pub restart_backoff_max_ms: u64,
     /// Consecutive restarts of one worker after which the supervisor gives up on it.
     pub restart_limit: u32,
+    /// A worker that has run this long since it first spoke forgets its failures, ms: the
+    /// restart limit stops a crash loop (a worker that cannot come up, or fails again at once),
+    /// not a worker that served and later met an unrelated fault.
+    pub forgive_after_ms: u64,
 }
 
 /// The minimal-risk manoeuvre.
@@ -208,6 +212,14 @@ pub struct FallbackConfig {
     pub watch: bool,
     /// Seconds of the followed trajectory the watch judges.
     pub watch_cv: f64,
+    /// An agent seen within this of the ego in the last scene and missing from this one (not
+    /// out of range, not crowded out by the capacity) is lost, metres: perception dropped a
+    /// track. 0 turns it off.
+    pub lost_radius: f64,
+    /// A lost agent is kept at constant velocity from where it was last seen for the
+    /// supervisor's own checks (the watch and the pre-adoption check) this long, ms, or until
+    /// it is seen again.
+    pub lost_keep_ms: u64,
 }
 
 /// Kinematic limits a plan must respect to be accepted.
@@ -346,6 +358,7 @@ impl Default for WatchdogConfig {
             restart_backoff_ms: 100,
             restart_backoff_max_ms: 5_000,
             restart_limit: 5,
+            forgive_after_ms: 2_000,
         }
     }
 }
@@ -362,6 +375,8 @@ impl Default for FallbackConfig {
             precheck_cv: 1.5,
             watch: true,
             watch_cv: 1.0,
+            lost_radius: 40.0,
+            lost_keep_ms: 1500,
         }
     }
 }
@@ -609,6 +624,12 @@ impl Config {
             w.restart_backoff_ms,
             600_000,
         )?;
+        ms(
+            "watchdog.forgive_after_ms",
+            w.forgive_after_ms,
+            w.heartbeat_period_ms,
+            600_000,
+        )?;
         if w.restart_limit > 1000 {
             return bad(
                 "watchdog.restart_limit",
@@ -655,6 +676,18 @@ impl Config {
             self.fallback.precheck_horizon,
         )?;
         in_range("fallback.watch_cv", self.fallback.watch_cv, 0.1, 8.0)?;
+        in_range(
+            "fallback.lost_radius",
+            self.fallback.lost_radius,
+            0.0,
+            500.0,
+        )?;
+        ms(
+            "fallback.lost_keep_ms",
+            self.fallback.lost_keep_ms,
+            0,
+            10_000,
+        )?;
         let l = &self.limits;
         positive("limits.max_speed", l.max_speed)?;
         positive("limits.max_accel", l.max_accel)?;

@@ -137,43 +137,47 @@ pub mod danger {
 /// Bits of `ActiveTrajectory::events`: what happened in the tick that produced it.
 pub mod events {
     /// A new plan was adopted this tick.
-    pub const REPLANNED: u16 = 1 << 0;
+    pub const REPLANNED: u32 = 1 << 0;
     /// The requested plan missed its deadline.
-    pub const PLAN_DEADLINE_MISS: u16 = 1 << 1;
+    pub const PLAN_DEADLINE_MISS: u32 = 1 << 1;
     /// The monitor verdict missed its deadline.
-    pub const VERDICT_DEADLINE_MISS: u16 = 1 << 2;
+    pub const VERDICT_DEADLINE_MISS: u32 = 1 << 2;
     /// The snapshot missed its deadline.
-    pub const SNAPSHOT_DEADLINE_MISS: u16 = 1 << 3;
+    pub const SNAPSHOT_DEADLINE_MISS: u32 = 1 << 3;
     /// A plan arrived but failed validation.
-    pub const PLAN_INVALID: u16 = 1 << 4;
+    pub const PLAN_INVALID: u32 = 1 << 4;
     /// The trajectory is a minimal-risk fallback.
-    pub const FALLBACK: u16 = 1 << 5;
+    pub const FALLBACK: u32 = 1 << 5;
     /// The scene of this tick was rejected; the last good scene was used.
-    pub const SCENE_REJECTED: u16 = 1 << 6;
+    pub const SCENE_REJECTED: u32 = 1 << 6;
     /// A worker was restarted during this tick.
-    pub const WORKER_RESTARTED: u16 = 1 << 7;
+    pub const WORKER_RESTARTED: u32 = 1 << 7;
     /// The monitor reported danger this tick.
-    pub const DANGER: u16 = 1 << 8;
+    pub const DANGER: u32 = 1 << 8;
     /// The watchdog found a worker dead or hung this tick (it is being restarted).
-    pub const WORKER_FAILED: u16 = 1 << 9;
+    pub const WORKER_FAILED: u32 = 1 << 9;
     /// A worker reached its restart limit and is no longer restarted.
-    pub const WORKER_GIVEN_UP: u16 = 1 << 10;
+    pub const WORKER_GIVEN_UP: u32 = 1 << 10;
     /// The planner found no candidate that passed its gates: the vehicle stops.
-    pub const NO_SAFE_PLAN: u16 = 1 << 11;
+    pub const NO_SAFE_PLAN: u32 = 1 << 11;
     /// A valid plan failed the supervisor's own network-free check and was refused.
-    pub const PLAN_UNSAFE: u16 = 1 << 12;
+    pub const PLAN_UNSAFE: u32 = 1 << 12;
     /// The supervisor's own watch found the followed plan in conflict with an observed agent
     /// ahead (constant velocity, `fallback.watch_cv`): a danger, whatever the monitor said.
-    pub const WATCH_CONFLICT: u16 = 1 << 13;
+    pub const WATCH_CONFLICT: u32 = 1 << 13;
     /// A verdict, plan, snapshot or heartbeat from a process this supervisor did not spawn was
     /// ignored.
-    pub const FOREIGN_SAMPLE: u16 = 1 << 14;
+    pub const FOREIGN_SAMPLE: u32 = 1 << 14;
     /// The encoder's snapshot was not of this tick's scene (an old one relabelled): the tick
     /// was served without planning or checking on it.
-    pub const STALE_SNAPSHOT: u16 = 1 << 15;
+    pub const STALE_SNAPSHOT: u32 = 1 << 15;
+    /// An agent observed close to the ego in the last scene is missing from this one (not gone
+    /// out of range nor crowded out by the capacity): the supervisor keeps it at constant
+    /// velocity for its own checks (`fallback.lost_keep_ms`).
+    pub const AGENT_LOST: u32 = 1 << 16;
 
     /// The name of each bit, by bit index (logs, recordings).
-    pub const NAMES: [&str; 16] = [
+    pub const NAMES: [&str; 17] = [
         "replanned",
         "plan_deadline_miss",
         "verdict_deadline_miss",
@@ -190,6 +194,7 @@ pub mod events {
         "watch_conflict",
         "foreign_sample",
         "stale_snapshot",
+        "agent_lost",
     ];
 }
 
@@ -228,6 +233,7 @@ mod tests {
             (WATCH_CONFLICT, "watch_conflict"),
             (FOREIGN_SAMPLE, "foreign_sample"),
             (STALE_SNAPSHOT, "stale_snapshot"),
+            (AGENT_LOST, "agent_lost"),
         ];
         for (bit, name) in named {
             assert_eq!(NAMES[bit.trailing_zeros() as usize], name);

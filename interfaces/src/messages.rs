@@ -483,12 +483,13 @@ pub struct ActiveTrajectory {
     pub source: u8,
     /// [`crate::PlanReason`] when this tick replanned, else 255.
     pub replan_reason: u8,
-    /// [`crate::events`] bits.
-    pub events: u16,
     /// The workers the `WORKER_*` bits of `events` are about: bit `1 << WorkerKind` each (so a
     /// fault on one worker is not credited to a failure of another).
     pub workers: u8,
-    pub _pad: [u8; 7],
+    pub _pad: u8,
+    /// [`crate::events`] bits.
+    pub events: u32,
+    pub _pad2: [u8; 4],
     /// Jumps at a replan between the previous and the new trajectory at the stitch point.
     pub jump_position: f32,
     pub jump_heading: f32,

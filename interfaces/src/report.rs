@@ -32,6 +32,9 @@ pub struct RunReport {
     /// ignored.
     #[serde(default)]
     pub foreign_samples: u64,
+    /// Ticks that held an agent the scene lost (`events::AGENT_LOST`).
+    #[serde(default)]
+    pub agent_lost_ticks: u64,
     /// Plan discontinuities at replans (before stitching), mean and max.
     pub jump_position_mean: f64,
     pub jump_position_max: f64,
@@ -95,7 +98,7 @@ impl RunReport {
         if a.source == TrajectorySource::EmergencyStop as u8 {
             self.emergency_ticks += 1;
         }
-        let count = |bit: u16, c: &mut u64| {
+        let count = |bit: u32, c: &mut u64| {
             if ev & bit != 0 {
                 *c += 1;
             }
@@ -113,6 +116,7 @@ impl RunReport {
         count(events::NO_SAFE_PLAN, &mut self.no_safe_plans);
         count(events::SCENE_REJECTED, &mut self.scenes_rejected);
         count(events::DANGER, &mut self.danger_verdicts);
+        count(events::AGENT_LOST, &mut self.agent_lost_ticks);
     }
 
     /// Deadline misses of every kind.
@@ -155,6 +159,7 @@ impl RunReport {
         self.workers_given_up
             .extend(o.workers_given_up.iter().cloned());
         self.foreign_samples += o.foreign_samples;
+        self.agent_lost_ticks += o.agent_lost_ticks;
     }
 
     /// One line for logs and tool summaries.

@@ -44,6 +44,8 @@ struct Child {
     spawned: Instant,
     /// Monotonic ns of the last heartbeat sent by this process.
     last_beat_ns: Option<u64>,
+    /// When this process first spoke.
+    up_since: Option<Instant>,
     consecutive_failures: u32,
     restart_at: Option<Instant>,
     restarts: u32,
@@ -134,6 +136,7 @@ impl Children {
             process: Some(process),
             spawned: Instant::now(),
             last_beat_ns: None,
+            up_since: None,
             consecutive_failures: 0,
             restart_at: None,
             restarts: 0,
@@ -159,6 +162,9 @@ impl Children {
                 && c.kind as u8 == hb.worker
         })?;
         let first = c.last_beat_ns.is_none();
+        if first {
+            c.up_since = Some(Instant::now());
+        }
         c.last_beat_ns = Some(c.last_beat_ns.map_or(sent_ns, |t| t.max(sent_ns)));
         first.then_some(c.kind)
     }
@@ -269,6 +275,7 @@ impl Children {
             self.next_retired += 1;
         }
         c.last_beat_ns = None;
+        c.up_since = None;
         c.consecutive_failures += 1;
         if c.consecutive_failures > limit {
             c.gave_up = true;
@@ -370,12 +377,11 @@ impl Children {
         }
     }
 
-    /// A worker that has run healthily again forgets its failures (so the restart limit counts
-    /// consecutive crashes, not a lifetime's).
+    /// A worker that has been up for `healthy_for` since it first spoke forgets its failures (so
+    /// the restart limit counts a crash loop, not faults far apart).
     pub fn forgive_healthy(&mut self, healthy_for: Duration) {
         for c in &mut self.children {
-            if c.process.is_some() && c.last_beat_ns.is_some() && c.spawned.elapsed() > healthy_for
-            {
+            if c.process.is_some() && c.up_since.is_some_and(|t| t.elapsed() >= healthy_for) {
                 c.consecutive_failures = 0;
             }
         }

@@ -12,6 +12,7 @@
 pub mod children;
 
 pub mod fallback;
+pub mod lost;
 pub mod precheck;
 pub mod run;
 pub mod scheduler;

@@ -23,6 +23,7 @@ use vigil_interfaces::*;
 use vigil_worker::{Heartbeater, Shutdown};
 
 use crate::children::{ChildEvent, Children, Origin, beat_time};
+use crate::lost::Lost;
 use crate::scheduler::{Ego, Scheduler, SchedulerConfig};
 use vigil_interfaces::report::RunReport;
 
@@ -138,6 +139,7 @@ pub fn run(
     let mut sup = Supervisor {
         cfg: cfg.clone(),
         sched: Scheduler::new(SchedulerConfig::from(cfg)),
+        lost: Lost::new(cfg.fallback.lost_radius, cfg.fallback.lost_keep_ms),
         ports,
         children,
         report: RunReport::default(),
@@ -175,6 +177,8 @@ pub fn run(
 struct Supervisor {
     cfg: Config,
     sched: Scheduler,
+    /// Agents the scene lost, held for the supervisor's own checks.
+    lost: Lost,
     ports: Ports,
     children: Children,
     report: RunReport,
@@ -240,8 +244,9 @@ impl Supervisor {
                 tracing::error!(given_up = ?self.children.given_up(), "stack degraded: a worker reached its restart limit; publishing minimal-risk stops only");
             }
             beat.tick()?;
-            if last_forgive.elapsed() > Duration::from_secs(1) {
-                self.children.forgive_healthy(Duration::from_secs(10));
+            if last_forgive.elapsed() > Duration::from_millis(100) {
+                self.children
+                    .forgive_healthy(Duration::from_millis(self.cfg.watchdog.forgive_after_ms));
                 last_forgive = Instant::now();
             }
             let wait = beat.due_in().max(Duration::from_millis(1));
@@ -365,6 +370,7 @@ impl Supervisor {
         if self.episode != Some(s.episode) {
             // A new episode restarts scene time: nothing of the last one may carry over.
             self.sched.reset();
+            self.lost.reset();
             self.episode = Some(s.episode);
             self.last_tick = None;
             self.last_ego = None;
@@ -400,6 +406,12 @@ impl Supervisor {
             self.sched.flag(events::SCENE_REJECTED);
             self.sched.unchecked_tick(now, &ego);
             return self.publish(&h, now, &ego, None);
+        }
+        // An agent the scene lost is held for the checks below (the watch, the pre-adoption
+        // check), and the tick says so.
+        let lost = self.lost.update(s, now);
+        if lost {
+            self.sched.flag(events::AGENT_LOST);
         }
 
         // The snapshot of this tick.
@@ -479,7 +491,8 @@ impl Supervisor {
                 request = Some(self.request(&mut h, r)?);
             }
         }
-        if let Some(r) = self.sched.on_watch(now, s)
+        let checked = if lost { self.lost.scene() } else { s };
+        if let Some(r) = self.sched.on_watch(now, checked)
             && request.is_none()
         {
             reason = Some(r);
@@ -498,9 +511,15 @@ impl Supervisor {
                 } else {
                     self.deadline_miss(WorkerKind::Planner);
                 }
-                let outcome =
-                    self.sched
-                        .on_plan(now, &ego, s, r, p.as_ref().map(|s| s.payload()), h.seq);
+                let checked = if lost { self.lost.scene() } else { s };
+                let outcome = self.sched.on_plan(
+                    now,
+                    &ego,
+                    checked,
+                    r,
+                    p.as_ref().map(|s| s.payload()),
+                    h.seq,
+                );
                 // Counted in the run report and flagged in the tick's events; per tick, so debug.
                 match outcome {
                     crate::scheduler::PlanOutcome::Invalid(e) => {

@@ -138,7 +138,7 @@ pub struct Scheduler {
     scratch: Box<Trajectory>,
     xy: Box<[[f32; 2]; TRAJ_POINTS]>,
     s: Box<[f32; TRAJ_POINTS]>,
-    last_events: u16,
+    last_events: u32,
     /// Workers named by this tick's `WORKER_*` events.
     last_workers: u8,
     last_jump: Jump,
@@ -643,17 +643,17 @@ impl Scheduler {
     }
 
     /// Add event bits to this tick (deadline misses seen by the caller, rejected scenes…).
-    pub fn flag(&mut self, bits: u16) {
+    pub fn flag(&mut self, bits: u32) {
         self.last_events |= bits;
     }
 
     /// Add a `WORKER_*` event bit about `worker` to this tick.
-    pub fn flag_worker(&mut self, bits: u16, worker: WorkerKind) {
+    pub fn flag_worker(&mut self, bits: u32, worker: WorkerKind) {
         self.flag_workers(bits, 1 << worker as u8);
     }
 
     /// Add `WORKER_*` event bits about the workers of `mask` (bit `1 << WorkerKind`).
-    pub fn flag_workers(&mut self, bits: u16, mask: u8) {
+    pub fn flag_workers(&mut self, bits: u32, mask: u8) {
         self.last_events |= bits;
         self.last_workers |= mask;
     }

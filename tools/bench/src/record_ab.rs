@@ -188,7 +188,7 @@ impl RecordAb {
             Side::On => &mut self.on,
         };
         acc.ticks += 1;
-        const MISSES: u16 = events::PLAN_DEADLINE_MISS
+        const MISSES: u32 = events::PLAN_DEADLINE_MISS
             | events::VERDICT_DEADLINE_MISS
             | events::SNAPSHOT_DEADLINE_MISS;
         if a.events & MISSES != 0 {

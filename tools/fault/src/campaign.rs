@@ -74,7 +74,7 @@ use vigil_sim::planner::{PlanOutput, Planner, WorldView};
 use vigil_sim::suite::Suite;
 use vigil_sim::world::{AgentMode, RunOptions};
 
-use crate::inject::{FaultType, corrupt_scene, signal};
+use crate::inject::{DROP_RANGE, FaultType, corrupt_scene, drop_agent, drop_target, signal};
 use crate::safety::{Checker, Truth, Unsafe, position_at};
 use crate::schedule::*;
 use crate::stack::{Spec, Stack};
@@ -104,7 +104,7 @@ pub const PACE_TICKS: usize = 100;
 const TICK_TIMEOUT: Duration = Duration::from_secs(10);
 
 /// Event bits that mean something is wrong this tick.
-pub const FAULT_BITS: u16 = events::PLAN_DEADLINE_MISS
+pub const FAULT_BITS: u32 = events::PLAN_DEADLINE_MISS
     | events::FOREIGN_SAMPLE
     | events::STALE_SNAPSHOT
     | events::VERDICT_DEADLINE_MISS
@@ -113,7 +113,8 @@ pub const FAULT_BITS: u16 = events::PLAN_DEADLINE_MISS
     | events::FALLBACK
     | events::SCENE_REJECTED
     | events::WORKER_FAILED
-    | events::WORKER_GIVEN_UP;
+    | events::WORKER_GIVEN_UP
+    | events::AGENT_LOST;
 
 /// What became of one fault.
 #[derive(Debug, Clone, Serialize)]
@@ -165,7 +166,7 @@ pub struct Finding {
     pub open_fault: Option<String>,
     /// The trajectory's `TrajectorySource` and event bits.
     pub source: u8,
-    pub events: u16,
+    pub events: u32,
     pub problem: Unsafe,
 }
 
@@ -326,6 +327,9 @@ struct FaultPlanner<'j, 'a, 's> {
     silent: bool,
     /// Ticks left on which a forged verdict precedes the monitor's.
     forge_left: usize,
+    /// Ticks left on which agent `drop_id` is left out of the scene.
+    drop_left: usize,
+    drop_id: u32,
     /// Plan id of the trajectory the vehicle follows (what a forger would vouch for).
     plan_id: u64,
     last_release: Option<Instant>,
@@ -562,6 +566,7 @@ impl FaultPlanner<'_, '_, '_> {
         self.silent = false;
         self.silent_left = 0;
         self.forge_left = 0;
+        self.drop_left = 0;
         self.outcomes.push(out);
     }
 
@@ -657,7 +662,11 @@ impl FaultPlanner<'_, '_, '_> {
     fn finish(mut self) -> Vec<Outcome> {
         self.close();
         for f in &self.faults[self.next..] {
-            let note = "not injected: its worker was not up until the scenario ended";
+            let note = if f.row.kind == FaultType::AgentDrop {
+                "not injected: no agent near the ego until the scenario ended"
+            } else {
+                "not injected: its worker was not up until the scenario ended"
+            };
             self.outcomes
                 .push(Outcome::new(f, &self.scenario, false, Some(note.into())));
         }
@@ -698,13 +707,15 @@ impl Planner for FaultPlanner<'_, '_, '_> {
         }
         self.last_release = Some(Instant::now());
 
-        // The fault of this tick (a process fault whose worker is not up waits for it).
+        // The fault of this tick (a process fault whose worker is not up waits for it, an
+        // agent drop for an agent near the ego).
         let mut input = None;
         if let Some(f) = self
             .faults
             .get(self.next)
             .filter(|f| f.tick <= self.tick)
             .cloned()
+            && (f.row.kind != FaultType::AgentDrop || drop_target(scene).is_some())
             && self.inject(&f)?
         {
             self.next += 1;
@@ -742,6 +753,13 @@ impl Planner for FaultPlanner<'_, '_, '_> {
         {
             self.forge_left = f.count.max(1) as usize;
         }
+        if let Some(f) = input
+            .as_ref()
+            .filter(|f| f.row.kind == FaultType::AgentDrop)
+        {
+            self.drop_left = f.count.max(1) as usize;
+            self.drop_id = drop_target(scene).expect("checked before injecting");
+        }
         if self.forge_left > 0 {
             self.forge_left -= 1;
             let plan_id = self.plan_id;
@@ -763,6 +781,12 @@ impl Planner for FaultPlanner<'_, '_, '_> {
                     .map_or(header.scene_time_ns - DT_NS, |p| p.0.scene_time_ns);
                 corrupt_scene(kind, &mut h, &mut s, prev_t);
                 self.step(&h, &s, ego)?
+            }
+            _ if self.drop_left > 0 => {
+                self.drop_left -= 1;
+                let mut s: Box<SceneInput> = Box::new(*scene);
+                drop_agent(&mut s, self.drop_id);
+                self.step(header, &s, ego)?
             }
             _ => self.step(header, scene, ego)?,
         };
@@ -825,11 +849,21 @@ fn run_all(
     let t0 = Instant::now();
     let job_ids = AtomicUsize::new(0);
     let t_safe = Duration::from_secs_f64(spec.cfg.scheduling.t_safe);
+    // `VIGIL_CAMPAIGN_ONLY=<part of a scenario name>` runs only the matching scenario runs, with
+    // the faults the whole campaign's schedule gives them (to reproduce one outcome).
+    let only = std::env::var("VIGIL_CAMPAIGN_ONLY").unwrap_or_default();
+    let runs: Vec<usize> = (0..selected.len() * passes)
+        .filter(|&k| {
+            let e = &suite.entries[selected[k % selected.len()]];
+            only.is_empty() || format!("{}/{:03}", e.kind.name(), e.index).contains(&only)
+        })
+        .collect();
     let (results, stats) = vigil_sim::par::map_fold(
-        selected.len() * passes,
+        runs.len(),
         jobs,
         || Job::new(spec, run, job_ids.fetch_add(1, Ordering::Relaxed)),
-        |job, k| -> Result<ScenarioResult> {
+        |job, i| -> Result<ScenarioResult> {
+            let k = runs[i];
             let idx = selected[k % selected.len()];
             let mut scn = suite.scenario(idx)?;
             // A later pass is a new episode, with sequence numbers after every earlier pass's.
@@ -838,7 +872,8 @@ fn run_all(
             let log = vigil_sim::log::generate(&scn);
             let mut seq = (episode * suite.ticks) as u64;
             let first_seq = seq;
-            let mine: Vec<Fault> = faults.iter().filter(|f| f.scenario == k).cloned().collect();
+            let mut mine: Vec<Fault> = faults.iter().filter(|f| f.scenario == k).cloned().collect();
+            mine.sort_by_key(|f| f.tick);
             let obstacles: Vec<vigil_metric::geom::Obb> =
                 scn.obstacles.iter().map(|o| o.bbox).collect();
             let mut p = FaultPlanner {
@@ -858,6 +893,8 @@ fn run_all(
                 prev: None,
                 silent_left: 0,
                 forge_left: 0,
+                drop_left: 0,
+                drop_id: 0,
                 plan_id: 0,
                 silent: false,
                 last_release: None,
@@ -927,6 +964,58 @@ fn run_all(
     })
 }
 
+/// Ticks after its scheduled tick an `agent_drop` may wait for an agent near the ego.
+const DROP_WAIT: usize = 20;
+
+/// An `agent_drop` needs an agent near the ego: each one whose slot has none in its scenario's
+/// log (within 0.8 × [`DROP_RANGE`] of the logged ego, from its tick for [`DROP_WAIT`] ticks)
+/// swaps scenario and tick with the first fault of another kind whose slot has one. Roads
+/// without other agents keep their other faults; the schedule stays seeded.
+fn place_agent_drops(faults: &mut [Fault], suite: &Suite, selected: &[usize]) -> Result<()> {
+    let w0 = vigil_sim::scenario::WARMUP_TICKS;
+    let mut near: Vec<Option<Vec<bool>>> = vec![None; selected.len()];
+    let mut has_agent = |k: usize, tick: usize| -> Result<bool> {
+        let i = k % selected.len();
+        if near[i].is_none() {
+            let log = vigil_sim::log::generate(&suite.scenario(selected[i])?);
+            let r = 0.8 * DROP_RANGE as f64;
+            near[i] = Some(
+                log.frames
+                    .iter()
+                    .zip(&log.ego)
+                    .map(|(f, e)| f.iter().any(|a| (a.x - e.x).hypot(a.y - e.y) <= r))
+                    .collect(),
+            );
+        }
+        let n = near[i].as_ref().expect("filled above");
+        Ok((tick..tick + DROP_WAIT).any(|t| n.get(w0 + t).copied().unwrap_or(false)))
+    };
+    for i in 0..faults.len() {
+        if faults[i].row.kind != FaultType::AgentDrop
+            || has_agent(faults[i].scenario, faults[i].tick)?
+        {
+            continue;
+        }
+        let mut with = None;
+        for j in 0..faults.len() {
+            if faults[j].row.kind != FaultType::AgentDrop
+                && has_agent(faults[j].scenario, faults[j].tick)?
+            {
+                with = Some(j);
+                break;
+            }
+        }
+        if let Some(j) = with {
+            let (s, t) = (faults[i].scenario, faults[i].tick);
+            faults[i].scenario = faults[j].scenario;
+            faults[i].tick = faults[j].tick;
+            faults[j].scenario = s;
+            faults[j].tick = t;
+        }
+    }
+    Ok(())
+}
+
 /// The JSON report.
 #[derive(Debug, Serialize)]
 struct CampaignReport<'a> {
@@ -973,7 +1062,8 @@ pub fn run(cfg: &Config, src: &ConfigSource, args: &crate::cli::CampaignArgs) ->
         .faults
         .div_ceil((selected.len() * slots_per_scenario(suite.ticks)).max(1))
         .max(1);
-    let faults = schedule(args.faults, selected.len() * passes, suite.ticks, args.seed)?;
+    let mut faults = schedule(args.faults, selected.len() * passes, suite.ticks, args.seed)?;
+    place_agent_drops(&mut faults, &suite, &selected)?;
     let mut overrides = src.overrides.clone();
     overrides.extend(CAMPAIGN_OVERRIDES.iter().map(|s| s.to_string()));
     let effective =
@@ -1077,13 +1167,14 @@ pub fn run(cfg: &Config, src: &ConfigSource, args: &crate::cli::CampaignArgs) ->
     print!("{}", table(&rows));
     let fs = &faulted.stats;
     println!(
-        "with faults:    composite {:.2}  collisions {}  fallbacks {} ({} ticks)  deadline_misses {}  scenes_rejected {}  ticks {} answered {} unanswered {}  other answers {}  checked {}  unsafe {}  stacks {}",
+        "with faults:    composite {:.2}  collisions {}  fallbacks {} ({} ticks)  deadline_misses {}  scenes_rejected {}  agent_lost_ticks {}  ticks {} answered {} unanswered {}  other answers {}  checked {}  unsafe {}  stacks {}",
         faulted.report.overall.score,
         with.len(),
         fs.stack.fallbacks,
         fs.stack.fallback_ticks,
         fs.stack.deadline_misses(),
         fs.stack.scenes_rejected,
+        fs.stack.agent_lost_ticks,
         fs.ticks,
         fs.answered,
         fs.unanswered,
@@ -1095,13 +1186,14 @@ pub fn run(cfg: &Config, src: &ConfigSource, args: &crate::cli::CampaignArgs) ->
     if let Some(b) = &baseline {
         let bs = &b.stats;
         println!(
-            "without faults: composite {:.2}  collisions {}  fallbacks {} ({} ticks)  deadline_misses {}  scenes_rejected {}  ticks {} answered {} unanswered {}  other answers {}  checked {}  unsafe {}  restarts {}",
+            "without faults: composite {:.2}  collisions {}  fallbacks {} ({} ticks)  deadline_misses {}  scenes_rejected {}  agent_lost_ticks {}  ticks {} answered {} unanswered {}  other answers {}  checked {}  unsafe {}  restarts {}",
             b.report.overall.score,
             without.as_ref().map_or(0, |w| w.len()),
             bs.stack.fallbacks,
             bs.stack.fallback_ticks,
             bs.stack.deadline_misses(),
             bs.stack.scenes_rejected,
+            bs.stack.agent_lost_ticks,
             bs.ticks,
             bs.answered,
             bs.unanswered,
@@ -1245,10 +1337,10 @@ mod tests {
         let c = schedule(200, 140, 150, 2).unwrap();
         assert_ne!(format!("{a:?}"), format!("{c:?}"));
         let rows = Row::all();
-        assert_eq!(rows.len(), 26);
+        assert_eq!(rows.len(), 27);
         for row in rows {
             let n = a.iter().filter(|f| f.row == row).count();
-            // 200 faults over 26 rows: 7 or 8 each.
+            // 200 faults over 27 rows: 7 or 8 each.
             assert!((7..=8).contains(&n), "{}: {n}", row.name());
         }
         for f in &a {
@@ -1287,7 +1379,11 @@ mod tests {
             r(FaultType::Lie, Some(WorkerKind::Encoder)).detect_mask(),
             events::STALE_SNAPSHOT
         );
-        assert_eq!(Row::all().len(), 26);
+        assert_eq!(
+            r(FaultType::AgentDrop, None).detect_mask(),
+            events::AGENT_LOST
+        );
+        assert_eq!(Row::all().len(), 27);
     }
 
     #[test]

@@ -24,6 +24,9 @@ pub enum FaultType {
     SceneOverCapacity,
     SceneTeleport,
     SceneFlood,
+    /// Perception losing a track: the agent nearest to the ego (within [`DROP_RANGE`]) left
+    /// out of the scene for 1–5 ticks, everything else true.
+    AgentDrop,
     SourceStop,
     /// A `Safe` verdict on each tick's snapshot for the followed plan, published by this
     /// process (not the monitor) before the monitor answers.
@@ -32,7 +35,7 @@ pub enum FaultType {
 
 impl FaultType {
     /// All kinds, in report order.
-    pub const ALL: [FaultType; 14] = [
+    pub const ALL: [FaultType; 15] = [
         FaultType::Kill,
         FaultType::Stall,
         FaultType::Delay,
@@ -45,6 +48,7 @@ impl FaultType {
         FaultType::SceneOverCapacity,
         FaultType::SceneTeleport,
         FaultType::SceneFlood,
+        FaultType::AgentDrop,
         FaultType::SourceStop,
         FaultType::ForgedVerdict,
     ];
@@ -63,6 +67,7 @@ impl FaultType {
             FaultType::SceneOverCapacity => "scene_over_capacity",
             FaultType::SceneTeleport => "scene_teleport",
             FaultType::SceneFlood => "scene_flood",
+            FaultType::AgentDrop => "agent_drop",
             FaultType::SourceStop => "source_stop",
             FaultType::ForgedVerdict => "forged_verdict",
         }
@@ -283,4 +288,33 @@ pub fn corrupt_scene(kind: FaultType, h: &mut Header, s: &mut SceneInput, prev_t
         }
         _ => {}
     }
+}
+
+/// Agents this close to the ego (metres, centre to centre) are what `agent_drop` removes.
+pub const DROP_RANGE: f32 = 30.0;
+
+/// The agent `agent_drop` removes from `s`: the one nearest to the ego within [`DROP_RANGE`].
+pub fn drop_target(s: &SceneInput) -> Option<u32> {
+    let e = s.ego_now();
+    s.agents()
+        .iter()
+        .filter(|a| a.valid & (1 << (HISTORY - 1)) != 0)
+        .map(|a| {
+            let p = a.history[HISTORY - 1];
+            (a.id, (p.x - e.x).hypot(p.y - e.y))
+        })
+        .filter(|&(_, d)| d <= DROP_RANGE)
+        .min_by(|a, b| a.1.total_cmp(&b.1))
+        .map(|(id, _)| id)
+}
+
+/// Leave agent `id` out of `s` (the others keep their order). Returns whether it was there.
+pub fn drop_agent(s: &mut SceneInput, id: u32) -> bool {
+    let n = s.agents().len();
+    let Some(i) = s.agents().iter().position(|a| a.id == id) else {
+        return false;
+    };
+    s.agents.copy_within(i + 1..n, i);
+    s.num_agents = (n - 1) as u32;
+    true
 }

@@ -69,7 +69,7 @@ impl Row {
     }
 
     /// The event bits that count as detection (see the module docs).
-    pub fn detect_mask(&self) -> u16 {
+    pub fn detect_mask(&self) -> u32 {
         let miss = match self.target {
             Some(WorkerKind::Encoder) => events::SNAPSHOT_DEADLINE_MISS,
             Some(WorkerKind::Planner) => events::PLAN_DEADLINE_MISS,
@@ -99,6 +99,7 @@ impl Row {
                 _ => 0,
             },
             FaultType::SourceStop => events::FALLBACK,
+            FaultType::AgentDrop => events::AGENT_LOST,
             FaultType::ForgedVerdict => events::FOREIGN_SAMPLE,
             _ => events::SCENE_REJECTED,
         }
@@ -107,8 +108,8 @@ impl Row {
     /// Whether an answer with `events` naming `workers` (`ActiveTrajectory::workers`) detects
     /// this fault: a deadline miss, rejection or invalid plan of the target's own output, or a
     /// `WORKER_*` event that names the target (not a failure of some other worker).
-    pub fn detected_by(&self, ev: u16, workers: u8) -> bool {
-        const WORKER_BITS: u16 =
+    pub fn detected_by(&self, ev: u32, workers: u8) -> bool {
+        const WORKER_BITS: u32 =
             events::WORKER_FAILED | events::WORKER_RESTARTED | events::WORKER_GIVEN_UP;
         let mask = self.detect_mask();
         let named = self.target.is_some_and(|w| workers & (1 << w as u8) != 0);
@@ -186,9 +187,11 @@ pub fn schedule(n: usize, scenarios: usize, ticks: usize, seed: u64) -> Result<V
         let (ms, count) = match row.kind {
             FaultType::Stall => (rng.range(400, 2000), 0),
             FaultType::Delay => (rng.range(300, 800), rng.range(1, 5)),
-            FaultType::Drop | FaultType::Corrupt | FaultType::Lie | FaultType::ForgedVerdict => {
-                (0, rng.range(1, 5))
-            }
+            FaultType::Drop
+            | FaultType::Corrupt
+            | FaultType::Lie
+            | FaultType::ForgedVerdict
+            | FaultType::AgentDrop => (0, rng.range(1, 5)),
             FaultType::SceneFlood => (rng.range(100, 300), 0),
             FaultType::SourceStop => (rng.range(500, 2000), 0),
             _ => (0, 0),

@@ -403,7 +403,7 @@ fn write_loop(
     let mut pids: BTreeMap<&'static str, BTreeSet<u32>> = BTreeMap::new();
     let mut out = Vec::with_capacity(1 << 16);
     let mut last_flush = Instant::now();
-    let mut last_events = 0u16;
+    let mut last_events = 0u32;
     let mut last_lanes = None;
     loop {
         let wait = flush_every.saturating_sub(last_flush.elapsed());
@@ -576,7 +576,7 @@ fn write_one(
     slot: &Slot,
     out: &mut Vec<u8>,
     pids: &mut BTreeMap<&'static str, BTreeSet<u32>>,
-    last_events: &mut u16,
+    last_events: &mut u32,
     last_lanes: &mut Option<(u64, i64, u32)>,
 ) -> Result<(), WriteError> {
     let ns = slot.log_ns;
@@ -612,7 +612,7 @@ fn write_one(
             file.view(View::Active, ns, out)?;
             viz::tick(a, slot.header(), out);
             file.view(View::Tick, ns, out)?;
-            const FAILURE: u16 = events::FALLBACK | events::WORKER_FAILED | events::WORKER_GIVEN_UP;
+            const FAILURE: u32 = events::FALLBACK | events::WORKER_FAILED | events::WORKER_GIVEN_UP;
             if a.events & FAILURE != 0 {
                 file.freeze(&format!(
                     "tick {}: {}",

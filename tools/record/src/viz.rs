@@ -324,8 +324,8 @@ pub fn log_line(level: log::Level, name: &str, message: String, ns: u64, out: &m
 }
 
 /// Names of the event bits set in `bits`.
-pub fn event_names(bits: u16) -> Vec<&'static str> {
-    (0..16)
+pub fn event_names(bits: u32) -> Vec<&'static str> {
+    (0..events::NAMES.len())
         .filter(|b| bits & (1 << b) != 0)
         .map(|b| events::NAMES[b])
         .collect()

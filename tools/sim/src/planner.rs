@@ -50,7 +50,7 @@ pub struct PlanOutput {
     /// Predicted agent paths (xy, scene frame), for plots.
     pub predictions: Vec<Vec<[f32; 2]>>,
     /// `vigil_interfaces::events` bits of this tick (e.g. `REPLANNED`, `FALLBACK`).
-    pub events: u16,
+    pub events: u32,
     /// The safety monitor's predictions made this tick, by agent id (scene frame, steps
     /// 1..=HORIZON): what the prediction error of the monitor is measured on.
     pub monitor_predictions: Vec<(u32, Vec<[f32; 2]>)>,

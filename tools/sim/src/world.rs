@@ -42,7 +42,7 @@ pub struct RunRecord {
     /// Planned ego paths every second, `(tick, xy)`, for plots.
     pub plans: Vec<(usize, Vec<[f32; 2]>)>,
     /// `events` bits of each tick's plan.
-    pub events: Vec<u16>,
+    pub events: Vec<u32>,
     /// The monitor's predictions every second.
     pub predictions: Vec<(usize, TickPredictions)>,
     /// The planner's candidates every second (the latest plan's), `(tick, candidates)`.
