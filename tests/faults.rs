@@ -908,3 +908,41 @@ fn failures_far_apart_do_not_reach_the_restart_limit() {
     );
     r.stop();
 }
+
+/// Perception losing a track: a car stopped 18 m ahead of the ego (10 m/s) is seen on the first
+/// tick, then left out of the scene for 8 ticks (replanning every 0.2 s). Every answer meanwhile says `AGENT_LOST`, and no
+/// trajectory published then reaches where the car truly is within the pre-adoption check's
+/// 1.5 s: the plans the network makes for what looks like an empty road are refused. (With
+/// `fallback.lost_radius=0` the second tick's trajectory already reaches it.) Once the car is
+/// back, the flag clears.
+#[test]
+fn an_agent_the_scene_loses_is_held_and_not_driven_into() {
+    let agents = vec![straight(7, 18.0, 0.0, 0.0)];
+    // Replanning every other tick: the drop meets fresh plans.
+    let mut r = Rig::with_agents("ft_lost", &["scheduling.t_plan=0.2"], None, agents);
+    r.paced = true;
+    r.tick();
+    for k in 0..8 {
+        let a = r.tick_with(Some(FaultType::AgentDrop));
+        assert_ne!(
+            a.events & events::AGENT_LOST,
+            0,
+            "drop tick {k}: AGENT_LOST not reported (events {:#x})",
+            a.events
+        );
+        for p in a.trajectory.points().iter().take(16) {
+            // Centre to centre, more than the two half lengths (4.6 m and 4.8 m cars).
+            let gap = 18.0 - p.x;
+            assert!(
+                gap > 4.7,
+                "drop tick {k}: the trajectory reaches the lost car after {:.1} s (gap {gap:.2} m)",
+                p.t
+            );
+        }
+    }
+    let back = r.until(5, "AGENT_LOST cleared once the car is back", |_, a| {
+        a.events & events::AGENT_LOST == 0
+    });
+    eprintln!("AGENT_LOST cleared {back} ticks after the car came back");
+    r.stop();
+}

@@ -121,6 +121,13 @@ impl Lost {
                 continue;
             }
             if self.n < MAX_GHOSTS {
+                // Once per track lost, not per tick.
+                tracing::info!(
+                    agent = a.id,
+                    distance_m = d,
+                    last_seen_ns = self.prev_ns,
+                    "agent lost: held at constant velocity for the supervisor's checks"
+                );
                 self.ghosts[self.n] = a;
                 self.seen_ns[self.n] = self.prev_ns;
                 self.at_ns[self.n] = self.prev_ns;

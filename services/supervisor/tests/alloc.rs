@@ -124,3 +124,29 @@ fn the_scheduler_allocates_nothing_per_tick() {
     );
     assert_eq!(n, 0, "{n} allocations in {} ticks", TICKS - WARM);
 }
+
+/// The lost-agent tracker allocates nothing per tick: a lead that vanishes and comes back every
+/// few ticks (held, moved, released), after a warm-up.
+#[test]
+fn the_lost_agent_tracker_allocates_nothing_per_tick() {
+    use vigil_supervisor::lost::Lost;
+    let mut lost = Lost::new(40.0, 300);
+    let seen = vigil_interfaces::testing::valid_scene(2_000_000_000);
+    let mut gone = seen.clone();
+    gone.num_agents = 0;
+    let mut held = 0;
+    let mut step = |k: i64, lost: &mut Lost| {
+        let s = if k % 7 < 4 { &gone } else { &seen };
+        lost.update(s, 2_000_000_000 + k * S)
+    };
+    for k in 0..WARM as i64 {
+        step(k, &mut lost);
+    }
+    let n = counted(|| {
+        for k in WARM as i64..TICKS as i64 {
+            held += step(k, &mut lost) as u32;
+        }
+    });
+    assert!(held > 50, "the lead was held on {held} ticks only");
+    assert_eq!(n, 0, "{n} allocations in {} ticks", TICKS - WARM);
+}

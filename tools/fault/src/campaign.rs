@@ -707,6 +707,19 @@ impl Planner for FaultPlanner<'_, '_, '_> {
         }
         self.last_release = Some(Instant::now());
 
+        // A stack that gave a worker up only stops, as designed: that was an earlier fault's
+        // outcome. The next fault of this scenario goes into a fresh stack (a new supervisor
+        // taking over the drive), or it would have nothing to break.
+        if self.job.degraded
+            && self
+                .faults
+                .get(self.next)
+                .is_some_and(|f| f.tick <= self.tick)
+        {
+            self.close();
+            self.job.end_stack();
+            self.job.degraded = false;
+        }
         // The fault of this tick (a process fault whose worker is not up waits for it, an
         // agent drop for an agent near the ego).
         let mut input = None;
@@ -997,10 +1010,8 @@ fn place_agent_drops(faults: &mut [Fault], suite: &Suite, selected: &[usize]) ->
             continue;
         }
         let mut with = None;
-        for j in 0..faults.len() {
-            if faults[j].row.kind != FaultType::AgentDrop
-                && has_agent(faults[j].scenario, faults[j].tick)?
-            {
+        for (j, f) in faults.iter().enumerate() {
+            if f.row.kind != FaultType::AgentDrop && has_agent(f.scenario, f.tick)? {
                 with = Some(j);
                 break;
             }

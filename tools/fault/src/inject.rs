@@ -278,6 +278,11 @@ pub fn corrupt_scene(kind: FaultType, h: &mut Header, s: &mut SceneInput, prev_t
             s.num_agents = MAX_AGENTS as u32 + 7;
             s.num_lane_points = u32::MAX;
         }
+        FaultType::AgentDrop => {
+            if let Some(id) = drop_target(s) {
+                drop_agent(s, id);
+            }
+        }
         FaultType::SceneTeleport => {
             let n = s.num_agents.min(MAX_AGENTS as u32) as usize;
             if n > 0 {

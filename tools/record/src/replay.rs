@@ -298,8 +298,8 @@ pub fn field_at(t: Topic, at: usize) -> String {
                 ("plan_id", offset_of!(ActiveTrajectory, plan_id)),
                 ("source", offset_of!(ActiveTrajectory, source)),
                 ("replan_reason", offset_of!(ActiveTrajectory, replan_reason)),
-                ("events", offset_of!(ActiveTrajectory, events)),
                 ("workers", offset_of!(ActiveTrajectory, workers)),
+                ("events", offset_of!(ActiveTrajectory, events)),
                 ("jump_position", offset_of!(ActiveTrajectory, jump_position)),
                 ("jump_heading", offset_of!(ActiveTrajectory, jump_heading)),
                 (
