@@ -135,7 +135,7 @@ fn the_lost_agent_tracker_allocates_nothing_per_tick() {
     let mut gone = seen.clone();
     gone.num_agents = 0;
     let mut held = 0;
-    let mut step = |k: i64, lost: &mut Lost| {
+    let step = |k: i64, lost: &mut Lost| {
         let s = if k % 7 < 4 { &gone } else { &seen };
         lost.update(s, 2_000_000_000 + k * S)
     };

@@ -77,28 +77,50 @@ impl StackClient {
             {
                 return Err(ClientError::Exited(s.to_string()));
             }
-            if let Some(s) = self.heartbeat.receive_timeout(Duration::from_millis(50))? {
-                let hb = s.payload();
-                if hb.worker == WorkerKind::Supervisor as u8
-                    && hb.state == WorkerState::Degraded as u8
-                {
-                    return Err(ClientError::StartedDegraded {
-                        prefix: self.prefix.clone(),
-                    });
-                }
-                if hb.worker == WorkerKind::Supervisor as u8
-                    && hb.state == WorkerState::Running as u8
-                {
-                    // Reconnect the scene publisher to subscribers that appeared meanwhile.
-                    self.scene.update_connections();
-                    return Ok(());
-                }
+            if let Some(s) = self.heartbeat.receive_timeout(Duration::from_millis(50))?
+                && self.readiness(s.payload())?
+            {
+                return Ok(());
             }
         }
         Err(ClientError::NotReady {
             prefix: self.prefix.clone(),
             waited: timeout,
         })
+    }
+
+    /// [`StackClient::wait_ready`] without waiting: whether the supervisor has reported
+    /// `Running` by now (heartbeats received so far are consumed).
+    pub fn poll_ready(
+        &self,
+        process: Option<&mut crate::StackProcess>,
+    ) -> Result<bool, ClientError> {
+        if let Some(p) = process
+            && let Some(s) = p.exited()
+        {
+            return Err(ClientError::Exited(s.to_string()));
+        }
+        while let Some(s) = self.heartbeat.try_receive()? {
+            if self.readiness(s.payload())? {
+                return Ok(true);
+            }
+        }
+        Ok(false)
+    }
+
+    /// Whether heartbeat `hb` says the stack is ready (an error when it started degraded).
+    fn readiness(&self, hb: &Heartbeat) -> Result<bool, ClientError> {
+        if hb.worker == WorkerKind::Supervisor as u8 && hb.state == WorkerState::Degraded as u8 {
+            return Err(ClientError::StartedDegraded {
+                prefix: self.prefix.clone(),
+            });
+        }
+        if hb.worker == WorkerKind::Supervisor as u8 && hb.state == WorkerState::Running as u8 {
+            // Reconnect the scene publisher to subscribers that appeared meanwhile.
+            self.scene.update_connections();
+            return Ok(true);
+        }
+        Ok(false)
     }
 
     /// Publish `scene` for tick `header.seq` (stamping `Stage::Source`).

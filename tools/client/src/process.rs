@@ -163,13 +163,19 @@ impl StackBuilder {
     /// Connect a client named `client` to the stack's services, start the process and wait
     /// until it reports `Running` (failing fast if it exits).
     pub fn spawn_ready(self, client: &str) -> Result<(StackProcess, StackClient), ClientError> {
+        let (mut p, c) = self.spawn_connected(client)?;
+        c.wait_ready(READY_TIMEOUT, Some(&mut p))?;
+        Ok((p, c))
+    }
+
+    /// [`StackBuilder::spawn_ready`] without the wait: the client is connected before the
+    /// process starts; readiness is for the caller to poll ([`StackClient::poll_ready`]).
+    pub fn spawn_connected(self, client: &str) -> Result<(StackProcess, StackClient), ClientError> {
         let prefix = self.prefix.clone().ok_or(ClientError::NoPrefix)?;
         // Connect first: the services exist (with the contract's settings) before the stack opens
         // them, and no early answer is missed.
         let c = StackClient::connect(&prefix, client)?;
-        let mut p = self.spawn()?;
-        c.wait_ready(READY_TIMEOUT, Some(&mut p))?;
-        Ok((p, c))
+        Ok((self.spawn()?, c))
     }
 }
 

@@ -79,6 +79,7 @@ use crate::safety::{Checker, Truth, Unsafe, position_at};
 use crate::schedule::*;
 use crate::stack::{Spec, Stack};
 use crate::stats::*;
+use vigil_guard::Guard;
 
 /// Overrides of every campaign stack (on top of the config and its `--set`s).
 ///
@@ -230,6 +231,11 @@ struct Job<'a> {
     /// rest of the scenario, as designed, and is replaced by a fresh one (a new drive) for the
     /// next, so that one scenario's exhausted restart budget does not decide all later ones.
     degraded: bool,
+    /// The supervisor was killed on purpose (`kill_supervisor`): its end is no crash.
+    expect_death: bool,
+    /// The stack taking over after a killed supervisor, started but not yet running: the world
+    /// goes on meanwhile, the vehicle on its guard.
+    pending: Option<Stack>,
 }
 
 impl<'a> Job<'a> {
@@ -245,6 +251,8 @@ impl<'a> Job<'a> {
             beats: [None; 5],
             last_traj: None,
             degraded: false,
+            expect_death: false,
+            pending: None,
         }
     }
 
@@ -265,10 +273,43 @@ impl<'a> Job<'a> {
         Ok(self.stack.as_mut().expect("started above"))
     }
 
+    /// Whether the stack is there to be driven: false while the one taking over after a
+    /// killed supervisor still starts.
+    fn ready(&mut self) -> Result<bool> {
+        let Some(p) = self.pending.as_mut() else {
+            return Ok(true);
+        };
+        if !p.ready(self.spec)? {
+            return Ok(false);
+        }
+        self.stack = self.pending.take();
+        self.beats = [None; 5];
+        Ok(true)
+    }
+
+    /// Start the stack taking over from a killed supervisor, without waiting for it.
+    fn take_over(&mut self) -> Result<()> {
+        let prefix = format!(
+            "{}{}{}g{}",
+            self.spec.prefix,
+            &self.run[..1],
+            self.index,
+            self.generation
+        );
+        self.generation += 1;
+        self.pending = Some(Stack::spawn(self.spec, prefix)?);
+        self.stats.stacks_started += 1;
+        Ok(())
+    }
+
     fn end_stack(&mut self) {
+        if let Some(p) = self.pending.take() {
+            // Started, never driven: stopped like any other.
+            self.stack.get_or_insert(p);
+        }
         if let Some(s) = self.stack.take() {
             let end = s.stop();
-            if end.crashed {
+            if end.crashed && !std::mem::take(&mut self.expect_death) {
                 self.stats.supervisor_crashes += 1;
             }
             for (k, v) in end.restarts {
@@ -330,6 +371,9 @@ struct FaultPlanner<'j, 'a, 's> {
     /// Ticks left on which agent `drop_id` is left out of the scene.
     drop_left: usize,
     drop_id: u32,
+    /// What the vehicle tracks between trajectories: the newest, or a stop along it once the
+    /// stack has been silent for two ticks.
+    guard: Guard,
     /// Plan id of the trajectory the vehicle follows (what a forger would vouch for).
     plan_id: u64,
     last_release: Option<Instant>,
@@ -432,6 +476,10 @@ impl FaultPlanner<'_, '_, '_> {
         if a.events & events::WORKER_GIVEN_UP != 0 {
             self.job.degraded = true;
         }
+        if a.tick >= self.first_seq {
+            // The vehicle takes the newest trajectory it is sent.
+            self.guard.on_trajectory(&a.trajectory);
+        }
         if current {
             self.job.stats.answered += 1;
             self.job.stats.stack.observe(a);
@@ -450,6 +498,9 @@ impl FaultPlanner<'_, '_, '_> {
                 FaultType::SourceStop => {
                     !current && self.silent && a.events & events::FALLBACK != 0
                 }
+                // The dead supervisor answers nothing: an answer to a tick is the new stack's,
+                // taken over (or, first, the vehicle's guard engaged: see `hold`).
+                FaultType::KillSupervisor => current,
                 _ => row.detected_by(a.events, a.workers),
             };
             if hit {
@@ -512,6 +563,7 @@ impl FaultPlanner<'_, '_, '_> {
             self.job.stack()?.client.publish(h, s)?;
             let until = Instant::now() + TICK_TIMEOUT;
             loop {
+                let expected = self.job.expect_death;
                 let stack = self.job.stack()?;
                 let got = stack
                     .client
@@ -529,6 +581,13 @@ impl FaultPlanner<'_, '_, '_> {
                     }
                     None => {
                         if !stack.alive() {
+                            if expected {
+                                // Killed on purpose: a new stack takes over while the world
+                                // goes on; this tick is not answered.
+                                self.job.end_stack();
+                                self.job.take_over()?;
+                                return Ok(None);
+                            }
                             tracing::error!(
                                 prefix = stack.process.prefix(),
                                 "the supervisor died; starting a new stack"
@@ -604,6 +663,14 @@ impl FaultPlanner<'_, '_, '_> {
             }
         } else if matches!(f.row.kind, FaultType::SourceStop | FaultType::SceneFlood) {
             ends_at = now + Duration::from_millis(f.ms as u64);
+        } else if f.row.kind == FaultType::KillSupervisor {
+            let stack = self.job.stack()?;
+            let Some(p) = stack.process.pid() else {
+                return Ok(false);
+            };
+            signal(p, libc::SIGKILL)?;
+            pid = Some(p);
+            self.job.expect_death = true;
         }
         self.injected.fetch_add(1, Ordering::Relaxed);
         let ends_ns = now_ns() + ends_at.duration_since(now).as_nanos() as u64;
@@ -706,6 +773,11 @@ impl Planner for FaultPlanner<'_, '_, '_> {
             self.listen(t + self.t_safe, ego)?;
         }
         self.last_release = Some(Instant::now());
+        if !self.job.ready()? {
+            // The stack taking over from a killed supervisor still starts: nothing hears this
+            // tick, the vehicle is on its guard.
+            return self.hold();
+        }
 
         // A stack that gave a worker up only stops, as designed: that was an earlier fault's
         // outcome. The next fault of this scenario goes into a fresh stack (a new supervisor
@@ -824,11 +896,24 @@ impl Planner for FaultPlanner<'_, '_, '_> {
 }
 
 impl FaultPlanner<'_, '_, '_> {
-    fn hold(&self) -> Result<PlanOutput> {
-        match self.job.last_traj {
-            Some(t) => Ok(PlanOutput::new(t)),
-            None => bail!("the stack has not published any trajectory yet"),
+    /// What the vehicle tracks on a tick with no answer: the newest trajectory, or its guard's
+    /// stop once the stack has been silent for two ticks (which detects a killed supervisor).
+    fn hold(&mut self) -> Result<PlanOutput> {
+        let Some(t) = self.guard.track(self.true_time).copied() else {
+            bail!("the stack has not published any trajectory yet");
+        };
+        if self.guard.engaged()
+            && let Some(o) = self.open.as_mut()
+            && !o.outcome.recovered
+        {
+            o.outcome.fallback_ticks += 1;
+            if o.outcome.fault.row.kind == FaultType::KillSupervisor && !o.outcome.detected {
+                o.outcome.detected = true;
+                o.outcome.detect_ticks = Some(self.tick - o.outcome.fault.tick);
+                o.outcome.detect_ms = Some(o.at.elapsed().as_secs_f64() * 1e3);
+            }
         }
+        Ok(PlanOutput::new(t))
     }
 }
 
@@ -908,6 +993,7 @@ fn run_all(
                 forge_left: 0,
                 drop_left: 0,
                 drop_id: 0,
+                guard: Guard::new(&spec.cfg),
                 plan_id: 0,
                 silent: false,
                 last_release: None,
@@ -1348,10 +1434,10 @@ mod tests {
         let c = schedule(200, 140, 150, 2).unwrap();
         assert_ne!(format!("{a:?}"), format!("{c:?}"));
         let rows = Row::all();
-        assert_eq!(rows.len(), 27);
+        assert_eq!(rows.len(), 28);
         for row in rows {
             let n = a.iter().filter(|f| f.row == row).count();
-            // 200 faults over 27 rows: 7 or 8 each.
+            // 200 faults over 28 rows: 7 or 8 each.
             assert!((7..=8).contains(&n), "{}: {n}", row.name());
         }
         for f in &a {
@@ -1394,7 +1480,7 @@ mod tests {
             r(FaultType::AgentDrop, None).detect_mask(),
             events::AGENT_LOST
         );
-        assert_eq!(Row::all().len(), 27);
+        assert_eq!(Row::all().len(), 28);
     }
 
     #[test]

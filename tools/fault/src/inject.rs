@@ -31,11 +31,14 @@ pub enum FaultType {
     /// A `Safe` verdict on each tick's snapshot for the followed plan, published by this
     /// process (not the monitor) before the monitor answers.
     ForgedVerdict,
+    /// SIGKILL of the supervisor itself (its workers go with it): the vehicle is on its guard
+    /// (`vigil-guard`) until a new stack takes over.
+    KillSupervisor,
 }
 
 impl FaultType {
     /// All kinds, in report order.
-    pub const ALL: [FaultType; 15] = [
+    pub const ALL: [FaultType; 16] = [
         FaultType::Kill,
         FaultType::Stall,
         FaultType::Delay,
@@ -51,6 +54,7 @@ impl FaultType {
         FaultType::AgentDrop,
         FaultType::SourceStop,
         FaultType::ForgedVerdict,
+        FaultType::KillSupervisor,
     ];
     /// Name in reports and on the command line.
     pub fn name(self) -> &'static str {
@@ -70,6 +74,7 @@ impl FaultType {
             FaultType::AgentDrop => "agent_drop",
             FaultType::SourceStop => "source_stop",
             FaultType::ForgedVerdict => "forged_verdict",
+            FaultType::KillSupervisor => "kill_supervisor",
         }
     }
 }

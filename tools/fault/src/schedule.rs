@@ -100,6 +100,9 @@ impl Row {
             },
             FaultType::SourceStop => events::FALLBACK,
             FaultType::AgentDrop => events::AGENT_LOST,
+            // Nothing the dead supervisor could say: the vehicle's guard taking over detects it
+            // (the campaign's own check, see `campaign.rs`).
+            FaultType::KillSupervisor => 0,
             FaultType::ForgedVerdict => events::FOREIGN_SAMPLE,
             _ => events::SCENE_REJECTED,
         }

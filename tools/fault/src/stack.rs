@@ -41,7 +41,24 @@ pub(crate) struct StackEnd {
 }
 
 impl Stack {
+    /// Start a stack and wait until it runs.
     pub(crate) fn start(spec: &Spec, prefix: String) -> Result<Self> {
+        let mut s = Self::spawn(spec, prefix)?;
+        let log = s.log(spec);
+        s.client
+            .wait_ready(vigil_client::process::READY_TIMEOUT, Some(&mut s.process))
+            .with_context(|| {
+                format!(
+                    "starting the stack under prefix {}; see {}",
+                    s.process.prefix(),
+                    log.display()
+                )
+            })?;
+        Ok(s)
+    }
+
+    /// Start a stack without waiting for it ([`Stack::ready`] says when it runs).
+    pub(crate) fn spawn(spec: &Spec, prefix: String) -> Result<Self> {
         let inj = Injector::connect(&prefix)?;
         let log = spec.logs.join(format!("{prefix}.log"));
         let err =
@@ -52,7 +69,7 @@ impl Stack {
             .prefix(&prefix)
             .report(spec.logs.join(format!("{prefix}.json")))
             .stderr(err)
-            .spawn_ready("campaign")
+            .spawn_connected("campaign")
             .with_context(|| {
                 format!(
                     "starting the stack under prefix {prefix}; see {}",
@@ -64,6 +81,24 @@ impl Stack {
             client,
             inj,
         })
+    }
+
+    fn log(&self, spec: &Spec) -> PathBuf {
+        spec.logs.join(format!("{}.log", self.process.prefix()))
+    }
+
+    /// Whether a stack started by [`Stack::spawn`] runs by now.
+    pub(crate) fn ready(&mut self, spec: &Spec) -> Result<bool> {
+        let log = self.log(spec);
+        self.client
+            .poll_ready(Some(&mut self.process))
+            .with_context(|| {
+                format!(
+                    "starting the stack under prefix {}; see {}",
+                    self.process.prefix(),
+                    log.display()
+                )
+            })
     }
 
     pub(crate) fn alive(&mut self) -> bool {

@@ -1,0 +1,150 @@
+//! # vigil-guard
+//!
+//! The controller's side of the contract. The vehicle tracks the newest `ActiveTrajectory`
+//! the supervisor sent; a plan runs 8 s, so a supervisor that dies, hangs or is cut off would
+//! leave the vehicle driving out its last plan unchecked. [`Guard`] is what a controller puts in
+//! between: while trajectories keep coming it passes the newest on; when none has started
+//! within [`Guard::silence_ns`] of now (two ticks), it brakes comfortably along the last one,
+//! from where the vehicle is on it, until a fresh trajectory arrives. It is model-free, has no
+//! IPC and allocates only when built, so it can live in the controller's own process;
+//! `vigil fault campaign` drives its vehicle through it.
+
+use glam::Vec2;
+use vigil_interfaces::config::Config;
+use vigil_interfaces::{DT, TRAJ_POINTS, Trajectory};
+use vigil_safety::kinematics::sample_at;
+use vigil_supervisor::fallback::stop_along;
+
+/// The vehicle's guard against a silent stack.
+pub struct Guard {
+    silence_ns: i64,
+    decel: f32,
+    limits: vigil_interfaces::config::LimitsConfig,
+    last: Box<Trajectory>,
+    has_last: bool,
+    stop: Box<Trajectory>,
+    engaged: bool,
+    s: Box<[f32; TRAJ_POINTS]>,
+}
+
+impl Guard {
+    /// A guard for a stack run with `cfg`: it stops at `fallback.comfort_decel` within the
+    /// stack's `limits` once two ticks (`2 · scheduling.t_safe`) passed without a trajectory.
+    pub fn new(cfg: &Config) -> Self {
+        Self {
+            silence_ns: (2.0 * cfg.scheduling.t_safe * 1e9).round() as i64,
+            decel: cfg.fallback.comfort_decel as f32,
+            limits: cfg.limits.clone(),
+            last: Box::new(bytemuck::Zeroable::zeroed()),
+            has_last: false,
+            stop: Box::new(bytemuck::Zeroable::zeroed()),
+            engaged: false,
+            s: Box::new([0.0; TRAJ_POINTS]),
+        }
+    }
+
+    /// Longest a trajectory is followed after it started with none newer, ns.
+    pub fn silence_ns(&self) -> i64 {
+        self.silence_ns
+    }
+
+    /// A trajectory arrived from the stack (it starts at its `t0_ns`, scene time).
+    pub fn on_trajectory(&mut self, t: &Trajectory) {
+        if t.num_points == 0 {
+            return;
+        }
+        *self.last = *t;
+        self.has_last = true;
+        self.engaged = false;
+    }
+
+    /// A new drive: nothing before counts.
+    pub fn reset(&mut self) {
+        self.has_last = false;
+        self.engaged = false;
+    }
+
+    /// Whether the vehicle is on the guard's stop.
+    pub fn engaged(&self) -> bool {
+        self.engaged
+    }
+
+    /// What the vehicle tracks at scene time `now_ns`: the newest trajectory, or, when it
+    /// started more than [`Guard::silence_ns`] ago, a comfortable stop along it from where it
+    /// has the vehicle now. `None` before any trajectory.
+    pub fn track(&mut self, now_ns: i64) -> Option<&Trajectory> {
+        if !self.has_last {
+            return None;
+        }
+        if now_ns - self.last.t0_ns <= self.silence_ns {
+            return Some(&self.last);
+        }
+        if !self.engaged {
+            self.engaged = true;
+            let here = sample_at(&self.last, now_ns).unwrap_or(self.last.points[0]);
+            let pts = self.last.points();
+            let from = ((((now_ns - self.last.t0_ns) as f64 * 1e-9) / DT as f64).ceil() as usize)
+                .min(pts.len());
+            stop_along(
+                &pts[from..],
+                Vec2::new(here.x, here.y),
+                here.yaw,
+                here.v,
+                self.decel,
+                &self.limits,
+                now_ns,
+                &mut self.s,
+                &mut self.stop,
+            );
+        }
+        Some(&self.stop)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use vigil_interfaces::testing::straight_plan;
+
+    #[test]
+    fn the_last_trajectory_is_followed_for_two_ticks_then_a_stop_along_it() {
+        let cfg = Config::default();
+        let mut g = Guard::new(&cfg);
+        assert!(g.track(0).is_none(), "nothing to track yet");
+        let plan = straight_plan(1, 1, 0, 0.0);
+        g.on_trajectory(&plan.trajectory);
+        let tick = (cfg.scheduling.t_safe * 1e9) as i64;
+        assert_eq!(
+            g.track(2 * tick).unwrap().t0_ns,
+            0,
+            "two ticks: still the plan"
+        );
+        assert!(!g.engaged());
+        let stop = *g.track(3 * tick).unwrap();
+        assert!(g.engaged());
+        assert_eq!(stop.t0_ns, 3 * tick);
+        let p = stop.points();
+        // It starts where the plan has the vehicle (10 m/s × 0.3 s along x), at its speed, and
+        // comes to rest on the plan's line without braking harder than the comfortable stop.
+        assert!(
+            (p[0].x - 3.0).abs() < 0.05 && p[0].y.abs() < 1e-3,
+            "{:?}",
+            p[0]
+        );
+        assert!((p[0].v - 10.0).abs() < 0.1, "{:?}", p[0]);
+        let end = p.last().unwrap();
+        assert!(end.v < 0.05, "ends at {} m/s", end.v);
+        let need = 3.0 + 10.0 * 10.0 / (2.0 * cfg.fallback.comfort_decel as f32);
+        assert!(
+            end.x >= need - 0.5,
+            "stopped at {} m, comfortable needs {need}",
+            end.x
+        );
+        assert!(p.iter().all(|q| q.y.abs() < 1e-3));
+        // A fresh trajectory ends it.
+        let next = straight_plan(2, 4, 3 * tick, 3.0);
+        g.on_trajectory(&next.trajectory);
+        assert_eq!(g.track(3 * tick).unwrap().t0_ns, 3 * tick);
+        assert!(!g.engaged());
+    }
+}
