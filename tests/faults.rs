@@ -946,3 +946,80 @@ fn an_agent_the_scene_loses_is_held_and_not_driven_into() {
     eprintln!("AGENT_LOST cleared {back} ticks after the car came back");
     r.stop();
 }
+
+/// A drive whose very first scene is rejected (an agent teleported 80 m): the supervisor has no
+/// earlier ego, and places its stop at the ego of the rejected scene, not at the scene frame's
+/// origin (the campaign found a fresh stack stopping 241 m away, at (0, 0)). A first scene whose
+/// ego itself is unusable (NaN) gets no trajectory at all: there is nowhere to start one.
+#[test]
+fn a_rejected_first_scene_gets_a_stop_from_its_own_ego_or_nothing() {
+    let (mut p, c) = start("ft_first", OVERRIDES);
+    let t0 = 5_000_000_000;
+    let mut s = vigil_interfaces::testing::valid_scene(t0);
+    for h in s.ego.history.iter_mut() {
+        h.x += 500.0;
+        h.y += 200.0;
+    }
+    for a in s.agents.iter_mut() {
+        for h in a.history.iter_mut() {
+            h.x += 500.0;
+            h.y += 200.0;
+        }
+    }
+    for l in s.lane_points.iter_mut() {
+        l.x += 500.0;
+        l.y += 200.0;
+    }
+    let mut h = Header::new(1, t0);
+    let mut bad = s.clone();
+    corrupt_scene(FaultType::SceneTeleport, &mut h, &mut bad, t0 - DT_NS);
+    let a = *c.step(&h, &bad, Duration::from_secs(20)).unwrap().payload();
+    assert_ne!(
+        a.events & events::SCENE_REJECTED,
+        0,
+        "events {:#x}",
+        a.events
+    );
+    assert_ne!(a.source, TrajectorySource::Plan as u8);
+    let p0 = a.trajectory.points[0];
+    let e = s.ego_now();
+    let d = (p0.x - e.x).hypot(p0.y - e.y);
+    assert!(
+        d < 1.0,
+        "the stop starts {d:.1} m from the ego, at ({}, {})",
+        p0.x,
+        p0.y
+    );
+
+    let (mut p2, c2) = start("ft_first_nan", OVERRIDES);
+    let mut nan = s.clone();
+    corrupt_scene(FaultType::SceneNan, &mut h, &mut nan, t0 - DT_NS);
+    c2.publish(&h, &nan).unwrap();
+    let got = c2
+        .receive_active_until(Instant::now() + Duration::from_secs(1))
+        .unwrap()
+        .map(|x| *x.payload());
+    assert!(
+        got.is_none(),
+        "a trajectory for a scene without a usable ego: {got:?}"
+    );
+    // The next, good scene is served normally.
+    let h2 = Header::new(2, t0 + DT_NS);
+    let mut next = s.clone();
+    for k in 0..HISTORY {
+        next.history_time_ns[k] += DT_NS;
+    }
+    let a = *c2
+        .step(&h2, &next, Duration::from_secs(20))
+        .unwrap()
+        .payload();
+    assert_eq!(
+        a.events & events::SCENE_REJECTED,
+        0,
+        "events {:#x}",
+        a.events
+    );
+    for q in [&mut p, &mut p2] {
+        q.stop(Duration::from_secs(10));
+    }
+}

@@ -343,11 +343,9 @@ impl Supervisor {
         }
         // Scene time advances with wall time while the source is silent.
         let now = t_ns + silent.as_nanos() as i64;
-        let ego = self.last_ego.unwrap_or(Ego {
-            pos: glam::Vec2::ZERO,
-            yaw: 0.0,
-            speed: 0.0,
-        });
+        let Some(ego) = self.last_ego else {
+            return Ok(());
+        };
         self.sched.unchecked_tick(now, &ego);
         let mut h = Header::new(seq, now);
         h.stamp(Stage::SupervisorIn);
@@ -383,11 +381,21 @@ impl Supervisor {
         let ego = if scene_ok {
             Ego::of(s)
         } else {
-            self.last_ego.unwrap_or(Ego {
-                pos: glam::Vec2::ZERO,
-                yaw: 0.0,
-                speed: 0.0,
-            })
+            match self.last_ego.or_else(|| Ego::of_rejected(s)) {
+                Some(e) => e,
+                None => {
+                    // The first scene of the drive is unusable, its ego too: there is nowhere to
+                    // start a trajectory from (a stop placed anywhere else would steer the
+                    // vehicle there). The tick goes unanswered; the vehicle's guard keeps what
+                    // it has.
+                    tracing::warn!(
+                        tick = h.seq,
+                        "first scene rejected and its ego unusable: no trajectory"
+                    );
+                    self.report.scenes_rejected += 1;
+                    return Ok(());
+                }
+            }
         };
         self.last_ego = Some(ego);
         self.last_tick = Some((h.seq, now, Instant::now()));

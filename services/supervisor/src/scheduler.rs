@@ -93,6 +93,15 @@ impl Ego {
             speed: (e.vx * e.vx + e.vy * e.vy).sqrt(),
         }
     }
+
+    /// The ego's current state in a scene that failed validation, if that state itself is
+    /// usable (finite, within the scene frame's range): a stop can start from it.
+    pub fn of_rejected(scene: &SceneInput) -> Option<Self> {
+        let e = Self::of(scene);
+        let ok = |v: f32, max: f32| v.is_finite() && v.abs() <= max;
+        (ok(e.pos.x, 1e6) && ok(e.pos.y, 1e6) && ok(e.yaw, 100.0) && ok(e.speed, 100.0))
+            .then_some(e)
+    }
 }
 
 #[derive(Debug, Clone, Copy)]
