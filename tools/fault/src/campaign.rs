@@ -256,16 +256,21 @@ impl<'a> Job<'a> {
         }
     }
 
+    /// The prefix of this job's next stack (each stack has its own).
+    fn next_prefix(&mut self) -> String {
+        self.generation += 1;
+        format!(
+            "{}{}{}g{}",
+            self.spec.prefix,
+            &self.run[..1],
+            self.index,
+            self.generation - 1
+        )
+    }
+
     fn stack(&mut self) -> Result<&mut Stack> {
         if self.stack.is_none() {
-            let prefix = format!(
-                "{}{}{}g{}",
-                self.spec.prefix,
-                &self.run[..1],
-                self.index,
-                self.generation
-            );
-            self.generation += 1;
+            let prefix = self.next_prefix();
             self.beats = [None; 5];
             self.stack = Some(Stack::start(self.spec, prefix)?);
             self.stats.stacks_started += 1;
@@ -289,14 +294,7 @@ impl<'a> Job<'a> {
 
     /// Start the stack taking over from a killed supervisor, without waiting for it.
     fn take_over(&mut self) -> Result<()> {
-        let prefix = format!(
-            "{}{}{}g{}",
-            self.spec.prefix,
-            &self.run[..1],
-            self.index,
-            self.generation
-        );
-        self.generation += 1;
+        let prefix = self.next_prefix();
         self.pending = Some(Stack::spawn(self.spec, prefix)?);
         self.stats.stacks_started += 1;
         Ok(())
