@@ -356,3 +356,91 @@ fn with_realtime_placement_the_planner_runs_on_a_core_of_its_own() {
             .success()
     );
 }
+
+/// Under a systemd unit with `Type=notify` and `WatchdogSec`: `vigil run` says `READY=1` once its
+/// workers run, pings `WATCHDOG=1` from its loop at half of `WATCHDOG_USEC` (here 400 ms, so
+/// every 200 ms), and `STOPPING=1` on SIGTERM. The socket is a real one the test binds, standing
+/// in for systemd's.
+#[test]
+fn under_systemd_it_notifies_readiness_the_watchdog_and_stopping() {
+    use std::os::unix::net::UnixDatagram;
+    use std::time::Instant;
+    let dir = std::env::temp_dir().join(format!("vigil-st-notify-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let sock = dir.join("notify.sock");
+    let _ = std::fs::remove_file(&sock);
+    let rx = UnixDatagram::bind(&sock).unwrap();
+    rx.set_read_timeout(Some(Duration::from_millis(200)))
+        .unwrap();
+    let mut cmd = vigil();
+    cmd.args(["run", "--config", "config/default.toml"]);
+    for o in lockstep_overrides() {
+        cmd.arg("--set").arg(o);
+    }
+    if let Ok(m) = std::env::var("VIGIL_TEST_MODEL") {
+        cmd.arg("--set").arg(format!("model.path={m}"));
+    }
+    let mut child = cmd
+        .args(["--set", "ipc.prefix=st_notify", "--set", "log.level=error"])
+        .env("NOTIFY_SOCKET", &sock)
+        .env("WATCHDOG_USEC", "400000")
+        .stdin(std::process::Stdio::null())
+        .stdout(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let mut got: Vec<(Instant, String)> = vec![];
+    let mut buf = [0u8; 512];
+    let start = Instant::now();
+    let until =
+        |got: &Vec<(Instant, String)>, what: &str| got.iter().any(|(_, m)| m.contains(what));
+    while start.elapsed() < Duration::from_secs(60) {
+        if let Ok(k) = rx.recv(&mut buf) {
+            got.push((
+                Instant::now(),
+                String::from_utf8_lossy(&buf[..k]).into_owned(),
+            ));
+        }
+        let ready = got.iter().position(|(_, m)| m.starts_with("READY=1"));
+        if let Some(r) = ready
+            && got[r..].iter().filter(|(_, m)| m == "WATCHDOG=1").count() >= 5
+        {
+            break;
+        }
+    }
+    let ready = got
+        .iter()
+        .position(|(_, m)| m.starts_with("READY=1"))
+        .unwrap_or_else(|| panic!("no READY=1 within 60 s: {got:?}"));
+    let pings: Vec<Instant> = got[ready..]
+        .iter()
+        .filter(|(_, m)| m == "WATCHDOG=1")
+        .map(|(t, _)| *t)
+        .collect();
+    assert!(pings.len() >= 5, "watchdog pings after READY: {got:?}");
+    for w in pings.windows(2) {
+        let gap = w[1] - w[0];
+        // Half of 400 ms, give or take the loop's own wake-ups (a heartbeat period, 50 ms).
+        assert!(
+            gap >= Duration::from_millis(180) && gap <= Duration::from_millis(400),
+            "a ping {gap:?} after the one before"
+        );
+    }
+    // SAFETY: a signal to our own child.
+    unsafe { libc::kill(child.id() as i32, libc::SIGTERM) };
+    let t = Instant::now();
+    while t.elapsed() < Duration::from_secs(10) && !until(&got, "STOPPING=1") {
+        if let Ok(k) = rx.recv(&mut buf) {
+            got.push((
+                Instant::now(),
+                String::from_utf8_lossy(&buf[..k]).into_owned(),
+            ));
+        }
+    }
+    assert!(
+        until(&got, "STOPPING=1"),
+        "no STOPPING=1 on SIGTERM: {got:?}"
+    );
+    let status = child.wait().unwrap();
+    assert!(status.success(), "vigil run exited with {status}");
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -122,6 +122,10 @@ impl Children {
         for (k, v) in &self.env {
             cmd.env(k, v);
         }
+        // Only the supervisor speaks for a systemd unit.
+        for k in crate::notify::ENV {
+            cmd.env_remove(k);
+        }
         cmd.spawn()
     }
 

@@ -13,6 +13,7 @@ pub mod children;
 
 pub mod fallback;
 pub mod lost;
+pub mod notify;
 pub mod precheck;
 pub mod run;
 pub mod scheduler;

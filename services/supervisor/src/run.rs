@@ -24,6 +24,7 @@ use vigil_worker::{Heartbeater, Shutdown};
 
 use crate::children::{ChildEvent, Children, Origin, beat_time};
 use crate::lost::Lost;
+use crate::notify::Notifier;
 use crate::scheduler::{Ego, Scheduler, SchedulerConfig};
 use vigil_interfaces::report::RunReport;
 
@@ -140,6 +141,7 @@ pub fn run(
         cfg: cfg.clone(),
         sched: Scheduler::new(SchedulerConfig::from(cfg)),
         lost: Lost::new(cfg.fallback.lost_radius, cfg.fallback.lost_keep_ms),
+        notify: Notifier::from_env(),
         ports,
         children,
         report: RunReport::default(),
@@ -154,6 +156,7 @@ pub fn run(
         own_pid: port_pid(std::process::id()),
     };
     let result = sup.serve(&node, &mut beat, &shutdown);
+    sup.notify.stopping();
     let _ = beat.set_state(WorkerState::Stopping);
     sup.children.shutdown(Duration::from_secs(2));
     for (k, n) in sup.children.restarts() {
@@ -179,6 +182,8 @@ struct Supervisor {
     sched: Scheduler,
     /// Agents the scene lost, held for the supervisor's own checks.
     lost: Lost,
+    /// systemd's readiness and watchdog notifications (no-op outside a `Type=notify` unit).
+    notify: Notifier,
     ports: Ports,
     children: Children,
     report: RunReport,
@@ -237,10 +242,14 @@ impl Supervisor {
             if !running && self.children.all_ready() {
                 running = true;
                 beat.set_state(WorkerState::Running)?;
+                self.notify.ready();
                 tracing::info!(prefix = self.cfg.ipc.prefix, "stack running");
             }
+            self.notify.alive();
             if self.degraded && beat.beat.state != WorkerState::Degraded as u8 {
                 beat.set_state(WorkerState::Degraded)?;
+                self.notify
+                    .status("degraded: a worker was given up; publishing minimal-risk stops");
                 tracing::error!(given_up = ?self.children.given_up(), "stack degraded: a worker reached its restart limit; publishing minimal-risk stops only");
             }
             beat.tick()?;
