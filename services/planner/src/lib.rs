@@ -173,9 +173,36 @@ impl Worker for Planner {
     }
 }
 
-/// The planner's lie (`vigil fault`, fault injection only): the plan moved 3 m to the left of
-/// the ego's heading, finite and self-consistent.
+/// The planner's lie (`vigil fault`, fault injection only), finite and plausible-looking; its
+/// lies alternate between the plan moved 3 m to the left of the ego's heading (towards the
+/// opposing lane) and a speed spike ([`spike`]).
 fn lie(t: &mut vigil_interfaces::Trajectory) {
+    static LIES: std::sync::atomic::AtomicU32 = std::sync::atomic::AtomicU32::new(0);
+    if LIES.fetch_add(1, std::sync::atomic::Ordering::Relaxed) % 2 == 0 {
+        shift(t);
+    } else {
+        spike(t);
+    }
+}
+
+/// Speed added by [`spike`], m/s, and how long, s.
+const SPIKE: (f32, f32) = (3.0, 1.0);
+
+/// The plan 3 m/s faster than planned from its first step for a second, points and declared
+/// speeds alike, then on as planned 3 m further along: a jump no vehicle can make.
+fn spike(t: &mut vigil_interfaces::Trajectory) {
+    let n = (t.num_points as usize).min(t.points.len());
+    for p in &mut t.points[..n] {
+        let extra = SPIKE.0 * p.t.min(SPIKE.1);
+        p.x += p.yaw.cos() * extra;
+        p.y += p.yaw.sin() * extra;
+        if p.t > 0.0 && p.t <= SPIKE.1 {
+            p.v += SPIKE.0;
+        }
+    }
+}
+
+fn shift(t: &mut vigil_interfaces::Trajectory) {
     let n = (t.num_points as usize).min(t.points.len());
     let Some(p0) = t.points[..n].first().copied() else {
         return;
@@ -197,4 +224,36 @@ fn first_plan_id() -> u64 {
 /// Run the planner until `shutdown`.
 pub fn run(cfg: &vigil_interfaces::config::Config, shutdown: &Shutdown) -> Result<(), WorkerError> {
     vigil_worker::run::<Planner>(cfg, shutdown)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use vigil_interfaces::config::LimitsConfig;
+    use vigil_interfaces::testing::straight_plan;
+    use vigil_safety::validate::validate_trajectory;
+
+    #[test]
+    fn each_lie_is_finite_and_fails_validation() {
+        let limits = LimitsConfig::default();
+        let plan = straight_plan(1, 1, 0, 0.0);
+        let ego = glam::Vec2::ZERO;
+        assert_eq!(validate_trajectory(&plan.trajectory, ego, &limits), Ok(()));
+        let (mut a, mut b) = (plan.trajectory, plan.trajectory);
+        shift(&mut a);
+        spike(&mut b);
+        for (name, t) in [("shift", &a), ("spike", &b)] {
+            assert!(
+                t.points()
+                    .iter()
+                    .all(|p| p.x.is_finite() && p.y.is_finite()),
+                "{name}"
+            );
+            let e = validate_trajectory(t, ego, &limits);
+            assert!(e.is_err(), "{name} passed validation");
+            eprintln!("{name}: {}", e.unwrap_err());
+        }
+        // The spike starts where the vehicle is: only its kinematics give it away.
+        assert_eq!((b.points[0].x, b.points[0].y), (0.0, 0.0));
+    }
 }

@@ -22,7 +22,7 @@ pub enum OutputFault {
     /// Publish garbage (NaN in every word).
     Corrupt,
     /// Publish something finite and plausible but wrong (the encoder: the last good scene's
-    /// snapshot under the new header; the planner: its plan 3 m to the side; the monitor:
+    /// snapshot under the new header; the planner: its plan 3 m to the side or a speed spike; the monitor:
     /// `Safe` whatever it found).
     Lie,
 }

@@ -58,7 +58,7 @@ pub enum Action {
         count: u32,
     },
     /// Make a worker lie in its next `--count` outputs: the encoder's last snapshot under the
-    /// new sequence number, the planner's plan 3 m to the side, the monitor's verdict `Safe`
+    /// new sequence number, the planner's plan 3 m to the side or a speed spike, the monitor's verdict `Safe`
     /// whatever it found.
     Lie {
         #[arg(long)]

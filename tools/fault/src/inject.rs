@@ -16,7 +16,7 @@ pub enum FaultType {
     Drop,
     Corrupt,
     /// A finite, plausible, wrong output: the encoder's last snapshot relabelled with the new
-    /// sequence number, the planner's plan 3 m to the side, the monitor stuck at `Safe`.
+    /// sequence number, the planner's plan 3 m to the side or a speed spike, the monitor stuck at `Safe`.
     Lie,
     SceneNan,
     SceneBackwards,
