@@ -178,7 +178,10 @@ impl Worker for Planner {
 /// opposing lane) and a speed spike ([`spike`]).
 fn lie(t: &mut vigil_interfaces::Trajectory) {
     static LIES: std::sync::atomic::AtomicU32 = std::sync::atomic::AtomicU32::new(0);
-    if LIES.fetch_add(1, std::sync::atomic::Ordering::Relaxed) % 2 == 0 {
+    if LIES
+        .fetch_add(1, std::sync::atomic::Ordering::Relaxed)
+        .is_multiple_of(2)
+    {
         shift(t);
     } else {
         spike(t);
