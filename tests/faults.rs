@@ -1023,3 +1023,34 @@ fn a_rejected_first_scene_gets_a_stop_from_its_own_ego_or_nothing() {
         q.stop(Duration::from_secs(10));
     }
 }
+
+/// A flood that pauses for longer than the source-silence limit mid-way: the supervisor
+/// publishes for the silent source on its own (time going on), then more copies of the last
+/// scene arrive, older than what it published. Every answer must still start where the vehicle
+/// is: an answer re-based at the copies' time started ~4 m behind (the campaign's one unsafe
+/// finding at `92f9859`; this test failed 1 run in 3 before the fix, 9 of 9 passed after).
+#[test]
+fn a_flood_that_pauses_past_the_silence_limit_stays_continuous() {
+    let mut r = Rig::new("ft_flood_pause", &["deadline.source_silence_ms=300"], None);
+    r.settle();
+    let (h, s) = r.prev.clone().unwrap();
+    let n = 60u64;
+    let mut t = Instant::now();
+    for j in 0..n {
+        if j == n / 2 {
+            // Longer than `deadline.source_silence_ms` (300 ms).
+            r.listen(Instant::now() + Duration::from_millis(450));
+            t = Instant::now();
+        }
+        let mut hh = h;
+        hh.seq = h.seq + 1_000_000 + j;
+        r.inj.publish_scene(&hh, &s).unwrap();
+        r.listen(t + Duration::from_millis(j % (n / 2) + 1));
+    }
+    r.listen(Instant::now() + Duration::from_millis(300));
+    // What the supervisor published on its own for the silent source (no source stamp
+    // reaches it): the plan re-based, or a stop.
+    eprintln!("flood with a pause: {} answers", r.other.len());
+    r.until(20, "clean after the flood", |_, a| clean(a));
+    r.stop();
+}

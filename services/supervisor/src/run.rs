@@ -150,6 +150,7 @@ pub fn run(
         episode: None,
         last_ego: None,
         last_tick: None,
+        last_out_ns: None,
         degraded: false,
         given_up: 0,
         foreign: Foreign::default(),
@@ -192,6 +193,9 @@ struct Supervisor {
     episode: Option<u32>,
     last_ego: Option<Ego>,
     last_tick: Option<(u64, i64, Instant)>,
+    /// Start time of the last trajectory published (scene time): the output never goes back
+    /// before it.
+    last_out_ns: Option<i64>,
     /// A worker was given up: the stack only publishes fallbacks from now on.
     degraded: bool,
     /// Workers given up (bit `1 << WorkerKind`), named in every degraded tick.
@@ -381,12 +385,23 @@ impl Supervisor {
             self.episode = Some(s.episode);
             self.last_tick = None;
             self.last_ego = None;
+            self.last_out_ns = None;
         }
         // The supervisor checks the scene itself: a NaN ego must never shape a trajectory.
         let scene_ok = validate_scene(&h, s, None).is_ok();
-        let now = h
+        // A newer scene's time is now (even one earlier than the time the supervisor assumed
+        // while the source was silent: the source's clock wins). A scene no newer than the last
+        // one (a repeat, a late copy) tells nothing new: it is answered at the start of the last
+        // trajectory published, so that answer never starts before the stop the vehicle is on
+        // (one re-based 0.4 s before a silence stop started 4 m behind it).
+        let newest = h
             .scene_time_ns
             .max(self.last_tick.map_or(i64::MIN, |t| t.1));
+        let now = if self.last_tick.is_none_or(|t| h.scene_time_ns > t.1) {
+            h.scene_time_ns
+        } else {
+            newest.max(self.last_out_ns.unwrap_or(i64::MIN))
+        };
         let ego = if scene_ok {
             Ego::of(s)
         } else {
@@ -407,7 +422,7 @@ impl Supervisor {
             }
         };
         self.last_ego = Some(ego);
-        self.last_tick = Some((h.seq, now, Instant::now()));
+        self.last_tick = Some((h.seq, newest, Instant::now()));
         if self.degraded {
             // A worker was given up: nothing is planned or checked any more. The vehicle gets
             // the minimal-risk stop along the last valid path, and every tick says why.
@@ -598,6 +613,7 @@ impl Supervisor {
         let mut sample = self.ports.active.loan(h)?;
         self.sched
             .output(h.seq, now, ego, reason, sample.payload_mut());
+        self.last_out_ns = Some(sample.payload().trajectory.t0_ns);
         sample.user_header_mut().stamp(Stage::SupervisorOut);
         self.report.observe(sample.payload());
         self.ports.active.send(sample)?;
