@@ -792,13 +792,14 @@ impl Planner for FaultPlanner<'_, '_, '_> {
         }
         // The fault of this tick (a process fault whose worker is not up waits for it, an
         // agent drop for an agent near the ego).
+        let target = drop_target(scene);
         let mut input = None;
         if let Some(f) = self
             .faults
             .get(self.next)
             .filter(|f| f.tick <= self.tick)
             .cloned()
-            && (f.row.kind != FaultType::AgentDrop || drop_target(scene).is_some())
+            && (f.row.kind != FaultType::AgentDrop || target.is_some())
             && self.inject(&f)?
         {
             self.next += 1;
@@ -841,7 +842,7 @@ impl Planner for FaultPlanner<'_, '_, '_> {
             .filter(|f| f.row.kind == FaultType::AgentDrop)
         {
             self.drop_left = f.count.max(1) as usize;
-            self.drop_id = drop_target(scene).expect("checked before injecting");
+            self.drop_id = target.expect("checked before injecting");
         }
         if self.forge_left > 0 {
             self.forge_left -= 1;
