@@ -7,6 +7,11 @@
 //! or hung worker is killed (SIGKILL), reaped, its iceoryx2 resources cleaned, and restarted
 //! after an exponential backoff; after `restart_limit` consecutive failures it is given up and
 //! the supervisor reports it (the stack keeps publishing fallbacks).
+//!
+//! Nothing here waits inside a tick: a killed process is reaped when it is gone (the kernel
+//! tears a worker with a model and shared memory down in tens of milliseconds on a loaded
+//! machine), its resources are cleaned without waiting for another cleaner, and its
+//! replacement starts only after both.
 
 use std::path::PathBuf;
 use std::process::{Command, Stdio};
@@ -37,6 +42,8 @@ pub enum ChildEvent {
 struct Child {
     kind: WorkerKind,
     process: Option<std::process::Child>,
+    /// The previous process, killed and not yet reaped: the replacement waits for it.
+    dying: Option<std::process::Child>,
     pid: u32,
     /// `pid` as iceoryx2 records it in the ids of the ports the process creates
     /// ([`vigil_interfaces::ipc::proc_pid`]): what a sample's publisher is matched against.
@@ -60,8 +67,11 @@ pub struct Children {
     cfg: WatchdogConfig,
     children: Vec<Child>,
     gave_up_pending: Vec<WorkerKind>,
-    /// A worker was reaped since the last cleanup of dead iceoryx2 nodes.
+    /// A worker was reaped since the last complete cleanup of dead iceoryx2 nodes.
     needs_cleanup: bool,
+    /// When the pending cleanup was first tried (a restart waits for it at most
+    /// [`CLEANUP_PATIENCE`]).
+    cleanup_since: Option<Instant>,
     /// Port pids of the last processes reaped (a ring): their leftover samples are stale,
     /// not foreign.
     retired: [u32; RETIRED],
@@ -81,6 +91,18 @@ pub enum Origin {
 
 /// Reaped processes remembered, so their leftovers are not taken for a stranger's.
 const RETIRED: usize = 16;
+
+/// How long a restart waits for the dead worker's resources to be cleaned (another process
+/// cleaning the same node makes a try fail) before it starts anyway.
+const CLEANUP_PATIENCE: Duration = Duration::from_millis(500);
+
+/// What one try at cleaning dead iceoryx2 nodes did.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Cleaned {
+    pub cleaned: usize,
+    /// Nodes skipped (being cleaned by another process, or not ours to clean).
+    pub failed: usize,
+}
 
 fn subcommand(kind: WorkerKind) -> &'static str {
     match kind {
@@ -108,6 +130,7 @@ impl Children {
             children: Vec::new(),
             gave_up_pending: Vec::new(),
             needs_cleanup: false,
+            cleanup_since: None,
             retired: [0; RETIRED],
             next_retired: 0,
         }
@@ -138,6 +161,7 @@ impl Children {
             pid: process.id(),
             port_pid: port_pid(process.id()),
             process: Some(process),
+            dying: None,
             spawned: Instant::now(),
             last_beat_ns: None,
             up_since: None,
@@ -268,13 +292,13 @@ impl Children {
         let backoff_base = self.cfg.restart_backoff_ms;
         let backoff_max = self.cfg.restart_backoff_max_ms;
         let limit = self.cfg.restart_limit;
-        self.needs_cleanup = true;
         let c = &mut self.children[i];
         if let Some(mut p) = c.process.take() {
             if kill {
+                // SIGKILL only: reaped by `check` once the kernel has torn it down.
                 let _ = p.kill();
             }
-            let _ = p.wait();
+            c.dying = Some(p);
             self.retired[self.next_retired % RETIRED] = c.port_pid;
             self.next_retired += 1;
         }
@@ -305,8 +329,9 @@ impl Children {
 
     /// Check every worker: exits, silence, start-up timeouts, due restarts. `cleanup` is called
     /// after a failed worker was reaped and before its replacement starts, to remove its stale
-    /// iceoryx2 resources.
-    pub fn check(&mut self, events: &mut Vec<ChildEvent>, mut cleanup: impl FnMut()) {
+    /// iceoryx2 resources; it must not wait, and is called again on the next check while it
+    /// reports nodes it could not clean (up to [`CLEANUP_PATIENCE`]).
+    pub fn check(&mut self, events: &mut Vec<ChildEvent>, mut cleanup: impl FnMut() -> Cleaned) {
         let now = now_ns();
         let timeout_ns = self.cfg.heartbeat_timeout_ms * 1_000_000;
         let startup = Duration::from_millis(self.cfg.startup_timeout_ms);
@@ -346,17 +371,30 @@ impl Children {
                 }
             }
         }
+        for c in &mut self.children {
+            if let Some(p) = c.dying.as_mut()
+                && !matches!(p.try_wait(), Ok(None))
+            {
+                c.dying = None;
+                self.needs_cleanup = true;
+            }
+        }
         if self.needs_cleanup {
-            cleanup();
-            self.needs_cleanup = false;
+            let since = *self.cleanup_since.get_or_insert_with(Instant::now);
+            let r = cleanup();
+            if r.failed == 0 || since.elapsed() >= CLEANUP_PATIENCE {
+                self.needs_cleanup = false;
+                self.cleanup_since = None;
+            }
         }
         for k in self.gave_up_pending.drain(..) {
             events.push(ChildEvent::GaveUp(k));
         }
         for i in 0..self.children.len() {
-            let due = self.children[i]
-                .restart_at
-                .is_some_and(|t| Instant::now() >= t);
+            let c = &self.children[i];
+            let due = c.restart_at.is_some_and(|t| Instant::now() >= t)
+                && c.dying.is_none()
+                && !self.needs_cleanup;
             if !due {
                 continue;
             }
@@ -401,6 +439,9 @@ impl Children {
         }
         let until = Instant::now() + grace;
         for c in &mut self.children {
+            if let Some(mut p) = c.dying.take() {
+                let _ = p.wait();
+            }
             if let Some(mut p) = c.process.take() {
                 loop {
                     match p.try_wait() {

@@ -22,7 +22,7 @@ use vigil_interfaces::time::now_ns;
 use vigil_interfaces::*;
 use vigil_worker::{Heartbeater, Shutdown};
 
-use crate::children::{ChildEvent, Children, Origin, beat_time};
+use crate::children::{ChildEvent, Children, Cleaned, Origin, beat_time};
 use crate::lost::Lost;
 use crate::notify::Notifier;
 use crate::scheduler::{Ego, Scheduler, SchedulerConfig};
@@ -283,12 +283,19 @@ impl Supervisor {
         self.events.clear();
         let mut events = core::mem::take(&mut self.events);
         self.children.check(&mut events, || {
-            let s = node.blocking_cleanup_dead_nodes(Duration::from_millis(100));
+            // Never waits for another process cleaning the same node (that is retried).
+            let t = Instant::now();
+            let s = node.try_cleanup_dead_nodes();
             tracing::info!(
                 cleaned = s.cleanups,
                 failed = s.failed_cleanups,
+                us = t.elapsed().as_micros() as u64,
                 "stale iceoryx2 resources cleaned"
             );
+            Cleaned {
+                cleaned: s.cleanups as usize,
+                failed: s.failed_cleanups as usize,
+            }
         });
         let mut restarted = false;
         for e in events.iter() {

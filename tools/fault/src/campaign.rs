@@ -1065,10 +1065,13 @@ fn run_all(
 /// Ticks after its scheduled tick an `agent_drop` may wait for an agent near the ego.
 const DROP_WAIT: usize = 20;
 
-/// An `agent_drop` needs an agent near the ego: each one whose slot has none in its scenario's
-/// log (within 0.8 × [`DROP_RANGE`] of the logged ego, from its tick for [`DROP_WAIT`] ticks)
-/// swaps scenario and tick with the first fault of another kind whose slot has one. Roads
-/// without other agents keep their other faults; the schedule stays seeded.
+/// An `agent_drop` needs an agent near the ego: each one whose slot is not the first of its
+/// scenario pass or has none in the scenario's log (within 0.8 × [`DROP_RANGE`] of the logged
+/// ego, from its tick for [`DROP_WAIT`] ticks) swaps scenario and tick with the first fault of
+/// another kind whose slot is. The first fault of a pass finds the vehicle where its own
+/// driving took it, near the log; after an earlier fault it may have stopped far behind the
+/// agents (a worker given up). Roads without other agents keep their other faults; a drop
+/// that finds no such slot keeps the best it has; the schedule stays seeded.
 fn place_agent_drops(faults: &mut [Fault], suite: &Suite, selected: &[usize]) -> Result<()> {
     let w0 = vigil_sim::scenario::WARMUP_TICKS;
     let mut near: Vec<Option<Vec<bool>>> = vec![None; selected.len()];
@@ -1088,25 +1091,38 @@ fn place_agent_drops(faults: &mut [Fault], suite: &Suite, selected: &[usize]) ->
         let n = near[i].as_ref().expect("filled above");
         Ok((tick..tick + DROP_WAIT).any(|t| n.get(w0 + t).copied().unwrap_or(false)))
     };
-    for i in 0..faults.len() {
-        if faults[i].row.kind != FaultType::AgentDrop
-            || has_agent(faults[i].scenario, faults[i].tick)?
-        {
-            continue;
-        }
-        let mut with = None;
-        for (j, f) in faults.iter().enumerate() {
-            if f.row.kind != FaultType::AgentDrop && has_agent(f.scenario, f.tick)? {
-                with = Some(j);
-                break;
+    // The earliest tick of each scenario pass (slots move between faults, this does not).
+    let mut first = std::collections::HashMap::new();
+    for f in faults.iter() {
+        let t = first.entry(f.scenario).or_insert(f.tick);
+        *t = (*t).min(f.tick);
+    }
+    let is_first = |f: &Fault| first.get(&f.scenario) == Some(&f.tick);
+    for want_first in [true, false] {
+        for i in 0..faults.len() {
+            if faults[i].row.kind != FaultType::AgentDrop
+                || (is_first(&faults[i]) || !want_first)
+                    && has_agent(faults[i].scenario, faults[i].tick)?
+            {
+                continue;
             }
-        }
-        if let Some(j) = with {
-            let (s, t) = (faults[i].scenario, faults[i].tick);
-            faults[i].scenario = faults[j].scenario;
-            faults[i].tick = faults[j].tick;
-            faults[j].scenario = s;
-            faults[j].tick = t;
+            let mut with = None;
+            for (j, f) in faults.iter().enumerate() {
+                if f.row.kind != FaultType::AgentDrop
+                    && (is_first(f) || !want_first)
+                    && has_agent(f.scenario, f.tick)?
+                {
+                    with = Some(j);
+                    break;
+                }
+            }
+            if let Some(j) = with {
+                let (s, t) = (faults[i].scenario, faults[i].tick);
+                faults[i].scenario = faults[j].scenario;
+                faults[i].tick = faults[j].tick;
+                faults[j].scenario = s;
+                faults[j].tick = t;
+            }
         }
     }
     Ok(())
@@ -1423,6 +1439,54 @@ pub fn run(cfg: &Config, src: &ConfigSource, args: &crate::cli::CampaignArgs) ->
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn agent_drops_go_first_in_their_pass_where_the_log_has_an_agent_near_the_ego() {
+        let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../config/suites");
+        let suite = Suite::load("val", &dir).unwrap();
+        let selected = suite.select(&[], None).unwrap();
+        let passes = 4;
+        let mut faults = schedule(1000, selected.len() * passes, suite.ticks, 1).unwrap();
+        let before: Vec<(usize, usize)> = faults.iter().map(|f| (f.scenario, f.tick)).collect();
+        place_agent_drops(&mut faults, &suite, &selected).unwrap();
+        // The same slots, only moved between faults.
+        let mut a = before.clone();
+        let mut b: Vec<(usize, usize)> = faults.iter().map(|f| (f.scenario, f.tick)).collect();
+        a.sort();
+        b.sort();
+        assert_eq!(a, b);
+        let drops: Vec<&Fault> = faults
+            .iter()
+            .filter(|f| f.row.kind == FaultType::AgentDrop)
+            .collect();
+        assert!(drops.len() >= 35, "{}", drops.len());
+        let w0 = vigil_sim::scenario::WARMUP_TICKS;
+        for d in drops {
+            // First of its pass: no other fault of the scenario comes before it.
+            assert!(
+                !faults
+                    .iter()
+                    .any(|f| f.scenario == d.scenario && f.tick < d.tick),
+                "{d:?}"
+            );
+            // Some agent of the log within the drop's range of the logged ego in its window.
+            let log = vigil_sim::log::generate(
+                &suite
+                    .scenario(selected[d.scenario % selected.len()])
+                    .unwrap(),
+            );
+            let near = (d.tick..d.tick + DROP_WAIT).any(|t| {
+                log.frames
+                    .get(w0 + t)
+                    .zip(log.ego.get(w0 + t))
+                    .is_some_and(|(f, e)| {
+                        f.iter()
+                            .any(|a| (a.x - e.x).hypot(a.y - e.y) <= DROP_RANGE as f64)
+                    })
+            });
+            assert!(near, "{d:?}");
+        }
+    }
 
     #[test]
     fn schedule_is_balanced_seeded_and_spaced() {
