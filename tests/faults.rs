@@ -268,6 +268,8 @@ impl Rig {
     ) -> usize {
         for k in 1..=max {
             let a = self.tick();
+            // Beats as of now: a slow answer on a loaded machine must not make them look old.
+            self.poll_beats();
             if pred(self, &a) {
                 return k;
             }
@@ -284,7 +286,14 @@ impl Rig {
 
     /// Tick until the stack is on a plan with nothing wrong and `w` (if any) runs.
     fn settle(&mut self) {
-        self.until(100, "a clean plan-sourced answer", |r, a| {
+        // By wall time, not ticks: unpaced ticks on an empty road take a few ms each, and 100 of
+        // them can pass before every worker's first `Running` beat.
+        let since = Instant::now();
+        self.until(usize::MAX, "a clean plan-sourced answer", |r, a| {
+            assert!(
+                since.elapsed() < Duration::from_secs(20),
+                "no clean plan-sourced answer with every worker running within 20 s"
+            );
             clean(a)
                 && WORKERS.iter().all(|&w| {
                     r.beats[w as usize].is_some_and(|b| {

@@ -136,14 +136,16 @@ fn a_lockstep_recording_replays_identically_and_a_changed_stack_does_not() {
     };
     let scenes = count("/vigil/scene_input");
     assert!(scenes >= 100, "{scenes} scenes");
-    assert_eq!(count("/vigil/active"), scenes);
-    assert_eq!(count("/scene"), scenes);
+    // The recorder's own counts say where a loss was (its queue, its pool, or before it).
+    let rec = read(&file).unwrap();
+    let counts = &rec.metadata["vigil.recorder"];
+    assert_eq!(count("/vigil/active"), scenes, "{counts:?}");
+    assert_eq!(count("/scene"), scenes, "{counts:?}");
     // The lanes are drawn when they change, not every tick.
     assert!((1..scenes).contains(&count("/scene/lanes")));
     assert!(count("/vigil/plan") >= 1);
 
     // Metadata: the model's hash as `sha256sum` computes it.
-    let rec = read(&file).unwrap();
     assert!(rec.truncated.is_none());
     let run = &rec.metadata["vigil.run"];
     let model = root().join("config/model/model.safetensors");
@@ -156,7 +158,6 @@ fn a_lockstep_recording_replays_identically_and_a_changed_stack_does_not() {
     assert!(run["config"].contains("[scheduling]"), "{}", run["config"]);
     assert!(!rec.metadata["vigil.processes"]["planner"].is_empty());
     // A recording lockstep source waits for each tick to be taken: nothing lost.
-    let counts = &rec.metadata["vigil.recorder"];
     assert_eq!(counts["dropped /vigil/scene_input"], "0", "{counts:?}");
     assert_eq!(counts["written /vigil/scene_input"], scenes.to_string());
 
