@@ -185,7 +185,11 @@ pub struct RunStats {
     pub other_answers: u64,
     pub supervisor_crashes: u64,
     pub stacks_started: u64,
+    /// Restarts the supervisors reported when stopped (one killed on purpose reports none).
     pub restarts: BTreeMap<String, u64>,
+    /// Workers heard from under a new PID within one stack: the campaign's own count of
+    /// restarts, from the heartbeats.
+    pub new_pids: BTreeMap<String, u64>,
     pub workers_given_up: Vec<String>,
     /// `WORKER_RESTARTED` bits seen (a check on `restarts`).
     pub restart_bits: u64,
@@ -206,6 +210,9 @@ impl RunStats {
         self.stacks_started += o.stacks_started;
         for (k, v) in o.restarts {
             *self.restarts.entry(k).or_default() += v;
+        }
+        for (k, v) in o.new_pids {
+            *self.new_pids.entry(k).or_default() += v;
         }
         self.workers_given_up.extend(o.workers_given_up);
         self.restart_bits += o.restart_bits;
@@ -320,8 +327,17 @@ impl<'a> Job<'a> {
     fn poll_beats(&mut self) {
         let Some(s) = self.stack.as_ref() else { return };
         let beats = &mut self.beats;
+        let new_pids = &mut self.stats.new_pids;
         let _ = s.client.drain_heartbeats(|hb| {
             if let Some(b) = beats.get_mut(hb.worker as usize) {
+                // A replaced worker's last beats come before its successor's (the supervisor
+                // reaps it before starting the next), so a change of PID is one restart.
+                if let (Some((pid, _, _)), Ok(w)) = (*b, WorkerKind::try_from(hb.worker))
+                    && pid != hb.pid
+                    && w != WorkerKind::Supervisor
+                {
+                    *new_pids.entry(w.name().to_string()).or_default() += 1;
+                }
                 // Heartbeats carry no send time in the payload; the receive time is close enough
                 // (they are drained every tick).
                 *b = Some((hb.pid, hb.state, now_ns()));
@@ -1242,7 +1258,7 @@ pub fn run(cfg: &Config, src: &ConfigSource, args: &crate::cli::CampaignArgs) ->
         + baseline.as_ref().map_or(0, |b| b.stats.unsafe_trajectories);
     let crashes = faulted.stats.supervisor_crashes
         + baseline.as_ref().map_or(0, |b| b.stats.supervisor_crashes);
-    let restarts: u64 = faulted.stats.restarts.values().sum();
+    let restarts: u64 = faulted.stats.new_pids.values().sum();
     let collided = |r: &Report| -> Vec<String> {
         r.scenarios
             .iter()
@@ -1329,14 +1345,15 @@ pub fn run(cfg: &Config, src: &ConfigSource, args: &crate::cli::CampaignArgs) ->
     }
     let restarts_by: Vec<String> = faulted
         .stats
-        .restarts
+        .new_pids
         .iter()
         .map(|(k, v)| format!("{k} {v}"))
         .collect();
     println!(
-        "restarts: {} ({})  WORKER_RESTARTED bits seen: {}  workers given up: {}",
+        "restarts: {} ({}; the supervisors' reports: {})  WORKER_RESTARTED bits seen: {}  workers given up: {}",
         restarts,
         restarts_by.join(", "),
+        faulted.stats.restarts.values().sum::<u64>(),
         faulted.stats.restart_bits,
         if faulted.stats.workers_given_up.is_empty() {
             "none".to_string()
