@@ -342,7 +342,7 @@ impl Default for MonitorConfig {
 impl Default for DeadlineConfig {
     fn default() -> Self {
         Self {
-            snapshot_ms: 150,
+            snapshot_ms: 30,
             verdict_ms: 40,
             plan_ms: 60,
             source_silence_ms: 300,
@@ -715,6 +715,16 @@ impl Config {
                 return bad(key, v, "must be shorter than watchdog.heartbeat_timeout_ms");
             }
         }
+        for (key, v) in [
+            ("deadline.verdict_ms", self.deadline.verdict_ms),
+            ("deadline.plan_ms", self.deadline.plan_ms),
+        ] {
+            // Both are made from the tick's snapshot: a deadline before the snapshot's leaves
+            // the worker no time, and the tick waits for the snapshot anyway.
+            if v < self.deadline.snapshot_ms {
+                return bad(key, v, "must not be shorter than deadline.snapshot_ms");
+            }
+        }
         if self.model.path.as_os_str().is_empty() {
             return bad("model.path", "\"\"", "must name the model directory");
         }
@@ -856,6 +866,21 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.contains("deadline.source_silence_ms"), "{e}");
+        // A verdict due before the snapshot it judges.
+        let e = load("[deadline]\nsnapshot_ms = 50\nverdict_ms = 40\n", &[])
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("deadline.verdict_ms") && e.contains("deadline.snapshot_ms"),
+            "{e}"
+        );
+        assert_eq!(
+            load("[deadline]\nsnapshot_ms = 40\nverdict_ms = 40\n", &[])
+                .unwrap()
+                .deadline
+                .verdict_ms,
+            40
+        );
         assert_eq!(
             load("[deadline]\nsource_silence_ms = 0\n", &[])
                 .unwrap()

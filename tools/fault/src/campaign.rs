@@ -81,19 +81,14 @@ use crate::stack::{Spec, Stack};
 use crate::stats::*;
 use vigil_guard::Guard;
 
-/// Overrides of every campaign stack (on top of the config and its `--set`s).
+/// Overrides of every campaign stack (on top of the config; the command line's `--set`s win).
 ///
-/// Deadlines: 150 ms each (the shipped snapshot deadline) instead of the shipped 150/40/60 ms,
-/// because two stacks and the simulator share two cores here and a spurious miss would count
-/// as the detection of a fault (lockstep `vigil sim` uses 2 s; `vigil bench` measures
-/// latency). They stay well inside the shipped heartbeat timing (50 ms period, 300 ms
-/// timeout), which is kept: the planner waits up to `plan_ms` for a snapshot without beating.
-/// Everything else is shipped, the watchdog's restart limit and backoff included (a worker
-/// given up ends in the minimal-risk stop, and the campaign counts it).
+/// Only what lockstep needs: the deadlines, the heartbeat timing, the watchdog's restart limit
+/// and backoff are the shipped ones (a worker given up ends in the minimal-risk stop, and the
+/// campaign counts it). Up to `5be3a06` the deadlines were raised to 150 ms each for
+/// fear of spurious misses with two stacks on two cores; the run without faults measures them
+/// (0 with the shipped ones here).
 pub const CAMPAIGN_OVERRIDES: &[&str] = &[
-    "deadline.snapshot_ms=150",
-    "deadline.verdict_ms=150",
-    "deadline.plan_ms=150",
     // Between faults the campaign runs in lockstep, faster than real time.
     "scheduling.max_clock_lead_ms=0",
     "log.level=warn",
@@ -1192,8 +1187,9 @@ pub fn run(cfg: &Config, src: &ConfigSource, args: &crate::cli::CampaignArgs) ->
         .max(1);
     let mut faults = schedule(args.faults, selected.len() * passes, suite.ticks, args.seed)?;
     place_agent_drops(&mut faults, &suite, &selected)?;
-    let mut overrides = src.overrides.clone();
-    overrides.extend(CAMPAIGN_OVERRIDES.iter().map(|s| s.to_string()));
+    // The campaign's own first, the command line's `--set`s after them (they win).
+    let mut overrides: Vec<String> = CAMPAIGN_OVERRIDES.iter().map(|s| s.to_string()).collect();
+    overrides.extend(src.overrides.iter().cloned());
     let effective =
         Config::load(&src.path, &overrides).context("the campaign's stack configuration")?;
     let (logs, keep_logs) = match &args.logs {
@@ -1415,7 +1411,7 @@ pub fn run(cfg: &Config, src: &ConfigSource, args: &crate::cli::CampaignArgs) ->
             scenarios: selected.len(),
             passes,
             jobs: args.jobs,
-            overrides: CAMPAIGN_OVERRIDES.iter().map(|s| s.to_string()).collect(),
+            overrides: overrides.clone(),
             faults: faults.len(),
             injected: n_injected,
             detected,
