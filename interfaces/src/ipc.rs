@@ -374,6 +374,16 @@ impl<M: Message> Publisher<M> {
     }
 }
 
+/// One wait of [`Subscriber::receive_until`] with `remaining` left: at most 50 ms, and never
+/// under a microsecond — iceoryx2 0.10's socket listener turns the wait into `SO_RCVTIMEO`
+/// with whole microseconds, and a timeout of 0 there blocks until a notification comes (a
+/// supervisor waited minutes for a dead planner's plan when its deadline was 0.4 µs away).
+fn wait_slice(remaining: Duration) -> Duration {
+    remaining
+        .min(Duration::from_millis(50))
+        .max(Duration::from_micros(1))
+}
+
 /// Receives `M` in place from shared memory, sleeping on the topic's event service.
 pub struct Subscriber<M: Message> {
     subscriber: IoxSubscriber<ipc::Service, M, Header>,
@@ -436,11 +446,14 @@ impl<M: Message> Subscriber<M> {
             if now >= deadline {
                 return Ok(None);
             }
-            // An interrupted wait (a signal such as SIGCHLD) is spurious: loop and check again.
-            let _ = self
-                .listener
-                .timed_wait(|_| {}, (deadline - now).min(Duration::from_millis(50)));
+            self.wait_once(deadline - now);
         }
+    }
+
+    /// Sleep until a notification or for [`wait_slice`] of `remaining`.
+    fn wait_once(&self, remaining: Duration) {
+        // An interrupted wait (a signal such as SIGCHLD) is spurious: the caller checks again.
+        let _ = self.listener.timed_wait(|_| {}, wait_slice(remaining));
     }
 
     /// The next sample, waiting at most `timeout`.
@@ -501,6 +514,26 @@ mod tests {
         assert_eq!(publisher_pid(&s), me);
         // Not what the payload claims.
         assert_ne!(publisher_pid(&s), s.payload().pid);
+    }
+
+    #[test]
+    fn a_wait_with_under_a_microsecond_left_returns() {
+        // A timeout that rounds to 0 µs must not become iceoryx2's "wait forever".
+        let prefix = format!("t_wait{}", std::process::id());
+        let (tx, rx) = std::sync::mpsc::channel();
+        std::thread::spawn(move || {
+            let ipc = Ipc::new(&prefix).unwrap();
+            let node = ipc.node("t_wait").unwrap();
+            let subscriber = ipc.subscriber::<Heartbeat>(&node).unwrap();
+            for ns in [0, 1, 400, 999] {
+                subscriber.wait_once(Duration::from_nanos(ns));
+            }
+            let _ = tx.send(());
+        });
+        assert!(
+            rx.recv_timeout(Duration::from_secs(10)).is_ok(),
+            "a wait of under 1 µs blocked"
+        );
     }
 
     #[test]
