@@ -340,6 +340,12 @@ impl<'a> Job<'a> {
         });
     }
 
+    /// Whether `w` sent any heartbeat within `d`.
+    fn heard_within(&self, w: WorkerKind, d: Duration) -> bool {
+        self.beats[w as usize]
+            .is_some_and(|(_, _, t)| now_ns().saturating_sub(t) < d.as_nanos() as u64)
+    }
+
     /// PID of `w` if it sent a `Running` heartbeat in the last 200 ms and is alive.
     fn live_pid(&self, w: WorkerKind) -> Option<u32> {
         let (pid, state, t) = self.beats[w as usize]?;
@@ -606,7 +612,21 @@ impl FaultPlanner<'_, '_, '_> {
                         }
                         if Instant::now() >= until {
                             self.job.stats.unanswered += 1;
-                            tracing::error!(tick = h.seq, "no answer within {TICK_TIMEOUT:?}");
+                            self.job.poll_beats();
+                            if !self
+                                .job
+                                .heard_within(WorkerKind::Supervisor, Duration::from_secs(1))
+                            {
+                                // Alive, silent and answering nothing: hung. Replaced like a
+                                // crashed one (and counted as one: it does not stop on SIGINT).
+                                tracing::error!(
+                                    tick = h.seq,
+                                    "no answer within {TICK_TIMEOUT:?} and no heartbeat from the supervisor: hung; starting a new stack"
+                                );
+                                self.job.end_stack();
+                            } else {
+                                tracing::error!(tick = h.seq, "no answer within {TICK_TIMEOUT:?}");
+                            }
                             return Ok(None);
                         }
                     }
