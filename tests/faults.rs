@@ -57,6 +57,8 @@ struct Rig {
     prev: Option<(Header, Box<SceneInput>)>,
     /// Latest heartbeat per worker: pid, state, when received.
     beats: [Option<(u32, u8, Instant)>; 5],
+    /// Latest `Standby` heartbeat per worker: pid, when received.
+    standbys: [Option<(u32, Instant)>; 5],
     /// Answers to real ticks, in order.
     answers: Vec<ActiveTrajectory>,
     /// Trajectories published for no tick being driven (flood scenes, silence).
@@ -115,6 +117,7 @@ impl Rig {
             last: None,
             prev: None,
             beats: [None; 5],
+            standbys: [None; 5],
             answers: vec![],
             other: vec![],
             released: None,
@@ -130,9 +133,14 @@ impl Rig {
 
     fn poll_beats(&mut self) {
         let beats = &mut self.beats;
+        let standbys = &mut self.standbys;
         self.client
             .drain_heartbeats(|hb| {
-                if let Some(b) = beats.get_mut(hb.worker as usize) {
+                if hb.state == WorkerState::Standby as u8 {
+                    if let Some(b) = standbys.get_mut(hb.worker as usize) {
+                        *b = Some((hb.pid, Instant::now()));
+                    }
+                } else if let Some(b) = beats.get_mut(hb.worker as usize) {
                     *b = Some((hb.pid, hb.state, Instant::now()));
                 }
             })
@@ -361,7 +369,19 @@ fn clean(a: &ActiveTrajectory) -> bool {
 /// Inject `kind` into each worker in turn; assert detection within `detect` ticks and recovery
 /// within `recover` ticks (paced in real time from the injection on).
 fn process_fault(prefix: &str, kind: FaultType, detect: [usize; 3], recover: usize) {
-    let mut r = Rig::new(prefix, &[FAST_REPLAN], None);
+    process_fault_with(prefix, &[], kind, detect, recover)
+}
+
+fn process_fault_with(
+    prefix: &str,
+    extra: &[&str],
+    kind: FaultType,
+    detect: [usize; 3],
+    recover: usize,
+) {
+    let mut o = vec![FAST_REPLAN];
+    o.extend_from_slice(extra);
+    let mut r = Rig::new(prefix, &o, None);
     r.settle();
     for (i, w) in WORKERS.into_iter().enumerate() {
         r.paced = false;
@@ -424,7 +444,70 @@ fn process_fault(prefix: &str, kind: FaultType, detect: [usize; 3], recover: usi
 
 #[test]
 fn kill_is_detected_restarted_and_recovered() {
-    process_fault("ft_kill", FaultType::Kill, [3, 3, 3], 80);
+    // The restart path: no standby to promote.
+    process_fault_with(
+        "ft_kill",
+        &["watchdog.standby=false"],
+        FaultType::Kill,
+        [3, 3, 3],
+        80,
+    );
+}
+
+/// The warm standby of `w` that has beaten lately, waiting for one up to 30 s.
+fn standby_of(r: &mut Rig, w: WorkerKind, not: &[u32]) -> u32 {
+    let until = Instant::now() + Duration::from_secs(30);
+    loop {
+        r.poll_beats();
+        if let Some((pid, t)) = r.standbys[w as usize]
+            && t.elapsed() < Duration::from_millis(200)
+            && !not.contains(&pid)
+        {
+            return pid;
+        }
+        assert!(Instant::now() < until, "no standby of the {}", w.name());
+        r.tick();
+    }
+}
+
+#[test]
+fn a_killed_worker_is_replaced_by_its_warm_standby_and_a_new_standby_starts() {
+    let mut r = Rig::new("ft_standby", &[FAST_REPLAN], None);
+    r.settle();
+    for w in WORKERS {
+        r.paced = false;
+        r.settle();
+        let pid = r.pid(w);
+        let spare = standby_of(&mut r, w, &[]);
+        assert_ne!(spare, pid);
+        signal(pid, libc::SIGKILL).unwrap();
+        r.paced = true;
+        // Promoted, not restarted: the process that stood by is the worker now — within the
+        // tick that finds the kill and the next (a restart loads a model for longer than that).
+        let took = r.until(
+            4,
+            &format!("the {}'s standby promoted", w.name()),
+            |r, _| {
+                r.beats[w as usize].is_some_and(|(p, state, t)| {
+                    p == spare
+                        && state == WorkerState::Running as u8
+                        && t.elapsed() < Duration::from_millis(300)
+                })
+            },
+        );
+        let rec = r.until(20, &format!("the {} back on plans", w.name()), |_, a| {
+            clean(a)
+        });
+        eprintln!(
+            "{}: standby {spare} running after {took} ticks, clean after {rec} more",
+            w.name()
+        );
+        // And a new one stands by in the background.
+        let next = standby_of(&mut r, w, &[pid, spare]);
+        assert!(next != pid && next != spare);
+    }
+    assert!(r.checker.checked as usize >= r.answers.len());
+    r.stop();
 }
 
 #[test]

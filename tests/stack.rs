@@ -319,6 +319,23 @@ fn with_realtime_placement_the_planner_runs_on_a_core_of_its_own() {
     let (first, last) = (cores[0], *cores.last().unwrap());
     let (mut p, client) = start("st_rt", &["realtime.enabled=true", "realtime.priority=0"]);
     let sup = p.pid().expect("supervisor pid");
+    // The standbys place themselves before they load the model, so before they first beat.
+    let mut standing_by = std::collections::BTreeSet::new();
+    let until = std::time::Instant::now() + Duration::from_secs(30);
+    while standing_by.len() < 3 {
+        assert!(
+            std::time::Instant::now() < until,
+            "standbys beating: {standing_by:?}"
+        );
+        client
+            .drain_heartbeats(|hb| {
+                if hb.state == WorkerState::Standby as u8 {
+                    standing_by.insert(hb.worker);
+                }
+            })
+            .unwrap();
+        std::thread::sleep(Duration::from_millis(20));
+    }
     let mut placed = std::collections::BTreeMap::new();
     for task in std::fs::read_dir(format!("/proc/{sup}/task"))
         .unwrap()
@@ -327,7 +344,11 @@ fn with_realtime_placement_the_planner_runs_on_a_core_of_its_own() {
         let kids = std::fs::read_to_string(task.path().join("children")).unwrap_or_default();
         for pid in kids.split_whitespace().map(|c| c.parse::<u32>().unwrap()) {
             let cmd = std::fs::read_to_string(format!("/proc/{pid}/cmdline")).unwrap();
-            let role = cmd.split('\0').nth(1).unwrap_or("").to_string();
+            let mut role = cmd.split('\0').nth(1).unwrap_or("").to_string();
+            let env = std::fs::read(format!("/proc/{pid}/environ")).unwrap_or_default();
+            if env.split(|&b| b == 0).any(|v| v == b"VIGIL_STANDBY=1") {
+                role += " standby";
+            }
             placed.insert(role, cpus_allowed(pid));
         }
     }
@@ -337,6 +358,9 @@ fn with_realtime_placement_the_planner_runs_on_a_core_of_its_own() {
         ("monitor", first),
         ("supervisor", first),
         ("planner", last),
+        ("encoder standby", first),
+        ("monitor standby", first),
+        ("planner standby", last),
     ];
     for (role, core) in want {
         assert_eq!(

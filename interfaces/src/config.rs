@@ -179,6 +179,10 @@ pub struct WatchdogConfig {
     /// restart limit stops a crash loop (a worker that cannot come up, or fails again at once),
     /// not a worker that served and later met an unrelated fault.
     pub forgive_after_ms: u64,
+    /// Keep a warm standby of each worker (model loaded, ports open, publishing nothing): a
+    /// failed worker is replaced by promoting it, at once and without backoff, and a new
+    /// standby starts in the background. Off: a failed worker is restarted after the backoff.
+    pub standby: bool,
 }
 
 /// The minimal-risk manoeuvre.
@@ -359,6 +363,7 @@ impl Default for WatchdogConfig {
             restart_backoff_max_ms: 5_000,
             restart_limit: 5,
             forgive_after_ms: 2_000,
+            standby: true,
         }
     }
 }

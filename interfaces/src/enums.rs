@@ -91,8 +91,9 @@ wire_enum!(
     WorkerKind { Encoder = 0 => "encoder", Planner = 1 => "planner", Monitor = 2 => "monitor", Supervisor = 3 => "supervisor", Source = 4 => "source" }
 );
 wire_enum!(
-    /// Health of a process as it reports it in its heartbeat.
-    WorkerState { Starting = 0 => "starting", Running = 1 => "running", Degraded = 2 => "degraded", Stopping = 3 => "stopping", Failed = 4 => "failed" }
+    /// Health of a process as it reports it in its heartbeat (`Standby`: a warm spare, model
+    /// loaded and ports open, that publishes nothing until the supervisor promotes it).
+    WorkerState { Starting = 0 => "starting", Running = 1 => "running", Degraded = 2 => "degraded", Stopping = 3 => "stopping", Failed = 4 => "failed", Standby = 5 => "standby" }
 );
 wire_enum!(
     /// What a `FaultCommand` asks a worker to do to its own outputs.

@@ -58,10 +58,11 @@ pub trait Message: ZeroCopySend + Zeroable + Copy + Debug + 'static {
     const TOPIC: &'static str;
     /// Samples a subscriber may hold unread before the oldest is dropped.
     const BUFFER: usize = 4;
-    /// Publishers at once (a restarted worker's dead port counts until cleaned).
-    const MAX_PUBLISHERS: usize = 4;
-    /// Subscribers at once.
-    const MAX_SUBSCRIBERS: usize = 8;
+    /// Publishers at once: a worker, its warm standby, a dead one not yet cleaned and the
+    /// standby started in its place, with room for tools.
+    const MAX_PUBLISHERS: usize = 6;
+    /// Subscribers at once (the workers, their standbys, the dead not yet cleaned, tools).
+    const MAX_SUBSCRIBERS: usize = 12;
 }
 
 impl Message for SceneInput {
@@ -89,8 +90,10 @@ impl Message for ActiveTrajectory {
 }
 impl Message for Heartbeat {
     const TOPIC: &'static str = "heartbeat";
-    const BUFFER: usize = 16;
-    const MAX_PUBLISHERS: usize = 12;
+    /// Seven processes beat every period (three of them standbys) and the supervisor reads
+    /// them once a tick.
+    const BUFFER: usize = 32;
+    const MAX_PUBLISHERS: usize = 16;
 }
 impl Message for FaultCommand {
     const TOPIC: &'static str = "fault";

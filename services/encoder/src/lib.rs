@@ -10,8 +10,7 @@
 
 use std::time::{Duration, Instant};
 
-use vigil_interfaces::ipc::Publisher;
-use vigil_interfaces::ipc::Subscriber;
+use vigil_interfaces::ipc::{Publisher, Received, Subscriber};
 use vigil_interfaces::*;
 use vigil_model::features::{Scratch, build_into};
 use vigil_model::{Model, Workspace};
@@ -28,6 +27,9 @@ pub struct Encoder {
     last_good: Box<SceneInput>,
     has_good: bool,
     scratch: Scratch,
+    /// As a standby: the last scene received, already validated (with its stamped header and
+    /// the verdict), for the first output after a promotion.
+    held: Option<(Received<SceneInput>, Header, Result<(), SceneError>)>,
 }
 
 impl Worker for Encoder {
@@ -48,6 +50,7 @@ impl Worker for Encoder {
             last_good: boxed_zeroed(),
             has_good: false,
             scratch,
+            held: None,
         })
     }
 
@@ -55,12 +58,61 @@ impl Worker for Encoder {
         let Some(scene) = self.scenes.receive_timeout(timeout)? else {
             return Ok(());
         };
+        let (header, verdict) = self.validate(&scene);
+        self.encode(cx, scene, header, verdict)
+    }
+
+    /// Validate every scene (the validator's time and episode state stays current) and keep
+    /// the last one good as the fallback, as the worker does; hold the scene for a promotion.
+    fn standby(&mut self, _cx: &mut Context<'_>, timeout: Duration) -> Result<(), WorkerError> {
+        let Some(scene) = self.scenes.receive_timeout(timeout)? else {
+            return Ok(());
+        };
+        let (header, verdict) = self.validate(&scene);
+        if verdict.is_ok() {
+            *self.last_good = *scene.payload();
+            self.has_good = true;
+        }
+        self.held = Some((scene, header, verdict));
+        Ok(())
+    }
+
+    /// The scene this tick's primary died on is encoded now if the supervisor still waits for
+    /// its snapshot (it arrived within the snapshot deadline); an older one is left.
+    fn promoted(&mut self, cx: &mut Context<'_>) -> Result<(), WorkerError> {
+        let Some((scene, header, verdict)) = self.held.take() else {
+            return Ok(());
+        };
+        let age = header
+            .at(Stage::EncoderIn)
+            .map(|t| vigil_interfaces::time::now_ns().saturating_sub(t));
+        if age.is_some_and(|a| a < cx.cfg.deadline.snapshot_ms * 1_000_000) {
+            self.encode(cx, scene, header, verdict)?;
+        }
+        Ok(())
+    }
+}
+
+impl Encoder {
+    /// Stamp the arrival and validate the scene.
+    fn validate(&mut self, scene: &Received<SceneInput>) -> (Header, Result<(), SceneError>) {
         let mut header = *scene.user_header();
         header.stamp(Stage::EncoderIn);
         // Held to the encoder's own stamp of the arrival, not to one the source wrote.
         let verdict =
             self.validator
                 .check_at(&header, scene.payload(), header.at(Stage::EncoderIn));
+        (header, verdict)
+    }
+
+    /// Build and publish the snapshot of a validated scene.
+    fn encode(
+        &mut self,
+        cx: &mut Context<'_>,
+        scene: Received<SceneInput>,
+        header: Header,
+        verdict: Result<(), SceneError>,
+    ) -> Result<(), WorkerError> {
         let fault = cx.faults.on_output();
         if fault == OutputFault::Drop {
             return Ok(());

@@ -71,18 +71,7 @@ impl Worker for Monitor {
         let mut header = *snap.user_header();
         header.stamp(Stage::MonitorIn);
         let s = snap.payload();
-        // The trajectory published for the previous tick is the one the vehicle now tracks —
-        // unless this snapshot starts a new episode: every trajectory published so far was
-        // published before its first scene, so belongs to the last one (judging it here made
-        // the first verdict of an episode depend on which episode ran before).
-        let latest = self.actives.latest()?;
-        if self.episode != Some(s.scene.episode) {
-            self.episode = Some(s.scene.episode);
-            self.has_active = false;
-        } else if let Some(a) = latest {
-            *self.active = *a.payload();
-            self.has_active = true;
-        }
+        self.track(s.scene.episode)?;
         if s.scene_rejected != 0 {
             return Ok(()); // nothing to judge; the supervisor handles the tick without us
         }
@@ -154,6 +143,35 @@ impl Worker for Monitor {
         sample.user_header_mut().stamp(Stage::MonitorOut);
         self.verdicts.send(sample)?;
         cx.beat.beat.processed += 1;
+        Ok(())
+    }
+
+    /// Follow the episodes and the tracked trajectory, judging nothing: promoted, the first
+    /// verdict is on the trajectory the vehicle follows.
+    fn standby(&mut self, _cx: &mut Context<'_>, timeout: Duration) -> Result<(), WorkerError> {
+        if let Some(snap) = self.snapshots.receive_timeout(timeout)? {
+            let episode = snap.payload().scene.episode;
+            drop(snap);
+            self.track(episode)?;
+        }
+        Ok(())
+    }
+}
+
+impl Monitor {
+    /// Follow the trajectory the vehicle tracks: the one published for the previous tick —
+    /// unless this snapshot starts a new episode: every trajectory published so far was
+    /// published before its first scene, so belongs to the last one (judging it here made the
+    /// first verdict of an episode depend on which episode ran before).
+    fn track(&mut self, episode: u32) -> Result<(), WorkerError> {
+        let latest = self.actives.latest()?;
+        if self.episode != Some(episode) {
+            self.episode = Some(episode);
+            self.has_active = false;
+        } else if let Some(a) = latest {
+            *self.active = *a.payload();
+            self.has_active = true;
+        }
         Ok(())
     }
 }

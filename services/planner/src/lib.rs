@@ -52,6 +52,8 @@ pub struct Planner {
     held: Option<Received<SceneSnapshot>>,
     next_plan_id: u64,
     plan_wait: Duration,
+    /// As a standby: the last request seen (stamped header, request, arrival).
+    pending: Option<(Header, PlanRequest, Instant)>,
 }
 
 impl Worker for Planner {
@@ -75,6 +77,7 @@ impl Worker for Planner {
             held: None,
             next_plan_id: first_plan_id(),
             plan_wait: Duration::from_millis(cx.cfg.deadline.plan_ms),
+            pending: None,
         })
     }
 
@@ -94,8 +97,53 @@ impl Worker for Planner {
         header.stamp(Stage::PlannerIn);
         let request = *req.payload();
         drop(req);
+        self.answer(cx, header, request, Instant::now() + self.plan_wait)
+    }
+
+    /// Hold the newest snapshot, the tracked trajectory and the last request (the primary
+    /// answers it): promoted, the planner is current at once.
+    fn standby(&mut self, _cx: &mut Context<'_>, timeout: Duration) -> Result<(), WorkerError> {
+        if let Some(s) = self.snapshots.latest()? {
+            self.held = Some(s);
+        }
+        if let Some(a) = self.actives.latest()? {
+            *self.active = *a.payload();
+            self.has_active = true;
+        }
+        let mut next = self.requests.receive_timeout(timeout)?;
+        while let Some(req) = next {
+            let mut header = *req.user_header();
+            header.stamp(Stage::PlannerIn);
+            self.pending = Some((header, *req.payload(), Instant::now()));
+            drop(req);
+            next = self.requests.try_receive()?;
+        }
+        Ok(())
+    }
+
+    /// A request that came in within the plan deadline is answered now: the supervisor still
+    /// waits for it (its planner died on it).
+    fn promoted(&mut self, cx: &mut Context<'_>) -> Result<(), WorkerError> {
+        if let Some((header, request, at)) = self.pending.take() {
+            let deadline = at + self.plan_wait;
+            if Instant::now() < deadline {
+                self.answer(cx, header, request, deadline)?;
+            }
+        }
+        Ok(())
+    }
+}
+
+impl Planner {
+    /// Plan for `request`, waiting for its snapshot until `deadline`.
+    fn answer(
+        &mut self,
+        cx: &mut Context<'_>,
+        header: Header,
+        request: PlanRequest,
+        deadline: Instant,
+    ) -> Result<(), WorkerError> {
         // The snapshot may still be on its way; wait for it up to the plan deadline.
-        let deadline = Instant::now() + self.plan_wait;
         while self
             .held
             .as_ref()

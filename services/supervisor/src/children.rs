@@ -8,6 +8,16 @@
 //! after an exponential backoff; after `restart_limit` consecutive failures it is given up and
 //! the supervisor reports it (the stack keeps publishing fallbacks).
 //!
+//! With `watchdog.standby` each worker has a warm spare (model loaded, ports open, heartbeating
+//! as `Standby`, publishing nothing): a failed worker is replaced by promoting its spare at
+//! once, without backoff, and a new spare starts in the background once the failed process is
+//! reaped and cleaned. Without a ready spare the restart path above applies. A spare that dies
+//! or hangs is replaced (with the backoff; after `restart_limit` failures in a row the worker
+//! goes on without one); it never degrades the stack.
+//!
+//! A worker silent for two heartbeat periods that `/proc` shows stopped (SIGSTOP, a debugger)
+//! is hung at once: stopped is not starved.
+//!
 //! Nothing here waits inside a tick: a killed process is reaped when it is gone (the kernel
 //! tears a worker with a model and shared memory down in tens of milliseconds on a loaded
 //! machine), its resources are cleaned without waiting for another cleaner, and its
@@ -19,7 +29,7 @@ use std::time::{Duration, Instant};
 
 use vigil_interfaces::config::WatchdogConfig;
 use vigil_interfaces::ipc::port_pid;
-use vigil_interfaces::{Heartbeat, Stage, WorkerKind, time::now_ns};
+use vigil_interfaces::{Heartbeat, Stage, WorkerKind, WorkerState, time::now_ns};
 
 /// What the watchdog saw.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -32,6 +42,8 @@ pub enum ChildEvent {
     StartupTimeout(WorkerKind),
     /// Restarted after a failure.
     Restarted(WorkerKind),
+    /// Replaced by its warm standby after a failure.
+    Promoted(WorkerKind),
     /// Spoke for the first time.
     Ready(WorkerKind),
     /// Too many consecutive failures: not restarted any more.
@@ -57,6 +69,26 @@ struct Child {
     restart_at: Option<Instant>,
     restarts: u32,
     gave_up: bool,
+    /// The warm standby, if one runs.
+    spare: Option<Spare>,
+    /// A spare killed and not yet reaped.
+    spare_dying: Option<std::process::Child>,
+    /// When to start the next spare.
+    spare_at: Option<Instant>,
+    /// Spares in a row that died or hung before they were promoted.
+    spare_failures: u32,
+}
+
+/// A worker's warm standby.
+#[derive(Debug)]
+struct Spare {
+    process: std::process::Child,
+    pid: u32,
+    port_pid: u32,
+    spawned: Instant,
+    /// Monotonic ns of its last `Standby` heartbeat: only a spare that beat is promoted (its
+    /// promotion handler is installed by then).
+    last_beat_ns: Option<u64>,
 }
 
 /// The set of workers of one stack.
@@ -65,8 +97,12 @@ pub struct Children {
     args: Vec<String>,
     env: Vec<(String, String)>,
     cfg: WatchdogConfig,
+    /// Keep a warm standby per worker (`watchdog.standby`).
+    standby: bool,
     children: Vec<Child>,
-    gave_up_pending: Vec<WorkerKind>,
+    /// Events raised outside `check` (a give-up, a promotion at a deadline miss), reported by
+    /// the next `check`.
+    pending: Vec<ChildEvent>,
     /// A worker was reaped since the last complete cleanup of dead iceoryx2 nodes.
     needs_cleanup: bool,
     /// When the pending cleanup was first tried (a restart waits for it at most
@@ -126,9 +162,10 @@ impl Children {
             exe,
             args,
             env,
+            standby: cfg.standby,
             cfg,
             children: Vec::new(),
-            gave_up_pending: Vec::new(),
+            pending: Vec::with_capacity(8),
             needs_cleanup: false,
             cleanup_since: None,
             retired: [0; RETIRED],
@@ -136,8 +173,13 @@ impl Children {
         }
     }
 
-    fn start(&self, kind: WorkerKind) -> std::io::Result<std::process::Child> {
+    fn start(&self, kind: WorkerKind, standby: bool) -> std::io::Result<std::process::Child> {
         let mut cmd = Command::new(&self.exe);
+        if standby {
+            cmd.env(vigil_worker::promotion::STANDBY_ENV, "1");
+        } else {
+            cmd.env_remove(vigil_worker::promotion::STANDBY_ENV);
+        }
         cmd.arg(subcommand(kind))
             .args(&self.args)
             .stdin(Stdio::null())
@@ -154,7 +196,7 @@ impl Children {
 
     /// Spawn `kind`.
     pub fn spawn(&mut self, kind: WorkerKind) -> std::io::Result<()> {
-        let process = self.start(kind)?;
+        let process = self.start(kind, false)?;
         tracing::info!(worker = kind.name(), pid = process.id(), "spawned");
         self.children.push(Child {
             kind,
@@ -169,6 +211,10 @@ impl Children {
             restart_at: None,
             restarts: 0,
             gave_up: false,
+            spare: None,
+            spare_dying: None,
+            spare_at: None,
+            spare_failures: 0,
         });
         Ok(())
     }
@@ -183,6 +229,22 @@ impl Children {
         sent_ns: u64,
         publisher: u32,
     ) -> Option<WorkerKind> {
+        let spare = self.children.iter_mut().find_map(|c| {
+            c.spare
+                .as_mut()
+                .filter(|s| s.port_pid == publisher && s.pid == hb.pid && c.kind as u8 == hb.worker)
+                .map(|s| (c.kind, s, &mut c.spare_failures))
+        });
+        if let Some((kind, s, failures)) = spare {
+            if hb.state == WorkerState::Standby as u8 {
+                if s.last_beat_ns.is_none() {
+                    tracing::info!(worker = kind.name(), pid = s.pid, "standby ready");
+                    *failures = 0;
+                }
+                s.last_beat_ns = Some(s.last_beat_ns.map_or(sent_ns, |t| t.max(sent_ns)));
+            }
+            return None;
+        }
         let c = self.children.iter_mut().find(|c| {
             c.process.is_some()
                 && c.port_pid == publisher
@@ -227,6 +289,30 @@ impl Children {
             .collect()
     }
 
+    /// Where a heartbeat from the process `publisher` comes from: as [`Self::origin`], with the
+    /// standbys among ours (they beat; they publish nothing else).
+    pub fn beat_origin(&self, publisher: u32) -> Origin {
+        let spare = self
+            .children
+            .iter()
+            .any(|c| c.spare.as_ref().is_some_and(|s| s.port_pid == publisher));
+        if spare {
+            Origin::Ours
+        } else {
+            self.origin(None, publisher)
+        }
+    }
+
+    /// PID of the warm standby of `kind`, once it beat.
+    pub fn standby_pid(&self, kind: WorkerKind) -> Option<u32> {
+        self.children
+            .iter()
+            .find(|c| c.kind == kind)
+            .and_then(|c| c.spare.as_ref())
+            .filter(|s| s.last_beat_ns.is_some())
+            .map(|s| s.pid)
+    }
+
     /// Where a sample from the process `publisher` ([`vigil_interfaces::ipc::publisher_pid`])
     /// comes from: the running process of `kind` (of any worker when `None`), a worker reaped
     /// lately (its leftovers), or anyone else — a stray tool, another stack — whose outputs
@@ -252,17 +338,33 @@ impl Children {
             .map(|c| c.pid)
     }
 
-    /// `kind` missed an output deadline: if it has not beaten for two periods, it is stalled.
-    /// Returns true if it was declared hung (and killed).
+    /// `kind` missed an output deadline: if it exited, it is replaced now; if it has not beaten
+    /// for two periods or `/proc` shows it stopped, it is hung (killed and replaced). Returns
+    /// true if it was either.
     pub fn on_deadline_miss(&mut self, kind: WorkerKind, events: &mut Vec<ChildEvent>) -> bool {
         let period_ns = self.cfg.heartbeat_period_ms * 2_000_000;
         let now = now_ns();
         let Some(i) = self.running(kind) else {
             return false;
         };
-        let silent = self.children[i]
+        // Dead already: replaced now, not at the next check.
+        let exited = self.children[i]
+            .process
+            .as_mut()
+            .is_some_and(|p| !matches!(p.try_wait(), Ok(None)));
+        if exited {
+            tracing::error!(worker = kind.name(), "worker died");
+            self.fail(i, false);
+            events.push(ChildEvent::Died(kind));
+            return true;
+        }
+        // Silent for two periods, or stopped (SIGSTOP, a debugger: not starved, and never
+        // going to answer in time).
+        let c = &self.children[i];
+        let silent = c
             .last_beat_ns
-            .is_some_and(|t| now.saturating_sub(t) > period_ns);
+            .is_some_and(|t| now.saturating_sub(t) > period_ns)
+            || proc_state(c.pid).is_some_and(|s| s == b'T' || s == b't');
         if silent {
             self.fail(i, true);
             events.push(ChildEvent::Hung(kind));
@@ -288,10 +390,25 @@ impl Children {
             .position(|c| c.kind == kind && c.process.is_some())
     }
 
+    /// The restart delay after `failures` failures in a row.
+    fn backoff(&self, failures: u32) -> Duration {
+        let ms = self
+            .cfg
+            .restart_backoff_ms
+            .saturating_mul(1 << failures.saturating_sub(1).min(16))
+            .min(self.cfg.restart_backoff_max_ms);
+        Duration::from_millis(ms)
+    }
+
+    /// Remember a process's ports as a reaped worker's: its leftovers are stale, not foreign.
+    fn retire(&mut self, port_pid: u32) {
+        self.retired[self.next_retired % RETIRED] = port_pid;
+        self.next_retired += 1;
+    }
+
     fn fail(&mut self, i: usize, kill: bool) {
-        let backoff_base = self.cfg.restart_backoff_ms;
-        let backoff_max = self.cfg.restart_backoff_max_ms;
         let limit = self.cfg.restart_limit;
+        let backoff = self.backoff(self.children[i].consecutive_failures + 1);
         let c = &mut self.children[i];
         if let Some(mut p) = c.process.take() {
             if kill {
@@ -299,15 +416,16 @@ impl Children {
                 let _ = p.kill();
             }
             c.dying = Some(p);
-            self.retired[self.next_retired % RETIRED] = c.port_pid;
-            self.next_retired += 1;
+            let port = c.port_pid;
+            self.retire(port);
         }
+        let c = &mut self.children[i];
         c.last_beat_ns = None;
         c.up_since = None;
         c.consecutive_failures += 1;
         if c.consecutive_failures > limit {
             c.gave_up = true;
-            self.gave_up_pending.push(c.kind);
+            self.pending.push(ChildEvent::GaveUp(c.kind));
             c.restart_at = None;
             tracing::error!(
                 worker = c.kind.name(),
@@ -315,15 +433,143 @@ impl Children {
                 "restart limit reached; giving up on the worker"
             );
         } else {
-            let backoff = backoff_base
-                .saturating_mul(1 << (c.consecutive_failures - 1).min(16))
-                .min(backoff_max);
-            c.restart_at = Some(Instant::now() + Duration::from_millis(backoff));
+            c.restart_at = Some(Instant::now() + backoff);
+            if self.promote(i) {
+                return;
+            }
             tracing::warn!(
-                worker = c.kind.name(),
-                backoff_ms = backoff,
+                worker = self.children[i].kind.name(),
+                backoff_ms = backoff.as_millis() as u64,
                 "worker failed; restarting after backoff"
             );
+        }
+    }
+
+    /// Put child `i`'s spare in the failed worker's place and tell it so. False (the restart
+    /// path) when it has none, it has not beaten yet, or it is gone.
+    fn promote(&mut self, i: usize) -> bool {
+        let c = &mut self.children[i];
+        let Some(mut s) = c.spare.take_if(|s| s.last_beat_ns.is_some()) else {
+            return false;
+        };
+        // SAFETY: signalling a child we own and have not reaped (`try_wait` says it runs).
+        let told = matches!(s.process.try_wait(), Ok(None))
+            && unsafe { libc::kill(s.pid as i32, vigil_worker::promotion::PROMOTE_SIGNAL) } == 0;
+        if !told {
+            // Gone: reaped by `try_wait`, or left to the spare checks.
+            tracing::warn!(worker = c.kind.name(), "standby gone; restarting instead");
+            let _ = s.process.kill();
+            c.spare_dying = Some(s.process);
+            let port = s.port_pid;
+            self.retire(port);
+            return false;
+        }
+        tracing::warn!(
+            worker = c.kind.name(),
+            pid = s.pid,
+            "worker failed; standby promoted"
+        );
+        c.pid = s.pid;
+        c.port_pid = s.port_pid;
+        c.process = Some(s.process);
+        c.spawned = s.spawned;
+        c.last_beat_ns = s.last_beat_ns;
+        c.up_since = Some(Instant::now());
+        c.restart_at = None;
+        c.restarts += 1;
+        self.pending.push(ChildEvent::Promoted(c.kind));
+        true
+    }
+
+    /// Watch the spares: a dead or silent one is replaced (with the backoff); a worker that is
+    /// up and has none gets one once nothing of a failed process is left to clean.
+    fn check_spares(&mut self, now: u64) {
+        let timeout_ns = self.cfg.heartbeat_timeout_ms * 1_000_000;
+        let startup = Duration::from_millis(self.cfg.startup_timeout_ms);
+        let limit = self.cfg.restart_limit;
+        for i in 0..self.children.len() {
+            let c = &mut self.children[i];
+            if let Some(p) = c.spare_dying.as_mut()
+                && !matches!(p.try_wait(), Ok(None))
+            {
+                c.spare_dying = None;
+                self.needs_cleanup = true;
+            }
+            let Some(sp) = c.spare.as_mut() else { continue };
+            let exited = !matches!(sp.process.try_wait(), Ok(None));
+            let silent = match sp.last_beat_ns {
+                Some(t) => now.saturating_sub(t) > timeout_ns,
+                None => sp.spawned.elapsed() > startup,
+            };
+            if !exited && !silent {
+                continue;
+            }
+            let mut sp = c.spare.take().expect("checked above");
+            tracing::warn!(
+                worker = c.kind.name(),
+                pid = sp.pid,
+                exited,
+                "standby failed; replacing it"
+            );
+            c.spare_failures += 1;
+            if exited {
+                self.needs_cleanup = true;
+            } else {
+                let _ = sp.process.kill();
+                c.spare_dying = Some(sp.process);
+            }
+            if c.spare_failures > limit {
+                tracing::error!(
+                    worker = c.kind.name(),
+                    failures = c.spare_failures,
+                    "standby restart limit reached; going on without a standby"
+                );
+            }
+            let port = sp.port_pid;
+            let delay = self.backoff(self.children[i].spare_failures);
+            self.children[i].spare_at = Some(Instant::now() + delay);
+            self.retire(port);
+        }
+        for i in 0..self.children.len() {
+            let c = &self.children[i];
+            let wanted = self.standby
+                && !c.gave_up
+                && c.spare.is_none()
+                && c.spare_failures <= limit
+                && c.process.is_some()
+                && c.last_beat_ns.is_some();
+            if !wanted {
+                continue;
+            }
+            let due = c.spare_at.is_none_or(|t| Instant::now() >= t)
+                && c.dying.is_none()
+                && c.spare_dying.is_none()
+                && !self.needs_cleanup;
+            if !due {
+                continue;
+            }
+            let kind = c.kind;
+            match self.start(kind, true) {
+                Ok(p) => {
+                    tracing::info!(worker = kind.name(), pid = p.id(), "standby spawned");
+                    let c = &mut self.children[i];
+                    c.spare_at = None;
+                    c.spare = Some(Spare {
+                        pid: p.id(),
+                        port_pid: port_pid(p.id()),
+                        process: p,
+                        spawned: Instant::now(),
+                        last_beat_ns: None,
+                    });
+                }
+                Err(e) => {
+                    tracing::error!(worker = kind.name(), "spawning a standby failed: {e}");
+                    let delay = self.backoff(self.children[i].spare_failures + 1);
+                    let c = &mut self.children[i];
+                    c.spare_failures += 1;
+                    c.spare_at = Some(Instant::now() + delay);
+                }
+            }
         }
     }
 
@@ -334,6 +580,7 @@ impl Children {
     pub fn check(&mut self, events: &mut Vec<ChildEvent>, mut cleanup: impl FnMut() -> Cleaned) {
         let now = now_ns();
         let timeout_ns = self.cfg.heartbeat_timeout_ms * 1_000_000;
+        let period_ns = self.cfg.heartbeat_period_ms * 1_000_000;
         let startup = Duration::from_millis(self.cfg.startup_timeout_ms);
         for i in 0..self.children.len() {
             let kind = self.children[i].kind;
@@ -350,6 +597,18 @@ impl Children {
             let c = &self.children[i];
             if c.process.is_some() {
                 match c.last_beat_ns {
+                    Some(t)
+                        if now.saturating_sub(t) > 2 * period_ns
+                            && proc_state(c.pid).is_some_and(|s| s == b'T' || s == b't') =>
+                    {
+                        tracing::error!(
+                            worker = kind.name(),
+                            silent_ms = now.saturating_sub(t) / 1_000_000,
+                            "worker stopped; killing it"
+                        );
+                        self.fail(i, true);
+                        events.push(ChildEvent::Hung(kind));
+                    }
                     Some(t) if now.saturating_sub(t) > timeout_ns => {
                         tracing::error!(
                             worker = kind.name(),
@@ -387,9 +646,7 @@ impl Children {
                 self.cleanup_since = None;
             }
         }
-        for k in self.gave_up_pending.drain(..) {
-            events.push(ChildEvent::GaveUp(k));
-        }
+        events.append(&mut self.pending);
         for i in 0..self.children.len() {
             let c = &self.children[i];
             let due = c.restart_at.is_some_and(|t| Instant::now() >= t)
@@ -399,7 +656,7 @@ impl Children {
                 continue;
             }
             let kind = self.children[i].kind;
-            match self.start(kind) {
+            match self.start(kind, false) {
                 Ok(p) => {
                     let c = &mut self.children[i];
                     tracing::info!(worker = kind.name(), pid = p.id(), "restarted");
@@ -417,6 +674,7 @@ impl Children {
                 }
             }
         }
+        self.check_spares(now);
     }
 
     /// A worker that has been up for `healthy_for` since it first spoke forgets its failures (so
@@ -429,9 +687,20 @@ impl Children {
         }
     }
 
-    /// Stop every worker: SIGTERM, wait up to `grace`, then SIGKILL; reap all.
+    /// Stop every worker and standby: SIGTERM, wait up to `grace`, then SIGKILL; reap all.
     pub fn shutdown(&mut self, grace: Duration) {
-        for c in &self.children {
+        for c in &mut self.children {
+            if let Some(mut p) = c.spare_dying.take() {
+                let _ = p.wait();
+            }
+            if let Some(s) = c.spare.take() {
+                // Stopped like the workers (and killed after the grace like them).
+                c.spare_dying = Some(s.process);
+                if let Some(p) = &c.spare_dying {
+                    // SAFETY: sending a signal to a child we own.
+                    unsafe { libc::kill(p.id() as i32, libc::SIGTERM) };
+                }
+            }
             if let Some(p) = &c.process {
                 // SAFETY: sending a signal to a child we own.
                 unsafe { libc::kill(p.id() as i32, libc::SIGTERM) };
@@ -442,7 +711,8 @@ impl Children {
             if let Some(mut p) = c.dying.take() {
                 let _ = p.wait();
             }
-            if let Some(mut p) = c.process.take() {
+            let spare = c.spare_dying.take();
+            for mut p in c.process.take().into_iter().chain(spare) {
                 loop {
                     match p.try_wait() {
                         Ok(Some(_)) | Err(_) => break,
@@ -461,6 +731,15 @@ impl Children {
             }
         }
     }
+}
+
+/// The state letter `/proc/<pid>/stat` shows (`R`, `S`, `D`, `T` stopped, `t` traced, `Z`…).
+/// Read only for a worker already silent for two periods, never per tick.
+fn proc_state(pid: u32) -> Option<u8> {
+    let stat = std::fs::read(format!("/proc/{pid}/stat")).ok()?;
+    // The command name may hold spaces and parentheses: the state follows the last ')'.
+    let end = stat.iter().rposition(|&b| b == b')')?;
+    stat.get(end + 2).copied()
 }
 
 /// The send time of a heartbeat from its header (the receive time when absent).

@@ -242,7 +242,6 @@ impl Supervisor {
         let mut running = false;
         let mut last_forgive = Instant::now();
         while !shutdown.requested() {
-            self.watch(node);
             if !running && self.children.all_ready() {
                 running = true;
                 beat.set_state(WorkerState::Running)?;
@@ -263,7 +262,11 @@ impl Supervisor {
                 last_forgive = Instant::now();
             }
             let wait = beat.due_in().max(Duration::from_millis(1));
-            let Some(scene) = self.ports.scene.receive_timeout(wait)? else {
+            let scene = self.ports.scene.receive_timeout(wait)?;
+            // After the wait: a worker that died during it is replaced before this tick needs
+            // it, and the tick says so.
+            self.watch(node);
+            let Some(scene) = scene else {
                 self.source_silent()?;
                 continue;
             };
@@ -308,7 +311,7 @@ impl Supervisor {
                     self.degraded = true;
                     self.given_up |= 1 << w as u8;
                 }
-                ChildEvent::Restarted(w) => {
+                ChildEvent::Restarted(w) | ChildEvent::Promoted(w) => {
                     self.sched.flag_worker(events::WORKER_RESTARTED, w);
                     restarted = true;
                 }
@@ -335,7 +338,7 @@ impl Supervisor {
             if from == self.own_pid {
                 continue;
             }
-            match self.children.origin(None, from) {
+            match self.children.beat_origin(from) {
                 Origin::Ours => {}
                 Origin::Reaped => continue,
                 Origin::Foreign => {
@@ -578,8 +581,8 @@ impl Supervisor {
         self.publish(&h, now, &ego, reason)
     }
 
-    /// A worker missed its output deadline: if it is also silent, it is stalled — killed now
-    /// (and restarted by the watchdog), within one tick plus its deadline.
+    /// A worker missed its output deadline: if it has exited, or is silent (stalled: killed),
+    /// it is replaced now — by its standby, or restarted — within one tick plus its deadline.
     fn deadline_miss(&mut self, kind: WorkerKind) {
         // The beats sent while this tick waited must count: judged on the last beat read before
         // the tick, any worker missing a deadline longer than two periods would look silent.
@@ -588,7 +591,7 @@ impl Supervisor {
         if self.children.on_deadline_miss(kind, &mut ev) {
             tracing::error!(
                 worker = kind.name(),
-                "worker missed its deadline and is silent: hung; killed"
+                "worker missed its deadline and is dead or silent: replaced"
             );
             self.sched.flag_worker(events::WORKER_FAILED, kind);
         }

@@ -110,6 +110,16 @@ impl FaultHandler {
         sub.clear_events();
     }
 
+    /// Drop pending commands and any active fault, without applying or logging them: a standby
+    /// is not the worker the commands are addressed to until it is promoted.
+    pub fn discard(&mut self) {
+        if let Some(sub) = self.subscriber.as_ref() {
+            while let Ok(Some(_)) = sub.try_receive() {}
+            sub.clear_events();
+        }
+        self.active = None;
+    }
+
     /// Bit mask of the active fault kinds (for heartbeats).
     pub fn active_mask(&self) -> u32 {
         self.active.map_or(0, |a| 1 << a.kind as u32)

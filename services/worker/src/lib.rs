@@ -5,10 +5,12 @@
 //! death), a heartbeat publisher, and the fault-command handler through which `vigil fault`
 //! makes a worker delay, drop or corrupt its own outputs. The fault handler is
 //! compiled in always and inert until commanded, so the binary under test is the binary that
-//! ships.
+//! ships. A worker may start as a warm standby ([`promotion`]): ready, silent, promoted by
+//! the supervisor when the worker it stands in for fails.
 
 pub mod faults;
 pub mod heartbeat;
+pub mod promotion;
 pub mod realtime;
 pub mod shutdown;
 pub mod skeleton;

@@ -27,7 +27,13 @@ pub enum WorkerError {
     Model { path: String, source: LoadError },
     #[error("real-time placement: {0}")]
     Realtime(#[from] crate::realtime::RealtimeError),
+    #[error("installing the standby's promotion handler: {0}")]
+    Promotion(std::io::Error),
 }
+
+/// Longest a standby waits before it looks at the promotion flag again (a promoted standby
+/// takes over within this).
+const STANDBY_POLL: Duration = Duration::from_millis(5);
 
 /// What the skeleton owns and lends to the worker on every call.
 pub struct Context<'a> {
@@ -51,6 +57,16 @@ pub trait Worker: Sized {
     /// Wait up to `timeout` (the time until the next heartbeat is due) for the next input and
     /// handle it. Returning without work is fine: the loop comes back at once.
     fn process(&mut self, cx: &mut Context<'_>, timeout: Duration) -> Result<(), WorkerError>;
+
+    /// As a warm standby: wait up to `timeout` for the next input and keep only the state a
+    /// promoted worker needs at once (the encoder's scene validation, the monitor's tracked
+    /// trajectory); run no model and publish nothing.
+    fn standby(&mut self, cx: &mut Context<'_>, timeout: Duration) -> Result<(), WorkerError>;
+
+    /// Just promoted: handle what the standby held back (the encoder's scene of this tick).
+    fn promoted(&mut self, _cx: &mut Context<'_>) -> Result<(), WorkerError> {
+        Ok(())
+    }
 
     /// After the loop, before `Stopping` is reported.
     fn stop(&mut self, _cx: &mut Context<'_>) {}
@@ -90,7 +106,27 @@ pub fn run<W: Worker>(cfg: &Config, shutdown: &Shutdown) -> Result<(), WorkerErr
         faults,
     };
     let mut worker = W::start(&mut cx, model)?;
-    cx.beat.set_state(WorkerState::Running)?;
+    if crate::promotion::is_standby() {
+        // Before the first `Standby` beat: the supervisor promotes only a standby that beat.
+        crate::promotion::install().map_err(WorkerError::Promotion)?;
+        cx.beat.set_state(WorkerState::Standby)?;
+        tracing::info!(worker = W::KIND.name(), "standing by");
+        while !shutdown.requested() && !crate::promotion::promoted() {
+            cx.beat.tick()?;
+            cx.faults.discard();
+            let timeout = cx.beat.due_in().min(STANDBY_POLL);
+            worker.standby(&mut cx, timeout)?;
+        }
+        if shutdown.requested() {
+            let _ = cx.beat.set_state(WorkerState::Stopping);
+            return Ok(());
+        }
+        cx.beat.set_state(WorkerState::Running)?;
+        tracing::info!(worker = W::KIND.name(), "promoted");
+        worker.promoted(&mut cx)?;
+    } else {
+        cx.beat.set_state(WorkerState::Running)?;
+    }
     tracing::info!(worker = W::KIND.name(), "running");
     while !shutdown.requested() {
         cx.beat.beat.faults_active = cx.faults.active_mask();

@@ -51,7 +51,7 @@ pub fn code_of(e: &anyhow::Error) -> u8 {
             return match w {
                 WorkerError::Ipc(_) => IPC,
                 WorkerError::Model { .. } => MODEL,
-                WorkerError::Realtime(_) => FAILURE,
+                WorkerError::Realtime(_) | WorkerError::Promotion(_) => FAILURE,
             };
         }
         if let Some(s) = cause.downcast_ref::<vigil_supervisor::run::SupervisorError>() {

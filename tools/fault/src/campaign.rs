@@ -324,6 +324,10 @@ impl<'a> Job<'a> {
         let beats = &mut self.beats;
         let new_pids = &mut self.stats.new_pids;
         let _ = s.client.drain_heartbeats(|hb| {
+            // A standby is not the worker until it is promoted (then it beats as running).
+            if hb.state == WorkerState::Standby as u8 {
+                return;
+            }
             if let Some(b) = beats.get_mut(hb.worker as usize) {
                 // A replaced worker's last beats come before its successor's (the supervisor
                 // reaps it before starting the next), so a change of PID is one restart.
@@ -361,6 +365,8 @@ impl<'a> Job<'a> {
 struct Open {
     outcome: Outcome,
     at: Instant,
+    /// `at` as monotonic ns (heartbeat times are).
+    at_ns: u64,
     pid: Option<u32>,
     /// The fault itself is over (stall resumed, flood or silence ended) from then on.
     ends_at: Instant,
@@ -524,19 +530,31 @@ impl FaultPlanner<'_, '_, '_> {
                 o.outcome.detect_ms = Some(ms);
             }
         }
+        // A stalled worker the stack killed and replaced ends the fault for the stack: what is
+        // left of the stall's length is not the stack's recovery.
+        let replaced = row.kind == FaultType::Stall
+            && o.pid.is_some_and(|p| {
+                // SAFETY: signal 0 only checks that the process exists.
+                let alive = unsafe { libc::kill(p as i32, 0) };
+                alive != 0
+            });
         if o.outcome.detected
             && !o.outcome.recovered
             && current
-            && Instant::now() >= o.ends_at
+            && (replaced || Instant::now() >= o.ends_at)
             && a.source == TrajectorySource::Plan as u8
             && a.events & FAULT_BITS == 0
         {
             let worker_back = match row.target {
                 None => true,
                 Some(w) => self.job.beats[w as usize].is_some_and(|(pid, state, t)| {
+                    let new_pid = Some(pid) != o.pid;
                     state == WorkerState::Running as u8
-                        && t >= o.ends_ns
-                        && (row.kind != FaultType::Kill || Some(pid) != o.pid)
+                        && if replaced {
+                            new_pid && t >= o.at_ns
+                        } else {
+                            t >= o.ends_ns && (row.kind != FaultType::Kill || new_pid)
+                        }
                 }),
             };
             if worker_back {
@@ -706,6 +724,7 @@ impl FaultPlanner<'_, '_, '_> {
         self.open = Some(Open {
             outcome: Outcome::new(f, &self.scenario, true, None),
             at: now,
+            at_ns: now_ns() - now.elapsed().as_nanos() as u64,
             pid,
             ends_at,
             ends_ns,
@@ -1174,6 +1193,8 @@ struct CampaignReport<'a> {
     injected: usize,
     detected: usize,
     recovered: usize,
+    /// Recovery p99 over the workers' kills and stalls, ms ([`crate::stats::recovery_p99_ms`]).
+    recovery_p99_ms: Option<f64>,
     unsafe_trajectories: u64,
     supervisor_crashes: u64,
     restarts: u64,
@@ -1270,6 +1291,7 @@ pub fn run(cfg: &Config, src: &ConfigSource, args: &crate::cli::CampaignArgs) ->
     let n_injected = faulted.outcomes.iter().filter(|o| o.injected).count();
     let detected = faulted.outcomes.iter().filter(|o| o.detected).count();
     let recovered = faulted.outcomes.iter().filter(|o| o.recovered).count();
+    let recovery_p99 = crate::stats::recovery_p99_ms(&faulted.outcomes);
     let unsafe_total = faulted.stats.unsafe_trajectories
         + baseline.as_ref().map_or(0, |b| b.stats.unsafe_trajectories);
     let crashes = faulted.stats.supervisor_crashes
@@ -1437,6 +1459,7 @@ pub fn run(cfg: &Config, src: &ConfigSource, args: &crate::cli::CampaignArgs) ->
             detected,
             recovered,
             unsafe_trajectories: unsafe_total,
+            recovery_p99_ms: recovery_p99.filter(|r| r.is_finite()),
             supervisor_crashes: crashes,
             restarts,
             collisions_with_faults: with.len(),
@@ -1458,13 +1481,19 @@ pub fn run(cfg: &Config, src: &ConfigSource, args: &crate::cli::CampaignArgs) ->
     if !keep_logs {
         let _ = std::fs::remove_dir_all(&logs);
     }
+    let recovery = match recovery_p99 {
+        Some(r) if r.is_finite() => format!("{r:.0}"),
+        Some(_) => "unrecovered".to_string(),
+        None => "none".to_string(),
+    };
     println!(
-        "faults: {}  detected: {}  unsafe_trajectories: {}  supervisor_crashes: {}  restarts: {}",
+        "faults: {}  detected: {}  unsafe_trajectories: {}  supervisor_crashes: {}  restarts: {}  recovery_p99_ms: {}",
         faults.len(),
         detected,
         unsafe_total,
         crashes,
-        restarts
+        restarts,
+        recovery
     );
     Ok(())
 }

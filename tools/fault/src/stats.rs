@@ -3,6 +3,7 @@
 use serde::Serialize;
 
 use crate::campaign::Outcome;
+use crate::inject::FaultType;
 use crate::schedule::Row;
 
 /// Per-row figures of the report.
@@ -44,6 +45,27 @@ fn spread(mut v: Vec<f64>) -> (Option<f64>, Option<f64>, Option<f64>) {
 fn quantile(v: &[f64], q: f64) -> Option<f64> {
     let rank = ((q * v.len() as f64).ceil() as usize).clamp(1, v.len().max(1));
     v.get(rank - 1).copied()
+}
+
+/// The recovery figure: the nearest-rank 99th percentile of the recovery time, ms, over
+/// the injected kills and stalls of the workers; a fault not recovered by its scenario's end
+/// counts as infinitely slow (so more than 1 % unrecovered gives infinity). `None` without such
+/// faults.
+pub fn recovery_p99_ms(outcomes: &[Outcome]) -> Option<f64> {
+    let mut v: Vec<f64> = outcomes
+        .iter()
+        .filter(|o| {
+            o.injected
+                && o.fault.row.target.is_some()
+                && matches!(o.fault.row.kind, FaultType::Kill | FaultType::Stall)
+        })
+        .map(|o| o.recover_ms.unwrap_or(f64::INFINITY))
+        .collect();
+    if v.is_empty() {
+        return None;
+    }
+    v.sort_by(f64::total_cmp);
+    quantile(&v, 0.99)
 }
 
 /// The per-row table from the outcomes.
