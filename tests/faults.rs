@@ -512,9 +512,11 @@ fn a_killed_worker_is_replaced_by_its_warm_standby_and_a_new_standby_starts() {
 
 #[test]
 fn stall_is_detected_as_hung_killed_and_recovered() {
-    // A stalled encoder or monitor misses the next deadline silent; a stalled planner is found
-    // by its heartbeat timeout (or its next request).
-    process_fault("ft_stall", FaultType::Stall, [4, 12, 4], 80);
+    // A stalled worker is seen stopped in /proc once its beat is late by half a period (or,
+    // the encoder and the monitor, at their next missed deadline): within the tick that finds
+    // it. Without that the planner was found by its heartbeat timeout (7 ticks here) or its next
+    // request (up to 5).
+    process_fault("ft_stall", FaultType::Stall, [3, 3, 3], 80);
 }
 
 #[test]
@@ -990,6 +992,52 @@ fn failures_far_apart_do_not_reach_the_restart_limit() {
         while back.elapsed() < Duration::from_millis(900) {
             r.tick();
         }
+    }
+    r.settle();
+    assert!(
+        r.answers
+            .iter()
+            .all(|a| a.events & events::WORKER_GIVEN_UP == 0),
+        "a worker was given up"
+    );
+    r.stop();
+}
+
+/// Failures apart in outputs but not in wall time (lockstep runs ticks as fast as the stack
+/// answers): with `restart_limit=2` and a forgiveness of 60 s, three kills of the encoder, each
+/// after it has published `forgive_after_outputs` (10) snapshots, are all replaced (with
+/// `forgive_after_outputs=0` the third gives up: checked).
+#[test]
+fn failures_apart_in_outputs_do_not_reach_the_restart_limit() {
+    let mut r = Rig::new(
+        "ft_forgive_out",
+        &[
+            "watchdog.restart_limit=2",
+            "watchdog.restart_backoff_ms=50",
+            "watchdog.forgive_after_ms=60000",
+            "watchdog.forgive_after_outputs=10",
+        ],
+        None,
+    );
+    r.settle();
+    for k in 0..3 {
+        let pid = r.pid(WorkerKind::Encoder);
+        signal(pid, libc::SIGKILL).unwrap();
+        let killed = Instant::now();
+        while !r.beat_since(WorkerKind::Encoder, killed, Some(pid)) {
+            let a = r.tick();
+            assert_eq!(
+                a.events & events::WORKER_GIVEN_UP,
+                0,
+                "kill {k}: the encoder was given up"
+            );
+        }
+        // 15 snapshots published by the new encoder, then the next supervisor check.
+        for _ in 0..20 {
+            r.tick();
+        }
+        std::thread::sleep(Duration::from_millis(200));
+        r.tick();
     }
     r.settle();
     assert!(

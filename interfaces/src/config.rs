@@ -179,6 +179,9 @@ pub struct WatchdogConfig {
     /// restart limit stops a crash loop (a worker that cannot come up, or fails again at once),
     /// not a worker that served and later met an unrelated fault.
     pub forgive_after_ms: u64,
+    /// … or once it has published this many outputs since it started (0: off): a worker that
+    /// served is not in a crash loop, however fast the ticks come (lockstep, a campaign).
+    pub forgive_after_outputs: u64,
     /// Keep a warm standby of each worker (model loaded, ports open, publishing nothing): a
     /// failed worker is replaced by promoting it, at once and without backoff, and a new
     /// standby starts in the background. Off: a failed worker is restarted after the backoff.
@@ -363,6 +366,7 @@ impl Default for WatchdogConfig {
             restart_backoff_max_ms: 5_000,
             restart_limit: 5,
             forgive_after_ms: 2_000,
+            forgive_after_outputs: 20,
             standby: true,
         }
     }
@@ -635,6 +639,13 @@ impl Config {
             w.heartbeat_period_ms,
             600_000,
         )?;
+        if w.forgive_after_outputs > 1_000_000 {
+            return bad(
+                "watchdog.forgive_after_outputs",
+                w.forgive_after_outputs,
+                "must be at most 1000000",
+            );
+        }
         if w.restart_limit > 1000 {
             return bad(
                 "watchdog.restart_limit",

@@ -549,6 +549,11 @@ impl SceneValidator {
         }
         if same {
             self.in_episode = self.in_episode.saturating_add(1);
+        } else if self.episode.is_none() {
+            // The first episode this validator sees began before it (a restarted or standby
+            // encoder joins mid-drive): how long it has lasted is unknown, so the next change
+            // is not held against it — only the changes after that are.
+            self.in_episode = MIN_EPISODE_SCENES;
         } else {
             self.in_episode = 1;
         }
@@ -669,17 +674,19 @@ mod tests {
         let mut v = SceneValidator::new();
         at(&mut v, 0, T, 0).unwrap();
         assert!(at(&mut v, 1, T, 0).is_err());
-        // A new episode too soon after the last change is refused (a flood of changes would
+        // The first episode seen began before the validator did: the next may follow it …
+        at(&mut v, 1, T, 1).unwrap();
+        // … but a new episode too soon after that change is refused (a flood of changes would
         // reset the time line at every scene) …
         assert!(matches!(
-            at(&mut v, 1, T, 1),
+            at(&mut v, 2, T, 2),
             Err(SceneError::EpisodeTooSoon { .. })
         ));
         for k in 1..MIN_EPISODE_SCENES as i64 {
-            at(&mut v, k as u64, T + k * DT_NS, 0).unwrap();
+            at(&mut v, 2 + k as u64, T + k * DT_NS, 1).unwrap();
         }
         // … and then may restart the clock.
-        at(&mut v, 9, T, 1).unwrap();
+        at(&mut v, 9, T, 2).unwrap();
         assert_eq!(v.last_time_ns(), Some(T));
     }
 

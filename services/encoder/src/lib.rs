@@ -30,6 +30,9 @@ pub struct Encoder {
     /// As a standby: the last scene received, already validated (with its stamped header and
     /// the verdict), for the first output after a promotion.
     held: Option<(Received<SceneInput>, Header, Result<(), SceneError>)>,
+    /// A standby has encoded one scene unpublished (`dry`) to fault its pages in.
+    warm: bool,
+    dry: bool,
 }
 
 impl Worker for Encoder {
@@ -51,6 +54,8 @@ impl Worker for Encoder {
             has_good: false,
             scratch,
             held: None,
+            warm: false,
+            dry: false,
         })
     }
 
@@ -64,16 +69,13 @@ impl Worker for Encoder {
 
     /// Validate every scene (the validator's time and episode state stays current) and keep
     /// the last one good as the fallback, as the worker does; hold the scene for a promotion.
-    fn standby(&mut self, _cx: &mut Context<'_>, timeout: Duration) -> Result<(), WorkerError> {
-        let Some(scene) = self.scenes.receive_timeout(timeout)? else {
-            return Ok(());
-        };
-        let (header, verdict) = self.validate(&scene);
-        if verdict.is_ok() {
-            *self.last_good = *scene.payload();
-            self.has_good = true;
+    fn standby(&mut self, cx: &mut Context<'_>, timeout: Duration) -> Result<(), WorkerError> {
+        let mut next = self.scenes.receive_timeout(timeout)?;
+        // Every queued scene, in order: one left in the queue would be a gap in the time line.
+        while let Some(scene) = next {
+            self.stand_by_on(cx, scene)?;
+            next = self.scenes.try_receive()?;
         }
-        self.held = Some((scene, header, verdict));
         Ok(())
     }
 
@@ -94,6 +96,31 @@ impl Worker for Encoder {
 }
 
 impl Encoder {
+    /// A standby's handling of one scene: validated (the validator's time and episode state
+    /// stays current), kept as the last good one, held for a promotion.
+    fn stand_by_on(
+        &mut self,
+        cx: &mut Context<'_>,
+        scene: Received<SceneInput>,
+    ) -> Result<(), WorkerError> {
+        let (header, verdict) = self.validate(&scene);
+        if !self.warm && verdict.is_ok() {
+            // The first good scene is encoded unpublished: pages faulted in, the first
+            // backbone run not on a deadline.
+            self.dry = true;
+            let r = self.encode(cx, scene, header, verdict);
+            self.dry = false;
+            self.warm = true;
+            return r;
+        }
+        if verdict.is_ok() {
+            *self.last_good = *scene.payload();
+            self.has_good = true;
+        }
+        self.held = Some((scene, header, verdict));
+        Ok(())
+    }
+
     /// Stamp the arrival and validate the scene.
     fn validate(&mut self, scene: &Received<SceneInput>) -> (Header, Result<(), SceneError>) {
         let mut header = *scene.user_header();
@@ -155,6 +182,9 @@ impl Encoder {
         }
         if fault == OutputFault::Corrupt {
             corrupt(snap);
+        }
+        if self.dry {
+            return Ok(()); // a standby's warm-up: the loan goes back unsent
         }
         sample.user_header_mut().stamp(Stage::EncoderOut);
         self.snapshots.send(sample)?;

@@ -39,6 +39,9 @@ pub struct Monitor {
     /// Episode of the last snapshot: at a change, the trajectory tracked so far belongs to the
     /// previous episode and is not judged against the new one's scene.
     episode: Option<u32>,
+    /// A standby has judged one snapshot unpublished (`dry`) to fault its pages in.
+    warm: bool,
+    dry: bool,
 }
 
 impl Worker for Monitor {
@@ -61,6 +64,8 @@ impl Worker for Monitor {
             active: boxed_zeroed(),
             has_active: false,
             episode: None,
+            warm: false,
+            dry: false,
         })
     }
 
@@ -68,6 +73,36 @@ impl Worker for Monitor {
         let Some(snap) = self.snapshots.receive_timeout(timeout)? else {
             return Ok(());
         };
+        self.judge(cx, snap)
+    }
+
+    /// Follow the episodes and the tracked trajectory; judge the first snapshot without
+    /// publishing (its pages faulted in, its first decode not on a deadline).
+    fn standby(&mut self, cx: &mut Context<'_>, timeout: Duration) -> Result<(), WorkerError> {
+        if let Some(snap) = self.snapshots.receive_timeout(timeout)? {
+            if self.warm {
+                let episode = snap.payload().scene.episode;
+                drop(snap);
+                self.track(episode)?;
+            } else {
+                self.dry = true;
+                let r = self.judge(cx, snap);
+                self.dry = false;
+                self.warm = true;
+                r?;
+            }
+        }
+        Ok(())
+    }
+}
+
+impl Monitor {
+    /// Judge the tracked trajectory on `snap` and publish the verdict.
+    fn judge(
+        &mut self,
+        cx: &mut Context<'_>,
+        snap: vigil_interfaces::ipc::Received<SceneSnapshot>,
+    ) -> Result<(), WorkerError> {
         let mut header = *snap.user_header();
         header.stamp(Stage::MonitorIn);
         let s = snap.payload();
@@ -140,25 +175,15 @@ impl Worker for Monitor {
             }
             _ => {}
         }
+        if self.dry {
+            return Ok(()); // a standby's warm-up: the loan goes back unsent
+        }
         sample.user_header_mut().stamp(Stage::MonitorOut);
         self.verdicts.send(sample)?;
         cx.beat.beat.processed += 1;
         Ok(())
     }
 
-    /// Follow the episodes and the tracked trajectory, judging nothing: promoted, the first
-    /// verdict is on the trajectory the vehicle follows.
-    fn standby(&mut self, _cx: &mut Context<'_>, timeout: Duration) -> Result<(), WorkerError> {
-        if let Some(snap) = self.snapshots.receive_timeout(timeout)? {
-            let episode = snap.payload().scene.episode;
-            drop(snap);
-            self.track(episode)?;
-        }
-        Ok(())
-    }
-}
-
-impl Monitor {
     /// Follow the trajectory the vehicle tracks: the one published for the previous tick —
     /// unless this snapshot starts a new episode: every trajectory published so far was
     /// published before its first scene, so belongs to the last one (judging it here made the

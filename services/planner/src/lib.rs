@@ -54,6 +54,9 @@ pub struct Planner {
     plan_wait: Duration,
     /// As a standby: the last request seen (stamped header, request, arrival).
     pending: Option<(Header, PlanRequest, Instant)>,
+    /// A standby has planned once unpublished (`dry`) to fault its pages in.
+    warm: bool,
+    dry: bool,
 }
 
 impl Worker for Planner {
@@ -78,6 +81,8 @@ impl Worker for Planner {
             next_plan_id: first_plan_id(),
             plan_wait: Duration::from_millis(cx.cfg.deadline.plan_ms),
             pending: None,
+            warm: false,
+            dry: false,
         })
     }
 
@@ -102,13 +107,28 @@ impl Worker for Planner {
 
     /// Hold the newest snapshot, the tracked trajectory and the last request (the primary
     /// answers it): promoted, the planner is current at once.
-    fn standby(&mut self, _cx: &mut Context<'_>, timeout: Duration) -> Result<(), WorkerError> {
+    fn standby(&mut self, cx: &mut Context<'_>, timeout: Duration) -> Result<(), WorkerError> {
         if let Some(s) = self.snapshots.latest()? {
             self.held = Some(s);
         }
         if let Some(a) = self.actives.latest()? {
             *self.active = *a.payload();
             self.has_active = true;
+        }
+        if !self.warm
+            && let Some(header) = self.held.as_ref().map(|s| *s.user_header())
+        {
+            // One plan made unpublished on the first snapshot: pages faulted in, the first
+            // decode not on a deadline.
+            let request = PlanRequest {
+                snapshot_seq: header.seq,
+                ..Default::default()
+            };
+            self.dry = true;
+            let r = self.answer(cx, header, request, Instant::now());
+            self.dry = false;
+            self.warm = true;
+            r?;
         }
         let mut next = self.requests.receive_timeout(timeout)?;
         while let Some(req) = next {
@@ -213,6 +233,9 @@ impl Planner {
             OutputFault::Corrupt => corrupt(plan),
             OutputFault::Lie => lie(&mut plan.trajectory),
             _ => {}
+        }
+        if self.dry {
+            return Ok(()); // a standby's warm-up: the loan goes back unsent
         }
         sample.user_header_mut().stamp(Stage::PlannerOut);
         self.plans.send(sample)?;

@@ -15,8 +15,8 @@
 //! or hangs is replaced (with the backoff; after `restart_limit` failures in a row the worker
 //! goes on without one); it never degrades the stack.
 //!
-//! A worker silent for two heartbeat periods that `/proc` shows stopped (SIGSTOP, a debugger)
-//! is hung at once: stopped is not starved.
+//! A worker late with its heartbeat by half a period that `/proc` shows stopped (SIGSTOP, a
+//! debugger) is hung at once: stopped is not starved.
 //!
 //! Nothing here waits inside a tick: a killed process is reaped when it is gone (the kernel
 //! tears a worker with a model and shared memory down in tens of milliseconds on a loaded
@@ -65,6 +65,8 @@ struct Child {
     last_beat_ns: Option<u64>,
     /// When this process first spoke.
     up_since: Option<Instant>,
+    /// Outputs this process has published (its heartbeat's `processed`).
+    processed: u64,
     consecutive_failures: u32,
     restart_at: Option<Instant>,
     restarts: u32,
@@ -207,6 +209,7 @@ impl Children {
             spawned: Instant::now(),
             last_beat_ns: None,
             up_since: None,
+            processed: 0,
             consecutive_failures: 0,
             restart_at: None,
             restarts: 0,
@@ -255,6 +258,7 @@ impl Children {
         if first {
             c.up_since = Some(Instant::now());
         }
+        c.processed = hb.processed;
         c.last_beat_ns = Some(c.last_beat_ns.map_or(sent_ns, |t| t.max(sent_ns)));
         first.then_some(c.kind)
     }
@@ -348,24 +352,22 @@ impl Children {
             return false;
         };
         // Dead already: replaced now, not at the next check.
-        let exited = self.children[i]
-            .process
-            .as_mut()
-            .is_some_and(|p| !matches!(p.try_wait(), Ok(None)));
-        if exited {
-            tracing::error!(worker = kind.name(), "worker died");
-            self.fail(i, false);
-            events.push(ChildEvent::Died(kind));
+        if self.reap_exited(i, events) {
             return true;
         }
         // Silent for two periods, or stopped (SIGSTOP, a debugger: not starved, and never
         // going to answer in time).
         let c = &self.children[i];
-        let silent = c
-            .last_beat_ns
-            .is_some_and(|t| now.saturating_sub(t) > period_ns)
-            || proc_state(c.pid).is_some_and(|s| s == b'T' || s == b't');
+        let quiet_ms = c.last_beat_ns.map(|t| now.saturating_sub(t) / 1_000_000);
+        let stopped = proc_state(c.pid).is_some_and(|s| s == b'T' || s == b't');
+        let silent = quiet_ms.is_some_and(|ms| ms * 1_000_000 > period_ns) || stopped;
         if silent {
+            tracing::error!(
+                worker = kind.name(),
+                silent_ms = quiet_ms,
+                stopped,
+                "worker missed its deadline silent or stopped; killing it"
+            );
             self.fail(i, true);
             events.push(ChildEvent::Hung(kind));
         }
@@ -381,6 +383,54 @@ impl Children {
         };
         self.fail(i, true);
         true
+    }
+
+    /// If child `i`'s process has exited: reaped, logged with its status, replaced (promoted
+    /// standby or restart). Nothing else (no spawn, no cleanup): cheap enough for inside a tick.
+    fn reap_exited(&mut self, i: usize, events: &mut Vec<ChildEvent>) -> bool {
+        let Some(p) = self.children[i].process.as_mut() else {
+            return false;
+        };
+        let status = match p.try_wait() {
+            Ok(None) => return false,
+            Ok(Some(s)) => s.to_string(),
+            Err(e) => format!("unknown ({e})"),
+        };
+        let pid = p.id();
+        let kind = self.children[i].kind;
+        tracing::error!(worker = kind.name(), pid, %status, "worker died");
+        self.fail(i, false);
+        events.push(ChildEvent::Died(kind));
+        true
+    }
+
+    /// Replace every worker that has exited or is stopped (reaped or killed; promoted or
+    /// scheduled for restart), and nothing more: for inside a tick, where a spawn or a cleanup
+    /// would delay it. `/proc` is read only for a worker whose beat is late.
+    pub fn replace_failed(&mut self, events: &mut Vec<ChildEvent>) {
+        let now = now_ns();
+        for i in 0..self.children.len() {
+            if self.reap_exited(i, events) {
+                continue;
+            }
+            if self.stopped(i, now) {
+                let kind = self.children[i].kind;
+                tracing::error!(worker = kind.name(), "worker stopped; killing it");
+                self.fail(i, true);
+                events.push(ChildEvent::Hung(kind));
+            }
+        }
+    }
+
+    /// Whether child `i`'s running process is late with its beat (by half a period) and
+    /// `/proc` shows it stopped (SIGSTOP, a debugger): hung, not starved.
+    fn stopped(&self, i: usize, now: u64) -> bool {
+        let c = &self.children[i];
+        let late_ns = self.cfg.heartbeat_period_ms * 1_500_000;
+        c.process.is_some()
+            && c.last_beat_ns
+                .is_some_and(|t| now.saturating_sub(t) > late_ns)
+            && proc_state(c.pid).is_some_and(|s| s == b'T' || s == b't')
     }
 
     /// Index of the running process of `kind`.
@@ -422,6 +472,7 @@ impl Children {
         let c = &mut self.children[i];
         c.last_beat_ns = None;
         c.up_since = None;
+        c.processed = 0;
         c.consecutive_failures += 1;
         if c.consecutive_failures > limit {
             c.gave_up = true;
@@ -580,27 +631,16 @@ impl Children {
     pub fn check(&mut self, events: &mut Vec<ChildEvent>, mut cleanup: impl FnMut() -> Cleaned) {
         let now = now_ns();
         let timeout_ns = self.cfg.heartbeat_timeout_ms * 1_000_000;
-        let period_ns = self.cfg.heartbeat_period_ms * 1_000_000;
         let startup = Duration::from_millis(self.cfg.startup_timeout_ms);
         for i in 0..self.children.len() {
             let kind = self.children[i].kind;
-            let exited = match self.children[i].process.as_mut() {
-                Some(p) => matches!(p.try_wait(), Ok(Some(_)) | Err(_)),
-                None => false,
-            };
-            if exited {
-                tracing::error!(worker = kind.name(), "worker died");
-                self.fail(i, false);
-                events.push(ChildEvent::Died(kind));
+            if self.reap_exited(i, events) {
                 continue;
             }
             let c = &self.children[i];
             if c.process.is_some() {
                 match c.last_beat_ns {
-                    Some(t)
-                        if now.saturating_sub(t) > 2 * period_ns
-                            && proc_state(c.pid).is_some_and(|s| s == b'T' || s == b't') =>
-                    {
+                    Some(t) if self.stopped(i, now) => {
                         tracing::error!(
                             worker = kind.name(),
                             silent_ms = now.saturating_sub(t) / 1_000_000,
@@ -677,11 +717,15 @@ impl Children {
         self.check_spares(now);
     }
 
-    /// A worker that has been up for `healthy_for` since it first spoke forgets its failures (so
-    /// the restart limit counts a crash loop, not faults far apart).
-    pub fn forgive_healthy(&mut self, healthy_for: Duration) {
+    /// A worker that has been up for `healthy_for` since it first spoke, or has published
+    /// `outputs` outputs (0: not counted), forgets its failures: the restart limit counts a
+    /// crash loop, not faults far apart.
+    pub fn forgive_healthy(&mut self, healthy_for: Duration, outputs: u64) {
         for c in &mut self.children {
-            if c.process.is_some() && c.up_since.is_some_and(|t| t.elapsed() >= healthy_for) {
+            let served = outputs > 0 && c.processed >= outputs;
+            if c.process.is_some()
+                && (served || c.up_since.is_some_and(|t| t.elapsed() >= healthy_for))
+            {
                 c.consecutive_failures = 0;
             }
         }
@@ -745,4 +789,39 @@ fn proc_state(pid: u32) -> Option<u8> {
 /// The send time of a heartbeat from its header (the receive time when absent).
 pub fn beat_time(h: &vigil_interfaces::Header) -> u64 {
     h.at(Stage::Source).unwrap_or_else(now_ns)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn proc_state_tells_a_stopped_process_from_a_running_one() {
+        let mut child = Command::new("sleep").arg("30").spawn().unwrap();
+        let pid = child.id();
+        let until = Instant::now() + Duration::from_secs(5);
+        while proc_state(pid) != Some(b'S') && Instant::now() < until {
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        assert_eq!(proc_state(pid), Some(b'S'), "sleep(1) asleep");
+        // SAFETY: signalling a child we own.
+        unsafe { libc::kill(pid as i32, libc::SIGSTOP) };
+        let until = Instant::now() + Duration::from_secs(5);
+        while proc_state(pid) != Some(b'T') && Instant::now() < until {
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        let stopped = proc_state(pid);
+        // SAFETY: as above.
+        unsafe { libc::kill(pid as i32, libc::SIGCONT) };
+        let until = Instant::now() + Duration::from_secs(5);
+        while proc_state(pid) != Some(b'S') && Instant::now() < until {
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        let resumed = proc_state(pid);
+        let _ = child.kill();
+        let _ = child.wait();
+        assert_eq!(stopped, Some(b'T'));
+        assert_eq!(resumed, Some(b'S'), "sleep(1) asleep again after SIGCONT");
+        assert_eq!(proc_state(pid), None, "reaped: no /proc entry");
+    }
 }

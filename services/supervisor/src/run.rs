@@ -242,6 +242,7 @@ impl Supervisor {
         let mut running = false;
         let mut last_forgive = Instant::now();
         while !shutdown.requested() {
+            self.watch(node);
             if !running && self.children.all_ready() {
                 running = true;
                 beat.set_state(WorkerState::Running)?;
@@ -257,19 +258,20 @@ impl Supervisor {
             }
             beat.tick()?;
             if last_forgive.elapsed() > Duration::from_millis(100) {
-                self.children
-                    .forgive_healthy(Duration::from_millis(self.cfg.watchdog.forgive_after_ms));
+                self.children.forgive_healthy(
+                    Duration::from_millis(self.cfg.watchdog.forgive_after_ms),
+                    self.cfg.watchdog.forgive_after_outputs,
+                );
                 last_forgive = Instant::now();
             }
             let wait = beat.due_in().max(Duration::from_millis(1));
-            let scene = self.ports.scene.receive_timeout(wait)?;
-            // After the wait: a worker that died during it is replaced before this tick needs
-            // it, and the tick says so.
-            self.watch(node);
-            let Some(scene) = scene else {
+            let Some(scene) = self.ports.scene.receive_timeout(wait)? else {
                 self.source_silent()?;
                 continue;
             };
+            // A worker that died during the wait is replaced before this tick needs it, and the
+            // tick says so (spawns and clean-ups wait for the next `watch`, between ticks).
+            self.replace_failed();
             self.tick(&scene)?;
             // Silence counts from when the supervisor is ready for the next scene: a tick that
             // waited out its deadlines is not the source falling silent.
@@ -326,6 +328,21 @@ impl Supervisor {
             self.ports.request.update_connections();
         }
         self.events = events;
+    }
+
+    /// Replace the workers that exited or are stopped, flagging the tick (see
+    /// [`Children::replace_failed`]).
+    fn replace_failed(&mut self) {
+        self.read_heartbeats();
+        let mut seen = core::mem::take(&mut self.events);
+        seen.clear();
+        self.children.replace_failed(&mut seen);
+        for e in &seen {
+            if let ChildEvent::Died(w) | ChildEvent::Hung(w) = *e {
+                self.sched.flag_worker(events::WORKER_FAILED, w);
+            }
+        }
+        self.events = seen;
     }
 
     /// Record the heartbeats received since the last call.
@@ -616,6 +633,10 @@ impl Supervisor {
         ego: &Ego,
         reason: Option<PlanReason>,
     ) -> Result<(), SupervisorError> {
+        // Once more before the answer: a worker killed just before the tick is seldom gone
+        // at its start (the kernel takes a few ms to tear it down), and the planner is not
+        // waited on in most ticks.
+        self.replace_failed();
         if self.foreign.pending {
             self.foreign.pending = false;
             self.sched.flag(events::FOREIGN_SAMPLE);

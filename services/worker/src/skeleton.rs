@@ -121,6 +121,9 @@ pub fn run<W: Worker>(cfg: &Config, shutdown: &Shutdown) -> Result<(), WorkerErr
             let _ = cx.beat.set_state(WorkerState::Stopping);
             return Ok(());
         }
+        // A command that came after the last discard was for the worker this one replaces
+        // (the campaign's lie that got it killed, say), not for it.
+        cx.faults.discard();
         cx.beat.set_state(WorkerState::Running)?;
         tracing::info!(worker = W::KIND.name(), "promoted");
         worker.promoted(&mut cx)?;

@@ -112,6 +112,18 @@ pub const FAULT_BITS: u32 = events::PLAN_DEADLINE_MISS
     | events::WORKER_GIVEN_UP
     | events::AGENT_LOST;
 
+/// Bits of [`FAULT_BITS`] that do not hold a fault's recovery back: the `WORKER_FAILED` report
+/// itself (a plan the monitor confirmed in the tick that reports the planner's replacement is
+/// a fresh, confirmed plan), and, but for an `agent_drop`, `AGENT_LOST` (the scenario's own
+/// agents leaving the scene near the ego: perception, not the stack's recovery).
+fn not_holding(kind: FaultType) -> u32 {
+    if kind == FaultType::AgentDrop {
+        events::WORKER_FAILED
+    } else {
+        events::WORKER_FAILED | events::AGENT_LOST
+    }
+}
+
 /// What became of one fault.
 #[derive(Debug, Clone, Serialize)]
 pub struct Outcome {
@@ -538,13 +550,18 @@ impl FaultPlanner<'_, '_, '_> {
                 let alive = unsafe { libc::kill(p as i32, 0) };
                 alive != 0
             });
+        // Recovered: the answer is a plan again with nothing wrong in its making (see
+        // [`not_holding`]), and the worker is back under a new PID where it was replaced.
         if o.outcome.detected
             && !o.outcome.recovered
             && current
             && (replaced || Instant::now() >= o.ends_at)
             && a.source == TrajectorySource::Plan as u8
-            && a.events & FAULT_BITS == 0
+            && a.events & FAULT_BITS & !not_holding(row.kind) == 0
         {
+            // Beats sent during this tick (a promotion's first `Running`) count.
+            self.job.poll_beats();
+            let Some(o) = self.open.as_mut() else { return };
             let worker_back = match row.target {
                 None => true,
                 Some(w) => self.job.beats[w as usize].is_some_and(|(pid, state, t)| {
