@@ -975,11 +975,22 @@ fn failures_far_apart_do_not_reach_the_restart_limit() {
     );
     r.settle();
     r.paced = true;
+    // Up for longer than `forgive_after_ms` after each.
+    kill_the_encoder_thrice(&mut r, |r| {
+        let back = Instant::now();
+        while back.elapsed() < Duration::from_millis(900) {
+            r.tick();
+        }
+    });
+}
+
+/// Kill the encoder three times, each once it is back under a new PID (no answer meanwhile may
+/// say it was given up) and `between` has run; then no answer at all may have given it up.
+fn kill_the_encoder_thrice(r: &mut Rig, mut between: impl FnMut(&mut Rig)) {
     for k in 0..3 {
         let pid = r.pid(WorkerKind::Encoder);
         signal(pid, libc::SIGKILL).unwrap();
         let killed = Instant::now();
-        // Back (a new PID), then up for longer than `forgive_after_ms`.
         while !r.beat_since(WorkerKind::Encoder, killed, Some(pid)) {
             let a = r.tick();
             assert_eq!(
@@ -988,10 +999,7 @@ fn failures_far_apart_do_not_reach_the_restart_limit() {
                 "kill {k}: the encoder was given up"
             );
         }
-        let back = Instant::now();
-        while back.elapsed() < Duration::from_millis(900) {
-            r.tick();
-        }
+        between(r);
     }
     r.settle();
     assert!(
@@ -1020,33 +1028,14 @@ fn failures_apart_in_outputs_do_not_reach_the_restart_limit() {
         None,
     );
     r.settle();
-    for k in 0..3 {
-        let pid = r.pid(WorkerKind::Encoder);
-        signal(pid, libc::SIGKILL).unwrap();
-        let killed = Instant::now();
-        while !r.beat_since(WorkerKind::Encoder, killed, Some(pid)) {
-            let a = r.tick();
-            assert_eq!(
-                a.events & events::WORKER_GIVEN_UP,
-                0,
-                "kill {k}: the encoder was given up"
-            );
-        }
-        // 15 snapshots published by the new encoder, then the next supervisor check.
+    // 20 snapshots from the new encoder each time, and a supervisor check after them.
+    kill_the_encoder_thrice(&mut r, |r| {
         for _ in 0..20 {
             r.tick();
         }
         std::thread::sleep(Duration::from_millis(200));
         r.tick();
-    }
-    r.settle();
-    assert!(
-        r.answers
-            .iter()
-            .all(|a| a.events & events::WORKER_GIVEN_UP == 0),
-        "a worker was given up"
-    );
-    r.stop();
+    });
 }
 
 /// Perception losing a track: a car stopped 18 m ahead of the ego (10 m/s) is seen on the first
