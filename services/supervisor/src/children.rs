@@ -307,16 +307,6 @@ impl Children {
         }
     }
 
-    /// PID of the warm standby of `kind`, once it beat.
-    pub fn standby_pid(&self, kind: WorkerKind) -> Option<u32> {
-        self.children
-            .iter()
-            .find(|c| c.kind == kind)
-            .and_then(|c| c.spare.as_ref())
-            .filter(|s| s.last_beat_ns.is_some())
-            .map(|s| s.pid)
-    }
-
     /// Where a sample from the process `publisher` ([`vigil_interfaces::ipc::publisher_pid`])
     /// comes from: the running process of `kind` (of any worker when `None`), a worker reaped
     /// lately (its leftovers), or anyone else — a stray tool, another stack — whose outputs
