@@ -512,11 +512,10 @@ fn a_killed_worker_is_replaced_by_its_warm_standby_and_a_new_standby_starts() {
 
 #[test]
 fn stall_is_detected_as_hung_killed_and_recovered() {
-    // A stalled worker is seen stopped in /proc once its beat is late by half a period (or,
-    // the encoder and the monitor, at their next missed deadline): within the tick that finds
-    // it. Without that the planner was found by its heartbeat timeout (7 ticks here) or its next
-    // request (up to 5).
-    process_fault("ft_stall", FaultType::Stall, [3, 3, 3], 80);
+    // A stalled worker is seen stopped (`waitid`) in the tick it stops. Before, the planner was
+    // found by its heartbeat timeout (7 ticks here) or its next request (up to 5), and then by
+    // `/proc` once its beat was late by half a period (the tick after).
+    process_fault("ft_stall", FaultType::Stall, [2, 2, 2], 80);
 }
 
 #[test]
@@ -887,6 +886,7 @@ fn repeated_crashes_stop_at_the_restart_limit() {
         "ft_limit",
         &[
             "watchdog.restart_limit=2",
+            "watchdog.retry_given_up_ms=0",
             "watchdog.restart_backoff_ms=50",
             "watchdog.restart_backoff_max_ms=100",
         ],
@@ -957,6 +957,82 @@ fn repeated_crashes_stop_at_the_restart_limit() {
         "{rep}"
     );
     let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// A worker given up is tried again after `watchdog.retry_given_up_ms` (1 s here); once the new
+/// process has been up for `forgive_after_ms` (0.5 s), the stack leaves `Degraded` and drives on
+/// clean plans again. Until then every answer is a stop that says why.
+#[test]
+fn a_given_up_worker_is_tried_again_and_the_stack_recovers() {
+    let mut r = Rig::new(
+        "ft_retry",
+        &[
+            "watchdog.restart_limit=1",
+            "watchdog.restart_backoff_ms=50",
+            "watchdog.restart_backoff_max_ms=100",
+            "watchdog.retry_given_up_ms=1000",
+            "watchdog.forgive_after_ms=500",
+            "watchdog.forgive_after_outputs=0",
+        ],
+        None,
+    );
+    r.settle();
+    r.paced = true;
+    // Two kills, each as soon as the encoder is back: the second is beyond the limit.
+    let mut killed = vec![];
+    while killed.len() < 2 {
+        let pid = r.pid(WorkerKind::Encoder);
+        if killed.contains(&pid) {
+            r.tick();
+            continue;
+        }
+        signal(pid, libc::SIGKILL).unwrap();
+        killed.push(pid);
+        r.tick();
+    }
+    r.until(20, "WORKER_GIVEN_UP reported", |_, a| {
+        a.events & events::WORKER_GIVEN_UP != 0
+    });
+    let given_up = Instant::now();
+    let from = r.answers.len();
+    let k = r.until(60, "planning again after the retry", |r, a| {
+        clean(a)
+            && r.beats[WorkerKind::Supervisor as usize]
+                .is_some_and(|b| b.1 == WorkerState::Running as u8)
+    });
+    let took = given_up.elapsed();
+    eprintln!("given up, tried again and healthy: clean after {k} ticks ({took:?})");
+    // Not before the retry and the healthy period: stops until then, each saying why.
+    assert!(
+        took >= Duration::from_millis(1400),
+        "recovered after {took:?}"
+    );
+    let stops = &r.answers[from..r.answers.len() - 1];
+    let driven = stops
+        .iter()
+        .filter(|a| a.source == TrajectorySource::Plan as u8);
+    assert!(
+        driven
+            .clone()
+            .all(|a| a.events & events::WORKER_GIVEN_UP == 0),
+        "a plan driven while the encoder was given up"
+    );
+    assert!(
+        stops.len() >= 10
+            && stops[..10]
+                .iter()
+                .all(|a| a.source != TrajectorySource::Plan as u8),
+        "the first second after the give-up was not all stops"
+    );
+    let pid = r.pid(WorkerKind::Encoder);
+    assert!(!killed.contains(&pid), "the encoder was not started again");
+    // And it stays so.
+    for _ in 0..10 {
+        let a = r.tick();
+        assert_eq!(a.events & events::WORKER_GIVEN_UP, 0, "tick {}", a.tick);
+    }
+    assert!(r.checker.checked as usize >= r.answers.len());
+    r.stop();
 }
 
 /// Failures far apart are not a crash loop: with `restart_limit=2`, three kills of the encoder,

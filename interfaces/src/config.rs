@@ -186,6 +186,10 @@ pub struct WatchdogConfig {
     /// failed worker is replaced by promoting it, at once and without backoff, and a new
     /// standby starts in the background. Off: a failed worker is restarted after the backoff.
     pub standby: bool,
+    /// A worker given up is tried again this long after, ms (0: never, the stack stays
+    /// degraded until it is stopped). Once the new process has been healthy for
+    /// `forgive_after_ms` (or `forgive_after_outputs`), the stack plans again.
+    pub retry_given_up_ms: u64,
 }
 
 /// The minimal-risk manoeuvre.
@@ -368,6 +372,7 @@ impl Default for WatchdogConfig {
             forgive_after_ms: 2_000,
             forgive_after_outputs: 20,
             standby: true,
+            retry_given_up_ms: 10_000,
         }
     }
 }
@@ -638,6 +643,12 @@ impl Config {
             w.forgive_after_ms,
             w.heartbeat_period_ms,
             600_000,
+        )?;
+        ms(
+            "watchdog.retry_given_up_ms",
+            w.retry_given_up_ms,
+            0,
+            3_600_000,
         )?;
         if w.forgive_after_outputs > 1_000_000 {
             return bad(

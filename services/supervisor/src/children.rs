@@ -6,7 +6,9 @@
 //! judged by heartbeats until the worker has spoken once, only by the start-up timeout. A dead
 //! or hung worker is killed (SIGKILL), reaped, its iceoryx2 resources cleaned, and restarted
 //! after an exponential backoff; after `restart_limit` consecutive failures it is given up and
-//! the supervisor reports it (the stack keeps publishing fallbacks).
+//! the supervisor reports it (the stack publishes minimal-risk stops). A worker given up is
+//! tried again after `watchdog.retry_given_up_ms`; healthy for the forgiveness period, it is
+//! not given up any more and the stack plans again.
 //!
 //! With `watchdog.standby` each worker has a warm spare (model loaded, ports open, heartbeating
 //! as `Standby`, publishing nothing): a failed worker is replaced by promoting its spare at
@@ -15,8 +17,9 @@
 //! or hangs is replaced (with the backoff; after `restart_limit` failures in a row the worker
 //! goes on without one); it never degrades the stack.
 //!
-//! A worker late with its heartbeat by half a period that `/proc` shows stopped (SIGSTOP, a
-//! debugger) is hung at once: stopped is not starved.
+//! A worker stopped by a signal (SIGSTOP: seen in the tick it happens, by `waitid`), or late
+//! with its heartbeat by half a period while `/proc` shows it stopped or traced (a debugger), is
+//! hung at once: stopped is not starved.
 //!
 //! Nothing here waits inside a tick: a killed process is reaped when it is gone (the kernel
 //! tears a worker with a model and shared memory down in tens of milliseconds on a loaded
@@ -46,8 +49,10 @@ pub enum ChildEvent {
     Promoted(WorkerKind),
     /// Spoke for the first time.
     Ready(WorkerKind),
-    /// Too many consecutive failures: not restarted any more.
+    /// Too many consecutive failures: restarted only after `watchdog.retry_given_up_ms`.
     GaveUp(WorkerKind),
+    /// A worker given up has been healthy again for the forgiveness period.
+    Recovered(WorkerKind),
 }
 
 #[derive(Debug)]
@@ -349,7 +354,8 @@ impl Children {
         // going to answer in time).
         let c = &self.children[i];
         let quiet_ms = c.last_beat_ns.map(|t| now.saturating_sub(t) / 1_000_000);
-        let stopped = proc_state(c.pid).is_some_and(|s| s == b'T' || s == b't');
+        let stopped =
+            signal_stopped(c.pid) || proc_state(c.pid).is_some_and(|s| s == b'T' || s == b't');
         let silent = quiet_ms.is_some_and(|ms| ms * 1_000_000 > period_ns) || stopped;
         if silent {
             tracing::error!(
@@ -412,14 +418,21 @@ impl Children {
         }
     }
 
-    /// Whether child `i`'s running process is late with its beat (by half a period) and
-    /// `/proc` shows it stopped (SIGSTOP, a debugger): hung, not starved.
+    /// Whether child `i`'s running process is stopped: by a signal (SIGSTOP, SIGTSTP), seen at
+    /// once with one non-allocating `waitid` per call; or by a debugger, seen in `/proc` once
+    /// its beat is late by half a period. Hung either way, not starved: a stopped process
+    /// runs no more until someone continues it.
     fn stopped(&self, i: usize, now: u64) -> bool {
         let c = &self.children[i];
+        if c.process.is_none() {
+            return false;
+        }
+        if signal_stopped(c.pid) {
+            return true;
+        }
         let late_ns = self.cfg.heartbeat_period_ms * 1_500_000;
-        c.process.is_some()
-            && c.last_beat_ns
-                .is_some_and(|t| now.saturating_sub(t) > late_ns)
+        c.last_beat_ns
+            .is_some_and(|t| now.saturating_sub(t) > late_ns)
             && proc_state(c.pid).is_some_and(|s| s == b'T' || s == b't')
     }
 
@@ -465,14 +478,24 @@ impl Children {
         c.processed = 0;
         c.consecutive_failures += 1;
         if c.consecutive_failures > limit {
-            c.gave_up = true;
-            self.pending.push(ChildEvent::GaveUp(c.kind));
-            c.restart_at = None;
-            tracing::error!(
-                worker = c.kind.name(),
-                failures = c.consecutive_failures,
-                "restart limit reached; giving up on the worker"
-            );
+            let retry = self.cfg.retry_given_up_ms;
+            c.restart_at = (retry > 0).then(|| Instant::now() + Duration::from_millis(retry));
+            if c.gave_up {
+                tracing::warn!(
+                    worker = c.kind.name(),
+                    retry_ms = retry,
+                    "a worker given up failed again on its retry"
+                );
+            } else {
+                c.gave_up = true;
+                self.pending.push(ChildEvent::GaveUp(c.kind));
+                tracing::error!(
+                    worker = c.kind.name(),
+                    failures = c.consecutive_failures,
+                    retry_ms = retry,
+                    "restart limit reached; giving up on the worker (tried again after retry_ms; 0: never)"
+                );
+            }
         } else {
             c.restart_at = Some(Instant::now() + backoff);
             if self.promote(i) {
@@ -538,10 +561,11 @@ impl Children {
             }
             let Some(sp) = c.spare.as_mut() else { continue };
             let exited = !matches!(sp.process.try_wait(), Ok(None));
-            let silent = match sp.last_beat_ns {
-                Some(t) => now.saturating_sub(t) > timeout_ns,
-                None => sp.spawned.elapsed() > startup,
-            };
+            let silent = signal_stopped(sp.pid)
+                || match sp.last_beat_ns {
+                    Some(t) => now.saturating_sub(t) > timeout_ns,
+                    None => sp.spawned.elapsed() > startup,
+                };
             if !exited && !silent {
                 continue;
             }
@@ -709,7 +733,8 @@ impl Children {
 
     /// A worker that has been up for `healthy_for` since it first spoke, or has published
     /// `outputs` outputs (0: not counted), forgets its failures: the restart limit counts a
-    /// crash loop, not faults far apart.
+    /// crash loop, not faults far apart. A worker given up and retried that is healthy so is
+    /// not given up any more ([`ChildEvent::Recovered`], reported by the next `check`).
     pub fn forgive_healthy(&mut self, healthy_for: Duration, outputs: u64) {
         for c in &mut self.children {
             let served = outputs > 0 && c.processed >= outputs;
@@ -717,6 +742,15 @@ impl Children {
                 && (served || c.up_since.is_some_and(|t| t.elapsed() >= healthy_for))
             {
                 c.consecutive_failures = 0;
+                if c.gave_up {
+                    c.gave_up = false;
+                    tracing::warn!(
+                        worker = c.kind.name(),
+                        pid = c.pid,
+                        "a worker given up is healthy again"
+                    );
+                    self.pending.push(ChildEvent::Recovered(c.kind));
+                }
             }
         }
     }
@@ -767,8 +801,27 @@ impl Children {
     }
 }
 
+/// Whether our child `pid` is stopped by a signal now. `WNOWAIT` leaves the state for the next
+/// call (and for nobody else: `std`'s `try_wait` does not ask for stops), `WSTOPPED` alone
+/// never reaps an exited child. One syscall, no allocation: cheap enough for every tick.
+fn signal_stopped(pid: u32) -> bool {
+    // SAFETY: `siginfo_t` is plain data; all zeros is a valid value.
+    let mut info: libc::siginfo_t = unsafe { core::mem::zeroed() };
+    // SAFETY: `info` is a valid out-pointer; `waitid` on a pid that is not our child fails.
+    let r = unsafe {
+        libc::waitid(
+            libc::P_PID,
+            pid as libc::id_t,
+            &mut info,
+            libc::WSTOPPED | libc::WNOHANG | libc::WNOWAIT,
+        )
+    };
+    // SAFETY: `waitid` filled `info` (with `WNOHANG` and no change: `si_pid` 0).
+    r == 0 && unsafe { info.si_pid() } == pid as i32 && info.si_code == libc::CLD_STOPPED
+}
+
 /// The state letter `/proc/<pid>/stat` shows (`R`, `S`, `D`, `T` stopped, `t` traced, `Z`…).
-/// Read only for a worker already silent for two periods, never per tick.
+/// Read only for a worker whose beat is already late, never per tick.
 fn proc_state(pid: u32) -> Option<u8> {
     let stat = std::fs::read(format!("/proc/{pid}/stat")).ok()?;
     // The command name may hold spaces and parentheses: the state follows the last ')'.
@@ -784,6 +837,7 @@ pub fn beat_time(h: &vigil_interfaces::Header) -> u64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use std::os::unix::process::ExitStatusExt;
 
     #[test]
     fn proc_state_tells_a_stopped_process_from_a_running_one() {
@@ -813,5 +867,41 @@ mod tests {
         assert_eq!(stopped, Some(b'T'));
         assert_eq!(resumed, Some(b'S'), "sleep(1) asleep again after SIGCONT");
         assert_eq!(proc_state(pid), None, "reaped: no /proc entry");
+    }
+
+    /// The per-tick check: true while stopped (and again: the state is not consumed), false
+    /// once continued, and a killed child is still reaped by `std` (nothing was taken from it).
+    #[test]
+    fn signal_stopped_sees_a_stop_without_consuming_it_or_the_exit() {
+        let mut child = Command::new("sleep").arg("30").spawn().unwrap();
+        let pid = child.id();
+        let wait_for = |want: bool| {
+            let until = Instant::now() + Duration::from_secs(5);
+            while signal_stopped(pid) != want && Instant::now() < until {
+                std::thread::sleep(Duration::from_millis(2));
+            }
+            signal_stopped(pid)
+        };
+        let before = signal_stopped(pid);
+        // SAFETY: signalling a child we own.
+        unsafe { libc::kill(pid as i32, libc::SIGSTOP) };
+        let stopped = wait_for(true);
+        let again = signal_stopped(pid);
+        let state = proc_state(pid);
+        // SAFETY: as above.
+        unsafe { libc::kill(pid as i32, libc::SIGCONT) };
+        let continued = wait_for(false);
+        let _ = child.kill();
+        let status = child.wait().unwrap();
+        assert!(!before, "a sleeping child is not stopped");
+        assert!(stopped && again, "SIGSTOP seen, and seen again");
+        assert_eq!(state, Some(b'T'), "/proc agrees");
+        assert!(!continued, "SIGCONT seen");
+        assert_eq!(
+            status.signal(),
+            Some(libc::SIGKILL),
+            "reaped by std: {status:?}"
+        );
+        assert!(!signal_stopped(pid), "a reaped pid is nobody's");
     }
 }

@@ -256,6 +256,10 @@ impl Supervisor {
                     .status("degraded: a worker was given up; publishing minimal-risk stops");
                 tracing::error!(given_up = ?self.children.given_up(), "stack degraded: a worker reached its restart limit; publishing minimal-risk stops only");
             }
+            if !self.degraded && running && beat.beat.state == WorkerState::Degraded as u8 {
+                beat.set_state(WorkerState::Running)?;
+                self.notify.status("running");
+            }
             beat.tick()?;
             if last_forgive.elapsed() > Duration::from_millis(100) {
                 self.children.forgive_healthy(
@@ -312,6 +316,16 @@ impl Supervisor {
                     self.sched.flag_worker(events::WORKER_GIVEN_UP, w);
                     self.degraded = true;
                     self.given_up |= 1 << w as u8;
+                }
+                ChildEvent::Recovered(w) => {
+                    self.given_up &= !(1 << w as u8);
+                    if self.degraded && self.given_up == 0 {
+                        self.degraded = false;
+                        self.sched.resume();
+                        tracing::warn!(
+                            "stack recovered: every worker given up is healthy again; planning"
+                        );
+                    }
                 }
                 ChildEvent::Restarted(w) | ChildEvent::Promoted(w) => {
                     self.sched.flag_worker(events::WORKER_RESTARTED, w);

@@ -466,6 +466,12 @@ impl Scheduler {
         self.keep_or_fall_back(now_ns, ego, PlanReason::Watchdog, false);
     }
 
+    /// Plan again after [`Scheduler::stop`] (the worker given up is healthy again): the stop
+    /// the vehicle is on is kept until a new plan is adopted, requested from the next tick on.
+    pub fn resume(&mut self) {
+        self.stopping = false;
+    }
+
     /// `observed`: `ego` is where the vehicle is now (from this tick's scene), not the last
     /// known state of a tick whose scene was rejected or did not come.
     fn keep_or_fall_back(&mut self, now_ns: i64, ego: &Ego, reason: PlanReason, observed: bool) {
@@ -947,6 +953,45 @@ mod tests {
             if k == 1 {
                 assert!((out.trajectory.points[0].x - ego_at(now).pos.x).abs() < 1e-3);
             }
+        }
+    }
+
+    /// A stack that was degraded plans again once resumed: a plan adopted then is kept on the
+    /// ticks after (still stopping, the next tick would drop it for the stop again).
+    #[test]
+    fn resume_after_a_stop_keeps_the_next_plan() {
+        for resumed in [true, false] {
+            let mut s = on_first_plan();
+            let mut out: Box<ActiveTrajectory> = boxed_zeroed();
+            s.stop(S, &ego_at(S));
+            s.output(1, S, &ego_at(S), None, &mut out);
+            assert_eq!(out.source, TrajectorySource::ComfortStop as u8);
+            if resumed {
+                s.resume();
+            }
+            assert!(
+                s.plan_reason(2 * S, &ego_at(2 * S)).is_some(),
+                "a plan is wanted"
+            );
+            monitor_up(&mut s, 2 * S);
+            let p = plan(2, 2, 2 * S, ego_at(2 * S).pos.x);
+            let o = s.on_plan(
+                2 * S,
+                &ego_at(2 * S),
+                &EMPTY,
+                PlanReason::InvalidPlan,
+                Some(&p),
+                2,
+            );
+            assert!(matches!(o, PlanOutcome::Adopted(_)), "{o:?}");
+            s.without_plan(3 * S, &ego_at(3 * S));
+            s.output(3, 3 * S, &ego_at(3 * S), None, &mut out);
+            let want = if resumed {
+                TrajectorySource::Plan
+            } else {
+                TrajectorySource::ComfortStop
+            };
+            assert_eq!(out.source, want as u8, "resumed: {resumed}");
         }
     }
 
