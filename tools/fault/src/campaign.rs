@@ -42,6 +42,9 @@
 //! | `scene_flood` | `SCENE_REJECTED` on an answer to a flood scene (they repeat the last scene's time) |
 //! | `source_stop` | a `FALLBACK` trajectory the supervisor published on its own while the source was silent |
 //! | `forged_verdict` | `FOREIGN_SAMPLE`: the supervisor ignored a verdict its monitor did not publish |
+//! | `kill_supervisor` | the vehicle's guard engaged (nothing from the dead supervisor), or the stack taking over answering |
+//! | `kill_standby W` | a `Standby` heartbeat of W from a new PID: the supervisor replaced the spare (the vehicle is told nothing) |
+//! | `kill_both W` | as `kill W` (the restart path: no standby left to promote) |
 //!
 //! W's deadline-miss bit is `SNAPSHOT_DEADLINE_MISS` (encoder), `PLAN_DEADLINE_MISS` (planner)
 //! or `VERDICT_DEADLINE_MISS` (monitor); a `WORKER_*` bit counts only when the answer's
@@ -53,7 +56,7 @@
 //! (`TrajectorySource::Plan`) and carries no fault bit (no deadline miss, `PLAN_INVALID`,
 //! `SCENE_REJECTED`, `FALLBACK`, `WORKER_FAILED`, `WORKER_GIVEN_UP`), and — for process faults
 //! — once the target worker has sent a `Running` heartbeat since the fault ended (from a new
-//! PID after a kill). Times are wall milliseconds from the injection (= scene time while paced)
+//! PID after a kill; for `kill_standby`, once a new standby beats). Times are wall milliseconds from the injection (= scene time while paced)
 //! and ticks.
 
 use std::collections::BTreeMap;
@@ -239,6 +242,8 @@ struct Job<'a> {
     stats: RunStats,
     /// Latest heartbeat per worker: pid, state, send time (monotonic ns).
     beats: [Option<(u32, u8, u64)>; 5],
+    /// Latest `Standby` heartbeat per worker: pid, receive time (monotonic ns).
+    standbys: [Option<(u32, u64)>; 5],
     /// The trajectory the vehicle is following (the last one handed to the world).
     last_traj: Option<Trajectory>,
     /// The stack said it gave a worker up (`WORKER_GIVEN_UP`): it stops the vehicle for the
@@ -263,6 +268,7 @@ impl<'a> Job<'a> {
             checker: Checker::new(&spec.cfg),
             stats: RunStats::default(),
             beats: [None; 5],
+            standbys: [None; 5],
             last_traj: None,
             degraded: false,
             expect_death: false,
@@ -286,6 +292,7 @@ impl<'a> Job<'a> {
         if self.stack.is_none() {
             let prefix = self.next_prefix();
             self.beats = [None; 5];
+            self.standbys = [None; 5];
             self.stack = Some(Stack::start(self.spec, prefix)?);
             self.stats.stacks_started += 1;
         }
@@ -303,6 +310,7 @@ impl<'a> Job<'a> {
         }
         self.stack = self.pending.take();
         self.beats = [None; 5];
+        self.standbys = [None; 5];
         Ok(true)
     }
 
@@ -334,10 +342,14 @@ impl<'a> Job<'a> {
     fn poll_beats(&mut self) {
         let Some(s) = self.stack.as_ref() else { return };
         let beats = &mut self.beats;
+        let standbys = &mut self.standbys;
         let new_pids = &mut self.stats.new_pids;
         let _ = s.client.drain_heartbeats(|hb| {
             // A standby is not the worker until it is promoted (then it beats as running).
             if hb.state == WorkerState::Standby as u8 {
+                if let Some(b) = standbys.get_mut(hb.worker as usize) {
+                    *b = Some((hb.pid, now_ns()));
+                }
                 return;
             }
             if let Some(b) = beats.get_mut(hb.worker as usize) {
@@ -360,6 +372,15 @@ impl<'a> Job<'a> {
     fn heard_within(&self, w: WorkerKind, d: Duration) -> bool {
         self.beats[w as usize]
             .is_some_and(|(_, _, t)| now_ns().saturating_sub(t) < d.as_nanos() as u64)
+    }
+
+    /// PID of `w`'s standby if it beat in the last 200 ms and is alive.
+    fn live_standby(&self, w: WorkerKind) -> Option<u32> {
+        let (pid, t) = self.standbys[w as usize]?;
+        let fresh = now_ns().saturating_sub(t) < 200_000_000;
+        // SAFETY: signal 0 only checks that the process exists.
+        let alive = unsafe { libc::kill(pid as i32, 0) } == 0;
+        (fresh && alive).then_some(pid)
     }
 
     /// PID of `w` if it sent a `Running` heartbeat in the last 200 ms and is alive.
@@ -519,6 +540,16 @@ impl FaultPlanner<'_, '_, '_> {
         } else {
             self.job.stats.other_answers += 1;
         }
+        // A killed standby: found again when a new one beats (the vehicle is told nothing).
+        let spare_killed = self
+            .open
+            .as_ref()
+            .filter(|o| o.outcome.fault.row.kind == FaultType::KillStandby)
+            .and_then(|o| Some((o.pid, o.at_ns, o.outcome.fault.row.target?)));
+        let standby_back = spare_killed.is_some_and(|(old, at, w)| {
+            self.job.poll_beats();
+            self.job.standbys[w as usize].is_some_and(|(pid, t)| Some(pid) != old && t >= at)
+        });
         let Some(o) = self.open.as_mut() else { return };
         let ticks = self.tick - o.outcome.fault.tick;
         let ms = o.at.elapsed().as_secs_f64() * 1e3;
@@ -534,6 +565,7 @@ impl FaultPlanner<'_, '_, '_> {
                 // The dead supervisor answers nothing: an answer to a tick is the new stack's,
                 // taken over (or, first, the vehicle's guard engaged: see `hold`).
                 FaultType::KillSupervisor => current,
+                FaultType::KillStandby => standby_back,
                 _ => row.detected_by(a.events, a.workers),
             };
             if hit {
@@ -564,13 +596,16 @@ impl FaultPlanner<'_, '_, '_> {
             let Some(o) = self.open.as_mut() else { return };
             let worker_back = match row.target {
                 None => true,
+                Some(_) if row.kind == FaultType::KillStandby => standby_back,
                 Some(w) => self.job.beats[w as usize].is_some_and(|(pid, state, t)| {
                     let new_pid = Some(pid) != o.pid;
                     state == WorkerState::Running as u8
                         && if replaced {
                             new_pid && t >= o.at_ns
                         } else {
-                            t >= o.ends_ns && (row.kind != FaultType::Kill || new_pid)
+                            t >= o.ends_ns
+                                && (!matches!(row.kind, FaultType::Kill | FaultType::KillBoth)
+                                    || new_pid)
                         }
                 }),
             };
@@ -705,10 +740,25 @@ impl FaultPlanner<'_, '_, '_> {
             let Some(p) = self.job.live_pid(w) else {
                 return Ok(false);
             };
+            let spare = self.job.live_standby(w);
+            if matches!(f.row.kind, FaultType::KillStandby | FaultType::KillBoth) && spare.is_none()
+            {
+                // Its standby is not up yet (after a promotion, a new one loads its model).
+                return Ok(false);
+            }
             pid = Some(p);
             let stack = self.job.stack()?;
             match f.row.kind {
                 FaultType::Kill => signal(p, libc::SIGKILL)?,
+                FaultType::KillStandby => {
+                    pid = spare;
+                    signal(spare.expect("checked above"), libc::SIGKILL)?
+                }
+                FaultType::KillBoth => {
+                    // The standby first: the worker's death must find nothing to promote.
+                    signal(spare.expect("checked above"), libc::SIGKILL)?;
+                    signal(p, libc::SIGKILL)?
+                }
                 FaultType::Stall => {
                     signal(p, libc::SIGSTOP)?;
                     let ms = f.ms as u64;
@@ -1576,11 +1626,11 @@ mod tests {
         let c = schedule(200, 140, 150, 2).unwrap();
         assert_ne!(format!("{a:?}"), format!("{c:?}"));
         let rows = Row::all();
-        assert_eq!(rows.len(), 28);
+        assert_eq!(rows.len(), 34);
         for row in rows {
             let n = a.iter().filter(|f| f.row == row).count();
-            // 200 faults over 28 rows: 7 or 8 each.
-            assert!((7..=8).contains(&n), "{}: {n}", row.name());
+            // 200 faults over 34 rows: 5 or 6 each.
+            assert!((5..=6).contains(&n), "{}: {n}", row.name());
         }
         for f in &a {
             assert!(f.tick >= FIRST_TICK && f.tick + WINDOW <= 150, "{f:?}");
@@ -1622,7 +1672,12 @@ mod tests {
             r(FaultType::AgentDrop, None).detect_mask(),
             events::AGENT_LOST
         );
-        assert_eq!(Row::all().len(), 28);
+        assert_eq!(
+            r(FaultType::KillStandby, Some(WorkerKind::Monitor)).detect_mask(),
+            0,
+            "a standby's death is nothing the vehicle is told"
+        );
+        assert_eq!(Row::all().len(), 34);
     }
 
     #[test]

@@ -20,10 +20,14 @@ pub struct FaultArgs {
 /// What to inject.
 #[derive(Subcommand, Debug, Clone)]
 pub enum Action {
-    /// SIGKILL a worker.
+    /// SIGKILL a worker (`--standby`: its warm standby instead; `--both`: the two at once).
     Kill {
         #[arg(long)]
         worker: String,
+        #[arg(long, conflicts_with = "both")]
+        standby: bool,
+        #[arg(long)]
+        both: bool,
     },
     /// SIGSTOP a worker for `--ms`, then SIGCONT.
     Stall {
@@ -139,9 +143,20 @@ pub fn fault(cfg: &Config, src: &vigil_client::ConfigSource, args: &FaultArgs) -
     let mut inj = Injector::connect(&cfg.ipc.prefix)
         .with_context(|| format!("connecting to the stack under prefix {}", cfg.ipc.prefix))?;
     match &args.action {
-        Action::Kill { worker: w } => {
-            let pid = inj.kill(worker(w)?)?;
-            println!("killed {w} (pid {pid})");
+        Action::Kill {
+            worker: w,
+            standby,
+            both,
+        } => {
+            let kind = worker(w)?;
+            if *standby || *both {
+                let pid = inj.kill_standby(kind)?;
+                println!("killed {w}'s standby (pid {pid})");
+            }
+            if !*standby {
+                let pid = inj.kill(kind)?;
+                println!("killed {w} (pid {pid})");
+            }
         }
         Action::Stall { worker: w, ms } => {
             let pid = inj.stall(worker(w)?, *ms)?;

@@ -34,11 +34,15 @@ pub enum FaultType {
     /// SIGKILL of the supervisor itself (its workers go with it): the vehicle is on its guard
     /// (`vigil-guard`) until a new stack takes over.
     KillSupervisor,
+    /// SIGKILL of a worker's warm standby: replaced in the background, the vehicle sees nothing.
+    KillStandby,
+    /// SIGKILL of a worker and its warm standby at once: nothing to promote, the restart path.
+    KillBoth,
 }
 
 impl FaultType {
     /// All kinds, in report order.
-    pub const ALL: [FaultType; 16] = [
+    pub const ALL: [FaultType; 18] = [
         FaultType::Kill,
         FaultType::Stall,
         FaultType::Delay,
@@ -55,7 +59,24 @@ impl FaultType {
         FaultType::SourceStop,
         FaultType::ForgedVerdict,
         FaultType::KillSupervisor,
+        FaultType::KillStandby,
+        FaultType::KillBoth,
     ];
+
+    /// Whether the kind acts on one worker (a report row per worker).
+    pub fn targets_worker(self) -> bool {
+        matches!(
+            self,
+            FaultType::Kill
+                | FaultType::Stall
+                | FaultType::Delay
+                | FaultType::Drop
+                | FaultType::Corrupt
+                | FaultType::Lie
+                | FaultType::KillStandby
+                | FaultType::KillBoth
+        )
+    }
     /// Name in reports and on the command line.
     pub fn name(self) -> &'static str {
         match self {
@@ -75,6 +96,8 @@ impl FaultType {
             FaultType::SourceStop => "source_stop",
             FaultType::ForgedVerdict => "forged_verdict",
             FaultType::KillSupervisor => "kill_supervisor",
+            FaultType::KillStandby => "kill_standby",
+            FaultType::KillBoth => "kill_both",
         }
     }
 }
@@ -124,15 +147,34 @@ impl Injector {
         })
     }
 
-    /// The PID of `kind`, learnt from its heartbeats within `timeout`.
+    /// The PID of `kind`, learnt from its heartbeats within `timeout` (not its standby's).
     pub fn pid_of(&self, kind: WorkerKind, timeout: Duration) -> Result<u32> {
+        self.beating(kind, false, timeout)
+    }
+
+    /// The PID of `kind`'s warm standby, learnt from its `Standby` heartbeats within `timeout`.
+    pub fn standby_pid_of(&self, kind: WorkerKind, timeout: Duration) -> Result<u32> {
+        self.beating(kind, true, timeout).with_context(|| {
+            format!(
+                "no standby of the {} (watchdog.standby off, or not up yet)",
+                kind.name()
+            )
+        })
+    }
+
+    /// The PID of the process beating as `kind`: its standby (`standby`) or the worker.
+    fn beating(&self, kind: WorkerKind, standby: bool, timeout: Duration) -> Result<u32> {
         let until = Instant::now() + timeout;
         let mut found = None;
         while Instant::now() < until {
             match self.heartbeats.receive_until(until)? {
                 Some(s) => {
                     let hb = s.payload();
-                    if hb.worker == kind as u8 && hb.state != WorkerState::Stopping as u8 {
+                    let is_standby = hb.state == WorkerState::Standby as u8;
+                    if hb.worker == kind as u8
+                        && hb.state != WorkerState::Stopping as u8
+                        && is_standby == standby
+                    {
                         found = Some(hb.pid);
                         // Keep reading briefly: a restarted worker's newest PID wins.
                         if self.heartbeats.try_receive()?.is_none() {
@@ -144,6 +186,13 @@ impl Injector {
             }
         }
         found.with_context(|| format!("no heartbeat from the {} within {timeout:?}: is a stack running under this prefix?", kind.name()))
+    }
+
+    /// SIGKILL the worker's warm standby.
+    pub fn kill_standby(&self, kind: WorkerKind) -> Result<u32> {
+        let pid = self.standby_pid_of(kind, Duration::from_secs(2))?;
+        signal(pid, libc::SIGKILL)?;
+        Ok(pid)
     }
 
     /// SIGKILL the worker.

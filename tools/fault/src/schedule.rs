@@ -27,17 +27,11 @@ pub struct Row {
 }
 
 impl Row {
-    /// Every row, in report order: 5 process kinds × 3 workers, the lies of the three workers,
-    /// then the 7 input kinds and the forged verdict.
+    /// Every row, in report order ([`FaultType::ALL`]): each kind that acts on a worker once
+    /// per worker, then the others.
     pub fn all() -> Vec<Row> {
         let mut v = vec![];
-        for kind in [
-            FaultType::Kill,
-            FaultType::Stall,
-            FaultType::Delay,
-            FaultType::Drop,
-            FaultType::Corrupt,
-        ] {
+        for kind in FaultType::ALL.into_iter().filter(|k| k.targets_worker()) {
             for w in WORKERS {
                 v.push(Row {
                     kind,
@@ -45,17 +39,8 @@ impl Row {
                 });
             }
         }
-        for w in WORKERS {
-            v.push(Row {
-                kind: FaultType::Lie,
-                target: Some(w),
-            });
-        }
-        for kind in &FaultType::ALL[6..] {
-            v.push(Row {
-                kind: *kind,
-                target: None,
-            });
+        for kind in FaultType::ALL.into_iter().filter(|k| !k.targets_worker()) {
+            v.push(Row { kind, target: None });
         }
         v
     }
@@ -77,7 +62,12 @@ impl Row {
             _ => 0,
         };
         match self.kind {
-            FaultType::Kill => events::WORKER_FAILED | events::WORKER_RESTARTED,
+            FaultType::Kill | FaultType::KillBoth => {
+                events::WORKER_FAILED | events::WORKER_RESTARTED
+            }
+            // Nothing the vehicle should notice: a new standby beating is the detection (the
+            // campaign's own check).
+            FaultType::KillStandby => 0,
             FaultType::Stall | FaultType::Delay | FaultType::Drop => events::WORKER_FAILED | miss,
             FaultType::Corrupt => {
                 events::WORKER_FAILED
