@@ -4,8 +4,10 @@
 //! the supervisor sent; a plan runs 8 s, so a supervisor that dies, hangs or is cut off would
 //! leave the vehicle driving out its last plan unchecked. [`Guard`] is what a controller puts in
 //! between: while trajectories keep coming it passes the newest on; when none has started
-//! within [`Guard::silence_ns`] of now (two ticks), it brakes comfortably along the last one,
-//! from where the vehicle is on it, until a fresh trajectory arrives. It is model-free, has no
+//! within [`Guard::silence_ns`] of now (one tick and a half: the next trajectory is due one
+//! tick after the last, and may be late by up to half a tick), it brakes comfortably along the
+//! last one, from where the vehicle is on it, until a fresh trajectory arrives: a supervisor
+//! that stops answering has the vehicle braking within one tick of its first missed answer. It is model-free, has no
 //! IPC and allocates only when built, so it can live in the controller's own process;
 //! `vigil fault campaign` drives its vehicle through it.
 
@@ -29,10 +31,11 @@ pub struct Guard {
 
 impl Guard {
     /// A guard for a stack run with `cfg`: it stops at `fallback.comfort_decel` within the
-    /// stack's `limits` once two ticks (`2 · scheduling.t_safe`) passed without a trajectory.
+    /// stack's `limits` once one tick and a half (`1.5 · scheduling.t_safe`) passed without a
+    /// trajectory.
     pub fn new(cfg: &Config) -> Self {
         Self {
-            silence_ns: (2.0 * cfg.scheduling.t_safe * 1e9).round() as i64,
+            silence_ns: (1.5 * cfg.scheduling.t_safe * 1e9).round() as i64,
             decel: cfg.fallback.comfort_decel as f32,
             limits: cfg.limits.clone(),
             last: Box::new(bytemuck::Zeroable::zeroed()),
@@ -107,34 +110,36 @@ mod tests {
     use vigil_interfaces::testing::straight_plan;
 
     #[test]
-    fn the_last_trajectory_is_followed_for_two_ticks_then_a_stop_along_it() {
+    fn the_last_trajectory_is_followed_for_a_tick_and_a_half_then_a_stop_along_it() {
         let cfg = Config::default();
         let mut g = Guard::new(&cfg);
         assert!(g.track(0).is_none(), "nothing to track yet");
         let plan = straight_plan(1, 1, 0, 0.0);
         g.on_trajectory(&plan.trajectory);
         let tick = (cfg.scheduling.t_safe * 1e9) as i64;
+        // The next answer is due at one tick; late by less than half a tick, it is waited for.
         assert_eq!(
-            g.track(2 * tick).unwrap().t0_ns,
+            g.track(tick + tick / 2).unwrap().t0_ns,
             0,
-            "two ticks: still the plan"
+            "a tick and a half: still the plan"
         );
         assert!(!g.engaged());
-        let stop = *g.track(3 * tick).unwrap();
+        // The second tick without an answer: braking.
+        let stop = *g.track(2 * tick).unwrap();
         assert!(g.engaged());
-        assert_eq!(stop.t0_ns, 3 * tick);
+        assert_eq!(stop.t0_ns, 2 * tick);
         let p = stop.points();
-        // It starts where the plan has the vehicle (10 m/s × 0.3 s along x), at its speed, and
+        // It starts where the plan has the vehicle (10 m/s × 0.2 s along x), at its speed, and
         // comes to rest on the plan's line without braking harder than the comfortable stop.
         assert!(
-            (p[0].x - 3.0).abs() < 0.05 && p[0].y.abs() < 1e-3,
+            (p[0].x - 2.0).abs() < 0.05 && p[0].y.abs() < 1e-3,
             "{:?}",
             p[0]
         );
         assert!((p[0].v - 10.0).abs() < 0.1, "{:?}", p[0]);
         let end = p.last().unwrap();
         assert!(end.v < 0.05, "ends at {} m/s", end.v);
-        let need = 3.0 + 10.0 * 10.0 / (2.0 * cfg.fallback.comfort_decel as f32);
+        let need = 2.0 + 10.0 * 10.0 / (2.0 * cfg.fallback.comfort_decel as f32);
         assert!(
             end.x >= need - 0.5,
             "stopped at {} m, comfortable needs {need}",

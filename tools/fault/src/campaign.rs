@@ -1013,7 +1013,7 @@ impl Planner for FaultPlanner<'_, '_, '_> {
 
 impl FaultPlanner<'_, '_, '_> {
     /// What the vehicle tracks on a tick with no answer: the newest trajectory, or its guard's
-    /// stop once the stack has been silent for two ticks (which detects a killed supervisor).
+    /// stop once the stack has been silent for a tick and a half (which detects a killed supervisor).
     fn hold(&mut self) -> Result<PlanOutput> {
         let Some(t) = self.guard.track(self.true_time).copied() else {
             bail!("the stack has not published any trajectory yet");
@@ -1588,7 +1588,8 @@ mod tests {
             .iter()
             .filter(|f| f.row.kind == FaultType::AgentDrop)
             .collect();
-        assert!(drops.len() >= 35, "{}", drops.len());
+        // 1000 faults over the 34 rows: 29 or 30 each.
+        assert!(drops.len() >= 29, "{}", drops.len());
         let w0 = vigil_sim::scenario::WARMUP_TICKS;
         for d in drops {
             // First of its pass: no other fault of the scenario comes before it.
