@@ -113,6 +113,11 @@ pub struct BenchReport {
     pub verdict_deadline_misses: u64,
     pub snapshot_deadline_misses: u64,
     pub fallback_ticks: u64,
+    /// Workers the stack's watchdog replaced during the run, from the supervisor's own report
+    /// (nothing is killed on purpose in a bench: each is a worker judged dead or hung).
+    pub worker_restarts: std::collections::BTreeMap<String, u64>,
+    /// Workers the stack gave up (its report).
+    pub workers_given_up: Vec<String>,
     /// Plans adopted.
     pub replans: u64,
     /// Ticks that sent a plan request (adopted or not), after warm-up.
@@ -309,10 +314,12 @@ pub fn bench(
     if args.rt {
         overrides.push("realtime.enabled=true".into());
     }
+    let stack_report = std::env::temp_dir().join(format!("{prefix}_report.json"));
     let (mut stack, client) = StackProcess::builder(&exe)
         .config(config_path)
         .overrides(&overrides)
         .prefix(&prefix)
+        .report(&stack_report)
         .spawn_ready("bench_source")
         .context("starting the stack")?;
     let sup_pid = stack.pid().context("supervisor pid")?;
@@ -496,6 +503,14 @@ pub fn bench(
     {
         eprintln!("vigil bench: the stack exited with {s}");
     }
+    let own = stack.read_report();
+    if own.is_none() {
+        eprintln!(
+            "vigil bench: the stack wrote no run report ({}): its restarts are unknown",
+            stack_report.display()
+        );
+    }
+    let _ = std::fs::remove_file(&stack_report);
 
     let growth = rss_growth(&rss, args.warmup);
     let e2e_tick_p99_ms = tick.e2e.percentiles().p99_ms;
@@ -517,6 +532,8 @@ pub fn bench(
         verdict_deadline_misses: report.verdict_deadline_misses,
         snapshot_deadline_misses: report.snapshot_deadline_misses,
         fallback_ticks: report.fallback_ticks,
+        worker_restarts: own.as_ref().map(|o| o.restarts.clone()).unwrap_or_default(),
+        workers_given_up: own.map(|o| o.workers_given_up).unwrap_or_default(),
         replans: report.replans_total,
         requests,
         replans_by_reason: report.replans.clone(),
@@ -554,11 +571,12 @@ pub fn bench(
             .with_context(|| format!("drawing {}", p.display()))?;
     }
     println!(
-        "e2e_tick_p99_ms: {:.2}  e2e_replan_p99_ms: {:.2}  ipc_hop_p99_us: {:.1}  deadline_misses: {}  tick_ratio: {}  replan_ratio: {}",
+        "e2e_tick_p99_ms: {:.2}  e2e_replan_p99_ms: {:.2}  ipc_hop_p99_us: {:.1}  deadline_misses: {}  worker_restarts: {}  tick_ratio: {}  replan_ratio: {}",
         r.e2e_tick_p99_ms,
         r.e2e_replan_p99_ms,
         r.ipc_hop_p99_us,
         r.deadline_misses,
+        r.worker_restarts.values().sum::<u64>(),
         opt2(r.tick_ratio),
         opt2(r.replan_ratio)
     );
@@ -673,6 +691,25 @@ fn print_table(r: &BenchReport) {
         r.snapshot_deadline_misses,
         r.verdict_deadline_misses,
         r.plan_deadline_misses
+    );
+    let restarts: Vec<String> = r
+        .worker_restarts
+        .iter()
+        .map(|(k, n)| format!("{k} {n}"))
+        .collect();
+    println!(
+        "workers replaced by the watchdog: {} ({}){}",
+        r.worker_restarts.values().sum::<u64>(),
+        if restarts.is_empty() {
+            "none".to_string()
+        } else {
+            restarts.join(", ")
+        },
+        if r.workers_given_up.is_empty() {
+            String::new()
+        } else {
+            format!("; given up: {}", r.workers_given_up.join(", "))
+        }
     );
     let reasons: Vec<String> = r
         .replans_by_reason
