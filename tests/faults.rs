@@ -894,21 +894,8 @@ fn repeated_crashes_stop_at_the_restart_limit() {
     );
     r.settle();
     r.paced = true;
-    // Kill the encoder each time it is back: failures 1 and 2 are restarted, the 3rd is not.
-    let mut killed = vec![];
-    while killed.len() < 3 {
-        let pid = r.pid(WorkerKind::Encoder);
-        if killed.contains(&pid) {
-            r.tick();
-            continue;
-        }
-        signal(pid, libc::SIGKILL).unwrap();
-        killed.push(pid);
-        r.tick();
-    }
-    let k = r.until(20, "WORKER_GIVEN_UP reported", |_, a| {
-        a.events & events::WORKER_GIVEN_UP != 0
-    });
+    // Failures 1 and 2 are restarted, the 3rd is not.
+    let k = kill_the_encoder_until_given_up(&mut r, 3).1;
     eprintln!("restart limit: given up {k} ticks after the 3rd kill");
     // From now on: no restart, every tick answered with the minimal-risk stop, saying why.
     let given_up = Instant::now();
@@ -959,6 +946,26 @@ fn repeated_crashes_stop_at_the_restart_limit() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
+/// Kill the encoder `kills` times, each as soon as it is back under a new PID, then wait (20
+/// ticks at most) for an answer reporting it given up. The PIDs killed, and the ticks that took.
+fn kill_the_encoder_until_given_up(r: &mut Rig, kills: usize) -> (Vec<u32>, usize) {
+    let mut killed = vec![];
+    while killed.len() < kills {
+        let pid = r.pid(WorkerKind::Encoder);
+        if killed.contains(&pid) {
+            r.tick();
+            continue;
+        }
+        signal(pid, libc::SIGKILL).unwrap();
+        killed.push(pid);
+        r.tick();
+    }
+    let k = r.until(20, "WORKER_GIVEN_UP reported", |_, a| {
+        a.events & events::WORKER_GIVEN_UP != 0
+    });
+    (killed, k)
+}
+
 /// A worker given up is tried again after `watchdog.retry_given_up_ms` (1 s here); once the new
 /// process has been up for `forgive_after_ms` (0.5 s), the stack leaves `Degraded` and drives on
 /// clean plans again. Until then every answer is a stop that says why.
@@ -978,21 +985,8 @@ fn a_given_up_worker_is_tried_again_and_the_stack_recovers() {
     );
     r.settle();
     r.paced = true;
-    // Two kills, each as soon as the encoder is back: the second is beyond the limit.
-    let mut killed = vec![];
-    while killed.len() < 2 {
-        let pid = r.pid(WorkerKind::Encoder);
-        if killed.contains(&pid) {
-            r.tick();
-            continue;
-        }
-        signal(pid, libc::SIGKILL).unwrap();
-        killed.push(pid);
-        r.tick();
-    }
-    r.until(20, "WORKER_GIVEN_UP reported", |_, a| {
-        a.events & events::WORKER_GIVEN_UP != 0
-    });
+    // The second kill is beyond the limit.
+    let killed = kill_the_encoder_until_given_up(&mut r, 2).0;
     let given_up = Instant::now();
     let from = r.answers.len();
     let k = r.until(60, "planning again after the retry", |r, a| {
