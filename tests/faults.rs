@@ -502,9 +502,9 @@ fn a_killed_worker_is_replaced_by_its_warm_standby_and_a_new_standby_starts() {
             "{}: standby {spare} running after {took} ticks, clean after {rec} more",
             w.name()
         );
-        // And a new one stands by in the background.
-        let next = standby_of(&mut r, w, &[pid, spare]);
-        assert!(next != pid && next != spare);
+        // And a new one stands by in the background (`standby_of` fails the test when no
+        // process but these two beats as the standby within 30 s).
+        standby_of(&mut r, w, &[pid, spare]);
     }
     assert!(r.checker.checked as usize >= r.answers.len());
     r.stop();

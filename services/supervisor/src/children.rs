@@ -354,8 +354,7 @@ impl Children {
         // going to answer in time).
         let c = &self.children[i];
         let quiet_ms = c.last_beat_ns.map(|t| now.saturating_sub(t) / 1_000_000);
-        let stopped =
-            signal_stopped(c.pid) || proc_state(c.pid).is_some_and(|s| s == b'T' || s == b't');
+        let stopped = signal_stopped(c.pid) || proc_stopped(c.pid);
         let silent = quiet_ms.is_some_and(|ms| ms * 1_000_000 > period_ns) || stopped;
         if silent {
             tracing::error!(
@@ -433,7 +432,7 @@ impl Children {
         let late_ns = self.cfg.heartbeat_period_ms * 1_500_000;
         c.last_beat_ns
             .is_some_and(|t| now.saturating_sub(t) > late_ns)
-            && proc_state(c.pid).is_some_and(|s| s == b'T' || s == b't')
+            && proc_stopped(c.pid)
     }
 
     /// Index of the running process of `kind`.
@@ -818,6 +817,12 @@ fn signal_stopped(pid: u32) -> bool {
     };
     // SAFETY: `waitid` filled `info` (with `WNOHANG` and no change: `si_pid` 0).
     r == 0 && unsafe { info.si_pid() } == pid as i32 && info.si_code == libc::CLD_STOPPED
+}
+
+/// Whether `/proc` shows `pid` stopped (`T`) or stopped by a debugger (`t`). Allocates: for a
+/// worker already late, never per tick.
+fn proc_stopped(pid: u32) -> bool {
+    proc_state(pid).is_some_and(|s| s == b'T' || s == b't')
 }
 
 /// The state letter `/proc/<pid>/stat` shows (`R`, `S`, `D`, `T` stopped, `t` traced, `Z`…).

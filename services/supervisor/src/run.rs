@@ -618,7 +618,9 @@ impl Supervisor {
         // The beats sent while this tick waited must count: judged on the last beat read before
         // the tick, any worker missing a deadline longer than two periods would look silent.
         self.read_heartbeats();
-        let mut ev = Vec::new();
+        // The events buffer sized at start: nothing allocated on the tick path.
+        let mut ev = core::mem::take(&mut self.events);
+        ev.clear();
         if self.children.on_deadline_miss(kind, &mut ev) {
             tracing::error!(
                 worker = kind.name(),
@@ -626,6 +628,7 @@ impl Supervisor {
             );
             self.sched.flag_worker(events::WORKER_FAILED, kind);
         }
+        self.events = ev;
     }
 
     fn request(&mut self, h: &mut Header, reason: PlanReason) -> Result<u64, SupervisorError> {
