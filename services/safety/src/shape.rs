@@ -43,6 +43,10 @@ pub struct Shaper {
     s: [f32; TRAJ_POINTS],
     v: [f32; TRAJ_POINTS],
     w: [f32; TRAJ_POINTS],
+    /// Per knot interval: the square of the speed its curvature allows.
+    cap2: [f32; N],
+    /// Suffix minimum over intervals `k..` of `cap2[k] + 2·d·knot_s[k]` (the braking envelope).
+    gmin: [f32; N],
 }
 
 impl Default for Shaper {
@@ -57,6 +61,8 @@ impl Default for Shaper {
             s: [0.0; TRAJ_POINTS],
             v: [0.0; TRAJ_POINTS],
             w: [0.0; TRAJ_POINTS],
+            cap2: [f32::INFINITY; N],
+            gmin: [f32::INFINITY; N],
         }
     }
 }
@@ -147,7 +153,13 @@ impl Shaper {
         // Headings of the segments, each turned from the last by at most the cap; they become
         // knots at the segment midpoints (the first at the vehicle, at `yaw0`), with heading
         // linear in arc length between knots, so curvature is piecewise constant and within
-        // `margin · max_curvature` by construction.
+        // `margin · max_curvature` by construction. Where even braking hard from `v0` cannot
+        // bring the speed down to what a curve allows, the curve is widened instead: the cap
+        // there is `lat_max / v_floor²`, `v_floor² = v0² − 2·(0.8·d_max)·s` (0.8 leaves the speed
+        // stage slack to meet it). Without this a plan that turns sharply at speed is refused
+        // whatever its speed profile does.
+        let d_floor = 0.8 * d_max;
+        let v0 = v0.max(0.0);
         let mut heading = yaw0;
         let mut prev_len = 0.0f32;
         let mut acc = 0.0f32;
@@ -157,7 +169,13 @@ impl Shaper {
             let d = self.node[j] - self.node[j - 1];
             let len = d.length();
             let want = if len > 1e-6 { d.y.atan2(d.x) } else { heading };
-            let cap = kappa_max * 0.5 * (prev_len + len);
+            let vf2 = (v0 * v0 - 2.0 * d_floor * self.knot_s[j - 1]).max(0.0);
+            let k_cap = if vf2 > 1e-6 {
+                kappa_max.min(lat_max / vf2)
+            } else {
+                kappa_max
+            };
+            let cap = k_cap * 0.5 * (prev_len + len);
             heading += wrap(want - heading).clamp(-cap, cap);
             self.knot_s[j] = acc + 0.5 * len;
             self.knot_psi[j] = heading;
@@ -227,20 +245,63 @@ impl Shaper {
             }
         }
 
+        // The curvature caps per knot interval and their braking envelope, for the follow.
+        for k in 0..m.saturating_sub(1) {
+            let kk = ((self.knot_psi[k + 1] - self.knot_psi[k])
+                / (self.knot_s[k + 1] - self.knot_s[k]).max(1e-6))
+            .abs();
+            self.cap2[k] = if kk > 1e-4 {
+                lat_max / kk
+            } else {
+                f32::INFINITY
+            };
+        }
+        let mut g = f32::INFINITY;
+        for k in (0..m.saturating_sub(1)).rev() {
+            g = g.min(self.cap2[k] + 2.0 * d_max * self.knot_s[k]);
+            self.gmin[k] = g;
+        }
+
         // Jerk: follow the profile with the change of acceleration per step limited (the first
-        // step's acceleration is free: the plan's acceleration now is not measured).
+        // step's acceleration is free: the plan's acceleration now is not measured). The curvature
+        // caps above were taken where the points' own timing puts each step; after the passes the
+        // vehicle is elsewhere along the path, so the follow checks them again where it really
+        // is: each step takes the acceleration it wants only if, braking from there as hard as
+        // the jerk limit lets it, every later point stays within the lateral limit; otherwise the
+        // largest acceleration that does. Once a step is viable the braking it assumed stays
+        // available, so the follow never runs into a curve too fast unless the start already is.
         self.w[..n].copy_from_slice(&self.v[..n]);
         let jd = MARGIN * limits.max_jerk as f32 * DT;
+        let brake = Brake {
+            d_max,
+            jd,
+            steps: n - 1,
+        };
         let mut a_prev = 0.0;
+        let mut s_now = 0.0;
         for i in 0..n - 1 {
-            let want = ((self.w[i + 1] - self.v[i]) / DT).clamp(-d_max, a_max);
-            let a = if i == 0 {
-                want
+            let (lo, hi) = if i == 0 {
+                (-d_max, a_max)
             } else {
-                want.clamp(a_prev - jd, a_prev + jd)
+                ((a_prev - jd).max(-d_max), (a_prev + jd).min(a_max))
             };
+            let want = ((self.w[i + 1] - self.v[i]) / DT).clamp(-d_max, a_max);
+            let mut a = want.clamp(lo, hi.max(lo));
+            if !self.viable(m, &brake, i, s_now, self.v[i], a) {
+                let (mut l, mut h) = (lo, a);
+                for _ in 0..10 {
+                    let mid = 0.5 * (l + h);
+                    if self.viable(m, &brake, i, s_now, self.v[i], mid) {
+                        l = mid;
+                    } else {
+                        h = mid;
+                    }
+                }
+                a = l;
+            }
             let a = a.max(-self.v[i] / DT);
             self.v[i + 1] = self.v[i] + a * DT;
+            s_now += 0.5 * (self.v[i] + self.v[i + 1]) * DT;
             a_prev = a;
         }
 
@@ -278,6 +339,53 @@ impl Shaper {
         n
     }
 
+    /// Whether taking acceleration `a` at step `i` (speed `v`, arc length `s`) leaves a way to
+    /// stay within every curvature cap ahead: the acceleration then falls by the jerk limit per
+    /// step to full braking, each point so reached is checked against its interval's cap, and
+    /// from full braking on the braking envelope covers the rest of the path.
+    fn viable(&self, m: usize, brake: &Brake, i: usize, s: f32, v: f32, a: f32) -> bool {
+        const TOL: f32 = 1.0 + 1e-3;
+        let (mut s, mut v, mut a) = (s, v, a);
+        for _ in i..brake.steps {
+            let a_eff = a.max(-v / DT);
+            let v2 = v + a_eff * DT;
+            s += 0.5 * (v + v2) * DT;
+            v = v2;
+            if v * v > self.cap2_at(m, s) * TOL {
+                return false;
+            }
+            if v <= 0.0 {
+                return true;
+            }
+            if a <= -brake.d_max {
+                return v * v <= self.envelope2_at(m, brake.d_max, s) * TOL;
+            }
+            a = (a - brake.jd).max(-brake.d_max);
+        }
+        true
+    }
+
+    /// The square of the speed the curvature at arc length `s` allows.
+    fn cap2_at(&self, m: usize, s: f32) -> f32 {
+        self.interval(m, s).map_or(f32::INFINITY, |k| self.cap2[k])
+    }
+
+    /// The square of the highest speed at arc length `s` from which braking at `d` keeps every
+    /// later point of the path within its curvature's cap.
+    fn envelope2_at(&self, m: usize, d: f32, s: f32) -> f32 {
+        match self.interval(m, s) {
+            Some(k) => {
+                let ahead = if k + 2 < m {
+                    self.gmin[k + 1] - 2.0 * d * s
+                } else {
+                    f32::INFINITY
+                };
+                self.cap2[k].min(ahead)
+            }
+            None => f32::INFINITY,
+        }
+    }
+
     /// Whether point `q` lies beyond node `j + 1` along segment `j`.
     fn passed(&self, j: usize, q: Vec2) -> bool {
         let d = self.raw[j + 1] - self.raw[j];
@@ -287,7 +395,9 @@ impl Shaper {
     /// The knot interval holding arc length `s`: `Some(k)` for `knot_s[k] <= s < knot_s[k+1]`,
     /// `None` beyond the last knot.
     fn interval(&self, m: usize, s: f32) -> Option<usize> {
-        (1..m).find(|&k| s < self.knot_s[k]).map(|k| k - 1)
+        // Knots are non-decreasing in arc length: the first `k ≥ 1` with `s < knot_s[k]`.
+        let k = 1 + self.knot_s[1..m.max(1)].partition_point(|&x| x <= s);
+        (k < m).then(|| k - 1)
     }
 
     /// Heading (unwrapped) at arc length `s`.
@@ -311,6 +421,15 @@ impl Shaper {
             None => 0.0,
         }
     }
+}
+
+/// The braking the follow may assume: full deceleration, reached at the jerk limit.
+struct Brake {
+    d_max: f32,
+    /// Change of acceleration per step.
+    jd: f32,
+    /// Steps in the trajectory (points − 1).
+    steps: usize,
 }
 
 #[cfg(test)]
@@ -339,7 +458,11 @@ mod tests {
         assert_eq!(n, xy.len());
         let mut t: vigil_interfaces::Trajectory = bytemuck::Zeroable::zeroed();
         t.num_points = n as u32;
-        // What the supervisor does: re-derive kinematics from the positions, then validate.
+        // What the supervisor does: validate the plan as received ...
+        t.points[..n].copy_from_slice(&out[..n]);
+        validate_trajectory(&t, Vec2::new(xy[0][0], xy[0][1]), &limits())
+            .expect("shaped trajectory is valid as declared");
+        // ... and the positions alone, kinematics re-derived from them.
         from_positions(
             &out.iter().take(n).map(|p| [p.x, p.y]).collect::<Vec<_>>(),
             0.0,
@@ -399,6 +522,58 @@ mod tests {
         for p in &out[..40] {
             let r = Vec2::new(p.x, p.y - 15.0).length();
             assert!((r - 15.0).abs() < 0.3, "off the circle: r = {r}");
+        }
+    }
+
+    /// Points along a path made of a straight of `straight` metres, then a circle arc of radius
+    /// `r` turning left, at arc lengths `s(t)`.
+    fn along(straight: f32, r: f32, s: impl Fn(f32) -> f32) -> Vec<[f32; 2]> {
+        (0..TRAJ_POINTS)
+            .map(|i| {
+                let s = s(i as f32 * DT);
+                if s <= straight {
+                    [s, 0.0]
+                } else {
+                    let th = (s - straight) / r;
+                    [straight + r * th.sin(), r * (1.0 - th.cos())]
+                }
+            })
+            .collect()
+    }
+
+    #[test]
+    fn accelerating_into_a_late_curve_slows_for_it() {
+        // The points ask for 6 m/s² from 5 m/s, more than the limit allows, so the vehicle falls
+        // behind their timing: where the caps were taken (the points' progress) it is already past
+        // the straight, where it really is it reaches the curve later and faster than the caps
+        // said. This is what changing_lane/006 showed: refusals at the last points for lateral
+        // acceleration 9–11 against 8.
+        let xy = along(40.0, 4.5, |t| 5.0 * t + 3.0 * t * t);
+        let out = check(&xy, 5.0);
+        let lat = out
+            .iter()
+            .skip(1)
+            .map(|p| p.v * p.v * p.kappa.abs())
+            .fold(0.0, f32::max);
+        assert!(lat <= MARGIN * 8.0 * 1.01, "lateral acceleration {lat}");
+        assert!(
+            out.iter().any(|p| p.kappa.abs() > 0.2),
+            "the curve is kept, taken slowly"
+        );
+    }
+
+    #[test]
+    fn a_sharp_turn_at_speed_is_widened_not_refused() {
+        // 12 m/s and a turn of radius 4 m starting 2 m ahead: no braking gets below the 4.7 m/s
+        // that curvature allows in time, so the path itself must give.
+        let xy = along(2.0, 4.0, |t| 12.0 * t - 2.0 * t * t.min(3.0));
+        let out = check(&xy, 12.0);
+        for p in &out[1..] {
+            assert!(
+                p.v * p.v * p.kappa.abs() <= MARGIN * 8.0 * 1.01,
+                "{p:?}: lateral acceleration {}",
+                p.v * p.v * p.kappa.abs()
+            );
         }
     }
 
