@@ -137,7 +137,8 @@ mod tests {
 
 /// Like [`first_overlap`], but ignores overlaps in which `other` runs into the ego from
 /// behind (its centre more than a quarter of the ego's length behind the ego's centre, along
-/// the ego's heading): the ego can neither cause nor avoid those by planning, and counting
+/// the ego's heading, and within half its width across): the ego can neither cause nor avoid
+/// those by planning, and counting
 /// them would make the planner and monitor react to followers (nuPlan does not hold the ego
 /// at fault for them either).
 pub fn first_conflict(
@@ -149,10 +150,15 @@ pub fn first_conflict(
     let k = first_overlap(ego, other, steps, margin)?;
     let e = ego.at(k, margin);
     let o = other.at(k, margin);
-    let (fwd, _) = e.axes();
+    let (fwd, left) = e.axes();
     // Judge by the first contact: a follower that runs through the ego afterwards does not
-    // turn its own rear-end collision into the ego's.
-    ((o.center - e.center).dot(fwd) >= -0.25 * ego.length).then_some(k)
+    // turn its own rear-end collision into the ego's. Only a contact from straight behind
+    // (the other's centre within the ego's width) is the follower's: one from behind and to
+    // the side is the ego moving across its lane — cutting in — which nuPlan holds the ego at
+    // fault for (a lateral collision with the ego in two lanes).
+    let d = o.center - e.center;
+    let from_behind = d.dot(fwd) < -0.25 * ego.length && d.dot(left).abs() < 0.5 * ego.width;
+    (!from_behind).then_some(k)
 }
 
 #[cfg(test)]
@@ -181,7 +187,42 @@ mod conflict_tests {
         };
         assert!(first_overlap(&e, &f, 30, 0.0).is_some());
         assert_eq!(first_conflict(&e, &f, 30, 0.0), None);
-        // The same geometry with the ego as the follower is a conflict.
-        assert!(first_conflict(&f, &e, 30, 0.0).is_some());
+    }
+
+    #[test]
+    fn cutting_in_across_a_vehicle_alongside_is_a_conflict() {
+        // changing_lane/006 in the fault campaign (seed 2): the ego at 12.3 m/s heading 0.2 rad
+        // across the lane, into the lane of a slower vehicle (10.4 m/s) alongside and a little
+        // behind. The first contact is the ego's rear-left corner sweeping into it: the other's
+        // centre 1.3 m behind the ego's along its heading, but 2.3 m to the side — a lateral
+        // collision, the ego's fault, not being rear-ended.
+        let th = 0.2f32;
+        let mut ego = [[0.0f32; 2]; 30];
+        constant_velocity(Vec2::ZERO, 12.3 * Vec2::from_angle(th), &mut ego);
+        let mut oth = [[0.0f32; 2]; 30];
+        constant_velocity(Vec2::new(0.05, 4.49), Vec2::new(10.4, 0.0), &mut oth);
+        let (ye, yo) = ([th; 30], [0.0f32; 30]);
+        let e = Track {
+            xy: &ego,
+            yaw: &ye,
+            length: 4.8,
+            width: 1.9,
+        };
+        let o = Track {
+            xy: &oth,
+            yaw: &yo,
+            length: 4.2,
+            width: 1.8,
+        };
+        let k = first_overlap(&e, &o, 30, 0.0).expect("they meet");
+        let d = Vec2::from(oth[k]) - Vec2::from(ego[k]);
+        let along = d.dot(Vec2::from_angle(th));
+        let across = d.dot(Vec2::from_angle(th).perp());
+        assert!(
+            along < -0.25 * 4.8 && across > 2.0,
+            "the case must be one behind and to the side at first contact: {along:.2} along, \
+             {across:.2} across"
+        );
+        assert_eq!(first_conflict(&e, &o, 30, 0.0), Some(k));
     }
 }
