@@ -518,6 +518,106 @@ fn stall_is_detected_as_hung_killed_and_recovered() {
     process_fault("ft_stall", FaultType::Stall, [2, 2, 2], 80);
 }
 
+/// Every thread of process `pid` allowed only on CPU `cpu`.
+fn pin(pid: u32, cpu: usize) {
+    // SAFETY: `cpu_set_t` is plain data; all zeros is the empty set.
+    let mut set: libc::cpu_set_t = unsafe { core::mem::zeroed() };
+    unsafe { libc::CPU_SET(cpu, &mut set) };
+    for t in std::fs::read_dir(format!("/proc/{pid}/task")).unwrap() {
+        let tid: i32 = t.unwrap().file_name().to_str().unwrap().parse().unwrap();
+        // SAFETY: a valid set of the size given; a thread gone meanwhile fails harmlessly.
+        unsafe { libc::sched_setaffinity(tid, core::mem::size_of_val(&set), &set) };
+    }
+}
+
+/// A worker held off the CPU is starved, not hung: a deadline it misses so is a fallback for
+/// that tick, not a kill. The monitor is pinned to CPU 0 and everything else of the stack (and
+/// this test) to CPU 1; a `SCHED_FIFO` thread then takes CPU 0 for 450 ms — past the 300 ms
+/// verdict deadline and two heartbeat periods, short of the 700 ms heartbeat timeout. Before
+/// the watchdog read `/proc/<pid>/schedstat` and `/proc/<pid>/stat`, the silent monitor was
+/// killed at that miss. Needs `SCHED_FIFO` (root or `CAP_SYS_NICE`); skipped, saying so,
+/// without it. Runs alone (`.config/nextest.toml`): CPU 0 is nobody else's for that time.
+#[test]
+fn a_worker_starved_of_cpu_is_not_killed_at_its_deadline_miss() {
+    let dir = std::env::temp_dir().join(format!("vigil-ft-starve-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let report = dir.join("report.json");
+    let mut r = Rig::new("ft_starve", &[], Some(&report));
+    r.settle();
+    let w = WorkerKind::Monitor;
+    let victim = r.pid(w);
+    let spare = standby_of(&mut r, w, &[victim]);
+    let mut ours = vec![
+        r.stack.as_ref().unwrap().pid().unwrap(),
+        spare,
+        std::process::id(),
+    ];
+    for k in WORKERS {
+        if k != w {
+            let p = r.pid(k);
+            ours.push(p);
+            ours.push(standby_of(&mut r, k, &[p]));
+        }
+    }
+    for &p in &ours {
+        pin(p, 1);
+    }
+    pin(victim, 0);
+    let hog = std::thread::spawn(|| {
+        // SAFETY: the calling thread's own affinity and policy.
+        let mut set: libc::cpu_set_t = unsafe { core::mem::zeroed() };
+        unsafe { libc::CPU_SET(0, &mut set) };
+        unsafe { libc::sched_setaffinity(0, core::mem::size_of_val(&set), &set) };
+        let p = libc::sched_param { sched_priority: 1 };
+        if unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &p) } != 0 {
+            return false;
+        }
+        let t = Instant::now();
+        while t.elapsed() < Duration::from_millis(450) {
+            core::hint::spin_loop();
+        }
+        true
+    });
+    // Ticks while CPU 0 is taken (lockstep: each waits for its answer).
+    let from = r.answers.len();
+    let t = Instant::now();
+    while t.elapsed() < Duration::from_millis(600) {
+        r.tick();
+    }
+    let had_fifo = hog.join().unwrap();
+    if !had_fifo {
+        eprintln!("SKIPPED: no SCHED_FIFO here (needs root or CAP_SYS_NICE)");
+        r.stop();
+        return;
+    }
+    for _ in 0..10 {
+        r.tick();
+    }
+    let seen = &r.answers[from..];
+    assert!(
+        seen.iter()
+            .any(|a| a.events & events::VERDICT_DEADLINE_MISS != 0),
+        "the starved monitor missed no deadline: the test starved nothing"
+    );
+    for a in seen {
+        assert_eq!(
+            a.events & events::WORKER_FAILED,
+            0,
+            "tick {}: a worker was declared failed",
+            a.tick
+        );
+    }
+    assert_eq!(r.pid(w), victim, "the starved monitor was replaced");
+    assert!(r.checker.checked as usize >= r.answers.len());
+    r.stop();
+    let rep: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
+    assert!(rep["starved_misses"].as_u64().unwrap() >= 1, "{rep}");
+    assert_eq!(rep["starvation_kills"], 0, "{rep}");
+    assert!(rep["restarts"].get("monitor").is_none(), "{rep}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
 #[test]
 fn delayed_outputs_miss_their_deadline_and_recover() {
     // 500 ms per output, beyond the 300 ms deadline: the silent worker is killed as hung.

@@ -28,6 +28,13 @@ pub struct RunReport {
     pub danger_verdicts: u64,
     pub restarts: std::collections::BTreeMap<String, u64>,
     pub workers_given_up: Vec<String>,
+    /// Deadline misses of a silent worker that was starved of CPU, so not killed.
+    #[serde(default)]
+    pub starved_misses: u64,
+    /// Workers killed at their heartbeat timeout while starved of CPU (not counted toward the
+    /// restart limit).
+    #[serde(default)]
+    pub starvation_kills: u64,
     /// Verdicts, plans, snapshots and heartbeats from processes the supervisor did not spawn,
     /// ignored.
     #[serde(default)]
@@ -158,6 +165,8 @@ impl RunReport {
         }
         self.workers_given_up
             .extend(o.workers_given_up.iter().cloned());
+        self.starved_misses += o.starved_misses;
+        self.starvation_kills += o.starvation_kills;
         self.foreign_samples += o.foreign_samples;
         self.agent_lost_ticks += o.agent_lost_ticks;
     }

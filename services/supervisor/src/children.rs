@@ -34,6 +34,8 @@ use vigil_interfaces::config::WatchdogConfig;
 use vigil_interfaces::ipc::port_pid;
 use vigil_interfaces::{Heartbeat, Stage, WorkerKind, WorkerState, time::now_ns};
 
+use crate::cpu::{Sample, SchedStat};
+
 /// What the watchdog saw.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum ChildEvent {
@@ -84,6 +86,10 @@ struct Child {
     spare_at: Option<Instant>,
     /// Spares in a row that died or hung before they were promoted.
     spare_failures: u32,
+    /// The running process's scheduler statistics (opened at spawn).
+    sched: Option<SchedStat>,
+    /// Its statistics when its beat was last fresh: what a silence is judged against.
+    mark: Option<Sample>,
 }
 
 /// A worker's warm standby.
@@ -96,6 +102,7 @@ struct Spare {
     /// Monotonic ns of its last `Standby` heartbeat: only a spare that beat is promoted (its
     /// promotion handler is installed by then).
     last_beat_ns: Option<u64>,
+    sched: Option<SchedStat>,
 }
 
 /// The set of workers of one stack.
@@ -119,6 +126,10 @@ pub struct Children {
     /// not foreign.
     retired: [u32; RETIRED],
     next_retired: usize,
+    /// Deadline misses of a silent worker that was starved of CPU, so not killed.
+    starved_misses: u64,
+    /// Workers killed at their heartbeat timeout while starved (not counted toward the limit).
+    starvation_kills: u64,
 }
 
 /// Who published a sample, as far as the supervisor's children tell ([`Children::origin`]).
@@ -177,6 +188,8 @@ impl Children {
             cleanup_since: None,
             retired: [0; RETIRED],
             next_retired: 0,
+            starved_misses: 0,
+            starvation_kills: 0,
         }
     }
 
@@ -205,6 +218,7 @@ impl Children {
     pub fn spawn(&mut self, kind: WorkerKind) -> std::io::Result<()> {
         let process = self.start(kind, false)?;
         tracing::info!(worker = kind.name(), pid = process.id(), "spawned");
+        let sched = SchedStat::open(process.id());
         self.children.push(Child {
             kind,
             pid: process.id(),
@@ -223,6 +237,8 @@ impl Children {
             spare_dying: None,
             spare_at: None,
             spare_failures: 0,
+            sched,
+            mark: None,
         });
         Ok(())
     }
@@ -337,9 +353,26 @@ impl Children {
             .map(|c| c.pid)
     }
 
-    /// `kind` missed an output deadline: if it exited, it is replaced now; if it has not beaten
-    /// for two periods or `/proc` shows it stopped, it is hung (killed and replaced). Returns
-    /// true if it was either.
+    /// Deadline misses of a silent worker spared because it was starved of CPU, and workers
+    /// killed at their heartbeat timeout while starved.
+    pub fn starvation(&self) -> (u64, u64) {
+        (self.starved_misses, self.starvation_kills)
+    }
+
+    /// Whether child `i`'s process has been starved of CPU since its beat was last fresh
+    /// ([`crate::cpu::starved`]). False when nothing tells (no schedstat, no mark yet).
+    fn starved(&self, i: usize, now: u64) -> bool {
+        let c = &self.children[i];
+        match (&c.sched, c.mark) {
+            (Some(s), Some(m)) => s.read(now).is_some_and(|n| crate::cpu::starved(m, n)),
+            _ => false,
+        }
+    }
+
+    /// `kind` missed an output deadline: if it exited, it is replaced now; if `/proc` shows it
+    /// stopped, or it has not beaten for two periods without being starved of CPU, it is hung
+    /// (killed and replaced). A silent worker that was starved is left to its heartbeat timeout:
+    /// the tick falls back, and a restart would only add load. Returns true if it was replaced.
     pub fn on_deadline_miss(&mut self, kind: WorkerKind, events: &mut Vec<ChildEvent>) -> bool {
         let period_ns = self.cfg.heartbeat_period_ms * 2_000_000;
         let now = now_ns();
@@ -356,6 +389,15 @@ impl Children {
         let quiet_ms = c.last_beat_ns.map(|t| now.saturating_sub(t) / 1_000_000);
         let stopped = signal_stopped(c.pid) || proc_stopped(c.pid);
         let silent = quiet_ms.is_some_and(|ms| ms * 1_000_000 > period_ns) || stopped;
+        if silent && !stopped && self.starved(i, now) {
+            self.starved_misses += 1;
+            tracing::warn!(
+                worker = kind.name(),
+                silent_ms = quiet_ms,
+                "worker missed its deadline starved of CPU; not killed (its heartbeat timeout still applies)"
+            );
+            return false;
+        }
         if silent {
             tracing::error!(
                 worker = kind.name(),
@@ -458,7 +500,14 @@ impl Children {
         self.next_retired += 1;
     }
 
+    /// Child `i` failed: killed if `kill`, replaced by its spare or restarted after the backoff.
     fn fail(&mut self, i: usize, kill: bool) {
+        self.fail_counted(i, kill, true)
+    }
+
+    /// [`Self::fail`]; a failure not `counted` (a starved worker killed) does not count toward
+    /// the restart limit.
+    fn fail_counted(&mut self, i: usize, kill: bool, counted: bool) {
         let limit = self.cfg.restart_limit;
         let backoff = self.backoff(self.children[i].consecutive_failures + 1);
         let c = &mut self.children[i];
@@ -475,7 +524,11 @@ impl Children {
         c.last_beat_ns = None;
         c.up_since = None;
         c.processed = 0;
-        c.consecutive_failures += 1;
+        c.sched = None;
+        c.mark = None;
+        if counted {
+            c.consecutive_failures += 1;
+        }
         if c.consecutive_failures > limit {
             let retry = self.cfg.retry_given_up_ms;
             c.restart_at = (retry > 0).then(|| Instant::now() + Duration::from_millis(retry));
@@ -534,6 +587,8 @@ impl Children {
         );
         c.pid = s.pid;
         c.port_pid = s.port_pid;
+        c.sched = s.sched;
+        c.mark = None;
         c.process = Some(s.process);
         c.spawned = s.spawned;
         c.last_beat_ns = s.last_beat_ns;
@@ -615,7 +670,8 @@ impl Children {
             let kind = c.kind;
             match self.start(kind, true) {
                 Ok(p) => {
-                    tracing::info!(worker = kind.name(), pid = p.id(), "standby spawned");
+                    let pid = p.id();
+                    tracing::info!(worker = kind.name(), pid, "standby spawned");
                     let c = &mut self.children[i];
                     c.spare_at = None;
                     c.spare = Some(Spare {
@@ -624,6 +680,7 @@ impl Children {
                         process: p,
                         spawned: Instant::now(),
                         last_beat_ns: None,
+                        sched: SchedStat::open(pid),
                     });
                 }
                 Err(e) => {
@@ -644,6 +701,7 @@ impl Children {
     pub fn check(&mut self, events: &mut Vec<ChildEvent>, mut cleanup: impl FnMut() -> Cleaned) {
         let now = now_ns();
         let timeout_ns = self.cfg.heartbeat_timeout_ms * 1_000_000;
+        let period_ns = self.cfg.heartbeat_period_ms * 1_000_000;
         let startup = Duration::from_millis(self.cfg.startup_timeout_ms);
         for i in 0..self.children.len() {
             let kind = self.children[i].kind;
@@ -663,13 +721,22 @@ impl Children {
                         events.push(ChildEvent::Hung(kind));
                     }
                     Some(t) if now.saturating_sub(t) > timeout_ns => {
+                        let starved = self.starved(i, now);
                         tracing::error!(
                             worker = kind.name(),
                             silent_ms = now.saturating_sub(t) / 1_000_000,
+                            starved,
                             "worker hung; killing it"
                         );
-                        self.fail(i, true);
+                        if starved {
+                            self.starvation_kills += 1;
+                        }
+                        self.fail_counted(i, true, !starved);
                         events.push(ChildEvent::Hung(kind));
+                    }
+                    Some(t) if now.saturating_sub(t) <= period_ns => {
+                        let m = c.sched.as_ref().and_then(|s| s.read(now));
+                        self.children[i].mark = m.or(self.children[i].mark);
                     }
                     None if c.spawned.elapsed() > startup => {
                         tracing::error!(
@@ -713,6 +780,8 @@ impl Children {
                 Ok(p) => {
                     let c = &mut self.children[i];
                     tracing::info!(worker = kind.name(), pid = p.id(), "restarted");
+                    c.sched = SchedStat::open(p.id());
+                    c.mark = None;
                     c.pid = p.id();
                     c.port_pid = port_pid(p.id());
                     c.process = Some(p);

@@ -10,6 +10,7 @@
 //! processes; [`run`] is the IPC shell around it, [`children`] the process management.
 
 pub mod children;
+pub mod cpu;
 
 pub mod fallback;
 pub mod lost;

@@ -172,6 +172,7 @@ pub fn run(
         .map(|k| k.name().to_string())
         .collect();
     sup.report.foreign_samples = sup.foreign.total;
+    (sup.report.starved_misses, sup.report.starvation_kills) = sup.children.starvation();
     let report = sup.report.clone();
     drop(sup);
     let _ = node.blocking_cleanup_dead_nodes(Duration::from_millis(200));
