@@ -618,6 +618,54 @@ fn a_worker_starved_of_cpu_is_not_killed_at_its_deadline_miss() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
+/// The shared-memory files of `prefix` (iceoryx2 names them `vgl_<prefix>_…`).
+fn shm_files(prefix: &str) -> std::collections::BTreeSet<String> {
+    let head = format!("vgl_{prefix}_");
+    std::fs::read_dir("/dev/shm")
+        .unwrap()
+        .filter_map(|e| e.ok()?.file_name().into_string().ok())
+        .filter(|n| n.starts_with(&head))
+        .collect()
+}
+
+/// A process that is not ours opens a publisher on the scene topic whose shared memory the
+/// stack then cannot map (its data segments removed while the supervisor was stopped), so every
+/// subscriber of the topic fails to connect to it. iceoryx2 (0.10, default degradation handler)
+/// warns and leaves that publisher out rather than failing the receive, so the stack goes on
+/// serving ticks without an IPC error; this holds that, for the day a receive does fail here
+/// (the supervisor then counts a step with an IPC error, `events::IPC_ERROR`, and goes on).
+#[test]
+fn a_publisher_the_stack_cannot_connect_to_does_not_end_it() {
+    let prefix = "ft_ipcerr";
+    let mut r = Rig::new(prefix, &[], None);
+    r.settle();
+    let sup = r.stack.as_ref().unwrap().pid().unwrap();
+    let before = shm_files(prefix);
+    signal(sup, libc::SIGSTOP).unwrap();
+    let ipc = vigil_interfaces::ipc::Ipc::new(prefix).unwrap();
+    let node = ipc.node("stranger").unwrap();
+    let stranger = ipc.publisher::<SceneInput>(&node).unwrap();
+    let new: Vec<String> = shm_files(prefix).difference(&before).cloned().collect();
+    eprintln!("the stranger's files: {new:?}");
+    let data: Vec<&String> = new.iter().filter(|n| n.ends_with(".data")).collect();
+    assert!(!data.is_empty(), "no data segment among {new:?}");
+    for f in &data {
+        std::fs::remove_file(format!("/dev/shm/{f}")).unwrap();
+    }
+    signal(sup, libc::SIGCONT).unwrap();
+    for _ in 0..20 {
+        r.tick();
+    }
+    assert!(!gone(sup), "the supervisor exited");
+    assert!(
+        r.answers.last().is_some_and(clean),
+        "not back on clean plans: {:?}",
+        r.answers.last().map(|a| a.events)
+    );
+    drop(stranger);
+    r.stop();
+}
+
 #[test]
 fn delayed_outputs_miss_their_deadline_and_recover() {
     // 500 ms per output, beyond the 300 ms deadline: the silent worker is killed as hung.

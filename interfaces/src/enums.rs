@@ -176,9 +176,13 @@ pub mod events {
     /// out of range nor crowded out by the capacity): the supervisor keeps it at constant
     /// velocity for its own checks (`fallback.lost_keep_ms`).
     pub const AGENT_LOST: u32 = 1 << 16;
+    /// Publishing or receiving failed in this tick or since the last answer (an iceoryx2
+    /// error: a port that cannot connect, a loan refused); the supervisor went on, and the tick
+    /// may have been served on less than it needed.
+    pub const IPC_ERROR: u32 = 1 << 17;
 
     /// The name of each bit, by bit index (logs, recordings).
-    pub const NAMES: [&str; 17] = [
+    pub const NAMES: [&str; 18] = [
         "replanned",
         "plan_deadline_miss",
         "verdict_deadline_miss",
@@ -196,6 +200,7 @@ pub mod events {
         "foreign_sample",
         "stale_snapshot",
         "agent_lost",
+        "ipc_error",
     ];
 }
 
@@ -235,6 +240,7 @@ mod tests {
             (FOREIGN_SAMPLE, "foreign_sample"),
             (STALE_SNAPSHOT, "stale_snapshot"),
             (AGENT_LOST, "agent_lost"),
+            (IPC_ERROR, "ipc_error"),
         ];
         for (bit, name) in named {
             assert_eq!(NAMES[bit.trailing_zeros() as usize], name);

@@ -35,6 +35,9 @@ pub struct RunReport {
     /// restart limit).
     #[serde(default)]
     pub starvation_kills: u64,
+    /// Supervisor steps that failed on an IPC error and were gone on from.
+    #[serde(default)]
+    pub ipc_errors: u64,
     /// Verdicts, plans, snapshots and heartbeats from processes the supervisor did not spawn,
     /// ignored.
     #[serde(default)]
@@ -167,6 +170,7 @@ impl RunReport {
             .extend(o.workers_given_up.iter().cloned());
         self.starved_misses += o.starved_misses;
         self.starvation_kills += o.starvation_kills;
+        self.ipc_errors += o.ipc_errors;
         self.foreign_samples += o.foreign_samples;
         self.agent_lost_ticks += o.agent_lost_ticks;
     }

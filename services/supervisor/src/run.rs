@@ -154,6 +154,7 @@ pub fn run(
         degraded: false,
         given_up: 0,
         foreign: Foreign::default(),
+        ipc_error: false,
         own_pid: port_pid(std::process::id()),
     };
     let result = sup.serve(&node, &mut beat, &shutdown);
@@ -203,6 +204,8 @@ struct Supervisor {
     given_up: u8,
     /// Samples from processes the supervisor did not spawn, ignored.
     foreign: Foreign,
+    /// An IPC error happened since the last answer: the next one says so.
+    ipc_error: bool,
     /// This process's own port pid (its own heartbeats come back on the heartbeat topic).
     own_pid: u32,
 }
@@ -233,6 +236,17 @@ impl Foreign {
     }
 }
 
+/// What [`Supervisor::serve`] keeps from one step to the next.
+struct ServeState {
+    /// The stack has reported `Running` once.
+    running: bool,
+    last_forgive: Instant,
+}
+
+/// Steps in a row with an IPC error after which the supervisor gives up (exit code 4): at one
+/// step per heartbeat period or tick at most, and 1 ms apart when failing at once, 0.05–5 s.
+const IPC_ERRORS_IN_A_ROW: u32 = 50;
+
 impl Supervisor {
     fn serve(
         &mut self,
@@ -240,49 +254,86 @@ impl Supervisor {
         beat: &mut Heartbeater,
         shutdown: &Shutdown,
     ) -> Result<(), SupervisorError> {
-        let mut running = false;
-        let mut last_forgive = Instant::now();
+        let mut state = ServeState {
+            running: false,
+            last_forgive: Instant::now(),
+        };
+        // Transient IPC errors (a send or receive that failed) cost the step they happen in, not
+        // the stack: the next answer says so (`events::IPC_ERROR`). Only errors in every step
+        // for `IPC_ERRORS_IN_A_ROW` steps end the loop (exit code 4), for the unit to restart it.
+        let mut failing = 0u32;
         while !shutdown.requested() {
-            self.watch(node);
-            if !running && self.children.all_ready() {
-                running = true;
-                beat.set_state(WorkerState::Running)?;
-                self.notify.ready();
-                tracing::info!(prefix = self.cfg.ipc.prefix, "stack running");
+            match self.serve_step(node, beat, &mut state) {
+                Ok(()) => failing = 0,
+                Err(SupervisorError::Ipc(
+                    e @ (IpcError::Send { .. } | IpcError::Receive { .. }),
+                )) => {
+                    failing += 1;
+                    self.ipc_error = true;
+                    self.report.ipc_errors += 1;
+                    if failing == 1 || failing.is_power_of_two() {
+                        tracing::error!(in_a_row = failing, "IPC error; going on: {e}");
+                    }
+                    if failing >= IPC_ERRORS_IN_A_ROW {
+                        tracing::error!(in_a_row = failing, "IPC failing in every step; stopping");
+                        return Err(e.into());
+                    }
+                    // A port that fails at once every time must not spin the loop.
+                    std::thread::sleep(Duration::from_millis(1));
+                }
+                Err(e) => return Err(e),
             }
-            self.notify.alive();
-            if self.degraded && beat.beat.state != WorkerState::Degraded as u8 {
-                beat.set_state(WorkerState::Degraded)?;
-                self.notify
-                    .status("degraded: a worker was given up; publishing minimal-risk stops");
-                tracing::error!(given_up = ?self.children.given_up(), "stack degraded: a worker reached its restart limit; publishing minimal-risk stops only");
-            }
-            if !self.degraded && running && beat.beat.state == WorkerState::Degraded as u8 {
-                beat.set_state(WorkerState::Running)?;
-                self.notify.status("running");
-            }
-            beat.tick()?;
-            if last_forgive.elapsed() > Duration::from_millis(100) {
-                self.children.forgive_healthy(
-                    Duration::from_millis(self.cfg.watchdog.forgive_after_ms),
-                    self.cfg.watchdog.forgive_after_outputs,
-                );
-                last_forgive = Instant::now();
-            }
-            let wait = beat.due_in().max(Duration::from_millis(1));
-            let Some(scene) = self.ports.scene.receive_timeout(wait)? else {
-                self.source_silent()?;
-                continue;
-            };
-            // A worker that died during the wait is replaced before this tick needs it, and the
-            // tick says so (spawns and clean-ups wait for the next `watch`, between ticks).
-            self.replace_failed();
-            self.tick(&scene)?;
-            // Silence counts from when the supervisor is ready for the next scene: a tick that
-            // waited out its deadlines is not the source falling silent.
-            if let Some(t) = self.last_tick.as_mut() {
-                t.2 = Instant::now();
-            }
+        }
+        Ok(())
+    }
+
+    /// One step of [`Self::serve`]: watch the workers, beat, wait for the next scene (a
+    /// heartbeat period at most) and serve it.
+    fn serve_step(
+        &mut self,
+        node: &iceoryx2::node::Node<ipc::Service>,
+        beat: &mut Heartbeater,
+        st: &mut ServeState,
+    ) -> Result<(), SupervisorError> {
+        self.watch(node);
+        if !st.running && self.children.all_ready() {
+            st.running = true;
+            beat.set_state(WorkerState::Running)?;
+            self.notify.ready();
+            tracing::info!(prefix = self.cfg.ipc.prefix, "stack running");
+        }
+        self.notify.alive();
+        if self.degraded && beat.beat.state != WorkerState::Degraded as u8 {
+            beat.set_state(WorkerState::Degraded)?;
+            self.notify
+                .status("degraded: a worker was given up; publishing minimal-risk stops");
+            tracing::error!(given_up = ?self.children.given_up(), "stack degraded: a worker reached its restart limit; publishing minimal-risk stops only");
+        }
+        if !self.degraded && st.running && beat.beat.state == WorkerState::Degraded as u8 {
+            beat.set_state(WorkerState::Running)?;
+            self.notify.status("running");
+        }
+        beat.tick()?;
+        if st.last_forgive.elapsed() > Duration::from_millis(100) {
+            self.children.forgive_healthy(
+                Duration::from_millis(self.cfg.watchdog.forgive_after_ms),
+                self.cfg.watchdog.forgive_after_outputs,
+            );
+            st.last_forgive = Instant::now();
+        }
+        let wait = beat.due_in().max(Duration::from_millis(1));
+        let Some(scene) = self.ports.scene.receive_timeout(wait)? else {
+            self.source_silent()?;
+            return Ok(());
+        };
+        // A worker that died during the wait is replaced before this tick needs it, and the
+        // tick says so (spawns and clean-ups wait for the next `watch`, between ticks).
+        self.replace_failed();
+        self.tick(&scene)?;
+        // Silence counts from when the supervisor is ready for the next scene: a tick that
+        // waited out its deadlines is not the source falling silent.
+        if let Some(t) = self.last_tick.as_mut() {
+            t.2 = Instant::now();
         }
         Ok(())
     }
@@ -658,6 +709,9 @@ impl Supervisor {
         if self.foreign.pending {
             self.foreign.pending = false;
             self.sched.flag(events::FOREIGN_SAMPLE);
+        }
+        if core::mem::take(&mut self.ipc_error) {
+            self.sched.flag(events::IPC_ERROR);
         }
         let mut sample = self.ports.active.loan(h)?;
         self.sched

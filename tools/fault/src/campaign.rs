@@ -113,7 +113,8 @@ pub const FAULT_BITS: u32 = events::PLAN_DEADLINE_MISS
     | events::SCENE_REJECTED
     | events::WORKER_FAILED
     | events::WORKER_GIVEN_UP
-    | events::AGENT_LOST;
+    | events::AGENT_LOST
+    | events::IPC_ERROR;
 
 /// Bits of [`FAULT_BITS`] that do not hold a fault's recovery back: the `WORKER_FAILED` report
 /// itself (a plan the monitor confirmed in the tick that reports the planner's replacement is
