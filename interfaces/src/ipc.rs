@@ -524,7 +524,7 @@ mod tests {
         // A timeout that rounds to 0 µs must not become iceoryx2's "wait forever".
         let prefix = format!("t_wait{}", std::process::id());
         let (tx, rx) = std::sync::mpsc::channel();
-        std::thread::spawn(move || {
+        let waiter = std::thread::spawn(move || {
             let ipc = Ipc::new(&prefix).unwrap();
             let node = ipc.node("t_wait").unwrap();
             let subscriber = ipc.subscriber::<Heartbeat>(&node).unwrap();
@@ -537,6 +537,9 @@ mod tests {
             rx.recv_timeout(Duration::from_secs(10)).is_ok(),
             "a wait of under 1 µs blocked"
         );
+        // Its node and ports dropped before the test process exits: otherwise their shared
+        // memory files stay behind in /dev/shm.
+        waiter.join().unwrap();
     }
 
     #[test]

@@ -121,8 +121,10 @@ impl Lost {
                 continue;
             }
             if self.n < MAX_GHOSTS {
-                // Once per track lost, not per tick.
-                tracing::info!(
+                // Once per track lost, at debug: a scene that keeps losing tracks (the bench's
+                // padded one loses 2–3 a tick) would otherwise log in most ticks; every answer
+                // says it anyway (`AGENT_LOST`) and the report counts the ticks.
+                tracing::debug!(
                     agent = a.id,
                     distance_m = d,
                     last_seen_ns = self.prev_ns,

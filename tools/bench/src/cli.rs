@@ -118,6 +118,10 @@ pub struct BenchReport {
     pub worker_restarts: std::collections::BTreeMap<String, u64>,
     /// Workers the stack gave up (its report).
     pub workers_given_up: Vec<String>,
+    /// Deadline misses of a worker starved of CPU, not killed for it (its report).
+    pub starved_misses: u64,
+    /// Starved workers killed at their heartbeat timeout (its report).
+    pub starvation_kills: u64,
     /// Plans adopted.
     pub replans: u64,
     /// Ticks that sent a plan request (adopted or not), after warm-up.
@@ -533,6 +537,8 @@ pub fn bench(
         snapshot_deadline_misses: report.snapshot_deadline_misses,
         fallback_ticks: report.fallback_ticks,
         worker_restarts: own.as_ref().map(|o| o.restarts.clone()).unwrap_or_default(),
+        starved_misses: own.as_ref().map_or(0, |o| o.starved_misses),
+        starvation_kills: own.as_ref().map_or(0, |o| o.starvation_kills),
         workers_given_up: own.map(|o| o.workers_given_up).unwrap_or_default(),
         replans: report.replans_total,
         requests,
@@ -710,6 +716,10 @@ fn print_table(r: &BenchReport) {
         } else {
             format!("; given up: {}", r.workers_given_up.join(", "))
         }
+    );
+    println!(
+        "starved of CPU: {} deadline misses not killed for it, {} killed at the heartbeat timeout (not counted toward the restart limit)",
+        r.starved_misses, r.starvation_kills
     );
     let reasons: Vec<String> = r
         .replans_by_reason
