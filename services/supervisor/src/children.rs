@@ -391,11 +391,15 @@ impl Children {
         let silent = quiet_ms.is_some_and(|ms| ms * 1_000_000 > period_ns) || stopped;
         if silent && !stopped && self.starved(i, now) {
             self.starved_misses += 1;
-            tracing::warn!(
-                worker = kind.name(),
-                silent_ms = quiet_ms,
-                "worker missed its deadline starved of CPU; not killed (its heartbeat timeout still applies)"
-            );
+            // On an overloaded machine this may be every tick: the 1st, 2nd, 4th, 8th… are logged.
+            if self.starved_misses.is_power_of_two() {
+                tracing::warn!(
+                    worker = kind.name(),
+                    silent_ms = quiet_ms,
+                    misses = self.starved_misses,
+                    "worker missed its deadline starved of CPU; not killed (its heartbeat timeout still applies)"
+                );
+            }
             return false;
         }
         if silent {

@@ -243,8 +243,8 @@ struct ServeState {
     last_forgive: Instant,
 }
 
-/// Steps in a row with an IPC error after which the supervisor gives up (exit code 4): at one
-/// step per heartbeat period or tick at most, and 1 ms apart when failing at once, 0.05–5 s.
+/// IPC errors with no tick served between them after which the supervisor gives up (exit code
+/// 4): 5 s of ticks at 10 Hz that all fail, 50 ms when every step fails at once (1 ms apart).
 const IPC_ERRORS_IN_A_ROW: u32 = 50;
 
 impl Supervisor {
@@ -259,12 +259,14 @@ impl Supervisor {
             last_forgive: Instant::now(),
         };
         // Transient IPC errors (a send or receive that failed) cost the step they happen in, not
-        // the stack: the next answer says so (`events::IPC_ERROR`). Only errors in every step
-        // for `IPC_ERRORS_IN_A_ROW` steps end the loop (exit code 4), for the unit to restart it.
+        // the stack: the next answer says so (`events::IPC_ERROR`). `IPC_ERRORS_IN_A_ROW` errors
+        // with no tick served between them end the loop (exit code 4), for the unit to restart
+        // it; steps that only waited (no scene) neither count nor forgive.
         let mut failing = 0u32;
         while !shutdown.requested() {
             match self.serve_step(node, beat, &mut state) {
-                Ok(()) => failing = 0,
+                Ok(true) => failing = 0,
+                Ok(false) => {}
                 Err(SupervisorError::Ipc(
                     e @ (IpcError::Send { .. } | IpcError::Receive { .. }),
                 )) => {
@@ -288,13 +290,13 @@ impl Supervisor {
     }
 
     /// One step of [`Self::serve`]: watch the workers, beat, wait for the next scene (a
-    /// heartbeat period at most) and serve it.
+    /// heartbeat period at most) and serve it. True if a tick was served.
     fn serve_step(
         &mut self,
         node: &iceoryx2::node::Node<ipc::Service>,
         beat: &mut Heartbeater,
         st: &mut ServeState,
-    ) -> Result<(), SupervisorError> {
+    ) -> Result<bool, SupervisorError> {
         self.watch(node);
         if !st.running && self.children.all_ready() {
             st.running = true;
@@ -324,7 +326,7 @@ impl Supervisor {
         let wait = beat.due_in().max(Duration::from_millis(1));
         let Some(scene) = self.ports.scene.receive_timeout(wait)? else {
             self.source_silent()?;
-            return Ok(());
+            return Ok(false);
         };
         // A worker that died during the wait is replaced before this tick needs it, and the
         // tick says so (spawns and clean-ups wait for the next `watch`, between ticks).
@@ -335,7 +337,7 @@ impl Supervisor {
         if let Some(t) = self.last_tick.as_mut() {
             t.2 = Instant::now();
         }
-        Ok(())
+        Ok(true)
     }
 
     /// Heartbeats, exits, restarts.
