@@ -9,10 +9,13 @@
 //!
 //! 1. The path: the points smoothed in time, thinned to nodes at least [`NODE_SPACING`] apart
 //!    (jitter at standstill collapses into one node), smoothed again, and turned into a heading
-//!    profile over arc length whose curvature is capped at `MARGIN · max_curvature`.
+//!    profile over arc length whose curvature is capped at `MARGIN · max_curvature`, and lower
+//!    where even braking hard from the present speed could not slow down enough for it.
 //! 2. The speed: progress along that path from the points' own timing, then capped by the
 //!    lateral-acceleration limit on the path's curvature, a forward pass for acceleration and a
-//!    backward pass for braking (`MARGIN` of each limit), and smoothed so jerk stays low.
+//!    backward pass for braking (`MARGIN` of each limit), smoothed, and followed with the jerk
+//!    limited — each step checked against the curvature where the vehicle really is then, with
+//!    a braking envelope over the rest of the path.
 //! 3. The trajectory: positions, heading, speed and acceleration re-sampled from both.
 //!
 //! The validator stays the independent check; shaping only makes its refusals rare.
