@@ -65,14 +65,26 @@ pub fn children(pid: u32) -> Vec<u32> {
 
 /// Worker subcommand of a vigil process (`encoder`, `planner`, …) from its command line.
 pub fn role(pid: u32) -> String {
-    std::fs::read(format!("/proc/{pid}/cmdline"))
+    let role = std::fs::read(format!("/proc/{pid}/cmdline"))
         .ok()
         .and_then(|b| {
             b.split(|&c| c == 0)
                 .nth(1)
                 .map(|s| String::from_utf8_lossy(s).to_string())
         })
-        .unwrap_or_else(|| "?".into())
+        .unwrap_or_else(|| "?".into());
+    // A warm standby runs the same subcommand as its worker: named apart, or the RSS growth
+    // (paired by name) would compare a spare with its worker. A spare promoted during the run
+    // keeps the name it started with.
+    let spare = std::fs::read(format!("/proc/{pid}/environ")).is_ok_and(|env| {
+        env.split(|&c| c == 0)
+            .any(|kv| kv == format!("{}=1", vigil_worker::promotion::STANDBY_ENV).as_bytes())
+    });
+    if spare {
+        format!("{role} (standby)")
+    } else {
+        role
+    }
 }
 
 /// The supervisor and its children.
