@@ -738,7 +738,13 @@ impl Children {
                         self.fail_counted(i, true, !starved);
                         events.push(ChildEvent::Hung(kind));
                     }
-                    Some(t) if now.saturating_sub(t) <= period_ns => {
+                    // A fresh beat: mark the scheduler's figures, at most once a period (two
+                    // `pread`s; `check` runs at every tick and beat).
+                    Some(t)
+                        if now.saturating_sub(t) <= period_ns
+                            && c.mark
+                                .is_none_or(|m| now.saturating_sub(m.at_ns) > period_ns) =>
+                    {
                         let m = c.sched.as_ref().and_then(|s| s.read(now));
                         self.children[i].mark = m.or(self.children[i].mark);
                     }
