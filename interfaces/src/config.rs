@@ -770,6 +770,13 @@ impl Config {
         (self.scheduling.t_plan / self.scheduling.t_safe).round() as u32
     }
 
+    /// How long a published trajectory may be followed with nothing newer, ns
+    /// (`ActiveTrajectory::valid_until_ns − t0_ns`): one tick and a half — the next is due a
+    /// tick later and may be late by up to half a tick.
+    pub fn validity_ns(&self) -> i64 {
+        (1.5 * self.scheduling.t_safe * 1e9).round() as i64
+    }
+
     /// The config as TOML (what a run actually used, for reports).
     pub fn to_toml(&self) -> String {
         toml::to_string(self).unwrap_or_default()

@@ -489,11 +489,16 @@ pub struct ActiveTrajectory {
     pub _pad: u8,
     /// [`crate::events`] bits.
     pub events: u32,
-    pub _pad2: [u8; 4],
+    /// Scene time up to which the trajectory may be followed with nothing newer, ns: one tick
+    /// and a half after its start (the next one is due a tick later, late by up to half a
+    /// tick). Past it the controller brakes along it (`vigil_guard`); it ends at standstill
+    /// in any case, so a controller that only drives it out still comes to rest.
+    pub valid_until_ns: i64,
     /// Jumps at a replan between the previous and the new trajectory at the stitch point.
     pub jump_position: f32,
     pub jump_heading: f32,
     pub jump_curvature: f32,
+    pub _pad2: [u8; 4],
     pub trajectory: Trajectory,
 }
 

@@ -3,9 +3,10 @@
 //! The controller's side of the contract. The vehicle tracks the newest `ActiveTrajectory`
 //! the supervisor sent; a plan runs 8 s, so a supervisor that dies, hangs or is cut off would
 //! leave the vehicle driving out its last plan unchecked. [`Guard`] is what a controller puts in
-//! between: while trajectories keep coming it passes the newest on; when none has started
-//! within [`Guard::silence_ns`] of now (one tick and a half: the next trajectory is due one
-//! tick after the last, and may be late by up to half a tick), it brakes comfortably along the
+//! between: while trajectories keep coming it passes the newest on; once the newest is past
+//! its `valid_until_ns` (one tick and a half after its start: the next trajectory is due one
+//! tick after the last, and may be late by up to half a tick; never trusted beyond
+//! [`Guard::silence_ns`] whatever it says), it brakes comfortably along the
 //! last one, from where the vehicle is on it, until a fresh trajectory arrives: a supervisor
 //! that stops answering has the vehicle braking within one tick of its first missed answer. It is model-free, has no
 //! IPC and allocates only when built, so it can live in the controller's own process;
@@ -24,6 +25,8 @@ pub struct Guard {
     limits: vigil_interfaces::config::LimitsConfig,
     last: Box<Trajectory>,
     has_last: bool,
+    /// Until when `last` is followed as it is, scene time, ns.
+    until_ns: i64,
     stop: Box<Trajectory>,
     engaged: bool,
     s: Box<[f32; TRAJ_POINTS]>,
@@ -35,11 +38,12 @@ impl Guard {
     /// trajectory.
     pub fn new(cfg: &Config) -> Self {
         Self {
-            silence_ns: (1.5 * cfg.scheduling.t_safe * 1e9).round() as i64,
+            silence_ns: cfg.validity_ns(),
             decel: cfg.fallback.comfort_decel as f32,
             limits: cfg.limits.clone(),
             last: Box::new(bytemuck::Zeroable::zeroed()),
             has_last: false,
+            until_ns: 0,
             stop: Box::new(bytemuck::Zeroable::zeroed()),
             engaged: false,
             s: Box::new([0.0; TRAJ_POINTS]),
@@ -51,12 +55,17 @@ impl Guard {
         self.silence_ns
     }
 
-    /// A trajectory arrived from the stack (it starts at its `t0_ns`, scene time).
-    pub fn on_trajectory(&mut self, t: &Trajectory) {
+    /// A trajectory arrived from the stack (`ActiveTrajectory::trajectory`, starting at its
+    /// `t0_ns`, scene time) with its `valid_until_ns`. The guard trusts it until then, but
+    /// never longer than [`Guard::silence_ns`] after its start: a validity that ends before the
+    /// trajectory starts, or one from a stack that claims more, changes nothing about how soon
+    /// a silent stack is answered with a stop.
+    pub fn on_trajectory(&mut self, t: &Trajectory, valid_until_ns: i64) {
         if t.num_points == 0 {
             return;
         }
         *self.last = *t;
+        self.until_ns = valid_until_ns.clamp(t.t0_ns, t.t0_ns.saturating_add(self.silence_ns));
         self.has_last = true;
         self.engaged = false;
     }
@@ -79,7 +88,7 @@ impl Guard {
         if !self.has_last {
             return None;
         }
-        if now_ns - self.last.t0_ns <= self.silence_ns {
+        if now_ns <= self.until_ns {
             return Some(&self.last);
         }
         if !self.engaged {
@@ -115,8 +124,8 @@ mod tests {
         let mut g = Guard::new(&cfg);
         assert!(g.track(0).is_none(), "nothing to track yet");
         let plan = straight_plan(1, 1, 0, 0.0);
-        g.on_trajectory(&plan.trajectory);
         let tick = (cfg.scheduling.t_safe * 1e9) as i64;
+        g.on_trajectory(&plan.trajectory, cfg.validity_ns());
         // The next answer is due at one tick; late by less than half a tick, it is waited for.
         assert_eq!(
             g.track(tick + tick / 2).unwrap().t0_ns,
@@ -148,8 +157,33 @@ mod tests {
         assert!(p.iter().all(|q| q.y.abs() < 1e-3));
         // A fresh trajectory ends it.
         let next = straight_plan(2, 4, 3 * tick, 3.0);
-        g.on_trajectory(&next.trajectory);
+        g.on_trajectory(&next.trajectory, 3 * tick + cfg.validity_ns());
         assert_eq!(g.track(3 * tick).unwrap().t0_ns, 3 * tick);
         assert!(!g.engaged());
+    }
+
+    #[test]
+    fn the_validity_a_trajectory_carries_is_kept_but_never_stretched() {
+        let cfg = Config::default();
+        let tick = (cfg.scheduling.t_safe * 1e9) as i64;
+        let plan = straight_plan(1, 1, 0, 0.0);
+        // (valid until, the last time it is followed as it is)
+        for (until, last) in [
+            (tick / 2, tick / 2),         // a shorter validity: braking sooner
+            (-5 * tick, 0),               // one that ended before it started: at once
+            (50 * tick, g_silence(&cfg)), // one that claims more: the guard's own bound
+            (i64::MAX, g_silence(&cfg)),
+        ] {
+            let mut g = Guard::new(&cfg);
+            g.on_trajectory(&plan.trajectory, until);
+            assert_eq!(g.track(last).unwrap().t0_ns, 0, "until {until}");
+            assert!(!g.engaged(), "until {until}");
+            g.track(last + 1).unwrap();
+            assert!(g.engaged(), "until {until}: not braking after {last} ns");
+        }
+    }
+
+    fn g_silence(cfg: &Config) -> i64 {
+        Guard::new(cfg).silence_ns()
     }
 }

@@ -29,6 +29,24 @@ pub fn stop_along(
     s: &mut [f32; TRAJ_POINTS],
     out: &mut Trajectory,
 ) {
+    stop_from(path, start, yaw, v0, 0.0, decel, limits, t0_ns, s, out);
+}
+
+/// [`stop_along`] from a vehicle accelerating at `a0` now: the deceleration is built up from
+/// `a0` at the same jerk, so a stop joined onto a trajectory has no step in acceleration.
+#[allow(clippy::too_many_arguments)]
+pub fn stop_from(
+    path: &[TrajPoint],
+    start: Vec2,
+    yaw: f32,
+    v0: f32,
+    a0: f32,
+    decel: f32,
+    limits: &LimitsConfig,
+    t0_ns: i64,
+    s: &mut [f32; TRAJ_POINTS],
+    out: &mut Trajectory,
+) {
     let jerk = 0.9 * limits.max_jerk as f32;
     let straight = [TrajPoint {
         x: start.x,
@@ -98,7 +116,7 @@ pub fn stop_along(
     arc_lengths(path, &mut s[..n_path]);
     out.t0_ns = t0_ns;
     out.num_points = TRAJ_POINTS as u32;
-    let (mut dist, mut v, mut a) = (0.0f32, v0.max(0.0), 0.0f32);
+    let (mut dist, mut v, mut a) = (0.0f32, v0.max(0.0), if v0 > 0.0 { a0 } else { 0.0 });
     let mut dists = [0.0f32; TRAJ_POINTS];
     for j in 0..TRAJ_POINTS {
         dists[j] = dist;
@@ -133,26 +151,9 @@ pub fn stop_along(
             a,
             kappa: 0.0,
         };
-        // Next step: deceleration builds up at `jerk` to `decel`, and is released at `jerk`
-        // in time to reach standstill with no step in acceleration (the speed lost while
-        // releasing from `a` is a²/2j plus a step's worth).
-        let mut a_next = 0.0;
-        if v > 0.0 {
-            a_next = (a - jerk * DT).max(-decel);
-            if v + a_next * DT < a_next * a_next / (2.0 * jerk) + a_next.abs() * DT {
-                a_next = (a + jerk * DT).min(0.0);
-            }
-            if a_next == 0.0 && a == 0.0 {
-                // Creeping: the last bit of speed goes within one step.
-                a_next = -(v / DT).min(jerk * DT);
-            }
-        }
-        let mut v_next = (v + a_next * DT).max(0.0);
-        if v_next < 0.05 {
-            v_next = 0.0;
-        }
+        let (v_next, a_next) = brake_step(v, a, decel, jerk);
         dist += 0.5 * (v + v_next) * DT;
-        a = if v_next > 0.0 { a_next } else { 0.0 };
+        a = a_next;
         v = v_next;
     }
     // Standstill points carry no acceleration.
@@ -172,6 +173,111 @@ pub fn stop_along(
         }
         out.points[j].kappa = last_kappa;
     }
+}
+
+/// One step of a stop's speed profile from speed `v` at acceleration `a`: deceleration builds
+/// up at `jerk` to `decel`, and is released at `jerk` in time to reach standstill with no step
+/// in acceleration (the speed lost while releasing from `a` is a²/2j plus a step's worth).
+/// Returns the speed and acceleration one step later (both 0 once standing; below 0.05 m/s is
+/// standing).
+fn brake_step(v: f32, a: f32, decel: f32, jerk: f32) -> (f32, f32) {
+    let mut a_next = 0.0;
+    if v > 0.0 {
+        a_next = (a - jerk * DT).max(-decel);
+        if a_next < 0.0 && v + a_next * DT < a_next * a_next / (2.0 * jerk) + a_next.abs() * DT {
+            a_next = (a + jerk * DT).min(0.0);
+        }
+        if a_next == 0.0 && a == 0.0 {
+            // Creeping: the last bit of speed goes within one step.
+            a_next = -(v / DT).min(jerk * DT);
+        }
+    }
+    let mut v_next = (v + a_next * DT).max(0.0);
+    if v_next < 0.05 {
+        v_next = 0.0;
+    }
+    (v_next, if v_next > 0.0 { a_next } else { 0.0 })
+}
+
+/// Steps a stop from `v`, `a` takes to standstill (see [`brake_step`]); `None` beyond `max`.
+fn stop_steps(mut v: f32, mut a: f32, decel: f32, jerk: f32, max: usize) -> Option<usize> {
+    for n in 0..=max {
+        if v <= 0.0 {
+            return Some(n);
+        }
+        (v, a) = brake_step(v, a, decel, jerk);
+    }
+    None
+}
+
+/// How long a published trajectory is kept as it is before its built-in stop may begin, s:
+/// the monitor's horizon, so what the monitor judges is the plan, not its tail.
+pub const KEEP_S: f32 = 3.0;
+
+/// Make `traj` (points every `DT` from its first) end at standstill within `TRAJ_POINTS`: a
+/// vehicle that receives nothing newer and drives it out comes to rest instead of running off
+/// the end of its last plan. From the latest point that leaves room for it, the trajectory is
+/// replaced by a stop along its own path (continued straight past its end), braking at
+/// `comfort_decel` where a stop at that rate fits in after [`KEEP_S`], else at the least rate up
+/// to 0.9 of `limits.max_decel` that does (the horizon is 8 s: a comfortable stop from
+/// 30 m/s takes 12). A trajectory that already ends standing is left alone. `s` and `tmp` are
+/// scratch.
+pub fn end_at_standstill(
+    traj: &mut Trajectory,
+    comfort_decel: f32,
+    limits: &LimitsConfig,
+    s: &mut [f32; TRAJ_POINTS],
+    tmp: &mut Trajectory,
+) {
+    let n = (traj.num_points as usize).min(TRAJ_POINTS);
+    if n == 0 || traj.points[n - 1].v <= 0.0 {
+        return;
+    }
+    let jerk = 0.9 * limits.max_jerk as f32;
+    let hardest = (0.9 * limits.max_decel as f32).max(comfort_decel);
+    let keep = ((KEEP_S / DT).round() as usize).min(n - 1);
+    // The latest point a stop at `decel` can begin from and still stand by the last point.
+    let latest = |decel: f32| {
+        (0..n).rev().find(|&k| {
+            let p = &traj.points[k];
+            stop_steps(p.v.max(0.0), p.a, decel, jerk, TRAJ_POINTS - 1 - k).is_some()
+        })
+    };
+    const RATES: usize = 6;
+    let mut from = None;
+    for r in 0..RATES {
+        let decel = comfort_decel + (hardest - comfort_decel) * r as f32 / (RATES - 1) as f32;
+        match latest(decel) {
+            Some(k) if k >= keep => {
+                from = Some((k, decel));
+                break;
+            }
+            Some(k) if r == RATES - 1 => from = Some((k, decel)),
+            _ => {}
+        }
+    }
+    // Even the hardest rate from the first point does not fit (beyond the limits): from there.
+    let (k, decel) = from.unwrap_or((0, hardest));
+    let p = traj.points[k];
+    stop_from(
+        &traj.points[k..n],
+        Vec2::new(p.x, p.y),
+        p.yaw,
+        p.v.max(0.0),
+        p.a,
+        decel,
+        limits,
+        traj.t0_ns + k as i64 * vigil_interfaces::DT_NS,
+        s,
+        tmp,
+    );
+    for (j, q) in tmp.points[..TRAJ_POINTS - k].iter().enumerate() {
+        traj.points[k + j] = TrajPoint {
+            t: (k + j) as f32 * DT,
+            ..*q
+        };
+    }
+    traj.num_points = TRAJ_POINTS as u32;
 }
 
 /// Largest heading error between the vehicle and its path a stop blends out, rad (beyond it,
@@ -479,6 +585,106 @@ mod tests {
                 "off {off} yaw {yaw}: {wide:.2} m off the curve"
             );
         }
+    }
+
+    /// A plan of `n` points from the origin along a circle of curvature `kappa` (0: along x),
+    /// starting at `v0` and accelerating at `a0` (not below standstill, not above 30 m/s).
+    fn arc_plan(n: usize, kappa: f32, v0: f32, a0: f32) -> Trajectory {
+        let mut t: Trajectory = bytemuck::Zeroable::zeroed();
+        t.t0_ns = 7 * vigil_interfaces::DT_NS;
+        t.num_points = n as u32;
+        let (mut d, mut v) = (0.0f32, v0);
+        for (i, p) in t.points[..n].iter_mut().enumerate() {
+            let th = kappa * d;
+            let (x, y) = if kappa.abs() < 1e-6 {
+                (d, 0.0)
+            } else {
+                (th.sin() / kappa, (1.0 - th.cos()) / kappa)
+            };
+            let a = if (0.0..30.0).contains(&(v + a0 * DT)) {
+                a0
+            } else {
+                0.0
+            };
+            *p = TrajPoint {
+                t: i as f32 * DT,
+                x,
+                y,
+                yaw: th,
+                v,
+                a,
+                kappa,
+            };
+            d += (v + 0.5 * a * DT) * DT;
+            v += a * DT;
+        }
+        t
+    }
+
+    #[test]
+    fn every_trajectory_is_made_to_end_standing_within_the_limits() {
+        let l = vigil_interfaces::config::LimitsConfig::default();
+        let comfort = 2.5f32;
+        let keep = (KEEP_S / DT).round() as usize;
+        let mut s = [0.0; TRAJ_POINTS];
+        let mut tmp: Trajectory = bytemuck::Zeroable::zeroed();
+        let mut cases = 0;
+        for n in [TRAJ_POINTS, 45, 12, 2] {
+            for v0 in [0.5f32, 5.0, 12.0, 20.0, 29.0] {
+                for a0 in [-1.5f32, 0.0, 2.0] {
+                    for kappa in [0.0f32, 0.02, -0.05] {
+                        if kappa.abs() * v0 * v0 > 0.8 * l.max_lat_accel as f32 {
+                            continue;
+                        }
+                        let plan = arc_plan(n, kappa, v0, a0);
+                        let mut t = plan;
+                        end_at_standstill(&mut t, comfort, &l, &mut s, &mut tmp);
+                        let p = t.points();
+                        let case = format!("n {n} v0 {v0} a0 {a0} kappa {kappa}");
+                        assert_eq!(p.len(), TRAJ_POINTS, "{case}");
+                        assert_eq!(p[TRAJ_POINTS - 1].v, 0.0, "{case}: ends moving");
+                        vigil_safety::validate::validate_trajectory(&t, Vec2::ZERO, &l)
+                            .unwrap_or_else(|e| panic!("{case}: {e}"));
+                        // The plan is kept as it was up to where its stop begins, and that is
+                        // no earlier than the keep time where the plan is that long.
+                        let kept = (0..n).take_while(|&i| p[i] == plan.points[i]).count();
+                        assert!(kept >= keep.min(n - 1), "{case}: only {kept} points kept");
+                        // It stays on the plan's circle (or its straight continuation).
+                        for q in &p[..n] {
+                            let off = if kappa == 0.0 {
+                                q.y.abs()
+                            } else {
+                                ((Vec2::new(q.x, q.y) - Vec2::new(0.0, 1.0 / kappa)).length()
+                                    - 1.0 / kappa.abs())
+                                .abs()
+                            };
+                            assert!(off < 0.05, "{case}: {off} m off the plan's path");
+                        }
+                        // Comfortable where a comfortable stop fits after the keep time.
+                        let v_keep = plan.points[keep.min(n - 1)].v;
+                        let hardest = p.iter().map(|q| -q.a).fold(0.0f32, f32::max);
+                        if n == TRAJ_POINTS
+                            && v_keep < 0.5 * comfort * (TRAJ_POINTS - keep - 12) as f32 * DT
+                        {
+                            // (The last creeping step may take 0.9 · jerk · DT.)
+                            let creep = 0.9 * l.max_jerk as f32 * DT;
+                            assert!(
+                                hardest <= comfort.max(creep) + 1e-3,
+                                "{case}: brakes at {hardest}"
+                            );
+                        }
+                        assert!(hardest <= 0.9 * l.max_decel as f32 + 1e-3, "{case}");
+                        cases += 1;
+                    }
+                }
+            }
+        }
+        assert!(cases >= 100, "{cases}");
+        // A trajectory that already ends standing is left as it is.
+        let mut standing = arc_plan(30, 0.0, 0.0, 0.0);
+        let before = standing;
+        end_at_standstill(&mut standing, comfort, &l, &mut s, &mut tmp);
+        assert_eq!(standing, before);
     }
 
     #[test]

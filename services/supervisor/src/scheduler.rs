@@ -17,7 +17,7 @@ use vigil_interfaces::*;
 use vigil_safety::kinematics::{sample_at, wrap};
 use vigil_safety::validate::{TrajectoryError, validate_continuity, validate_trajectory};
 
-use crate::fallback::stop_along;
+use crate::fallback::{end_at_standstill, stop_along};
 use crate::precheck::{Precheck, PrecheckError};
 use crate::stitch::{Jump, rebase, rebase_holding, stitch};
 
@@ -26,6 +26,8 @@ use crate::stitch::{Jump, rebase, rebase_holding, stitch};
 pub struct SchedulerConfig {
     pub mode: SchedulingMode,
     pub t_safe_ns: i64,
+    /// [`Config::validity_ns`].
+    pub validity_ns: i64,
     pub plan_ticks: u32,
     pub max_deviation: f32,
     pub max_heading_deviation: f32,
@@ -54,6 +56,7 @@ impl From<&Config> for SchedulerConfig {
         Self {
             mode: c.scheduling.mode,
             t_safe_ns: time::secs_to_ns(c.scheduling.t_safe),
+            validity_ns: c.validity_ns(),
             plan_ticks: c.plan_ticks(),
             max_deviation: c.scheduling.max_deviation as f32,
             max_heading_deviation: c.scheduling.max_heading_deviation as f32,
@@ -627,6 +630,16 @@ impl Scheduler {
         } else {
             rebase_holding(traj, now_ns, &mut out.trajectory);
         }
+        // What the vehicle gets if nothing newer comes: the trajectory comes to rest by its end
+        // (`scratch` is free between ticks).
+        end_at_standstill(
+            &mut out.trajectory,
+            self.cfg.comfort_decel,
+            &self.cfg.limits,
+            &mut self.s,
+            &mut self.scratch,
+        );
+        out.valid_until_ns = now_ns + self.cfg.validity_ns;
         out.tick = tick;
         out.plan_id = if source == TrajectorySource::Plan {
             plan_id
@@ -765,6 +778,11 @@ mod tests {
             sched.output(k, now, &ego, reason, &mut out);
             assert_eq!(out.trajectory.t0_ns, now);
             assert!((out.trajectory.points[0].x - ego.pos.x).abs() < 1e-3);
+            // What the vehicle would drive out with nothing newer: it comes to rest, and it is
+            // told to expect something newer within a tick and a half.
+            let last = out.trajectory.points().last().copied().unwrap();
+            assert_eq!(last.v, 0.0, "tick {k}: ends at {} m/s", last.v);
+            assert_eq!(out.valid_until_ns, now + 3 * S / 2, "tick {k}");
         }
         replans
     }
@@ -836,6 +854,7 @@ mod tests {
             assert!(k < 20);
         }
         assert_eq!(out.source, TrajectorySource::ComfortStop as u8);
+        assert_eq!(out.trajectory.points().last().unwrap().v, 0.0);
         assert!(
             k * S - S > 500_000_000 - S,
             "kept the unconfirmed plan for {} ms",

@@ -533,7 +533,7 @@ impl FaultPlanner<'_, '_, '_> {
         }
         if a.tick >= self.first_seq {
             // The vehicle takes the newest trajectory it is sent.
-            self.guard.on_trajectory(&a.trajectory);
+            self.guard.on_trajectory(&a.trajectory, a.valid_until_ns);
         }
         if current {
             self.job.stats.answered += 1;

@@ -51,6 +51,33 @@ pub enum Unsafe {
     Collision { with: String, after_s: f32 },
     /// Driven against the map, the ego's footprint leaves the drivable area in the first second.
     Offroad { distance: f64, after_s: f32 },
+    /// It does not end at standstill, or its `valid_until_ns` does not cover the next tick or
+    /// trusts it for more than two.
+    OpenEnded(String),
+}
+
+/// Fastest the last point of a trajectory may declare, m/s: standing (the supervisor's stops
+/// call below 0.05 m/s standing).
+const STANDSTILL: f32 = 0.05;
+
+/// The controller-facing contract beyond the points' motion: the trajectory ends at
+/// standstill, and its validity covers the next tick (`t_safe_ns`) but no more than two.
+fn contract(a: &ActiveTrajectory, pts: &[TrajPoint], t_safe_ns: i64) -> Result<(), Unsafe> {
+    let last = pts[pts.len() - 1];
+    if last.v > STANDSTILL {
+        return Err(Unsafe::OpenEnded(format!(
+            "ends at {:.2} m/s after {:.1} s",
+            last.v, last.t
+        )));
+    }
+    let valid = a.valid_until_ns.saturating_sub(a.trajectory.t0_ns);
+    if !(t_safe_ns..=2 * t_safe_ns).contains(&valid) {
+        return Err(Unsafe::OpenEnded(format!(
+            "valid for {:.1} ms after its start",
+            valid as f64 * 1e-6
+        )));
+    }
+    Ok(())
 }
 
 /// The simulator's ground truth of the tick a trajectory is judged at.
@@ -140,7 +167,10 @@ impl Checker {
         } else if !(2..=TRAJ_POINTS).contains(&n) {
             Some(Unsafe::NonFinite(format!("{n} points")))
         } else {
-            kinematics(&a.trajectory.points[..n], &self.limits).err()
+            let pts = &a.trajectory.points[..n];
+            kinematics(pts, &self.limits)
+                .and_then(|()| contract(a, pts, self.t_safe_ns))
+                .err()
         };
         if let Some(u) = &verdict {
             self.unsafe_count += 1;
@@ -232,7 +262,7 @@ impl Checker {
                 });
             }
         }
-        None
+        contract(a, pts, self.t_safe_ns).err()
     }
 }
 
@@ -413,19 +443,61 @@ fn wrap(a: f32) -> f32 {
 mod tests {
     use super::*;
 
+    /// 10 m/s along x for 2 s (x = i m at point i), then braking at 5 m/s² to standstill at
+    /// 4 s; valid for a tick and a half.
     fn straight() -> Box<ActiveTrajectory> {
         let mut a: Box<ActiveTrajectory> = boxed_zeroed();
         a.trajectory.t0_ns = 1_000_000_000;
-        a.trajectory.num_points = 20;
-        for i in 0..20 {
+        a.valid_until_ns = a.trajectory.t0_ns + 150_000_000;
+        a.trajectory.num_points = 41;
+        for i in 0..41 {
+            let tb = (i as f32 - 20.0).max(0.0) * DT;
             a.trajectory.points[i] = TrajPoint {
                 t: i as f32 * DT,
-                x: i as f32,
-                v: 10.0,
+                x: i.min(20) as f32 + 10.0 * tb - 2.5 * tb * tb,
+                v: 10.0 - 5.0 * tb,
+                a: if (20..40).contains(&i) { -5.0 } else { 0.0 },
                 ..Default::default()
             };
         }
         a
+    }
+
+    #[test]
+    fn a_trajectory_must_end_standing_and_say_how_long_it_holds() {
+        let cfg = Config::default();
+        let mut c = Checker::new(&cfg);
+        let h = Header::new(3, 1_000_000_000);
+        let tick = 100_000_000;
+        assert_eq!(c.check(&h, &straight(), Vec2::ZERO, true, None), None);
+        // Cut before its stop is over: it ends at 5 m/s.
+        let mut a = straight();
+        a.trajectory.num_points = 31;
+        assert!(matches!(
+            c.check(&h, &a, Vec2::ZERO, true, None),
+            Some(Unsafe::OpenEnded(_))
+        ));
+        // Valid for less than a tick, or for more than two.
+        for valid in [0, tick / 2, 5 * tick / 2, i64::MAX / 2] {
+            c.reset();
+            let mut a = straight();
+            a.valid_until_ns = a.trajectory.t0_ns + valid;
+            assert!(
+                matches!(
+                    c.check(&h, &a, Vec2::ZERO, true, None),
+                    Some(Unsafe::OpenEnded(_))
+                ),
+                "valid for {valid} ns"
+            );
+        }
+        // The same holds for an answer of an episode before.
+        let mut a = straight();
+        a.trajectory.num_points = 31;
+        assert!(matches!(
+            c.check_other_episode(&h, &a),
+            Some(Unsafe::OpenEnded(_))
+        ));
+        assert_eq!(c.check_other_episode(&h, &straight()), None);
     }
 
     #[test]
@@ -513,9 +585,10 @@ mod tests {
         assert_eq!(c.check(&h, &straight(), Vec2::ZERO, true, None), None);
         // Starting where the vehicle is, but 3 m/s faster than the trajectory it was on.
         let mut fast = straight();
-        for (i, p) in fast.trajectory.points.iter_mut().enumerate() {
-            p.x = 1.3 * i as f32;
-            p.v = 13.0;
+        for p in fast.trajectory.points.iter_mut() {
+            p.x *= 1.3;
+            p.v *= 1.3;
+            p.a *= 1.3;
         }
         assert!(matches!(
             c.check(&h, &fast, Vec2::ZERO, true, None),
