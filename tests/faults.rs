@@ -510,6 +510,68 @@ fn a_killed_worker_is_replaced_by_its_warm_standby_and_a_new_standby_starts() {
     r.stop();
 }
 
+/// A worker killed while the supervisor waits for its output is replaced when the kernel
+/// reports the exit (SIGCHLD wakes the wait), not at the deadline: its warm standby answers the
+/// same tick. Without the wake-up the supervisor waits out the 300 ms deadline and the tick is
+/// a deadline miss (the encoder's: an unchecked tick; the planner's: no new plan).
+#[test]
+fn a_worker_killed_while_its_output_is_awaited_is_replaced_within_the_tick() {
+    // Every tick asks for a plan, so the planner is awaited in each.
+    let mut r = Rig::new("ft_sigchld", &["scheduling.t_plan=0.1"], None);
+    r.settle();
+    for (w, miss) in [
+        (WorkerKind::Encoder, events::SNAPSHOT_DEADLINE_MISS),
+        (WorkerKind::Planner, events::PLAN_DEADLINE_MISS),
+    ] {
+        r.paced = false;
+        r.settle();
+        let pid = r.pid(w);
+        let spare = standby_of(&mut r, w, &[]);
+        // Its next output is held back 2 s (the standby obeys nothing until promoted), and it
+        // is killed 40 ms into the tick, while the supervisor waits for that output.
+        r.inj.command(w, FaultKind::Delay, 2000, 1, 0).unwrap();
+        let killer = std::thread::spawn(move || {
+            std::thread::sleep(Duration::from_millis(40));
+            signal(pid, libc::SIGKILL).unwrap();
+        });
+        let t = Instant::now();
+        let a = r.tick();
+        let took = t.elapsed();
+        killer.join().unwrap();
+        eprintln!(
+            "{}: killed at 40 ms, tick answered after {:.0} ms, events {:#x}",
+            w.name(),
+            took.as_secs_f64() * 1e3,
+            a.events
+        );
+        assert_ne!(
+            a.events & events::WORKER_FAILED,
+            0,
+            "{}: the kill was not seen in its tick (events {:#x})",
+            w.name(),
+            a.events
+        );
+        assert_eq!(
+            a.events & miss,
+            0,
+            "{}: the tick waited out its deadline (events {:#x}, {took:?})",
+            w.name(),
+            a.events
+        );
+        assert_eq!(a.source, TrajectorySource::Plan as u8, "{}", w.name());
+        if w == WorkerKind::Planner {
+            assert_ne!(a.events & events::REPLANNED, 0, "no plan from the standby");
+        }
+        r.poll_beats();
+        assert!(
+            r.beats[w as usize].is_some_and(|(p, _, _)| p == spare),
+            "{}: the standby {spare} is not the worker",
+            w.name()
+        );
+    }
+    r.stop();
+}
+
 #[test]
 fn stall_is_detected_as_hung_killed_and_recovered() {
     // A stalled worker is seen stopped (`waitid`) in the tick it stops. Before, the planner was

@@ -441,12 +441,23 @@ impl<M: Message> Subscriber<M> {
 
     /// The next sample, waiting until `deadline` at the latest.
     pub fn receive_until(&self, deadline: Instant) -> Result<Option<Received<M>>, IpcError> {
+        self.receive_until_or(deadline, || false)
+    }
+
+    /// [`Subscriber::receive_until`] that also gives up (`Ok(None)`) once `stop()` holds,
+    /// checked before each wait and after each wake-up: a signal handler that sets what `stop`
+    /// reads interrupts the wait, so the caller hears of it at once, not at the deadline.
+    pub fn receive_until_or(
+        &self,
+        deadline: Instant,
+        stop: impl Fn() -> bool,
+    ) -> Result<Option<Received<M>>, IpcError> {
         loop {
             if let Some(s) = self.try_receive()? {
                 return Ok(Some(s));
             }
             let now = Instant::now();
-            if now >= deadline {
+            if now >= deadline || stop() {
                 return Ok(None);
             }
             self.wait_once(deadline - now);

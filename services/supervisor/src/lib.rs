@@ -18,4 +18,5 @@ pub mod notify;
 pub mod precheck;
 pub mod run;
 pub mod scheduler;
+pub mod sigchld;
 pub mod stitch;

@@ -59,6 +59,8 @@ pub enum SupervisorError {
     },
     #[error("real-time placement: {0}")]
     Realtime(#[from] vigil_worker::realtime::RealtimeError),
+    #[error("installing the SIGCHLD handler: {0}")]
+    Signal(std::io::Error),
 }
 
 fn in_use(cfg: &Config, topic: &'static str, source: IpcError) -> SupervisorError {
@@ -85,6 +87,8 @@ pub fn run(
     spawn: &SpawnConfig,
     shutdown: Shutdown,
 ) -> Result<RunReport, SupervisorError> {
+    // Before any child exists: a worker's exit wakes the wait for its output.
+    crate::sigchld::install().map_err(SupervisorError::Signal)?;
     let ipc = Ipc::new(&cfg.ipc.prefix)?;
     let node = ipc.node("supervisor")?;
     ipc.create_all(&node)?;
@@ -324,7 +328,17 @@ impl Supervisor {
             st.last_forgive = Instant::now();
         }
         let wait = beat.due_in().max(Duration::from_millis(1));
-        let Some(scene) = self.ports.scene.receive_timeout(wait)? else {
+        let until = Instant::now() + wait;
+        let Some(scene) = self
+            .ports
+            .scene
+            .receive_until_or(until, crate::sigchld::pending)?
+        else {
+            if crate::sigchld::take() {
+                // A child exited or stopped: the next `watch` replaces it now, not a heartbeat
+                // period later (the source's silence is judged on the step after).
+                return Ok(false);
+            }
             self.source_silent()?;
             return Ok(false);
         };
@@ -405,12 +419,17 @@ impl Supervisor {
         let mut seen = core::mem::take(&mut self.events);
         seen.clear();
         self.children.replace_failed(&mut seen);
-        for e in &seen {
+        self.flag_failed(&seen);
+        self.events = seen;
+    }
+
+    /// Flag the tick with the workers `seen` failing.
+    fn flag_failed(&mut self, seen: &[ChildEvent]) {
+        for e in seen {
             if let ChildEvent::Died(w) | ChildEvent::Hung(w) = *e {
                 self.sched.flag_worker(events::WORKER_FAILED, w);
             }
         }
-        self.events = seen;
     }
 
     /// Record the heartbeats received since the last call.
@@ -542,12 +561,21 @@ impl Supervisor {
         }
 
         // The snapshot of this tick.
+        let mut seen = core::mem::take(&mut self.events);
+        seen.clear();
         let snap = receive_matching(
             &self.ports.snapshot,
             deadline(self.cfg.deadline.snapshot_ms),
-            (&self.children, WorkerKind::Encoder, &mut self.foreign),
+            (
+                &mut self.children,
+                WorkerKind::Encoder,
+                &mut self.foreign,
+                &mut seen,
+            ),
             |_, hh| hh.seq.cmp(&h.seq),
         )?;
+        self.flag_failed(&seen);
+        self.events = seen;
         let Some(snap) = snap else {
             self.sched.flag(events::SNAPSHOT_DEADLINE_MISS);
             self.deadline_miss(WorkerKind::Encoder);
@@ -582,12 +610,21 @@ impl Supervisor {
             request = Some(self.request(&mut h, r)?);
         }
         if self.cfg.scheduling.mode == SchedulingMode::Adaptive && self.cfg.monitor.enabled {
+            let mut seen = core::mem::take(&mut self.events);
+            seen.clear();
             let v = receive_matching(
                 &self.ports.verdict,
                 deadline(self.cfg.deadline.verdict_ms),
-                (&self.children, WorkerKind::Monitor, &mut self.foreign),
+                (
+                    &mut self.children,
+                    WorkerKind::Monitor,
+                    &mut self.foreign,
+                    &mut seen,
+                ),
                 |v, _| v.snapshot_seq.cmp(&h.seq),
             )?;
+            self.flag_failed(&seen);
+            self.events = seen;
             let mut verdict = v.as_ref().map(|s| *s.payload());
             if let Some(s) = &v {
                 h.merge_stamps(s.user_header());
@@ -627,12 +664,21 @@ impl Supervisor {
         }
         match (request, reason) {
             (Some(id), Some(r)) => {
+                let mut seen = core::mem::take(&mut self.events);
+                seen.clear();
                 let p = receive_matching(
                     &self.ports.plan,
                     deadline(self.cfg.deadline.plan_ms),
-                    (&self.children, WorkerKind::Planner, &mut self.foreign),
+                    (
+                        &mut self.children,
+                        WorkerKind::Planner,
+                        &mut self.foreign,
+                        &mut seen,
+                    ),
                     |p, _| p.request_id.cmp(&id),
                 )?;
+                self.flag_failed(&seen);
+                self.events = seen;
                 if let Some(s) = &p {
                     h.merge_stamps(s.user_header());
                 } else {
@@ -728,15 +774,26 @@ impl Supervisor {
 
 /// Receive until a sample of the running `kind` worker for which `order` says `Equal` (older
 /// ones, `Less`, are dropped), or until `deadline`. Samples of any other process are ignored:
-/// counted in `foreign` unless they are a reaped worker's leftovers.
+/// counted in `foreign` unless they are a reaped worker's leftovers. A child that exits or
+/// stops meanwhile ([`crate::sigchld`]) is replaced at once (`seen` gets what happened) and the
+/// wait goes on: a promoted standby answers the request its primary died on, within the tick.
 fn receive_matching<M: vigil_interfaces::ipc::Message>(
     sub: &Subscriber<M>,
     deadline: Instant,
-    (children, kind, foreign): (&Children, WorkerKind, &mut Foreign),
+    (children, kind, foreign, seen): (
+        &mut Children,
+        WorkerKind,
+        &mut Foreign,
+        &mut Vec<ChildEvent>,
+    ),
     order: impl Fn(&M, &Header) -> core::cmp::Ordering,
 ) -> Result<Option<vigil_interfaces::ipc::Received<M>>, SupervisorError> {
     loop {
-        let Some(s) = sub.receive_until(deadline)? else {
+        let Some(s) = sub.receive_until_or(deadline, crate::sigchld::pending)? else {
+            if crate::sigchld::take() {
+                children.replace_failed(seen);
+                continue;
+            }
             return Ok(None);
         };
         let from = publisher_pid(&s);

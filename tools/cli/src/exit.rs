@@ -59,7 +59,8 @@ pub fn code_of(e: &anyhow::Error) -> u8 {
                 vigil_supervisor::run::SupervisorError::Ipc(_)
                 | vigil_supervisor::run::SupervisorError::PrefixInUse { .. } => IPC,
                 vigil_supervisor::run::SupervisorError::Spawn { .. }
-                | vigil_supervisor::run::SupervisorError::Realtime(_) => FAILURE,
+                | vigil_supervisor::run::SupervisorError::Realtime(_)
+                | vigil_supervisor::run::SupervisorError::Signal(_) => FAILURE,
             };
         }
     }
