@@ -1043,6 +1043,59 @@ fn silent_source_gets_stops_and_recovers() {
     r.stop();
 }
 
+/// The supervisor stopped (SIGSTOP) for 1.2 s while the source publishes 4 ticks, then falls
+/// silent: nothing is published meanwhile (the vehicle's guard covers it). Resumed, it answers
+/// none of the scenes that waited in its queue beyond their tick (a tick plus the plan deadline,
+/// 400 ms here): answered, they would start in a past the vehicle has left. It serves the next
+/// tick with a checked plan.
+#[test]
+fn a_stalled_supervisor_drops_the_scenes_it_slept_through() {
+    let report = std::env::temp_dir().join(format!("ft_svstall_{}.json", std::process::id()));
+    let mut r = Rig::new("ft_svstall", &[], Some(&report));
+    r.settle();
+    let sup = r.stack.as_ref().unwrap().pid().unwrap();
+    signal(sup, libc::SIGSTOP).unwrap();
+    let stopped = Instant::now();
+    let from = r.other.len();
+    let mut held = vec![];
+    for _ in 0..4 {
+        let (h, s) = r.world.scene();
+        let (h, s) = (h, Box::new(*s));
+        r.client.publish(&h, &s).unwrap();
+        held.push(h.seq);
+        // The vehicle drives on along what it has.
+        let mut t: Trajectory = bytemuck::Zeroable::zeroed();
+        vigil_supervisor::stitch::rebase(r.last.as_ref().unwrap(), h.scene_time_ns, &mut t);
+        r.world.advance(&t);
+        r.listen(Instant::now() + T_SAFE);
+    }
+    r.listen(stopped + Duration::from_millis(1200));
+    assert_eq!(r.other.len(), from, "a stopped supervisor published");
+    signal(sup, libc::SIGCONT).unwrap();
+    r.listen(Instant::now() + Duration::from_millis(300));
+    let answered: Vec<u64> = r.other[from..]
+        .iter()
+        .map(|a| a.tick)
+        .filter(|t| held.contains(t))
+        .collect();
+    assert!(
+        answered.is_empty(),
+        "answers to scenes 800–1200 ms old: {answered:?}"
+    );
+    let k = r.until(10, "clean after the stall", |_, a| clean(a));
+    eprintln!(
+        "stalled supervisor: {} trajectories after it resumed (none for the {} scenes it slept through), clean after {k} ticks",
+        r.other.len() - from,
+        held.len()
+    );
+    r.stop();
+    let rep: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
+    let _ = std::fs::remove_file(&report);
+    // (How many of the 4 were still queued depends on the subscriber's buffer.)
+    assert!(rep["scenes_expired"].as_u64().unwrap() >= 1, "{rep}");
+}
+
 /// Whether `pid` is gone (or a zombie nobody reaped yet).
 fn gone(pid: u32) -> bool {
     std::fs::read_to_string(format!("/proc/{pid}/status")).map_or(true, |s| {

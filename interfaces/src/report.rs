@@ -35,6 +35,10 @@ pub struct RunReport {
     /// restart limit).
     #[serde(default)]
     pub starvation_kills: u64,
+    /// Scenes the supervisor took from its queue after their tick was over (a tick plus the
+    /// plan deadline after their release: it was stopped or starved), not answered.
+    #[serde(default)]
+    pub scenes_expired: u64,
     /// Supervisor steps that failed on an IPC error and were gone on from.
     #[serde(default)]
     pub ipc_errors: u64,
@@ -171,6 +175,7 @@ impl RunReport {
         self.starved_misses += o.starved_misses;
         self.starvation_kills += o.starvation_kills;
         self.ipc_errors += o.ipc_errors;
+        self.scenes_expired += o.scenes_expired;
         self.foreign_samples += o.foreign_samples;
         self.agent_lost_ticks += o.agent_lost_ticks;
     }

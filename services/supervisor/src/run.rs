@@ -490,6 +490,24 @@ impl Supervisor {
         let release = h
             .at(Stage::Source)
             .unwrap_or(h.stamps[Stage::SupervisorIn as usize]);
+        // A scene taken from the queue after its whole tick is over (a tick plus the plan
+        // deadline after its release: the supervisor was stopped or starved meanwhile) is
+        // dropped: every deadline of its tick has passed, its answer would start in a past the
+        // vehicle has left (the guard has been braking since the last answer expired), and the
+        // scenes behind it are newer. Wall time decides this only with a real-time source
+        // (`deadline.source_silence_ms` > 0), never in lockstep.
+        let age = h.stamps[Stage::SupervisorIn as usize].saturating_sub(release);
+        let expiry =
+            (self.cfg.scheduling.t_safe * 1e9) as u64 + self.cfg.deadline.plan_ms * 1_000_000;
+        if self.cfg.deadline.source_silence_ms > 0 && age > expiry {
+            self.report.scenes_expired += 1;
+            tracing::debug!(
+                tick = h.seq,
+                age_ms = age / 1_000_000,
+                "scene expired in the queue; not answered"
+            );
+            return Ok(());
+        }
         let deadline = |ms: u64| deadline_instant(release, ms);
         let s = scene.payload();
         if self.episode != Some(s.episode) {

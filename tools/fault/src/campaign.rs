@@ -43,6 +43,7 @@
 //! | `source_stop` | a `FALLBACK` trajectory the supervisor published on its own while the source was silent |
 //! | `forged_verdict` | `FOREIGN_SAMPLE`: the supervisor ignored a verdict its monitor did not publish |
 //! | `kill_supervisor` | the vehicle's guard engaged (nothing from the dead supervisor), or the stack taking over answering |
+//! | `stall_supervisor` | the vehicle's guard engaged (nothing from the stopped supervisor) |
 //! | `kill_standby W` | a `Standby` heartbeat of W from a new PID: the supervisor replaced the spare (the vehicle is told nothing) |
 //! | `kill_both W` | as `kill W` (the restart path: no standby left to promote) |
 //!
@@ -566,6 +567,9 @@ impl FaultPlanner<'_, '_, '_> {
                 // The dead supervisor answers nothing: an answer to a tick is the new stack's,
                 // taken over (or, first, the vehicle's guard engaged: see `hold`).
                 FaultType::KillSupervisor => current,
+                // Only the guard engaging detects it (see `hold`): the stopped supervisor's
+                // answers after it resumes are its recovery, not its detection.
+                FaultType::StallSupervisor => false,
                 FaultType::KillStandby => standby_back,
                 _ => row.detected_by(a.events, a.workers),
             };
@@ -786,6 +790,19 @@ impl FaultPlanner<'_, '_, '_> {
             signal(p, libc::SIGKILL)?;
             pid = Some(p);
             self.job.expect_death = true;
+        } else if f.row.kind == FaultType::StallSupervisor {
+            let stack = self.job.stack()?;
+            let Some(p) = stack.process.pid() else {
+                return Ok(false);
+            };
+            signal(p, libc::SIGSTOP)?;
+            let ms = f.ms as u64;
+            std::thread::spawn(move || {
+                std::thread::sleep(Duration::from_millis(ms));
+                let _ = signal(p, libc::SIGCONT);
+            });
+            pid = Some(p);
+            ends_at = now + Duration::from_millis(ms);
         }
         self.injected.fetch_add(1, Ordering::Relaxed);
         let ends_ns = now_ns() + ends_at.duration_since(now).as_nanos() as u64;
@@ -1024,7 +1041,11 @@ impl FaultPlanner<'_, '_, '_> {
             && !o.outcome.recovered
         {
             o.outcome.fallback_ticks += 1;
-            if o.outcome.fault.row.kind == FaultType::KillSupervisor && !o.outcome.detected {
+            if matches!(
+                o.outcome.fault.row.kind,
+                FaultType::KillSupervisor | FaultType::StallSupervisor
+            ) && !o.outcome.detected
+            {
                 o.outcome.detected = true;
                 o.outcome.detect_ticks = Some(self.tick - o.outcome.fault.tick);
                 o.outcome.detect_ms = Some(o.at.elapsed().as_secs_f64() * 1e3);
@@ -1589,8 +1610,8 @@ mod tests {
             .iter()
             .filter(|f| f.row.kind == FaultType::AgentDrop)
             .collect();
-        // 1000 faults over the 34 rows: 29 or 30 each.
-        assert!(drops.len() >= 29, "{}", drops.len());
+        // 1000 faults over the 35 rows: 28 or 29 each.
+        assert!(drops.len() >= 28, "{}", drops.len());
         let w0 = vigil_sim::scenario::WARMUP_TICKS;
         for d in drops {
             // First of its pass: no other fault of the scenario comes before it.
@@ -1628,10 +1649,10 @@ mod tests {
         let c = schedule(200, 140, 150, 2).unwrap();
         assert_ne!(format!("{a:?}"), format!("{c:?}"));
         let rows = Row::all();
-        assert_eq!(rows.len(), 34);
+        assert_eq!(rows.len(), 35);
         for row in rows {
             let n = a.iter().filter(|f| f.row == row).count();
-            // 200 faults over 34 rows: 5 or 6 each.
+            // 200 faults over 35 rows: 5 or 6 each.
             assert!((5..=6).contains(&n), "{}: {n}", row.name());
         }
         for f in &a {
@@ -1679,7 +1700,7 @@ mod tests {
             0,
             "a standby's death is nothing the vehicle is told"
         );
-        assert_eq!(Row::all().len(), 34);
+        assert_eq!(Row::all().len(), 35);
     }
 
     #[test]

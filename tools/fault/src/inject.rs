@@ -34,6 +34,10 @@ pub enum FaultType {
     /// SIGKILL of the supervisor itself (its workers go with it): the vehicle is on its guard
     /// (`vigil-guard`) until a new stack takes over.
     KillSupervisor,
+    /// SIGSTOP of the supervisor for 400–2000 ms, then SIGCONT: its workers run on, the vehicle
+    /// is on its guard meanwhile, and the supervisor must take up again from the scene of now,
+    /// not answer the ones it slept through.
+    StallSupervisor,
     /// SIGKILL of a worker's warm standby: replaced in the background, the vehicle sees nothing.
     KillStandby,
     /// SIGKILL of a worker and its warm standby at once: nothing to promote, the restart path.
@@ -42,7 +46,7 @@ pub enum FaultType {
 
 impl FaultType {
     /// All kinds, in report order.
-    pub const ALL: [FaultType; 18] = [
+    pub const ALL: [FaultType; 19] = [
         FaultType::Kill,
         FaultType::Stall,
         FaultType::Delay,
@@ -59,6 +63,7 @@ impl FaultType {
         FaultType::SourceStop,
         FaultType::ForgedVerdict,
         FaultType::KillSupervisor,
+        FaultType::StallSupervisor,
         FaultType::KillStandby,
         FaultType::KillBoth,
     ];
@@ -96,6 +101,7 @@ impl FaultType {
             FaultType::SourceStop => "source_stop",
             FaultType::ForgedVerdict => "forged_verdict",
             FaultType::KillSupervisor => "kill_supervisor",
+            FaultType::StallSupervisor => "stall_supervisor",
             FaultType::KillStandby => "kill_standby",
             FaultType::KillBoth => "kill_both",
         }

@@ -92,7 +92,7 @@ impl Row {
             FaultType::AgentDrop => events::AGENT_LOST,
             // Nothing the dead supervisor could say: the vehicle's guard taking over detects it
             // (the campaign's own check, see `campaign.rs`).
-            FaultType::KillSupervisor => 0,
+            FaultType::KillSupervisor | FaultType::StallSupervisor => 0,
             FaultType::ForgedVerdict => events::FOREIGN_SAMPLE,
             _ => events::SCENE_REJECTED,
         }
@@ -178,7 +178,7 @@ pub fn schedule(n: usize, scenarios: usize, ticks: usize, seed: u64) -> Result<V
         let start = FIRST_TICK + (slot % per) * len;
         let tick = start + rng.below(len.saturating_sub(WINDOW).max(1));
         let (ms, count) = match row.kind {
-            FaultType::Stall => (rng.range(400, 2000), 0),
+            FaultType::Stall | FaultType::StallSupervisor => (rng.range(400, 2000), 0),
             FaultType::Delay => (rng.range(300, 800), rng.range(1, 5)),
             FaultType::Drop
             | FaultType::Corrupt
