@@ -651,7 +651,13 @@ impl FaultPlanner<'_, '_, '_> {
         for attempt in 0..2 {
             self.job.stats.ticks += 1;
             self.job.stack()?.client.publish(h, s)?;
-            let until = Instant::now() + TICK_TIMEOUT;
+            // While the supervisor is stopped on purpose (`stall_supervisor`), its answer is not
+            // waited for beyond a tick: the vehicle is on its guard, and the scene may never be
+            // answered (one that waits out its tick in the queue is dropped).
+            let stalled = self.open.as_ref().is_some_and(|o| {
+                o.outcome.fault.row.kind == FaultType::StallSupervisor && Instant::now() < o.ends_at
+            });
+            let until = Instant::now() + if stalled { self.t_safe } else { TICK_TIMEOUT };
             loop {
                 let expected = self.job.expect_death;
                 let stack = self.job.stack()?;
@@ -684,6 +690,9 @@ impl FaultPlanner<'_, '_, '_> {
                             );
                             self.job.end_stack();
                             break;
+                        }
+                        if Instant::now() >= until && stalled {
+                            return Ok(None);
                         }
                         if Instant::now() >= until {
                             self.job.stats.unanswered += 1;
