@@ -1045,6 +1045,9 @@ impl FaultPlanner<'_, '_, '_> {
         let Some(t) = self.guard.track(self.true_time).copied() else {
             bail!("the stack has not published any trajectory yet");
         };
+        // What the vehicle follows now: a late answer is judged from where that has it (on its
+        // guard's stop, the vehicle is behind where the last answer would have it).
+        self.job.last_traj = Some(t);
         if self.guard.engaged()
             && let Some(o) = self.open.as_mut()
             && !o.outcome.recovered
