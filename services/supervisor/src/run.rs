@@ -423,6 +423,28 @@ impl Supervisor {
         self.events = seen;
     }
 
+    /// [`receive_matching`] on one of the ports, the children it saw fail flagged on the tick.
+    fn receive_from<M: vigil_interfaces::ipc::Message>(
+        &mut self,
+        port: impl Fn(&Ports) -> &Subscriber<M>,
+        deadline: Instant,
+        kind: WorkerKind,
+        order: impl Fn(&M, &Header) -> core::cmp::Ordering,
+    ) -> Result<Option<vigil_interfaces::ipc::Received<M>>, SupervisorError> {
+        // The events buffer sized at start: nothing allocated on the tick path.
+        let mut seen = core::mem::take(&mut self.events);
+        seen.clear();
+        let got = receive_matching(
+            port(&self.ports),
+            deadline,
+            (&mut self.children, kind, &mut self.foreign, &mut seen),
+            order,
+        );
+        self.flag_failed(&seen);
+        self.events = seen;
+        got
+    }
+
     /// Flag the tick with the workers `seen` failing.
     fn flag_failed(&mut self, seen: &[ChildEvent]) {
         for e in seen {
@@ -579,21 +601,12 @@ impl Supervisor {
         }
 
         // The snapshot of this tick.
-        let mut seen = core::mem::take(&mut self.events);
-        seen.clear();
-        let snap = receive_matching(
-            &self.ports.snapshot,
+        let snap = self.receive_from(
+            |p| &p.snapshot,
             deadline(self.cfg.deadline.snapshot_ms),
-            (
-                &mut self.children,
-                WorkerKind::Encoder,
-                &mut self.foreign,
-                &mut seen,
-            ),
+            WorkerKind::Encoder,
             |_, hh| hh.seq.cmp(&h.seq),
         )?;
-        self.flag_failed(&seen);
-        self.events = seen;
         let Some(snap) = snap else {
             self.sched.flag(events::SNAPSHOT_DEADLINE_MISS);
             self.deadline_miss(WorkerKind::Encoder);
@@ -628,21 +641,12 @@ impl Supervisor {
             request = Some(self.request(&mut h, r)?);
         }
         if self.cfg.scheduling.mode == SchedulingMode::Adaptive && self.cfg.monitor.enabled {
-            let mut seen = core::mem::take(&mut self.events);
-            seen.clear();
-            let v = receive_matching(
-                &self.ports.verdict,
+            let v = self.receive_from(
+                |p| &p.verdict,
                 deadline(self.cfg.deadline.verdict_ms),
-                (
-                    &mut self.children,
-                    WorkerKind::Monitor,
-                    &mut self.foreign,
-                    &mut seen,
-                ),
+                WorkerKind::Monitor,
                 |v, _| v.snapshot_seq.cmp(&h.seq),
             )?;
-            self.flag_failed(&seen);
-            self.events = seen;
             let mut verdict = v.as_ref().map(|s| *s.payload());
             if let Some(s) = &v {
                 h.merge_stamps(s.user_header());
@@ -682,21 +686,12 @@ impl Supervisor {
         }
         match (request, reason) {
             (Some(id), Some(r)) => {
-                let mut seen = core::mem::take(&mut self.events);
-                seen.clear();
-                let p = receive_matching(
-                    &self.ports.plan,
+                let p = self.receive_from(
+                    |p| &p.plan,
                     deadline(self.cfg.deadline.plan_ms),
-                    (
-                        &mut self.children,
-                        WorkerKind::Planner,
-                        &mut self.foreign,
-                        &mut seen,
-                    ),
+                    WorkerKind::Planner,
                     |p, _| p.request_id.cmp(&id),
                 )?;
-                self.flag_failed(&seen);
-                self.events = seen;
                 if let Some(s) = &p {
                     h.merge_stamps(s.user_header());
                 } else {
