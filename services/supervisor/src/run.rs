@@ -519,8 +519,8 @@ impl Supervisor {
         // scenes behind it are newer. Wall time decides this only with a real-time source
         // (`deadline.source_silence_ms` > 0), never in lockstep.
         let age = h.stamps[Stage::SupervisorIn as usize].saturating_sub(release);
-        let expiry =
-            (self.cfg.scheduling.t_safe * 1e9) as u64 + self.cfg.deadline.plan_ms * 1_000_000;
+        let expiry = time::secs_to_ns(self.cfg.scheduling.t_safe) as u64
+            + self.cfg.deadline.plan_ms * 1_000_000;
         if self.cfg.deadline.source_silence_ms > 0 && age > expiry {
             self.report.scenes_expired += 1;
             tracing::debug!(

@@ -773,16 +773,7 @@ impl FaultPlanner<'_, '_, '_> {
                     signal(spare.expect("checked above"), libc::SIGKILL)?;
                     signal(p, libc::SIGKILL)?
                 }
-                FaultType::Stall => {
-                    signal(p, libc::SIGSTOP)?;
-                    let ms = f.ms as u64;
-                    std::thread::spawn(move || {
-                        std::thread::sleep(Duration::from_millis(ms));
-                        // Gone already when the supervisor killed it as hung.
-                        let _ = signal(p, libc::SIGCONT);
-                    });
-                    ends_at = now + Duration::from_millis(ms);
-                }
+                FaultType::Stall => ends_at = stop_for(p, f.ms, now)?,
                 FaultType::Delay => stack.inj.command(w, FaultKind::Delay, f.ms, f.count, 0)?,
                 FaultType::Drop => stack.inj.command(w, FaultKind::Drop, 0, f.count, 0)?,
                 FaultType::Corrupt => stack.inj.command(w, FaultKind::Corrupt, 0, f.count, 0)?,
@@ -804,14 +795,8 @@ impl FaultPlanner<'_, '_, '_> {
             let Some(p) = stack.process.pid() else {
                 return Ok(false);
             };
-            signal(p, libc::SIGSTOP)?;
-            let ms = f.ms as u64;
-            std::thread::spawn(move || {
-                std::thread::sleep(Duration::from_millis(ms));
-                let _ = signal(p, libc::SIGCONT);
-            });
+            ends_at = stop_for(p, f.ms, now)?;
             pid = Some(p);
-            ends_at = now + Duration::from_millis(ms);
         }
         self.injected.fetch_add(1, Ordering::Relaxed);
         let ends_ns = now_ns() + ends_at.duration_since(now).as_nanos() as u64;
@@ -1065,6 +1050,18 @@ impl FaultPlanner<'_, '_, '_> {
         }
         Ok(PlanOutput::new(t))
     }
+}
+
+/// SIGSTOP `pid` now and SIGCONT it `ms` later (in the background); when that is, from `now`.
+/// A process gone meanwhile (a stalled worker the supervisor killed as hung) is not continued.
+fn stop_for(pid: u32, ms: u32, now: Instant) -> Result<Instant> {
+    signal(pid, libc::SIGSTOP)?;
+    let d = Duration::from_millis(ms as u64);
+    std::thread::spawn(move || {
+        std::thread::sleep(d);
+        let _ = signal(pid, libc::SIGCONT);
+    });
+    Ok(now + d)
 }
 
 /// One scenario's results.
