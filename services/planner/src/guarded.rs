@@ -11,8 +11,9 @@
 //! Hard gates over `planner.gate_horizon` (bits of [`candidate_gates`]):
 //! - `INFEASIBLE`: shaping left fewer points than a trajectory needs;
 //! - `OFFROAD`: a footprint corner beyond the drivable area by more than the monitor's margin
-//!   (from 0.5 s on, and only where it is worse than now: a vehicle already on the line is not
-//!   made to stop for it);
+//!   (from the first step — a plan that carries the vehicle further off in its first half second
+//!   is as wrong as one that does later — and only where it is worse than now: a vehicle already
+//!   on the line is not made to stop for it);
 //! - `OBSTACLE`: overlap with a static obstacle;
 //! - `PREDICTED`: a collision with any mode of any surrounding vehicle whose probability is at
 //!   least `planner.mode_floor` (not only the most confident);
@@ -54,8 +55,9 @@ const COMFORT: [f32; 6] = [-4.05, 2.40, 4.89, 8.37, 4.13, 0.95];
 /// Overspeed at which the speed term reaches 0, m/s (nuPlan's).
 const MAX_OVERSPEED: f32 = 2.23;
 
-/// First step judged for drivable area (as the monitor: now is the tracker's business).
-const OFFROAD_FROM: usize = 5;
+/// First step judged for drivable area: the first after now (the allowance is relative to where
+/// the vehicle is, so a vehicle already over the line is judged on not going further).
+const OFFROAD_FROM: usize = 1;
 
 /// IDM of the rule candidates: maximum acceleration, comfortable deceleration, time headway,
 /// standstill gap.

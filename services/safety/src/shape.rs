@@ -10,7 +10,9 @@
 //! 1. The path: the points smoothed in time, thinned to nodes at least [`NODE_SPACING`] apart
 //!    (jitter at standstill collapses into one node), smoothed again, and turned into a heading
 //!    profile over arc length whose curvature is capped at `MARGIN · max_curvature`, and lower
-//!    where even braking hard from the present speed could not slow down enough for it.
+//!    where even braking hard from the present speed could not slow down enough for it; the
+//!    curvature is then averaged over `limits.steer_time` of travel (when set), so it changes no
+//!    faster than a steering wheel turns (the vehicle's heading met at the start included).
 //! 2. The speed: progress along that path from the points' own timing, then capped by the
 //!    lateral-acceleration limit on the path's curvature, a forward pass for acceleration and a
 //!    backward pass for braking (`MARGIN` of each limit), smoothed, and followed with the jerk
@@ -32,6 +34,9 @@ pub const NODE_SPACING: f32 = 0.5;
 /// Fraction of each limit a shaped trajectory uses at most.
 pub const MARGIN: f32 = 0.7;
 
+/// Shortest arc over which the path's curvature is averaged, metres (at low speed).
+pub const MIN_STEER_ARC: f32 = 1.0;
+
 const N: usize = TRAJ_POINTS + 1;
 
 /// Fixed buffers of the shaping (no allocation per call).
@@ -46,6 +51,12 @@ pub struct Shaper {
     s: [f32; TRAJ_POINTS],
     v: [f32; TRAJ_POINTS],
     w: [f32; TRAJ_POINTS],
+    /// Per knot interval: curvature, the share of its heading change per metre handed to its
+    /// neighbours, the curvature so received, and the interval's cap.
+    kap: [f32; N],
+    kap_sm: [f32; N],
+    kap_new: [f32; N],
+    kcap: [f32; N],
     /// Per knot interval: the square of the speed its curvature allows.
     cap2: [f32; N],
     /// Suffix minimum over intervals `k..` of `cap2[k] + 2·d·knot_s[k]` (the braking envelope).
@@ -64,6 +75,10 @@ impl Default for Shaper {
             s: [0.0; TRAJ_POINTS],
             v: [0.0; TRAJ_POINTS],
             w: [0.0; TRAJ_POINTS],
+            kap: [0.0; N],
+            kap_sm: [0.0; N],
+            kap_new: [0.0; N],
+            kcap: [f32::INFINITY; N],
             cap2: [f32::INFINITY; N],
             gmin: [f32::INFINITY; N],
         }
@@ -178,6 +193,7 @@ impl Shaper {
             } else {
                 kappa_max
             };
+            self.kcap[j - 1] = k_cap;
             let cap = k_cap * 0.5 * (prev_len + len);
             heading += wrap(want - heading).clamp(-cap, cap);
             self.knot_s[j] = acc + 0.5 * len;
@@ -186,6 +202,9 @@ impl Shaper {
             prev_len = len;
         }
         let path_len = acc;
+        if limits.steer_time > 0.0 {
+            self.smooth_curvature(m, v0, limits.steer_time as f32);
+        }
         let scale = if raw_len > 1e-6 {
             path_len / raw_len
         } else {
@@ -340,6 +359,75 @@ impl Shaper {
             };
         }
         n
+    }
+
+    /// The heading profile's curvature averaged over `steer_time` of travel at `v0` (at least
+    /// [`MIN_STEER_ARC`]), weighted by arc length, and the headings integrated again from the
+    /// first knot's. A vehicle turns its wheel at a bounded rate, so a curvature step — above all
+    /// the one at the start, where the vehicle's heading meets the network's path — is a command
+    /// it can only lag behind: the tracker then over-steers out of it and drifts sideways (a
+    /// right turn cut by 0.9 m, the vehicle heading off the road). Two passes of spreading
+    /// (`spread`) keep the path's total heading change and bound the rate at which curvature
+    /// changes; each interval's own cap is applied again (a curve's curvature moved earlier
+    /// meets a higher speed there).
+    fn smooth_curvature(&mut self, m: usize, v0: f32, steer_time: f32) {
+        if m < 3 {
+            return;
+        }
+        let iv = m - 1;
+        for k in 0..iv {
+            let ds = (self.knot_s[k + 1] - self.knot_s[k]).max(1e-6);
+            self.kap[k] = (self.knot_psi[k + 1] - self.knot_psi[k]) / ds;
+        }
+        let half = 0.5 * (steer_time * v0).max(MIN_STEER_ARC);
+        for _ in 0..2 {
+            self.spread(iv, half);
+        }
+        for k in 0..iv {
+            let ds = self.knot_s[k + 1] - self.knot_s[k];
+            // Curvature moved towards where the speed is higher must still fit there.
+            let kk = self.kap[k].clamp(-self.kcap[k], self.kcap[k]);
+            self.knot_psi[k + 1] = self.knot_psi[k] + kk * ds;
+        }
+    }
+
+    /// One pass of the averaging: each interval's heading change spread over the intervals
+    /// within `half` of it, in proportion to their length — only over those that exist, so near
+    /// the ends nothing is lost and the path's total turn is kept.
+    fn spread(&mut self, iv: usize, half: f32) {
+        let mid = |sh: &Self, k: usize| 0.5 * (sh.knot_s[k] + sh.knot_s[k + 1]);
+        let len = |sh: &Self, k: usize| (sh.knot_s[k + 1] - sh.knot_s[k]).max(1e-6);
+        // Pass 1: the length each interval's window covers (`kap_sm` as scratch), then the
+        // heading change it hands to each metre of it.
+        let (mut lo, mut hi) = (0, 0);
+        for k in 0..iv {
+            let c = mid(self, k);
+            while mid(self, lo) < c - half {
+                lo += 1;
+            }
+            while hi + 1 < iv && mid(self, hi + 1) <= c + half {
+                hi += 1;
+            }
+            let covered: f32 = (lo..=hi).map(|j| len(self, j)).sum();
+            self.kap_sm[k] = self.kap[k] * len(self, k) / covered;
+        }
+        // Pass 2: what each interval receives (the windows are symmetric: `j` is in `k`'s
+        // window exactly when `k` is in `j`'s).
+        let (mut lo, mut hi) = (0, 0);
+        for j in 0..iv {
+            let c = mid(self, j);
+            while mid(self, lo) < c - half {
+                lo += 1;
+            }
+            while hi + 1 < iv && mid(self, hi + 1) <= c + half {
+                hi += 1;
+            }
+            let got: f32 = self.kap_sm[lo..=hi].iter().sum();
+            self.kap_new[j] = got;
+        }
+        for j in 0..iv {
+            self.kap[j] = self.kap_new[j];
+        }
     }
 
     /// Whether taking acceleration `a` at step `i` (speed `v`, arc length `s`) leaves a way to
@@ -578,6 +666,35 @@ mod tests {
                 p.v * p.v * p.kappa.abs()
             );
         }
+    }
+
+    #[test]
+    fn a_heading_met_at_the_start_is_steered_into_not_snapped() {
+        // The vehicle heads 0.15 rad to the right of the network's straight path (it has just
+        // come out of a turn). Unsmoothed, the first knot interval took the whole correction at
+        // the curvature cap and the next ones none: a curvature step of 0.25 1/m in 0.1 s, which
+        // no steering follows — the tracker over-steered out of it and drifted 0.9 m off a right
+        // turn in the fault campaign (`starting_right_turn/003`). With `limits.steer_time` the
+        // step is averaged out.
+        let xy: Vec<[f32; 2]> = (0..TRAJ_POINTS)
+            .map(|i| [6.0 * i as f32 * DT, 0.0])
+            .collect();
+        let mut out = [TrajPoint::default(); TRAJ_POINTS];
+        let lim = LimitsConfig {
+            steer_time: 0.4,
+            ..limits()
+        };
+        let n = Shaper::default().shape(&xy, -0.15, 6.0, &lim, &mut out);
+        assert_eq!(n, TRAJ_POINTS);
+        let rate = out[..n]
+            .windows(2)
+            .map(|w| (w[1].kappa - w[0].kappa).abs() / DT)
+            .fold(0.0, f32::max);
+        // 0.5 1/(m·s) is already 1.5 rad/s of steering on a 2.9 m wheelbase.
+        assert!(rate <= 0.5, "curvature changes at {rate:.2} 1/(m·s)");
+        // And the correction is still made: the path is met within its 8 s.
+        let last = out[n - 1];
+        assert!(last.yaw.abs() < 0.02 && last.y.abs() < 0.5, "{last:?}");
     }
 
     #[test]

@@ -9,7 +9,7 @@
 //!   velocity (not counting being run into from behind), within `fallback.precheck_cv_s`;
 //! - it overlaps a static obstacle;
 //! - a footprint corner leaves the drivable area by more than `monitor.offroad_margin`, from
-//!   0.5 s on and where it is worse than where the vehicle is now.
+//!   the first step on and where it is worse than where the vehicle is now.
 
 use glam::Vec2;
 use thiserror::Error;
@@ -19,8 +19,9 @@ use vigil_safety::drivable::footprint_outside;
 use vigil_safety::kinematics::sample_at;
 use vigil_safety::ttc::{Track, constant_velocity, first_conflict, first_overlap};
 
-/// First step judged for drivable area (now is the tracker's business, not the plan's).
-const OFFROAD_FROM: usize = 5;
+/// First step judged for drivable area: the first after now (the allowance is relative to where
+/// the vehicle is; a plan heading further off in its first half second is refused too).
+const OFFROAD_FROM: usize = 1;
 
 /// Why a trajectory was refused before adoption.
 #[derive(Debug, Error, Clone, Copy, PartialEq)]
@@ -290,6 +291,44 @@ mod tests {
             matches!(e, Err(PrecheckError::Agent { id: 100, .. })),
             "{e:?}"
         );
+    }
+
+    #[test]
+    fn a_plan_heading_further_off_in_its_first_half_second_is_refused() {
+        // The vehicle is 0.4 m over the right edge (corners at y = -2.15 against -1.75); the
+        // plan swerves 0.4 m further out within 0.3 s and is back where the vehicle is by 0.5 s.
+        // The fault campaign's checker finds such a plan off-road; so must this check, from the
+        // first step (it looked from 0.5 s on).
+        let t0 = 2_000_000_000;
+        let mut s = valid_scene(t0);
+        s.num_agents = 0;
+        let y0 = -1.75 + 0.4 - s.ego.width / 2.0;
+        s.ego.history[HISTORY - 1].y = y0;
+        let mut tr = traj(8.0, 0.0, t0);
+        for i in 0..TRAJ_POINTS {
+            let t = i as f32 * DT;
+            let bump = |t: f32| {
+                if t < 0.5 {
+                    0.4 * (core::f32::consts::PI * t / 0.5).sin()
+                } else {
+                    0.0
+                }
+            };
+            tr.points[i].y = y0 - bump(t);
+            tr.points[i].yaw = (bump(t) - bump(t + 0.01)).atan2(0.08);
+        }
+        let mut c = Precheck::new(3.0, 2.0, 0.3);
+        let e = c.check(&tr, t0, &s);
+        assert!(
+            matches!(e, Err(PrecheckError::Offroad { t, .. }) if t < 0.5),
+            "{e:?}"
+        );
+        // Staying where it is, it is not refused for being over the line already.
+        for i in 0..TRAJ_POINTS {
+            tr.points[i].y = y0;
+            tr.points[i].yaw = 0.0;
+        }
+        assert_eq!(c.check(&tr, t0, &s), Ok(()));
     }
 
     #[test]

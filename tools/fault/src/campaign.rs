@@ -436,7 +436,8 @@ struct FaultPlanner<'j, 'a, 's> {
     tick: usize,
     t_safe: Duration,
     injected: &'j AtomicUsize,
-    /// Print every trajectory of this scenario (`VIGIL_CAMPAIGN_TRACE` names a part of it).
+    /// Print every trajectory of this scenario (`VIGIL_CAMPAIGN_TRACE` names a part of it;
+    /// with `VIGIL_CAMPAIGN_TRACE_POINTS` set, its first 2 s point by point too).
     trace: bool,
     /// Scene time of the tick being driven.
     true_time: i64,
@@ -483,6 +484,14 @@ impl FaultPlanner<'_, '_, '_> {
                 reference.y,
                 (Vec2::new(p.x, p.y) - reference).length()
             );
+            if std::env::var_os("VIGIL_CAMPAIGN_TRACE_POINTS").is_some() {
+                for q in a.trajectory.points().iter().take(20) {
+                    eprintln!(
+                        "  t {:.1} ({:.2},{:.2}) yaw {:.3} v {:.2} a {:.2} kappa {:.3}",
+                        q.t, q.x, q.y, q.yaw, q.v, q.a, q.kappa
+                    );
+                }
+            }
         }
         // Answers to the tick being driven are judged at its true time (a corrupted scene may
         // have lied about it).
