@@ -1210,9 +1210,11 @@ fn repeated_crashes_stop_at_the_restart_limit() {
 }
 
 /// Kill the encoder `kills` times, each as soon as it is back under a new PID, then wait (20
-/// ticks at most) for an answer reporting it given up. The PIDs killed, and the ticks that took.
-fn kill_the_encoder_until_given_up(r: &mut Rig, kills: usize) -> (Vec<u32>, usize) {
+/// ticks at most) for an answer reporting it given up. The PIDs killed, the ticks that took, and
+/// when the last kill was sent (the give-up follows it, however late the answer saying so).
+fn kill_the_encoder_until_given_up(r: &mut Rig, kills: usize) -> (Vec<u32>, usize, Instant) {
     let mut killed = vec![];
+    let mut last = Instant::now();
     while killed.len() < kills {
         let pid = r.pid(WorkerKind::Encoder);
         if killed.contains(&pid) {
@@ -1220,13 +1222,14 @@ fn kill_the_encoder_until_given_up(r: &mut Rig, kills: usize) -> (Vec<u32>, usiz
             continue;
         }
         signal(pid, libc::SIGKILL).unwrap();
+        last = Instant::now();
         killed.push(pid);
         r.tick();
     }
     let k = r.until(20, "WORKER_GIVEN_UP reported", |_, a| {
         a.events & events::WORKER_GIVEN_UP != 0
     });
-    (killed, k)
+    (killed, k, last)
 }
 
 /// A worker given up is tried again after `watchdog.retry_given_up_ms` (1 s here); once the new
@@ -1249,8 +1252,10 @@ fn a_given_up_worker_is_tried_again_and_the_stack_recovers() {
     r.settle();
     r.paced = true;
     // The second kill is beyond the limit.
-    let killed = kill_the_encoder_until_given_up(&mut r, 2).0;
-    let given_up = Instant::now();
+    // Timed from the last kill: the supervisor gives up after it, and the answer saying so can
+    // reach this test a few ticks later on a loaded machine (measured from that answer, 1.31 s
+    // in two full runs of three).
+    let (killed, _, given_up) = kill_the_encoder_until_given_up(&mut r, 2);
     let from = r.answers.len();
     let k = r.until(60, "planning again after the retry", |r, a| {
         clean(a)

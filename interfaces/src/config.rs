@@ -244,10 +244,6 @@ pub struct LimitsConfig {
     pub max_lat_accel: f64,
     pub max_curvature: f64,
     pub max_jerk: f64,
-    /// Travel time over which the shaper averages a path's curvature (twice), seconds, so it
-    /// changes no faster than a steering wheel turns; 0 (the default) leaves it as the network
-    /// drew it. Under evaluation: see `vigil_safety::shape`.
-    pub steer_time: f64,
     /// The plan's first point must lie within this of the ego, metres.
     pub start_tolerance: f64,
 }
@@ -407,7 +403,6 @@ impl Default for LimitsConfig {
             max_lat_accel: 8.0,
             max_curvature: 0.35,
             max_jerk: 30.0,
-            steer_time: 0.0,
             start_tolerance: 2.0,
         }
     }
@@ -727,7 +722,6 @@ impl Config {
         positive("limits.max_lat_accel", l.max_lat_accel)?;
         positive("limits.max_curvature", l.max_curvature)?;
         positive("limits.max_jerk", l.max_jerk)?;
-        non_negative("limits.steer_time", l.steer_time)?;
         positive("limits.start_tolerance", l.start_tolerance)?;
         // Pairs: a stop the validator would call infeasible, deadlines that outlast a tick.
         if self.fallback.emergency_decel > l.max_decel {

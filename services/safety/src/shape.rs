@@ -10,9 +10,7 @@
 //! 1. The path: the points smoothed in time, thinned to nodes at least [`NODE_SPACING`] apart
 //!    (jitter at standstill collapses into one node), smoothed again, and turned into a heading
 //!    profile over arc length whose curvature is capped at `MARGIN · max_curvature`, and lower
-//!    where even braking hard from the present speed could not slow down enough for it; the
-//!    curvature is then averaged over `limits.steer_time` of travel (when set), so it changes no
-//!    faster than a steering wheel turns (the vehicle's heading met at the start included).
+//!    where even braking hard from the present speed could not slow down enough for it.
 //! 2. The speed: progress along that path from the points' own timing, then capped by the
 //!    lateral-acceleration limit on the path's curvature, a forward pass for acceleration and a
 //!    backward pass for braking (`MARGIN` of each limit), smoothed, and followed with the jerk
@@ -34,9 +32,6 @@ pub const NODE_SPACING: f32 = 0.5;
 /// Fraction of each limit a shaped trajectory uses at most.
 pub const MARGIN: f32 = 0.7;
 
-/// Shortest arc over which the path's curvature is averaged, metres (at low speed).
-pub const MIN_STEER_ARC: f32 = 1.0;
-
 const N: usize = TRAJ_POINTS + 1;
 
 /// Fixed buffers of the shaping (no allocation per call).
@@ -51,12 +46,6 @@ pub struct Shaper {
     s: [f32; TRAJ_POINTS],
     v: [f32; TRAJ_POINTS],
     w: [f32; TRAJ_POINTS],
-    /// Per knot interval: curvature, the share of its heading change per metre handed to its
-    /// neighbours, the curvature so received, and the interval's cap.
-    kap: [f32; N],
-    kap_sm: [f32; N],
-    kap_new: [f32; N],
-    kcap: [f32; N],
     /// Per knot interval: the square of the speed its curvature allows.
     cap2: [f32; N],
     /// Suffix minimum over intervals `k..` of `cap2[k] + 2·d·knot_s[k]` (the braking envelope).
@@ -75,10 +64,6 @@ impl Default for Shaper {
             s: [0.0; TRAJ_POINTS],
             v: [0.0; TRAJ_POINTS],
             w: [0.0; TRAJ_POINTS],
-            kap: [0.0; N],
-            kap_sm: [0.0; N],
-            kap_new: [0.0; N],
-            kcap: [f32::INFINITY; N],
             cap2: [f32::INFINITY; N],
             gmin: [f32::INFINITY; N],
         }
@@ -106,16 +91,24 @@ impl Shaper {
         let lat_max = MARGIN * limits.max_lat_accel as f32;
         let v_max = MARGIN * limits.max_speed as f32;
 
-        // 0. The points smoothed over ±2 steps in time (the window shrunk at the ends, which are
-        //    kept): the decoder emits chunks of 5 steps whose points can step back and forth
-        //    within a chunk, an artefact a 5-step window cancels exactly.
-        for i in 0..n {
-            let h = 2.min(i).min(n - 1 - i);
+        // 0. The steps between points smoothed over ±2 steps in time (the window shrunk at the
+        //    start, one-sided at the end) and summed up from the first point: the decoder emits chunks of 5 steps whose
+        //    points can step back and forth within a chunk, an artefact a 5-step window cancels
+        //    exactly. Smoothing the steps rather than the points keeps the start: averaged
+        //    points on a curve lie inside it (a smaller arc) while the first point, kept, does
+        //    not, so the path began with a kink towards the inside — a curvature spike of the
+        //    turn's sign at the vehicle (−0.20 against the turn's −0.03 1/m in the fault
+        //    campaign's right turn) that the tracker over-steered into and drifted 0.9 m from.
+        //    Summed steps give the same smaller arc, started at the vehicle along its tangent.
+        self.sm[0] = Vec2::new(xy[0][0], xy[0][1]);
+        for i in 1..n {
+            let h = 2.min(i - 1);
+            let (lo, hi) = (i - h, (i + h).min(n - 1));
             let mut acc = Vec2::ZERO;
-            for p in &xy[i - h..=i + h] {
-                acc += Vec2::new(p[0], p[1]);
+            for j in lo..=hi {
+                acc += Vec2::new(xy[j][0] - xy[j - 1][0], xy[j][1] - xy[j - 1][1]);
             }
-            self.sm[i] = acc / (2 * h + 1) as f32;
+            self.sm[i] = self.sm[i - 1] + acc / (hi - lo + 1) as f32;
         }
         // 1. Nodes: the points thinned.
         let mut m = 0;
@@ -160,12 +153,21 @@ impl Shaper {
             }
             l
         };
-        // Smooth the nodes (ends fixed), twice.
+        // Smooth the nodes, twice — their steps (1/4, 1/2, 1/4; the first and last as they are)
+        // summed up from the first node, for the reason given at 0.
         self.node[..m].copy_from_slice(&self.raw[..m]);
         for _ in 0..2 {
             self.tmp[..m].copy_from_slice(&self.node[..m]);
-            for j in 1..m.saturating_sub(1) {
-                self.node[j] = 0.25 * self.tmp[j - 1] + 0.5 * self.tmp[j] + 0.25 * self.tmp[j + 1];
+            let step = |t: &[Vec2], j: usize| t[j] - t[j - 1];
+            for j in 1..m {
+                let d = if j >= 2 && j + 1 < m {
+                    0.25 * step(&self.tmp, j - 1)
+                        + 0.5 * step(&self.tmp, j)
+                        + 0.25 * step(&self.tmp, j + 1)
+                } else {
+                    step(&self.tmp, j)
+                };
+                self.node[j] = self.node[j - 1] + d;
             }
         }
         // Headings of the segments, each turned from the last by at most the cap; they become
@@ -193,7 +195,6 @@ impl Shaper {
             } else {
                 kappa_max
             };
-            self.kcap[j - 1] = k_cap;
             let cap = k_cap * 0.5 * (prev_len + len);
             heading += wrap(want - heading).clamp(-cap, cap);
             self.knot_s[j] = acc + 0.5 * len;
@@ -202,9 +203,6 @@ impl Shaper {
             prev_len = len;
         }
         let path_len = acc;
-        if limits.steer_time > 0.0 {
-            self.smooth_curvature(m, v0, limits.steer_time as f32);
-        }
         let scale = if raw_len > 1e-6 {
             path_len / raw_len
         } else {
@@ -359,75 +357,6 @@ impl Shaper {
             };
         }
         n
-    }
-
-    /// The heading profile's curvature averaged over `steer_time` of travel at `v0` (at least
-    /// [`MIN_STEER_ARC`]), weighted by arc length, and the headings integrated again from the
-    /// first knot's. A vehicle turns its wheel at a bounded rate, so a curvature step — above all
-    /// the one at the start, where the vehicle's heading meets the network's path — is a command
-    /// it can only lag behind: the tracker then over-steers out of it and drifts sideways (a
-    /// right turn cut by 0.9 m, the vehicle heading off the road). Two passes of spreading
-    /// (`spread`) keep the path's total heading change and bound the rate at which curvature
-    /// changes; each interval's own cap is applied again (a curve's curvature moved earlier
-    /// meets a higher speed there).
-    fn smooth_curvature(&mut self, m: usize, v0: f32, steer_time: f32) {
-        if m < 3 {
-            return;
-        }
-        let iv = m - 1;
-        for k in 0..iv {
-            let ds = (self.knot_s[k + 1] - self.knot_s[k]).max(1e-6);
-            self.kap[k] = (self.knot_psi[k + 1] - self.knot_psi[k]) / ds;
-        }
-        let half = 0.5 * (steer_time * v0).max(MIN_STEER_ARC);
-        for _ in 0..2 {
-            self.spread(iv, half);
-        }
-        for k in 0..iv {
-            let ds = self.knot_s[k + 1] - self.knot_s[k];
-            // Curvature moved towards where the speed is higher must still fit there.
-            let kk = self.kap[k].clamp(-self.kcap[k], self.kcap[k]);
-            self.knot_psi[k + 1] = self.knot_psi[k] + kk * ds;
-        }
-    }
-
-    /// One pass of the averaging: each interval's heading change spread over the intervals
-    /// within `half` of it, in proportion to their length — only over those that exist, so near
-    /// the ends nothing is lost and the path's total turn is kept.
-    fn spread(&mut self, iv: usize, half: f32) {
-        let mid = |sh: &Self, k: usize| 0.5 * (sh.knot_s[k] + sh.knot_s[k + 1]);
-        let len = |sh: &Self, k: usize| (sh.knot_s[k + 1] - sh.knot_s[k]).max(1e-6);
-        // Pass 1: the length each interval's window covers (`kap_sm` as scratch), then the
-        // heading change it hands to each metre of it.
-        let (mut lo, mut hi) = (0, 0);
-        for k in 0..iv {
-            let c = mid(self, k);
-            while mid(self, lo) < c - half {
-                lo += 1;
-            }
-            while hi + 1 < iv && mid(self, hi + 1) <= c + half {
-                hi += 1;
-            }
-            let covered: f32 = (lo..=hi).map(|j| len(self, j)).sum();
-            self.kap_sm[k] = self.kap[k] * len(self, k) / covered;
-        }
-        // Pass 2: what each interval receives (the windows are symmetric: `j` is in `k`'s
-        // window exactly when `k` is in `j`'s).
-        let (mut lo, mut hi) = (0, 0);
-        for j in 0..iv {
-            let c = mid(self, j);
-            while mid(self, lo) < c - half {
-                lo += 1;
-            }
-            while hi + 1 < iv && mid(self, hi + 1) <= c + half {
-                hi += 1;
-            }
-            let got: f32 = self.kap_sm[lo..=hi].iter().sum();
-            self.kap_new[j] = got;
-        }
-        for j in 0..iv {
-            self.kap[j] = self.kap_new[j];
-        }
     }
 
     /// Whether taking acceleration `a` at step `i` (speed `v`, arc length `s`) leaves a way to
@@ -669,32 +598,28 @@ mod tests {
     }
 
     #[test]
-    fn a_heading_met_at_the_start_is_steered_into_not_snapped() {
-        // The vehicle heads 0.15 rad to the right of the network's straight path (it has just
-        // come out of a turn). Unsmoothed, the first knot interval took the whole correction at
-        // the curvature cap and the next ones none: a curvature step of 0.25 1/m in 0.1 s, which
-        // no steering follows — the tracker over-steered out of it and drifted 0.9 m off a right
-        // turn in the fault campaign (`starting_right_turn/003`). With `limits.steer_time` the
-        // step is averaged out.
+    fn a_plan_that_starts_in_a_curve_starts_with_its_curvature() {
+        // The vehicle is in a right turn of radius 10 m at 5 m/s and the plan goes on along it.
+        // Averaging the points (not the steps) put them on a smaller arc but kept the first one,
+        // so the shaped path began with a kink into the turn: −0.2 1/m against the turn's −0.1
+        // at the first point, then less than the turn — what the fault campaign's right turn
+        // showed, the vehicle over-steering and drifting 0.9 m towards the road's edge.
+        let (r, v) = (10.0f32, 5.0f32);
         let xy: Vec<[f32; 2]> = (0..TRAJ_POINTS)
-            .map(|i| [6.0 * i as f32 * DT, 0.0])
+            .map(|i| {
+                let th = v * i as f32 * DT / r;
+                [r * th.sin(), -r * (1.0 - th.cos())]
+            })
             .collect();
-        let mut out = [TrajPoint::default(); TRAJ_POINTS];
-        let lim = LimitsConfig {
-            steer_time: 0.4,
-            ..limits()
-        };
-        let n = Shaper::default().shape(&xy, -0.15, 6.0, &lim, &mut out);
-        assert_eq!(n, TRAJ_POINTS);
-        let rate = out[..n]
-            .windows(2)
-            .map(|w| (w[1].kappa - w[0].kappa).abs() / DT)
-            .fold(0.0, f32::max);
-        // 0.5 1/(m·s) is already 1.5 rad/s of steering on a 2.9 m wheelbase.
-        assert!(rate <= 0.5, "curvature changes at {rate:.2} 1/(m·s)");
-        // And the correction is still made: the path is met within its 8 s.
-        let last = out[n - 1];
-        assert!(last.yaw.abs() < 0.02 && last.y.abs() < 0.5, "{last:?}");
+        let out = check(&xy, v);
+        for p in &out[..10] {
+            assert!(
+                (p.kappa + 1.0 / r).abs() < 0.03,
+                "{p:?}: curvature {} on a turn of {}",
+                p.kappa,
+                -1.0 / r
+            );
+        }
     }
 
     #[test]
