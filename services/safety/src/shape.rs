@@ -8,9 +8,11 @@
 //! feasibility filter between the learned planner and the vehicle; this is ours:
 //!
 //! 1. The path: the points smoothed in time, thinned to nodes at least [`NODE_SPACING`] apart
-//!    (jitter at standstill collapses into one node), smoothed again, and turned into a heading
-//!    profile over arc length whose curvature is capped at `MARGIN · max_curvature`, and lower
-//!    where even braking hard from the present speed could not slow down enough for it.
+//!    (jitter at standstill collapses into one node), smoothed again — both times the steps
+//!    between them, summed from the vehicle, so a path that begins in a curve begins with its
+//!    curvature instead of a kink into it — and turned into a heading profile over arc length
+//!    whose curvature is capped at `MARGIN · max_curvature`, and lower where even braking hard
+//!    from the present speed could not slow down enough for it.
 //! 2. The speed: progress along that path from the points' own timing, then capped by the
 //!    lateral-acceleration limit on the path's curvature, a forward pass for acceleration and a
 //!    backward pass for braking (`MARGIN` of each limit), smoothed, and followed with the jerk
@@ -92,14 +94,15 @@ impl Shaper {
         let v_max = MARGIN * limits.max_speed as f32;
 
         // 0. The steps between points smoothed over ±2 steps in time (the window shrunk at the
-        //    start, one-sided at the end) and summed up from the first point: the decoder emits chunks of 5 steps whose
-        //    points can step back and forth within a chunk, an artefact a 5-step window cancels
-        //    exactly. Smoothing the steps rather than the points keeps the start: averaged
-        //    points on a curve lie inside it (a smaller arc) while the first point, kept, does
-        //    not, so the path began with a kink towards the inside — a curvature spike of the
-        //    turn's sign at the vehicle (−0.20 against the turn's −0.03 1/m in the fault
-        //    campaign's right turn) that the tracker over-steered into and drifted 0.9 m from.
-        //    Summed steps give the same smaller arc, started at the vehicle along its tangent.
+        //    start, one-sided at the end) and summed up from the first point: the decoder emits
+        //    chunks of 5 steps whose points can step back and forth within a chunk, an artefact
+        //    a 5-step window cancels exactly. Smoothing the steps rather than the points keeps
+        //    the start: averaged points on a curve lie inside it (a smaller arc) while the first
+        //    point, kept, does not, so the path began with a kink towards the inside — a
+        //    curvature spike of the turn's sign at the vehicle (−0.20 against the turn's −0.03
+        //    1/m in the fault campaign's right turn) that the tracker over-steered into and
+        //    drifted 0.9 m from. Summed steps give the same smaller arc, started at the vehicle
+        //    along its tangent.
         self.sm[0] = Vec2::new(xy[0][0], xy[0][1]);
         for i in 1..n {
             let h = 2.min(i - 1);
