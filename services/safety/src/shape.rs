@@ -12,7 +12,8 @@
 //!    between them, summed from the vehicle, so a path that begins in a curve begins with its
 //!    curvature instead of a kink into it — and turned into a heading profile over arc length
 //!    whose curvature is capped at `MARGIN · max_curvature`, and lower where even braking hard
-//!    from the present speed could not slow down enough for it.
+//!    from the present speed could not slow down enough for it; where the vehicle's heading
+//!    differs from the path's, the turn onto it is eased in over [`STEER_TIME`] of travel.
 //! 2. The speed: progress along that path from the points' own timing, then capped by the
 //!    lateral-acceleration limit on the path's curvature, a forward pass for acceleration and a
 //!    backward pass for braking (`MARGIN` of each limit), smoothed, and followed with the jerk
@@ -34,6 +35,13 @@ pub const NODE_SPACING: f32 = 0.5;
 /// Fraction of each limit a shaped trajectory uses at most.
 pub const MARGIN: f32 = 0.7;
 
+/// Travel time over which the turn onto the path at the start is eased in, seconds: about the
+/// time a car's steering takes from straight to a city turn's lock (0.2 1/m at 0.25 1/(m·s)).
+pub const STEER_TIME: f32 = 0.8;
+
+/// Shortest arc over which the turn at the start is eased in, metres (at low speed).
+pub const MIN_STEER_ARC: f32 = 1.5;
+
 const N: usize = TRAJ_POINTS + 1;
 
 /// Fixed buffers of the shaping (no allocation per call).
@@ -48,6 +56,10 @@ pub struct Shaper {
     s: [f32; TRAJ_POINTS],
     v: [f32; TRAJ_POINTS],
     w: [f32; TRAJ_POINTS],
+    /// Per knot interval: curvature, the weight of the eased-in start, and the curvature cap.
+    kap: [f32; N],
+    kap_sm: [f32; N],
+    kcap: [f32; N],
     /// Per knot interval: the square of the speed its curvature allows.
     cap2: [f32; N],
     /// Suffix minimum over intervals `k..` of `cap2[k] + 2·d·knot_s[k]` (the braking envelope).
@@ -66,6 +78,9 @@ impl Default for Shaper {
             s: [0.0; TRAJ_POINTS],
             v: [0.0; TRAJ_POINTS],
             w: [0.0; TRAJ_POINTS],
+            kap: [0.0; N],
+            kap_sm: [0.0; N],
+            kcap: [f32::INFINITY; N],
             cap2: [f32::INFINITY; N],
             gmin: [f32::INFINITY; N],
         }
@@ -198,6 +213,7 @@ impl Shaper {
             } else {
                 kappa_max
             };
+            self.kcap[j - 1] = k_cap;
             let cap = k_cap * 0.5 * (prev_len + len);
             heading += wrap(want - heading).clamp(-cap, cap);
             self.knot_s[j] = acc + 0.5 * len;
@@ -206,6 +222,7 @@ impl Shaper {
             prev_len = len;
         }
         let path_len = acc;
+        self.ease_in(m, v0);
         let scale = if raw_len > 1e-6 {
             path_len / raw_len
         } else {
@@ -360,6 +377,43 @@ impl Shaper {
             };
         }
         n
+    }
+
+    /// The heading met at the start eased in. The first knot interval turns from the vehicle's
+    /// heading onto the network's path within half a metre: where the two differ, a curvature
+    /// step no steering follows, of the wrong sign when the vehicle points to the outside of the
+    /// turn ahead (a restarted stack's first plan in the fault campaign: +0.11 1/m for 0.3 m
+    /// before a −0.13 right turn). What that interval turns beyond the next one's curvature is
+    /// spread over the first [`STEER_TIME`] of travel at `v0` (at least [`MIN_STEER_ARC`]) as a
+    /// curvature that falls linearly to zero, so the turn is the same and the rate bounded; each
+    /// interval's own cap still holds. The rest of the path is left as the network drew it.
+    fn ease_in(&mut self, m: usize, v0: f32) {
+        if m < 3 {
+            return;
+        }
+        let iv = m - 1;
+        let len = |sh: &Self, k: usize| (sh.knot_s[k + 1] - sh.knot_s[k]).max(1e-6);
+        for k in 0..iv {
+            self.kap[k] = (self.knot_psi[k + 1] - self.knot_psi[k]) / len(self, k);
+        }
+        let excess = (self.kap[0] - self.kap[1]) * len(self, 0);
+        self.kap[0] = self.kap[1];
+        let ramp = (STEER_TIME * v0).max(MIN_STEER_ARC);
+        // Weights 1 − s/ramp at the intervals' middles, normalised so the turn is kept.
+        let mut total = 0.0;
+        for k in 0..iv {
+            let mid = 0.5 * (self.knot_s[k] + self.knot_s[k + 1]);
+            self.kap_sm[k] = (1.0 - mid / ramp).max(0.0);
+            total += self.kap_sm[k] * len(self, k);
+        }
+        if total <= 1e-6 {
+            return;
+        }
+        for k in 0..iv {
+            let kk = self.kap[k] + excess * self.kap_sm[k] / total;
+            let kk = kk.clamp(-self.kcap[k], self.kcap[k]);
+            self.knot_psi[k + 1] = self.knot_psi[k] + kk * len(self, k);
+        }
     }
 
     /// Whether taking acceleration `a` at step `i` (speed `v`, arc length `s`) leaves a way to
@@ -621,6 +675,41 @@ mod tests {
                 "{p:?}: curvature {} on a turn of {}",
                 p.kappa,
                 -1.0 / r
+            );
+        }
+    }
+
+    #[test]
+    fn a_heading_met_at_the_start_is_eased_into_not_snapped() {
+        // A restarted stack's first plan (nothing to stitch to): the vehicle heads 0.1 rad to
+        // the right of the network's path, which turns right at −0.13 1/m (radius 7.7 m) at
+        // 3.4 m/s. Snapping onto the path within the first knot interval turned it *left*
+        // (+0.11 1/m for 0.3 m) before the turn — a curvature of the wrong sign that the
+        // points' own geometry does not show (the fault campaign's `Infeasible` in
+        // `starting_right_turn/006`: "declares curvature 0.107, turns -0.011").
+        let (r, v) = (1.0 / 0.13f32, 3.4f32);
+        let xy: Vec<[f32; 2]> = (0..TRAJ_POINTS)
+            .map(|i| {
+                let th = (v * i as f32 * DT / r).min(1.5);
+                [r * th.sin(), -r * (1.0 - th.cos())]
+            })
+            .collect();
+        let mut out = [TrajPoint::default(); TRAJ_POINTS];
+        let n = Shaper::default().shape(&xy, -0.1, v, &limits(), &mut out);
+        assert_eq!(n, TRAJ_POINTS);
+        for (i, p) in out[..10].iter().enumerate() {
+            assert!(p.kappa <= 0.0, "point {i} turns the wrong way: {p:?}");
+        }
+        // Declared curvature as the points turn (what the campaign's checker samples).
+        for i in 1..10 {
+            let h = |a: &TrajPoint, b: &TrajPoint| (b.y - a.y).atan2(b.x - a.x);
+            let (p, q, w) = (&out[i - 1], &out[i], &out[i + 1]);
+            let ds = 0.5 * (p.x - q.x).hypot(p.y - q.y) + 0.5 * (q.x - w.x).hypot(q.y - w.y);
+            let k = wrap(h(q, w) - h(p, q)) / ds;
+            assert!(
+                (q.kappa - k).abs() < 0.06,
+                "point {i}: declares {}, turns {k}",
+                q.kappa
             );
         }
     }
